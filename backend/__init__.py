@@ -1,0 +1,1 @@
+"""Genu backend: the clinic record (FastAPI), recorder, exports, live channel and 3D view."""

@@ -1,0 +1,1 @@
+"""Control chain: sensing, torque controllers, impedance, gait phase, schedules."""

@@ -1,0 +1,1 @@
+"""Device layer: the EPOS CANopen master and the simulated EPOS node."""

@@ -1,0 +1,1 @@
+"""Characterization: backlash, spring, frequency response, motor impedance, design report."""

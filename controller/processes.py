@@ -1,0 +1,104 @@
+"""Start, watch and stop a group of Genu processes (the demo, integration tests).
+
+Children run in their own process group so that Ctrl-C reaches them through us, in order: the
+backend first (it stops the session), then the controller (it disables the drive), then the
+simulated EPOS.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from controller.errors import GenuError
+
+
+class ProcessGroupError(GenuError):
+    """A child process failed to start or died."""
+
+
+@dataclass(frozen=True)
+class ChildSpec:
+    name: str
+    argv: tuple[str, ...]
+    env: Mapping[str, str] = field(default_factory=dict)
+    ready_port: int | None = None  # TCP port on 127.0.0.1 that answers once the child is ready
+    log_path: Path | None = None
+
+
+def genu_argv(*args: str) -> tuple[str, ...]:
+    """The argv that runs `genu ARGS` with this interpreter (works without the entry point on PATH)."""
+    return (sys.executable, "-m", "controller.cli", *args)
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port: int = s.getsockname()[1]
+        return port
+
+
+def port_open(port: int, host: str = "127.0.0.1") -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.settimeout(0.2)
+        return s.connect_ex((host, port)) == 0
+
+
+class ProcessGroup:
+    """Children started in order and stopped in reverse order."""
+
+    def __init__(self) -> None:
+        self._children: list[tuple[ChildSpec, subprocess.Popen[bytes]]] = []
+
+    def start(self, spec: ChildSpec, timeout_s: float = 30.0) -> subprocess.Popen[bytes]:
+        env = {**os.environ, **spec.env}
+        out = open(spec.log_path, "ab") if spec.log_path else None  # noqa: SIM115 - lives with the child
+        proc = subprocess.Popen(spec.argv, env=env, stdout=out, stderr=subprocess.STDOUT if out else None)
+        self._children.append((spec, proc))
+        if spec.ready_port is not None:
+            deadline = time.monotonic() + timeout_s
+            while not port_open(spec.ready_port):
+                if proc.poll() is not None:
+                    raise ProcessGroupError(f"{spec.name} exited with code {proc.returncode} at start")
+                if time.monotonic() > deadline:
+                    raise ProcessGroupError(
+                        f"{spec.name} did not open port {spec.ready_port} within {timeout_s} s"
+                    )
+                time.sleep(0.05)
+        return proc
+
+    def dead(self) -> list[tuple[str, int]]:
+        return [(s.name, p.returncode) for s, p in self._children if p.poll() is not None]
+
+    def stop(self, timeout_s: float = 8.0) -> None:
+        for _spec, proc in reversed(self._children):
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+                try:
+                    proc.wait(timeout=timeout_s)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait()
+        self._children.clear()
+
+    def __enter__(self) -> ProcessGroup:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+def wait_for_first_exit(group: ProcessGroup) -> tuple[str, int]:
+    """Block until a child exits; return its name and code."""
+    while True:
+        dead = group.dead()
+        if dead:
+            return dead[0]
+        time.sleep(0.2)

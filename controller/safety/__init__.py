@@ -1,0 +1,1 @@
+"""Safety supervisor: limits, watchdogs and fault reactions, checked every tick."""

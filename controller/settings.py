@@ -1,0 +1,148 @@
+"""Settings of the controller and simulator processes (environment GENU_*, optional TOML file).
+
+The file is named by GENU_CONFIG; environment variables override it. Unsafe values are refused at
+start with a message naming the setting and its limit.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any, TypeVar
+
+from pydantic import Field, ValidationError, field_validator, model_validator
+from pydantic_settings import (
+    BaseSettings,
+    PydanticBaseSettingsSource,
+    SettingsConfigDict,
+    TomlConfigSettingsSource,
+)
+
+from controller.errors import ConfigurationError
+from controller.modes import TorqueControllerKind
+
+#: Assistance torque the orthosis is built for (CEP 2015: 60 % of the knee peak of a 70 kg adult).
+DEVICE_TORQUE_LIMIT_NM = 15.0
+#: Knee range of the orthosis mechanism, rad (full extension 0, flexion positive).
+DEVICE_KNEE_MIN_RAD = -0.09
+DEVICE_KNEE_MAX_RAD = 2.0
+#: Output speed of the worm gear at the motor's 8200 rpm: 8200 / 150 = 54.7 rpm = 5.72 rad/s.
+DEVICE_KNEE_SPEED_LIMIT_RAD_PER_S = 5.7
+
+
+def _config_file() -> Path | None:
+    name = os.environ.get("GENU_CONFIG")
+    return Path(name) if name else None
+
+
+class _GenuSettings(BaseSettings):
+    """Common behaviour: GENU_ prefix, TOML file below the environment."""
+
+    model_config = SettingsConfigDict(env_prefix="GENU_", extra="forbid", frozen=True)
+
+    @classmethod
+    def settings_customise_sources(
+        cls,
+        settings_cls: type[BaseSettings],
+        init_settings: PydanticBaseSettingsSource,
+        env_settings: PydanticBaseSettingsSource,
+        dotenv_settings: PydanticBaseSettingsSource,
+        file_secret_settings: PydanticBaseSettingsSource,
+    ) -> tuple[PydanticBaseSettingsSource, ...]:
+        sources: list[PydanticBaseSettingsSource] = [init_settings, env_settings]
+        path = _config_file()
+        if path is not None:
+            sources.append(TomlConfigSettingsSource(settings_cls, toml_file=path))
+        return tuple(sources)
+
+
+class CanSettings(_GenuSettings):
+    """The CAN bus, as python-can configures it."""
+
+    model_config = SettingsConfigDict(env_prefix="GENU_CAN_", extra="forbid", frozen=True)
+
+    interface: str = "remote"
+    channel: str = "ws://127.0.0.1:54701/"
+    bitrate: int = Field(default=1_000_000, gt=0, le=1_000_000)
+    node_id: int = Field(default=1, ge=1, le=127)
+
+
+class ControllerSettings(_GenuSettings):
+    """One controller process, one orthosis."""
+
+    loop_rate_hz: float = Field(default=200.0, ge=100.0, le=1000.0)
+    torque_limit_nm: float = Field(default=10.0, gt=0.0)
+    knee_min_rad: float = DEVICE_KNEE_MIN_RAD
+    knee_max_rad: float = DEVICE_KNEE_MAX_RAD
+    knee_speed_limit_rad_per_s: float = Field(default=4.0, gt=0.0)
+    torque_controller: TorqueControllerKind = TorqueControllerKind.HINF
+    spring: int = Field(default=3, ge=1, le=3)
+    calibration_dir: Path = Path("var/calibration")
+    link_command_endpoint: str = "tcp://127.0.0.1:5560"
+    link_telemetry_endpoint: str = "tcp://127.0.0.1:5561"
+    link_estop_endpoint: str = "tcp://127.0.0.1:5562"
+    console_timeout_s: float = Field(default=1.0, gt=0.0, le=5.0)
+
+    @field_validator("torque_limit_nm")
+    @classmethod
+    def _torque_within_device(cls, value: float) -> float:
+        if value > DEVICE_TORQUE_LIMIT_NM:
+            raise ValueError(
+                f"torque_limit_nm={value} exceeds the device limit of {DEVICE_TORQUE_LIMIT_NM} N m"
+            )
+        return value
+
+    @field_validator("knee_speed_limit_rad_per_s")
+    @classmethod
+    def _speed_within_device(cls, value: float) -> float:
+        if value > DEVICE_KNEE_SPEED_LIMIT_RAD_PER_S:
+            raise ValueError(
+                f"knee_speed_limit_rad_per_s={value} exceeds the gear's "
+                f"{DEVICE_KNEE_SPEED_LIMIT_RAD_PER_S} rad/s"
+            )
+        return value
+
+    @model_validator(mode="after")
+    def _range_inside_device(self) -> ControllerSettings:
+        if not DEVICE_KNEE_MIN_RAD <= self.knee_min_rad < self.knee_max_rad <= DEVICE_KNEE_MAX_RAD:
+            raise ValueError(
+                f"knee range [{self.knee_min_rad}, {self.knee_max_rad}] rad must lie inside the device "
+                f"range [{DEVICE_KNEE_MIN_RAD}, {DEVICE_KNEE_MAX_RAD}] rad"
+            )
+        return self
+
+
+class SimulatorSettings(_GenuSettings):
+    """The simulated EPOS process (`genu sim`)."""
+
+    model_config = SettingsConfigDict(env_prefix="GENU_SIM_", extra="forbid", frozen=True)
+
+    host: str = "127.0.0.1"
+    port: int = Field(default=54701, ge=1024, le=65535)
+    channel: str = "genu-sim"
+    node_id: int = Field(default=1, ge=1, le=127)
+    spring: int = Field(default=3, ge=1, le=3)
+    physics_rate_hz: float = Field(default=2000.0, ge=1000.0, le=20000.0)
+
+    @field_validator("host")
+    @classmethod
+    def _loopback_only(cls, value: str) -> str:
+        # The simulator is a training and test device: it never listens beyond this machine.
+        if not (value.startswith("127.") or value in {"localhost", "::1"}):
+            raise ValueError(f"host={value!r}: the simulated EPOS listens on loopback only")
+        return value
+
+
+T = TypeVar("T", bound=BaseSettings)
+
+
+def load(cls: type[T], **overrides: Any) -> T:
+    """Build settings or raise ConfigurationError with every refused field spelled out."""
+    try:
+        return cls(**overrides)
+    except ValidationError as exc:
+        lines = []
+        for err in exc.errors():
+            where = ".".join(str(p) for p in err["loc"]) or cls.__name__
+            lines.append(f"{where}: {err['msg']}")
+        raise ConfigurationError(f"{cls.__name__} refused: " + "; ".join(lines)) from exc

@@ -1,0 +1,45 @@
+# Genu on one machine. Real orthosis:  docker compose up
+# Simulated orthosis (trainees, demos):
+#   GENU_CAN_INTERFACE=remote GENU_CAN_CHANNEL=ws://127.0.0.1:54701/ docker compose --profile sim up
+# Every service uses the host network: the controller must reach SocketCAN (can0), and the link
+# between backend and controller stays on loopback.
+services:
+  backend:
+    build:
+      context: .
+      dockerfile: docker/backend.Dockerfile
+    command: ["genu", "serve", "--host", "127.0.0.1", "--port", "8000"]
+    network_mode: host
+    environment:
+      GENU_DB_PATH: /data/genu.sqlite
+    volumes:
+      - genu-data:/data
+    restart: unless-stopped
+
+  controller:
+    build:
+      context: .
+      dockerfile: docker/controller.Dockerfile
+    command: ["genu", "controller"]
+    network_mode: host
+    environment:
+      GENU_CAN_INTERFACE: ${GENU_CAN_INTERFACE:-socketcan}
+      GENU_CAN_CHANNEL: ${GENU_CAN_CHANNEL:-can0}
+      GENU_CAN_BITRATE: ${GENU_CAN_BITRATE:-1000000}
+      GENU_CAN_NODE_ID: ${GENU_CAN_NODE_ID:-1}
+    volumes:
+      - genu-calibration:/app/var/calibration
+    restart: unless-stopped
+
+  sim:
+    profiles: ["sim"]
+    build:
+      context: .
+      dockerfile: docker/controller.Dockerfile
+    command: ["genu", "sim", "--port", "54701"]
+    network_mode: host
+    restart: unless-stopped
+
+volumes:
+  genu-data:
+  genu-calibration:
