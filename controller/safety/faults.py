@@ -1,0 +1,166 @@
+"""Fault codes, their reactions and the record kept of each fault.
+
+Two reactions exist. A protective stop ramps the torque to zero through the control loop and then
+holds or frees the knee (the safe state of the exercise); it needs trustworthy sensors, so it is used
+for faults where the torque estimate is still valid. A quick stop commands the drive's own quick stop
+(CiA 402) and is used whenever the sensors, the drive or the loop itself can no longer be trusted.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import StrEnum
+
+
+class FaultReaction(StrEnum):
+    PROTECTIVE_STOP = "protective_stop"  # torque ramp to zero, then the mode's safe state
+    QUICK_STOP = "quick_stop"  # the drive's quick stop (controlword), at once
+
+
+class FaultCode(StrEnum):
+    """Every fault the supervisor can latch. `template` is the reason a clinician reads."""
+
+    TORQUE_LIMIT = "torque_limit"
+    KNEE_OUT_OF_PATIENT_RANGE = "knee_out_of_patient_range"
+    KNEE_OUT_OF_DEVICE_RANGE = "knee_out_of_device_range"
+    KNEE_VELOCITY_LIMIT = "knee_velocity_limit"
+    DEFLECTION_IMPLAUSIBLE = "deflection_implausible"
+    MOTOR_ENCODER_FROZEN = "motor_encoder_frozen"
+    OUTPUT_ENCODER_FROZEN = "output_encoder_frozen"
+    MOTOR_ENCODER_JUMP = "motor_encoder_jump"
+    OUTPUT_ENCODER_JUMP = "output_encoder_jump"
+    LOOP_OVERRUN = "loop_overrun"
+    FEEDBACK_STALE = "feedback_stale"
+    DRIVE_HEARTBEAT_LOST = "drive_heartbeat_lost"
+    DRIVE_EMCY = "drive_emcy"
+    DRIVE_NOT_VERIFIED = "drive_not_verified"
+    CALIBRATION_LOST = "calibration_lost"
+    CONSOLE_LOST = "console_lost"
+    BACKEND_LOST = "backend_lost"
+    NON_FINITE = "non_finite"
+    EMERGENCY_STOP = "emergency_stop"
+
+    @property
+    def template(self) -> str:
+        return _TEMPLATES[self]
+
+    @property
+    def reaction(self) -> FaultReaction:
+        return REACTIONS[self]
+
+
+_P = FaultReaction.PROTECTIVE_STOP
+_Q = FaultReaction.QUICK_STOP
+
+#: Reaction per fault. Protective only where the torque estimate and the loop remain trustworthy.
+REACTIONS: dict[FaultCode, FaultReaction] = {
+    FaultCode.TORQUE_LIMIT: _P,
+    FaultCode.KNEE_OUT_OF_PATIENT_RANGE: _P,
+    FaultCode.KNEE_OUT_OF_DEVICE_RANGE: _Q,  # the mechanism cannot be there: angle sensing is wrong
+    FaultCode.KNEE_VELOCITY_LIMIT: _P,
+    FaultCode.DEFLECTION_IMPLAUSIBLE: _Q,  # broken spring or encoder: no torque estimate left
+    FaultCode.MOTOR_ENCODER_FROZEN: _Q,
+    FaultCode.OUTPUT_ENCODER_FROZEN: _Q,
+    FaultCode.MOTOR_ENCODER_JUMP: _Q,
+    FaultCode.OUTPUT_ENCODER_JUMP: _Q,
+    FaultCode.LOOP_OVERRUN: _Q,
+    FaultCode.FEEDBACK_STALE: _Q,
+    FaultCode.DRIVE_HEARTBEAT_LOST: _Q,
+    FaultCode.DRIVE_EMCY: _Q,
+    FaultCode.DRIVE_NOT_VERIFIED: _Q,
+    FaultCode.CALIBRATION_LOST: _Q,
+    FaultCode.CONSOLE_LOST: _P,
+    FaultCode.BACKEND_LOST: _P,
+    FaultCode.NON_FINITE: _Q,
+    FaultCode.EMERGENCY_STOP: _Q,
+}
+
+_TEMPLATES: dict[FaultCode, str] = {
+    FaultCode.TORQUE_LIMIT: (
+        "measured torque {measured_torque_nm:.2f} N m beyond the trip level of ±{trip_nm:.2f} N m"
+    ),
+    FaultCode.KNEE_OUT_OF_PATIENT_RANGE: (
+        "knee angle {knee_angle_rad:.3f} rad beyond the patient range [{min_rad:.3f}, {max_rad:.3f}] rad "
+        "by more than {margin_rad:.3f} rad"
+    ),
+    FaultCode.KNEE_OUT_OF_DEVICE_RANGE: (
+        "knee angle {knee_angle_rad:.3f} rad outside the device range [{min_rad:.3f}, {max_rad:.3f}] rad: "
+        "output encoder or angle offset fault"
+    ),
+    FaultCode.KNEE_VELOCITY_LIMIT: (
+        "knee velocity {knee_velocity_rad_per_s:.2f} rad/s beyond the limit of ±{limit_rad_per_s:.2f} rad/s"
+    ),
+    FaultCode.DEFLECTION_IMPLAUSIBLE: (
+        "spring deflection {deflection_rad:.4f} rad outside its physical range "
+        "[{min_rad:.4f}, {max_rad:.4f}] rad: broken spring or encoder fault"
+    ),
+    FaultCode.MOTOR_ENCODER_FROZEN: (
+        "motor encoder frozen at {motor_position_counts:.0f} counts for {frozen_s:.3f} s while "
+        "{command_rpm:.0f} rpm was commanded: encoder fault or stalled motor"
+    ),
+    FaultCode.OUTPUT_ENCODER_FROZEN: (
+        "output encoder frozen at {output_position_counts:.0f} counts while the worm wheel moved "
+        "{wheel_travel_rad:.3f} rad, more than the spring can deflect ({span_rad:.3f} rad)"
+    ),
+    FaultCode.MOTOR_ENCODER_JUMP: (
+        "motor encoder jumped {jump_counts:.0f} counts in {ticks:.0f} tick(s); "
+        "at most {limit_counts:.0f} per tick are possible"
+    ),
+    FaultCode.OUTPUT_ENCODER_JUMP: (
+        "output encoder jumped {jump_counts:.0f} counts in {ticks:.0f} tick(s); "
+        "at most {limit_counts:.0f} per tick are possible"
+    ),
+    FaultCode.LOOP_OVERRUN: (
+        "{consecutive_overruns:.0f} consecutive loop overruns (at most {limit:.0f} allowed)"
+    ),
+    FaultCode.FEEDBACK_STALE: (
+        "no fresh drive feedback (PDO) for {stale_ticks:.0f} ticks (at most {limit_ticks:.0f} allowed)"
+    ),
+    FaultCode.DRIVE_HEARTBEAT_LOST: ("no drive heartbeat for {since_s:.3f} s (timeout {timeout_s:.3f} s)"),
+    FaultCode.DRIVE_EMCY: "the drive sent emergency message(s) {detail}",
+    FaultCode.DRIVE_NOT_VERIFIED: (
+        "the drive's configuration is no longer verified while the device is enabled"
+    ),
+    FaultCode.CALIBRATION_LOST: (
+        "the spring and backlash calibration is no longer loaded while the device is enabled"
+    ),
+    FaultCode.CONSOLE_LOST: (
+        "no heartbeat from the clinician's console for {since_s:.3f} s during a session "
+        "(timeout {timeout_s:.3f} s)"
+    ),
+    FaultCode.BACKEND_LOST: (
+        "no message from the backend for {since_s:.3f} s during a session (timeout {timeout_s:.3f} s)"
+    ),
+    FaultCode.NON_FINITE: "non-finite value in {detail}",
+    FaultCode.EMERGENCY_STOP: "emergency stop: {detail}",
+}
+
+
+@dataclass(frozen=True, slots=True)
+class FaultRecord:
+    """One fault as it happened: what, how the supervisor reacted, when, and the values seen."""
+
+    code: FaultCode
+    reaction: FaultReaction
+    t_s: float  # supervisor clock at the tick the fault was latched
+    message: str
+    values: tuple[tuple[str, float], ...]
+
+    @classmethod
+    def create(
+        cls,
+        code: FaultCode,
+        t_s: float,
+        values: tuple[tuple[str, float], ...] = (),
+        detail: str = "",
+    ) -> FaultRecord:
+        """Build the record and its message from the code's template and the values."""
+        message = code.template.format(detail=detail, **dict(values))
+        return cls(code=code, reaction=code.reaction, t_s=t_s, message=message, values=values)
+
+    def value(self, name: str) -> float:
+        """The recorded value called `name` (KeyError if absent)."""
+        for key, val in self.values:
+            if key == name:
+                return val
+        raise KeyError(name)
