@@ -1,0 +1,376 @@
+"""One control tick, from drive feedback to the motor velocity set-point.
+
+Per-tick data flow (CEP 2015 sec. 4, Fig. 9-11):
+
+    DriveFeedback (motor counts, output counts, velocity, current, statusword)
+      │  sensing.TorqueSensing: theta_m, theta_ww = theta_m/N, theta_l, deflection with backlash
+      │  compensation, tau_l = k_s(theta_ww - theta_l) by direction, 50 Hz Butterworth, knee velocity
+      ▼
+    SensedState
+      │  gait_phase: progress 0..1 and Perry phase, from the reference timing (TimedGaitPhase) or
+      │  estimated from the knee angle and velocity (OnlineGaitPhase)
+      ▼
+    mode (ControlMode):
+      TRANSPARENT          tau_d = 0
+      TORQUE_TRACKING      tau_d = sine / chirp / step generator (torque_signals.py)
+      FIXED_IMPEDANCE      constant k_v, b_v about the gait trajectory or an angle
+      VARIABLE_IMPEDANCE   schedule.ScheduleFollower: k_v, b_v, theta_d per phase, ramped transitions
+      POSITION_HOLD        stiff spring about the knee angle held when the mode was entered
+      │  impedance law tau_d = k_v(theta_d - theta) + b_v(dtheta_d - dtheta)   (CEP 2015 eq. 17)
+      │  mode changes blend tau_d from its previous value over `mode_transition_s` (no torque step)
+      │  optional `desired_torque_limiter` hook: the safety supervisor clamps tau_d here
+      ▼
+    tau_d ─► torque controller (H-infinity K(z), PI or Kong DOB; torque.py) ─► omega_m^d [rpm]
+      ▼
+    TickOutput (every channel of link.messages.TelemetrySample the chain knows)
+
+The chain does no safety limiting of its own beyond the torque controller's motor-speed saturation:
+the supervisor (controller/safety) reads `TickOutput.desired_torque_nm` and
+`motor_velocity_command_rpm`, clamps them, and reports an overridden set-point back with
+`applied_command()` so the torque controller continues bumplessly from what was really sent.
+While disabled the chain keeps sensing and estimating and outputs 0 rpm; enabling aligns the torque
+controller with that 0 rpm and blends tau_d in from zero, so it starts without a jump.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from enum import StrEnum
+
+from controller.control.gait_phase import GaitEstimate, OnlineGaitPhase, TimedGaitPhase
+from controller.control.gait_reference import GaitReference
+from controller.control.impedance import ImpedanceParameters, impedance_torque_nm
+from controller.control.schedule import ImpedanceTarget, ScheduleFollower, StiffnessSchedule
+from controller.control.sensing import SensedState, TorqueSensing
+from controller.control.torque import TorqueController
+from controller.control.torque_signals import TorqueSignal
+from controller.device.drive_io import DriveFeedback
+from controller.errors import CommandRejected, ConfigurationError
+from controller.modes import ControlMode, GaitPhase, TorqueControllerKind
+
+#: Position hold: the paper's stiffest stiffness-control trial (CEP 2015 Table 5, 60 N m/rad) with a
+#: little damping to settle.
+POSITION_HOLD_STIFFNESS_NM_PER_RAD = 60.0
+POSITION_HOLD_DAMPING_NM_S_PER_RAD = 1.0
+
+
+class GaitTiming(StrEnum):
+    TRAJECTORY = "trajectory"  # the patient follows the reference timing (CEP 2015 sec. 5.2)
+    ONLINE = "online"  # the patient sets the pace; progress estimated from the knee
+
+
+@dataclass(frozen=True, slots=True)
+class TickOutput:
+    """Everything one tick produced."""
+
+    t_s: float
+    enabled: bool
+    mode: ControlMode
+    torque_controller: TorqueControllerKind
+    gait_phase: GaitPhase | None  # None outside gait-related modes
+    gait_progress: float
+    knee_angle_rad: float
+    knee_velocity_rad_per_s: float
+    reference_angle_rad: float
+    reference_velocity_rad_per_s: float
+    stiffness_nm_per_rad: float
+    damping_nm_s_per_rad: float
+    desired_torque_nm: float  # after the limiter hook, what the torque controller tracked
+    unlimited_desired_torque_nm: float  # before the limiter hook
+    measured_torque_nm: float
+    deflection_rad: float
+    motor_velocity_command_rpm: float
+    motor_velocity_rpm: float
+    current_a: float
+    signal_finished: bool  # torque-tracking test generator has run out
+    sensed: SensedState
+
+
+class ControlChain:
+    """Sensing -> gait phase -> mode -> impedance law -> torque controller, once per tick."""
+
+    def __init__(
+        self,
+        sensing: TorqueSensing,
+        torque_controller: TorqueController,
+        *,
+        reference: GaitReference | None = None,
+        schedule: StiffnessSchedule | None = None,
+        gait_timing: GaitTiming = GaitTiming.TRAJECTORY,
+        mode_transition_s: float = 0.2,
+        desired_torque_limiter: Callable[[float], float] | None = None,
+    ) -> None:
+        if abs(sensing.dt_s - torque_controller.dt_s) > 1e-9:
+            raise ConfigurationError(
+                f"sensing period {sensing.dt_s} s differs from the torque controller's "
+                f"{torque_controller.dt_s} s"
+            )
+        if not (math.isfinite(mode_transition_s) and 0.0 < mode_transition_s <= 5.0):
+            raise ConfigurationError(f"mode_transition_s={mode_transition_s}: must lie in (0, 5] s")
+        self.sensing = sensing
+        self.dt_s = sensing.dt_s
+        self._controller = torque_controller
+        self.reference = reference or GaitReference()
+        self._schedule = schedule or StiffnessSchedule.template()
+        self._follower = ScheduleFollower(self._schedule, self.reference)
+        self._timed = TimedGaitPhase(self.reference)
+        self._online = OnlineGaitPhase(self.reference)
+        self.gait_timing = gait_timing
+        self._mode = ControlMode.TRANSPARENT
+        self._signal: TorqueSignal | None = None
+        self._signal_t0 = 0.0
+        self._fixed: ImpedanceParameters | None = None
+        self._fixed_angle: float | None = None
+        self._hold_angle: float | None = None
+        self._mode_pending_start = True
+        self._gait_restart_pending = True
+        self._blend_from_nm = 0.0
+        self._blend_elapsed_s = math.inf
+        self._mode_transition_s = mode_transition_s
+        self._limiter = desired_torque_limiter
+        self._enabled = False
+        self._last_command_rpm = 0.0
+        self._last_desired_nm = 0.0
+        self._last_measured_nm = 0.0
+        self._last_t: float | None = None
+        self._last_sensed: SensedState | None = None
+
+    # -- configuration (called between ticks, from the command handler) ----------------------------
+
+    @property
+    def mode(self) -> ControlMode:
+        return self._mode
+
+    @property
+    def torque_controller(self) -> TorqueController:
+        return self._controller
+
+    @property
+    def enabled(self) -> bool:
+        return self._enabled
+
+    @property
+    def schedule(self) -> StiffnessSchedule:
+        return self._schedule
+
+    @property
+    def last_sensed(self) -> SensedState:
+        """The sensed state of the tick in progress (or the last one); for the limiter hook."""
+        if self._last_sensed is None:
+            raise ConfigurationError("no tick has run yet")
+        return self._last_sensed
+
+    def set_desired_torque_limiter(self, limiter: Callable[[float], float] | None) -> None:
+        """The hook between tau_d and the torque controller (the safety supervisor's clamp)."""
+        self._limiter = limiter
+
+    def enable(self) -> None:
+        """Start commanding; tau_d blends in from zero."""
+        if not self._enabled:
+            self._enabled = True
+            self._start_blend(0.0)
+            self._controller.reset_bumpless(0.0, 0.0, self._last_measured_nm)
+            self._last_command_rpm = 0.0
+
+    def disable(self) -> None:
+        self._enabled = False
+
+    def set_mode(
+        self,
+        mode: ControlMode,
+        *,
+        signal: TorqueSignal | None = None,
+        impedance: ImpedanceParameters | None = None,
+        equilibrium_angle_rad: float | None = None,
+    ) -> None:
+        """Change the outer-loop mode; parameters are checked before anything changes."""
+        if not isinstance(mode, ControlMode):
+            raise CommandRejected(f"mode={mode!r}: not a control mode", field="mode")
+        if mode is ControlMode.TORQUE_TRACKING and signal is None:
+            raise CommandRejected("signal: torque tracking needs a sine, chirp or step", field="signal")
+        if mode is ControlMode.FIXED_IMPEDANCE and impedance is None:
+            raise CommandRejected("impedance: fixed impedance needs stiffness and damping", field="impedance")
+        if equilibrium_angle_rad is not None and not math.isfinite(equilibrium_angle_rad):
+            raise CommandRejected(
+                f"equilibrium_angle_rad={equilibrium_angle_rad}: must be finite",
+                field="equilibrium_angle_rad",
+            )
+        if mode in (ControlMode.VARIABLE_IMPEDANCE, ControlMode.FIXED_IMPEDANCE) and mode is not self._mode:
+            # A walking session starts at heel strike of the reference (progress 0).
+            self._gait_restart_pending = True
+        self._mode = mode
+        self._signal = signal if mode is ControlMode.TORQUE_TRACKING else None
+        self._fixed = impedance if mode is ControlMode.FIXED_IMPEDANCE else None
+        self._fixed_angle = equilibrium_angle_rad if mode is ControlMode.FIXED_IMPEDANCE else None
+        self._hold_angle = None
+        self._mode_pending_start = True
+        self._follower.reset()
+        self._start_blend(self._last_desired_nm)
+
+    def set_reference(self, reference: GaitReference) -> None:
+        """New gait reference (cycle time, range of motion); the reference clock restarts."""
+        self.reference = reference
+        self._follower.reference = reference
+        self._timed = TimedGaitPhase(reference)
+        self._online = OnlineGaitPhase(reference)
+        self._gait_restart_pending = True
+        self._start_blend(self._last_desired_nm)
+
+    def set_impedance(self, impedance: ImpedanceParameters) -> None:
+        """Live change of k_v, b_v in fixed-impedance mode (blended like a mode change)."""
+        if self._mode is not ControlMode.FIXED_IMPEDANCE:
+            raise CommandRejected(
+                f"set_impedance: only in fixed_impedance mode (now {self._mode.value})", field="mode"
+            )
+        self._fixed = impedance
+        self._start_blend(self._last_desired_nm)
+
+    def load_schedule(self, schedule: StiffnessSchedule) -> None:
+        """New schedule; the follower ramps from the present k_v, b_v, theta_d."""
+        self._schedule = schedule
+        self._follower.set_schedule(schedule)
+
+    def set_torque_controller(self, controller: TorqueController) -> None:
+        """Bumpless switch: the new controller starts from the set-point the old one gave."""
+        if abs(controller.dt_s - self.dt_s) > 1e-9:
+            raise ConfigurationError(
+                f"torque controller period {controller.dt_s} s differs from {self.dt_s} s"
+            )
+        controller.reset_bumpless(self._last_command_rpm, self._last_desired_nm, self._last_measured_nm)
+        self._controller = controller
+
+    def applied_command(self, rpm: float) -> None:
+        """The set-point actually sent (after the supervisor's clamps); keeps the controller aligned."""
+        if not math.isfinite(rpm):
+            raise CommandRejected(f"rpm={rpm}: must be finite", field="motor_velocity_command_rpm")
+        if rpm != self._last_command_rpm:
+            self._controller.reset_bumpless(rpm, self._last_desired_nm, self._last_measured_nm)
+            self._last_command_rpm = rpm
+
+    def _start_blend(self, from_nm: float) -> None:
+        self._blend_from_nm = from_nm
+        self._blend_elapsed_s = 0.0
+
+    # -- the tick -------------------------------------------------------------------------------------
+
+    def tick(self, feedback: DriveFeedback, t_s: float) -> TickOutput:
+        if not math.isfinite(t_s):
+            raise ConfigurationError(f"t_s={t_s}: must be finite")
+        dt = self.dt_s if self._last_t is None else max(t_s - self._last_t, 1e-9)
+        self._last_t = t_s
+        sensed = self.sensing.update(feedback)
+        self._last_sensed = sensed
+
+        gait = self._gait(t_s, sensed)
+        target = self._impedance_target(gait, sensed, dt, t_s)
+        finished = False
+        if self._mode is ControlMode.TORQUE_TRACKING:
+            assert self._signal is not None
+            if self._mode_pending_start:
+                self._signal_t0 = t_s
+                self._mode_pending_start = False
+            ts = t_s - self._signal_t0
+            tau_mode = self._signal.value(ts)
+            finished = self._signal.finished(ts)
+        elif self._mode is ControlMode.TRANSPARENT:
+            tau_mode = 0.0
+        else:
+            tau_mode = impedance_torque_nm(
+                target.stiffness_nm_per_rad,
+                target.damping_nm_s_per_rad,
+                target.reference_angle_rad,
+                sensed.knee_angle_rad,
+                target.reference_velocity_rad_per_s,
+                sensed.knee_velocity_rad_per_s,
+            )
+        tau_d = self._blend(tau_mode, dt)
+        if not self._enabled:
+            tau_d = 0.0
+        unlimited = tau_d
+        if self._limiter is not None:
+            tau_d = self._limiter(tau_d)
+            if not math.isfinite(tau_d):
+                raise ConfigurationError("desired_torque_limiter returned a non-finite torque")
+
+        if self._enabled:
+            # The controllers are discretised at the nominal period; the measured dt only checks it.
+            command = self._controller.update(tau_d, sensed.torque_nm, min(dt, self.dt_s))
+        else:
+            # The controller is not stepped; enable() aligns it with the 0 rpm being sent.
+            command = 0.0
+        self._last_command_rpm = command
+        self._last_desired_nm = tau_d
+        self._last_measured_nm = sensed.torque_nm
+
+        gait_modes = (ControlMode.VARIABLE_IMPEDANCE, ControlMode.FIXED_IMPEDANCE, ControlMode.TRANSPARENT)
+        return TickOutput(
+            t_s=t_s,
+            enabled=self._enabled,
+            mode=self._mode,
+            torque_controller=self._controller.kind,
+            gait_phase=gait.phase if self._mode in gait_modes else None,
+            gait_progress=gait.progress,
+            knee_angle_rad=sensed.knee_angle_rad,
+            knee_velocity_rad_per_s=sensed.knee_velocity_rad_per_s,
+            reference_angle_rad=target.reference_angle_rad,
+            reference_velocity_rad_per_s=target.reference_velocity_rad_per_s,
+            stiffness_nm_per_rad=target.stiffness_nm_per_rad,
+            damping_nm_s_per_rad=target.damping_nm_s_per_rad,
+            desired_torque_nm=tau_d,
+            unlimited_desired_torque_nm=unlimited,
+            measured_torque_nm=sensed.torque_nm,
+            deflection_rad=sensed.deflection_rad,
+            motor_velocity_command_rpm=command,
+            motor_velocity_rpm=sensed.motor_velocity_rpm,
+            current_a=sensed.current_a,
+            signal_finished=finished,
+            sensed=sensed,
+        )
+
+    def _gait(self, t_s: float, sensed: SensedState) -> GaitEstimate:
+        if self._gait_restart_pending:
+            self._timed.restart(t_s)
+            self._gait_restart_pending = False
+        online = self._online.update(t_s, sensed.knee_angle_rad, sensed.knee_velocity_rad_per_s)
+        if self.gait_timing is GaitTiming.ONLINE:
+            return online
+        return self._timed.update(t_s)
+
+    def _impedance_target(
+        self, gait: GaitEstimate, sensed: SensedState, dt: float, t_s: float
+    ) -> ImpedanceTarget:
+        if self._mode is ControlMode.VARIABLE_IMPEDANCE:
+            return self._follower.follow(gait.progress, dt)
+        if self._mode is ControlMode.FIXED_IMPEDANCE:
+            assert self._fixed is not None
+            if self._fixed_angle is None:
+                theta, dtheta = (
+                    self.reference.angle_rad(gait.progress),
+                    self.reference.velocity_rad_per_s(gait.progress),
+                )
+            else:
+                theta, dtheta = self._fixed_angle, 0.0
+            return ImpedanceTarget(
+                self._fixed.stiffness_nm_per_rad, self._fixed.damping_nm_s_per_rad, theta, dtheta, 0
+            )
+        if self._mode is ControlMode.POSITION_HOLD:
+            if self._hold_angle is None:
+                self._hold_angle = sensed.knee_angle_rad
+            return ImpedanceTarget(
+                POSITION_HOLD_STIFFNESS_NM_PER_RAD,
+                POSITION_HOLD_DAMPING_NM_S_PER_RAD,
+                self._hold_angle,
+                0.0,
+                0,
+            )
+        # Transparent and torque tracking: no virtual spring; report the knee as its own reference.
+        return ImpedanceTarget(0.0, 0.0, sensed.knee_angle_rad, sensed.knee_velocity_rad_per_s, 0)
+
+    def _blend(self, tau_mode: float, dt: float) -> float:
+        if self._blend_elapsed_s >= self._mode_transition_s:
+            return tau_mode
+        self._blend_elapsed_s += dt
+        w = min(1.0, self._blend_elapsed_s / self._mode_transition_s)
+        return (1.0 - w) * self._blend_from_nm + w * tau_mode

@@ -1,0 +1,188 @@
+"""Per-tick torque and knee-state estimate from the drive's encoder counts (CEP 2015 sec. 3.1, 4.1).
+
+theta_m = 2 pi (motor counts - offset) / 4096, theta_ww = theta_m / N, theta_l = 2 pi output counts / 2000;
+deflection = theta_ww - theta_l; the worm-gear backlash (± 0.0044 rad) is compensated by two lines
+from the origin to the regression lines at ± 0.01 rad of deflection (CEP 2015 sec. 3.1, Fig. 7d);
+tau_l = k_s x compensated deflection, with k_s for compression (positive deflection, the stiffer side)
+or extension (negative deflection) from Table 2; then a 2nd-order 50 Hz Butterworth low-pass.
+
+Sign conventions (Genu): both encoders count up when the knee flexes; positive deflection means the
+worm wheel leads the knee in flexion, so positive torque flexes the knee.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from controller.control.filters import Biquad
+from controller.control.published import (
+    BACKLASH_BLEND_DEFLECTION_RAD,
+    BACKLASH_RAD,
+    GEAR_RATIO,
+    MOTOR_ENCODER_COUNTS_PER_REV,
+    OUTPUT_ENCODER_COUNTS_PER_REV,
+    TORQUE_FILTER_CUTOFF_HZ,
+    spring,
+)
+from controller.device.drive_io import DriveFeedback
+from controller.errors import CalibrationError, ConfigurationError
+
+_TWO_PI = 2.0 * math.pi
+
+
+@dataclass(frozen=True, slots=True)
+class SpringCalibration:
+    """What the spring and backlash calibration found (or the published values of CEP 2015 Table 2).
+
+    `motor_offset_counts` is the motor position that puts the worm wheel at the centre of the
+    backlash with the spring unloaded and the knee at `output_offset_counts` (CEP 2015 sec. 3.1
+    start-up centring).
+    """
+
+    stiffness_extension_nm_per_rad: float
+    stiffness_compression_nm_per_rad: float
+    backlash_rad: float = BACKLASH_RAD
+    motor_offset_counts: int = 0
+    output_offset_counts: int = 0
+    blend_deflection_rad: float = BACKLASH_BLEND_DEFLECTION_RAD
+
+    def __post_init__(self) -> None:
+        for name in ("stiffness_extension_nm_per_rad", "stiffness_compression_nm_per_rad"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and 1.0 <= v <= 10_000.0):
+                raise CalibrationError(f"{name}={v}: must be finite, within [1, 10000] N m/rad")
+        if not (math.isfinite(self.backlash_rad) and 0.0 <= self.backlash_rad < self.blend_deflection_rad):
+            raise CalibrationError(
+                f"backlash_rad={self.backlash_rad}: must be finite, >= 0 and below "
+                f"blend_deflection_rad={self.blend_deflection_rad}"
+            )
+        if not (math.isfinite(self.blend_deflection_rad) and 0.0 < self.blend_deflection_rad <= 0.1):
+            raise CalibrationError(
+                f"blend_deflection_rad={self.blend_deflection_rad}: must lie in (0, 0.1] rad"
+            )
+
+    @classmethod
+    def published(cls, spring_number: int, motor_offset_counts: int = 0) -> SpringCalibration:
+        """CEP 2015 Table 2 extension / compression stiffness of spring 1, 2 or 3."""
+        s = spring(spring_number)
+        return cls(
+            stiffness_extension_nm_per_rad=s.stiffness_extension_nm_per_rad,
+            stiffness_compression_nm_per_rad=s.stiffness_compression_nm_per_rad,
+            motor_offset_counts=motor_offset_counts,
+        )
+
+    def compensated_deflection_rad(self, deflection_rad: float) -> float:
+        """Backlash compensation of CEP 2015 sec. 3.1.
+
+        Beyond the blend point the regression line tau = k (d -+ backlash) holds; inside it a line
+        through the origin meets the regression line at ± blend_deflection_rad, so low torques are
+        still estimated and the characteristic is continuous.
+        """
+        d = deflection_rad
+        blend = self.blend_deflection_rad
+        if d >= blend:
+            return d - self.backlash_rad
+        if d <= -blend:
+            return d + self.backlash_rad
+        return d * (blend - self.backlash_rad) / blend
+
+    def torque_nm(self, deflection_rad: float) -> float:
+        """tau_l = k_s x compensated deflection, k_s by direction (compression for d > 0)."""
+        e = self.compensated_deflection_rad(deflection_rad)
+        k = self.stiffness_compression_nm_per_rad if e > 0.0 else self.stiffness_extension_nm_per_rad
+        return k * e
+
+
+@dataclass(frozen=True, slots=True)
+class SensedState:
+    """The estimate of one tick."""
+
+    timestamp_s: float
+    fresh: bool
+    motor_angle_rad: float  # theta_m, motor shaft
+    worm_wheel_angle_rad: float  # theta_ww = theta_m / N
+    knee_angle_rad: float  # theta_l, output encoder
+    knee_velocity_rad_per_s: float  # filtered differentiation of theta_l
+    deflection_rad: float  # theta_ww - theta_l, before backlash compensation
+    compensated_deflection_rad: float
+    torque_raw_nm: float  # before the Butterworth filter
+    torque_nm: float  # filtered; the torque loop's measurement
+    motor_velocity_rpm: float
+    current_a: float
+    statusword: int
+
+
+class TorqueSensing:
+    """Turns each DriveFeedback into a SensedState; holds the filter states."""
+
+    def __init__(
+        self,
+        calibration: SpringCalibration,
+        sample_rate_hz: float,
+        *,
+        torque_cutoff_hz: float = TORQUE_FILTER_CUTOFF_HZ,
+        velocity_cutoff_hz: float = 20.0,
+        gear_ratio: float = GEAR_RATIO,
+    ) -> None:
+        if not (math.isfinite(sample_rate_hz) and sample_rate_hz > 0.0):
+            raise ConfigurationError(f"sample_rate_hz={sample_rate_hz}: must be finite and > 0")
+        if not (math.isfinite(gear_ratio) and gear_ratio > 0.0):
+            raise ConfigurationError(f"gear_ratio={gear_ratio}: must be finite and > 0")
+        self.calibration = calibration
+        self.dt_s = 1.0 / sample_rate_hz
+        self._gear = gear_ratio
+        self._torque_filter = Biquad.butterworth_lowpass(torque_cutoff_hz, sample_rate_hz)
+        # Velocity from 2000-count encoder differences is coarse (0.63 rad/s per count at 200 Hz);
+        # a lower cut-off than the torque path keeps the damping term of the impedance law quiet.
+        self._velocity_filter = Biquad.butterworth_lowpass(velocity_cutoff_hz, sample_rate_hz)
+        self._previous_knee_rad: float | None = None
+        self._ticks_since_fresh = 1
+        self._last_raw_velocity = 0.0
+
+    def reset(self) -> None:
+        """Forget the filter history; the next sample initialises the filters without a transient."""
+        self._previous_knee_rad = None
+
+    def update(self, feedback: DriveFeedback) -> SensedState:
+        cal = self.calibration
+        motor_counts = feedback.motor_position_counts - cal.motor_offset_counts
+        output_counts = feedback.output_position_counts - cal.output_offset_counts
+        theta_m = _TWO_PI * motor_counts / MOTOR_ENCODER_COUNTS_PER_REV
+        theta_ww = theta_m / self._gear
+        theta_l = _TWO_PI * output_counts / OUTPUT_ENCODER_COUNTS_PER_REV
+        deflection = theta_ww - theta_l
+        compensated = cal.compensated_deflection_rad(deflection)
+        torque_raw = cal.torque_nm(deflection)
+        if self._previous_knee_rad is None:
+            self._torque_filter.reset(torque_raw)
+            self._velocity_filter.reset(0.0)
+            raw_velocity = 0.0
+            self._previous_knee_rad = theta_l
+            self._ticks_since_fresh = 1
+        elif not feedback.fresh:
+            # A missed PDO repeats the old counts: hold the last velocity rather than read a stop.
+            raw_velocity = self._last_raw_velocity
+            self._ticks_since_fresh += 1
+        else:
+            raw_velocity = (theta_l - self._previous_knee_rad) / (self.dt_s * self._ticks_since_fresh)
+            self._previous_knee_rad = theta_l
+            self._ticks_since_fresh = 1
+        self._last_raw_velocity = raw_velocity
+        torque = self._torque_filter.step(torque_raw)
+        velocity = self._velocity_filter.step(raw_velocity)
+        return SensedState(
+            timestamp_s=feedback.timestamp_s,
+            fresh=feedback.fresh,
+            motor_angle_rad=theta_m,
+            worm_wheel_angle_rad=theta_ww,
+            knee_angle_rad=theta_l,
+            knee_velocity_rad_per_s=velocity,
+            deflection_rad=deflection,
+            compensated_deflection_rad=compensated,
+            torque_raw_nm=torque_raw,
+            torque_nm=torque,
+            motor_velocity_rpm=float(feedback.motor_velocity_rpm),
+            current_a=feedback.current_ma / 1000.0,
+            statusword=feedback.statusword,
+        )

@@ -1,0 +1,269 @@
+"""Discrete single-input single-output state-space filters, run once per control tick.
+
+The matrices are fixed when the filter is built (read-only numpy arrays, for analysis); `step()` runs
+on plain Python floats because for the orders used here (up to about 8 states) that is several times
+faster than numpy's per-call overhead. Only numpy and scipy.signal are needed at run time: the
+H-infinity synthesis (python-control, slycot) happens at design time, see `hinf.py`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Literal
+
+import numpy as np
+import numpy.typing as npt
+from scipy import linalg, signal
+
+from controller.errors import ConfigurationError
+
+#: Discretisation methods accepted by the constructors (scipy.signal.cont2discrete names, "tustin"
+#: being an alias of "bilinear").
+DiscretisationMethod = Literal["tustin", "bilinear", "zoh", "foh", "euler", "backward_diff"]
+
+FloatArray = npt.NDArray[np.float64]
+
+
+def _as_matrix(name: str, value: npt.ArrayLike, shape: tuple[int, int]) -> FloatArray:
+    arr = np.array(value, dtype=np.float64, copy=True)
+    if arr.ndim == 0 and shape == (1, 1):
+        arr = arr.reshape(1, 1)
+    if arr.shape != shape:
+        raise ConfigurationError(f"{name}: shape {arr.shape} but {shape} expected")
+    if not np.all(np.isfinite(arr)):
+        raise ConfigurationError(f"{name}: contains non-finite values")
+    arr.setflags(write=False)
+    return arr
+
+
+class DiscreteStateSpace:
+    """x[k+1] = A x[k] + B u[k];  y[k] = C x[k] + D u[k]  (SISO, sample time `dt_s`).
+
+    The matrices are immutable; the state is the only thing that changes.
+    """
+
+    __slots__ = ("_A", "_B", "_C", "_D", "_a", "_b", "_c", "_d", "_n", "_x", "dt_s")
+
+    def __init__(
+        self,
+        A: npt.ArrayLike,
+        B: npt.ArrayLike,
+        C: npt.ArrayLike,
+        D: npt.ArrayLike,
+        dt_s: float,
+    ) -> None:
+        if not (math.isfinite(dt_s) and dt_s > 0.0):
+            raise ConfigurationError(f"dt_s={dt_s}: sample time must be finite and > 0")
+        a = np.atleast_2d(np.asarray(A, dtype=np.float64))
+        n = a.shape[0] if a.size else 0
+        self._A = _as_matrix("A", a if n else np.zeros((0, 0)), (n, n))
+        self._B = _as_matrix(
+            "B", np.asarray(B, dtype=np.float64).reshape(n, -1) if n else np.zeros((0, 1)), (n, 1)
+        )
+        self._C = _as_matrix(
+            "C", np.asarray(C, dtype=np.float64).reshape(-1, n) if n else np.zeros((1, 0)), (1, n)
+        )
+        self._D = _as_matrix("D", np.asarray(D, dtype=np.float64).reshape(1, 1), (1, 1))
+        self.dt_s = float(dt_s)
+        self._n = n
+        # Plain floats for the hot path.
+        self._a: list[list[float]] = [[float(v) for v in row] for row in self._A]
+        self._b: list[float] = [float(v) for v in self._B[:, 0]]
+        self._c: list[float] = [float(v) for v in self._C[0, :]]
+        self._d: float = float(self._D[0, 0])
+        self._x: list[float] = [0.0] * n
+
+    # -- construction -------------------------------------------------------------------------------
+
+    @classmethod
+    def from_continuous_ss(
+        cls,
+        A: npt.ArrayLike,
+        B: npt.ArrayLike,
+        C: npt.ArrayLike,
+        D: npt.ArrayLike,
+        dt_s: float,
+        method: DiscretisationMethod = "tustin",
+    ) -> DiscreteStateSpace:
+        """Discretise a continuous SISO realisation with scipy.signal.cont2discrete."""
+        if not (math.isfinite(dt_s) and dt_s > 0.0):
+            raise ConfigurationError(f"dt_s={dt_s}: sample time must be finite and > 0")
+        scipy_method = "bilinear" if method == "tustin" else method
+        a = np.atleast_2d(np.asarray(A, dtype=np.float64))
+        n = a.shape[0]
+        b = np.asarray(B, dtype=np.float64).reshape(n, 1)
+        c = np.asarray(C, dtype=np.float64).reshape(1, n)
+        d = np.asarray(D, dtype=np.float64).reshape(1, 1)
+        for name, m in (("A", a), ("B", b), ("C", c), ("D", d)):
+            if not np.all(np.isfinite(m)):
+                raise ConfigurationError(f"{name}: contains non-finite values")
+        ad, bd, cd, dd, _ = signal.cont2discrete((a, b, c, d), dt_s, method=scipy_method)
+        return cls(ad, bd, cd, dd, dt_s)
+
+    @classmethod
+    def from_continuous_tf(
+        cls,
+        num: Sequence[float] | npt.ArrayLike,
+        den: Sequence[float] | npt.ArrayLike,
+        dt_s: float,
+        method: DiscretisationMethod = "tustin",
+    ) -> DiscreteStateSpace:
+        """Discretise a proper continuous transfer function num(s)/den(s) (highest power first)."""
+        num_a = np.atleast_1d(np.asarray(num, dtype=np.float64))
+        den_a = np.atleast_1d(np.asarray(den, dtype=np.float64))
+        if not (np.all(np.isfinite(num_a)) and np.all(np.isfinite(den_a))):
+            raise ConfigurationError("transfer function: non-finite coefficient")
+        den_a = np.trim_zeros(den_a, "f")
+        num_a = np.trim_zeros(num_a, "f")
+        if den_a.size == 0:
+            raise ConfigurationError("transfer function: denominator is zero")
+        if num_a.size > den_a.size:
+            raise ConfigurationError(
+                f"transfer function: improper (numerator degree {num_a.size - 1} > "
+                f"denominator degree {den_a.size - 1})"
+            )
+        if num_a.size == 0:
+            num_a = np.zeros(1)
+        if den_a.size == 1:  # static gain
+            return cls(np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), num_a[-1:] / den_a[0], dt_s)
+        a, b, c, d = signal.tf2ss(num_a, den_a)
+        # Balancing keeps large coefficients (e.g. 1e8 in the published K) well conditioned.
+        t = _balancing_transform(a)
+        ti = np.linalg.inv(t)
+        return cls.from_continuous_ss(ti @ a @ t, ti @ b, c @ t, d, dt_s, method)
+
+    @classmethod
+    def gain(cls, k: float, dt_s: float) -> DiscreteStateSpace:
+        """A static gain (no state)."""
+        return cls(np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), [[k]], dt_s)
+
+    # -- matrices (read-only) -------------------------------------------------------------------------
+
+    @property
+    def A(self) -> FloatArray:
+        return self._A
+
+    @property
+    def B(self) -> FloatArray:
+        return self._B
+
+    @property
+    def C(self) -> FloatArray:
+        return self._C
+
+    @property
+    def D(self) -> FloatArray:
+        return self._D
+
+    @property
+    def order(self) -> int:
+        return self._n
+
+    @property
+    def state(self) -> tuple[float, ...]:
+        return tuple(self._x)
+
+    # -- run time ------------------------------------------------------------------------------------
+
+    def step(self, u: float) -> float:
+        """Output for input u at this sample, then advance the state by one sample."""
+        x = self._x
+        c = self._c
+        y = self._d * u
+        for i in range(self._n):
+            y += c[i] * x[i]
+        a = self._a
+        b = self._b
+        new = [0.0] * self._n
+        for i in range(self._n):
+            row = a[i]
+            acc = b[i] * u
+            for j in range(self._n):
+                acc += row[j] * x[j]
+            new[i] = acc
+        self._x = new
+        return y
+
+    def output(self, u: float) -> float:
+        """Output for input u without advancing the state."""
+        y = self._d * u
+        for ci, xi in zip(self._c, self._x, strict=True):
+            y += ci * xi
+        return y
+
+    def reset(self, state: Sequence[float] | None = None) -> None:
+        """Zero the state, or set it to `state`."""
+        if state is None:
+            self._x = [0.0] * self._n
+            return
+        if len(state) != self._n:
+            raise ConfigurationError(f"state: length {len(state)} but the order is {self._n}")
+        values = [float(v) for v in state]
+        if not all(math.isfinite(v) for v in values):
+            raise ConfigurationError("state: contains non-finite values")
+        self._x = values
+
+    def dc_gain(self) -> float:
+        """y/u at steady state, C (I - A)^-1 B + D; inf when the filter integrates."""
+        if self._n == 0:
+            return self._d
+        m = np.eye(self._n) - self._A
+        if abs(np.linalg.det(m)) < 1e-14 * max(1.0, float(np.abs(m).max()) ** self._n):
+            return math.inf
+        return float((self._C @ np.linalg.solve(m, self._B))[0, 0] + self._d)
+
+    def initialise_bumpless(self, u0: float, y0: float) -> None:
+        """Set the state so that the output is exactly y0 for input u0 and the state is as close to
+        steady (x = A x + B u0) as that allows.
+
+        Used when switching controllers: the new controller starts from the command the old one
+        was giving, so the motor velocity set-point does not jump. With an integrator in the filter
+        the state is steady and the output stays at y0; without one the output decays from y0
+        towards the filter's own steady value, smoothly.
+        """
+        if not (math.isfinite(u0) and math.isfinite(y0)):
+            raise ConfigurationError(f"bumpless initialisation: non-finite u0={u0} or y0={y0}")
+        n = self._n
+        if n == 0:
+            return
+        target = y0 - self._d * u0
+        if not np.any(self._C):
+            self._x = [float(v) for v in self._steady(u0)]
+            return
+        # min ||(I - A) x - B u0||^2  subject to  C x = target  (KKT system; lstsq for singular I - A).
+        m = np.eye(n) - self._A
+        kkt = np.zeros((n + 1, n + 1))
+        kkt[:n, :n] = m.T @ m
+        kkt[:n, n] = self._C[0]
+        kkt[n, :n] = self._C[0]
+        rhs = np.concatenate([m.T @ self._B[:, 0] * u0, [target]])
+        sol = np.linalg.lstsq(kkt, rhs, rcond=None)[0]
+        x = sol[:n]
+        # Polish the output match (lstsq on a nearly singular system can leave a tiny residual).
+        c = self._C[0]
+        x = x + c * (target - float(c @ x)) / float(c @ c)
+        self._x = [float(v) for v in x]
+
+    def _steady(self, u0: float) -> FloatArray:
+        m = np.eye(self._n) - self._A
+        return np.asarray(np.linalg.lstsq(m, self._B[:, 0] * u0, rcond=None)[0], dtype=np.float64)
+
+    def frequency_response(self, freqs_hz: npt.ArrayLike) -> npt.NDArray[np.complex128]:
+        """H(e^{jωT}) at the given frequencies (analysis only)."""
+        f = np.atleast_1d(np.asarray(freqs_hz, dtype=np.float64))
+        z = np.exp(1j * 2.0 * np.pi * f * self.dt_s)
+        out = np.empty(f.shape, dtype=np.complex128)
+        eye = np.eye(self._n)
+        for k, zk in enumerate(z):
+            if self._n:
+                out[k] = (self._C @ np.linalg.solve(zk * eye - self._A, self._B))[0, 0] + self._d
+            else:
+                out[k] = self._d
+        return out
+
+
+def _balancing_transform(a: FloatArray) -> FloatArray:
+    """Diagonal similarity T (powers of 2) with T^-1 A T balanced (LAPACK gebal via scipy)."""
+    _, t = linalg.matrix_balance(a, permute=False, separate=False)
+    return np.asarray(t, dtype=np.float64)

@@ -1,0 +1,203 @@
+"""The control chain closed around the eq. 14 test SEA (encoders quantised, one sample of delay)."""
+
+import math
+from dataclasses import fields
+
+import numpy as np
+import pytest
+
+from controller.control.chain import ControlChain, GaitTiming, TickOutput
+from controller.control.gait_reference import GaitReference
+from controller.control.impedance import ImpedanceParameters
+from controller.control.published import actuator_model
+from controller.control.schedule import StiffnessSchedule
+from controller.control.sensing import SpringCalibration, TorqueSensing
+from controller.control.torque import make_torque_controller
+from controller.control.torque_signals import SineTorque, StepTorque
+from controller.errors import CommandRejected, ConfigurationError
+from controller.link.messages import TelemetrySample
+from controller.modes import ControlMode, GaitPhase, TorqueControllerKind
+
+from .sea_sim import SeaSimulation
+
+RATE = 200.0
+DT = 1 / RATE
+
+
+def make(
+    kind: TorqueControllerKind = TorqueControllerKind.HINF, **kw: object
+) -> tuple[ControlChain, SeaSimulation]:
+    sensing = TorqueSensing(SpringCalibration(105.0, 105.0, backlash_rad=0.0), RATE)
+    chain = ControlChain(sensing, make_torque_controller(kind, DT, stiffness_nm_per_rad=105.0), **kw)  # type: ignore[arg-type]
+    return chain, SeaSimulation(actuator_model(3), DT)
+
+
+def run(chain: ControlChain, sim: SeaSimulation, seconds: float, knee=None) -> list[TickOutput]:  # type: ignore[no-untyped-def]
+    outs = []
+    for _ in range(round(seconds / DT)):
+        out = chain.tick(sim.feedback(), sim.t_s)
+        outs.append(out)
+        sim.step(out.motor_velocity_command_rpm, None if knee is None else knee(sim.t_s))
+    return outs
+
+
+def test_tick_output_covers_the_telemetry_channels() -> None:
+    ours = {f.name for f in fields(TickOutput)}
+    telemetry = set(TelemetrySample.field_names())
+    chain_channels = {
+        "mode",
+        "torque_controller",
+        "gait_phase",
+        "gait_progress",
+        "knee_angle_rad",
+        "knee_velocity_rad_per_s",
+        "reference_angle_rad",
+        "reference_velocity_rad_per_s",
+        "stiffness_nm_per_rad",
+        "damping_nm_s_per_rad",
+        "desired_torque_nm",
+        "measured_torque_nm",
+        "deflection_rad",
+        "motor_velocity_command_rpm",
+        "motor_velocity_rpm",
+        "current_a",
+    }
+    assert chain_channels <= telemetry
+    assert chain_channels <= ours
+
+
+def test_disabled_chain_commands_nothing() -> None:
+    chain, sim = make()
+    chain.set_mode(ControlMode.TORQUE_TRACKING, signal=StepTorque(3.0))
+    outs = run(chain, sim, 0.2)
+    assert all(o.motor_velocity_command_rpm == 0.0 and not o.enabled for o in outs)
+    assert all(o.desired_torque_nm == 0.0 for o in outs)
+
+
+def test_sine_tracking_with_the_leg_held() -> None:
+    # CEP 2015 Fig. 19: 6 N m at 0.1 Hz, leg held still; the paper measured 0.1 N m rms error.
+    chain, sim = make()
+    chain.enable()
+    chain.set_mode(ControlMode.TORQUE_TRACKING, signal=SineTorque(6.0, 0.1))
+    outs = run(chain, sim, 12.0)
+    err = [o.desired_torque_nm - o.measured_torque_nm for o in outs[100:]]
+    rms = float(np.sqrt(np.mean(np.square(err))))
+    # Measured on the ideal eq. 14 SEA with encoder quantisation: about 0.07 N m.
+    assert rms < 0.15
+    assert max(o.desired_torque_nm for o in outs) == pytest.approx(6.0, abs=0.05)
+
+
+def test_fixed_impedance_about_an_angle_renders_the_spring() -> None:
+    chain, sim = make()
+    chain.enable()
+    chain.set_mode(
+        ControlMode.FIXED_IMPEDANCE, impedance=ImpedanceParameters(30.0, 0.0), equilibrium_angle_rad=0.3
+    )
+    outs = run(chain, sim, 2.0, knee=lambda t: 0.2)
+    last = outs[-1]
+    assert last.desired_torque_nm == pytest.approx(30.0 * 0.1, rel=0.02)
+    # Within one output-encoder count of torque (k_s 2 pi / 2000 = 0.33 N m, CEP 2015 sec. 3).
+    assert sim.torque_nm == pytest.approx(3.0, abs=105.0 * 2 * math.pi / 2000)
+    assert last.reference_angle_rad == 0.3 and last.stiffness_nm_per_rad == 30.0
+
+
+def test_variable_impedance_over_a_walk_has_no_torque_steps() -> None:
+    ref = GaitReference(cycle_time_s=2.2)
+    chain, sim = make(reference=ref, schedule=StiffnessSchedule.template())
+    chain.enable()
+    chain.set_mode(ControlMode.VARIABLE_IMPEDANCE)
+    # The knee lags the reference slightly, like a compliant patient.
+    outs = run(chain, sim, 4.4, knee=lambda t: 0.9 * ref.angle_rad(((t - 0.05) / 2.2) % 1.0))
+    ks = np.array([o.stiffness_nm_per_rad for o in outs])
+    assert {100.0, 25.0} <= set(ks)
+    # Stiffness changes at the phase boundaries are ramps (75 N m/rad over 0.1 s), never steps ...
+    assert np.max(np.abs(np.diff(ks))) <= 75.0 * DT / 0.1 + 1e-9
+    # ... and after the entry blend the desired torque is exactly eq. 17 with the ramped stiffness.
+    for o in outs[60:]:
+        expected = o.stiffness_nm_per_rad * (o.reference_angle_rad - o.knee_angle_rad)
+        assert o.desired_torque_nm == pytest.approx(expected, abs=1e-9)
+    assert any(o.gait_phase is GaitPhase.INITIAL_SWING for o in outs)
+    assert outs[0].gait_phase is GaitPhase.LOADING_RESPONSE
+
+
+def test_mode_change_blends_the_desired_torque() -> None:
+    chain, sim = make(mode_transition_s=0.2)
+    chain.enable()
+    chain.set_mode(ControlMode.TORQUE_TRACKING, signal=StepTorque(4.0))
+    outs = run(chain, sim, 1.0)
+    assert outs[-1].desired_torque_nm == 4.0
+    chain.set_mode(ControlMode.TRANSPARENT)
+    outs = run(chain, sim, 0.4)
+    tau = [o.desired_torque_nm for o in outs]
+    assert tau[0] == pytest.approx(4.0 * (1 - DT / 0.2))
+    assert np.max(np.abs(np.diff(tau))) <= 4.0 * DT / 0.2 + 1e-9
+    assert tau[-1] == 0.0
+
+
+def test_position_hold_keeps_the_angle_where_entered() -> None:
+    chain, sim = make()
+    sim.knee_angle_rad = 0.4
+    chain.enable()
+    chain.set_mode(ControlMode.POSITION_HOLD)
+    outs = run(chain, sim, 1.0, knee=lambda t: 0.4 + (0.05 if t > 0.5 else 0.0))
+    assert outs[-1].reference_angle_rad == pytest.approx(0.4, abs=0.004)
+    assert outs[-1].desired_torque_nm == pytest.approx(-60.0 * 0.05, abs=0.3)
+
+
+def test_controller_switch_is_bumpless() -> None:
+    chain, sim = make(TorqueControllerKind.HINF)
+    chain.enable()
+    chain.set_mode(ControlMode.TORQUE_TRACKING, signal=SineTorque(3.0, 0.5))
+    before = run(chain, sim, 1.3)
+    chain.set_torque_controller(
+        make_torque_controller(TorqueControllerKind.PI, DT, stiffness_nm_per_rad=105.0)
+    )
+    after = run(chain, sim, 0.05)
+    last_rpm = before[-1].motor_velocity_command_rpm
+    step_before = abs(before[-1].motor_velocity_command_rpm - before[-2].motor_velocity_command_rpm)
+    assert abs(after[0].motor_velocity_command_rpm - last_rpm) < 3 * step_before + 5.0
+    assert after[0].torque_controller is TorqueControllerKind.PI
+
+
+def test_supervisor_hooks() -> None:
+    chain, sim = make(desired_torque_limiter=lambda tau: max(-1.0, min(1.0, tau)))
+    chain.enable()
+    chain.set_mode(ControlMode.TORQUE_TRACKING, signal=StepTorque(5.0))
+    outs = run(chain, sim, 1.0)
+    assert outs[-1].unlimited_desired_torque_nm == 5.0
+    assert outs[-1].desired_torque_nm == 1.0
+    assert sim.torque_nm == pytest.approx(1.0, abs=0.1)
+    chain.applied_command(0.0)  # the supervisor sent 0 rpm instead
+    out = chain.tick(sim.feedback(), sim.t_s)
+    assert abs(out.motor_velocity_command_rpm) < 50.0
+
+
+def test_online_gait_timing_is_selectable() -> None:
+    chain, _ = make(gait_timing=GaitTiming.ONLINE)
+    assert chain.gait_timing is GaitTiming.ONLINE
+
+
+def test_bad_commands_refused() -> None:
+    chain, _sim = make()
+    with pytest.raises(CommandRejected, match="signal"):
+        chain.set_mode(ControlMode.TORQUE_TRACKING)
+    with pytest.raises(CommandRejected, match="impedance"):
+        chain.set_mode(ControlMode.FIXED_IMPEDANCE)
+    with pytest.raises(CommandRejected, match="fixed_impedance"):
+        chain.set_impedance(ImpedanceParameters(10.0, 0.0))
+    with pytest.raises(CommandRejected, match="rpm"):
+        chain.applied_command(math.nan)
+    with pytest.raises(ConfigurationError, match="period"):
+        chain.set_torque_controller(make_torque_controller(TorqueControllerKind.PI, 0.001))
+
+
+def test_walking_starts_at_heel_strike_of_the_reference() -> None:
+    chain, sim = make()
+    run(chain, sim, 0.77)  # transparent for a while
+    chain.enable()
+    chain.set_mode(ControlMode.VARIABLE_IMPEDANCE)
+    out = run(chain, sim, DT)[0]
+    assert out.gait_progress == 0.0
+    chain.set_reference(GaitReference(cycle_time_s=3.0))
+    outs = run(chain, sim, 1.5 + DT)
+    assert outs[-1].gait_progress == pytest.approx(0.5, abs=1e-6)

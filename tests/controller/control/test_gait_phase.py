@@ -1,0 +1,68 @@
+import numpy as np
+import pytest
+
+from controller.control.gait_phase import OnlineGaitPhase, TimedGaitPhase, circular_error, measure_accuracy
+from controller.control.gait_reference import GaitReference
+from controller.modes import GaitPhase
+
+
+def test_timed_phase_follows_the_reference_clock() -> None:
+    g = TimedGaitPhase(GaitReference(cycle_time_s=2.0), start_time_s=1.0)
+    e = g.update(2.5)
+    assert e.progress == pytest.approx(0.75)
+    assert e.phase is GaitPhase.MID_SWING
+
+
+def test_circular_error() -> None:
+    assert circular_error(0.02, 0.98) == pytest.approx(0.04)
+    assert circular_error(0.98, 0.02) == pytest.approx(-0.04)
+
+
+@pytest.mark.parametrize("cycle_time_s", [1.2, 3.0])
+def test_online_estimator_locks_on_to_the_patients_pace(cycle_time_s: float) -> None:
+    # The reference says 2.2 s; the patient walks at another pace, with sensor noise.
+    rng = np.random.default_rng(7)
+    walker = GaitReference(cycle_time_s=cycle_time_s)
+    est = OnlineGaitPhase(GaitReference(cycle_time_s=2.2))
+    dt = 0.005
+    estimates, truth = [], []
+    for k in range(int(7 * cycle_time_s / dt)):
+        t = k * dt
+        p, a, v = walker.at_time(t + 0.3 * cycle_time_s)
+        e = est.update(t, a + rng.normal(0, 0.003), v + rng.normal(0, 0.1))
+        if t > 3 * cycle_time_s:
+            estimates.append(e.progress)
+            truth.append(p)
+    acc = measure_accuracy(estimates, truth)
+    # Measured: rms 0.004 / 0.003 cycles, phase agreement 0.97 / 0.98.
+    assert acc.rms_progress_error < 0.015
+    assert acc.max_progress_error < 0.03
+    assert acc.phase_agreement > 0.93
+    assert est.update(7 * cycle_time_s, 0.1, 0.0).cycle_time_s == pytest.approx(cycle_time_s, rel=0.02)
+
+
+def test_online_progress_never_goes_backwards_when_the_patient_slows() -> None:
+    est = OnlineGaitPhase(GaitReference(cycle_time_s=1.5))
+    dt = 0.005
+    t = 0.0
+    last_unwrapped = 0.0
+    previous = 0.0
+    for cycle_time in (1.5, 1.5, 1.5, 2.5, 2.5):
+        walker = GaitReference(cycle_time_s=cycle_time)
+        for k in range(int(cycle_time / dt)):
+            _, a, v = walker.at_time(k * dt)
+            e = est.update(t, a, v)
+            step = (e.progress - previous) % 1.0
+            assert step < 0.5  # forward (mod 1), small
+            last_unwrapped += step
+            previous = e.progress
+            t += dt
+    assert last_unwrapped == pytest.approx(5.0, abs=0.3)
+
+
+def test_no_walking_stays_unconfident() -> None:
+    est = OnlineGaitPhase(GaitReference())
+    e = None
+    for k in range(1000):
+        e = est.update(k * 0.005, 0.3, 0.0)
+    assert e is not None and not e.confident
