@@ -1,0 +1,557 @@
+"""`EposMaster`: the controller's side of the CANopen link to one EPOS 24/5 (canopen Network + RemoteNode).
+
+Boot (blocking, before the loop): NMT reset communication, wait for boot-up, disable voltage, write
+every drive parameter by SDO and read it back (a mismatch raises DriveConfigurationMismatch and
+leaves the drive disabled), map the PDOs and read the mapping back, NMT start.
+
+Loop (never blocks, no SDO): `sync()` sends the controller heartbeat when due and the SYNC;
+the drive answers with TPDO1 (statusword, motor position, current) and TPDO2 (motor velocity,
+output encoder); `read_feedback()` returns the newest set and says whether it answers the latest
+SYNC; `write_command()` sends RPDO1 (controlword, velocity set-point), which the drive applies at the
+next SYNC; `step()` moves the CiA 402 state machine one transition towards a requested state.
+
+The controller heartbeat is sent from `sync()` on purpose: if the loop stops, the heartbeat stops,
+and the drive's consumer (0x1016) stops the motor.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import can
+import canopen
+from canopen import objectdictionary
+from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
+
+from controller.device import epos_objects as obj
+from controller.device.cia402 import Command, DriveState, command_towards, decode_statusword
+from controller.device.drive_io import DriveCommand, DriveFeedback, DriveIO
+from controller.device.epos_objects import EposErrorCode, OperationMode
+from controller.errors import (
+    CommandRejected,
+    ConfigurationError,
+    DeviceError,
+    DriveConfigurationMismatch,
+    DriveTimeout,
+)
+from controller.settings import CanSettings
+
+logger = logging.getLogger(__name__)
+
+Clock = Callable[[], float]
+
+#: TPDO1 and TPDO2 contents (each at most 64 bits), RPDO1 contents.
+TPDO1_OBJECTS: tuple[obj.ObjectAddress, ...] = (obj.STATUSWORD, obj.POSITION_ACTUAL, obj.CURRENT_ACTUAL)
+TPDO2_OBJECTS: tuple[obj.ObjectAddress, ...] = (obj.VELOCITY_ACTUAL, obj.OUTPUT_ENCODER_OBJECT)
+RPDO1_OBJECTS: tuple[obj.ObjectAddress, ...] = (obj.CONTROLWORD, obj.VELOCITY_MODE_SETTING)
+
+#: RE 40 maximum speed (CEP 2015 Table 1).
+MOTOR_MAX_SPEED_RPM = 8200
+
+
+@dataclass(frozen=True, slots=True)
+class DriveConfiguration:
+    """What the master writes into the drive at boot."""
+
+    loop_period_s: float = 0.005  # 200 Hz, CEP 2015
+    drive_heartbeat_ms: int = 20  # 0x1017 of the drive
+    controller_node_id: int = 127  # the master's own heartbeat COB-ID is 0x700 + this
+    controller_heartbeat_ms: int = 10  # period of the master's heartbeat
+    consumer_heartbeat_ms: int = 50  # 0x1016: the drive stops when the master is silent this long
+    max_velocity_rpm: int = MOTOR_MAX_SPEED_RPM  # 0x607F
+    continuous_current_limit_ma: int = 5000  # 0x6410.1, EPOS 24/5 continuous rating
+    output_current_limit_ma: int = 10000  # 0x6410.2, EPOS 24/5 peak rating
+    max_following_error_counts: int = 2000  # 0x6065
+    # 0x6085. From full speed to rest in 82 ms, so that consumer time + ramp stays under 150 ms.
+    quick_stop_deceleration_rpm_per_s: int = 100_000
+
+    def __post_init__(self) -> None:
+        checks: tuple[tuple[str, float, float, float], ...] = (
+            ("loop_period_s", self.loop_period_s, 0.0005, 0.02),
+            ("drive_heartbeat_ms", self.drive_heartbeat_ms, 1, 1000),
+            ("controller_node_id", self.controller_node_id, 1, 127),
+            ("controller_heartbeat_ms", self.controller_heartbeat_ms, 1, 1000),
+            ("consumer_heartbeat_ms", self.consumer_heartbeat_ms, 1, 1000),
+            ("max_velocity_rpm", self.max_velocity_rpm, 1, MOTOR_MAX_SPEED_RPM),
+            ("continuous_current_limit_ma", self.continuous_current_limit_ma, 0, 5000),
+            ("output_current_limit_ma", self.output_current_limit_ma, 0, 10000),
+            ("max_following_error_counts", self.max_following_error_counts, 1, 2**31 - 1),
+            ("quick_stop_deceleration_rpm_per_s", self.quick_stop_deceleration_rpm_per_s, 1, 2**32 - 1),
+        )
+        for name, value, low, high in checks:
+            if not (math.isfinite(value) and low <= value <= high):
+                raise ConfigurationError(f"DriveConfiguration.{name}={value} must lie in [{low}, {high}]")
+        if self.consumer_heartbeat_ms <= self.controller_heartbeat_ms:
+            raise ConfigurationError(
+                f"DriveConfiguration.consumer_heartbeat_ms={self.consumer_heartbeat_ms} must exceed "
+                f"controller_heartbeat_ms={self.controller_heartbeat_ms}"
+            )
+
+    def parameters(self) -> tuple[tuple[obj.ObjectAddress, int, str], ...]:
+        """(object, value, name) written and read back at boot, in order."""
+        return (
+            (obj.MODES_OF_OPERATION, int(OperationMode.VELOCITY), "modes of operation"),
+            (obj.VELOCITY_MODE_SETTING, 0, "velocity mode setting value"),
+            (obj.COMM_CYCLE_PERIOD, round(self.loop_period_s * 1e6), "communication cycle period"),
+            (obj.PRODUCER_HEARTBEAT, self.drive_heartbeat_ms, "producer heartbeat time"),
+            (
+                obj.CONSUMER_HEARTBEAT_1,
+                (self.controller_node_id << 16) | self.consumer_heartbeat_ms,
+                "consumer heartbeat time",
+            ),
+            (obj.MAX_PROFILE_VELOCITY, self.max_velocity_rpm, "max profile velocity"),
+            (obj.CONTINUOUS_CURRENT_LIMIT, self.continuous_current_limit_ma, "continuous current limit"),
+            (obj.OUTPUT_CURRENT_LIMIT, self.output_current_limit_ma, "output current limit"),
+            (obj.MAX_FOLLOWING_ERROR, self.max_following_error_counts, "max following error"),
+            (obj.QUICK_STOP_DECELERATION, self.quick_stop_deceleration_rpm_per_s, "quick stop deceleration"),
+            (obj.QUICK_STOP_OPTION_CODE, 2, "quick stop option code"),
+            (obj.ABORT_CONNECTION_OPTION_CODE, 1, "abort connection option code"),
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class DriveFaultReport:
+    """One EMCY from the drive, decoded."""
+
+    code: EposErrorCode | int
+    error_register: int
+    timestamp_s: float  # controller clock
+
+    @property
+    def name(self) -> str:
+        return self.code.name if isinstance(self.code, EposErrorCode) else f"UNKNOWN_0x{self.code:04X}"
+
+
+@dataclass
+class _Latest:
+    statusword: int = 0
+    motor_position_counts: int = 0
+    current_ma: int = 0
+    motor_velocity_rpm: int = 0
+    output_position_counts: int = 0
+    tpdo1_sync: int = -1  # SYNC number each TPDO answered
+    tpdo2_sync: int = -1
+    timestamp_s: float = 0.0
+    faults: list[DriveFaultReport] = field(default_factory=list)
+
+
+class EposMaster:
+    """DriveIO over CANopen to one EPOS. Open, `boot()`, then call `sync()` once a tick."""
+
+    def __init__(
+        self,
+        can_settings: CanSettings,
+        config: DriveConfiguration | None = None,
+        *,
+        clock: Clock = time.monotonic,
+        bus: can.BusABC | None = None,
+        sdo_timeout_s: float = 0.3,
+    ) -> None:
+        self._settings = can_settings
+        self._config = config or DriveConfiguration()
+        self._clock = clock
+        self._lock = threading.Lock()
+        self._tx_lock = threading.Lock()
+        self._arrived = threading.Condition(self._lock)
+        self._latest = _Latest()
+        self._sync_count = 0
+        self._controlword = int(Command.DISABLE_VOLTAGE)
+        self._target_velocity_rpm = 0
+        self._pending_reset = 0
+        self._heartbeat_enabled = True
+        self._last_heartbeat_sent_s = -math.inf
+        self._drive_heartbeat_s: float | None = None
+        self._drive_nmt_state: int | None = None
+        self._bootup = threading.Event()
+        # canopen's own annotations are partial; both are used through their documented API only.
+        self.network: Any = canopen.Network(bus)
+        self.network.NOTIFIER_CYCLE = 0.1  # a short receive timeout: shutdown in 0.1 s, not 1 s
+        self.node: Any = canopen.RemoteNode(can_settings.node_id, str(obj.eds_path()))
+        self.node.sdo.RESPONSE_TIMEOUT = sdo_timeout_s
+        self.network.add_node(self.node)
+        self.node.nmt.add_heartbeat_callback(self._on_drive_heartbeat)
+        self.node.emcy.add_callback(self._on_emcy)
+        self.node.tpdo[1].add_callback(self._on_tpdo1)
+        self.node.tpdo[2].add_callback(self._on_tpdo2)
+        self._own_bus = bus is None
+        self._booted = False  # RPDO1 is mapped only by boot()
+
+    # ------------------------------------------------------------------ connection and boot
+
+    def open(self) -> None:
+        """Connect to the bus named by CanSettings (or the bus given to the constructor)."""
+        try:
+            if self._own_bus:
+                self.network.connect(
+                    interface=self._settings.interface,
+                    channel=self._settings.channel,
+                    bitrate=self._settings.bitrate,
+                )
+            else:
+                self.network.connect()
+        except (OSError, can.CanError, ValueError) as exc:
+            raise DeviceError(
+                f"cannot open the CAN bus interface={self._settings.interface!r} "
+                f"channel={self._settings.channel!r}: {exc}"
+            ) from exc
+
+    def close(self) -> None:
+        """Leave the bus. The drive is not told: its heartbeat consumer stops the motor."""
+        self.network.disconnect()
+
+    def boot(self, timeout_s: float = 2.0) -> None:
+        """Reset, configure and verify the drive, then start PDO exchange (NMT operational)."""
+        self._booted = False
+        self._bootup.clear()
+        self.node.nmt.send_command(0x82)  # reset communication
+        if not self._bootup.wait(timeout_s):
+            raise DriveTimeout(f"drive {self.node.id} sent no boot-up within {timeout_s} s")
+        try:
+            self._sdo_write(obj.CONTROLWORD, int(Command.DISABLE_VOLTAGE), "controlword")
+            for address, value, name in self._config.parameters():
+                self._write_verified(address, value, name)
+            self._configure_pdos()
+        except DriveConfigurationMismatch:
+            self._leave_disabled()
+            raise
+        self._controlword = int(Command.DISABLE_VOLTAGE)
+        self._target_velocity_rpm = 0
+        self._booted = True
+        self.node.nmt.send_command(0x01)  # start: PDOs from now on
+
+    def _leave_disabled(self) -> None:
+        try:
+            self._sdo_write(obj.CONTROLWORD, int(Command.DISABLE_VOLTAGE), "controlword")
+        except (DriveConfigurationMismatch, DriveTimeout):
+            logger.warning("could not disable the drive after a configuration mismatch")
+
+    def _sdo_write(self, address: obj.ObjectAddress, value: int, name: str) -> None:
+        index, subindex = address
+        try:
+            self._sdo_var(address).raw = value
+        except SdoAbortedError as exc:
+            raise DriveConfigurationMismatch(
+                f"0x{index:04X}:{subindex:02X} {name}: drive refused {value} (SDO abort 0x{exc.code:08X})"
+            ) from exc
+        except SdoCommunicationError as exc:
+            raise DriveTimeout(f"0x{index:04X}:{subindex:02X} {name}: no SDO answer ({exc})") from exc
+
+    def _sdo_read(self, address: obj.ObjectAddress, name: str) -> int:
+        index, subindex = address
+        try:
+            return int(self._sdo_var(address).raw)
+        except SdoAbortedError as exc:
+            raise DriveConfigurationMismatch(
+                f"0x{index:04X}:{subindex:02X} {name}: read refused (SDO abort 0x{exc.code:08X})"
+            ) from exc
+        except SdoCommunicationError as exc:
+            raise DriveTimeout(f"0x{index:04X}:{subindex:02X} {name}: no SDO answer ({exc})") from exc
+
+    def _sdo_var(self, address: obj.ObjectAddress) -> Any:
+        index, subindex = address
+        entry = self.node.sdo[index]
+        if isinstance(self.node.object_dictionary[index], objectdictionary.ODVariable):
+            return entry
+        return entry[subindex]
+
+    def _write_verified(self, address: obj.ObjectAddress, value: int, name: str) -> None:
+        self._sdo_write(address, value, name)
+        self._expect(address, value, name)
+
+    def _expect(self, address: obj.ObjectAddress, value: int, name: str) -> None:
+        read = self._sdo_read(address, name)
+        if read != value:
+            index, subindex = address
+            raise DriveConfigurationMismatch(
+                f"0x{index:04X}:{subindex:02X} {name}: wrote {value}, read back {read}"
+            )
+
+    def _configure_pdos(self) -> None:
+        """Map TPDO1/2 and RPDO1 (transmission type 1: every SYNC), disable the others, read back."""
+        layout = {
+            ("tpdo", 1): TPDO1_OBJECTS,
+            ("tpdo", 2): TPDO2_OBJECTS,
+            ("rpdo", 1): RPDO1_OBJECTS,
+        }
+        for kind, pdo_set, comm_base, map_base in (
+            ("tpdo", self.node.tpdo, obj.TPDO_COMM_BASE, obj.TPDO_MAP_BASE),
+            ("rpdo", self.node.rpdo, obj.RPDO_COMM_BASE, obj.RPDO_MAP_BASE),
+        ):
+            for number in range(1, obj.PDO_COUNT + 1):
+                pdo = pdo_set[number]
+                pdo.read(from_od=True)  # COB-IDs of the predefined connection set, from the EDS
+                pdo.clear()
+                objects = layout.get((kind, number), ())
+                for index, subindex in objects:
+                    pdo.add_variable(index, subindex)
+                pdo.trans_type = obj.TRANSMISSION_EVERY_SYNC
+                pdo.enabled = bool(objects)
+                pdo.save()
+                if not objects:
+                    pdo.enabled = False
+                self._verify_pdo(comm_base + number - 1, map_base + number - 1, pdo, objects)
+
+    def _verify_pdo(
+        self,
+        comm_index: int,
+        map_index: int,
+        pdo: Any,
+        objects: tuple[obj.ObjectAddress, ...],
+    ) -> None:
+        cob_id = int(self._sdo_read((comm_index, 1), "PDO COB-ID"))
+        valid = not cob_id & obj.PDO_DISABLED_BIT
+        if valid != bool(objects) or (cob_id & 0x7FF) != pdo.cob_id:
+            raise DriveConfigurationMismatch(
+                f"0x{comm_index:04X}:01 PDO COB-ID: expected 0x{pdo.cob_id:X} "
+                f"{'valid' if objects else 'disabled'}, read back 0x{cob_id:08X}"
+            )
+        if not objects:
+            return
+        self._expect((comm_index, 2), obj.TRANSMISSION_EVERY_SYNC, "PDO transmission type")
+        self._expect((map_index, 0), len(objects), "PDO number of mapped objects")
+        for slot, (index, subindex) in enumerate(objects, start=1):
+            bits = len(
+                self.node.object_dictionary[index]
+                if not subindex
+                else self.node.object_dictionary[index][subindex]
+            )
+            self._expect((map_index, slot), index << 16 | subindex << 8 | bits, f"PDO mapping entry {slot}")
+
+    # ------------------------------------------------------------------ per tick
+
+    def sync(self) -> None:
+        """Send the controller heartbeat when due, then SYNC. Call once per tick."""
+        now = self._clock()
+        if self._heartbeat_enabled and now - self._last_heartbeat_sent_s >= (
+            self._config.controller_heartbeat_ms / 1000.0 - 1e-6
+        ):
+            self.network.send_message(0x700 + self._config.controller_node_id, bytes([0x05]))
+            self._last_heartbeat_sent_s = now
+        with self._lock:
+            self._sync_count += 1
+        self.network.sync.transmit()
+
+    def read_feedback(self) -> DriveFeedback:
+        with self._lock:
+            return self._feedback()
+
+    def wait_feedback(self, timeout_s: float) -> DriveFeedback:
+        """Block until the set answering the latest SYNC is in, or timeout (then not fresh).
+
+        For start-up, tests and benches, not for the loop.
+        """
+        with self._arrived:
+            self._arrived.wait_for(self._is_fresh, timeout_s)
+            return self._feedback()
+
+    def write_command(self, command: DriveCommand) -> None:
+        """Send RPDO1; the drive applies it at the next SYNC. Refuses non-integers, clamps the velocity."""
+        cw = command.controlword
+        rpm = command.target_velocity_rpm
+        if not isinstance(cw, int) or not 0 <= cw <= 0xFFFF:
+            raise CommandRejected(
+                f"controlword={cw!r} must be an integer in [0, 0xFFFF]", field="controlword"
+            )
+        if not isinstance(rpm, int):
+            raise CommandRejected(
+                f"target_velocity_rpm={rpm!r} must be an integer", field="target_velocity_rpm"
+            )
+        limit = self._config.max_velocity_rpm
+        rpm = max(-limit, min(limit, rpm))
+        with self._lock:
+            self._controlword = cw
+            self._target_velocity_rpm = rpm
+        self._send_rpdo(cw, rpm)
+
+    def quick_stop_now(self) -> None:
+        """Send quick stop (velocity 0) at once, from any thread; the drive acts at the next SYNC.
+
+        The drive ramps down at 0x6085 and then disables (quick stop option code 2). From a state
+        without power the same controlword leads to switch on disabled, which is as safe.
+        """
+        with self._lock:
+            self._controlword = int(Command.QUICK_STOP)
+            self._target_velocity_rpm = 0
+            self._pending_reset = 0
+        if not self._booted:
+            logger.warning("quick stop before boot: the drive was never enabled by this master")
+            return
+        self._send_rpdo(int(Command.QUICK_STOP), 0)
+
+    def _send_rpdo(self, controlword: int, velocity_rpm: int) -> None:
+        if not self._booted:
+            raise DeviceError("the drive is not booted: call boot() before sending commands")
+        # One lock around packing and sending: a quick stop from another thread never mixes its
+        # controlword with the loop's velocity in one frame.
+        with self._tx_lock:
+            rpdo = self.node.rpdo[1]
+            rpdo[obj.CONTROLWORD[0]].raw = controlword
+            rpdo[obj.VELOCITY_MODE_SETTING[0]].raw = velocity_rpm
+            rpdo.transmit()
+
+    @property
+    def controlword(self) -> int:
+        """The controlword `step()` chose last (send it with `write_command`)."""
+        with self._lock:
+            return self._controlword
+
+    @property
+    def state(self) -> DriveState:
+        with self._lock:
+            return decode_statusword(self._latest.statusword)
+
+    def step(self, target: DriveState) -> DriveState:
+        """Choose the controlword one transition closer to `target`; returns the state the drive reports.
+
+        Never blocks and sends nothing: the caller sends `controlword` with its next `write_command`.
+        A pending `reset_fault()` takes two calls (bit 7 must rise).
+        """
+        with self._lock:
+            current = decode_statusword(self._latest.statusword)
+            if current is not DriveState.FAULT and self._pending_reset == 2:
+                self._pending_reset = 0  # nothing to reset: do not drop the voltage for nothing
+            if self._pending_reset == 2:
+                self._controlword = int(Command.DISABLE_VOLTAGE)
+                self._pending_reset = 1
+            elif self._pending_reset == 1:
+                self._controlword = int(Command.FAULT_RESET)
+                self._pending_reset = 0
+            else:
+                command = command_towards(current, target)
+                if command is not None:
+                    self._controlword = int(command)
+                elif current is target and target is DriveState.OPERATION_ENABLED:
+                    self._controlword = int(Command.ENABLE_OPERATION)
+            return current
+
+    def reset_fault(self) -> None:
+        """Ask for a fault reset (a rising edge of controlword bit 7) over the next two `step()` calls."""
+        with self._lock:
+            self._pending_reset = 2
+
+    def drive_to(self, target: DriveState, timeout_s: float = 1.0, velocity_rpm: int = 0) -> DriveState:
+        """Blocking helper for start-up and tests: tick until the drive reports `target`."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            self.sync()
+            feedback = self.wait_feedback(self._config.loop_period_s * 4)
+            state = decode_statusword(feedback.statusword)
+            if state is target and self._pending_reset == 0:
+                return state
+            if time.monotonic() > deadline:
+                raise DriveTimeout(f"drive stayed in {state.value}, wanted {target.value}")
+            self.step(target)
+            self.write_command(DriveCommand(self.controlword, velocity_rpm))
+
+    # ------------------------------------------------------------------ monitoring
+
+    def stop_heartbeat(self) -> None:
+        """Stop the controller heartbeat (the drive's consumer reacts). For tests and orderly exit."""
+        self._heartbeat_enabled = False
+
+    def start_heartbeat(self) -> None:
+        self._heartbeat_enabled = True
+
+    @property
+    def last_heartbeat_sent_s(self) -> float:
+        """When `sync()` last sent the controller heartbeat (controller clock; -inf if never)."""
+        return self._last_heartbeat_sent_s
+
+    def time_since_drive_heartbeat_s(self) -> float:
+        with self._lock:
+            last = self._drive_heartbeat_s
+        return math.inf if last is None else self._clock() - last
+
+    @property
+    def drive_nmt_state(self) -> int | None:
+        with self._lock:
+            return self._drive_nmt_state
+
+    def pdo_age_s(self) -> float:
+        """Time since the newest complete TPDO set arrived."""
+        with self._lock:
+            if self._latest.tpdo1_sync < 0:
+                return math.inf
+            return self._clock() - self._latest.timestamp_s
+
+    @property
+    def faults(self) -> tuple[DriveFaultReport, ...]:
+        """Every EMCY received since open, oldest first (error resets included, code 0)."""
+        with self._lock:
+            return tuple(self._latest.faults)
+
+    @property
+    def emcy_codes(self) -> tuple[int, ...]:
+        """The code of every EMCY since open, oldest first, 0 for error resets (grows only)."""
+        with self._lock:
+            return tuple(int(report.code) for report in self._latest.faults)
+
+    @property
+    def active_fault(self) -> DriveFaultReport | None:
+        """The newest EMCY if no error reset came after it."""
+        with self._lock:
+            for report in reversed(self._latest.faults):
+                return None if report.code == EposErrorCode.NO_ERROR else report
+            return None
+
+    # ------------------------------------------------------------------ callbacks (notifier thread)
+
+    def _is_fresh(self) -> bool:
+        latest = self._latest
+        return latest.tpdo1_sync == self._sync_count and latest.tpdo2_sync == self._sync_count
+
+    def _feedback(self) -> DriveFeedback:
+        latest = self._latest
+        return DriveFeedback(
+            statusword=latest.statusword,
+            motor_position_counts=latest.motor_position_counts,
+            motor_velocity_rpm=latest.motor_velocity_rpm,
+            output_position_counts=latest.output_position_counts,
+            current_ma=latest.current_ma,
+            timestamp_s=latest.timestamp_s,
+            fresh=self._is_fresh(),
+        )
+
+    def _on_tpdo1(self, pdo: Any) -> None:
+        statusword = int(pdo[obj.STATUSWORD[0]].raw)
+        position = int(pdo[obj.POSITION_ACTUAL[0]].raw)
+        current = int(pdo[obj.CURRENT_ACTUAL[0]].raw)
+        with self._arrived:
+            latest = self._latest
+            latest.statusword, latest.motor_position_counts, latest.current_ma = statusword, position, current
+            latest.tpdo1_sync = self._sync_count
+            latest.timestamp_s = self._clock()
+            self._arrived.notify_all()
+
+    def _on_tpdo2(self, pdo: Any) -> None:
+        velocity = int(pdo[obj.VELOCITY_ACTUAL[0]].raw)
+        output = int(pdo[obj.OUTPUT_ENCODER_OBJECT[0]].raw)
+        with self._arrived:
+            latest = self._latest
+            latest.motor_velocity_rpm, latest.output_position_counts = velocity, output
+            latest.tpdo2_sync = self._sync_count
+            latest.timestamp_s = self._clock()
+            self._arrived.notify_all()
+
+    def _on_drive_heartbeat(self, state: int) -> None:
+        with self._lock:
+            self._drive_heartbeat_s = self._clock()
+            self._drive_nmt_state = state
+        if state == 0:
+            self._bootup.set()
+
+    def _on_emcy(self, error: Any) -> None:
+        report = DriveFaultReport(EposErrorCode.decode(int(error.code)), int(error.register), self._clock())
+        with self._lock:
+            self._latest.faults.append(report)
+
+
+def _implements_drive_io(master: EposMaster) -> DriveIO:
+    # Static check only: mypy verifies EposMaster satisfies the DriveIO protocol.
+    return master

@@ -1,0 +1,231 @@
+"""`genu sim`: the simulated EPOS 24/5 on a loopback CAN bus, in real time.
+
+One process holds a python-can-remote server (websocket on loopback) bridging to a python-can
+`virtual` channel (given as `interface=`, not the deprecated `bustype=`), the SimulatedEpos on that
+channel, and a control endpoint (pyzmq REP, msgpack) for trainee actions. Controllers connect
+with interface="remote", channel="ws://HOST:PORT/".
+
+Control requests (msgpack maps) and replies:
+    {"op": "status"}                                   -> {"ok": true, "status": {...}}
+    {"op": "set_behaviour", "behaviour": "walker"}     -> {"ok": true}
+    {"op": "inject", "fault": "drop_frames", "value": 0.2} -> {"ok": true}  (value optional)
+    {"op": "clear", "fault": "bus_silence" | null}     -> {"ok": true}
+    anything refused                                   -> {"ok": false, "error": "...", "field": "..."}
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import importlib
+import signal
+import sys
+import threading
+from collections.abc import Callable, Sequence
+from types import FrameType
+from typing import Any, TypeVar
+
+import can
+import msgpack
+import zmq
+from can_remote.server import RemoteServer
+
+from controller.device.sim_node import SimFault, SimulatedEpos
+from controller.errors import CommandRejected, ConfigurationError
+from controller.modes import PatientBehaviour
+from controller.plant.interface import DrivePhysics
+from controller.settings import SimulatorSettings, load
+
+E = TypeVar("E", SimFault, PatientBehaviour)
+
+#: How often the control loop checks for shutdown while waiting for a request, ms.
+_POLL_MS = 100
+
+
+def default_physics(settings: SimulatorSettings) -> DrivePhysics:
+    """The simulated orthosis with the configured spring, at the configured physics rate."""
+    from controller.plant.orthosis import SimulatedOrthosis
+    from controller.plant.parameters import default_parameters
+
+    params = dataclasses.replace(
+        default_parameters(settings.spring), physics_rate_hz=settings.physics_rate_hz
+    )
+    return SimulatedOrthosis(params)
+
+
+def _physics_factory(spec: str | None) -> Callable[[SimulatorSettings], DrivePhysics]:
+    if spec is None:
+        return default_physics
+    module_name, _, attr = spec.partition(":")
+    if not module_name or not attr:
+        raise ConfigurationError(f"--physics={spec!r} must be written module:callable")
+    factory: Callable[[SimulatorSettings], DrivePhysics] = getattr(importlib.import_module(module_name), attr)
+    return factory
+
+
+def handle_control(sim: SimulatedEpos, request: Any) -> dict[str, Any]:
+    """Answer one control request (see the module docstring)."""
+    if not isinstance(request, dict):
+        return {"ok": False, "error": "request must be a map with an 'op' field", "field": "op"}
+    op = request.get("op")
+    try:
+        if op == "status":
+            return {"ok": True, "status": sim.status().as_dict()}
+        if op == "set_behaviour":
+            sim.set_patient_behaviour(_enum(PatientBehaviour, request.get("behaviour"), "behaviour"))
+            return {"ok": True}
+        if op == "inject":
+            value = request.get("value")
+            if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))):
+                raise CommandRejected(f"value={value!r} must be a number", field="value")
+            sim.inject(
+                _enum(SimFault, request.get("fault"), "fault"), None if value is None else float(value)
+            )
+            return {"ok": True}
+        if op == "clear":
+            name = request.get("fault")
+            sim.clear(None if name is None else _enum(SimFault, name, "fault"))
+            return {"ok": True}
+    except CommandRejected as exc:
+        return {"ok": False, "error": exc.reason, "field": exc.field}
+    return {
+        "ok": False,
+        "error": f"unknown op {op!r}; one of status, set_behaviour, inject, clear",
+        "field": "op",
+    }
+
+
+def _enum(kind: type[E], value: Any, field: str) -> E:
+    try:
+        return kind(value)
+    except ValueError as exc:
+        allowed = ", ".join(member.value for member in kind)
+        raise CommandRejected(f"{field}={value!r} is not one of {allowed}", field=field) from exc
+
+
+def _serve_control(sim: SimulatedEpos, socket: zmq.Socket[bytes], stop: threading.Event) -> None:
+    while not stop.is_set():
+        if not socket.poll(_POLL_MS):
+            continue
+        raw = socket.recv()
+        try:
+            request = msgpack.unpackb(raw, raw=False)
+        except ValueError as exc:  # msgpack's ExtraData, FormatError and StackError are ValueErrors
+            reply: dict[str, Any] = {"ok": False, "error": f"not msgpack: {exc}", "field": None}
+        else:
+            reply = handle_control(sim, request)
+        socket.send(msgpack.packb(reply))
+
+
+def main(argv: Sequence[str]) -> int:
+    parser = argparse.ArgumentParser(prog="genu sim", description=__doc__.splitlines()[0] if __doc__ else "")
+    parser.add_argument("--host", help="loopback address to listen on (GENU_SIM_HOST)")
+    parser.add_argument("--port", type=int, help="websocket port of the CAN server (GENU_SIM_PORT)")
+    parser.add_argument("--channel", help="name of the virtual CAN channel (GENU_SIM_CHANNEL)")
+    parser.add_argument("--node-id", type=int, help="CANopen node id of the drive (GENU_SIM_NODE_ID)")
+    parser.add_argument("--spring", type=int, help="spring 1, 2 or 3 (GENU_SIM_SPRING)")
+    parser.add_argument("--control-endpoint", help="zmq REP endpoint; default tcp://HOST:PORT+1")
+    parser.add_argument("--physics", help="module:callable(settings) -> DrivePhysics; default the orthosis")
+    parser.add_argument(
+        "--behaviour",
+        choices=[b.value for b in PatientBehaviour],
+        help="simulated patient at start (needs a physics with a patient); default the physics' own",
+    )
+    parser.add_argument("--seed", type=int, default=0, help="seed of the fault injection randomness")
+    args = parser.parse_args(list(argv))
+    overrides = {
+        key: value
+        for key, value in (
+            ("host", args.host),
+            ("port", args.port),
+            ("channel", args.channel),
+            ("node_id", args.node_id),
+            ("spring", args.spring),
+        )
+        if value is not None
+    }
+    settings = load(SimulatorSettings, **overrides)
+    endpoint = args.control_endpoint or f"tcp://{settings.host}:{settings.port + 1}"
+    if not endpoint.startswith(("tcp://127.", "tcp://localhost:", "ipc://", "inproc://")):
+        raise ConfigurationError(f"--control-endpoint={endpoint!r}: the simulator listens on loopback only")
+    physics = _physics_factory(args.physics)(settings)
+
+    # The drive thread, the bus threads and the control endpoint share the GIL; a short switch interval
+    # keeps a SYNC from waiting up to the default 5 ms behind a physics step.
+    previous_interval = sys.getswitchinterval()
+    sys.setswitchinterval(0.0005)
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
+    previous_int = signal.signal(signal.SIGINT, on_signal)
+    previous_term = signal.signal(signal.SIGTERM, on_signal)
+    try:
+        behaviour = None if args.behaviour is None else PatientBehaviour(args.behaviour)
+        return _run(settings, endpoint, physics, args.seed, stop, behaviour)
+    finally:
+        signal.signal(signal.SIGINT, previous_int)
+        signal.signal(signal.SIGTERM, previous_term)
+        sys.setswitchinterval(previous_interval)
+
+
+def _run(
+    settings: SimulatorSettings,
+    endpoint: str,
+    physics: DrivePhysics,
+    seed: int,
+    stop: threading.Event,
+    behaviour: PatientBehaviour | None,
+) -> int:
+    try:
+        server = RemoteServer(settings.host, settings.port, interface="virtual", channel=settings.channel)
+    except OSError as exc:
+        raise ConfigurationError(f"port={settings.port}: cannot listen on {settings.host} ({exc})") from exc
+    server_thread = threading.Thread(target=server.serve_forever, name="can-remote", daemon=True)
+    server_thread.start()
+    context = zmq.Context()
+    socket = context.socket(zmq.REP)
+    socket.setsockopt(zmq.LINGER, 0)
+    sim: SimulatedEpos | None = None
+    drive_thread: threading.Thread | None = None
+    try:
+        try:
+            socket.bind(endpoint)
+        except zmq.ZMQError as exc:
+            raise ConfigurationError(f"--control-endpoint={endpoint!r}: cannot bind ({exc})") from exc
+        sim = SimulatedEpos(
+            can.Bus(interface="virtual", channel=settings.channel),
+            physics,
+            node_id=settings.node_id,
+            seed=seed,
+        )
+        if behaviour is not None:
+            try:
+                sim.set_patient_behaviour(behaviour)
+            except CommandRejected as exc:
+                raise ConfigurationError(f"--behaviour={behaviour.value}: {exc.reason}") from exc
+        sim.start()
+        drive_thread = threading.Thread(target=sim.run_realtime, args=(stop,), name="sim-epos", daemon=True)
+        drive_thread.start()
+        print(
+            f"genu sim: ready on ws://{settings.host}:{settings.port}/ channel {settings.channel!r} "
+            f"node {settings.node_id}; control {endpoint}",
+            flush=True,
+        )
+        _serve_control(sim, socket, stop)
+    finally:
+        stop.set()
+        if drive_thread is not None:
+            drive_thread.join(timeout=2.0)
+        socket.close()
+        context.term()
+        server.shutdown()
+        server.server_close()
+        if sim is not None:
+            sim.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
