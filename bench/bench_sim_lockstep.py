@@ -1,0 +1,118 @@
+"""Lockstep simulation speed, and the simulator's figures beside the papers'.
+
+Speed: simulated seconds per wall-clock second of the 200 Hz torque loop (sensing, published K(z),
+set-point) against the simulated orthosis through LockstepDriveIO, and of the physics alone, each
+against the 200x target. With `seconds` >= 10 the calibration experiments also run (CEP 2015
+Fig. 14 bandwidths and Fig. 19 rms errors, anchored on the published values); they take a few
+seconds. The machine may be shared: speed figures are noisy.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any
+
+from controller.device.drive_io import DriveCommand, DriveFeedback
+from controller.plant.orthosis import SimulatedOrthosis
+from controller.plant.parameters import default_parameters
+from controller.plant.patient import HeldPatient
+from controller.sim.experiments import PublishedTorqueLoop, chirp_bandwidth, chirp_reference, sine_tracking
+from controller.sim.lockstep import CW_ENABLE_OPERATION, SimulatedClock, run_lockstep
+
+Figure = dict[str, Any]
+
+BENCH = "sim"
+RATE_HZ = 200.0
+SPEED_TARGET_X = 200.0
+REPEATS = 3
+CALIBRATION_MIN_SECONDS = 10.0
+PAPER_BANDWIDTH_HZ = {1: 6.8, 2: 8.5, 3: 9.6}  # CEP 2015 sec. 4.3.1
+PAPER_RMS_HELD_NM = 0.1  # CEP 2015 sec. 5.1
+PAPER_RMS_MOVING_NM = 1.06
+
+
+def _chain_run(seconds: float) -> float:
+    params = default_parameters(3)
+    orthosis = SimulatedOrthosis(params, HeldPatient())
+    clock = SimulatedClock()
+    loop = PublishedTorqueLoop(orthosis, chirp_reference(), clock, spring_number=3)
+    start = time.perf_counter()
+    run = run_lockstep(loop, orthosis, RATE_HZ, seconds, clock)
+    return run.simulated_s / (time.perf_counter() - start)
+
+
+def _physics_run(seconds: float) -> float:
+    orthosis = SimulatedOrthosis(default_parameters(3), HeldPatient())
+    command = DriveCommand(CW_ENABLE_OPERATION, 300)
+
+    def tick(_: DriveFeedback) -> DriveCommand:
+        return command
+
+    start = time.perf_counter()
+    run = run_lockstep(tick, orthosis, RATE_HZ, seconds, SimulatedClock())
+    return run.simulated_s / (time.perf_counter() - start)
+
+
+def _best_of(runs: int, measure: Callable[[float], float], seconds: float) -> float:
+    """Best of a few runs: on a shared machine the fastest run is the least disturbed one."""
+    measure(min(seconds, 0.2))  # warm-up: first calls, allocator
+    return max(measure(seconds) for _ in range(runs))
+
+
+def run(seconds: float) -> list[Figure]:
+    physics_hz = default_parameters().physics_rate_hz
+    figures: list[Figure] = [
+        {
+            "bench": BENCH,
+            "figure": "lockstep_speed_x_realtime",
+            "value": round(_best_of(REPEATS, _chain_run, seconds), 1),
+            "unit": "x",
+            "condition": f"published K(z) + torque sensing at {RATE_HZ:.0f} Hz, "
+            f"physics at {physics_hz:.0f} Hz, {seconds:g} s simulated, best of {REPEATS}",
+            "anchor": "target",
+            "anchor_value": SPEED_TARGET_X,
+        },
+        {
+            "bench": BENCH,
+            "figure": "lockstep_physics_only_x_realtime",
+            "value": round(_best_of(REPEATS, _physics_run, seconds), 1),
+            "unit": "x",
+            "condition": f"constant command, LockstepDriveIO + physics at {physics_hz:.0f} Hz, "
+            f"{seconds:g} s simulated, best of {REPEATS}",
+            "anchor": "target",
+            "anchor_value": SPEED_TARGET_X,
+        },
+    ]
+    if seconds < CALIBRATION_MIN_SECONDS:
+        return figures
+    params = default_parameters()
+    for spring, paper in PAPER_BANDWIDTH_HZ.items():
+        result = chirp_bandwidth(spring, params)
+        figures.append(
+            {
+                "bench": BENCH,
+                "figure": f"torque_bandwidth_spring{spring}_hz",
+                "value": round(result.bandwidth_hz, 2),
+                "unit": "Hz",
+                "condition": "leg held, chirp 5 N m 0-20-0 Hz in 20 s x4, H1, -3 dB, "
+                "published K(s) at 200 Hz",
+                "anchor": "CEP 2015 sec. 4.3.1",
+                "anchor_value": paper,
+            }
+        )
+    for held, paper in ((True, PAPER_RMS_HELD_NM), (False, PAPER_RMS_MOVING_NM)):
+        tracking = sine_tracking(3, params, leg_held=held)
+        figures.append(
+            {
+                "bench": BENCH,
+                "figure": f"torque_tracking_rms_{'held' if held else 'moving'}_nm",
+                "value": round(tracking.rms_error_nm, 3),
+                "unit": "N m",
+                "condition": "6 N m 0.1 Hz sine, spring 3, "
+                + ("leg held still" if held else "seated relaxed leg moved by the torque"),
+                "anchor": "CEP 2015 sec. 5.1 (Fig. 19)",
+                "anchor_value": paper,
+            }
+        )
+    return figures

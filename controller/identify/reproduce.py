@@ -1,0 +1,368 @@
+"""`genu reproduce`: the papers' experiments on the simulator, through the lockstep path.
+
+One table (experiment, paper figure, Genu figure, ratio), printed and written as markdown and CSV
+with the Bode, coherence and time plots (PNG) to the output folder. The experiments run in a pool
+of two worker processes (the figures do not depend on the split).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import multiprocessing
+import re
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from controller.identify.dut import DesiredTorque, FreeKnee, HeldKnee
+from controller.identify.frequency_response import ImpedanceTest, impedance_bandwidth, torque_bandwidth
+from controller.identify.lockstep_dut import LockstepDut, LockstepOptions
+from controller.identify.motor_impedance import motor_impedance_test
+from controller.modes import TorqueControllerKind
+
+README_START = "<!-- reproduce-table:start -->"
+README_END = "<!-- reproduce-table:end -->"
+
+#: CEP 2015 sec. 4.3.1: torque bandwidth of springs 1, 2, 3 (Hz).
+PAPER_TORQUE_BANDWIDTH_HZ = {1: 6.8, 2: 8.5, 3: 9.6}
+#: CEP 2015 Fig. 19: rms torque error of the 6 N m, 0.1 Hz sine, leg held / leg moving (N m).
+PAPER_RMS_HELD_NM = 0.1
+PAPER_RMS_MOVING_NM = 1.06
+#: CEP 2015 sec. 4.3: attenuation level with the Table 4 weights.
+PAPER_GAMMA = 0.137
+#: CEP 2015 sec. 4.4.1: damping control bandwidth, about 3 Hz whatever b_v.
+PAPER_DAMPING_BANDWIDTH_HZ = 3.0
+#: CEP 2015 Table 5, spring 3: stiffness control bandwidth for k_v = 10, 30, 60 N m/rad.
+PAPER_STIFFNESS_BANDWIDTH_HZ = {10.0: 0.4, 30.0: 1.3, 60.0: 2.5}
+#: Kong 2009 Table III: (a1, a2, a3) per control method; PI stands in for PD, DOB is PD+DOB+FF.
+PAPER_KONG = {
+    TorqueControllerKind.PI: (-9.534e-2, 1.040e-1, 1.614e-2),
+    TorqueControllerKind.DOB: (1.311e-2, 1.464e-3, -2.941e-4),
+}
+SINE_AMPLITUDE_NM = 6.0
+SINE_FREQUENCY_HZ = 0.1
+
+
+@dataclass(frozen=True, slots=True)
+class Row:
+    experiment: str
+    paper: str  # the paper's figure and where it is printed
+    paper_value: float | None
+    genu_value: float
+    unit: str
+    note: str = ""
+
+    @property
+    def ratio(self) -> float | None:
+        if self.paper_value is None or self.paper_value == 0.0:
+            return None
+        return self.genu_value / self.paper_value
+
+
+@dataclass(frozen=True, slots=True)
+class JobResult:
+    rows: tuple[Row, ...]
+    plots: dict[str, Any] = field(default_factory=dict)
+
+
+def _fmt(v: float | None) -> str:
+    if v is None:
+        return "—"
+    if v == 0.0 or 1e-2 <= abs(v) < 1e4:
+        return f"{v:.3g}"
+    return f"{v:.3e}"
+
+
+# -- jobs (module-level so the pool can pickle them) ---------------------------------------------
+
+
+def _job_torque_bandwidth(spring: int) -> JobResult:
+    run = torque_bandwidth(LockstepDut(LockstepOptions(spring_number=spring)))
+    bw = run.bandwidth
+    note = f"± {bw.uncertainty_hz:.2f} Hz (coherence bounds)"
+    if bw.repetition_std_hz is not None:
+        note += f", σ {bw.repetition_std_hz:.2f} Hz over {len(bw.repetition_bandwidths_hz)} sweeps"
+    if not bw.coherence_ok:
+        note += "; " + "; ".join(bw.warnings)
+    row = Row(
+        f"torque bandwidth, spring {spring} (H-inf, ICAR eq. 14)",
+        "CEP 2015 Fig. 14 / sec. 4.3.1",
+        PAPER_TORQUE_BANDWIDTH_HZ[spring],
+        bw.bandwidth_hz,
+        "Hz",
+        note,
+    )
+    f = run.frf
+    plots = {
+        f"torque_frf_spring{spring}": {
+            "f": f.frequency_hz,
+            "h1": f.h1,
+            "h2": f.h2,
+            "coherence": f.coherence,
+            "bandwidth_hz": bw.bandwidth_hz,
+        }
+    }
+    return JobResult((row,), plots)
+
+
+def _job_tracking(held: bool) -> JobResult:
+    dut = LockstepDut(LockstepOptions(spring_number=3))
+    dut.set_fixture(HeldKnee() if held else FreeKnee())
+    rate = dut.loop_rate_hz
+    settle_s, cycles = 2.0, 2
+    n = round((settle_s + cycles / SINE_FREQUENCY_HZ) * rate)
+    t = np.arange(n) / rate
+    desired = SINE_AMPLITUDE_NM * np.sin(2.0 * math.pi * SINE_FREQUENCY_HZ * t)
+    measured = np.empty(n)
+    knee = np.empty(n)
+    for k in range(n):
+        dut.apply(DesiredTorque(float(desired[k])))
+        dut.step()
+        s = dut.read()
+        measured[k], knee[k] = s.measured_torque_nm, s.knee_angle_rad
+    skip = round(settle_s * rate)
+    err = desired[skip:] - measured[skip:]
+    rms = float(np.sqrt(np.mean(err * err)))
+    label = "held" if held else "moving"
+    row = Row(
+        f"torque tracking rms error, leg {label} (6 N m, 0.1 Hz)",
+        "CEP 2015 Fig. 19" + ("a" if held else "b"),
+        PAPER_RMS_HELD_NM if held else PAPER_RMS_MOVING_NM,
+        rms,
+        "N m",
+        "" if held else f"knee range {np.ptp(knee[skip:]):.2f} rad",
+    )
+    return JobResult(
+        (row,), {f"tracking_{label}": {"t": t, "desired": desired, "measured": measured, "knee": knee}}
+    )
+
+
+def _job_gamma() -> JobResult:
+    from controller.control.hinf import synthesise  # slycot import only in the worker that needs it
+
+    design = synthesise(105.0)
+    row = Row(
+        "H-infinity attenuation level gamma (spring 3, Table 4 weights)",
+        "CEP 2015 sec. 4.3",
+        PAPER_GAMMA,
+        design.gamma,
+        "",
+        "python-control mixsyn + slycot",
+    )
+    return JobResult((row,))
+
+
+def _job_damping() -> JobResult:
+    run = impedance_bandwidth(LockstepDut(LockstepOptions(spring_number=3)), ImpedanceTest.DAMPING, 10.0)
+    bw = run.bandwidth
+    rows = (
+        Row(
+            "damping control bandwidth, b_v = 10 N m s/rad, spring 3",
+            "CEP 2015 Fig. 16 / sec. 4.4.1",
+            PAPER_DAMPING_BANDWIDTH_HZ,
+            bw.bandwidth_hz,
+            "Hz",
+            "" if bw.coherence_ok else "; ".join(bw.warnings),
+        ),
+        Row(
+            "rendered damping minus b_v (intrinsic damping), b_v = 10",
+            "CEP 2015 sec. 4.4.1",
+            3.0,
+            bw.reference_gain - 10.0,
+            "N m s/rad",
+            "gain of T_b over 0.5-1 Hz",
+        ),
+    )
+    f = run.frf
+    return JobResult(
+        rows, {"damping_frf": {"f": f.frequency_hz, "h1": f.h1, "h2": f.h2, "coherence": f.coherence}}
+    )
+
+
+def _job_stiffness(kv: float) -> JobResult:
+    run = impedance_bandwidth(LockstepDut(LockstepOptions(spring_number=3)), ImpedanceTest.STIFFNESS, kv)
+    bw = run.bandwidth
+    row = Row(
+        f"stiffness control bandwidth, k_v = {kv:.0f} N m/rad, spring 3",
+        "CEP 2015 Table 5",
+        PAPER_STIFFNESS_BANDWIDTH_HZ[kv],
+        bw.bandwidth_hz,
+        "Hz",
+        f"low-frequency gain of T_k {bw.reference_gain:.1f} N m/rad"
+        + ("" if bw.coherence_ok else "; " + "; ".join(bw.warnings)),
+    )
+    return JobResult((row,))
+
+
+def _job_kong(kind: TorqueControllerKind) -> JobResult:
+    result = motor_impedance_test(LockstepDut(LockstepOptions(spring_number=3, torque_controller=kind)))
+    fit = result.fit
+    paper = PAPER_KONG.get(kind)
+    names = (("a1 bias", "N m"), ("a2 friction", "N m"), ("a3 linear damping", "N m s/rad"))
+    values = (fit.bias_nm, fit.friction_nm, fit.damping_nm_s_per_rad)
+    rows = tuple(
+        Row(
+            f"motor impedance {name}, {kind.value} torque control",
+            "Kong 2009 Table III"
+            + (" (PD)" if kind is TorqueControllerKind.PI else " (PD+DOB+FF)" if paper else ""),
+            paper[i] if paper else None,
+            values[i],
+            unit,
+            f"fit rms {fit.residual_rms_nm:.3f} N m" if i == 2 else "",
+        )
+        for i, (name, unit) in enumerate(names)
+    )
+    return JobResult(
+        rows, {f"kong_{kind.value}": {"w": result.velocity_rad_per_s, "tau": result.resistive_torque_nm}}
+    )
+
+
+JOBS: tuple[tuple[str, tuple[Any, ...]], ...] = (
+    ("_job_gamma", ()),
+    ("_job_torque_bandwidth", (1,)),
+    ("_job_torque_bandwidth", (2,)),
+    ("_job_torque_bandwidth", (3,)),
+    ("_job_tracking", (True,)),
+    ("_job_tracking", (False,)),
+    ("_job_damping", ()),
+    ("_job_stiffness", (10.0,)),
+    ("_job_stiffness", (30.0,)),
+    ("_job_stiffness", (60.0,)),
+    ("_job_kong", (TorqueControllerKind.HINF,)),
+    ("_job_kong", (TorqueControllerKind.PI,)),
+    ("_job_kong", (TorqueControllerKind.DOB,)),
+)
+
+
+def _run_job(job: tuple[str, tuple[Any, ...]]) -> JobResult:
+    name, args = job
+    result: JobResult = globals()[name](*args)
+    return result
+
+
+def run_all(workers: int = 2) -> list[JobResult]:
+    """Every experiment, in the order of JOBS."""
+    if workers <= 1:
+        return [_run_job(j) for j in JOBS]
+    ctx = multiprocessing.get_context("spawn")  # no inherited state: same figures as a serial run
+    with ctx.Pool(workers) as pool:
+        return list(pool.map(_run_job, JOBS, chunksize=1))
+
+
+# -- output --------------------------------------------------------------------------------------
+
+
+def markdown_table(rows: Sequence[Row]) -> str:
+    lines = [
+        "| experiment | paper | paper figure | Genu figure | ratio | note |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        unit = f" {r.unit}" if r.unit else ""
+        paper = f"{_fmt(r.paper_value)}{unit}" if r.paper_value is not None else "—"
+        note = r.note.replace("|", "/")
+        genu = f"{_fmt(r.genu_value)}{unit}"
+        lines.append(f"| {r.experiment} | {r.paper} | {paper} | {genu} | {_fmt(r.ratio)} | {note} |")
+    return "\n".join(lines) + "\n"
+
+
+def write_csv(rows: Sequence[Row], path: Path) -> None:
+    with path.open("w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        w.writerow(["experiment", "paper", "paper_value", "genu_value", "unit", "ratio", "note"])
+        for r in rows:
+            w.writerow([r.experiment, r.paper, r.paper_value, r.genu_value, r.unit, r.ratio, r.note])
+
+
+def write_plots(plots: dict[str, Any], out: Path) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    written: list[Path] = []
+    for name, d in plots.items():
+        if "h1" in d:
+            fig, (ax_m, ax_p, ax_c) = plt.subplots(3, 1, sharex=True, figsize=(7, 8))
+            f = d["f"]
+            for key, label in (("h1", "H1"), ("h2", "H2")):
+                h = d[key]
+                ax_m.plot(f, 20 * np.log10(np.maximum(np.abs(h), 1e-12)), label=label)
+                ax_p.plot(f, np.degrees(np.unwrap(np.angle(h))), label=label)
+            if "bandwidth_hz" in d:
+                ax_m.axvline(d["bandwidth_hz"], color="k", ls="--", lw=0.8, label="-3 dB")
+            ax_m.set_ylabel("magnitude [dB]")
+            ax_m.legend()
+            ax_p.set_ylabel("phase [deg]")
+            ax_c.plot(f, d["coherence"])
+            ax_c.set_ylabel("coherence")
+            ax_c.set_ylim(0, 1.05)
+            ax_c.set_xlabel("frequency [Hz]")
+            fig.suptitle(name.replace("_", " "))
+        elif "desired" in d:
+            fig, (ax_t, ax_k) = plt.subplots(2, 1, sharex=True, figsize=(7, 6))
+            ax_t.plot(d["t"], d["desired"], label="desired")
+            ax_t.plot(d["t"], d["measured"], label="measured")
+            ax_t.set_ylabel("torque [N m]")
+            ax_t.legend()
+            ax_k.plot(d["t"], d["knee"])
+            ax_k.set_ylabel("knee angle [rad]")
+            ax_k.set_xlabel("time [s]")
+            fig.suptitle(name.replace("_", " "))
+        else:
+            fig, ax = plt.subplots(figsize=(7, 4))
+            ax.plot(d["w"], d["tau"], ".", ms=2)
+            ax.set_xlabel("knee velocity [rad/s]")
+            ax.set_ylabel("resistive torque [N m]")
+            fig.suptitle(name.replace("_", " "))
+        path = out / f"{name}.png"
+        fig.savefig(path, dpi=90)
+        plt.close(fig)
+        written.append(path)
+    return written
+
+
+def update_readme(readme: Path, table_md: str) -> None:
+    text = readme.read_text(encoding="utf-8")
+    if README_START not in text or README_END not in text:
+        raise SystemExit(f"{readme}: markers {README_START} / {README_END} not found")
+    pattern = re.compile(re.escape(README_START) + r".*?" + re.escape(README_END), re.DOTALL)
+    readme.write_text(
+        pattern.sub(lambda _: f"{README_START}\n{table_md}{README_END}", text, count=1), encoding="utf-8"
+    )
+
+
+def main(argv: Sequence[str]) -> int:
+    parser = argparse.ArgumentParser(prog="genu reproduce", description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=Path("reproduce-out"), help="output folder")
+    parser.add_argument("--workers", type=int, default=2, help="worker processes (1 = serial)")
+    parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    parser.add_argument("--update-readme", action="store_true", help="rewrite the table in README.md")
+    parser.add_argument("--readme", type=Path, default=Path("README.md"), help=argparse.SUPPRESS)
+    args = parser.parse_args(list(argv))
+    if not 1 <= args.workers <= 8:
+        parser.error(f"--workers={args.workers}: must lie in [1, 8]")
+    started = time.monotonic()
+    results = run_all(args.workers)
+    rows = [r for res in results for r in res.rows]
+    table = markdown_table(rows)
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "table.md").write_text(table, encoding="utf-8")
+    write_csv(rows, args.out / "table.csv")
+    if not args.no_plots:
+        plots: dict[str, Any] = {}
+        for res in results:
+            plots.update(res.plots)
+        write_plots(plots, args.out)
+    if args.update_readme:
+        update_readme(args.readme, table)
+    sys.stdout.write(table)
+    sys.stdout.write(f"\n{len(rows)} figures in {time.monotonic() - started:.0f} s; written to {args.out}/\n")
+    return 0

@@ -1,0 +1,314 @@
+"""The simulated orthosis: motor under the EPOS velocity loop, worm gear, spring, leg and patient.
+
+Implements controller.plant.interface.DrivePhysics. Equations (CEP 2015 eq. 5-9 at the motor shaft,
+Kong 2009 eq. 5 at the knee):
+
+    J_eq/N^2 omega_m' = k_t i - tau_s/N - friction(omega_m, tau_s)
+    I_H theta_l''     = tau_s + tau_human + gravity + hard stops - C_H theta_l'
+    tau_s = spring(theta_m/N - theta_l)   (backlash dead zone, direction-dependent k_s)
+
+integrated semi-implicitly (velocities first, then positions with the new velocities) at
+`physics_rate_hz`; the friction terms are taken implicitly so that the smoothed Coulomb friction
+stays stable whatever the step. With the leg held (I_H -> infinity) the knee does not move.
+"""
+
+from __future__ import annotations
+
+import math
+
+from controller.errors import ConfigurationError
+from controller.plant.encoders import IncrementalEncoder
+from controller.plant.epos_velocity_loop import EposVelocityLoop
+from controller.plant.leg import THIGH_SEATED_RAD, Leg
+from controller.plant.parameters import PlantParameters, default_parameters
+from controller.plant.patient import HeldPatient, Patient
+from controller.plant.sea import spring_deflection_rad
+
+_TWO_PI = 2.0 * math.pi
+_RAD_PER_S_PER_RPM = _TWO_PI / 60.0
+
+
+class SimulatedOrthosis:
+    """One orthosis with one patient, stepped in simulated time (no wall clock anywhere)."""
+
+    def __init__(
+        self,
+        params: PlantParameters | None = None,
+        patient: Patient | None = None,
+        *,
+        knee_angle_rad: float = 0.0,
+        thigh_angle_rad: float = THIGH_SEATED_RAD,
+    ) -> None:
+        self.params = params or default_parameters()
+        p = self.params
+        d = p.drive
+        self.leg = Leg(p.leg, thigh_angle_rad=thigh_angle_rad)
+        self.loop = EposVelocityLoop(d)
+        self.motor_encoder = IncrementalEncoder(d.motor_encoder_counts_per_rev)
+        self.output_encoder = IncrementalEncoder(d.output_encoder_counts_per_rev)
+        self._n = d.gear_ratio
+        self._jm = d.motor_inertia_kg_m2
+        self._bm = d.motor_damping_nm_s_per_rad
+        self._kt = d.torque_constant_nm_per_a
+        self._coulomb = d.coulomb_friction_motor_nm
+        self._eps = d.friction_smoothing_rad_per_s
+        self._loss = 1.0 / d.gear_efficiency - 1.0
+        self._h_max = 1.0 / p.physics_rate_hz
+        self._k_ext = p.spring.stiffness_extension_nm_per_rad
+        self._k_comp = p.spring.stiffness_compression_nm_per_rad
+        self._b = p.spring.backlash_rad
+        self._i_leg = p.leg.inertia_kg_m2
+        self._overcurrent_a = 1.05 * d.peak_current_a
+        self._patient: Patient = patient or HeldPatient()
+        if not math.isfinite(knee_angle_rad):
+            raise ConfigurationError(f"knee_angle_rad={knee_angle_rad}: must be finite")
+        # Start with the spring unloaded and the worm wheel centred in the backlash.
+        self.knee_angle_rad = knee_angle_rad
+        self.knee_velocity_rad_per_s = 0.0
+        self.motor_angle_rad = knee_angle_rad * self._n
+        self.motor_velocity_rad_per_s = 0.0
+        self.time_s = 0.0
+        self.powered = False
+        self.spring_broken = False
+        self.overcurrent_forced = False
+        self.human_torque_nm = 0.0
+        self.spring_torque_nm = 0.0
+
+    # -- patient ---------------------------------------------------------------------------------
+
+    @property
+    def patient(self) -> Patient:
+        return self._patient
+
+    def set_patient(self, patient: Patient) -> None:
+        """Change the patient behaviour at run time; a held leg stops where it is."""
+        self._patient = patient
+        if patient.constrains_leg:
+            self.knee_velocity_rad_per_s = 0.0
+
+    # -- DrivePhysics ----------------------------------------------------------------------------
+
+    def set_power_stage(self, enabled: bool) -> None:
+        if self.powered and not enabled:
+            self.loop.power_off()
+        self.powered = enabled
+
+    def set_target_velocity_rpm(self, rpm: float) -> None:
+        if not math.isfinite(rpm):
+            raise ConfigurationError(f"target velocity {rpm} rpm: must be finite")
+        self.loop.set_target(rpm * _RAD_PER_S_PER_RPM)
+
+    def set_current_limit_a(self, limit_a: float, peak_a: float | None = None) -> None:
+        """The drive's configured continuous current limit (EPOS 0x6410.1) and output limit (0x6410.2).
+
+        The output (peak) limit defaults to twice the continuous one, as the EPOS set-up proposes;
+        both are capped by the EPOS 24/5 ratings in the parameters (5 A and 10 A).
+        """
+        d = self.params.drive
+        peak = 2.0 * limit_a if peak_a is None else peak_a
+        for name, value in (("limit_a", limit_a), ("peak_a", peak)):
+            if not (math.isfinite(value) and value > 0.0):
+                raise ConfigurationError(f"{name}={value}: current limit must be finite and > 0")
+        cont = min(limit_a, d.continuous_current_a)
+        self.loop.continuous_current_a = cont
+        self.loop.peak_current_a = max(cont, min(peak, d.peak_current_a))
+
+    def step(self, dt_s: float) -> None:
+        """Advance by dt_s in sub-steps no longer than 1 / physics_rate_hz."""
+        if not (math.isfinite(dt_s) and dt_s >= 0.0):
+            raise ConfigurationError(f"dt_s={dt_s}: must be finite and >= 0")
+        if dt_s == 0.0:
+            return
+        n_sub = math.ceil(dt_s / self._h_max - 1e-9)
+        h = dt_s / n_sub
+        # Locals: this loop is the simulator's hot path. The EPOS PI (EposVelocityLoop.update) is
+        # inlined on its state, which is written back after the loop.
+        n = self._n
+        inv_n = 1.0 / n
+        jm = self._jm
+        h_over_jm = h / jm
+        visc = 1.0 + h * self._bm / jm
+        kt = self._kt
+        coulomb = self._coulomb
+        eps = self._eps
+        loss = self._loss
+        # A broken spring carries nothing: both stiffnesses zero for this step.
+        k_ext = 0.0 if self.spring_broken else self._k_ext
+        k_comp = 0.0 if self.spring_broken else self._k_comp
+        b = self._b
+        h_over_il = h / self._i_leg
+        loop = self.loop
+        leg = self.leg
+        passive = leg.passive_torque_nm
+        patient = self._patient
+        human = patient.torque_nm
+        held = patient.constrains_leg or leg.constrained
+        powered = self.powered
+        kp = loop.kp_a_per_rad_s
+        ki_h = loop.ki_a_per_rad * h
+        a_f = min(1.0, loop.filter_rad_per_s * h)
+        heat_rate = h / loop.thermal_time_constant_s
+        i_peak = loop.peak_current_a
+        i_cont = loop.continuous_current_a
+        i_cont_sq = i_cont * i_cont
+        target = loop.target_velocity_rad_per_s
+        vm = loop.measured_velocity_rad_per_s
+        integ = loop.integral_a
+        heat = loop.heat_a2
+        current = 0.0
+        qm = self.motor_angle_rad
+        wm = self.motor_velocity_rad_per_s
+        ql = self.knee_angle_rad
+        wl = self.knee_velocity_rad_per_s
+        t = self.time_s
+        tau_s = 0.0
+        tau_h = 0.0
+        for _ in range(n_sub):
+            d = qm * inv_n - ql
+            if d > b:
+                tau_s = k_comp * (d - b)
+            elif d < -b:
+                tau_s = k_ext * (d + b)
+            else:
+                tau_s = 0.0
+            vm += a_f * (wm - vm)
+            if powered:
+                err = target - vm
+                limit = i_peak if heat < i_cont_sq else i_cont
+                new_integ = integ + ki_h * err
+                current = kp * err + new_integ
+                if current > limit:
+                    current = limit
+                    if err > 0.0:
+                        new_integ = integ
+                elif current < -limit:
+                    current = -limit
+                    if err < 0.0:
+                        new_integ = integ
+                integ = limit if new_integ > limit else -limit if new_integ < -limit else new_integ
+                heat += (current * current - heat) * heat_rate
+            else:
+                current = 0.0
+                heat -= heat * heat_rate
+            # Motor: drive minus load; friction (Coulomb + gear losses growing with the load, viscous)
+            # taken implicitly so the smoothing slope never destabilises the step.
+            drive = kt * current - tau_s * inv_n
+            f_mag = coulomb + loss * abs(tau_s) * inv_n
+            if wm > eps:
+                wm = (wm + h_over_jm * (drive - f_mag)) / visc
+            elif wm < -eps:
+                wm = (wm + h_over_jm * (drive + f_mag)) / visc
+            else:
+                wm = (wm + h_over_jm * drive) / (visc + h_over_jm * f_mag / eps)
+            qm += h * wm
+            t += h
+            if held:
+                wl = 0.0
+                tau_h = 0.0
+            else:
+                tau_h = human(t, ql, wl)
+                wl += h_over_il * (tau_s + tau_h + passive(ql, wl))
+                ql += h * wl
+        loop.measured_velocity_rad_per_s = vm
+        loop.integral_a = integ
+        loop.heat_a2 = heat
+        loop.current_a = current
+        self.motor_angle_rad = qm
+        self.motor_velocity_rad_per_s = wm
+        self.knee_angle_rad = ql
+        self.knee_velocity_rad_per_s = wl
+        self.time_s = t
+        self.spring_torque_nm = tau_s
+        self.human_torque_nm = tau_h
+
+    @property
+    def motor_position_counts(self) -> int:
+        return self.motor_encoder.counts(self.motor_angle_rad)
+
+    @property
+    def motor_velocity_rpm(self) -> float:
+        """The EPOS "velocity actual value averaged" (filtered encoder velocity), motor shaft."""
+        return self.loop.measured_velocity_rad_per_s / _RAD_PER_S_PER_RPM
+
+    @property
+    def output_position_counts(self) -> int:
+        return self.output_encoder.counts(self.knee_angle_rad)
+
+    @property
+    def current_a(self) -> float:
+        if self.overcurrent_forced:
+            return 2.0 * self.params.drive.peak_current_a
+        return self.loop.current_a if self.powered else 0.0
+
+    # -- ground truth (tests, identification) ------------------------------------------------------
+
+    @property
+    def measured_deflection_rad(self) -> float:
+        """theta_m / N - theta_l from the true angles: what the encoders would see without quantisation."""
+        return self.motor_angle_rad / self._n - self.knee_angle_rad
+
+    @property
+    def true_deflection_rad(self) -> float:
+        """Deflection of the spring itself (the backlash play removed)."""
+        return spring_deflection_rad(self.measured_deflection_rad, self._b)
+
+    @property
+    def true_spring_torque_nm(self) -> float:
+        """Torque the spring puts on the knee now (positive flexes)."""
+        if self.spring_broken:
+            return 0.0
+        d = self.true_deflection_rad
+        return (self._k_comp if d > 0.0 else self._k_ext) * d
+
+    @property
+    def true_knee_angle_rad(self) -> float:
+        return self.knee_angle_rad
+
+    @property
+    def true_knee_velocity_rad_per_s(self) -> float:
+        return self.knee_velocity_rad_per_s
+
+    @property
+    def gait_progress(self) -> float | None:
+        """Ground-truth gait progress of a walking patient, None for the others."""
+        return self._patient.gait_progress(self.time_s)
+
+    # -- fault injection (called by the simulated EPOS node) --------------------------------------
+
+    def inject_spring_break(self) -> None:
+        """The spring snaps: no torque reaches the knee, the motor runs free."""
+        self.spring_broken = True
+
+    def freeze_output_encoder(self) -> None:
+        self.output_encoder.freeze(self.knee_angle_rad)
+
+    def jump_output_encoder(self, counts: int) -> None:
+        self.output_encoder.jump(counts)
+
+    def force_overcurrent(self) -> None:
+        """The current reading goes to twice the peak limit (shorted winding, stalled motor)."""
+        self.overcurrent_forced = True
+
+    @property
+    def overcurrent(self) -> bool:
+        """Current above the drive's peak limit: the EPOS would fault."""
+        return self.overcurrent_forced or abs(self.loop.current_a) > self._overcurrent_a
+
+    def clear_faults(self) -> None:
+        """Repair everything injected: spring, encoders, current."""
+        self.spring_broken = False
+        self.overcurrent_forced = False
+        # The encoder keeps counting from where the knee is now, as after a re-home.
+        self.output_encoder.clear()
+        self.motor_encoder.clear()
+
+    # -- set-up ----------------------------------------------------------------------------------
+
+    def set_thigh_angle(self, thigh_angle_rad: float) -> None:
+        self.leg.set_thigh_angle(thigh_angle_rad)
+
+    def constrain_leg(self, constrained: bool) -> None:
+        """Hold the knee still whatever the patient does (I_H -> infinity), or release it."""
+        self.leg.constrained = constrained
+        if constrained:
+            self.knee_velocity_rad_per_s = 0.0
