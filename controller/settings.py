@@ -123,6 +123,11 @@ class SimulatorSettings(_GenuSettings):
     node_id: int = Field(default=1, ge=1, le=127)
     spring: int = Field(default=3, ge=1, le=3)
     physics_rate_hz: float = Field(default=2000.0, ge=1000.0, le=20000.0)
+    #: Trainee actions (patient behaviour, fault injection); empty means tcp://host:(port + 1).
+    control_endpoint: str = ""
+
+    def resolved_control_endpoint(self) -> str:
+        return self.control_endpoint or f"tcp://{self.host}:{self.port + 1}"
 
     @field_validator("host")
     @classmethod

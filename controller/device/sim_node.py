@@ -94,7 +94,7 @@ _DEFAULT_VALUE: dict[SimFault, float] = {
 class CurrentLimitedPhysics(Protocol):
     """Physics whose inner loop can saturate the motor current (the drive's current limit)."""
 
-    def set_current_limit_a(self, limit_a: float) -> None: ...
+    def set_current_limit_a(self, limit_a: float, peak_a: float | None = None) -> None: ...
 
 
 @runtime_checkable
@@ -139,6 +139,8 @@ _DETECTED: dict[SimFault, EposErrorCode] = {
 
 #: Peak current above the output current limit for this long trips over-current (the EPOS power stage).
 OVER_CURRENT_TRIP_S = 0.01
+#: Hardware over-current trips this far above the configured output current limit.
+OVER_CURRENT_FACTOR = 1.5
 #: Velocity below which a ramp counts as finished, rpm.
 STANDSTILL_RPM = 1.0
 #: Time constant of the "averaged" objects 0x2027 / 0x2028, s.
@@ -636,7 +638,11 @@ class SimulatedEpos:
             self._power_on = on
             self._physics.set_power_stage(on)
             if on and isinstance(self._physics, CurrentLimitedPhysics):
-                self._physics.set_current_limit_a(self._read(obj.CONTINUOUS_CURRENT_LIMIT) / 1000.0)
+                # Like the EPOS current controller: continuous limit 0x6410.1, output limit 0x6410.2.
+                self._physics.set_current_limit_a(
+                    self._read(obj.CONTINUOUS_CURRENT_LIMIT) / 1000.0,
+                    self._read(obj.OUTPUT_CURRENT_LIMIT) / 1000.0,
+                )
 
     def _statusword(self) -> int:
         word = statusword_bits(self.drive_state) | StatusBit.REMOTE
@@ -687,7 +693,9 @@ class SimulatedEpos:
         self._velocity_avg_rpm += alpha * (self._physics.motor_velocity_rpm - self._velocity_avg_rpm)
 
     def _supervise_current(self, dt_s: float) -> None:
-        peak_a = self._read(obj.OUTPUT_CURRENT_LIMIT) / 1000.0
+        # The current controller holds the current at the output limit; the over-current error is
+        # the hardware protection beyond it (a short, or a current controller that lost control).
+        peak_a = OVER_CURRENT_FACTOR * self._read(obj.OUTPUT_CURRENT_LIMIT) / 1000.0
         if self._power_on and abs(self._physics.current_a) > peak_a:
             self._over_current_s += dt_s
             if self._over_current_s >= OVER_CURRENT_TRIP_S:
@@ -697,7 +705,7 @@ class SimulatedEpos:
 
     def _current_a(self) -> float:
         if SimFault.OVER_CURRENT in self._faults and self._power_on:
-            return 2.0 * float(self._read(obj.OUTPUT_CURRENT_LIMIT)) / 1000.0
+            return 2.0 * OVER_CURRENT_FACTOR * float(self._read(obj.OUTPUT_CURRENT_LIMIT)) / 1000.0
         return float(self._physics.current_a) if self._power_on else 0.0
 
     def _motor_counts(self) -> int:

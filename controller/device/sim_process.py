@@ -145,7 +145,7 @@ def main(argv: Sequence[str]) -> int:
         if value is not None
     }
     settings = load(SimulatorSettings, **overrides)
-    endpoint = args.control_endpoint or f"tcp://{settings.host}:{settings.port + 1}"
+    endpoint = args.control_endpoint or settings.resolved_control_endpoint()
     if not endpoint.startswith(("tcp://127.", "tcp://localhost:", "ipc://", "inproc://")):
         raise ConfigurationError(f"--control-endpoint={endpoint!r}: the simulator listens on loopback only")
     physics = _physics_factory(args.physics)(settings)

@@ -28,6 +28,9 @@ _TWO_PI = 2.0 * math.pi
 _RAD_PER_S_PER_RPM = _TWO_PI / 60.0
 
 
+#: Fade-in of a newly selected patient's muscle torque, s.
+PATIENT_ONSET_S = 1.5
+
 class SimulatedOrthosis:
     """One orthosis with one patient, stepped in simulated time (no wall clock anywhere)."""
 
@@ -60,6 +63,8 @@ class SimulatedOrthosis:
         self._i_leg = p.leg.inertia_kg_m2
         self._overcurrent_a = 1.05 * d.peak_current_a
         self._patient: Patient = patient or HeldPatient()
+        self._patient_since_s = 0.0  # the patient's own time origin
+        self._onset_since_s = -math.inf  # the patient present at start is fully engaged
         if not math.isfinite(knee_angle_rad):
             raise ConfigurationError(f"knee_angle_rad={knee_angle_rad}: must be finite")
         # Start with the spring unloaded and the worm wheel centred in the backlash.
@@ -81,8 +86,15 @@ class SimulatedOrthosis:
         return self._patient
 
     def set_patient(self, patient: Patient) -> None:
-        """Change the patient behaviour at run time; a held leg stops where it is."""
+        """Change the patient behaviour at run time; a held leg stops where it is.
+
+        The patient's own time starts now (a walker starts at heel strike), and its muscle torque
+        fades in over `PATIENT_ONSET_S`: a person starts walking or pushing within a second or so,
+        never with a step of effort.
+        """
         self._patient = patient
+        self._patient_since_s = self.time_s
+        self._onset_since_s = self.time_s
         if patient.constrains_leg:
             self.knee_velocity_rad_per_s = 0.0
 
@@ -142,6 +154,8 @@ class SimulatedOrthosis:
         passive = leg.passive_torque_nm
         patient = self._patient
         human = patient.torque_nm
+        since = self._patient_since_s
+        onset = self._onset_since_s
         held = patient.constrains_leg or leg.constrained
         powered = self.powered
         kp = loop.kp_a_per_rad_s
@@ -206,7 +220,9 @@ class SimulatedOrthosis:
                 wl = 0.0
                 tau_h = 0.0
             else:
-                tau_h = human(t, ql, wl)
+                tau_h = human(t - since, ql, wl)
+                if t - onset < PATIENT_ONSET_S:
+                    tau_h *= max(0.0, (t - onset) / PATIENT_ONSET_S)
                 wl += h_over_il * (tau_s + tau_h + passive(ql, wl))
                 ql += h * wl
         loop.measured_velocity_rad_per_s = vm
@@ -271,7 +287,7 @@ class SimulatedOrthosis:
     @property
     def gait_progress(self) -> float | None:
         """Ground-truth gait progress of a walking patient, None for the others."""
-        return self._patient.gait_progress(self.time_s)
+        return self._patient.gait_progress(self.time_s - self._patient_since_s)
 
     # -- fault injection (called by the simulated EPOS node) --------------------------------------
 

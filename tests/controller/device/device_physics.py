@@ -41,8 +41,8 @@ class FirstOrderMotor:
     def set_target_velocity_rpm(self, rpm: float) -> None:
         self.target_rpm = rpm
 
-    def set_current_limit_a(self, limit_a: float) -> None:
-        self.current_limit_a = limit_a
+    def set_current_limit_a(self, limit_a: float, peak_a: float | None = None) -> None:
+        self.current_limit_a = limit_a if peak_a is None else peak_a
 
     def inject_spring_break(self) -> None:
         self.spring_broken = True

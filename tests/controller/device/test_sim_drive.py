@@ -58,10 +58,11 @@ def test_velocity_mode_limited_by_max_profile_velocity(
     assert remote.sdo[0x6041].raw & (1 << 11)  # internal limit active
 
 
-def test_sustained_current_above_the_peak_limit_trips_over_current(
+def test_sustained_current_beyond_the_current_controller_trips_over_current(
     remote: canopen.RemoteNode, sim: SimulatedEpos, clock: Any, motor: Any
 ) -> None:
-    motor.amps_per_rpm = 0.01  # 15 A at 1500 rpm, above the 10 A output current limit
+    # 30 A at 1500 rpm: a test motor that ignores the 10 A output limit, beyond the 15 A hardware trip
+    motor.amps_per_rpm = 0.02
     emcy: list[int] = []
     remote.emcy.add_callback(lambda error: emcy.append(error.code))
     remote.sdo[0x206B].raw = 1500
