@@ -1,0 +1,124 @@
+"""The backend application: API routers, the recorder and the console's static files."""
+
+from __future__ import annotations
+
+from collections.abc import AsyncIterator, Callable
+from contextlib import asynccontextmanager
+from pathlib import Path
+
+from fastapi import FastAPI, HTTPException, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import FileResponse, JSONResponse
+
+from backend import accounts, audit, auth, device, live, patients, schedules, sessions
+from backend.context import Services, now_clock
+from backend.db import Store
+from backend.device_link import DeviceLink
+from backend.export import router as export_router
+from backend.faults import FaultRecorder
+from backend.recorder import Recorder, recover_interrupted
+from backend.settings import BackendSettings
+from backend.telemetry_hub import TelemetryHub
+from backend.throttle import LoginThrottle
+
+#: Hooks run once the services exist (e.g. the 3D scene server); each gets the app and its services.
+StartupHook = Callable[[FastAPI, Services], None]
+
+
+def build_services(
+    settings: BackendSettings, link: DeviceLink | None, clock: Callable[[], float] = now_clock
+) -> Services:
+    store = Store(settings.db_path, settings.migrations_dir)
+    recover_interrupted(store, clock())
+    recorder = Recorder(store, link, clock)
+    hub = TelemetryHub(link, recorder) if link is not None else None
+    throttle = LoginThrottle(settings.login_max_failures, settings.login_lockout_s, clock)
+    svc = Services(
+        settings=settings, store=store, clock=clock, throttle=throttle, link=link, recorder=recorder, hub=hub
+    )
+    if hub is not None:
+        hub.add_listener(FaultRecorder(svc))
+    return svc
+
+
+def create_app(
+    settings: BackendSettings,
+    link: DeviceLink | None = None,
+    *,
+    clock: Callable[[], float] = now_clock,
+    pump: bool = True,
+    startup_hooks: tuple[StartupHook, ...] = (),
+) -> FastAPI:
+    """The FastAPI app. `pump=False` leaves the telemetry pump to the caller (tests step it)."""
+    svc = build_services(settings, link, clock)
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        if pump and svc.hub is not None:
+            svc.hub.start()
+        try:
+            yield
+        finally:
+            if svc.hub is not None:
+                svc.hub.stop()
+            if svc.recorder is not None and svc.recorder.session_id is not None:
+                svc.recorder.flush()
+            svc.store.close()
+
+    app = FastAPI(
+        title="Genu",
+        version="0.1.0",
+        lifespan=lifespan,
+        description="Clinician therapy console for an active knee orthosis (rotary SEA).",
+    )
+    app.state.services = svc
+
+    @app.exception_handler(RequestValidationError)
+    async def validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:
+        # Field and limit only: the refused input itself may be NaN or infinity, which JSON cannot carry.
+        detail = [{"loc": list(e["loc"]), "msg": e["msg"], "type": e["type"]} for e in exc.errors()]
+        return JSONResponse({"detail": detail}, status_code=422)
+
+    for router in (
+        auth.router,
+        accounts.router,
+        audit.router,
+        patients.router,
+        schedules.router,
+        sessions.router,
+        export_router.router,
+        device.router,
+        live.router,
+    ):
+        app.include_router(router)
+
+    @app.get("/api/viser", tags=["device"])
+    def viser_url() -> dict[str, str]:
+        if not settings.viser_url and "viser_url" not in svc.extras:
+            raise HTTPException(status_code=503, detail="3D view not running")
+        return {"url": str(svc.extras.get("viser_url", settings.viser_url))}
+
+    @app.get("/api/health", tags=["device"])
+    def health() -> dict[str, object]:
+        return {"ok": True, "schema_version": svc.store.version}
+
+    for hook in startup_hooks:
+        hook(app, svc)
+    _serve_frontend(app, settings.frontend_dist)
+    return app
+
+
+def _serve_frontend(app: FastAPI, dist: Path) -> None:
+    """The built console from the same origin; unknown non-API paths get index.html (client routes)."""
+    if not (dist / "index.html").is_file():
+        return
+    root = dist.resolve()
+
+    @app.get("/{path:path}", include_in_schema=False, response_model=None)
+    def frontend(path: str, request: Request) -> FileResponse | JSONResponse:
+        if path.startswith("api/") or path == "api":
+            return JSONResponse({"detail": "Not Found"}, status_code=404)
+        candidate = (root / path).resolve()
+        if path and candidate.is_file() and candidate.is_relative_to(root):
+            return FileResponse(candidate)
+        return FileResponse(root / "index.html")

@@ -1,0 +1,83 @@
+"""Append-only, hash-chained audit log.
+
+Each record holds ids and an action only (never health data). Its hash is
+SHA-256(previous hash + canonical JSON of the record), so changing, inserting or deleting any record
+breaks the chain from there on; `verify_chain` finds the first broken link. Triggers in the schema
+refuse UPDATE and DELETE through SQL; the chain catches edits made around them.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from typing import Any
+
+import sqlite_utils
+
+GENESIS_SHA256 = "0" * 64
+
+
+def canonical_json(record: dict[str, Any]) -> str:
+    return json.dumps(record, sort_keys=True, separators=(",", ":"), ensure_ascii=True, allow_nan=False)
+
+
+def record_sha256(prev_sha256: str, record: dict[str, Any]) -> str:
+    return hashlib.sha256((prev_sha256 + canonical_json(record)).encode("ascii")).hexdigest()
+
+
+def append(
+    db: sqlite_utils.Database,
+    *,
+    at_unix_s: float,
+    account_id: int | None,
+    action: str,
+    target_type: str,
+    target_id: int | None,
+) -> str:
+    """Add one record inside the caller's transaction; returns its hash."""
+    last = list(db.query("SELECT id, sha256 FROM audit_log ORDER BY id DESC LIMIT 1"))
+    prev = last[0]["sha256"] if last else GENESIS_SHA256
+    next_id = (last[0]["id"] + 1) if last else 1
+    record = {
+        "id": next_id,
+        "at_unix_s": at_unix_s,
+        "account_id": account_id,
+        "action": action,
+        "target_type": target_type,
+        "target_id": target_id,
+    }
+    digest = record_sha256(prev, record)
+    db.execute(
+        "INSERT INTO audit_log (id, at_unix_s, account_id, action, target_type, target_id,"
+        " prev_sha256, sha256)"
+        " VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+        [next_id, at_unix_s, account_id, action, target_type, target_id, prev, digest],
+    )
+    return digest
+
+
+@dataclass(frozen=True)
+class AuditVerdict:
+    records: int
+    ok: bool
+    first_bad_id: int | None
+    problem: str
+
+
+def verify_chain(db: sqlite_utils.Database) -> AuditVerdict:
+    prev = GENESIS_SHA256
+    count = 0
+    expected_id = 1
+    for row in db.query("SELECT * FROM audit_log ORDER BY id"):
+        count += 1
+        if row["id"] != expected_id:
+            return AuditVerdict(count, False, row["id"], f"record {expected_id} is missing")
+        record = {k: row[k] for k in ("id", "at_unix_s", "account_id", "action", "target_type", "target_id")}
+        if row["prev_sha256"] != prev:
+            return AuditVerdict(count, False, row["id"], "previous-hash link broken")
+        if record_sha256(prev, record) != row["sha256"]:
+            return AuditVerdict(count, False, row["id"], "record content does not match its hash")
+        prev = row["sha256"]
+        expected_id += 1
+    return AuditVerdict(count, True, None, "")

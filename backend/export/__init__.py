@@ -1,0 +1,1 @@
+"""Session exports: CSV, Parquet, C3D, JSON metadata, PDF report and a zip of all, each streamed."""

@@ -1,0 +1,553 @@
+"""Therapy sessions: create, start, pause, stop, emergency stop, live impedance changes, events,
+metrics, chart samples and progress across sessions.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from enum import StrEnum
+from typing import Any
+
+import pyarrow as pa
+from fastapi import APIRouter, HTTPException, Query
+from pydantic import BaseModel, ConfigDict, Field
+
+from backend.context import (
+    INT64_MAX,
+    CareUser,
+    Role,
+    RowId,
+    SeqNo,
+    Services,
+    Svc,
+    User,
+    visible_patient,
+)
+from backend.device_link import LinkReply
+from backend.metrics import compute_metrics
+from backend.sample_store import iter_batches, to_samples
+from backend.schedules import (
+    DAMPING_MAX_NM_S_PER_RAD,
+    STIFFNESS_MAX_NM_PER_RAD,
+    controller_schedule,
+    load_version,
+)
+from controller.link.messages import CommandKind
+from controller.modes import ControlMode, DeviceKind, TorqueControllerKind
+
+router = APIRouter(tags=["sessions"])
+
+MAX_CHART_POINTS = 5000
+
+
+class SessionState(StrEnum):
+    CREATED = "created"
+    RUNNING = "running"
+    PAUSED = "paused"
+    STOPPED = "stopped"
+    ABORTED = "aborted"  # ended by an emergency stop or a crash
+
+
+class EventKind(StrEnum):
+    START = "start"
+    PAUSE = "pause"
+    RESUME = "resume"
+    STOP = "stop"
+    ESTOP = "estop"
+    FAULT = "fault"
+    SCHEDULE_CHANGE = "schedule_change"
+    NOTE = "note"
+
+
+class SessionCreate(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    patient_id: int = Field(ge=1, le=INT64_MAX)
+    schedule_version_id: int | None = Field(default=None, ge=1, le=INT64_MAX)
+    mode: ControlMode
+    torque_controller: TorqueControllerKind = TorqueControllerKind.HINF
+    device: DeviceKind
+    device_serial: str = Field(default="", max_length=64)
+
+
+class SessionOut(BaseModel):
+    id: int
+    patient_id: int
+    schedule_version_id: int | None
+    mode: ControlMode
+    torque_controller: TorqueControllerKind
+    device: DeviceKind
+    device_serial: str
+    state: SessionState
+    created_by: int
+    created_at_unix_s: float
+    started_at_unix_s: float | None
+    stopped_at_unix_s: float | None
+    first_seq: int | None
+    last_seq: int | None
+    sample_count: int
+    recording_complete: bool | None
+    incomplete_reason: str
+
+
+class ImpedanceChange(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+    stiffness_nm_per_rad: float = Field(ge=0.0, le=STIFFNESS_MAX_NM_PER_RAD)
+    damping_nm_s_per_rad: float = Field(ge=0.0, le=DAMPING_MAX_NM_S_PER_RAD)
+
+
+class NoteIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    text: str = Field(min_length=1, max_length=4000)
+
+
+class EstopIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    reason: str = Field(default="emergency stop from the console", max_length=200)
+
+
+class EventOut(BaseModel):
+    id: int
+    session_id: int
+    at_unix_s: float
+    kind: EventKind
+    detail: dict[str, Any]
+    account_id: int | None
+
+
+def session_out(row: dict[str, Any]) -> SessionOut:
+    complete = row["recording_complete"]
+    return SessionOut(
+        id=row["id"],
+        patient_id=row["patient_id"],
+        schedule_version_id=row["schedule_version_id"],
+        mode=ControlMode(row["mode"]),
+        torque_controller=TorqueControllerKind(row["torque_controller"]),
+        device=DeviceKind(row["device_kind"]),
+        device_serial=row["device_serial"],
+        state=SessionState(row["state"]),
+        created_by=row["created_by"],
+        created_at_unix_s=row["created_at_unix_s"],
+        started_at_unix_s=row["started_at_unix_s"],
+        stopped_at_unix_s=row["stopped_at_unix_s"],
+        first_seq=row["first_seq"],
+        last_seq=row["last_seq"],
+        sample_count=row["sample_count"],
+        recording_complete=None if complete is None else bool(complete),
+        incomplete_reason=row["incomplete_reason"],
+    )
+
+
+def visible_session(svc: Services, user: User, session_id: int) -> dict[str, Any]:
+    """The session row if its patient is visible to this user (trainees: demo, simulated); else 404."""
+    row = svc.store.query_one("SELECT * FROM sessions WHERE id = ?", (session_id,))
+    if row is None:
+        raise HTTPException(status_code=404, detail=f"session {session_id} not found")
+    try:
+        visible_patient(svc, user, row["patient_id"], include_deleted=True)
+    except HTTPException as exc:
+        raise HTTPException(status_code=404, detail=f"session {session_id} not found") from exc
+    if user.role is Role.TRAINEE and row["device_kind"] != DeviceKind.SIMULATED.value:
+        raise HTTPException(status_code=404, detail=f"session {session_id} not found")
+    return row
+
+
+def add_event(
+    svc: Services, db: Any, session_id: int, kind: EventKind, detail: dict[str, Any], user: User | None
+) -> None:
+    db.execute(
+        "INSERT INTO session_events (session_id, at_unix_s, kind, detail_json, account_id)"
+        " VALUES (?, ?, ?, ?, ?)",
+        [session_id, svc.clock(), kind.value, json.dumps(detail), user.id if user else None],
+    )
+
+
+def command(svc: Services, kind: CommandKind, args: dict[str, Any] | None = None) -> LinkReply:
+    """Send a command to the controller; 503 without a controller, 409 with its reason when refused."""
+    if svc.link is None:
+        raise HTTPException(status_code=503, detail="controller not connected")
+    reply = svc.link.request(kind, args, timeout_s=svc.settings.controller_timeout_s)
+    if not reply.ok:
+        raise HTTPException(status_code=409, detail=f"controller refused {kind.value}: {reply.reason}")
+    return reply
+
+
+def _set_state(svc: Services, session_id: int, state: SessionState, **columns: Any) -> None:
+    with svc.store.write() as db:
+        sets = ", ".join(["state = ?", *(f"{k} = ?" for k in columns)])
+        db.execute(f"UPDATE sessions SET {sets} WHERE id = ?", [state.value, *columns.values(), session_id])
+
+
+def _reload(svc: Services, session_id: int) -> SessionOut:
+    row = svc.store.query_one("SELECT * FROM sessions WHERE id = ?", (session_id,))
+    assert row is not None
+    return session_out(row)
+
+
+def _finish_recording(svc: Services, session_id: int, reason: str = "") -> None:
+    recorder = svc.recorder
+    if recorder is not None and recorder.session_id == session_id:
+        recorder.finish(reason=reason)
+    else:
+        with svc.store.write() as db:
+            db.execute(
+                "UPDATE sessions SET recording_complete = ?, incomplete_reason = ? WHERE id = ?"
+                " AND recording_complete IS NULL",
+                [0 if reason else 1, reason, session_id],
+            )
+    conn = svc.store.reader()
+    try:
+        metrics = compute_metrics(conn, session_id)
+    finally:
+        conn.close()
+    with svc.store.write() as db:
+        db.execute(
+            "INSERT OR REPLACE INTO session_metrics (session_id, metrics_json, computed_at_unix_s)"
+            " VALUES (?, ?, ?)",
+            [session_id, json.dumps(metrics), svc.clock()],
+        )
+
+
+@router.post("/api/sessions", status_code=201)
+def create_session(body: SessionCreate, user: CareUser, svc: Svc) -> SessionOut:
+    visible_patient(svc, user, body.patient_id)
+    if user.role is Role.TRAINEE and body.device is not DeviceKind.SIMULATED:
+        raise HTTPException(status_code=403, detail="trainees may only use the simulated device")
+    if body.device is DeviceKind.REAL and not body.device_serial.strip():
+        raise HTTPException(
+            status_code=422,
+            detail=[
+                {
+                    "loc": ["body", "device_serial"],
+                    "type": "missing",
+                    "msg": "device_serial is required for a real device",
+                }
+            ],
+        )
+    if body.schedule_version_id is not None:
+        try:
+            version = load_version(svc, user, body.schedule_version_id)
+        except HTTPException as exc:
+            raise HTTPException(
+                status_code=422,
+                detail=[
+                    {
+                        "loc": ["body", "schedule_version_id"],
+                        "type": "not_found",
+                        "msg": f"schedule version {body.schedule_version_id} does not exist",
+                    }
+                ],
+            ) from exc
+        if version.patient_id != body.patient_id:
+            raise HTTPException(
+                status_code=422,
+                detail=[
+                    {
+                        "loc": ["body", "schedule_version_id"],
+                        "type": "wrong_patient",
+                        "msg": f"schedule version {body.schedule_version_id} belongs to another patient",
+                    }
+                ],
+            )
+    elif body.mode in (ControlMode.VARIABLE_IMPEDANCE, ControlMode.FIXED_IMPEDANCE):
+        raise HTTPException(
+            status_code=422,
+            detail=[
+                {
+                    "loc": ["body", "schedule_version_id"],
+                    "type": "missing",
+                    "msg": f"schedule_version_id is required for mode {body.mode.value}",
+                }
+            ],
+        )
+    with svc.store.write() as db:
+        cursor = db.execute(
+            "INSERT INTO sessions (patient_id, schedule_version_id, mode, torque_controller, device_kind,"
+            " device_serial, state, created_by, created_at_unix_s)"
+            " VALUES (?, ?, ?, ?, ?, ?, 'created', ?, ?)",
+            [
+                body.patient_id,
+                body.schedule_version_id,
+                body.mode.value,
+                body.torque_controller.value,
+                body.device.value,
+                body.device_serial.strip(),
+                user.id,
+                svc.clock(),
+            ],
+        )
+        session_id = int(cursor.lastrowid or 0)
+        svc.audit(db, user, "session.create", "session", session_id)
+    return _reload(svc, session_id)
+
+
+@router.get("/api/sessions/{session_id}")
+def get_session(session_id: RowId, user: CareUser, svc: Svc) -> SessionOut:
+    row = visible_session(svc, user, session_id)
+    svc.audit_now(user, "session.read", "session", session_id)
+    return session_out(row)
+
+
+@router.get("/api/patients/{patient_id}/sessions")
+def list_sessions(patient_id: RowId, user: CareUser, svc: Svc) -> list[SessionOut]:
+    visible_patient(svc, user, patient_id, include_deleted=True)
+    rows = svc.store.query_all("SELECT * FROM sessions WHERE patient_id = ? ORDER BY id", (patient_id,))
+    if user.role is Role.TRAINEE:
+        rows = [r for r in rows if r["device_kind"] == DeviceKind.SIMULATED.value]
+    svc.audit_now(user, "session.list", "patient", patient_id)
+    return [session_out(r) for r in rows]
+
+
+@router.post("/api/sessions/{session_id}/start")
+def start_session(session_id: RowId, user: CareUser, svc: Svc) -> SessionOut:
+    row = visible_session(svc, user, session_id)
+    state = SessionState(row["state"])
+    if state not in (SessionState.CREATED, SessionState.PAUSED):
+        raise HTTPException(status_code=409, detail=f"session {session_id} is {state.value}; cannot start")
+    busy = svc.store.query_one(
+        "SELECT id FROM sessions WHERE state IN ('running', 'paused') AND id != ?", (session_id,)
+    )
+    if busy is not None:
+        raise HTTPException(status_code=409, detail=f"session {busy['id']} is still open; stop it first")
+    if state is SessionState.CREATED:
+        patient = visible_patient(svc, user, row["patient_id"])
+        command(
+            svc,
+            CommandKind.SET_LIMITS,
+            {
+                "torque_limit_nm": patient["torque_limit_nm"],
+                "knee_min_rad": math.radians(patient["knee_min_deg"]),
+                "knee_max_rad": math.radians(patient["knee_max_deg"]),
+            },
+        )
+        command(svc, CommandKind.SET_TORQUE_CONTROLLER, {"kind": row["torque_controller"]})
+        mode_args: dict[str, Any] = {"mode": row["mode"]}
+        if row["schedule_version_id"] is not None:
+            version = load_version(svc, user, row["schedule_version_id"])
+            command(svc, CommandKind.LOAD_SCHEDULE, {"schedule": controller_schedule(version.phases)})
+            if row["mode"] == ControlMode.FIXED_IMPEDANCE.value:
+                # Fixed impedance runs the schedule's first phase for the whole session.
+                first = version.phases[0]
+                mode_args |= {
+                    "stiffness_nm_per_rad": first.stiffness_nm_per_rad,
+                    "damping_nm_s_per_rad": first.damping_nm_s_per_rad,
+                }
+                if first.equilibrium_angle_deg is not None:
+                    mode_args["equilibrium_angle_rad"] = math.radians(first.equilibrium_angle_deg)
+        command(svc, CommandKind.SET_MODE, mode_args)
+    # Record from before the enable so that the first moving sample is in the record.
+    if svc.recorder is not None:
+        svc.recorder.begin(session_id)
+    try:
+        command(svc, CommandKind.ENABLE)
+    except HTTPException:
+        if svc.recorder is not None and state is SessionState.CREATED:
+            svc.recorder.abandon()
+        raise
+    kind = EventKind.START if state is SessionState.CREATED else EventKind.RESUME
+    with svc.store.write() as db:
+        if state is SessionState.CREATED:
+            db.execute("UPDATE sessions SET started_at_unix_s = ? WHERE id = ?", [svc.clock(), session_id])
+        db.execute("UPDATE sessions SET state = 'running' WHERE id = ?", [session_id])
+        add_event(svc, db, session_id, kind, {}, user)
+        svc.audit(db, user, f"session.{kind.value}", "session", session_id)
+    return _reload(svc, session_id)
+
+
+@router.post("/api/sessions/{session_id}/pause")
+def pause_session(session_id: RowId, user: CareUser, svc: Svc) -> SessionOut:
+    row = visible_session(svc, user, session_id)
+    if row["state"] != SessionState.RUNNING.value:
+        raise HTTPException(status_code=409, detail=f"session {session_id} is {row['state']}; cannot pause")
+    command(svc, CommandKind.STOP)
+    with svc.store.write() as db:
+        db.execute("UPDATE sessions SET state = 'paused' WHERE id = ?", [session_id])
+        add_event(svc, db, session_id, EventKind.PAUSE, {}, user)
+        svc.audit(db, user, "session.pause", "session", session_id)
+    return _reload(svc, session_id)
+
+
+@router.post("/api/sessions/{session_id}/stop")
+def stop_session(session_id: RowId, user: CareUser, svc: Svc) -> SessionOut:
+    row = visible_session(svc, user, session_id)
+    if row["state"] not in (SessionState.RUNNING.value, SessionState.PAUSED.value):
+        raise HTTPException(status_code=409, detail=f"session {session_id} is {row['state']}; cannot stop")
+    command(svc, CommandKind.STOP)
+    command(svc, CommandKind.DISABLE)
+    _set_state(svc, session_id, SessionState.STOPPED, stopped_at_unix_s=svc.clock())
+    _finish_recording(svc, session_id)
+    with svc.store.write() as db:
+        add_event(svc, db, session_id, EventKind.STOP, {}, user)
+        svc.audit(db, user, "session.stop", "session", session_id)
+    return _reload(svc, session_id)
+
+
+def emergency_stop(svc: Services, user: User | None, reason: str) -> LinkReply:
+    """Quick stop of the device first, bookkeeping after; an open session ends as aborted."""
+    reply = svc.link.estop(reason) if svc.link is not None else LinkReply(False, "controller not connected")
+    open_row = svc.store.query_one("SELECT id FROM sessions WHERE state IN ('running', 'paused')")
+    if open_row is not None:
+        session_id = int(open_row["id"])
+        _set_state(svc, session_id, SessionState.ABORTED, stopped_at_unix_s=svc.clock())
+        with svc.store.write() as db:
+            add_event(svc, db, session_id, EventKind.ESTOP, {"reason": reason, "device_ok": reply.ok}, user)
+        _finish_recording(svc, session_id)
+    with svc.store.write() as db:
+        svc.audit(
+            db, user, "estop", "session" if open_row else "device", int(open_row["id"]) if open_row else None
+        )
+    return reply
+
+
+@router.post("/api/sessions/{session_id}/estop")
+def estop_session(session_id: RowId, user: CareUser, svc: Svc, body: EstopIn | None = None) -> SessionOut:
+    visible_session(svc, user, session_id)
+    reply = emergency_stop(svc, user, body.reason if body else "emergency stop from the console")
+    if not reply.ok:
+        raise HTTPException(
+            status_code=503, detail=f"emergency stop not confirmed by the controller: {reply.reason}"
+        )
+    return _reload(svc, session_id)
+
+
+@router.post("/api/sessions/{session_id}/impedance")
+def change_impedance(session_id: RowId, body: ImpedanceChange, user: CareUser, svc: Svc) -> SessionOut:
+    row = visible_session(svc, user, session_id)
+    if row["state"] not in (SessionState.RUNNING.value, SessionState.PAUSED.value):
+        raise HTTPException(status_code=409, detail=f"session {session_id} is {row['state']}; not live")
+    command(svc, CommandKind.SET_IMPEDANCE, body.model_dump())
+    with svc.store.write() as db:
+        add_event(svc, db, session_id, EventKind.SCHEDULE_CHANGE, body.model_dump(), user)
+        svc.audit(db, user, "schedule.live_change", "session", session_id)
+    return _reload(svc, session_id)
+
+
+def _events(svc: Services, session_id: int) -> list[EventOut]:
+    rows = svc.store.query_all("SELECT * FROM session_events WHERE session_id = ? ORDER BY id", (session_id,))
+    return [
+        EventOut(
+            id=r["id"],
+            session_id=r["session_id"],
+            at_unix_s=r["at_unix_s"],
+            kind=EventKind(r["kind"]),
+            detail=json.loads(r["detail_json"]),
+            account_id=r["account_id"],
+        )
+        for r in rows
+    ]
+
+
+@router.get("/api/sessions/{session_id}/events")
+def list_events(session_id: RowId, user: CareUser, svc: Svc) -> list[EventOut]:
+    visible_session(svc, user, session_id)
+    svc.audit_now(user, "session.events.read", "session", session_id)
+    return _events(svc, session_id)
+
+
+@router.post("/api/sessions/{session_id}/events", status_code=201)
+def add_note(session_id: RowId, body: NoteIn, user: CareUser, svc: Svc) -> list[EventOut]:
+    visible_session(svc, user, session_id)
+    with svc.store.write() as db:
+        add_event(svc, db, session_id, EventKind.NOTE, {"text": body.text}, user)
+        svc.audit(db, user, "session.note", "session", session_id)
+    return _events(svc, session_id)
+
+
+def session_metrics(svc: Services, session_id: int) -> dict[str, Any]:
+    stored = svc.store.query_one(
+        "SELECT metrics_json FROM session_metrics WHERE session_id = ?", (session_id,)
+    )
+    if stored is not None:
+        metrics: dict[str, Any] = json.loads(stored["metrics_json"])
+        return metrics
+    conn = svc.store.reader()
+    try:
+        return compute_metrics(conn, session_id)
+    finally:
+        conn.close()
+
+
+@router.get("/api/sessions/{session_id}/metrics")
+def get_metrics(session_id: RowId, user: CareUser, svc: Svc) -> dict[str, Any]:
+    visible_session(svc, user, session_id)
+    svc.audit_now(user, "session.metrics.read", "session", session_id)
+    return session_metrics(svc, session_id)
+
+
+@router.get("/api/sessions/{session_id}/samples")
+def get_samples(
+    session_id: RowId,
+    user: CareUser,
+    svc: Svc,
+    from_seq: SeqNo = None,
+    to_seq: SeqNo = None,
+    max_points: int = Query(default=2000, ge=2, le=MAX_CHART_POINTS),
+) -> dict[str, Any]:
+    row = visible_session(svc, user, session_id)
+    lo = from_seq if from_seq is not None else (row["first_seq"] or 0)
+    hi = to_seq if to_seq is not None else (row["last_seq"] if row["last_seq"] is not None else -1)
+    span = max(hi - lo + 1, 0)
+    stride = max(1, math.ceil(span / max_points))
+    conn = svc.store.reader()
+    kept: list[pa.RecordBatch] = []
+    try:
+        # Block by block, keeping only the chart's points: a whole session never sits in memory.
+        for batch in iter_batches(conn, session_id, lo, hi) if hi >= lo else ():
+            keep = (batch.column("seq").to_numpy() - lo) % stride == 0
+            kept.append(batch.filter(pa.array(keep)))
+    finally:
+        conn.close()
+    svc.audit_now(user, "session.samples.read", "session", session_id)
+    samples = [s for batch in kept for s in to_samples(batch)]
+    return {"stride": stride, "samples": [live_sample(s) for s in samples]}
+
+
+def live_sample(s: Any) -> dict[str, Any]:
+    """A sample as the console's charts and live view take it (angles in degrees)."""
+    return {
+        "seq": s.seq,
+        "t_s": s.t_s,
+        "knee_angle_deg": math.degrees(s.knee_angle_rad),
+        "reference_angle_deg": math.degrees(s.reference_angle_rad),
+        "desired_torque_nm": s.desired_torque_nm,
+        "measured_torque_nm": s.measured_torque_nm,
+        "gait_phase": s.gait_phase,
+        "gait_progress": s.gait_progress,
+        "stiffness_nm_per_rad": s.stiffness_nm_per_rad,
+        "damping_nm_s_per_rad": s.damping_nm_s_per_rad,
+        "drive_state": s.drive_state,
+        "fault": s.fault,
+    }
+
+
+@router.get("/api/patients/{patient_id}/progress")
+def get_progress(patient_id: RowId, user: CareUser, svc: Svc) -> dict[str, Any]:
+    visible_patient(svc, user, patient_id, include_deleted=True)
+    rows = svc.store.query_all(
+        "SELECT id, started_at_unix_s, mode, device_kind FROM sessions WHERE patient_id = ?"
+        " AND state IN ('stopped', 'aborted') ORDER BY started_at_unix_s, id",
+        (patient_id,),
+    )
+    if user.role is Role.TRAINEE:
+        rows = [r for r in rows if r["device_kind"] == DeviceKind.SIMULATED.value]
+    points = []
+    for r in rows:
+        m = session_metrics(svc, r["id"])
+        points.append(
+            {
+                "session_id": r["id"],
+                "started_at_unix_s": r["started_at_unix_s"],
+                "mode": r["mode"],
+                "knee_rom_deg": m["knee_rom_deg"],
+                "mean_stiffness_nm_per_rad": m["mean_stiffness_nm_per_rad"],
+                "rms_torque_error_nm": m["rms_torque_error_nm"],
+                "duration_s": m["duration_s"],
+                "gait_cycles": m["gait_cycles"],
+            }
+        )
+    svc.audit_now(user, "patient.progress.read", "patient", patient_id)
+    return {"patient_id": patient_id, "sessions": points}

@@ -1,0 +1,41 @@
+"""Settings of the backend process (environment GENU_*, optional TOML file named by GENU_CONFIG)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from pydantic import Field, field_validator
+
+from controller.settings import _GenuSettings
+
+_REPO_ROOT = Path(__file__).resolve().parent.parent
+
+
+class BackendSettings(_GenuSettings):
+    """The backend: API, console, recorder. It listens on loopback unless told otherwise."""
+
+    db_path: Path = Path("var/genu.sqlite")
+    host: str = "127.0.0.1"
+    port: int = Field(default=8000, ge=1, le=65535)
+    frontend_dist: Path = _REPO_ROOT / "frontend" / "dist"
+    migrations_dir: Path = _REPO_ROOT / "migrations"
+    session_idle_timeout_s: float = Field(default=900.0, gt=0.0, le=86_400.0)
+    #: Failed logins per username (or per client address) before the login is throttled.
+    login_max_failures: int = Field(default=5, ge=1, le=100)
+    login_lockout_s: float = Field(default=300.0, gt=0.0, le=86_400.0)
+    controller_command_endpoint: str = "tcp://127.0.0.1:5560"
+    controller_telemetry_endpoint: str = "tcp://127.0.0.1:5561"
+    controller_estop_endpoint: str = "tcp://127.0.0.1:5562"
+    controller_timeout_s: float = Field(default=1.0, gt=0.0, le=10.0)
+    #: Live console rate; the console needs at least 50 Hz for smooth plots.
+    live_rate_hz: float = Field(default=50.0, ge=50.0, le=500.0)
+    viser_url: str = ""
+    #: Cookie `Secure` flag: on behind TLS, off on plain loopback HTTP.
+    cookie_secure: bool = False
+
+    @field_validator("host")
+    @classmethod
+    def _loopback_default(cls, value: str) -> str:
+        if not value:
+            raise ValueError("host must not be empty")
+        return value

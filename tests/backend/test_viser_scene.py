@@ -1,0 +1,191 @@
+"""The 3D knee view: a real viser server on a free loopback port, posed from telemetry samples."""
+
+from __future__ import annotations
+
+import math
+import socket
+import time
+import urllib.request
+from dataclasses import dataclass
+from pathlib import Path
+from typing import cast
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from backend.app import build_services, create_app
+from backend.device_link import DeviceLink
+from backend.settings import BackendSettings
+from backend.telemetry_hub import TelemetryHub
+from backend.viser_scene import (
+    ARC_SEGMENTS,
+    FULL_SCALE_ARC_RAD,
+    NO_PHASE_COLOUR,
+    PHASE_COLOURS,
+    KneeScene,
+    knee_scene_hook,
+    rotation_about_knee_axis,
+    torque_arc_points,
+)
+from controller.errors import ConfigurationError
+from controller.link.messages import TelemetrySample
+from controller.modes import GaitPhase
+
+
+@dataclass(frozen=True)
+class Sample:
+    t_s: float
+    knee_angle_rad: float
+    reference_angle_rad: float
+    measured_torque_nm: float
+    gait_phase: str
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.fixture
+def scene() -> KneeScene:
+    knee = KneeScene(free_port(), start_render_thread=False)
+    yield knee  # type: ignore[misc]
+    knee.close()
+
+
+def test_server_serves_its_page_on_loopback(scene: KneeScene) -> None:
+    assert scene.host == "127.0.0.1"
+    with urllib.request.urlopen(scene.url, timeout=5) as response:
+        assert response.status == 200
+        assert b"<html" in response.read(2000).lower()
+
+
+def test_update_poses_shank_ghost_arc_and_colour(scene: KneeScene) -> None:
+    assert scene.render_once() is False  # nothing to show yet
+    scene.update(Sample(0.5, math.radians(40), math.radians(55), 8.0, GaitPhase.MID_SWING.value))
+    assert scene.render_once() is True
+    pose = scene.applied
+    assert pose is not None
+    assert np.allclose(scene._shank.wxyz, rotation_about_knee_axis(math.radians(40)))
+    assert np.allclose(scene._ghost.wxyz, rotation_about_knee_axis(math.radians(55)))
+    assert pose.phase_colour == PHASE_COLOURS[GaitPhase.MID_SWING]
+    assert tuple(scene._shank_cuff.color) == PHASE_COLOURS[GaitPhase.MID_SWING]
+    assert scene._label.text == "+8.0 N·m"
+    # Nothing new: the render thread would not touch the scene.
+    assert scene.render_once() is False
+
+
+def test_only_the_newest_sample_is_rendered(scene: KneeScene) -> None:
+    for i in range(100):
+        scene.update(Sample(i * 0.005, math.radians(i * 0.5), 0.0, 0.0, ""))
+    assert scene.render_once() is True
+    assert scene.render_count == 1
+    pose = scene.applied
+    assert pose is not None and pose.t_s == pytest.approx(99 * 0.005)
+    assert pose.phase_colour == NO_PHASE_COLOUR
+
+
+def test_render_thread_applies_samples_by_itself() -> None:
+    with KneeScene(free_port(), render_rate_hz=60.0) as knee:
+        knee.update(Sample(1.0, 0.3, 0.2, -4.0, GaitPhase.LOADING_RESPONSE.value))
+        deadline = time.monotonic() + 3.0
+        while knee.applied is None and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert knee.applied is not None
+        assert knee.applied.knee_angle_rad == pytest.approx(0.3)
+
+
+def test_torque_arc_span_is_proportional_and_saturates() -> None:
+    def span(torque: float) -> float:
+        pts = torque_arc_points(0.0, torque)
+        start, end = pts[0, 0], pts[-1, 1]
+        a0 = math.atan2(-start[0], -start[2])
+        a1 = math.atan2(-end[0], -end[2])
+        return float(np.unwrap([a0, a1])[1] - a0)
+
+    assert torque_arc_points(0.0, 5.0).shape == (ARC_SEGMENTS, 2, 3)
+    assert span(3.75) == pytest.approx(FULL_SCALE_ARC_RAD / 4, rel=1e-3)
+    assert span(-3.75) == pytest.approx(-FULL_SCALE_ARC_RAD / 4, rel=1e-3)
+    assert span(0.0) == pytest.approx(0.0)
+    # Saturation at full scale (15 N m) and a non-finite torque drawn as none.
+    assert np.allclose(torque_arc_points(0.0, 100.0), torque_arc_points(0.0, 15.0))
+    assert np.allclose(torque_arc_points(0.0, float("nan")), torque_arc_points(0.0, 0.0))
+
+
+def test_replay_slider_seeks_to_the_sample_at_that_time(scene: KneeScene) -> None:
+    samples = [Sample(t * 0.1, math.radians(t), 0.0, 0.0, "") for t in range(50)]
+    scene.replay(list(reversed(samples)))
+    assert scene.replaying
+    scene.render_once()
+    assert scene.applied is not None and scene.applied.t_s == pytest.approx(0.0)
+    scene.seek(2.34)
+    scene.render_once()
+    assert scene.applied.t_s == pytest.approx(2.3)
+    assert scene.applied.knee_angle_rad == pytest.approx(math.radians(23))
+    scene._replay_slider.value = 4.0  # as the slider in the page would
+    scene.render_once()
+    assert scene.applied.t_s == pytest.approx(4.0)
+    # Live telemetry does not fight the slider during a replay ...
+    scene.update(Sample(99.0, 1.0, 0.0, 0.0, ""))
+    assert scene.render_once() is False
+    assert scene.applied.t_s == pytest.approx(4.0)
+    # ... and shows again once the replay is left.
+    scene.live()
+    assert not scene.replaying
+    scene.update(Sample(99.0, 1.0, 0.0, 0.0, ""))
+    assert scene.render_once() is True
+    assert scene.applied.t_s == pytest.approx(99.0)
+
+
+def test_bad_arguments_are_refused_with_the_limit() -> None:
+    with pytest.raises(ConfigurationError, match="port"):
+        KneeScene(0)
+    with pytest.raises(ConfigurationError, match="render_rate_hz"):
+        KneeScene(free_port(), render_rate_hz=float("nan"))
+
+
+def _telemetry(seq: int, knee_angle_rad: float) -> TelemetrySample:
+    values = dict.fromkeys(TelemetrySample.field_names(), 0.0)
+    values.update(
+        seq=seq,
+        drive_state="OPERATION_ENABLED",
+        mode="transparent",
+        torque_controller="hinf",
+        gait_phase=GaitPhase.TERMINAL_STANCE.value,
+        knee_angle_rad=knee_angle_rad,
+        reference_angle_rad=0.1,
+        measured_torque_nm=3.0,
+        overrun=False,
+        limit_flags=0,
+        fault="",
+    )
+    return TelemetrySample(**values)  # type: ignore[arg-type]
+
+
+def test_startup_hook_publishes_the_url_and_follows_the_hub(tmp_path: Path) -> None:
+    settings = BackendSettings(db_path=tmp_path / "genu.sqlite")
+    port = free_port()
+    app = create_app(settings, startup_hooks=(knee_scene_hook(port),))
+    scene: KneeScene = app.state.services.extras["knee_scene"]
+    try:
+        with TestClient(app) as client:
+            assert client.get("/api/viser").json() == {"url": f"http://127.0.0.1:{port}/"}
+    finally:
+        scene.close()
+
+    # With a controller link the hub hands every batch to the scene; the newest sample wins.
+    svc = build_services(settings, None)
+    svc.hub = TelemetryHub(cast(DeviceLink, object()), None)
+    knee_scene_hook(free_port())(app, svc)
+    scene = svc.extras["knee_scene"]
+    try:
+        svc.hub.publish([_telemetry(1, 0.2), _telemetry(2, 0.7)])
+        scene.render_once()
+        assert scene.applied is not None
+        assert scene.applied.knee_angle_rad == pytest.approx(0.7)
+        assert scene.applied.phase_colour == PHASE_COLOURS[GaitPhase.TERMINAL_STANCE]
+    finally:
+        scene.close()
+        svc.store.close()
