@@ -38,11 +38,26 @@ def genu_argv(*args: str) -> tuple[str, ...]:
     return (sys.executable, "-m", "controller.cli", *args)
 
 
+def free_ports(count: int, avoid: set[int] | None = None) -> list[int]:
+    """`count` distinct free TCP ports on 127.0.0.1 (held open together so none repeats)."""
+    sockets: list[socket.socket] = []
+    ports: list[int] = []
+    try:
+        while len(ports) < count:
+            s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+            sockets.append(s)
+            s.bind(("127.0.0.1", 0))
+            port = int(s.getsockname()[1])
+            if port not in (avoid or set()):
+                ports.append(port)
+        return ports
+    finally:
+        for s in sockets:
+            s.close()
+
+
 def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        port: int = s.getsockname()[1]
-        return port
+    return free_ports(1)[0]
 
 
 def port_open(port: int, host: str = "127.0.0.1") -> bool:

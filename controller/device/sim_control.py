@@ -29,8 +29,16 @@ class SimControlClient:
         status: dict[str, Any] = self._call({"op": "status"})["status"]
         return status
 
-    def set_behaviour(self, behaviour: PatientBehaviour) -> None:
-        self._call({"op": "set_behaviour", "behaviour": PatientBehaviour(behaviour).value})
+    def set_behaviour(self, behaviour: PatientBehaviour, params: dict[str, float] | None = None) -> None:
+        """Select the simulated patient; `params` names fields of its parameters dataclass."""
+        request: dict[str, object] = {"op": "set_behaviour", "behaviour": PatientBehaviour(behaviour).value}
+        if params:
+            request["params"] = dict(params)
+        self._call(request)
+
+    def set_thigh_angle(self, thigh_angle_rad: float) -> None:
+        """The patient's posture: 0 standing, pi/2 seated (thigh horizontal)."""
+        self._call({"op": "set_thigh_angle", "thigh_angle_rad": float(thigh_angle_rad)})
 
     def inject(self, fault: SimFault, value: float | None = None) -> None:
         request: dict[str, Any] = {"op": "inject", "fault": SimFault(fault).value}

@@ -20,7 +20,7 @@ import random
 import struct
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 from enum import Enum, StrEnum
 from typing import Any, Protocol, cast, runtime_checkable
@@ -37,7 +37,7 @@ from controller.device.sim_bus import FaultyNetwork, LinkFaults
 from controller.errors import CommandRejected, ConfigurationError
 from controller.modes import PatientBehaviour
 from controller.plant.interface import DrivePhysics
-from controller.plant.patient import Patient, make_patient
+from controller.plant.patient import Patient, make_patient, patient_parameters
 
 logger = logging.getLogger(__name__)
 
@@ -111,6 +111,8 @@ class PatientPhysics(Protocol):
     """Physics with a simulated patient on the leg (SimulatedOrthosis)."""
 
     def set_patient(self, patient: Patient) -> None: ...
+
+    def set_thigh_angle(self, thigh_angle_rad: float) -> None: ...
 
 
 class FaultReaction(Enum):
@@ -338,11 +340,29 @@ class SimulatedEpos:
                 self._frozen_output = None
             self._apply_link_faults()
 
-    def set_patient_behaviour(self, behaviour: PatientBehaviour) -> None:
+    def set_patient_behaviour(
+        self, behaviour: PatientBehaviour, params: Mapping[str, float] | None = None
+    ) -> None:
         if not isinstance(self._physics, PatientPhysics):
             raise CommandRejected("this physics has no simulated patient", field="behaviour")
+        try:
+            patient = make_patient(behaviour, patient_parameters(behaviour, params) if params else None)
+        except ConfigurationError as exc:
+            raise CommandRejected(str(exc), field="params") from None
         with self._lock:
-            self._physics.set_patient(make_patient(behaviour))
+            self._physics.set_patient(patient)
+
+    def set_thigh_angle(self, thigh_angle_rad: float) -> None:
+        """The patient's posture: thigh from vertical, rad (0 standing, pi/2 seated)."""
+        if not isinstance(self._physics, PatientPhysics):
+            raise CommandRejected("this physics has no simulated leg", field="thigh_angle_rad")
+        if not (math.isfinite(thigh_angle_rad) and 0.0 <= thigh_angle_rad <= math.pi / 2):
+            raise CommandRejected(
+                f"thigh_angle_rad={thigh_angle_rad}: must lie in [0, {math.pi / 2:.4f}] rad",
+                field="thigh_angle_rad",
+            )
+        with self._lock:
+            self._physics.set_thigh_angle(thigh_angle_rad)
 
     def status(self) -> SimStatus:
         with self._lock:

@@ -7,7 +7,8 @@ with interface="remote", channel="ws://HOST:PORT/".
 
 Control requests (msgpack maps) and replies:
     {"op": "status"}                                   -> {"ok": true, "status": {...}}
-    {"op": "set_behaviour", "behaviour": "walker"}     -> {"ok": true}
+    {"op": "set_behaviour", "behaviour": "walker", "params": {"cycle_time_s": 2.2}} -> {"ok": true}
+    {"op": "set_thigh_angle", "thigh_angle_rad": 1.5708}  -> {"ok": true}  (seated)
     {"op": "inject", "fault": "drop_frames", "value": 0.2} -> {"ok": true}  (value optional)
     {"op": "clear", "fault": "bus_silence" | null}     -> {"ok": true}
     anything refused                                   -> {"ok": false, "error": "...", "field": "..."}
@@ -32,6 +33,7 @@ from can_remote.server import RemoteServer
 
 from controller.device.sim_node import SimFault, SimulatedEpos
 from controller.errors import CommandRejected, ConfigurationError
+from controller.loop.realtime import raise_calling_thread_to_fifo
 from controller.modes import PatientBehaviour
 from controller.plant.interface import DrivePhysics
 from controller.settings import SimulatorSettings, load
@@ -72,7 +74,16 @@ def handle_control(sim: SimulatedEpos, request: Any) -> dict[str, Any]:
         if op == "status":
             return {"ok": True, "status": sim.status().as_dict()}
         if op == "set_behaviour":
-            sim.set_patient_behaviour(_enum(PatientBehaviour, request.get("behaviour"), "behaviour"))
+            params = request.get("params")
+            if params is not None and not isinstance(params, dict):
+                raise CommandRejected("params must be a map of parameter names to numbers", field="params")
+            sim.set_patient_behaviour(_enum(PatientBehaviour, request.get("behaviour"), "behaviour"), params)
+            return {"ok": True}
+        if op == "set_thigh_angle":
+            angle = request.get("thigh_angle_rad")
+            if isinstance(angle, bool) or not isinstance(angle, (int, float)):
+                raise CommandRejected("thigh_angle_rad must be a number", field="thigh_angle_rad")
+            sim.set_thigh_angle(float(angle))
             return {"ok": True}
         if op == "inject":
             value = request.get("value")
@@ -90,7 +101,7 @@ def handle_control(sim: SimulatedEpos, request: Any) -> dict[str, Any]:
         return {"ok": False, "error": exc.reason, "field": exc.field}
     return {
         "ok": False,
-        "error": f"unknown op {op!r}; one of status, set_behaviour, inject, clear",
+        "error": f"unknown op {op!r}; one of status, set_behaviour, set_thigh_angle, inject, clear",
         "field": "op",
     }
 
@@ -115,6 +126,10 @@ def _serve_control(sim: SimulatedEpos, socket: zmq.Socket[bytes], stop: threadin
         else:
             reply = handle_control(sim, request)
         socket.send(msgpack.packb(reply))
+
+
+#: Below the controller's loop (80) and CAN receive thread (75), above everything else.
+SIM_FIFO_PRIORITY = 70
 
 
 def main(argv: Sequence[str]) -> int:
@@ -154,6 +169,10 @@ def main(argv: Sequence[str]) -> int:
     # keeps a SYNC from waiting up to the default 5 ms behind a physics step.
     previous_interval = sys.getswitchinterval()
     sys.setswitchinterval(0.0005)
+    # A real EPOS is a dedicated real-time device: where permitted, every thread of the simulated one
+    # (drive, CAN server, control endpoint; all started below and inheriting it) runs SCHED_FIFO, so
+    # that other load on the machine does not make the simulated drive late.
+    raise_calling_thread_to_fifo(SIM_FIFO_PRIORITY)
     stop = threading.Event()
 
     def on_signal(signum: int, frame: FrameType | None) -> None:

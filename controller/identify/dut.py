@@ -16,6 +16,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
+from controller.control.torque_signals import TorqueSignal
 from controller.errors import ConfigurationError
 
 
@@ -45,6 +46,14 @@ class DesiredTorque:
 
 
 @dataclass(frozen=True, slots=True)
+class TrackedSignal:
+    """Torque loop tracking one of the controller's generators (sine, chirp, step; CEP 2015 sec. 5.1),
+    its time starting when the command is applied: the torque-tracking mode as the console runs it."""
+
+    signal: TorqueSignal
+
+
+@dataclass(frozen=True, slots=True)
 class Impedance:
     """Impedance law in cascade with the torque loop (CEP 2015 sec. 4.4)."""
 
@@ -67,7 +76,7 @@ class Idle:
     """Power stage off."""
 
 
-DutCommand = MotorVelocity | DesiredTorque | Impedance | Idle
+DutCommand = MotorVelocity | DesiredTorque | TrackedSignal | Impedance | Idle
 
 
 @dataclass(frozen=True, slots=True)

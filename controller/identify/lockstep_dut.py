@@ -1,47 +1,44 @@
-"""The device under test on the simulated orthosis, through the lockstep path (no bus, no sleeping).
+"""The device under test on the simulated orthosis, through the one lockstep path (no bus, no sleeping).
 
-Each `step()` is one SYNC cycle of controller.sim.lockstep: the command computed from the feedback
-latched at this SYNC takes effect at the next one, as on the CAN bus. The reference torque is the
-simulator's ground truth (the spring torque on the knee), standing in for the external torque
-sensor of CEP 2015 sec. 3.1.
+Every command runs through the controller's own `ControlChain` on a `controller.sim.chain_rig.LockstepRig`:
+a desired torque is the chain's torque-tracking mode (a constant `StepTorque`), a tracked signal is
+that mode with the generator itself, an impedance is the fixed-impedance mode about an angle
+(CEP 2015 eq. 17), and a motor velocity is the rig's direct velocity path (torque loop bypassed).
+Each `step()` is one SYNC cycle: the command computed from the feedback latched at this SYNC takes
+effect at the next one, as on the CAN bus. The reference torque is the simulator's ground truth (the
+spring torque on the knee), standing in for the external torque sensor of CEP 2015 sec. 3.1.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from controller.control.chain import ControlChain, TickOutput
 from controller.control.published import PUBLISHED_LOOP_RATE_HZ
 from controller.control.sensing import SensedState, SpringCalibration, TorqueSensing
 from controller.control.torque import TorqueController, make_torque_controller
-from controller.device.drive_io import DriveCommand
+from controller.device.drive_io import DriveFeedback
 from controller.errors import ConfigurationError
+from controller.identify.chain_route import route_command
 from controller.identify.dut import (
-    DesiredTorque,
     DutCommand,
     DutSample,
     FreeKnee,
     HeldKnee,
     Idle,
-    Impedance,
     ImposedKneeMotion,
     KneeFixture,
     MotionProfile,
-    MotorVelocity,
 )
 from controller.modes import PatientBehaviour, TorqueControllerKind
 from controller.plant.orthosis import SimulatedOrthosis
 from controller.plant.parameters import PlantParameters, default_parameters
 from controller.plant.patient import CompliantPatient, HeldPatient
-from controller.sim.lockstep import (
-    CW_ENABLE_OPERATION,
-    CW_SHUTDOWN,
-    MAX_TARGET_RPM,
-    LockstepDriveIO,
-    SimulatedClock,
-)
+from controller.sim.chain_rig import LockstepRig, RigDrive
 
 
 class ImposedMotionPatient:
@@ -94,6 +91,22 @@ class LockstepOptions:
             )
 
 
+class NoisyTorqueSensing(TorqueSensing):
+    """The chain's sensing with white noise on the torque estimate (noisy-sensor tests)."""
+
+    def __init__(
+        self, calibration: SpringCalibration, sample_rate_hz: float, noise_nm: float, seed: int
+    ) -> None:
+        super().__init__(calibration, sample_rate_hz)
+        self._noise_nm = noise_nm
+        self._rng = np.random.default_rng(seed)
+
+    def update(self, feedback: DriveFeedback) -> SensedState:
+        sensed = super().update(feedback)
+        noise = float(self._rng.normal(0.0, self._noise_nm))
+        return dataclasses.replace(sensed, torque_nm=sensed.torque_nm + noise)
+
+
 class LockstepDut:
     """DeviceUnderTest on a SimulatedOrthosis; ground truth exposed for tests through `orthosis`."""
 
@@ -104,30 +117,46 @@ class LockstepDut:
         params: PlantParameters | None = None,
         torque_controller: TorqueController | None = None,
         calibration: SpringCalibration | None = None,
+        orthosis: SimulatedOrthosis | None = None,
     ) -> None:
         self.options = options or LockstepOptions()
         o = self.options
         plant = params if params is not None else default_parameters(o.spring_number)
-        self.orthosis = SimulatedOrthosis(plant, HeldPatient(), knee_angle_rad=0.0)
-        self.clock = SimulatedClock()
-        self.io = LockstepDriveIO(self.orthosis, self.clock)
-        self._dt = 1.0 / o.loop_rate_hz
-        self.sensing = TorqueSensing(
-            calibration or SpringCalibration.published(o.spring_number), o.loop_rate_hz
+        self.orthosis = orthosis or SimulatedOrthosis(plant, HeldPatient(), knee_angle_rad=0.0)
+        dt = 1.0 / o.loop_rate_hz
+        cal = calibration or SpringCalibration.published(o.spring_number)
+        sensing = (
+            NoisyTorqueSensing(cal, o.loop_rate_hz, o.measurement_noise_nm, o.seed)
+            if o.measurement_noise_nm > 0.0
+            else TorqueSensing(cal, o.loop_rate_hz)
         )
-        self.torque_controller: TorqueController = torque_controller or make_torque_controller(
+        controller = torque_controller or make_torque_controller(
             o.torque_controller,
-            self._dt,
+            dt,
             spring_number=o.spring_number,
             stiffness_nm_per_rad=plant.spring.stiffness_compression_nm_per_rad,
         )
-        self._last_rpm = 0.0
-        self._rng = np.random.default_rng(o.seed)
+        # Mode changes complete within one tick: a test's desired torque is its excitation, which
+        # the console's blend between modes would low-pass.
+        self.chain = ControlChain(sensing, controller, mode_transition_s=dt / 2.0)
+        self.rig = LockstepRig(self.orthosis, self.chain)
+        self.clock = self.rig.clock
+        self.io = self.rig.io
         self._command: DutCommand = Idle()
-        self._last_kind: type | None = None
         self.io.sync()
-        first = self._sense()
-        self._sample = self._make_sample(first, first.torque_nm, 0.0, 0.0)
+        first = self.chain.sensing.update(self.io.read_feedback())
+        self._sample = DutSample(
+            t_s=first.timestamp_s,
+            motor_position_counts=self.io.read_feedback().motor_position_counts,
+            output_position_counts=self.io.read_feedback().output_position_counts,
+            motor_velocity_rpm=first.motor_velocity_rpm,
+            knee_angle_rad=first.knee_angle_rad,
+            knee_velocity_rad_per_s=first.knee_velocity_rad_per_s,
+            desired_torque_nm=0.0,
+            measured_torque_nm=first.torque_nm,
+            motor_velocity_command_rpm=0.0,
+            reference_torque_nm=self.orthosis.true_spring_torque_nm,
+        )
 
     # -- DeviceUnderTest --------------------------------------------------------------------------
 
@@ -153,64 +182,38 @@ class LockstepDut:
             raise ConfigurationError(f"fixture {fixture!r}: unknown")
 
     def apply(self, command: DutCommand) -> None:
-        if type(command) is not self._last_kind and isinstance(command, DesiredTorque | Impedance):
-            # Entering the torque loop from another mode: continue from the set-point now applied.
-            self.torque_controller.reset_bumpless(self._last_rpm, 0.0, self._sample.measured_torque_nm)
-        self._last_kind = type(command)
+        drive, rpm = route_command(self.chain, command, self._command)
         self._command = command
+        if drive is RigDrive.OFF:
+            self.rig.power_off()
+        elif drive is RigDrive.VELOCITY:
+            self.rig.drive_velocity(rpm)
+        else:
+            self.rig.drive_with_chain()
 
     def step(self) -> None:
-        self.io.sync()
-        sensed = self._sense()
-        measured = self._measured_torque(sensed)
-        desired, rpm = self._control(sensed, measured)
-        cw = CW_SHUTDOWN if isinstance(self._command, Idle) else CW_ENABLE_OPERATION
-        rpm_int = max(-MAX_TARGET_RPM, min(MAX_TARGET_RPM, round(rpm)))
-        self.io.write_command(DriveCommand(controlword=cw, target_velocity_rpm=rpm_int))
-        self._sample = self._make_sample(sensed, measured, desired, float(rpm_int))
-        self._last_rpm = float(rpm_int)
-        self.orthosis.step(self._dt)
-        self.clock.advance(self._dt)
+        out = self.rig.step()
+        self._sample = sample_of(
+            out, self.io.read_feedback(), self.rig.sent_rpm, self.orthosis.true_spring_torque_nm
+        )
 
     def read(self) -> DutSample:
         return self._sample
 
-    # -- internals --------------------------------------------------------------------------------
 
-    def _sense(self) -> SensedState:
-        return self.sensing.update(self.io.read_feedback())
-
-    def _measured_torque(self, sensed: SensedState) -> float:
-        noise = self.options.measurement_noise_nm
-        return sensed.torque_nm + (float(self._rng.normal(0.0, noise)) if noise > 0.0 else 0.0)
-
-    def _control(self, sensed: SensedState, measured: float) -> tuple[float, float]:
-        cmd = self._command
-        if isinstance(cmd, MotorVelocity):
-            return 0.0, cmd.velocity_rpm
-        if isinstance(cmd, Idle):
-            return 0.0, 0.0
-        if isinstance(cmd, DesiredTorque):
-            desired = cmd.torque_nm
-        else:
-            # CEP 2015 eq. 15 with a still reference: tau_d = k_v (theta_d - theta_l) - b_v dtheta_l.
-            desired = (
-                cmd.stiffness_nm_per_rad * (cmd.reference_angle_rad - sensed.knee_angle_rad)
-                - cmd.damping_nm_s_per_rad * sensed.knee_velocity_rad_per_s
-            )
-        return desired, self.torque_controller.update(desired, measured, self._dt)
-
-    def _make_sample(self, sensed: SensedState, measured: float, desired: float, rpm: float) -> DutSample:
-        feedback = self.io.read_feedback()
-        return DutSample(
-            t_s=sensed.timestamp_s,
-            motor_position_counts=feedback.motor_position_counts,
-            output_position_counts=feedback.output_position_counts,
-            motor_velocity_rpm=sensed.motor_velocity_rpm,
-            knee_angle_rad=sensed.knee_angle_rad,
-            knee_velocity_rad_per_s=sensed.knee_velocity_rad_per_s,
-            desired_torque_nm=desired,
-            measured_torque_nm=measured,
-            motor_velocity_command_rpm=rpm,
-            reference_torque_nm=self.orthosis.true_spring_torque_nm,
-        )
+def sample_of(
+    out: TickOutput, feedback: DriveFeedback, sent_rpm: float, reference_torque_nm: float | None
+) -> DutSample:
+    """A procedure's view of one chain tick."""
+    return DutSample(
+        t_s=out.t_s,
+        motor_position_counts=feedback.motor_position_counts,
+        output_position_counts=feedback.output_position_counts,
+        motor_velocity_rpm=out.motor_velocity_rpm,
+        knee_angle_rad=out.knee_angle_rad,
+        knee_velocity_rad_per_s=out.knee_velocity_rad_per_s,
+        desired_torque_nm=out.desired_torque_nm,
+        measured_torque_nm=out.measured_torque_nm,
+        motor_velocity_command_rpm=float(sent_rpm),
+        reference_torque_nm=reference_torque_nm,
+    )

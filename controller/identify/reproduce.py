@@ -1,4 +1,5 @@
-"""`genu reproduce`: the papers' experiments on the simulator, through the lockstep path.
+"""`genu reproduce`: the papers' experiments on the simulator, through the one lockstep path (the
+controller's ControlChain on controller.sim.chain_rig).
 
 One table (experiment, paper figure, Genu figure, ratio), printed and written as markdown and CSV
 with the Bode, coherence and time plots (PNG) to the output folder. The experiments run in a pool
@@ -9,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import math
 import multiprocessing
 import re
 import sys
@@ -21,11 +21,11 @@ from typing import Any
 
 import numpy as np
 
-from controller.identify.dut import DesiredTorque, FreeKnee, HeldKnee
-from controller.identify.frequency_response import ImpedanceTest, impedance_bandwidth, torque_bandwidth
+from controller.identify.frequency_response import ImpedanceTest, impedance_bandwidth
 from controller.identify.lockstep_dut import LockstepDut, LockstepOptions
 from controller.identify.motor_impedance import motor_impedance_test
 from controller.modes import TorqueControllerKind
+from controller.sim.experiments import chirp_bandwidth, sine_tracking
 
 README_START = "<!-- reproduce-table:start -->"
 README_END = "<!-- reproduce-table:end -->"
@@ -46,8 +46,6 @@ PAPER_KONG = {
     TorqueControllerKind.PI: (-9.534e-2, 1.040e-1, 1.614e-2),
     TorqueControllerKind.DOB: (1.311e-2, 1.464e-3, -2.941e-4),
 }
-SINE_AMPLITUDE_NM = 6.0
-SINE_FREQUENCY_HZ = 0.1
 
 
 @dataclass(frozen=True, slots=True)
@@ -84,8 +82,8 @@ def _fmt(v: float | None) -> str:
 
 
 def _job_torque_bandwidth(spring: int) -> JobResult:
-    run = torque_bandwidth(LockstepDut(LockstepOptions(spring_number=spring)))
-    bw = run.bandwidth
+    run = chirp_bandwidth(spring)
+    bw = run.estimate
     note = f"± {bw.uncertainty_hz:.2f} Hz (coherence bounds)"
     if bw.repetition_std_hz is not None:
         note += f", σ {bw.repetition_std_hz:.2f} Hz over {len(bw.repetition_bandwidths_hz)} sweeps"
@@ -113,35 +111,25 @@ def _job_torque_bandwidth(spring: int) -> JobResult:
 
 
 def _job_tracking(held: bool) -> JobResult:
-    dut = LockstepDut(LockstepOptions(spring_number=3))
-    dut.set_fixture(HeldKnee() if held else FreeKnee())
-    rate = dut.loop_rate_hz
-    settle_s, cycles = 2.0, 2
-    n = round((settle_s + cycles / SINE_FREQUENCY_HZ) * rate)
-    t = np.arange(n) / rate
-    desired = SINE_AMPLITUDE_NM * np.sin(2.0 * math.pi * SINE_FREQUENCY_HZ * t)
-    measured = np.empty(n)
-    knee = np.empty(n)
-    for k in range(n):
-        dut.apply(DesiredTorque(float(desired[k])))
-        dut.step()
-        s = dut.read()
-        measured[k], knee[k] = s.measured_torque_nm, s.knee_angle_rad
-    skip = round(settle_s * rate)
-    err = desired[skip:] - measured[skip:]
-    rms = float(np.sqrt(np.mean(err * err)))
+    run = sine_tracking(3, leg_held=held)
     label = "held" if held else "moving"
     row = Row(
         f"torque tracking rms error, leg {label} (6 N m, 0.1 Hz)",
         "CEP 2015 Fig. 19" + ("a" if held else "b"),
         PAPER_RMS_HELD_NM if held else PAPER_RMS_MOVING_NM,
-        rms,
+        run.rms_error_nm,
         "N m",
-        "" if held else f"knee range {np.ptp(knee[skip:]):.2f} rad",
+        "" if held else f"knee range {run.knee_range_rad:.2f} rad",
     )
-    return JobResult(
-        (row,), {f"tracking_{label}": {"t": t, "desired": desired, "measured": measured, "knee": knee}}
-    )
+    plots = {
+        f"tracking_{label}": {
+            "t": run.t_s,
+            "desired": run.desired_torque_nm,
+            "measured": run.measured_torque_nm,
+            "knee": run.knee_angle_rad,
+        }
+    }
+    return JobResult((row,), plots)
 
 
 def _job_gamma() -> JobResult:

@@ -6,7 +6,7 @@ costs about 150 bytes; the backend rebuilds them with `TelemetrySample.from_row`
 
 from __future__ import annotations
 
-from dataclasses import astuple, dataclass, fields
+from dataclasses import astuple, dataclass, field, fields
 from enum import StrEnum
 from typing import Any
 
@@ -69,3 +69,20 @@ class TelemetrySample:
     @classmethod
     def from_row(cls, row: list[Any] | tuple[Any, ...]) -> TelemetrySample:
         return cls(*row)
+
+
+@dataclass(frozen=True, slots=True)
+class Reply:
+    """The controller's answer to one command: accepted or refused, why, and any result data."""
+
+    ok: bool
+    reason: str = ""  # empty when accepted; otherwise in words a clinician can read
+    data: dict[str, Any] = field(default_factory=dict)
+
+    @classmethod
+    def accept(cls, **data: Any) -> Reply:
+        return cls(True, "", dict(data))
+
+    @classmethod
+    def refuse(cls, reason: str, **data: Any) -> Reply:
+        return cls(False, reason, dict(data))

@@ -9,7 +9,8 @@ truth of the walker's gait cycle (None for the others).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
 from typing import Protocol
 
 from controller.control.gait_reference import GaitReference
@@ -328,3 +329,39 @@ def make_patient(behaviour: PatientBehaviour, params: PatientParameters | None =
         )
     patient: Patient = cls(params)
     return patient
+
+
+_PARAMETER_CLASSES: dict[PatientBehaviour, type] = {
+    PatientBehaviour.HELD: HeldParameters,
+    PatientBehaviour.COMPLIANT: CompliantParameters,
+    PatientBehaviour.RESISTING: ResistingParameters,
+    PatientBehaviour.WALKER: WalkerParameters,
+    PatientBehaviour.SPASTIC: SpasticParameters,
+    PatientBehaviour.FATIGUING: FatiguingParameters,
+}
+#: The walker's gait is given by these two numbers on the link (the rest of GaitReference is fixed).
+_WALKER_GAIT_FIELDS = ("cycle_time_s", "range_of_motion_rad")
+
+
+def patient_parameters(behaviour: PatientBehaviour, values: Mapping[str, float]) -> PatientParameters:
+    """Parameters from plain numbers (the trainee console, tests); unknown names are refused."""
+    params_cls = _PARAMETER_CLASSES[PatientBehaviour(behaviour)]
+    names = {f.name for f in fields(params_cls)}
+    allowed = (names - {"gait"}) | (set(_WALKER_GAIT_FIELDS) if "gait" in names else set())
+    kwargs: dict[str, object] = {}
+    gait: dict[str, float] = {}
+    for name, value in values.items():
+        if name not in allowed:
+            raise ConfigurationError(
+                f"{name}: not a parameter of the {behaviour.value} patient (one of {sorted(allowed)})"
+            )
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+            raise ConfigurationError(f"{name}={value!r}: must be a finite number")
+        if name in _WALKER_GAIT_FIELDS:
+            gait[name] = float(value)
+        else:
+            kwargs[name] = float(value)
+    if gait:
+        kwargs["gait"] = GaitReference(**{"cycle_time_s": 3.0, **gait})
+    result: PatientParameters = params_cls(**kwargs)
+    return result

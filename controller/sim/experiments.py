@@ -1,40 +1,38 @@
-"""The papers' torque experiments, run on the simulated orthosis through the lockstep path.
+"""The papers' torque experiments, run on the simulated orthosis through the one lockstep path.
 
 - Torque bandwidth (CEP 2015 sec. 4.3.1, Fig. 14): desired torque a chirp of 5 N m, 0 -> 20 -> 0 Hz
-  in 20 s, repeated 4 times; H1 = S_xy / S_xx (Maia & Silva 1997) from scipy.signal.csd / welch;
-  bandwidth where |H1| first falls below -3 dB.
+  in 20 s, repeated 4 times; H1 = S_xy / S_xx (Maia & Silva 1997) and the -3 dB bandwidth from
+  controller.identify.frf.
 - Torque tracking (CEP 2015 sec. 5.1, Fig. 19): a 6 N m, 0.1 Hz sine, rms of the torque error, with
   the leg held still (Fig. 19a) or with a compliant seated leg that the torque moves (Fig. 19b).
 
-The controller is the published K(s) of ICAR eq. 14 in the velocity-sourced cascade at 200 Hz with
-the torque estimate of CEP 2015 sec. 4.1 (controller.control.sensing). The wiring of K's output to
-the EPOS set-point is a parameter: the paper's figures are reproduced with K's output given to the
-drive as rpm (`rpm_per_unit=1`), see docs/plant-calibration.md.
+Both are the controller's torque-tracking mode with its own generators (ChirpTorque, SineTorque)
+on the controller's ControlChain (controller.identify.lockstep_dut.LockstepDut), with the published
+K(s) of ICAR eq. 14 at 200 Hz and the torque estimate of CEP 2015 sec. 4.1. The wiring of K's output
+to the EPOS set-point is a parameter: the paper's figures are reproduced with K's output given to
+the drive as rpm (VelocityCommandScaling.NUMERIC_RPM), see docs/plant-calibration.md.
 """
 
 from __future__ import annotations
 
-import math
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from scipy import signal
 
-from controller.control.published import PUBLISHED_K, PUBLISHED_LOOP_RATE_HZ
-from controller.control.sensing import SpringCalibration, TorqueSensing
-from controller.control.statespace import DiscreteStateSpace
-from controller.device.drive_io import DriveCommand, DriveFeedback
-from controller.errors import CalibrationError, ConfigurationError
+from controller.control.published import PUBLISHED_LOOP_RATE_HZ
+from controller.control.torque import HinfTorqueController, VelocityCommandScaling
+from controller.control.torque_signals import ChirpTorque, SineTorque, TorqueSignal
+from controller.errors import ConfigurationError
+from controller.identify.dut import DutSample, HeldKnee, TrackedSignal, run_for
+from controller.identify.frf import BandwidthEstimate, FrequencyResponse, measure_bandwidth
+from controller.identify.lockstep_dut import LockstepDut, LockstepOptions
 from controller.plant.leg import THIGH_SEATED_RAD
 from controller.plant.orthosis import SimulatedOrthosis
 from controller.plant.parameters import PlantParameters, default_parameters
 from controller.plant.patient import CompliantPatient, HeldPatient, Patient
-from controller.sim.lockstep import CW_ENABLE_OPERATION, MAX_TARGET_RPM, SimulatedClock, run_lockstep
 
 FloatArray = npt.NDArray[np.float64]
-TorqueReference = Callable[[float], float]
 
 #: CEP 2015 sec. 4.3.1 chirp.
 CHIRP_AMPLITUDE_NM = 5.0
@@ -44,89 +42,27 @@ CHIRP_REPEATS = 4
 #: CEP 2015 sec. 5.1 sine.
 SINE_AMPLITUDE_NM = 6.0
 SINE_FREQUENCY_HZ = 0.1
+#: Where the torque FRF's low-frequency gain is read.
+REFERENCE_BAND_HZ = (0.5, 1.0)
 
 
-def chirp_reference(
-    amplitude_nm: float = CHIRP_AMPLITUDE_NM, max_hz: float = CHIRP_MAX_HZ, sweep_s: float = CHIRP_SWEEP_S
-) -> TorqueReference:
-    """tau_d(t): linear chirp 0 -> max_hz in sweep_s/2, back to 0 in the next sweep_s/2, periodic.
-
-    Each sweep holds a whole number of cycles when max_hz x sweep_s / 2 is an integer, so repeats
-    join without a phase jump.
-    """
-    if not (math.isfinite(amplitude_nm) and math.isfinite(max_hz) and math.isfinite(sweep_s)):
-        raise ConfigurationError("chirp: amplitude, frequency and sweep time must be finite")
-    if max_hz <= 0.0 or sweep_s <= 0.0:
-        raise ConfigurationError(f"chirp: max_hz={max_hz} and sweep_s={sweep_s} must be > 0")
-    half = sweep_s / 2.0
-    rate = max_hz / half  # Hz/s
-    peak_phase = math.pi * rate * half * half  # 2 pi x cycles in the rising half
-
-    def tau(t_s: float) -> float:
-        u = t_s % sweep_s
-        if u <= half:
-            phase = math.pi * rate * u * u
-        else:
-            r = sweep_s - u
-            phase = 2.0 * peak_phase - math.pi * rate * r * r
-        return amplitude_nm * math.sin(phase)
-
-    return tau
+def _dut(
+    spring_number: int,
+    orthosis: SimulatedOrthosis,
+    rate_hz: float,
+    scaling: VelocityCommandScaling,
+) -> LockstepDut:
+    controller = HinfTorqueController(1.0 / rate_hz, spring_number=spring_number, scaling=scaling)
+    return LockstepDut(
+        LockstepOptions(spring_number=spring_number, loop_rate_hz=rate_hz),
+        torque_controller=controller,
+        orthosis=orthosis,
+    )
 
 
-def sine_reference(
-    amplitude_nm: float = SINE_AMPLITUDE_NM, frequency_hz: float = SINE_FREQUENCY_HZ
-) -> TorqueReference:
-    if not (math.isfinite(amplitude_nm) and math.isfinite(frequency_hz) and frequency_hz > 0.0):
-        raise ConfigurationError(
-            f"sine: amplitude {amplitude_nm} and frequency {frequency_hz} must be finite, > 0"
-        )
-    w = 2.0 * math.pi * frequency_hz
-    return lambda t_s: amplitude_nm * math.sin(w * t_s)
-
-
-class PublishedTorqueLoop:
-    """The paper's torque loop as a lockstep tick: sensing -> K(z) -> motor velocity set-point.
-
-    K(s) (ICAR eq. 14) is discretised with Tustin at the loop rate. `rpm_per_unit` converts K's
-    output to the EPOS set-point; records desired and measured torque and the true spring torque.
-    """
-
-    def __init__(
-        self,
-        orthosis: SimulatedOrthosis,
-        reference: TorqueReference,
-        clock: SimulatedClock,
-        *,
-        spring_number: int,
-        rate_hz: float = PUBLISHED_LOOP_RATE_HZ,
-        rpm_per_unit: float = 1.0,
-    ) -> None:
-        if not (math.isfinite(rpm_per_unit) and rpm_per_unit > 0.0):
-            raise ConfigurationError(f"rpm_per_unit={rpm_per_unit}: must be finite and > 0")
-        self.orthosis = orthosis
-        self.reference = reference
-        self.clock = clock
-        self.sensing = TorqueSensing(SpringCalibration.published(spring_number), rate_hz)
-        self.k = DiscreteStateSpace.from_continuous_tf(
-            PUBLISHED_K.num, PUBLISHED_K.den, 1.0 / rate_hz, "tustin"
-        )
-        self.rpm_per_unit = rpm_per_unit
-        self.desired: list[float] = []
-        self.measured: list[float] = []
-        self.true: list[float] = []
-        self.knee: list[float] = []
-
-    def __call__(self, feedback: DriveFeedback) -> DriveCommand:
-        sensed = self.sensing.update(feedback)
-        tau_d = self.reference(feedback.timestamp_s)
-        self.desired.append(tau_d)
-        self.measured.append(sensed.torque_nm)
-        self.true.append(self.orthosis.true_spring_torque_nm)
-        self.knee.append(sensed.knee_angle_rad)
-        u = self.k.step(tau_d - sensed.torque_nm) * self.rpm_per_unit
-        rpm = max(-MAX_TARGET_RPM, min(MAX_TARGET_RPM, round(u)))
-        return DriveCommand(controlword=CW_ENABLE_OPERATION, target_velocity_rpm=rpm)
+def _track(dut: LockstepDut, signal: TorqueSignal, duration_s: float) -> list[DutSample]:
+    dut.apply(TrackedSignal(signal))
+    return run_for(dut, duration_s)
 
 
 @dataclass(frozen=True, slots=True)
@@ -137,56 +73,8 @@ class BandwidthResult:
     h1: npt.NDArray[np.complex128]
     coherence: FloatArray
     duration_s: float
-
-
-def h1_estimate(
-    x: FloatArray, y: FloatArray, fs_hz: float, nperseg: int
-) -> tuple[FloatArray, npt.NDArray[np.complex128], FloatArray]:
-    """H1 = S_xy / S_xx and the ordinary coherence (CEP 2015 sec. 4.3.1), Hann windows, 50 % overlap."""
-    f, sxy = signal.csd(x, y, fs=fs_hz, nperseg=nperseg)
-    _, sxx = signal.welch(x, fs=fs_hz, nperseg=nperseg)
-    _, coh = signal.coherence(x, y, fs=fs_hz, nperseg=nperseg)
-    return np.asarray(f), np.asarray(sxy / sxx), np.asarray(coh)
-
-
-def minus_3db_bandwidth_hz(
-    freqs_hz: FloatArray,
-    h: npt.NDArray[np.complex128],
-    coherence: FloatArray | None = None,
-    *,
-    reference_gain: float = 1.0,
-    min_hz: float = 0.5,
-    min_coherence: float = 0.8,
-    sustain_hz: float = 0.5,
-) -> float:
-    """Lowest frequency above min_hz from which |H| stays below reference_gain / sqrt(2) for sustain_hz.
-
-    The reference is 0 dB: the torque loop's static gain is exactly 1 (the plant integrates the
-    velocity set-point), and the chirp spends too little time below 1 Hz for a good estimate there.
-    Bins with coherence below min_coherence are ignored, and a crossing must hold over sustain_hz,
-    so that a single leaky bin is not read as the bandwidth (the paper read it off the Bode plot).
-    The crossing is interpolated linearly between the two bins around it.
-    """
-    if not (math.isfinite(reference_gain) and reference_gain > 0.0):
-        raise ConfigurationError(f"reference_gain={reference_gain}: must be finite and > 0")
-    mag = np.abs(h)
-    valid = freqs_hz >= min_hz
-    if coherence is not None:
-        valid &= coherence >= min_coherence
-    idx = np.nonzero(valid)[0]
-    if idx.size < 2:
-        raise CalibrationError("bandwidth: fewer than two trustworthy frequencies above min_hz")
-    f, m = freqs_hz[idx], mag[idx]
-    level = reference_gain / math.sqrt(2.0)
-    below = m < level
-    for i in range(1, f.size):
-        if not below[i] or below[i - 1]:
-            continue
-        span = (f >= f[i]) & (f <= f[i] + sustain_hz)
-        if np.all(below[span]):
-            f0, f1, m0, m1 = f[i - 1], f[i], m[i - 1], m[i]
-            return float(f0 + (m0 - level) * (f1 - f0) / (m0 - m1))
-    raise CalibrationError("bandwidth: |H| never falls below -3 dB in the measured range")
+    estimate: BandwidthEstimate
+    frf: FrequencyResponse
 
 
 def chirp_bandwidth(
@@ -197,33 +85,35 @@ def chirp_bandwidth(
     sweep_s: float = CHIRP_SWEEP_S,
     amplitude_nm: float = CHIRP_AMPLITUDE_NM,
     rate_hz: float = PUBLISHED_LOOP_RATE_HZ,
-    rpm_per_unit: float = 1.0,
+    scaling: VelocityCommandScaling = VelocityCommandScaling.NUMERIC_RPM,
     use_true_torque: bool = False,
 ) -> BandwidthResult:
     """CEP 2015 Fig. 14 on the simulator: leg held still, chirp on the desired torque, H1, -3 dB."""
     if repeats < 1:
         raise ConfigurationError(f"repeats={repeats}: must be >= 1")
     plant = (params or default_parameters()).with_spring(spring_number)
-    orthosis = SimulatedOrthosis(plant, HeldPatient(), knee_angle_rad=0.0)
-    clock = SimulatedClock()
-    loop = PublishedTorqueLoop(
-        orthosis,
-        chirp_reference(amplitude_nm, CHIRP_MAX_HZ, sweep_s),
-        clock,
-        spring_number=spring_number,
-        rate_hz=rate_hz,
-        rpm_per_unit=rpm_per_unit,
-    )
+    dut = _dut(spring_number, SimulatedOrthosis(plant, HeldPatient(), knee_angle_rad=0.0), rate_hz, scaling)
+    dut.set_fixture(HeldKnee())
+    chirp = ChirpTorque(amplitude_nm, 0.0, CHIRP_MAX_HZ, sweep_s, repeats)
     duration = repeats * sweep_s
-    run_lockstep(loop, orthosis, rate_hz, duration, clock)
-    x = np.asarray(loop.desired)
-    y = np.asarray(loop.true if use_true_torque else loop.measured)
-    # Segments of half a sweep (one rising or falling pass) give 0.1 Hz resolution for 20 s sweeps.
-    nperseg = round(rate_hz * sweep_s / 2.0)
-    f, h1, coh = h1_estimate(x, y, rate_hz, nperseg)
-    keep = f <= CHIRP_MAX_HZ
-    f, h1, coh = f[keep], h1[keep], coh[keep]
-    return BandwidthResult(spring_number, minus_3db_bandwidth_hz(f, h1, coh), f, h1, coh, duration)
+    samples = _track(dut, chirp, duration)
+    x = np.array([s.desired_torque_nm for s in samples])
+    y = np.array(
+        [
+            (s.reference_torque_nm if s.reference_torque_nm is not None else np.nan)
+            if use_true_torque
+            else s.measured_torque_nm
+            for s in samples
+        ]
+    )
+    # The chirp spends under a second below 1 Hz per sweep: the low-frequency gain is read over
+    # 0.5-1 Hz, where the static gain of the loop (exactly 1: the plant integrates) still holds.
+    frf, bw = measure_bandwidth(
+        x, y, rate_hz, repetitions=repeats, max_hz=CHIRP_MAX_HZ, reference_band_hz=REFERENCE_BAND_HZ
+    )
+    return BandwidthResult(
+        spring_number, bw.bandwidth_hz, frf.frequency_hz, frf.h1, frf.coherence, duration, bw, frf
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -233,6 +123,10 @@ class TrackingResult:
     rms_error_nm: float
     knee_range_rad: float
     duration_s: float
+    t_s: FloatArray
+    desired_torque_nm: FloatArray
+    measured_torque_nm: FloatArray
+    knee_angle_rad: FloatArray
 
 
 def sine_tracking(
@@ -243,7 +137,7 @@ def sine_tracking(
     cycles: int = 2,
     settle_s: float = 2.0,
     rate_hz: float = PUBLISHED_LOOP_RATE_HZ,
-    rpm_per_unit: float = 1.0,
+    scaling: VelocityCommandScaling = VelocityCommandScaling.NUMERIC_RPM,
     patient: Patient | None = None,
 ) -> TrackingResult:
     """CEP 2015 Fig. 19 on the simulator: 6 N m, 0.1 Hz sine; rms of desired - measured torque.
@@ -263,20 +157,23 @@ def sine_tracking(
             knee_angle_rad=THIGH_SEATED_RAD,
             thigh_angle_rad=THIGH_SEATED_RAD,
         )
-    clock = SimulatedClock()
-    loop = PublishedTorqueLoop(
-        orthosis,
-        sine_reference(),
-        clock,
-        spring_number=spring_number,
-        rate_hz=rate_hz,
-        rpm_per_unit=rpm_per_unit,
-    )
+    dut = _dut(spring_number, orthosis, rate_hz, scaling)
     duration = settle_s + cycles / SINE_FREQUENCY_HZ
-    run_lockstep(loop, orthosis, rate_hz, duration, clock)
+    samples = _track(dut, SineTorque(SINE_AMPLITUDE_NM, SINE_FREQUENCY_HZ), duration)
+    t = np.array([s.t_s for s in samples])
+    desired = np.array([s.desired_torque_nm for s in samples])
+    measured = np.array([s.measured_torque_nm for s in samples])
+    knee = np.array([s.knee_angle_rad for s in samples])
     skip = round(settle_s * rate_hz)
-    err = np.asarray(loop.desired[skip:]) - np.asarray(loop.measured[skip:])
-    knee = np.asarray(loop.knee[skip:])
+    err = desired[skip:] - measured[skip:]
     return TrackingResult(
-        spring_number, leg_held, float(np.sqrt(np.mean(err * err))), float(knee.max() - knee.min()), duration
+        spring_number,
+        leg_held,
+        float(np.sqrt(np.mean(err * err))),
+        float(np.ptp(knee[skip:])),
+        duration,
+        t,
+        desired,
+        measured,
+        knee,
     )

@@ -1,4 +1,4 @@
-"""The control chain closed around the eq. 14 test SEA (encoders quantised, one sample of delay)."""
+"""The control chain closed around the simulated orthosis (controller/plant) on the lockstep path."""
 
 import math
 from dataclasses import fields
@@ -9,16 +9,16 @@ import pytest
 from controller.control.chain import ControlChain, GaitTiming, TickOutput
 from controller.control.gait_reference import GaitReference
 from controller.control.impedance import ImpedanceParameters
-from controller.control.published import actuator_model
 from controller.control.schedule import StiffnessSchedule
-from controller.control.sensing import SpringCalibration, TorqueSensing
 from controller.control.torque import make_torque_controller
 from controller.control.torque_signals import SineTorque, StepTorque
 from controller.errors import CommandRejected, ConfigurationError
 from controller.link.messages import TelemetrySample
 from controller.modes import ControlMode, GaitPhase, TorqueControllerKind
+from controller.sim.chain_rig import LockstepRig
 
-from .sea_sim import SeaSimulation
+from .plant_rig import make_rig, move_knee, sensing
+from .plant_rig import run as run_rig
 
 RATE = 200.0
 DT = 1 / RATE
@@ -26,19 +26,15 @@ DT = 1 / RATE
 
 def make(
     kind: TorqueControllerKind = TorqueControllerKind.HINF, **kw: object
-) -> tuple[ControlChain, SeaSimulation]:
-    sensing = TorqueSensing(SpringCalibration(105.0, 105.0, backlash_rad=0.0), RATE)
-    chain = ControlChain(sensing, make_torque_controller(kind, DT, stiffness_nm_per_rad=105.0), **kw)  # type: ignore[arg-type]
-    return chain, SeaSimulation(actuator_model(3), DT)
+) -> tuple[ControlChain, LockstepRig]:
+    chain = ControlChain(sensing(RATE), make_torque_controller(kind, DT, stiffness_nm_per_rad=105.0), **kw)  # type: ignore[arg-type]
+    return chain, make_rig(chain)
 
 
-def run(chain: ControlChain, sim: SeaSimulation, seconds: float, knee=None) -> list[TickOutput]:  # type: ignore[no-untyped-def]
-    outs = []
-    for _ in range(round(seconds / DT)):
-        out = chain.tick(sim.feedback(), sim.t_s)
-        outs.append(out)
-        sim.step(out.motor_velocity_command_rpm, None if knee is None else knee(sim.t_s))
-    return outs
+def run(chain: ControlChain, sim: LockstepRig, seconds: float, knee=None) -> list[TickOutput]:  # type: ignore[no-untyped-def]
+    if knee is not None:
+        move_knee(sim, knee)
+    return run_rig(sim, seconds)
 
 
 def test_tick_output_covers_the_telemetry_channels() -> None:
@@ -82,7 +78,7 @@ def test_sine_tracking_with_the_leg_held() -> None:
     outs = run(chain, sim, 12.0)
     err = [o.desired_torque_nm - o.measured_torque_nm for o in outs[100:]]
     rms = float(np.sqrt(np.mean(np.square(err))))
-    # Measured on the ideal eq. 14 SEA with encoder quantisation: about 0.07 N m.
+    # Measured on the simulated orthosis (spring 3, backlash, EPOS velocity loop): about 0.12 N m.
     assert rms < 0.15
     assert max(o.desired_torque_nm for o in outs) == pytest.approx(6.0, abs=0.05)
 
@@ -95,9 +91,13 @@ def test_fixed_impedance_about_an_angle_renders_the_spring() -> None:
     )
     outs = run(chain, sim, 2.0, knee=lambda t: 0.2)
     last = outs[-1]
-    assert last.desired_torque_nm == pytest.approx(30.0 * 0.1, rel=0.02)
+    # The stiff external drive holds the knee near 0.2 rad (within a few encoder counts).
+    assert last.knee_angle_rad == pytest.approx(0.2, abs=0.01)
+    assert last.desired_torque_nm == pytest.approx(30.0 * (0.3 - last.knee_angle_rad), rel=1e-6)
     # Within one output-encoder count of torque (k_s 2 pi / 2000 = 0.33 N m, CEP 2015 sec. 3).
-    assert sim.torque_nm == pytest.approx(3.0, abs=105.0 * 2 * math.pi / 2000)
+    assert sim.orthosis.true_spring_torque_nm == pytest.approx(
+        last.desired_torque_nm, abs=105.0 * 2 * math.pi / 2000
+    )
     assert last.reference_angle_rad == 0.3 and last.stiffness_nm_per_rad == 30.0
 
 
@@ -135,8 +135,8 @@ def test_mode_change_blends_the_desired_torque() -> None:
 
 
 def test_position_hold_keeps_the_angle_where_entered() -> None:
-    chain, sim = make()
-    sim.knee_angle_rad = 0.4
+    chain, _ = make()
+    sim = make_rig(chain, knee_angle_rad=0.4)
     chain.enable()
     chain.set_mode(ControlMode.POSITION_HOLD)
     outs = run(chain, sim, 1.0, knee=lambda t: 0.4 + (0.05 if t > 0.5 else 0.0))
@@ -166,9 +166,9 @@ def test_supervisor_hooks() -> None:
     outs = run(chain, sim, 1.0)
     assert outs[-1].unlimited_desired_torque_nm == 5.0
     assert outs[-1].desired_torque_nm == 1.0
-    assert sim.torque_nm == pytest.approx(1.0, abs=0.1)
+    assert sim.orthosis.true_spring_torque_nm == pytest.approx(1.0, abs=0.1)
     chain.applied_command(0.0)  # the supervisor sent 0 rpm instead
-    out = chain.tick(sim.feedback(), sim.t_s)
+    out = sim.step()
     assert abs(out.motor_velocity_command_rpm) < 50.0
 
 

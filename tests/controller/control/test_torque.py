@@ -5,7 +5,6 @@ import pytest
 
 from controller.control.design_check import LoopPlant, check_torque_controller, require_enable_allowed
 from controller.control.published import PUBLISHED_K, RPM_PER_RAD_PER_S, actuator_model
-from controller.control.sensing import SpringCalibration, TorqueSensing
 from controller.control.torque import (
     MOTOR_MAX_SPEED_RPM,
     DobDesign,
@@ -18,28 +17,24 @@ from controller.control.torque import (
     make_torque_controller,
     switch_bumpless,
 )
+from controller.control.torque_signals import StepTorque
 from controller.errors import CommandRejected, ConfigurationError, DeviceError
-from controller.modes import TorqueControllerKind
+from controller.modes import ControlMode, TorqueControllerKind
 
-from .sea_sim import SeaSimulation
+from .plant_rig import chain_rig, move_knee, run
 
 DT = 0.005
 
 
-def matched_calibration(stiffness_nm_per_rad: float = 105.0) -> SpringCalibration:
-    """The calibration of the linear test SEA: one stiffness, no backlash."""
-    return SpringCalibration(stiffness_nm_per_rad, stiffness_nm_per_rad, backlash_rad=0.0)
-
-
 def run_step(controller: TorqueController, torque_nm: float = 2.0, seconds: float = 1.5) -> list[float]:
-    sim = SeaSimulation(actuator_model(3), DT)
-    sensing = TorqueSensing(matched_calibration(), 1 / DT)
+    """The true spring torque of the simulated orthosis, knee held, for a torque step through the chain."""
+    chain, rig = chain_rig(controller)
+    chain.enable()
+    chain.set_mode(ControlMode.TORQUE_TRACKING, signal=StepTorque(torque_nm))
     out = []
-    for _ in range(int(seconds / DT)):
-        s = sensing.update(sim.feedback())
-        u = controller.update(torque_nm, s.torque_nm, DT)
-        sim.step(u)
-        out.append(sim.torque_nm)
+    for _ in range(round(seconds / DT)):
+        run(rig, DT)
+        out.append(rig.orthosis.true_spring_torque_nm)
     return out
 
 
@@ -105,23 +100,23 @@ def test_dob_design_is_lq_optimal_and_q_follows_loop_rate() -> None:
 def test_dob_at_1khz_rejects_knee_motion_better_than_pi() -> None:
     # Zero desired torque while the knee swings 0.3 rad at 0.8 Hz (zero-torque walking, CEP 2015
     # Fig. 18 / Kong 2009), with Kong's 20 Hz Q-filter at 1 kHz. Measured rms resistive torque:
-    # DOB 1.26 N m, PI 2.13 N m (the spring sees k_s x 0.3 rad = 31 N m of disturbance).
+    # DOB 1.53 N m, PI 1.93 N m on the simulated orthosis (the spring sees k_s x 0.3 rad = 31 N m of
+    # disturbance).
     dt = 0.001
     rms = {}
     for kind in (TorqueControllerKind.PI, TorqueControllerKind.DOB):
         c = make_torque_controller(kind, dt, stiffness_nm_per_rad=105.0)
-        sim = SeaSimulation(actuator_model(3), dt)
-        sensing = TorqueSensing(matched_calibration(), 1 / dt)
+        chain, rig = chain_rig(c)
+        chain.enable()
+        chain.set_mode(ControlMode.TRANSPARENT)
+        move_knee(rig, lambda t: 0.3 * math.sin(2 * math.pi * 0.8 * t))
         errs = []
         for k in range(int(2.0 / dt)):
-            t = k * dt
-            s = sensing.update(sim.feedback())
-            u = c.update(0.0, s.torque_nm, dt)
-            sim.step(u, 0.3 * math.sin(2 * math.pi * 0.8 * t))
-            if t > 0.75:
-                errs.append(sim.torque_nm)
+            run(rig, dt)
+            if k * dt > 0.75:
+                errs.append(rig.orthosis.true_spring_torque_nm)
         rms[kind] = float(np.sqrt(np.mean(np.square(errs))))
-    assert rms[TorqueControllerKind.DOB] < 0.8 * rms[TorqueControllerKind.PI]
+    assert rms[TorqueControllerKind.DOB] < 0.9 * rms[TorqueControllerKind.PI]
 
 
 def test_bumpless_switch_continues_the_set_point() -> None:

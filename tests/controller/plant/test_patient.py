@@ -86,3 +86,20 @@ def test_wrong_parameters_for_behaviour_refused() -> None:
         ResistingParameters(stiffness_nm_per_rad=-1.0)
     with pytest.raises(ConfigurationError, match="threshold_rad_per_s"):
         SpasticParameters(threshold_rad_per_s=float("nan"))
+
+
+def test_patient_parameters_from_plain_numbers() -> None:
+    from controller.errors import ConfigurationError
+    from controller.modes import PatientBehaviour
+    from controller.plant.patient import ResistingParameters, WalkerParameters, patient_parameters
+
+    resisting = patient_parameters(PatientBehaviour.RESISTING, {"stiffness_nm_per_rad": 30.0})
+    assert isinstance(resisting, ResistingParameters) and resisting.stiffness_nm_per_rad == 30.0
+    walker = patient_parameters(PatientBehaviour.WALKER, {"cycle_time_s": 2.2})
+    assert isinstance(walker, WalkerParameters) and walker.gait.cycle_time_s == 2.2
+    for bad in ({"stiffnes": 1.0}, {"stiffness_nm_per_rad": float("nan")}, {"stiffness_nm_per_rad": "1"}):
+        try:
+            patient_parameters(PatientBehaviour.RESISTING, bad)  # type: ignore[arg-type]
+        except ConfigurationError:
+            continue
+        raise AssertionError(f"{bad} was accepted")

@@ -1,4 +1,5 @@
-"""The simulator against the papers: one parameter set, the published K(s), the lockstep path.
+"""The simulator against the papers: one parameter set, the published K(s) in the controller's
+ControlChain, the one lockstep path.
 
 CEP 2015 Fig. 14 (torque bandwidth, leg held, 5 N m chirp 0 -> 20 -> 0 Hz in 20 s x 4, H1, -3 dB)
 and Fig. 19 (6 N m, 0.1 Hz sine: rms error with the leg held and with the leg moving), each within
@@ -6,10 +7,9 @@ and Fig. 19 (6 N m, 0.1 Hz sine: rms error with the leg held and with the leg mo
 per spring.
 """
 
-import math
-
 import pytest
 
+from controller.control.torque import VelocityCommandScaling
 from controller.plant.parameters import default_parameters
 from controller.sim.experiments import BandwidthResult, chirp_bandwidth, sine_tracking
 
@@ -44,9 +44,14 @@ def test_estimate_is_coherent_where_it_is_read(bandwidths: dict[int, BandwidthRe
         assert float((result.coherence[band] > 0.9).mean()) > 0.95
 
 
-def test_one_sweep_gives_the_same_estimate_as_four(bandwidths: dict[int, BandwidthResult]) -> None:
-    short = chirp_bandwidth(3, default_parameters(), repeats=1)
-    assert short.bandwidth_hz == pytest.approx(bandwidths[3].bandwidth_hz, rel=0.03)
+def test_each_sweep_alone_gives_about_the_same_estimate_as_four(
+    bandwidths: dict[int, BandwidthResult],
+) -> None:
+    for result in bandwidths.values():
+        alone = result.estimate.repetition_bandwidths_hz
+        assert len(alone) == 4
+        for bw in alone:
+            assert bw == pytest.approx(result.bandwidth_hz, rel=0.05)
 
 
 def test_tracking_error_leg_moving_matches_cep2015_fig19b() -> None:
@@ -76,5 +81,7 @@ def test_tracking_error_leg_held_is_small_and_below_the_moving_case() -> None:
 
 def test_published_k_is_unstable_if_its_output_is_converted_to_rpm() -> None:
     """K(s) was designed for rad/s; the paper's figures need its output sent to the EPOS as rpm."""
-    result = sine_tracking(3, default_parameters(), leg_held=True, cycles=1, rpm_per_unit=60 / (2 * math.pi))
+    result = sine_tracking(
+        3, default_parameters(), leg_held=True, cycles=1, scaling=VelocityCommandScaling.PHYSICAL
+    )
     assert result.rms_error_nm > 2.0

@@ -1,0 +1,167 @@
+"""`genu controller`: the real-time process that owns one orthosis.
+
+Start-up is safe by construction: the drive is reset, configured and verified by SDO (read back)
+before PDO exchange starts; the supervisor stays INHIBITED until that is done and a spring
+calibration is loaded; nothing moves until a clinician enables over the link.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from types import FrameType
+
+from controller.control.chain import ControlChain
+from controller.control.sensing import SpringCalibration, TorqueSensing
+from controller.control.torque import make_torque_controller
+from controller.device.epos_master import DriveConfiguration, EposMaster
+from controller.errors import CalibrationError, DeviceError
+from controller.identify.calibration_store import load_calibration
+from controller.link.server import LinkServer
+from controller.loop.deadline import DeadlineLoop
+from controller.loop.realtime import RealtimeOptions, notifier_threads
+from controller.runtime import ControllerRuntime
+from controller.safety.drive_protection import drive_protection_parameters
+from controller.safety.limits import SafetyLimits
+from controller.safety.supervisor import SafetySupervisor
+from controller.settings import CanSettings, ControllerSettings, load
+
+log = logging.getLogger("genu.controller")
+
+#: EPOS 24/5 continuous output current rating, mA.
+EPOS_CONTINUOUS_CURRENT_MA = 5000
+
+
+@dataclass(frozen=True)
+class LoadedCalibration:
+    calibration: SpringCalibration | None
+    message: str
+
+
+def load_spring_calibration(settings: ControllerSettings) -> LoadedCalibration:
+    try:
+        cal = load_calibration(settings.calibration_dir, settings.spring)
+    except CalibrationError as exc:
+        return LoadedCalibration(None, str(exc))
+    where = settings.calibration_dir
+    return LoadedCalibration(cal, f"spring {settings.spring} calibration loaded from {where}")
+
+
+def drive_configuration(settings: ControllerSettings, limits: SafetyLimits) -> DriveConfiguration:
+    """The drive's own protections, derived from the controller's limits (second safety layer)."""
+    # The drive's consumer window is three 33 ms periods (99 ms) while the master sends its heartbeat
+    # every 10 ms from sync(): nine chances per window absorb loopback, bus and scheduling jitter.
+    # A dead controller leaves the motor without current after the window plus the quick-stop ramp,
+    # which from the low speeds of an assisted, held or walking knee is a few milliseconds.
+    protection = drive_protection_parameters(limits, controller_heartbeat_period_ms=33)
+    return DriveConfiguration(
+        loop_period_s=1.0 / settings.loop_rate_hz,
+        max_velocity_rpm=protection.max_velocity_rpm,
+        # The EPOS 24/5 rates 5 A continuous; the output limit carries the torque-limit equivalent.
+        continuous_current_limit_ma=min(protection.current_limit_ma, EPOS_CONTINUOUS_CURRENT_MA),
+        output_current_limit_ma=protection.current_limit_ma,
+        max_following_error_counts=protection.max_following_error,
+        controller_heartbeat_ms=10,
+        consumer_heartbeat_ms=protection.heartbeat_consumer_ms,
+    )
+
+
+def build_runtime(
+    settings: ControllerSettings, master: EposMaster, link: LinkServer, calibration: LoadedCalibration
+) -> ControllerRuntime:
+    dt_s = 1.0 / settings.loop_rate_hz
+    # Without a stored calibration the torque estimate uses the published stiffness of the fitted
+    # spring (CEP 2015 Table 2); the supervisor keeps the device INHIBITED until one is loaded.
+    spring_cal = calibration.calibration or SpringCalibration.published(settings.spring)
+    chain = ControlChain(
+        TorqueSensing(spring_cal, settings.loop_rate_hz),
+        make_torque_controller(settings.torque_controller, dt_s, spring_number=settings.spring),
+    )
+    supervisor = SafetySupervisor(SafetyLimits.from_settings(settings))
+    return ControllerRuntime(
+        settings,
+        master,
+        chain,
+        supervisor,
+        link,
+        calibration_loaded=calibration.calibration is not None,
+    )
+
+
+def connect_and_boot(master: EposMaster, attempts: int, wait_s: float) -> None:
+    """Connect and boot with retries: the drive (or the simulator) may come up after the controller."""
+    connected = False
+    for attempt in range(1, attempts + 1):
+        try:
+            if not connected:
+                master.open()
+                connected = True
+            master.boot()
+            return
+        except DeviceError as exc:
+            if attempt == attempts:
+                raise
+            log.warning("drive not ready (%s); retrying in %.1f s", exc, wait_s)
+            time.sleep(wait_s)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="genu controller", description=__doc__.splitlines()[0])
+    parser.add_argument("--boot-attempts", type=int, default=30)
+    parser.add_argument("--log-level", default="INFO")
+    args = parser.parse_args(list(argv) if argv is not None else None)
+    logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    logging.getLogger("canopen").setLevel(logging.WARNING)  # its INFO lines narrate every SDO
+
+    settings = load(ControllerSettings)
+    can_settings = load(CanSettings)
+    limits = SafetyLimits.from_settings(settings)
+    calibration = load_spring_calibration(settings)
+    log.info(calibration.message)
+
+    master = EposMaster(can_settings, drive_configuration(settings, limits))
+    try:
+        connect_and_boot(master, args.boot_attempts, 1.0)
+    except DeviceError as exc:
+        log.error("drive could not be configured, it stays disabled: %s", exc)
+        master.close()
+        return 1
+    log.info("drive configured and verified on %s %s", can_settings.interface, can_settings.channel)
+
+    link = LinkServer.from_settings(settings)
+    runtime = build_runtime(settings, master, link, calibration)
+    link.on_estop = runtime.emergency_stop
+    # SCHED_FIFO for the loop thread and, one step below, the CAN receive thread where permitted
+    # (raising the loop alone delays the TPDOs: bench/bench_loop.py); GC kept out of the tick.
+    loop = DeadlineLoop(
+        settings.loop_rate_hz,
+        realtime=RealtimeOptions.for_controller(),
+        companions=notifier_threads(master.network.notifier),
+    )
+
+    def _stop(signum: int, frame: FrameType | None) -> None:
+        del signum, frame
+        loop.stop()
+
+    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGTERM, _stop)
+
+    log.info("control loop at %.0f Hz; link on %s", settings.loop_rate_hz, link.endpoints.command)
+    try:
+        loop.run(runtime.tick)
+    finally:
+        runtime.shutdown()
+        link.close()
+        master.close()
+    stats = loop.stats()
+    log.info("loop ended: %d ticks, %d overruns", stats.ticks, stats.overruns)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

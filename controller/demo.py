@@ -1,0 +1,188 @@
+"""`genu demo`: the whole system on the simulated orthosis, on this machine only.
+
+Starts the simulated EPOS (`genu sim`), the controller (`genu controller`, over python-can-remote
+on loopback) and the backend serving the console (`genu serve`), creates the demo accounts with
+fresh one-time passwords, prints the URL and the logins, and stops everything on Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from types import FrameType
+
+from controller.processes import (
+    ChildSpec,
+    ProcessGroup,
+    ProcessGroupError,
+    free_ports,
+    genu_argv,
+    wait_for_first_exit,
+)
+
+
+class _Interrupted(Exception):
+    pass
+
+
+def _calibrate(calibration_dir: Path, spring: int, log: Path) -> None:
+    """The simulated unit's spring calibration, made once like a unit's factory calibration.
+
+    It runs the spring calibration procedure (CEP 2015 sec. 3.1) on the lockstep twin of the
+    simulated orthosis, with the same plant parameters as `genu sim`.
+    """
+    if (calibration_dir / f"spring-{spring}.json").exists():
+        return
+    print(f"genu demo: calibrating spring {spring} of the simulated orthosis ...", flush=True)
+    with log.open("ab") as out:
+        subprocess.run(
+            genu_argv(
+                "characterize", "--quiet", "--spring", str(spring), "spring",
+                "--calibration-dir", str(calibration_dir), "--dwell-s", "0.5",
+            ),
+            check=True, stdout=out, stderr=subprocess.STDOUT,
+        )  # fmt: skip
+
+
+def _demo_accounts(db_path: Path) -> dict[str, tuple[str, str]]:
+    """username -> (role, one-time password); created, or reset with a new password, at every start."""
+    from backend.db import Store
+    from backend.demo_accounts import DEMO_USERS, create_demo_accounts
+    from backend.settings import BackendSettings
+
+    store = Store(db_path, BackendSettings.model_fields["migrations_dir"].default)
+    try:
+        passwords = create_demo_accounts(store, time.time())
+    finally:
+        store.close()
+    roles = {username: role.value for role, username in DEMO_USERS.items()}
+    return {username: (roles[username], password) for username, password in passwords.items()}
+
+
+DEMO_PATIENTS = (
+    {
+        "record_number": "DEMO-001", "first_name": "Ana", "last_name": "Treadmill",
+        "birth_date": "1961-04-12", "sex": "female", "body_mass_kg": 68.0, "height_m": 1.64,
+        "treated_side": "right", "diagnosis": "Stroke, right hemiparesis (simulated patient)",
+        "notes": "Simulated walker for trainees.", "knee_min_deg": 0.0, "knee_max_deg": 70.0,
+        "torque_limit_nm": 12.0, "is_demo": True,
+    },
+    {
+        "record_number": "DEMO-002", "first_name": "Bruno", "last_name": "Resisting",
+        "birth_date": "1975-09-30", "sex": "male", "body_mass_kg": 82.0, "height_m": 1.79,
+        "treated_side": "left", "diagnosis": "Incomplete spinal cord injury (simulated patient)",
+        "notes": "Simulated resisting and spastic behaviours.", "knee_min_deg": 0.0,
+        "knee_max_deg": 90.0, "torque_limit_nm": 10.0, "is_demo": True,
+    },
+)  # fmt: skip
+
+
+def _demo_patients(base_url: str, username: str, password: str) -> None:
+    """Demo patients, created through the API like a clinician would (once per database)."""
+    import httpx
+
+    with httpx.Client(base_url=base_url, headers={"Origin": base_url}, timeout=10.0) as client:
+        login = client.post("/api/auth/login", json={"username": username, "password": password})
+        login.raise_for_status()
+        client.headers["X-Genu-CSRF"] = login.json()["csrf_token"]
+        existing = {p["record_number"] for p in client.get("/api/patients").json()}
+        for patient in DEMO_PATIENTS:
+            if patient["record_number"] not in existing:
+                client.post("/api/patients", json=patient).raise_for_status()
+        client.post("/api/auth/logout")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="genu demo", description=__doc__.splitlines()[0])
+    parser.add_argument("--port", type=int, default=8000, help="console port on 127.0.0.1")
+    parser.add_argument("--data-dir", type=Path, default=Path("var/demo"), help="database, logs, calibration")
+    parser.add_argument("--spring", type=int, choices=(1, 2, 3), default=3)
+    args = parser.parse_args(list(argv) if argv is not None else None)
+
+    data: Path = args.data_dir.resolve()
+    (data / "logs").mkdir(parents=True, exist_ok=True)
+    calibration_dir = data / "calibration"
+    db_path = data / "genu.sqlite"
+    sim_port, control_port, *link_ports = free_ports(5, avoid={args.port})
+    names = ("COMMAND", "TELEMETRY", "ESTOP")
+    endpoints = {name: f"tcp://127.0.0.1:{port}" for name, port in zip(names, link_ports, strict=True)}
+    sim_control = f"tcp://127.0.0.1:{control_port}"
+    common = {
+        # the controller binds these, the backend connects to them
+        **{f"GENU_LINK_{name}_ENDPOINT": url for name, url in endpoints.items()},
+        **{f"GENU_CONTROLLER_{name}_ENDPOINT": url for name, url in endpoints.items()},
+        "GENU_SPRING": str(args.spring),
+        "GENU_SIM_SPRING": str(args.spring),
+        "GENU_SIM_CONTROL_ENDPOINT": sim_control,
+    }
+
+    _calibrate(calibration_dir, args.spring, data / "logs" / "calibration.log")
+
+    logins = _demo_accounts(db_path)
+
+    def _stop(signum: int, frame: FrameType | None) -> None:
+        del frame
+        raise _Interrupted(signum)
+
+    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGTERM, _stop)
+    group = ProcessGroup()
+    try:
+        group.start(
+            ChildSpec(
+                "simulated EPOS",
+                genu_argv("sim", "--port", str(sim_port)),
+                common,
+                ready_port=sim_port,
+                log_path=data / "logs" / "sim.log",
+            )
+        )
+        group.start(
+            ChildSpec(
+                "controller",
+                genu_argv("controller"),
+                {
+                    **common,
+                    "GENU_CAN_INTERFACE": "remote",
+                    "GENU_CAN_CHANNEL": f"ws://127.0.0.1:{sim_port}/",
+                    "GENU_CALIBRATION_DIR": str(calibration_dir),
+                },
+                log_path=data / "logs" / "controller.log",
+            )
+        )
+        group.start(
+            ChildSpec(
+                "backend",
+                genu_argv("serve", "--port", str(args.port), "--db", str(db_path)),
+                common,
+                ready_port=args.port,
+                log_path=data / "logs" / "backend.log",
+            ),
+            timeout_s=60.0,
+        )
+        clinician = next(u for u, (role, _) in logins.items() if role == "clinician")
+        _demo_patients(f"http://127.0.0.1:{args.port}", clinician, logins[clinician][1])
+        print()
+        print(f"Genu is running on the simulated orthosis:  http://127.0.0.1:{args.port}/")
+        print("One-time logins (new passwords at every start):")
+        for username, (role, password) in logins.items():
+            print(f"  {role:<10} user {username:<10} password {password}")
+        print(f"Logs in {data / 'logs'}. Press Ctrl-C to stop.", flush=True)
+        name, code = wait_for_first_exit(group)
+        print(f"genu demo: {name} exited with code {code}; stopping the others", file=sys.stderr)
+        return 1
+    except _Interrupted:
+        print("\ngenu demo: stopping ...", flush=True)
+        return 0
+    except ProcessGroupError as exc:
+        print(f"genu demo: {exc}; see the logs in {data / 'logs'}", file=sys.stderr)
+        return 1
+    finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        group.stop()
+        print("genu demo: stopped.", flush=True)

@@ -1,0 +1,251 @@
+"""Backlash centring and spring calibration on the running controller (CEP 2015 sec. 3.1).
+
+`ControllerCalibration` is the runtime's side: CALIBRATE starts a procedure in a worker thread on a
+`ControllerDut`; each tick the runtime asks `before_tick` what drives the motor (the procedure's
+command routed to the chain, or a direct velocity set-point that the supervisor still clamps) and
+reports the tick with `after_tick`. A fault or a stop of the session aborts the procedure. On success
+the worker stores the new SpringCalibration (file I/O stays off the loop thread) and the loop thread
+loads it into the chain's TorqueSensing once the drive has stopped.
+
+Without a reference torque sensor the stiffness cannot be measured: `backlash` recentres the play and
+keeps the stored (or published) stiffness, `spring` is refused.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import threading
+from collections.abc import Callable
+from enum import StrEnum
+from pathlib import Path
+from typing import Any
+
+from controller.control.chain import ControlChain, TickOutput
+from controller.control.sensing import SpringCalibration
+from controller.device.drive_io import DriveFeedback
+from controller.errors import CommandRejected, GenuError
+from controller.identify.backlash import centre_backlash
+from controller.identify.chain_route import route_command
+from controller.identify.controller_dut import ControllerDut, FixtureConfirmation, fixture_name
+from controller.identify.dut import DutCommand, KneeFixture, MotorVelocity
+from controller.identify.lockstep_dut import sample_of
+from controller.identify.progress import scaled
+from controller.identify.spring_calibration import calibrate_spring
+from controller.sim.chain_rig import RigDrive
+
+#: How long the worker keeps asking the supervisor to enable (it must first see the procedure run).
+ENABLE_WAIT_S = 2.0
+
+
+class CalibrationProcedure(StrEnum):
+    BACKLASH = "backlash"  # recentre the motor in the play, keep the stiffness
+    SPRING = "spring"  # backlash, then stiffness against the reference torque sensor
+
+
+class CalibrationState(StrEnum):
+    IDLE = "idle"
+    RUNNING = "running"
+    SUCCEEDED = "succeeded"
+    FAILED = "failed"
+
+
+class ControllerCalibration:
+    """One calibration at a time on the running controller; see the module docstring."""
+
+    def __init__(
+        self,
+        loop_rate_hz: float,
+        *,
+        reference_torque: Callable[[], float] | None = None,
+        fixture_setter: Callable[[KneeFixture], None] | None = None,
+    ) -> None:
+        self._rate = loop_rate_hz
+        self._reference = reference_torque
+        self._confirmation = FixtureConfirmation()
+        self._fixture_setter = fixture_setter or self._confirmation
+        self._lock = threading.Lock()
+        self._procedure: CalibrationProcedure | None = None
+        self._state = CalibrationState.IDLE
+        self._progress = 0.0
+        self._message = ""
+        self._dut: ControllerDut | None = None
+        self._thread: threading.Thread | None = None
+        self._result: SpringCalibration | None = None
+        self._previous: DutCommand = MotorVelocity(0.0)
+        self._drive = RigDrive.VELOCITY
+        self._override_rpm = 0.0
+        self._was_moving = False
+
+    @property
+    def active(self) -> bool:
+        """A procedure runs, or has ended and the drive has not stopped yet."""
+        return self._dut is not None
+
+    def start(
+        self,
+        procedure: CalibrationProcedure,
+        current: SpringCalibration,
+        *,
+        enable: Callable[[], None],
+        disable: Callable[[], None],
+        store: Callable[[SpringCalibration], Path],
+    ) -> None:
+        """Start `procedure` in a worker thread (called from the loop thread)."""
+        if self._dut is not None:
+            raise CommandRejected(
+                f"procedure={procedure.value}: a {self._procedure} calibration is running", field="procedure"
+            )
+        if procedure is CalibrationProcedure.SPRING and self._reference is None:
+            raise CommandRejected(
+                "procedure=spring: the stiffness is measured against a reference torque sensor "
+                "(CEP 2015 sec. 3.1) and none is configured; procedure=backlash recentres the play "
+                "and keeps the stored stiffness",
+                field="procedure",
+            )
+        has_reference = self._reference is not None
+        dut = ControllerDut(self._rate, self._fixture_setter, has_reference_torque=has_reference)
+        with self._lock:
+            self._procedure, self._state = procedure, CalibrationState.RUNNING
+            self._progress, self._message, self._result = 0.0, "starting", None
+        self._confirmation.reset()
+        self._dut = dut
+        self._previous, self._drive, self._override_rpm = MotorVelocity(0.0), RigDrive.VELOCITY, 0.0
+        self._was_moving = False
+        self._thread = threading.Thread(
+            target=self._work,
+            args=(dut, procedure, current, enable, disable, store),
+            name=f"calibration-{procedure.value}",
+            daemon=True,
+        )
+        self._thread.start()
+
+    def confirm_fixture(self) -> bool:
+        return self._confirmation.confirm()
+
+    def abort(self, reason: str) -> None:
+        if self._dut is not None:
+            self._dut.abort(reason)
+            self._confirmation.cancel(reason)
+
+    # -- the loop thread ------------------------------------------------------------------------------
+
+    def before_tick(self, chain: ControlChain) -> float | None:
+        """The velocity set-point that replaces the chain's this tick, or None if the chain drives."""
+        dut = self._dut
+        if dut is None:
+            return None
+        if dut.aborted is not None:
+            return 0.0
+        command = dut.command
+        if command != self._previous:
+            try:
+                self._drive, self._override_rpm = route_command(chain, command, self._previous)
+            except GenuError as exc:
+                dut.abort(f"command refused: {exc}")
+                self._drive, self._override_rpm = RigDrive.VELOCITY, 0.0
+            self._previous = command
+        if self._drive is RigDrive.CHAIN:
+            return None
+        return self._override_rpm if self._drive is RigDrive.VELOCITY else 0.0
+
+    def after_tick(
+        self, out: TickOutput, feedback: DriveFeedback, sent_rpm: float, fault: str | None, moving: bool
+    ) -> SpringCalibration | None:
+        """Report the tick; returns the new calibration once, when it succeeded and the drive stopped."""
+        dut = self._dut
+        if dut is None:
+            return None
+        if fault is not None:
+            dut.abort(fault)
+            self._confirmation.cancel(fault)
+        elif self._was_moving and not moving:
+            dut.abort("the session stopped during the calibration")
+            self._confirmation.cancel("the session stopped during the calibration")
+        self._was_moving = moving
+        reference = self._reference() if self._reference is not None else None
+        dut.publish(sample_of(out, feedback, sent_rpm, reference))
+        thread = self._thread
+        if thread is None or thread.is_alive() or moving:
+            return None
+        thread.join()
+        self._dut, self._thread = None, None
+        with self._lock:
+            if self._result is not None:
+                self._state, self._progress = CalibrationState.SUCCEEDED, 1.0
+            return self._result
+
+    def status(self) -> dict[str, Any]:
+        with self._lock:
+            pending = self._confirmation.pending
+            return {
+                "procedure": self._procedure.value if self._procedure is not None else "",
+                "progress": self._progress,
+                "message": self._message,
+                "state": self._state.value,
+                "fixture": fixture_name(pending) if pending is not None else "",
+            }
+
+    # -- the worker thread ----------------------------------------------------------------------------
+
+    def _report(self, fraction: float, message: str) -> None:
+        with self._lock:
+            self._progress = max(0.0, min(1.0, fraction))
+            self._message = message
+
+    def _enable(self, dut: ControllerDut, enable: Callable[[], None]) -> None:
+        last: CommandRejected | None = None
+        for _ in range(max(1, round(ENABLE_WAIT_S * self._rate))):
+            dut.step()
+            try:
+                enable()
+                return
+            except CommandRejected as exc:  # the supervisor leaves INHIBITED one tick after start
+                last = exc
+        raise last if last is not None else CommandRejected("enable: not allowed", field="enable")
+
+    def _work(
+        self,
+        dut: ControllerDut,
+        procedure: CalibrationProcedure,
+        current: SpringCalibration,
+        enable: Callable[[], None],
+        disable: Callable[[], None],
+        store: Callable[[SpringCalibration], Path],
+    ) -> None:
+        try:
+            self._enable(dut, enable)
+            if procedure is CalibrationProcedure.BACKLASH:
+                b = centre_backlash(dut, progress=scaled(self._report, 0.0, 0.95))
+                calibration = dataclasses.replace(
+                    current,
+                    backlash_rad=b.backlash_rad,
+                    motor_offset_counts=b.centre_motor_counts,
+                    output_offset_counts=b.output_counts_at_centre,
+                )
+            else:
+                b = centre_backlash(dut, progress=scaled(self._report, 0.0, 0.3))
+                calibration = calibrate_spring(
+                    dut,
+                    motor_offset_counts=b.centre_motor_counts,
+                    output_offset_counts=b.output_counts_at_centre,
+                    progress=scaled(self._report, 0.3, 0.95),
+                ).calibration
+            path = store(calibration)
+            with self._lock:
+                # SUCCEEDED once the loop thread has loaded it (after_tick), so STATUS never says
+                # succeeded while the old calibration is still in use.
+                self._result, self._progress = calibration, 0.99
+                self._message = (
+                    f"{procedure.value}: backlash ± {calibration.backlash_rad:.4f} rad, motor centre "
+                    f"{calibration.motor_offset_counts} counts, k_ext "
+                    f"{calibration.stiffness_extension_nm_per_rad:.1f} / k_comp "
+                    f"{calibration.stiffness_compression_nm_per_rad:.1f} N m/rad; stored in {path}"
+                )
+        except (GenuError, OSError) as exc:
+            with self._lock:
+                self._state, self._message = CalibrationState.FAILED, f"{procedure.value}: {exc}"
+        finally:
+            with contextlib.suppress(GenuError):  # aborted: the loop sends 0 rpm anyway
+                dut.apply(MotorVelocity(0.0))
+            disable()

@@ -1,0 +1,395 @@
+"""The controller's tick and its command handler: drive, control chain, safety and link together.
+
+One tick, in this order (see docs/architecture.md):
+1. the link is polled: emergency stops first, then a few commands;
+2. the newest TPDO set is read (never waiting on the bus);
+3. the control chain senses, estimates the gait phase and computes tau_d; its limiter hook hands
+   tau_d to the safety supervisor, which clamps it (torque, range, ramps) or stops;
+4. the torque controller's motor velocity command is clamped by the supervisor, and the drive's
+   CiA 402 state is stepped towards what the supervisor allows;
+5. the RPDO (controlword, target velocity) is written and SYNC sent: the drive applies it and
+   answers with the next TPDO set;
+6. the tick's telemetry sample is published and kept in the ring buffer.
+
+The same code runs against the real EPOS and the simulated one: only the CAN bus differs.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable
+from typing import Any, Protocol
+
+from controller import commands
+from controller.control.chain import ControlChain, TickOutput
+from controller.control.schedule import StiffnessSchedule
+from controller.control.torque import make_torque_controller
+from controller.device.cia402 import DriveState
+from controller.device.drive_io import DriveCommand, DriveFeedback
+from controller.errors import CommandRejected, GenuError
+from controller.identify.calibration_store import save_calibration
+from controller.identify.controller_calibration import CalibrationProcedure, ControllerCalibration
+from controller.identify.dut import KneeFixture
+from controller.link.messages import CommandKind, Reply, TelemetrySample
+from controller.loop.deadline import TickStart
+from controller.modes import ControlMode, TorqueControllerKind
+from controller.safety.limits import SafetyLimits
+from controller.safety.states import MOVING_STATES, DriveAction
+from controller.safety.supervisor import SafetyInputs, SafetyOutput, SafetySupervisor
+from controller.settings import ControllerSettings
+
+log = logging.getLogger(__name__)
+
+
+class Drive(Protocol):
+    """What the runtime needs of the drive: the EPOS master (controller/device/epos_master.py)."""
+
+    def read_feedback(self) -> DriveFeedback: ...
+    def write_command(self, command: DriveCommand) -> None: ...
+    def sync(self) -> None: ...
+    def step(self, target: DriveState) -> DriveState: ...
+    def reset_fault(self) -> None: ...
+    def time_since_drive_heartbeat_s(self) -> float: ...
+    def quick_stop_now(self) -> None: ...
+
+    @property
+    def controlword(self) -> int: ...
+
+    @property
+    def state(self) -> DriveState: ...
+
+    @property
+    def emcy_codes(self) -> tuple[int, ...]: ...
+
+
+class Link(Protocol):
+    """The controller's end of the link (controller/link/server.py LinkServer)."""
+
+    def poll(self, handler: Callable[[CommandKind, dict[str, Any]], Reply]) -> int: ...
+    def publish(self, sample: TelemetrySample) -> None: ...
+    def clear_estop(self) -> None: ...
+
+
+#: What each supervisor action asks of the CiA 402 state machine.
+_TARGET_STATE: dict[DriveAction, DriveState] = {
+    DriveAction.DISABLED: DriveState.SWITCHED_ON,
+    DriveAction.RUN: DriveState.OPERATION_ENABLED,
+    DriveAction.HOLD: DriveState.OPERATION_ENABLED,
+    DriveAction.QUICK_STOP: DriveState.QUICK_STOP_ACTIVE,
+}
+
+
+#: Drive states only an explicit fault reset leaves.
+_DRIVE_FAULT_STATES = (DriveState.FAULT, DriveState.FAULT_REACTION_ACTIVE)
+
+
+class ControllerRuntime:
+    """Owns the chain and the supervisor; `tick()` runs in the loop thread, `handle()` from poll()."""
+
+    def __init__(
+        self,
+        settings: ControllerSettings,
+        drive: Drive,
+        chain: ControlChain,
+        supervisor: SafetySupervisor,
+        link: Link,
+        *,
+        calibration_loaded: bool,
+        clock: Callable[[], float] = time.monotonic,
+        wall_clock: Callable[[], float] = time.time,
+        reference_torque: Callable[[], float] | None = None,
+        fixture_setter: Callable[[KneeFixture], None] | None = None,
+    ) -> None:
+        self.settings = settings
+        self.drive = drive
+        self.chain = chain
+        self.supervisor = supervisor
+        self.link = link
+        self.calibration_loaded = calibration_loaded
+        self._clock = clock
+        self._wall = wall_clock
+        self._seq = 0
+        self._emcy_seen = 0
+        self._last_console_s = -math.inf
+        self._last_backend_s = -math.inf
+        self._safety: SafetyOutput | None = None
+        self._pending_inputs: dict[str, Any] = {}
+        self._lock = threading.Lock()
+        self.last_sample: TelemetrySample | None = None
+        self.last_output: TickOutput | None = None
+        chain.set_desired_torque_limiter(self._limit_desired_torque)  # called between tau_d and K(z)
+        # CALIBRATE: a procedure in a worker thread while this loop keeps ticking. The reference
+        # torque is an external torque sensor channel; without one only the backlash is recentred.
+        self.calibration = ControllerCalibration(
+            settings.loop_rate_hz, reference_torque=reference_torque, fixture_setter=fixture_setter
+        )
+
+    # ------------------------------------------------------------------ the tick
+
+    def tick(self, start: TickStart) -> None:
+        self.link.poll(self.handle)
+        feedback = self.drive.read_feedback()
+        prev = start.previous
+        self._pending_inputs = {
+            "feedback": feedback,
+            "consecutive_overruns": prev.consecutive_overruns if prev else 0,
+        }
+        calibration_rpm = self.calibration.before_tick(self.chain)  # None unless a procedure sets it
+        out = self.chain.tick(feedback, start.t_s)
+        safety = self._safety
+        assert safety is not None  # set by the limiter hook inside chain.tick
+        requested = out.motor_velocity_command_rpm if calibration_rpm is None else calibration_rpm
+        rpm = self.supervisor.clamp_motor_velocity_command(requested)
+        action = safety.drive_action
+        if action is not DriveAction.RUN:
+            rpm = 0.0
+        self._follow_safety(safety)
+        if rpm != out.motor_velocity_command_rpm:
+            self.chain.applied_command(rpm)
+        self.drive.step(_TARGET_STATE[action])
+        self.drive.write_command(DriveCommand(self.drive.controlword, round(rpm)))
+        self.drive.sync()
+        self.last_output = out
+        self._calibration_tick(out, feedback, rpm, safety)
+        self._publish(start, out, safety, rpm, feedback)
+
+    def _limit_desired_torque(self, tau_d: float) -> float:
+        """Called by the chain with tau_d; returns what the torque controller may track."""
+        sensed = self.chain.last_sensed
+        feedback: DriveFeedback = self._pending_inputs["feedback"]
+        now = self._clock()
+        emcy = self.drive.emcy_codes
+        new_emcy = emcy[self._emcy_seen :]
+        self._emcy_seen = len(emcy)
+        inputs = SafetyInputs(
+            mode=self.chain.mode,
+            knee_angle_rad=sensed.knee_angle_rad,
+            knee_velocity_rad_per_s=sensed.knee_velocity_rad_per_s,
+            deflection_rad=sensed.deflection_rad,
+            measured_torque_nm=sensed.torque_nm,
+            motor_position_counts=feedback.motor_position_counts,
+            output_position_counts=feedback.output_position_counts,
+            desired_torque_nm=tau_d,
+            motor_velocity_command_rpm=0.0,  # clamped after the torque controller, see tick()
+            feedback_fresh=feedback.fresh,
+            time_since_drive_heartbeat_s=self.drive.time_since_drive_heartbeat_s(),
+            consecutive_overruns=int(self._pending_inputs["consecutive_overruns"]),
+            time_since_console_s=now - self._last_console_s,
+            time_since_backend_s=now - self._last_backend_s,
+            session_active=self.supervisor.state in MOVING_STATES,
+            enable_requested=False,
+            # The runtime exists only once boot() wrote and read back every drive parameter.
+            drive_verified=True,
+            # While a procedure runs it stands in for the calibration it is establishing.
+            calibration_loaded=self.calibration_loaded or self.calibration.active,
+            emcy_codes=tuple(c for c in new_emcy if c != 0),
+        )
+        safety = self.supervisor.check(inputs)
+        self._safety = safety
+        return safety.allowed_torque_nm
+
+    def _calibration_tick(
+        self, out: TickOutput, feedback: DriveFeedback, rpm: float, safety: SafetyOutput
+    ) -> None:
+        if not self.calibration.active:
+            return
+        fault = safety.active_fault
+        done = self.calibration.after_tick(
+            out,
+            feedback,
+            rpm,
+            None if fault is None else f"fault {fault.code.value}: {fault.message}",
+            self.supervisor.state in MOVING_STATES,
+        )
+        if done is not None:
+            self.chain.sensing.calibration = done
+            self.chain.sensing.reset()
+            self.calibration_loaded = True
+            log.info("calibration loaded: %s", self.calibration.status()["message"])
+
+    def _calibrate(self, args: dict[str, Any]) -> Reply:
+        """CALIBRATE {procedure: backlash|spring} starts one; {confirm: true} confirms the knee fixture."""
+        if args.get("confirm") is True:
+            if not self.calibration.confirm_fixture():
+                raise CommandRejected("confirm: no knee fixture is waiting for confirmation", field="confirm")
+            return Reply.accept(**self.status())
+        procedure = commands.enum_value(args, "procedure", CalibrationProcedure)
+        if self.supervisor.state in MOVING_STATES:
+            raise CommandRejected(
+                f"procedure={procedure.value}: refused while a session is moving; stop it first",
+                field="procedure",
+            )
+        directory, spring = self.settings.calibration_dir, self.settings.spring
+        self.calibration.start(
+            procedure,
+            self.chain.sensing.calibration,
+            enable=self.supervisor.enable,
+            disable=self.supervisor.disable,
+            store=lambda cal: save_calibration(
+                cal, directory, spring, source=f"genu controller, {procedure.value} procedure"
+            ),
+        )
+        return Reply.accept(**self.status())
+
+    def _follow_safety(self, safety: SafetyOutput) -> None:
+        """The chain runs its torque loop only while the supervisor lets the drive run."""
+        run = safety.drive_action is DriveAction.RUN and self.drive.state is DriveState.OPERATION_ENABLED
+        if run and not self.chain.enabled:
+            self.chain.enable()
+        elif not run and self.chain.enabled:
+            self.chain.disable()
+        for record in safety.new_faults:
+            log.warning("fault %s: %s", record.code.value, record.message)
+
+    def _publish(
+        self, start: TickStart, out: TickOutput, safety: SafetyOutput, rpm: float, feedback: DriveFeedback
+    ) -> None:
+        prev = start.previous
+        fault = safety.active_fault
+        sample = TelemetrySample(
+            seq=self._seq,
+            t_s=start.t_s,
+            unix_time_s=self._wall(),
+            drive_state=self.drive.state.value,
+            mode=out.mode.value,
+            torque_controller=out.torque_controller.value,
+            gait_phase=out.gait_phase.value if out.gait_phase is not None else "",
+            gait_progress=out.gait_progress,
+            knee_angle_rad=out.knee_angle_rad,
+            knee_velocity_rad_per_s=out.knee_velocity_rad_per_s,
+            reference_angle_rad=out.reference_angle_rad,
+            reference_velocity_rad_per_s=out.reference_velocity_rad_per_s,
+            stiffness_nm_per_rad=out.stiffness_nm_per_rad,
+            damping_nm_s_per_rad=out.damping_nm_s_per_rad,
+            desired_torque_nm=out.desired_torque_nm,
+            measured_torque_nm=out.measured_torque_nm,
+            deflection_rad=out.deflection_rad,
+            motor_velocity_command_rpm=rpm,
+            motor_velocity_rpm=float(feedback.motor_velocity_rpm),
+            current_a=out.current_a,
+            period_us=start.period_s * 1e6,
+            compute_us=prev.compute_s * 1e6 if prev else 0.0,
+            overrun=bool(prev.overrun) if prev else False,
+            limit_flags=safety.limit_flags,
+            fault=fault.code.value if fault is not None else "",
+        )
+        self._seq += 1
+        self.last_sample = sample
+        self.link.publish(sample)
+
+    # ------------------------------------------------------------------ emergency stop (any thread)
+
+    def emergency_stop(self, reason: str) -> None:
+        """Top priority: the supervisor latches a quick stop, and the drive is told at once by SDO so
+        that the stop works even while the loop thread is busy."""
+        self.supervisor.emergency_stop(reason)
+        try:
+            self.drive.quick_stop_now()
+        except GenuError as exc:  # the loop still sends quick stop on its next tick
+            log.error("immediate quick stop failed (%s); the next tick sends it", exc)
+
+    # ------------------------------------------------------------------ commands (loop thread)
+
+    def handle(self, kind: CommandKind, args: dict[str, Any]) -> Reply:
+        now = self._clock()
+        self._last_backend_s = now
+        try:
+            return self._dispatch(kind, args, now)
+        except CommandRejected as exc:
+            return Reply.refuse(exc.reason, field=exc.field)
+        except GenuError as exc:
+            return Reply.refuse(str(exc))
+
+    def _dispatch(self, kind: CommandKind, args: dict[str, Any], now: float) -> Reply:
+        if kind is CommandKind.HEARTBEAT:
+            if args.get("source", "console") == "console":
+                self._last_console_s = now
+            return Reply.accept()
+        if kind is CommandKind.STATUS:
+            return Reply.accept(**self.status())
+        if kind is CommandKind.ENABLE:
+            self._last_console_s = now  # enabling is a clinician's action at the console
+            if self.drive.state in _DRIVE_FAULT_STATES:
+                # e.g. the heartbeat consumer's stop after a previous controller run died: the
+                # supervisor never saw that EMCY, so it must not report the device as enabled.
+                raise CommandRejected("the drive is in fault: reset the fault first", field="enable")
+            self.supervisor.enable()
+            return Reply.accept(**self.status())
+        if kind in (CommandKind.DISABLE, CommandKind.STOP):
+            self.supervisor.disable()
+            return Reply.accept(**self.status())
+        if kind is CommandKind.ESTOP:
+            self.emergency_stop(str(args.get("reason", "emergency stop")))
+            return Reply.accept(**self.status())
+        if kind is CommandKind.RESET_FAULT:
+            try:
+                self.supervisor.reset_fault()
+            except CommandRejected:
+                if self.drive.state not in _DRIVE_FAULT_STATES:  # a drive fault alone is still reset
+                    raise
+            self.drive.reset_fault()
+            self.link.clear_estop()
+            return Reply.accept(**self.status())
+        if kind is CommandKind.SET_MODE:
+            return self._set_mode(args)
+        if kind is CommandKind.SET_TORQUE_CONTROLLER:
+            controller_kind = commands.enum_value(args, "kind", TorqueControllerKind)
+            self.chain.set_torque_controller(
+                make_torque_controller(controller_kind, self.chain.dt_s, spring_number=self.settings.spring)
+            )
+            return Reply.accept(**self.status())
+        if kind is CommandKind.LOAD_SCHEDULE:
+            phases = args.get("schedule")
+            if not isinstance(phases, dict):
+                raise CommandRejected("schedule: an object with phases is required", field="schedule")
+            self.chain.load_schedule(StiffnessSchedule.from_dict(phases))
+            return Reply.accept(**self.status())
+        if kind is CommandKind.SET_IMPEDANCE:
+            self.chain.set_impedance(commands.impedance(args))
+            return Reply.accept(**self.status())
+        if kind is CommandKind.SET_LIMITS:
+            limits = SafetyLimits.from_settings(self.settings, commands.patient_limits(args))
+            self.supervisor.set_limits(limits)
+            return Reply.accept(**self.status())
+        if kind is CommandKind.CALIBRATE:
+            return self._calibrate(args)
+        raise CommandRejected(f"{kind.value}: not available on this controller", field="kind")
+
+    def _set_mode(self, args: dict[str, Any]) -> Reply:
+        mode = commands.enum_value(args, "mode", ControlMode)
+        signal = commands.torque_signal(args) if mode is ControlMode.TORQUE_TRACKING else None
+        impedance = commands.impedance(args) if mode is ControlMode.FIXED_IMPEDANCE else None
+        angle = commands.optional_number(args, "equilibrium_angle_rad", low=-0.5, high=2.5, unit="rad")
+        self.chain.set_mode(mode, signal=signal, impedance=impedance, equilibrium_angle_rad=angle)
+        return Reply.accept(**self.status())
+
+    def shutdown(self, ticks: int = 20) -> None:
+        """Orderly exit: power stage off over a few SYNC cycles, then stop the heartbeat."""
+        self.supervisor.disable()
+        for _ in range(ticks):
+            if self.drive.state in (DriveState.SWITCH_ON_DISABLED, DriveState.FAULT):
+                break
+            self.drive.step(DriveState.SWITCH_ON_DISABLED)
+            self.drive.write_command(DriveCommand(self.drive.controlword, 0))
+            self.drive.sync()
+            time.sleep(1.0 / self.settings.loop_rate_hz)
+
+    def status(self) -> dict[str, Any]:
+        fault = self.supervisor.active_fault
+        return {
+            "drive_state": self.drive.state.value,
+            "safety_state": self.supervisor.state.value,
+            "enabled": self.supervisor.state in MOVING_STATES,
+            "mode": self.chain.mode.value,
+            "torque_controller": self.chain.torque_controller.kind.value,
+            "fault": fault.code.value if fault is not None else "",
+            "fault_reason": fault.message if fault is not None else "",
+            "calibrated": self.calibration_loaded,
+            "calibration": self.calibration.status(),
+            "loop_rate_hz": self.settings.loop_rate_hz,
+            "seq": self._seq,
+            "torque_limit_nm": self.supervisor.limits.torque_limit_nm,
+        }

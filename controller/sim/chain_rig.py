@@ -1,0 +1,108 @@
+"""The one lockstep path: the controller's own ControlChain driving the simulated orthosis.
+
+Per tick, as in the controller process (controller/runtime.py) but without bus or sleeping:
+SYNC on `LockstepDriveIO` (last command applied, feedback latched) -> `ControlChain.tick` (sensing,
+mode, impedance law, torque controller) -> the set-point is clamped to the EPOS range and written
+-> the physics advance one period.
+
+What drives the motor is chosen explicitly (`RigDrive`): the chain's torque loop, a direct motor
+velocity set-point (the torque loop bypassed: procedures that position the motor, CEP 2015 sec. 3.1),
+or nothing (power stage off). While the chain does not drive, it keeps sensing; when it takes over
+it is told the set-point in force (`ControlChain.applied_command`) so that it continues bumplessly.
+"""
+
+from __future__ import annotations
+
+import math
+from enum import StrEnum
+
+from controller.control.chain import ControlChain, TickOutput
+from controller.device.drive_io import DriveCommand
+from controller.errors import CommandRejected, ConfigurationError
+from controller.plant.orthosis import SimulatedOrthosis
+from controller.sim.lockstep import (
+    CW_ENABLE_OPERATION,
+    CW_SHUTDOWN,
+    MAX_TARGET_RPM,
+    LockstepDriveIO,
+    SimulatedClock,
+)
+
+
+class RigDrive(StrEnum):
+    OFF = "off"  # power stage off
+    CHAIN = "chain"  # the chain's torque controller sets the motor velocity
+    VELOCITY = "velocity"  # a direct motor velocity set-point
+
+
+class LockstepRig:
+    """`ControlChain` + `LockstepDriveIO` + `SimulatedOrthosis`, stepped one loop period at a time."""
+
+    def __init__(
+        self, orthosis: SimulatedOrthosis, chain: ControlChain, clock: SimulatedClock | None = None
+    ) -> None:
+        self.orthosis = orthosis
+        self.chain = chain
+        self.clock = clock if clock is not None else SimulatedClock(orthosis.time_s)
+        self.io = LockstepDriveIO(orthosis, self.clock)
+        self.dt_s = chain.dt_s
+        self._drive = RigDrive.OFF
+        self._velocity_rpm = 0.0
+        self._sent_rpm = 0
+        self.last_output: TickOutput | None = None
+
+    @property
+    def drive(self) -> RigDrive:
+        return self._drive
+
+    @property
+    def sent_rpm(self) -> int:
+        """The set-point written at the last tick (EPOS units: integer rpm)."""
+        return self._sent_rpm
+
+    def drive_with_chain(self) -> None:
+        """The torque loop takes over from the set-point now in force."""
+        if self._drive is RigDrive.CHAIN:
+            return
+        self._drive = RigDrive.CHAIN
+        self.chain.enable()
+        self.chain.applied_command(float(self._sent_rpm))
+
+    def drive_velocity(self, rpm: float) -> None:
+        """Direct motor velocity set-point (motor shaft rpm); the chain keeps sensing only."""
+        if not math.isfinite(rpm):
+            raise CommandRejected(f"velocity_rpm={rpm}: must be finite", field="velocity_rpm")
+        self._drive = RigDrive.VELOCITY
+        self._velocity_rpm = rpm
+        self.chain.disable()
+
+    def power_off(self) -> None:
+        self._drive = RigDrive.OFF
+        self.chain.disable()
+
+    def step(self) -> TickOutput:
+        """One SYNC cycle: the command computed now takes effect at the next SYNC, as on the bus."""
+        self.io.sync()
+        out = self.chain.tick(self.io.read_feedback(), self.clock.now_s())
+        if self._drive is RigDrive.VELOCITY:
+            rpm = self._velocity_rpm
+        elif self._drive is RigDrive.CHAIN:
+            rpm = out.motor_velocity_command_rpm
+        else:
+            rpm = 0.0
+        clamped = max(-float(MAX_TARGET_RPM), min(float(MAX_TARGET_RPM), rpm))
+        if self._drive is RigDrive.CHAIN and clamped != rpm:
+            self.chain.applied_command(clamped)
+        self._sent_rpm = round(clamped)
+        cw = CW_SHUTDOWN if self._drive is RigDrive.OFF else CW_ENABLE_OPERATION
+        self.io.write_command(DriveCommand(controlword=cw, target_velocity_rpm=self._sent_rpm))
+        self.orthosis.step(self.dt_s)
+        self.clock.advance(self.dt_s)
+        self.last_output = out
+        return out
+
+    def run(self, duration_s: float) -> list[TickOutput]:
+        """Step for `duration_s` of simulated time; every tick's output."""
+        if not (math.isfinite(duration_s) and duration_s >= 0.0):
+            raise ConfigurationError(f"duration_s={duration_s}: must be finite and >= 0")
+        return [self.step() for _ in range(round(duration_s / self.dt_s))]

@@ -1,0 +1,212 @@
+"""A running orthosis for integration tests: `genu sim` and `genu controller` as real processes.
+
+The controller reaches the simulated EPOS over python-can-remote on loopback, exactly as the demo
+does; the test talks to the controller over its link (LinkClient, TelemetrySubscriber) and to the
+simulator over its trainee control endpoint (SimControlClient).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from controller.device.sim_control import SimControlClient
+from controller.link.client import LinkClient
+from controller.link.endpoints import LinkEndpoints
+from controller.link.messages import CommandKind, Reply, TelemetrySample
+from controller.link.subscriber import TelemetrySubscriber
+from controller.modes import PatientBehaviour
+from controller.processes import free_ports, genu_argv, port_open
+
+
+@dataclass
+class Orthosis:
+    link: LinkClient
+    telemetry: TelemetrySubscriber
+    sim: SimControlClient
+    sim_proc: subprocess.Popen[bytes]
+    controller_proc: subprocess.Popen[bytes]
+    endpoints: LinkEndpoints
+    log_dir: Path
+    samples: list[TelemetrySample] = field(default_factory=list)
+    _heartbeat_stop: threading.Event = field(default_factory=threading.Event)
+    can_channel: str = ""  # the simulator's python-can-remote channel, for a CAN monitor
+    env: dict[str, str] = field(default_factory=dict)  # the environment both processes run with
+
+    def kill_controller(self) -> float:
+        """SIGKILL the controller (no orderly exit); returns time.time() just before the signal."""
+        t_s = time.time()
+        self.controller_proc.send_signal(signal.SIGKILL)
+        self.controller_proc.wait()
+        return t_s
+
+    def warm_controller(self) -> subprocess.Popen[bytes]:
+        """A controller process with its modules imported, waiting for `start_controller(warm)`."""
+        log = (self.log_dir / "controller.log").open("ab")
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "tests.integration.warm_controller"],
+            env={**self.env, "PYTHONPATH": str(Path(__file__).resolve().parents[2])},
+            stdin=subprocess.PIPE, stdout=log, stderr=subprocess.STDOUT,
+        )  # fmt: skip
+        log.close()  # the child holds its own descriptor
+        return proc
+
+    def start_controller(self, warm: subprocess.Popen[bytes] | None = None, timeout_s: float = 30.0) -> None:
+        """Start a new `genu controller` (after a kill), or let a warm one run, and wait for STATUS."""
+        proc = warm if warm is not None else self.warm_controller()
+        assert proc.stdin is not None
+        proc.stdin.write(b"go\n")
+        proc.stdin.close()
+        self.controller_proc = proc
+        deadline = time.monotonic() + timeout_s
+        while not self.link.request(CommandKind.STATUS, None, timeout_s=0.5).ok:
+            assert self.controller_proc.poll() is None, (self.log_dir / "controller.log").read_text()
+            assert time.monotonic() < deadline, "controller did not answer"
+
+    def command(self, kind: CommandKind, args: dict[str, object] | None = None) -> Reply:
+        reply = self.link.request(kind, dict(args) if args else None, timeout_s=2.0)
+        return reply
+
+    def ok(self, kind: CommandKind, args: dict[str, object] | None = None) -> Reply:
+        reply = self.command(kind, args)
+        assert reply.ok, f"{kind.value} refused: {reply.reason}"
+        return reply
+
+    def collect(self, seconds: float) -> list[TelemetrySample]:
+        """Every sample published during the next `seconds` (gaps filled from the ring buffer)."""
+        out: list[TelemetrySample] = []
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            out += self.telemetry.receive(0.05)
+        out += self.telemetry.fill_gaps(self.link)
+        out.sort(key=lambda s: s.seq)
+        self.samples += out
+        return out
+
+    def wait_for(self, predicate: object, timeout_s: float) -> TelemetrySample:
+        assert callable(predicate)
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            for sample in self.telemetry.receive(0.05):
+                if predicate(sample):
+                    return sample
+        raise AssertionError(f"no sample satisfied the condition within {timeout_s} s")
+
+    def start_console_heartbeat(self) -> None:
+        """Stand in for the clinician's console: heartbeats every 200 ms on a client of its own."""
+        self._heartbeat_stop.clear()
+
+        def run() -> None:
+            client = LinkClient(self.endpoints)
+            try:
+                while not self._heartbeat_stop.wait(0.2):
+                    client.request(CommandKind.HEARTBEAT, None, timeout_s=0.5)
+            finally:
+                client.close()
+
+        threading.Thread(target=run, name="console-heartbeat", daemon=True).start()
+
+    def stop_console_heartbeat(self) -> None:
+        self._heartbeat_stop.set()
+
+
+def rms(values: list[float]) -> float:
+    return math.sqrt(sum(v * v for v in values) / len(values)) if values else math.nan
+
+
+def calibrate(directory: Path, spring: int = 3) -> Path:
+    """Run the spring calibration procedure on the lockstep twin (as the demo does)."""
+    if not (directory / f"spring-{spring}.json").exists():
+        subprocess.run(
+            genu_argv(
+                "characterize", "--quiet", "--spring", str(spring), "spring",
+                "--calibration-dir", str(directory), "--dwell-s", "0.3",
+            ),
+            check=True, capture_output=True,
+        )  # fmt: skip
+    return directory
+
+
+@contextmanager
+def running_orthosis(
+    tmp: Path,
+    calibration_dir: Path,
+    *,
+    rate_hz: float = 200.0,
+    behaviour: PatientBehaviour = PatientBehaviour.HELD,
+    extra_env: dict[str, str] | None = None,
+) -> Iterator[Orthosis]:
+    sim_port, control_port, *link_ports = free_ports(5)
+    control = f"tcp://127.0.0.1:{control_port}"
+    endpoints = LinkEndpoints(*(f"tcp://127.0.0.1:{p}" for p in link_ports))
+    env = {
+        **os.environ,
+        "GENU_SIM_CONTROL_ENDPOINT": control,
+        "GENU_CAN_INTERFACE": "remote",
+        "GENU_CAN_CHANNEL": f"ws://127.0.0.1:{sim_port}/",
+        "GENU_CALIBRATION_DIR": str(calibration_dir),
+        "GENU_LOOP_RATE_HZ": str(rate_hz),
+        "GENU_LINK_COMMAND_ENDPOINT": endpoints.command,
+        "GENU_LINK_TELEMETRY_ENDPOINT": endpoints.telemetry,
+        "GENU_LINK_ESTOP_ENDPOINT": endpoints.estop,
+        **(extra_env or {}),
+    }
+    tmp.mkdir(parents=True, exist_ok=True)
+    sim_log = (tmp / "sim.log").open("wb")
+    ctl_log = (tmp / "controller.log").open("wb")
+    sim_proc = subprocess.Popen(
+        genu_argv("sim", "--port", str(sim_port), "--behaviour", behaviour.value),
+        env=env, stdout=sim_log, stderr=subprocess.STDOUT,
+    )  # fmt: skip
+    controller_proc: subprocess.Popen[bytes] | None = None
+    link: LinkClient | None = None
+    telemetry: TelemetrySubscriber | None = None
+    orthosis_ref: list[Orthosis] = []
+    try:
+        deadline = time.monotonic() + 30
+        while not port_open(sim_port):
+            assert sim_proc.poll() is None, (tmp / "sim.log").read_text()
+            assert time.monotonic() < deadline, "simulated EPOS did not start"
+            time.sleep(0.05)
+        controller_proc = subprocess.Popen(
+            genu_argv("controller"), env=env, stdout=ctl_log, stderr=subprocess.STDOUT
+        )
+        link = LinkClient(endpoints)
+        telemetry = TelemetrySubscriber(endpoints.telemetry)
+        while True:
+            assert controller_proc.poll() is None, (tmp / "controller.log").read_text()
+            assert time.monotonic() < deadline, "controller did not answer"
+            if link.request(CommandKind.STATUS, None, timeout_s=0.5).ok:
+                break
+        orthosis = Orthosis(
+            link, telemetry, SimControlClient(control), sim_proc, controller_proc, endpoints, tmp,
+            can_channel=env["GENU_CAN_CHANNEL"], env=env,
+        )  # fmt: skip
+        orthosis_ref.append(orthosis)
+        yield orthosis
+        orthosis.stop_console_heartbeat()
+    finally:
+        for client in (telemetry, link):
+            if client is not None:
+                client.close()
+        if controller_proc is not None and orthosis_ref:
+            controller_proc = orthosis_ref[0].controller_proc  # the newest, after restarts
+        for proc in (controller_proc, sim_proc):
+            if proc is not None and proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+                try:
+                    proc.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait()
+        sim_log.close()
+        ctl_log.close()
