@@ -33,7 +33,6 @@ from can_remote.server import RemoteServer
 
 from controller.device.sim_node import SimFault, SimulatedEpos
 from controller.errors import CommandRejected, ConfigurationError
-from controller.loop.realtime import raise_calling_thread_to_fifo
 from controller.modes import PatientBehaviour
 from controller.plant.interface import DrivePhysics
 from controller.settings import SimulatorSettings, load
@@ -128,9 +127,6 @@ def _serve_control(sim: SimulatedEpos, socket: zmq.Socket[bytes], stop: threadin
         socket.send(msgpack.packb(reply))
 
 
-#: Below the controller's loop (80) and CAN receive thread (75), above everything else.
-SIM_FIFO_PRIORITY = 70
-
 
 def main(argv: Sequence[str]) -> int:
     parser = argparse.ArgumentParser(prog="genu sim", description=__doc__.splitlines()[0] if __doc__ else "")
@@ -169,10 +165,6 @@ def main(argv: Sequence[str]) -> int:
     # keeps a SYNC from waiting up to the default 5 ms behind a physics step.
     previous_interval = sys.getswitchinterval()
     sys.setswitchinterval(0.0005)
-    # A real EPOS is a dedicated real-time device: where permitted, every thread of the simulated one
-    # (drive, CAN server, control endpoint; all started below and inheriting it) runs SCHED_FIFO, so
-    # that other load on the machine does not make the simulated drive late.
-    raise_calling_thread_to_fifo(SIM_FIFO_PRIORITY)
     stop = threading.Event()
 
     def on_signal(signum: int, frame: FrameType | None) -> None:

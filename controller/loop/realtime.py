@@ -221,21 +221,3 @@ def notifier_threads(notifier: object) -> list[threading.Thread]:
     readers = getattr(notifier, "_readers", [])
     return [t for t in readers if isinstance(t, threading.Thread)]
 
-
-def raise_calling_thread_to_fifo(priority: int) -> bool:
-    """SCHED_FIFO for the calling thread, and so for every thread it starts afterwards (they inherit).
-
-    For processes that stand in for real-time hardware (the simulated EPOS) and have no single loop
-    thread; False, with one log line, where the system does not permit it.
-    """
-    if not 1 <= priority <= 99:
-        raise ValueError(f"priority={priority} must lie in [1, 99]")
-    if not hasattr(os, "sched_setscheduler"):
-        log.info("SCHED_FIFO not available on this system; running at normal priority")
-        return False
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-    except OSError as exc:
-        log.info("SCHED_FIFO priority %d not permitted (%s); running at normal priority", priority, exc)
-        return False
-    return True
