@@ -139,6 +139,13 @@ def test_replay_slider_seeks_to_the_sample_at_that_time(scene: KneeScene) -> Non
     assert scene.applied.t_s == pytest.approx(99.0)
 
 
+def test_replay_and_seek_refuse_missing_samples(scene: KneeScene) -> None:
+    with pytest.raises(ConfigurationError, match="at least one sample"):
+        scene.replay([])
+    with pytest.raises(ConfigurationError, match="replay"):
+        scene.seek(1.0)
+
+
 def test_bad_arguments_are_refused_with_the_limit() -> None:
     with pytest.raises(ConfigurationError, match="port"):
         KneeScene(0)

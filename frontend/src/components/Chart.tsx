@@ -1,0 +1,70 @@
+// A uPlot chart for static data (session review, progress). Resizes with its container.
+import { useEffect, useRef } from "react";
+import uPlot from "uplot";
+
+export interface SeriesSpec {
+  label: string;
+  stroke: string;
+  scale?: string;
+  dash?: number[];
+  width?: number;
+}
+
+export interface AxisSpec {
+  scale: string;
+  label: string;
+  side?: 1 | 3;
+}
+
+export function baseAxes(xLabel: string, axes: AxisSpec[], timeX = false): uPlot.Axis[] {
+  return [
+    { label: xLabel, stroke: "#334155", grid: { stroke: "#e2e8f0" }, ...(timeX ? {} : { values: (_u: uPlot, v: number[]) => v.map((x) => String(x)) }) },
+    ...axes.map((a) => ({ scale: a.scale, label: a.label, side: a.side ?? 3, stroke: "#334155", grid: { stroke: a.side === 1 ? "transparent" : "#e2e8f0" } })),
+  ];
+}
+
+export function seriesOf(specs: SeriesSpec[]): uPlot.Series[] {
+  return [{}, ...specs.map((s) => ({ label: s.label, stroke: s.stroke, width: s.width ?? 2, scale: s.scale ?? "y", ...(s.dash ? { dash: s.dash } : {}) }))];
+}
+
+export function Chart(props: {
+  title: string;
+  data: uPlot.AlignedData;
+  series: SeriesSpec[];
+  xLabel: string;
+  axes: AxisSpec[];
+  height?: number;
+  timeX?: boolean;
+  testId?: string;
+}) {
+  const box = useRef<HTMLDivElement>(null);
+  const plot = useRef<uPlot | null>(null);
+  const { data, series, xLabel, axes, height = 220, timeX = false } = props;
+  useEffect(() => {
+    const el = box.current;
+    if (!el) return;
+    const opts: uPlot.Options = {
+      width: Math.max(320, el.clientWidth),
+      height,
+      scales: { x: { time: timeX } },
+      series: seriesOf(series),
+      axes: baseAxes(xLabel, axes, timeX),
+      legend: { live: true },
+    };
+    const u = new uPlot(opts, data, el);
+    plot.current = u;
+    const ro = typeof ResizeObserver !== "undefined" ? new ResizeObserver(() => u.setSize({ width: Math.max(320, el.clientWidth), height })) : null;
+    ro?.observe(el);
+    return () => {
+      ro?.disconnect();
+      u.destroy();
+      plot.current = null;
+    };
+  }, [data, series, xLabel, axes, height, timeX]);
+  return (
+    <figure className="chart" data-testid={props.testId}>
+      <figcaption>{props.title}</figcaption>
+      <div ref={box} />
+    </figure>
+  );
+}

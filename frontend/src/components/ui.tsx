@@ -1,0 +1,98 @@
+// Form fields, notices and a confirmation dialog shared by the screens.
+import { useEffect, useId, useRef, type ReactNode } from "react";
+
+export function Field(props: {
+  label: string;
+  unit?: string;
+  error?: string | undefined;
+  hint?: string;
+  children: (id: string, describedBy: string | undefined) => ReactNode;
+}) {
+  const id = useId();
+  const errId = `${id}-err`;
+  return (
+    <div className={`field${props.error ? " has-error" : ""}`}>
+      <label htmlFor={id}>
+        {props.label}
+        {props.unit ? <span className="unit"> ({props.unit})</span> : null}
+      </label>
+      {props.children(id, props.error ? errId : undefined)}
+      {props.hint && !props.error ? <div className="hint">{props.hint}</div> : null}
+      {props.error ? (
+        <div className="field-error" id={errId} role="alert">
+          {props.error}
+        </div>
+      ) : null}
+    </div>
+  );
+}
+
+export function Notice(props: { kind?: "error" | "info" | "ok" | "warn"; children: ReactNode }) {
+  const kind = props.kind ?? "error";
+  return (
+    <div className={`notice notice-${kind}`} role={kind === "error" ? "alert" : "status"}>
+      {props.children}
+    </div>
+  );
+}
+
+export function ConfirmDialog(props: {
+  open: boolean;
+  title: string;
+  children: ReactNode;
+  confirmLabel: string;
+  onConfirm: () => void;
+  onCancel: () => void;
+}) {
+  const ref = useRef<HTMLDialogElement>(null);
+  useEffect(() => {
+    const d = ref.current;
+    if (!d) return;
+    if (props.open && !d.open) {
+      if (typeof d.showModal === "function") d.showModal();
+      else d.setAttribute("open", "");
+    } else if (!props.open && d.open) {
+      if (typeof d.close === "function") d.close();
+      else d.removeAttribute("open");
+    }
+  }, [props.open]);
+  return (
+    <dialog ref={ref} className="dialog" onCancel={props.onCancel} aria-labelledby="dialog-title">
+      <h2 id="dialog-title">{props.title}</h2>
+      <div className="dialog-body">{props.children}</div>
+      <div className="actions">
+        <button type="button" className="btn" onClick={props.onCancel}>
+          Cancel
+        </button>
+        <button type="button" className="btn btn-primary" onClick={props.onConfirm}>
+          {props.confirmLabel}
+        </button>
+      </div>
+    </dialog>
+  );
+}
+
+/** The error notice of a form: the general message plus any field error the form has no field for
+ * (named by its field), so no server message is ever lost. */
+export function FormErrors(props: { message: string; errors: Record<string, string>; shown: readonly string[] }) {
+  if (!props.message) return null;
+  const extra = Object.entries(props.errors).filter(([k]) => k !== "" && !props.shown.includes(k));
+  return (
+    <Notice>
+      {props.message}
+      {extra.length > 0 ? (
+        <ul className="error-list">
+          {extra.map(([k, v]) => (
+            <li key={k}>
+              <strong>{k.replace(/_/g, " ")}</strong>: {v}
+            </li>
+          ))}
+        </ul>
+      ) : null}
+    </Notice>
+  );
+}
+
+export function Loading() {
+  return <p className="muted">Loading…</p>;
+}

@@ -1,0 +1,68 @@
+// One live connection for the whole console while someone is signed in, plus the device status
+// (from the socket, and polled as a fallback so the shell never shows stale state silently).
+import { createContext, useContext, useEffect, useMemo, useState, type ReactNode } from "react";
+import { api } from "../api/client";
+import type { DeviceStatus } from "../api/types";
+import { LiveConnection, type FaultMessage, type LinkState } from "./LiveConnection";
+
+interface LiveState {
+  conn: LiveConnection;
+  status: Partial<DeviceStatus>;
+  link: LinkState;
+  lastFault: FaultMessage | null;
+  refreshStatus: () => Promise<void>;
+  setStatus: (s: Partial<DeviceStatus>) => void;
+}
+
+const LiveContext = createContext<LiveState | null>(null);
+
+export function LiveProvider(props: { children: ReactNode }) {
+  const conn = useMemo(() => new LiveConnection(), []);
+  const [status, setStatusState] = useState<Partial<DeviceStatus>>({});
+  const [link, setLink] = useState<LinkState>("closed");
+  const [lastFault, setLastFault] = useState<FaultMessage | null>(null);
+
+  const refreshStatus = useMemo(
+    () => async () => {
+      try {
+        const { data, response } = await api.GET("/api/device/status");
+        if (response.ok && data) setStatusState((s) => ({ ...s, ...data }));
+      } catch {
+        /* the shell shows the link state; nothing else to do */
+      }
+    },
+    [],
+  );
+
+  useEffect(() => {
+    const offs = [
+      conn.onStatus((s) => setStatusState((old) => ({ ...old, ...s }))),
+      conn.onState(setLink),
+      conn.onFault(setLastFault),
+    ];
+    conn.start();
+    void refreshStatus();
+    const poll = window.setInterval(() => void refreshStatus(), 2000);
+    return () => {
+      window.clearInterval(poll);
+      offs.forEach((off) => off());
+      conn.stop();
+    };
+  }, [conn, refreshStatus]);
+
+  const value: LiveState = {
+    conn,
+    status,
+    link,
+    lastFault,
+    refreshStatus,
+    setStatus: (s) => setStatusState((old) => ({ ...old, ...s })),
+  };
+  return <LiveContext.Provider value={value}>{props.children}</LiveContext.Provider>;
+}
+
+export function useLive(): LiveState {
+  const ctx = useContext(LiveContext);
+  if (!ctx) throw new Error("useLive outside LiveProvider");
+  return ctx;
+}

@@ -1,0 +1,396 @@
+import { useEffect, useMemo, useState } from "react";
+import { api, call } from "../api/client";
+import { ApiError, messageOf, sentence } from "../api/errors";
+import type { ControlMode, DeviceKind, Session, TorqueController } from "../api/types";
+import { useAuth } from "../auth";
+import { ESTOP_EVENT } from "../components/EmergencyStop";
+import { Field, FormErrors, Loading, Notice } from "../components/ui";
+import { LiveChart, type LiveAxis, type LiveSeries } from "../live/LiveChart";
+import { useLive } from "../live/LiveContext";
+import { GAIT_PHASES, PHASE_LABELS, phaseLabel } from "../live/phases";
+import { LIMITS } from "../schedule/model";
+import { CONTROLLER_LABELS, fmt, MODE_LABELS } from "../util/format";
+import { navigate } from "../util/router";
+import { useAsync } from "../util/useAsync";
+
+const ANGLE_SERIES: LiveSeries[] = [
+  { channel: "knee_angle_deg", label: "Knee angle (°)", stroke: "#0f766e" },
+  { channel: "reference_angle_deg", label: "Reference (°)", stroke: "#64748b", dash: [6, 4] },
+];
+const ANGLE_AXES: LiveAxis[] = [{ scale: "y", label: "Knee angle (°)" }];
+const TORQUE_SERIES: LiveSeries[] = [
+  { channel: "desired_torque_nm", label: "Desired torque (N·m)", stroke: "#64748b", dash: [6, 4] },
+  { channel: "measured_torque_nm", label: "Measured torque (N·m)", stroke: "#1d4ed8" },
+];
+const TORQUE_AXES: LiveAxis[] = [{ scale: "y", label: "Torque (N·m)" }];
+const PHASE_SERIES: LiveSeries[] = [
+  { channel: "stiffness_nm_per_rad", label: "Stiffness (N·m/rad)", stroke: "#7c3aed", scale: "k", paths: "stepped" },
+  { channel: "gait_phase_index", label: "Gait phase", stroke: "#b45309", scale: "phase", paths: "stepped" },
+];
+const PHASE_AXES: LiveAxis[] = [
+  { scale: "k", label: "Stiffness (N·m/rad)" },
+  { scale: "phase", label: "Gait phase", side: 1, range: [-1, 6.5], values: (v) => (Number.isInteger(v) && v >= 0 && v < 7 ? String(v + 1) : "") },
+];
+
+/**
+ * The 3D view is a WebGL page; on the console's own site the browser runs it in the console's
+ * renderer process, where a busy (or software-rendered) 3D frame delays the live charts. Naming the
+ * same loopback server by its other name (127.0.0.1 <-> localhost) makes it another site, which the
+ * browser isolates in its own process.
+ */
+export function isolatedViewUrl(url: string, consoleHost: string = window.location.hostname): string {
+  try {
+    const u = new URL(url);
+    if (u.hostname !== consoleHost) return url;
+    if (u.hostname === "127.0.0.1") u.hostname = "localhost";
+    else if (u.hostname === "localhost") u.hostname = "127.0.0.1";
+    return u.toString();
+  } catch {
+    return url;
+  }
+}
+
+function query(name: string): string | null {
+  const q = window.location.hash.split("?")[1] ?? "";
+  return new URLSearchParams(q).get(name);
+}
+
+export function LiveScreen(props: { sessionId?: number }) {
+  return props.sessionId === undefined ? <SessionSetup /> : <LiveSession sessionId={props.sessionId} />;
+}
+
+function SessionSetup() {
+  const { user } = useAuth();
+  const trainee = user?.role === "trainee";
+  const patients = useAsync(() => call(api.GET("/api/patients")), []);
+  const [patientId, setPatientId] = useState<number | null>(query("patient") ? Number(query("patient")) : null);
+  const schedules = useAsync(
+    () => (patientId === null ? Promise.resolve([]) : call(api.GET("/api/patients/{patient_id}/schedules", { params: { path: { patient_id: patientId } } }))),
+    [patientId],
+  );
+  const [versionId, setVersionId] = useState<number | null>(null);
+  const [mode, setMode] = useState<ControlMode>("transparent");
+  const [controller, setController] = useState<TorqueController>("hinf");
+  const [device, setDevice] = useState<DeviceKind>("simulated");
+  const [serial, setSerial] = useState("SIM-0001");
+  const [errors, setErrors] = useState<Record<string, string>>({});
+  const [error, setError] = useState("");
+
+  useEffect(() => {
+    if (patientId === null && patients.data && patients.data.length > 0) setPatientId(patients.data[0]!.id);
+  }, [patients.data, patientId]);
+  useEffect(() => {
+    setVersionId(schedules.data?.[0]?.latest.id ?? null);
+  }, [schedules.data]);
+
+  // Impedance modes take their stiffness and damping from a schedule version.
+  const usesSchedule = mode === "variable_impedance" || mode === "fixed_impedance";
+
+  async function create() {
+    if (patientId === null) return;
+    setErrors({});
+    setError("");
+    try {
+      const s = await call(
+        api.POST("/api/sessions", {
+          body: { patient_id: patientId, schedule_version_id: usesSchedule ? versionId : null, mode, torque_controller: controller, device, device_serial: serial },
+        }),
+      );
+      navigate(`/sessions/${s.id}/live`);
+    } catch (e) {
+      if (e instanceof ApiError) setErrors(e.fieldErrors);
+      setError(messageOf(e));
+    }
+  }
+
+  return (
+    <section aria-labelledby="setup-title">
+      <div className="page-head">
+        <h1 id="setup-title">New session</h1>
+      </div>
+      {patients.error ? <Notice>{patients.error}</Notice> : null}
+      <FormErrors message={error} errors={errors} shown={["patient_id", "mode", ...(usesSchedule ? ["schedule_version_id"] : []), "torque_controller", "device", "device_serial"]} />
+      <div className="card form-grid">
+        <fieldset>
+          <legend>Patient and schedule</legend>
+          <Field label="Patient" error={errors.patient_id}>
+            {(id) => (
+              <select id={id} value={patientId ?? ""} onChange={(e) => setPatientId(Number(e.target.value))}>
+                {patients.data?.map((p) => (
+                  <option key={p.id} value={p.id}>
+                    {p.last_name}, {p.first_name} (#{p.record_number})
+                  </option>
+                ))}
+              </select>
+            )}
+          </Field>
+          <Field label="Mode" error={errors.mode}>
+            {(id) => (
+              <select id={id} value={mode} onChange={(e) => setMode(e.target.value as ControlMode)}>
+                {Object.entries(MODE_LABELS).map(([v, l]) => (
+                  <option key={v} value={v}>
+                    {l}
+                  </option>
+                ))}
+              </select>
+            )}
+          </Field>
+          {usesSchedule ? (
+            <Field label="Stiffness schedule" error={errors.schedule_version_id}>
+              {(id) => (
+                <select id={id} value={versionId ?? ""} onChange={(e) => setVersionId(Number(e.target.value))}>
+                  {schedules.data?.length === 0 ? <option value="">No schedule for this patient</option> : null}
+                  {schedules.data?.map((s) => (
+                    <option key={s.id} value={s.latest.id}>
+                      {s.name} (version {s.latest.version})
+                    </option>
+                  ))}
+                </select>
+              )}
+            </Field>
+          ) : null}
+        </fieldset>
+        <fieldset>
+          <legend>Device</legend>
+          <Field label="Torque controller" error={errors.torque_controller}>
+            {(id) => (
+              <select id={id} value={controller} onChange={(e) => setController(e.target.value as TorqueController)}>
+                {Object.entries(CONTROLLER_LABELS).map(([v, l]) => (
+                  <option key={v} value={v}>
+                    {l}
+                  </option>
+                ))}
+              </select>
+            )}
+          </Field>
+          <Field label="Device" error={errors.device}>
+            {(id) => (
+              <select id={id} value={device} onChange={(e) => setDevice(e.target.value as DeviceKind)} disabled={trainee}>
+                <option value="simulated">Simulated orthosis</option>
+                {!trainee ? <option value="real">Orthosis (EPOS drive)</option> : null}
+              </select>
+            )}
+          </Field>
+          <Field label="Device serial number" error={errors.device_serial}>
+            {(id) => <input id={id} value={serial} onChange={(e) => setSerial(e.target.value)} />}
+          </Field>
+        </fieldset>
+        <div className="actions">
+          <button type="button" className="btn btn-primary" disabled={patientId === null} onClick={() => void create()}>
+            Prepare session
+          </button>
+        </div>
+      </div>
+    </section>
+  );
+}
+
+interface Readout {
+  knee: number;
+  ref: number;
+  tauD: number;
+  tau: number;
+  phase: string;
+  k: number;
+  b: number;
+}
+
+function LiveSession(props: { sessionId: number }) {
+  const id = props.sessionId;
+  const { conn, status, lastFault } = useLive();
+  const pathP = { params: { path: { session_id: id } } };
+  const sessionQ = useAsync(() => call(api.GET("/api/sessions/{session_id}", pathP)), [id]);
+  const [session, setSession] = useState<Session | null>(null);
+  const [error, setError] = useState("");
+  const [readout, setReadout] = useState<Readout | null>(null);
+  const [k, setK] = useState(25);
+  const [b, setB] = useState(0);
+  const [impErrors, setImpErrors] = useState<Record<string, string>>({});
+  const [impMsg, setImpMsg] = useState("");
+  const [viserUrl, setViserUrl] = useState<string | null>(null);
+  const [note, setNote] = useState("");
+
+  useEffect(() => {
+    if (sessionQ.data) setSession(sessionQ.data);
+  }, [sessionQ.data]);
+
+  // The session can change without this screen asking: a stop, a fault, a lost heartbeat, another
+  // console. Reload it after a stop and every 2 s while it is open.
+  const open = session?.state === "running" || session?.state === "paused";
+  useEffect(() => {
+    const reload = () => {
+      call(api.GET("/api/sessions/{session_id}", { params: { path: { session_id: id } } }))
+        .then(setSession)
+        .catch(() => {});
+    };
+    window.addEventListener(ESTOP_EVENT, reload);
+    const t = open ? window.setInterval(reload, 2000) : undefined;
+    return () => {
+      window.removeEventListener(ESTOP_EVENT, reload);
+      window.clearInterval(t);
+    };
+  }, [id, open]);
+
+  useEffect(() => {
+    api
+      .GET("/api/viser")
+      .then(({ data, response }) => setViserUrl(response.ok && data?.url ? data.url : null))
+      .catch(() => setViserUrl(null));
+  }, []);
+
+  // Numbers at 10 Hz are readable; the charts run at the display rate on their own.
+  useEffect(() => {
+    const t = window.setInterval(() => {
+      const s = conn.latest;
+      if (!s) return;
+      setReadout({ knee: s.knee_angle_deg, ref: s.reference_angle_deg, tauD: s.desired_torque_nm, tau: s.measured_torque_nm, phase: s.gait_phase, k: s.stiffness_nm_per_rad, b: s.damping_nm_s_per_rad });
+    }, 100);
+    return () => window.clearInterval(t);
+  }, [conn]);
+
+  async function control(action: "start" | "pause" | "stop") {
+    setError("");
+    try {
+      const p = action === "start" ? "/api/sessions/{session_id}/start" : action === "pause" ? "/api/sessions/{session_id}/pause" : "/api/sessions/{session_id}/stop";
+      setSession(await call(api.POST(p, pathP)));
+    } catch (e) {
+      setError(messageOf(e));
+    }
+  }
+
+  async function applyImpedance() {
+    setImpErrors({});
+    setImpMsg("");
+    try {
+      await call(api.POST("/api/sessions/{session_id}/impedance", { ...pathP, body: { stiffness_nm_per_rad: k, damping_nm_s_per_rad: b } }));
+      setImpMsg(`Applied: ${fmt(k, "N·m/rad")}, ${fmt(b, "N·m·s/rad")}.`);
+    } catch (e) {
+      if (e instanceof ApiError) setImpErrors(e.fieldErrors);
+      setImpMsg(messageOf(e));
+    }
+  }
+
+  async function addNote() {
+    if (!note.trim()) return;
+    try {
+      await call(api.POST("/api/sessions/{session_id}/events", { ...pathP, body: { text: note.trim() } }));
+      setNote("");
+    } catch (e) {
+      setError(messageOf(e));
+    }
+  }
+
+  const ring = conn.ring;
+  const charts = useMemo(
+    () => (
+      <>
+        <LiveChart ring={ring} title="Knee angle and reference" series={ANGLE_SERIES} axes={ANGLE_AXES} testId="chart-angle" />
+        <LiveChart ring={ring} title="Desired and measured torque" series={TORQUE_SERIES} axes={TORQUE_AXES} testId="chart-torque" />
+        <LiveChart ring={ring} title="Gait phase and stiffness" series={PHASE_SERIES} axes={PHASE_AXES} testId="chart-phase" />
+      </>
+    ),
+    [ring],
+  );
+
+  if (sessionQ.error) return <Notice>{sessionQ.error}</Notice>;
+  if (!session) return <Loading />;
+  const running = session.state === "running";
+  const fault = status.fault || lastFault?.code;
+  return (
+    <section aria-labelledby="live-title" className="live">
+      <div className="page-head">
+        <h1 id="live-title">
+          Live session <span className="muted">#{session.id} · {MODE_LABELS[session.mode] ?? session.mode} · {CONTROLLER_LABELS[session.torque_controller] ?? session.torque_controller}</span>
+        </h1>
+        <div className="actions">
+          <span className={`state-pill state-${session.state}`} data-testid="session-state">
+            {session.state}
+          </span>
+          <button type="button" className="btn btn-primary" disabled={running || session.state === "stopped"} onClick={() => void control("start")}>
+            {session.state === "paused" ? "Resume" : "Start"}
+          </button>
+          <button type="button" className="btn" disabled={!running} onClick={() => void control("pause")}>
+            Pause
+          </button>
+          <button type="button" className="btn" disabled={session.state === "stopped"} onClick={() => void control("stop")}>
+            Finish
+          </button>
+          <a className="btn" href={`#/sessions/${session.id}`}>
+            Review
+          </a>
+        </div>
+      </div>
+      {error ? <Notice>{error}</Notice> : null}
+      {fault ? (
+        <Notice>
+          Fault {fault}: {sentence(status.fault_reason || lastFault?.reason || "no reason reported")} The drive is stopped; see the{" "}
+          <a href="#/device">device panel</a>.
+        </Notice>
+      ) : null}
+      <div className="readouts" aria-live="off">
+        <Stat label="Knee angle" value={fmt(readout?.knee, "°")} />
+        <Stat label="Reference" value={fmt(readout?.ref, "°")} />
+        <Stat label="Desired torque" value={fmt(readout?.tauD, "N·m", 2)} />
+        <Stat label="Measured torque" value={fmt(readout?.tau, "N·m", 2)} />
+        <Stat label="Gait phase" value={readout ? phaseLabel(readout.phase) : "—"} />
+        <Stat label="Stiffness" value={fmt(readout?.k, "N·m/rad", 0)} />
+      </div>
+      <div className="live-grid">
+        <div className="live-charts">{charts}</div>
+        <aside className="live-side">
+          <div className="card">
+            <h2>3D view</h2>
+            {viserUrl ? <iframe className="viser" src={isolatedViewUrl(viserUrl)} title="3D view of the knee and orthosis" /> : <p className="muted">The 3D view is not available.</p>}
+          </div>
+          <div className="card">
+            <h2>Adjust impedance</h2>
+            <Field label="Stiffness" unit="N·m/rad" error={impErrors.stiffness_nm_per_rad}>
+              {(fid) => (
+                <div className="slider-row">
+                  <input id={fid} type="range" min={LIMITS.stiffness_nm_per_rad.min} max={LIMITS.stiffness_nm_per_rad.max} step={1} value={k} onChange={(e) => setK(Number(e.target.value))} />
+                  <output>{fmt(k, "N·m/rad", 0)}</output>
+                </div>
+              )}
+            </Field>
+            <Field label="Damping" unit="N·m·s/rad" error={impErrors.damping_nm_s_per_rad}>
+              {(fid) => (
+                <div className="slider-row">
+                  <input id={fid} type="range" min={LIMITS.damping_nm_s_per_rad.min} max={LIMITS.damping_nm_s_per_rad.max} step={0.5} value={b} onChange={(e) => setB(Number(e.target.value))} />
+                  <output>{fmt(b, "N·m·s/rad", 1)}</output>
+                </div>
+              )}
+            </Field>
+            <button type="button" className="btn btn-primary" onClick={() => void applyImpedance()}>
+              Apply
+            </button>
+            {impMsg ? <p className="small">{impMsg}</p> : null}
+          </div>
+          <div className="card">
+            <h2>Note</h2>
+            <textarea rows={2} aria-label="Session note" value={note} onChange={(e) => setNote(e.target.value)} />
+            <button type="button" className="btn btn-small" onClick={() => void addNote()}>
+              Add note
+            </button>
+          </div>
+          <div className="card small">
+            <h2>Phases</h2>
+            <ol className="phase-legend">
+              {GAIT_PHASES.map((p) => (
+                <li key={p}>{PHASE_LABELS[p]}</li>
+              ))}
+            </ol>
+          </div>
+        </aside>
+      </div>
+    </section>
+  );
+}
+
+function Stat(props: { label: string; value: string }) {
+  return (
+    <div className="stat">
+      <div className="stat-label">{props.label}</div>
+      <div className="stat-value">{props.value}</div>
+    </div>
+  );
+}

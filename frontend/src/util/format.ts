@@ -1,0 +1,34 @@
+// Every number on screen carries its unit.
+export function fmt(value: number | null | undefined, unit: string, digits = 1): string {
+  if (value === null || value === undefined || !Number.isFinite(value)) return "—";
+  // Degrees and percent sit on the number; other units get a (thin) space.
+  return unit === "°" || unit === "%" ? `${value.toFixed(digits)}${unit}` : `${value.toFixed(digits)} ${unit}`;
+}
+
+export function fmtDate(unixS: number | null | undefined): string {
+  if (unixS === null || unixS === undefined || !Number.isFinite(unixS)) return "—";
+  return new Date(unixS * 1000).toLocaleString(undefined, { dateStyle: "medium", timeStyle: "short" });
+}
+
+export function fmtDuration(seconds: number | null | undefined): string {
+  if (seconds === null || seconds === undefined || !Number.isFinite(seconds)) return "—";
+  const m = Math.floor(seconds / 60);
+  const s = Math.round(seconds % 60);
+  return m > 0 ? `${m} min ${s} s` : `${s} s`;
+}
+
+export const MODE_LABELS: Record<string, string> = {
+  transparent: "Transparent walking",
+  torque_tracking: "Torque test",
+  fixed_impedance: "Fixed impedance",
+  variable_impedance: "Variable impedance (schedule)",
+  position_hold: "Hold position",
+};
+
+export const CONTROLLER_LABELS: Record<string, string> = {
+  hinf: "H-infinity",
+  pi: "PI",
+  dob: "Disturbance observer",
+};
+
+export const DEG_PER_RAD = 180 / Math.PI;
