@@ -1,7 +1,8 @@
 """Lockstep simulation speed, and the simulator's figures beside the papers'.
 
-Speed: simulated seconds per wall-clock second of the 200 Hz torque loop (sensing, published K(z),
-set-point) against the simulated orthosis through LockstepDriveIO, and of the physics alone, each
+Speed: simulated seconds per wall-clock second of the controller's ControlChain at 200 Hz (sensing,
+torque tracking of the CEP 2015 chirp, published K(z)) driving the simulated orthosis on the one
+lockstep path (controller.sim.chain_rig), and of the physics alone, each
 against the 200x target. With `seconds` >= 10 the calibration experiments also run (CEP 2015
 Fig. 14 bandwidths and Fig. 19 rms errors, anchored on the published values); they take a few
 seconds. The machine may be shared: speed figures are noisy.
@@ -13,11 +14,14 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+from controller.control.torque_signals import ChirpTorque
 from controller.device.drive_io import DriveCommand, DriveFeedback
+from controller.identify.dut import TrackedSignal
+from controller.identify.lockstep_dut import LockstepDut
 from controller.plant.orthosis import SimulatedOrthosis
 from controller.plant.parameters import default_parameters
 from controller.plant.patient import HeldPatient
-from controller.sim.experiments import PublishedTorqueLoop, chirp_bandwidth, chirp_reference, sine_tracking
+from controller.sim.experiments import chirp_bandwidth, sine_tracking
 from controller.sim.lockstep import CW_ENABLE_OPERATION, SimulatedClock, run_lockstep
 
 Figure = dict[str, Any]
@@ -33,13 +37,13 @@ PAPER_RMS_MOVING_NM = 1.06
 
 
 def _chain_run(seconds: float) -> float:
-    params = default_parameters(3)
-    orthosis = SimulatedOrthosis(params, HeldPatient())
-    clock = SimulatedClock()
-    loop = PublishedTorqueLoop(orthosis, chirp_reference(), clock, spring_number=3)
+    dut = LockstepDut()
+    dut.apply(TrackedSignal(ChirpTorque()))
+    ticks = round(seconds * RATE_HZ)
     start = time.perf_counter()
-    run = run_lockstep(loop, orthosis, RATE_HZ, seconds, clock)
-    return run.simulated_s / (time.perf_counter() - start)
+    for _ in range(ticks):
+        dut.step()
+    return ticks / RATE_HZ / (time.perf_counter() - start)
 
 
 def _physics_run(seconds: float) -> float:
@@ -68,7 +72,7 @@ def run(seconds: float) -> list[Figure]:
             "figure": "lockstep_speed_x_realtime",
             "value": round(_best_of(REPEATS, _chain_run, seconds), 1),
             "unit": "x",
-            "condition": f"published K(z) + torque sensing at {RATE_HZ:.0f} Hz, "
+            "condition": f"ControlChain (published K(z), torque sensing) at {RATE_HZ:.0f} Hz, "
             f"physics at {physics_hz:.0f} Hz, {seconds:g} s simulated, best of {REPEATS}",
             "anchor": "target",
             "anchor_value": SPEED_TARGET_X,
