@@ -33,6 +33,7 @@ from can_remote.server import RemoteServer
 
 from controller.device.sim_node import SimFault, SimulatedEpos
 from controller.errors import CommandRejected, ConfigurationError
+from controller.loop.realtime import RealtimeOptions, RealtimeSession, notifier_threads
 from controller.modes import PatientBehaviour
 from controller.plant.interface import DrivePhysics
 from controller.settings import SimulatorSettings, load
@@ -128,6 +129,10 @@ def _serve_control(sim: SimulatedEpos, socket: zmq.Socket[bytes], stop: threadin
 
 
 
+#: Below the controller's loop (80) and CAN receive thread (75).
+SIM_FIFO_PRIORITY = 70
+
+
 def main(argv: Sequence[str]) -> int:
     parser = argparse.ArgumentParser(prog="genu sim", description=__doc__.splitlines()[0] if __doc__ else "")
     parser.add_argument("--host", help="loopback address to listen on (GENU_SIM_HOST)")
@@ -219,6 +224,15 @@ def _run(
         sim.start()
         drive_thread = threading.Thread(target=sim.run_realtime, args=(stop,), name="sim-epos", daemon=True)
         drive_thread.start()
+        # A real EPOS is dedicated real-time hardware. Where permitted, the simulated drive's own
+        # threads run SCHED_FIFO (below the controller's loop and CAN thread): the drive thread, the
+        # CAN server (its per-client threads inherit it) and the node's receive thread; never the
+        # main thread, so nothing started from this process later inherits the priority.
+        priority = RealtimeSession(
+            RealtimeOptions(manage_gc=False, companion_fifo_priority=SIM_FIFO_PRIORITY),
+            [drive_thread, server_thread, *notifier_threads(sim.network.notifier)],
+        )
+        priority.enter()
         print(
             f"genu sim: ready on ws://{settings.host}:{settings.port}/ channel {settings.channel!r} "
             f"node {settings.node_id}; control {endpoint}",
