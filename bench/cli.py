@@ -38,6 +38,7 @@ REGISTRY: dict[str, tuple[BenchSpec, ...]] = {
     ),
     "recorder": (BenchSpec("bench.bench_recorder", 20.0),),
     "export": (BenchSpec("bench.bench_export", 1800.0),),
+    "soak": (BenchSpec("bench.bench_soak", 300.0),),
 }
 
 REQUIRED_KEYS = ("bench", "figure", "value", "unit", "condition", "anchor", "anchor_value")
@@ -97,7 +98,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("names", nargs="*", help=f"benchmarks to run (default: all): {', '.join(REGISTRY)}")
     parser.add_argument("--json", action="store_true", help="one JSON object per figure and line")
     parser.add_argument("--seconds", type=float, default=None, help="override each benchmark's duration")
+    parser.add_argument("--minutes", type=float, default=None, help="the same in minutes (soak)")
     args = parser.parse_args(list(argv) if argv is not None else None)
+    if args.minutes is not None:
+        args.seconds = 60.0 * args.minutes
     names = args.names or list(REGISTRY)
     unknown = [n for n in names if n not in REGISTRY]
     if unknown:

@@ -54,11 +54,11 @@ def load_spring_calibration(settings: ControllerSettings) -> LoadedCalibration:
 
 def drive_configuration(settings: ControllerSettings, limits: SafetyLimits) -> DriveConfiguration:
     """The drive's own protections, derived from the controller's limits (second safety layer)."""
-    # The drive's consumer window is three 33 ms periods (99 ms) while the master sends its heartbeat
-    # every 10 ms from sync(): nine chances per window absorb loopback, bus and scheduling jitter.
-    # A dead controller leaves the motor without current after the window plus the quick-stop ramp,
-    # which from the low speeds of an assisted, held or walking knee is a few milliseconds.
-    protection = drive_protection_parameters(limits, controller_heartbeat_period_ms=33)
+    # The drive's consumer window is three 20 ms periods (60 ms) while the master sends its heartbeat
+    # every 10 ms from its SCHED_FIFO loop: six chances per window. A dead controller leaves the motor
+    # without current after the window plus the quick-stop ramp (a few ms from the low motor speeds
+    # of a held or assisted knee, 57 ms at most from the velocity limit).
+    protection = drive_protection_parameters(limits, controller_heartbeat_period_ms=20)
     return DriveConfiguration(
         loop_period_s=1.0 / settings.loop_rate_hz,
         max_velocity_rpm=protection.max_velocity_rpm,

@@ -22,7 +22,7 @@ def _config(*profiles: str) -> dict[str, Any]:
     args = [exe, "-f", str(ROOT / "docker-compose.yml")]
     for p in profiles:
         args += ["--profile", p]
-    out = subprocess.run(args + ["config"], capture_output=True, text=True, cwd=ROOT, check=False)
+    out = subprocess.run([*args, "config"], capture_output=True, text=True, cwd=ROOT, check=False)
     assert out.returncode == 0, out.stderr
     loaded: dict[str, Any] = yaml.safe_load(out.stdout)
     return loaded

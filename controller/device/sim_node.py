@@ -112,6 +112,11 @@ class PatientPhysics(Protocol):
 
     def set_patient(self, patient: Patient) -> None: ...
 
+
+@runtime_checkable
+class PosturePhysics(Protocol):
+    """Physics with the patient's thigh orientation as a setting (SimulatedOrthosis)."""
+
     def set_thigh_angle(self, thigh_angle_rad: float) -> None: ...
 
 
@@ -354,7 +359,7 @@ class SimulatedEpos:
 
     def set_thigh_angle(self, thigh_angle_rad: float) -> None:
         """The patient's posture: thigh from vertical, rad (0 standing, pi/2 seated)."""
-        if not isinstance(self._physics, PatientPhysics):
+        if not isinstance(self._physics, PosturePhysics):
             raise CommandRejected("this physics has no simulated leg", field="thigh_angle_rad")
         if not (math.isfinite(thigh_angle_rad) and 0.0 <= thigh_angle_rad <= math.pi / 2):
             raise CommandRejected(

@@ -12,7 +12,7 @@ import pytest
 
 from bench.cli import REGISTRY, REQUIRED_KEYS, format_table, main, run_bench
 
-SMOKE_SECONDS = {"sim": 1.0, "loop": 1.0, "recorder": 1.0, "export": 5.0}
+SMOKE_SECONDS = {"sim": 1.0, "loop": 1.0, "recorder": 1.0, "export": 5.0, "soak": 5.0}
 
 
 @pytest.mark.parametrize("name", sorted(REGISTRY))
