@@ -14,6 +14,7 @@ from backend import accounts, audit, auth, device, live, patients, schedules, se
 from backend.context import Services, now_clock
 from backend.db import Store
 from backend.device_link import DeviceLink
+from backend.errors_out import ERROR_RESPONSES
 from backend.export import router as export_router
 from backend.faults import FaultRecorder
 from backend.recorder import Recorder, recover_interrupted
@@ -90,9 +91,9 @@ def create_app(
         device.router,
         live.router,
     ):
-        app.include_router(router)
+        app.include_router(router, responses=ERROR_RESPONSES)
 
-    @app.get("/api/viser", tags=["device"])
+    @app.get("/api/viser", tags=["device"], responses={503: ERROR_RESPONSES[503]})
     def viser_url() -> dict[str, str]:
         if not settings.viser_url and "viser_url" not in svc.extras:
             raise HTTPException(status_code=503, detail="3D view not running")

@@ -90,8 +90,18 @@ class Services:
         )
 
     def audit_now(self, user: User | None, action: str, target_type: str, target_id: int | None) -> None:
-        with self.store.write() as db:
-            self.audit(db, user, action, target_type, target_id)
+        """Append one audit record and return once it is durable (shares a commit with concurrent ones)."""
+        at_unix_s = self.clock()  # when the request asked, not when the group commit ran
+        self.store.write_grouped(
+            lambda db: audit_chain.append(
+                db,
+                at_unix_s=at_unix_s,
+                account_id=user.id if user else None,
+                action=action,
+                target_type=target_type,
+                target_id=target_id,
+            )
+        )
 
 
 def services(request: Request) -> Services:
@@ -133,8 +143,11 @@ def _user_from_token(svc: Services, token: str | None) -> User:
             detail=f"session expired after {svc.settings.session_idle_timeout_s:g} s idle",
         )
     if idle_s > _TOUCH_INTERVAL_S:
-        with svc.store.write() as db:
-            db.execute("UPDATE auth_sessions SET last_seen_unix_s = ? WHERE token_sha256 = ?", [now, digest])
+        svc.store.write_grouped(
+            lambda db: db.execute(
+                "UPDATE auth_sessions SET last_seen_unix_s = ? WHERE token_sha256 = ?", [now, digest]
+            )
+        )
     return User(row["id"], row["username"], Role(row["role"]), row["display_name"], row["csrf_token"], digest)
 
 

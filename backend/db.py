@@ -11,15 +11,18 @@ from __future__ import annotations
 import re
 import sqlite3
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from concurrent.futures import Future
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import sqlite_utils
 from sqlite_utils.migrations import Migrations
 
 from controller.errors import ConfigurationError
+
+T = TypeVar("T")
 
 MIGRATION_SET = "genu"
 _MIGRATION_NAME = re.compile(r"^(\d{4})_[a-z0-9_]+\.sql$")
@@ -105,7 +108,15 @@ class Store:
     """The backend's single writing connection, shared by request threads and the recorder.
 
     SQLite allows one writer at a time; a lock around the one connection serialises writes and keeps
-    transactions from interleaving. Long reads (exports) open their own read-only connection.
+    transactions from interleaving. Reads (`query_one`, `query_all`) use a read-only connection per
+    thread: in WAL mode they see every committed transaction and never wait for a writer, so a request
+    is not held up behind the recorder's commit. `read()` is the writing connection itself, for the
+    few readers that must see their own transaction's uncommitted rows.
+
+    Small writes that many requests make (audit records of reads) go through `write_grouped`: one
+    committer thread runs every job queued while the previous commit was syncing in one transaction,
+    so N concurrent requests share one fsync instead of queueing for N. Each caller still returns only
+    once its own job is committed and durable.
     """
 
     def __init__(self, db_path: Path, migrations_dir: Path) -> None:
@@ -113,26 +124,103 @@ class Store:
         self.db = connect(db_path)
         self.version = migrate(self.db, migrations_dir)
         self._lock = threading.RLock()
+        self._local = threading.local()
+        self._readers: list[sqlite3.Connection] = []
+        self._readers_lock = threading.Lock()
+        self._jobs: list[tuple[Callable[[sqlite_utils.Database], Any], Future[Any]]] = []
+        self._jobs_ready = threading.Condition()
+        self._closed = False
+        self._committer = threading.Thread(target=self._commit_loop, name="genu-group-commit", daemon=True)
+        self._committer.start()
 
     @contextmanager
     def write(self) -> Iterator[sqlite_utils.Database]:
         """One transaction; committed (and durable) when the block ends without error."""
         with self._lock, self.db.atomic():
-            yield self.db
+            depth = getattr(self._local, "writing", 0)
+            self._local.writing = depth + 1
+            try:
+                yield self.db
+            finally:
+                self._local.writing = depth
+
+    def write_grouped(self, job: Callable[[sqlite_utils.Database], T]) -> T:
+        """Run `job` in the committer's next transaction; return its result once committed (durable).
+
+        The job runs inside a savepoint: if it raises, its own changes are undone and the exception
+        is raised here, while the other jobs of the same transaction still commit.
+        """
+        if getattr(self._local, "writing", 0):
+            # Called inside this thread's own transaction: the job joins it (waiting for the
+            # committer here would wait for this very transaction to end).
+            with self.db.atomic():
+                return job(self.db)
+        future: Future[T] = Future()
+        with self._jobs_ready:
+            if self._closed:
+                raise RuntimeError("store is closed")
+            self._jobs.append((job, future))
+            self._jobs_ready.notify()
+        return future.result()
+
+    def _commit_loop(self) -> None:
+        while True:
+            with self._jobs_ready:
+                while not self._jobs and not self._closed:
+                    self._jobs_ready.wait()
+                if not self._jobs:
+                    return
+                jobs, self._jobs = self._jobs, []
+            results: list[tuple[Future[Any], Any, BaseException | None]] = []
+            try:
+                with self.write() as db:
+                    for index, (job, future) in enumerate(jobs):
+                        try:
+                            with db.atomic():  # a savepoint: a failing job undoes only its own changes
+                                value = job(db)
+                        except Exception as exc:
+                            results.append((future, None, exc))
+                            if not db.conn.in_transaction:
+                                # A RAISE(ROLLBACK) took the whole transaction: the jobs before this one
+                                # are undone too (the commit below fails them); the rest go again.
+                                with self._jobs_ready:
+                                    self._jobs[:0] = jobs[index + 1 :]
+                                jobs = jobs[: index + 1]
+                                break
+                        else:
+                            results.append((future, value, None))
+            except BaseException as exc:  # the commit failed: nothing of this batch is durable
+                for _, future in jobs:
+                    if not future.done():
+                        future.set_exception(exc)
+                continue
+            for future, value, error in results:
+                if error is None:
+                    future.set_result(value)
+                else:
+                    future.set_exception(error)
 
     @contextmanager
     def read(self) -> Iterator[sqlite_utils.Database]:
         with self._lock:
             yield self.db
 
+    def _thread_reader(self) -> sqlite3.Connection:
+        conn: sqlite3.Connection | None = getattr(self._local, "conn", None)
+        if conn is None:
+            conn = self.reader()
+            conn.row_factory = sqlite3.Row
+            self._local.conn = conn
+            with self._readers_lock:
+                self._readers.append(conn)
+        return conn
+
     def query_one(self, sql: str, params: tuple[Any, ...] | dict[str, Any] = ()) -> dict[str, Any] | None:
-        with self.read() as db:
-            rows = list(db.query(sql, params))
-        return rows[0] if rows else None
+        row = self._thread_reader().execute(sql, params).fetchone()
+        return None if row is None else dict(row)
 
     def query_all(self, sql: str, params: tuple[Any, ...] | dict[str, Any] = ()) -> list[dict[str, Any]]:
-        with self.read() as db:
-            return list(db.query(sql, params))
+        return [dict(row) for row in self._thread_reader().execute(sql, params).fetchall()]
 
     def reader(self) -> sqlite3.Connection:
         """A separate read-only connection (WAL readers do not block the recorder)."""
@@ -140,5 +228,14 @@ class Store:
         return conn
 
     def close(self) -> None:
+        with self._jobs_ready:
+            self._closed = True
+            self._jobs_ready.notify_all()
+        if threading.current_thread() is not self._committer:
+            self._committer.join(timeout=10.0)
+        with self._readers_lock:
+            for conn in self._readers:
+                conn.close()
+            self._readers.clear()
         with self._lock:
             self.db.close()

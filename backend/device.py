@@ -1,10 +1,12 @@
 """The device screen: status, connect, enable, disable, emergency stop, fault reset, calibration,
-and the simulator's patient behaviours. Trainees may drive the simulated device only."""
+and the simulator's patient behaviours and faults (through the `genu sim` control endpoint named by
+GENU_SIM_CONTROL_ENDPOINT). Trainees may drive the simulated device only."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from enum import StrEnum
-from typing import Any
+from typing import Any, TypeVar
 
 from fastapi import APIRouter, HTTPException
 from pydantic import BaseModel, ConfigDict, Field
@@ -18,8 +20,13 @@ from backend.context import (
     User,
 )
 from backend.sessions import EstopIn, command, emergency_stop
+from controller.device.sim_control import SimControlClient
+from controller.device.sim_node import SimFault
+from controller.errors import CommandRejected, DriveTimeout
 from controller.link.messages import CommandKind
 from controller.modes import DeviceKind, PatientBehaviour
+
+T = TypeVar("T")
 
 router = APIRouter(tags=["device"])
 
@@ -27,14 +34,19 @@ STATUS_FIELDS: dict[str, Any] = {
     "connected": False,
     "device_kind": None,
     "drive_state": "",
+    "safety_state": "",
     "mode": "",
+    "torque_controller": "",
     "fault": "",
     "fault_reason": "",
     "enabled": False,
     "calibrated": False,
     "controller_alive": False,
     "loop_rate_hz": 0.0,
+    "torque_limit_nm": None,
 }
+#: Fields the backend fills itself; the rest come from the controller's STATUS reply.
+_OWN_FIELDS = frozenset({"connected", "controller_alive", "device_kind"})
 
 
 class CalibrationProcedure(StrEnum):
@@ -58,31 +70,50 @@ class BehaviourIn(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     behaviour: PatientBehaviour
-    params: dict[str, float] = Field(default_factory=dict)
+    #: The simulator's patients take no parameters yet; anything sent here is refused, not ignored.
+    params: dict[str, float] = Field(default_factory=dict, max_length=0)
 
 
 class SimFaultIn(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
-    fault: str = Field(min_length=1, max_length=64)
+    fault: SimFault
     active: bool
+    #: As SimFault documents (drop probability, delay in s, jump in counts); the simulator checks it.
+    value: float | None = Field(default=None, ge=0.0, le=1e6)
+
+
+def _known_device_kind(svc: Services) -> str | None:
+    """The device named by the connect call, else by the open session (the controller does not say)."""
+    kind = svc.extras.get("device_kind")
+    if kind:
+        return str(kind)
+    row = svc.store.query_one(
+        "SELECT device_kind FROM sessions WHERE state IN ('running', 'paused') ORDER BY id DESC LIMIT 1"
+    )
+    return None if row is None else str(row["device_kind"])
 
 
 def device_status(svc: Services) -> dict[str, Any]:
+    """STATUS from the controller (drive and safety state, fault, calibration, loop rate, limits)."""
     status = dict(STATUS_FIELDS)
+    status["device_kind"] = _known_device_kind(svc)
     if svc.link is None:
         return status
     reply = svc.link.request(CommandKind.STATUS, None, timeout_s=svc.settings.controller_timeout_s)
     if not reply.ok:
         return status | {"fault_reason": reply.reason}
-    status |= {k: reply.data[k] for k in STATUS_FIELDS if k in reply.data}
+    status |= {k: reply.data[k] for k in STATUS_FIELDS if k in reply.data and k not in _OWN_FIELDS}
+    # A controller that names its device wins over what the console was told.
+    if reply.data.get("device_kind"):
+        status["device_kind"] = str(reply.data["device_kind"])
     status["connected"] = True
     status["controller_alive"] = True
     return status
 
 
 def _device_kind(svc: Services) -> DeviceKind | None:
-    kind = device_status(svc).get("device_kind") or svc.extras.get("device_kind")
+    kind = device_status(svc).get("device_kind")
     return DeviceKind(kind) if kind else None
 
 
@@ -158,22 +189,64 @@ def calibration(user: CareUser, svc: Svc) -> dict[str, Any]:
     }
 
 
+def _simulator(svc: Services, user: User) -> SimControlClient:
+    _may_drive(svc, user)
+    endpoint = svc.settings.sim_control_endpoint
+    if not endpoint:
+        raise HTTPException(
+            status_code=409,
+            detail="no simulator attached: start `genu sim` and set GENU_SIM_CONTROL_ENDPOINT to its"
+            " control endpoint",
+        )
+    return SimControlClient(endpoint, timeout_s=svc.settings.controller_timeout_s)
+
+
+def _sim_call(call: Callable[[], T]) -> T:
+    """A simulator refusal is the client's bad input (422 naming the field); silence is a 503."""
+    try:
+        return call()
+    except CommandRejected as exc:
+        field = exc.field or "body"
+        raise HTTPException(
+            status_code=422,
+            detail=[{"loc": ["body", *field.split(".")], "type": "rejected", "msg": exc.reason}],
+        ) from exc
+    except DriveTimeout as exc:
+        raise HTTPException(status_code=503, detail=str(exc)) from exc
+
+
 @router.get("/api/sim/behaviours")
 def behaviours(user: CareUser) -> list[str]:
+    """The simulated patients a trainee can choose (CEP 2015 sec. 5: walking, resisting, ...)."""
     return [b.value for b in PatientBehaviour]
 
 
-_NO_SIM_COMMAND = (
-    "the controller link has no simulator command yet (CommandKind lacks one); "
-    "choose the behaviour when starting the simulator"
-)
+@router.get("/api/sim/faults")
+def faults(user: CareUser) -> list[str]:
+    return [f.value for f in SimFault]
 
 
-@router.post("/api/sim/behaviour", status_code=501)
-def set_behaviour(body: BehaviourIn, user: CareUser) -> dict[str, Any]:
-    raise HTTPException(status_code=501, detail=_NO_SIM_COMMAND)
+@router.get("/api/sim/status")
+def sim_status(user: CareUser, svc: Svc) -> dict[str, Any]:
+    sim = _simulator(svc, user)
+    return _sim_call(sim.status)
 
 
-@router.post("/api/sim/faults", status_code=501)
-def set_fault(body: SimFaultIn, user: CareUser) -> dict[str, Any]:
-    raise HTTPException(status_code=501, detail=_NO_SIM_COMMAND)
+@router.post("/api/sim/behaviour")
+def set_behaviour(body: BehaviourIn, user: CareUser, svc: Svc) -> dict[str, Any]:
+    sim = _simulator(svc, user)
+    _sim_call(lambda: sim.set_behaviour(body.behaviour))
+    svc.audit_now(user, f"sim.behaviour.{body.behaviour.value}", "device", None)
+    return {"ok": True, "behaviour": body.behaviour.value}
+
+
+@router.post("/api/sim/faults")
+def set_fault(body: SimFaultIn, user: CareUser, svc: Svc) -> dict[str, Any]:
+    sim = _simulator(svc, user)
+    if body.active:
+        _sim_call(lambda: sim.inject(body.fault, body.value))
+    else:
+        _sim_call(lambda: sim.clear(body.fault))
+    svc.audit_now(user, f"sim.fault.{body.fault.value}.{'on' if body.active else 'off'}", "device", None)
+    status = _sim_call(sim.status)
+    return {"ok": True, "faults_injected": list(status.get("faults_injected", ()))}

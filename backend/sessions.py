@@ -11,7 +11,7 @@ from typing import Any
 
 import pyarrow as pa
 from fastapi import APIRouter, HTTPException, Query
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, TypeAdapter
 
 from backend.context import (
     INT64_MAX,
@@ -33,6 +33,7 @@ from backend.schedules import (
     controller_schedule,
     load_version,
 )
+from backend.torque_signal import TorqueSignalIn, controller_args
 from controller.link.messages import CommandKind
 from controller.modes import ControlMode, DeviceKind, TorqueControllerKind
 
@@ -69,6 +70,8 @@ class SessionCreate(BaseModel):
     torque_controller: TorqueControllerKind = TorqueControllerKind.HINF
     device: DeviceKind
     device_serial: str = Field(default="", max_length=64)
+    #: Required for mode torque_tracking, refused for every other mode.
+    signal: TorqueSignalIn | None = None
 
 
 class SessionOut(BaseModel):
@@ -89,6 +92,16 @@ class SessionOut(BaseModel):
     sample_count: int
     recording_complete: bool | None
     incomplete_reason: str
+    signal: TorqueSignalIn | None = None
+
+
+_SIGNAL = TypeAdapter(TorqueSignalIn)
+
+
+def _unprocessable(field: str, kind: str, msg: str) -> HTTPException:
+    return HTTPException(
+        status_code=422, detail=[{"loc": ["body", *field.split(".")], "type": kind, "msg": msg}]
+    )
 
 
 class ImpedanceChange(BaseModel):
@@ -139,6 +152,7 @@ def session_out(row: dict[str, Any]) -> SessionOut:
         sample_count=row["sample_count"],
         recording_complete=None if complete is None else bool(complete),
         incomplete_reason=row["incomplete_reason"],
+        signal=_SIGNAL.validate_json(row["torque_signal_json"]) if row["torque_signal_json"] else None,
     )
 
 
@@ -214,7 +228,23 @@ def _finish_recording(svc: Services, session_id: int, reason: str = "") -> None:
 
 @router.post("/api/sessions", status_code=201)
 def create_session(body: SessionCreate, user: CareUser, svc: Svc) -> SessionOut:
-    visible_patient(svc, user, body.patient_id)
+    patient = visible_patient(svc, user, body.patient_id)
+    if body.mode is ControlMode.TORQUE_TRACKING:
+        if body.signal is None:
+            raise _unprocessable(
+                "signal", "missing", "signal (sine, chirp or step) is required for mode torque_tracking"
+            )
+        if body.signal.peak_nm() > patient["torque_limit_nm"]:
+            raise _unprocessable(
+                "signal.amplitude_nm",
+                "less_than_equal",
+                f"signal peak {body.signal.peak_nm():g} N m exceeds the patient's torque limit"
+                f" {patient['torque_limit_nm']:g} N m",
+            )
+    elif body.signal is not None:
+        raise _unprocessable(
+            "signal", "extra_forbidden", f"signal is only for mode torque_tracking, not {body.mode.value}"
+        )
     if user.role is Role.TRAINEE and body.device is not DeviceKind.SIMULATED:
         raise HTTPException(status_code=403, detail="trainees may only use the simulated device")
     if body.device is DeviceKind.REAL and not body.device_serial.strip():
@@ -267,8 +297,8 @@ def create_session(body: SessionCreate, user: CareUser, svc: Svc) -> SessionOut:
     with svc.store.write() as db:
         cursor = db.execute(
             "INSERT INTO sessions (patient_id, schedule_version_id, mode, torque_controller, device_kind,"
-            " device_serial, state, created_by, created_at_unix_s)"
-            " VALUES (?, ?, ?, ?, ?, ?, 'created', ?, ?)",
+            " device_serial, state, created_by, created_at_unix_s, torque_signal_json)"
+            " VALUES (?, ?, ?, ?, ?, ?, 'created', ?, ?, ?)",
             [
                 body.patient_id,
                 body.schedule_version_id,
@@ -278,6 +308,7 @@ def create_session(body: SessionCreate, user: CareUser, svc: Svc) -> SessionOut:
                 body.device_serial.strip(),
                 user.id,
                 svc.clock(),
+                None if body.signal is None else body.signal.model_dump_json(),
             ],
         )
         session_id = int(cursor.lastrowid or 0)
@@ -338,6 +369,8 @@ def start_session(session_id: RowId, user: CareUser, svc: Svc) -> SessionOut:
                 }
                 if first.equilibrium_angle_deg is not None:
                     mode_args["equilibrium_angle_rad"] = math.radians(first.equilibrium_angle_deg)
+        if row["torque_signal_json"]:
+            mode_args["signal"] = controller_args(_SIGNAL.validate_json(row["torque_signal_json"]))
         command(svc, CommandKind.SET_MODE, mode_args)
     # Record from before the enable so that the first moving sample is in the record.
     if svc.recorder is not None:

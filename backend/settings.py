@@ -9,6 +9,7 @@ from pydantic import Field, field_validator
 from controller.settings import _GenuSettings
 
 _REPO_ROOT = Path(__file__).resolve().parent.parent
+_LOOPBACK_ENDPOINTS = ("tcp://127.", "tcp://localhost:", "ipc://", "inproc://")
 
 
 class BackendSettings(_GenuSettings):
@@ -30,6 +31,8 @@ class BackendSettings(_GenuSettings):
     #: Live console rate; the console needs at least 50 Hz for smooth plots.
     live_rate_hz: float = Field(default=50.0, ge=50.0, le=500.0)
     viser_url: str = ""
+    #: Control endpoint of a running `genu sim` (trainee behaviours and faults); empty: no simulator.
+    sim_control_endpoint: str = ""
     #: Cookie `Secure` flag: on behind TLS, off on plain loopback HTTP.
     cookie_secure: bool = False
 
@@ -38,4 +41,11 @@ class BackendSettings(_GenuSettings):
     def _loopback_default(cls, value: str) -> str:
         if not value:
             raise ValueError("host must not be empty")
+        return value
+
+    @field_validator("sim_control_endpoint")
+    @classmethod
+    def _sim_on_loopback(cls, value: str) -> str:
+        if value and not value.startswith(_LOOPBACK_ENDPOINTS):
+            raise ValueError(f"sim_control_endpoint={value!r}: the simulator listens on loopback only")
         return value

@@ -81,7 +81,9 @@ def _record(store: Store, seconds: float) -> ExportSource:
 
 def _measure(
     write: Callable[[ExportSource], Iterator[bytes]], source: ExportSource
-) -> tuple[float, int, int]:
+) -> tuple[float, float, int, int]:
+    """(wall s, CPU s of this process, bytes out, peak memory growth). CPU time shows the export's own
+    cost when the machine's cores are shared; the targets are wall-clock."""
     baseline = _rss_bytes()
     peak = baseline
     done = threading.Event()
@@ -96,12 +98,14 @@ def _measure(
     watcher.start()
     size = 0
     start = time.perf_counter()
+    cpu_start = time.process_time()
     for chunk in write(source):
         size += len(chunk)
     elapsed = time.perf_counter() - start
+    cpu_s = time.process_time() - cpu_start
     done.set()
     watcher.join()
-    return elapsed, size, max(peak, _rss_bytes()) - baseline
+    return elapsed, cpu_s, size, max(peak, _rss_bytes()) - baseline
 
 
 def run(seconds: float) -> list[dict[str, Any]]:
@@ -122,7 +126,7 @@ def run(seconds: float) -> list[dict[str, Any]]:
         n = int(source.session["sample_count"])
         condition = f"session of {seconds:g} s at 1 kHz ({n} samples, 25 channels)"
         for fmt, write in writers.items():
-            elapsed, size, peak = _measure(write, source)
+            elapsed, cpu_s, size, peak = _measure(write, source)
             anchor, anchor_value = ANCHORS.get(fmt, ("30 min at 1 kHz (no target)", float("nan")))
             # Targets are for 30 minutes; scale them to this session's length for comparison.
             scaled = anchor_value * seconds / 1800.0 if math.isfinite(anchor_value) else None
@@ -133,6 +137,16 @@ def run(seconds: float) -> list[dict[str, Any]]:
                     "value": elapsed,
                     "unit": "s",
                     "condition": f"{condition}, {size / 1e6:.1f} MB out",
+                    "anchor": anchor,
+                    "anchor_value": anchor_value if scaled is None else scaled,
+                },
+                {
+                    "bench": "export",
+                    "figure": f"{fmt}_export_cpu_s",
+                    "value": cpu_s,
+                    "unit": "s",
+                    "condition": f"{condition}, CPU time of the exporting process (load"
+                    f" {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)",
                     "anchor": anchor,
                     "anchor_value": anchor_value if scaled is None else scaled,
                 },

@@ -1,130 +1,222 @@
-"""Loop timing: Genu's deadline loop beside opensourceleg's SoftRealtimeLoop, same tick work.
+"""Loop timing of the real controller tick: Genu's deadline loop beside opensourceleg's SoftRealtimeLoop.
 
-Both loops run the same tick for `seconds` at `rate_hz`; the tick is timed the same way for both
-(perf_counter at its start and end), so the figures compare like with like:
+`genu sim` runs as a subprocess on a free loopback port (python-can-remote). In this process the
+benchmark builds what `genu controller` builds, with controller/app.py's own functions: an
+EposMaster with `drive_configuration`, `connect_and_boot`, a LinkServer and `build_runtime`. Then
+`runtime.tick` runs, in turns of 5 s so that both see the same load of a shared machine, under
 
-- period error: |start_k − start_{k−1} − T|, p50 / p99 / max, µs
-- missed ticks: share of the seconds·rate ticks that never ran (late loops lose ticks: the deadline
-  loop skips grid points, SoftRealtimeLoop stretches its period)
+- ours: `DeadlineLoop` with `RealtimeOptions.for_controller()` and the CAN notifier threads as
+  companions (SCHED_FIFO where permitted, otherwise normal priority: the condition says which);
+- theirs: `SoftRealtimeLoop` at normal priority (it asks nothing of the scheduler).
+
+The drive is kept enabled in transparent mode against the simulator's held leg, with a console
+heartbeat (and a re-enable, should the supervisor stop it) sent by a LinkClient in a process of its
+own (bench/console_heartbeat.py; in this process its thread would contend for the GIL with the
+loop, which the real controller, talking to a console elsewhere, does not): so the
+tick runs its full path (torque sensing, the H-infinity torque controller, the supervisor, the
+RPDO and SYNC, telemetry) and not the shorter disabled one. Without a stored spring calibration the
+runtime is given the published stiffness of the spring (CEP 2015 Table 2), which only lets the
+supervisor leave INHIBITED; the tick's work is the same.
+
+Both loops are timed the same way (perf_counter at the start and end of the tick):
+
+- period error |start_k − start_{k−1} − T|, p50 / p99 / max, µs (the step between turns excluded)
 - compute time p99, µs; overruns: periods longer than 1.5 T
-- CAN receive latency p99: the tick sends a frame on a python-can virtual bus and a `can.Notifier`
-  thread receives it; this shows whether the waiting strategy starves python-can's receive thread
-- CPU load of the process, % of one core
+- TPDO freshness: share of ticks whose feedback answered the previous tick's SYNC
+- torque-loop share: ticks in which the supervisor let the chain run its torque loop (shows how much
+  of the measurement is the full, enabled tick; a feedback_stale or heartbeat stop ends it until the
+  console's next ENABLE)
+- missed ticks and the CPU load of this process
 
-The variants run in turns (5 s each, round after round) so that all of them see the same load of a
-shared machine. Both loops are compared at normal priority; where SCHED_FIFO is permitted the
-deadline loop runs once more with `RealtimeOptions.for_controller()`, the CAN receive thread raised
-as its companion (same anchor, so the table shows what the priority adds).
-A margin sweep then runs the deadline loop at normal priority with several wake-up margins (sleep
-until margin before the deadline, then yield-spin), and with a pure busy spin, to choose
-`DEFAULT_SPIN_MARGIN_S`.
-
-The default tick work is a stand-in for the control tick (one CAN frame, a 6-state update, one
-telemetry row packed); pass the real tick as `work`. The machine may be shared: figures are noisy.
+With `sweep=True` the deadline loop then runs the same tick with several wake-up margins (sleep
+until the margin before the deadline, then yield-spin), to check `DEFAULT_SPIN_MARGIN_S`.
+`python -m bench.bench_loop --profile --seconds 5 --rate 200` prints a cProfile of the tick instead.
 SoftRealtimeLoop installs signal handlers, so `run` must be called from the main thread.
 """
 
 from __future__ import annotations
 
+import logging
 import math
+import os
 import signal
+import subprocess
+import sys
+import tempfile
 import threading
 import time
-import uuid
 from array import array
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
-import can
-import msgpack
 import numpy as np
 
+from controller.app import LoadedCalibration, build_runtime, connect_and_boot, drive_configuration
+from controller.control.sensing import SpringCalibration
+from controller.device.cia402 import DriveState
+from controller.device.drive_io import DriveFeedback
+from controller.device.epos_master import EposMaster
+from controller.link.server import LinkServer
 from controller.loop import (
     DEFAULT_SPIN_MARGIN_S,
     DeadlineLoop,
     MonotonicClock,
     RealtimeOptions,
-    RealtimeSession,
-    RunningHistogram,
     notifier_threads,
 )
+from controller.loop.deadline import TickStart
+from controller.loop.realtime import RealtimeSession
+from controller.modes import PatientBehaviour
+from controller.processes import free_ports, genu_argv, port_open
+from controller.runtime import ControllerRuntime
+from controller.safety.limits import SafetyLimits
+from controller.settings import CanSettings, ControllerSettings, load
 
 Figure = dict[str, Any]
 ANCHOR = "opensourceleg SoftRealtimeLoop"
 SWEEP_MARGINS_S = (0.0, 100e-6, 300e-6, 1000e-6)
+TURN_S = 5.0
+#: Generous: on a loaded machine the simulator's imports alone have taken over 30 s.
+SIM_START_TIMEOUT_S = 120.0
+
+log = logging.getLogger("genu.bench.loop")
 
 
-class BusySpinClock(MonotonicClock):
-    """Waits by spinning on the clock without yielding: the strategy the margin sweep argues against."""
+class _CountingMaster(EposMaster):
+    """The controller's EposMaster, noting whether each tick's feedback was fresh (one flag per read)."""
 
-    def sleep_until(self, deadline_s: float) -> None:
-        now = time.perf_counter
-        while now() < deadline_s:
-            pass
+    last_fresh = False
 
-
-class _CanProbe(can.Listener):
-    """Frames sent from the tick, received by a python-can Notifier thread; latency per frame."""
-
-    def __init__(self) -> None:
-        channel = f"genu-bench-loop-{uuid.uuid4().hex[:8]}"
-        self.tx = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
-        self.rx = can.Bus(interface="virtual", channel=channel)
-        self.latency = RunningHistogram(bin_s=1e-6, range_s=0.05)
-        self.notifier = can.Notifier(self.rx, [self], timeout=0.1)
-
-    def send(self) -> None:
-        stamp = time.perf_counter_ns().to_bytes(8, "little")
-        self.tx.send(can.Message(arbitration_id=0x80, data=stamp, is_extended_id=False))
-
-    def on_message_received(self, msg: can.Message) -> None:
-        sent = int.from_bytes(bytes(msg.data), "little")
-        self.latency.add((time.perf_counter_ns() - sent) * 1e-9)
-
-    def settle(self) -> None:
-        time.sleep(0.05)  # let frames in flight land before the next run's histogram is swapped in
-
-    def close(self) -> None:
-        self.notifier.stop()
-        self.tx.shutdown()
-        self.rx.shutdown()
+    def read_feedback(self) -> DriveFeedback:
+        feedback = super().read_feedback()
+        self.last_fresh = feedback.fresh
+        return feedback
 
 
-def default_work(probe: _CanProbe) -> Callable[[], None]:
-    """A stand-in control tick: send one frame, step a 6-state linear system, pack a telemetry row."""
-    a = [[0.9 if i == j else 0.01 * (i - j) for j in range(6)] for i in range(6)]
-    x = [0.0] * 6
-    packer = msgpack.Packer()
+@contextmanager
+def simulated_epos(log_path: Path) -> Iterator[str]:
+    """`genu sim` with a held leg on free loopback ports; yields its python-can-remote channel."""
+    sim_port, control_port = free_ports(2)
+    argv = genu_argv(
+        "sim", "--port", str(sim_port), "--control-endpoint", f"tcp://127.0.0.1:{control_port}",
+        "--behaviour", PatientBehaviour.HELD.value,
+    )  # fmt: skip
+    with log_path.open("wb") as out:
+        proc = subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT)
+    try:
+        deadline = time.monotonic() + SIM_START_TIMEOUT_S
+        while not port_open(sim_port):
+            if proc.poll() is not None:
+                raise RuntimeError(f"genu sim exited with {proc.returncode}: {log_path.read_text()}")
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"genu sim did not open its port within {SIM_START_TIMEOUT_S:g} s")
+            time.sleep(0.05)
+        yield f"ws://127.0.0.1:{sim_port}/"
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
 
-    def work() -> None:
-        probe.send()
-        nonlocal x
-        x = [sum(a[i][j] * x[j] for j in range(6)) + 0.001 for i in range(6)]
-        packer.pack([1, 0.1, 1.7e9, "operation_enabled", "transparent", "hinf", "", 0.0, *x, *x, *x, 0, ""])
 
-    return work
+@dataclass
+class _Controller:
+    settings: ControllerSettings
+    master: _CountingMaster
+    link: LinkServer
+    runtime: ControllerRuntime
+
+
+@contextmanager
+def controller(channel: str, rate_hz: float, calibration_dir: Path) -> Iterator[_Controller]:
+    """What `genu controller` builds (controller/app.py), on `channel`, at `rate_hz`."""
+    command, telemetry, estop = (f"tcp://127.0.0.1:{p}" for p in free_ports(3))
+    settings = load(
+        ControllerSettings, loop_rate_hz=rate_hz, calibration_dir=calibration_dir,
+        link_command_endpoint=command, link_telemetry_endpoint=telemetry, link_estop_endpoint=estop,
+    )  # fmt: skip
+    can_settings = load(CanSettings, interface="remote", channel=channel)
+    limits = SafetyLimits.from_settings(settings)
+    master = _CountingMaster(can_settings, drive_configuration(settings, limits))
+    try:
+        connect_and_boot(master, 30, 0.5)
+        link = LinkServer.from_settings(settings)
+        try:
+            published = SpringCalibration.published(settings.spring)
+            calibration = LoadedCalibration(published, "published stiffness (CEP 2015 Table 2), bench only")
+            runtime = build_runtime(settings, master, link, calibration)
+            link.on_estop = runtime.emergency_stop
+            try:
+                yield _Controller(settings, master, link, runtime)
+            finally:
+                runtime.shutdown()
+        finally:
+            link.close()
+    finally:
+        master.close()
+
+
+class _Console:
+    """bench/console_heartbeat.py in a process of its own, as the clinician's console is."""
+
+    def __init__(self, settings: ControllerSettings, log_path: Path) -> None:
+        endpoints = (
+            settings.link_command_endpoint, settings.link_telemetry_endpoint, settings.link_estop_endpoint
+        )
+        self.log_path = log_path
+        with log_path.open("wb") as out:
+            self.proc = subprocess.Popen(
+                [sys.executable, "-m", "bench.console_heartbeat", *endpoints],
+                stdout=out, stderr=subprocess.STDOUT, cwd=Path(__file__).resolve().parents[1],
+            )  # fmt: skip
+
+    def stop(self) -> int:
+        """Stop the console; how many ENABLE commands it had accepted."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        return sum(1 for line in self.log_path.read_text().splitlines() if line.startswith("enabled "))
 
 
 class _Recorder:
-    """Start and compute time of every tick, in preallocated arrays, over several chunks of running."""
+    """Start and compute time, feedback freshness and torque-loop state of every tick (preallocated)."""
 
-    def __init__(self, work: Callable[[], object], capacity: int) -> None:
-        self.work = work
+    def __init__(self, ctl: _Controller, capacity: int, origin_s: float) -> None:
+        self.tick = ctl.runtime.tick
+        self.master = ctl.master
+        self.chain = ctl.runtime.chain
+        self.origin_s = origin_s
         self.starts = array("d", bytes(8 * capacity))
         self.computes = array("d", bytes(8 * capacity))
+        self.fresh = array("b", bytes(capacity))
+        self.enabled = array("b", bytes(capacity))
         self.n = 0
         self.capacity = capacity
-        self.chunk_starts: list[int] = []  # index of the first tick of each chunk
+        self.chunk_starts: list[int] = []
         self.cpu_s = 0.0
         self.wall_s = 0.0
-        self.latency = RunningHistogram(bin_s=1e-6, range_s=0.05)
 
-    def __call__(self) -> bool:
+    def __call__(self, start: TickStart) -> bool:
         t = time.perf_counter()
-        self.work()
+        # One controller clock across all turns: each loop run starts its own at 0.
+        self.tick(TickStart(start.index, t - self.origin_s, start.deadline_s, start.lateness_s,
+                            start.period_s, start.previous))  # fmt: skip
+        end = time.perf_counter()
         if self.n < self.capacity:
             self.starts[self.n] = t
-            self.computes[self.n] = time.perf_counter() - t
+            self.computes[self.n] = end - t
+            self.fresh[self.n] = self.master.last_fresh
+            self.enabled[self.n] = self.chain.enabled
             self.n += 1
         return self.n < self.capacity
 
@@ -132,9 +224,42 @@ class _Recorder:
 Runner = Callable[[_Recorder, float], None]
 
 
-def _run_chunk(runner: Runner, recorder: _Recorder, seconds: float, probe: _CanProbe) -> None:
-    probe.settle()
-    probe.latency = recorder.latency
+def _deadline_runner(
+    rate_hz: float, ctl: _Controller, realtime: RealtimeOptions, clock: MonotonicClock
+) -> Runner:
+    def run_loop(recorder: _Recorder, seconds: float) -> None:
+        loop = DeadlineLoop(
+            rate_hz, clock=clock, realtime=realtime, companions=notifier_threads(ctl.master.network.notifier)
+        )
+        loop.run(recorder, duration_s=seconds)
+
+    return run_loop
+
+
+def _soft_realtime_runner(rate_hz: float) -> Runner:
+    from opensourceleg.utilities.softrealtimeloop import SoftRealtimeLoop
+
+    period = 1.0 / rate_hz
+
+    def run_loop(recorder: _Recorder, seconds: float) -> None:
+        saved = {sig: signal.getsignal(sig) for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)}
+        try:
+            loop = SoftRealtimeLoop(dt=period, report=False)
+            t0 = time.perf_counter()
+            end = t0 + seconds
+            for k, _ in enumerate(loop):
+                now = time.perf_counter()
+                # SoftRealtimeLoop tells the tick nothing of its timing: the nominal grid stands in.
+                if not recorder(TickStart(k, now - t0, t0 + k * period, 0.0, period, None)) or now >= end:
+                    loop.stop()
+        finally:
+            for sig, handler in saved.items():  # it replaces the process's signal handlers
+                signal.signal(sig, handler)
+
+    return run_loop
+
+
+def _run_turn(runner: Runner, recorder: _Recorder, seconds: float) -> None:
     recorder.chunk_starts.append(recorder.n)
     cpu0, wall0 = time.process_time(), time.perf_counter()
     runner(recorder, seconds)
@@ -148,58 +273,42 @@ def _figures(recorder: _Recorder, seconds: float, rate_hz: float) -> dict[str, f
     starts = np.frombuffer(recorder.starts, dtype=np.float64, count=n)
     computes = np.frombuffer(recorder.computes, dtype=np.float64, count=n)
     periods = np.diff(starts)
-    # the step from one chunk to the next is not a period of either loop
     within = np.ones(periods.size, dtype=bool)
-    for first in recorder.chunk_starts[1:]:
+    for first in recorder.chunk_starts[1:]:  # the step between turns is not a period of either loop
         if 0 < first <= periods.size:
             within[first - 1] = False
     periods = periods[within]
     error = np.abs(periods - period) if periods.size else np.zeros(1)
-    latency = recorder.latency
+    fresh = np.frombuffer(recorder.fresh, dtype=np.int8, count=n)
+    enabled = np.frombuffer(recorder.enabled, dtype=np.int8, count=n)
     return {
         "ticks": float(n),
         "period_error_p50_us": float(np.percentile(error, 50) * 1e6),
         "period_error_p99_us": float(np.percentile(error, 99) * 1e6),
         "period_error_max_us": float(error.max() * 1e6),
-        "missed_ticks_percent": max(0.0, 100.0 * (1.0 - n / (seconds * rate_hz))),
         "compute_p99_us": float(np.percentile(computes, 99) * 1e6) if n else 0.0,
+        "compute_p50_us": float(np.percentile(computes, 50) * 1e6) if n else 0.0,
         "overruns": float(int(np.count_nonzero(periods > 1.5 * period))),
-        "can_rx_latency_p99_us": latency.quantile(0.99) * 1e6,
-        "can_rx_latency_max_us": latency.max_s * 1e6,
+        "tpdo_fresh_percent": float(100.0 * fresh.mean()) if n else 0.0,
+        "torque_loop_running_percent": float(100.0 * enabled.mean()) if n else 0.0,
+        "missed_ticks_percent": max(0.0, 100.0 * (1.0 - n / (seconds * rate_hz))),
         "cpu_load_percent": recorder.cpu_s / recorder.wall_s * 100.0 if recorder.wall_s > 0 else 0.0,
     }
 
 
 def _measure_interleaved(
-    runners: dict[str, Runner], work: Callable[[], object], seconds: float, rate_hz: float,
-    probe: _CanProbe, chunk_s: float = 5.0,
+    runners: dict[str, Runner], ctl: _Controller, seconds: float, rate_hz: float, origin_s: float,
+    turn_s: float = TURN_S,
 ) -> dict[str, dict[str, float]]:
-    """Run every variant for `seconds` in turns of `chunk_s`, so all of them see the same machine load."""
-    chunk = min(chunk_s, seconds)
-    rounds = max(1, math.ceil(seconds / chunk - 1e-9))
-    recorders = {name: _Recorder(work, int(rounds * chunk * rate_hz * 1.5) + 10) for name in runners}
+    """Every variant for `seconds`, in turns of `turn_s`, back to back so the drive stays enabled."""
+    turn = min(turn_s, seconds)
+    rounds = max(1, math.ceil(seconds / turn - 1e-9))
+    capacity = int(rounds * turn * rate_hz * 1.5) + 10
+    recorders = {name: _Recorder(ctl, capacity, origin_s) for name in runners}
     for _ in range(rounds):
         for name, runner in runners.items():
-            _run_chunk(runner, recorders[name], chunk, probe)
-    return {name: _figures(rec, rounds * chunk, rate_hz) for name, rec in recorders.items()}
-
-
-#: Our loop at normal priority: what is compared with SoftRealtimeLoop like for like, and what the
-#: margin sweep uses (a busy spin under SCHED_FIFO would take a whole core from everyone else).
-NORMAL_PRIORITY = RealtimeOptions(manage_gc=True, timer_slack_ns=1000)
-
-
-def _deadline_runner(
-    rate_hz: float,
-    clock: MonotonicClock,
-    realtime: RealtimeOptions = NORMAL_PRIORITY,
-    companions: Sequence[threading.Thread] = (),
-) -> Callable[[_Recorder, float], None]:
-    def run_loop(recorder: _Recorder, seconds: float) -> None:
-        loop = DeadlineLoop(rate_hz, clock=clock, realtime=realtime, companions=companions)
-        loop.run(lambda start: recorder(), duration_s=seconds)
-
-    return run_loop
+            _run_turn(runner, recorders[name], turn)
+    return {name: _figures(rec, rounds * turn, rate_hz) for name, rec in recorders.items()}
 
 
 def _fifo_permitted() -> bool:
@@ -210,83 +319,142 @@ def _fifo_permitted() -> bool:
     return permitted
 
 
-def _soft_realtime_runner(rate_hz: float) -> Callable[[_Recorder, float], None]:
-    from opensourceleg.utilities.softrealtimeloop import SoftRealtimeLoop
+def _enable(ctl: _Controller, rate_hz: float, origin_s: float, timeout_s: float = 5.0) -> bool:
+    """Tick under the deadline loop until the console's ENABLE has the drive in OPERATION_ENABLED.
 
-    def run_loop(recorder: _Recorder, seconds: float) -> None:
-        saved = {sig: signal.getsignal(sig) for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)}
-        try:
-            loop = SoftRealtimeLoop(dt=1.0 / rate_hz, report=False)
-            end = time.perf_counter() + seconds
-            for _ in loop:
-                if not recorder() or time.perf_counter() >= end:
-                    loop.stop()
-        finally:
-            for sig, handler in saved.items():  # it replaces the process's signal handlers
-                signal.signal(sig, handler)
+    False if it did not within `timeout_s` (a starved simulator misses its heartbeat, and the
+    supervisor stops): the benchmark then measures what the tick does, and reports the enabled share.
+    """
+    ticks_per_check = max(1, int(0.1 * rate_hz))
+    deadline = time.monotonic() + timeout_s
+    recorder = _Recorder(ctl, ticks_per_check, origin_s)
+    loop = DeadlineLoop(rate_hz, realtime=RealtimeOptions.for_controller())
+    while not (ctl.master.state is DriveState.OPERATION_ENABLED and ctl.runtime.status()["enabled"]):
+        if time.monotonic() > deadline:
+            log.warning("the drive did not enable within %.1f s: %s", timeout_s, ctl.runtime.status())
+            return False
+        recorder.n = 0
+        loop.run(recorder, max_ticks=ticks_per_check)
+    for _ in range(5):  # let the ramp-up settle before the measured turns
+        recorder.n = 0
+        loop.run(recorder, max_ticks=ticks_per_check)
+    return True
 
-    return run_loop
 
-
-def run(
-    seconds: float, rate_hz: float, *, work: Callable[[], object] | None = None, sweep: bool = True
-) -> list[Figure]:
-    """Figures for both loops at `rate_hz`, each run for `seconds`, then the margin sweep."""
+def run(seconds: float, rate_hz: float, *, sweep: bool = False) -> list[Figure]:
+    """Figures for both loops running the controller tick at `rate_hz` for `seconds` each."""
     if threading.current_thread() is not threading.main_thread():
         raise RuntimeError("bench_loop.run must be called from the main thread (SoftRealtimeLoop signals)")
-    probe = _CanProbe()
-    try:
-        tick = work if work is not None else default_work(probe)
-        runners: dict[str, Runner] = {
-            "ours": _deadline_runner(rate_hz, MonotonicClock()),
-            "theirs": _soft_realtime_runner(rate_hz),
-        }
-        if _fifo_permitted():
-            fifo = RealtimeOptions.for_controller()
-            receiver = notifier_threads(probe.notifier)
-            runners["ours_fifo"] = _deadline_runner(rate_hz, MonotonicClock(), fifo, receiver)
-        results = _measure_interleaved(runners, tick, seconds, rate_hz, probe)
-        sweep_s = min(5.0, seconds / 10.0)
-        swept: list[tuple[str, dict[str, float]]] = []
-        if sweep:
-            variants: dict[str, Runner] = {
-                f"margin {m * 1e6:.0f} us": _deadline_runner(rate_hz, MonotonicClock(spin_margin_s=m))
-                for m in SWEEP_MARGINS_S
-            }
-            variants["busy spin"] = _deadline_runner(rate_hz, BusySpinClock())
-            swept = list(_measure_interleaved(variants, tick, sweep_s, rate_hz, probe, chunk_s=1.0).items())
-    finally:
-        probe.close()
-    ours, theirs, ours_fifo = results["ours"], results["theirs"], results.get("ours_fifo")
+    logging.getLogger("canopen").setLevel(logging.WARNING)
+    with tempfile.TemporaryDirectory(prefix="genu-bench-loop-") as tmp:
+        tmp_path = Path(tmp)
+        startup0 = time.perf_counter()
+        with simulated_epos(tmp_path / "sim.log") as channel, controller(channel, rate_hz, tmp_path) as ctl:
+            console = _Console(ctl.settings, tmp_path / "console.log")
+            try:
+                origin = time.perf_counter()
+                enabled_at_start = _enable(ctl, rate_hz, origin)
+                startup_s = time.perf_counter() - startup0
+                fifo = _fifo_permitted()
+                runners: dict[str, Runner] = {
+                    "ours": _deadline_runner(
+                        rate_hz, ctl, RealtimeOptions.for_controller(), MonotonicClock()
+                    ),
+                    "theirs": _soft_realtime_runner(rate_hz),
+                }
+                results = _measure_interleaved(runners, ctl, seconds, rate_hz, origin)
+                swept: list[tuple[str, dict[str, float]]] = []
+                sweep_s = min(5.0, seconds / 10.0)
+                if sweep:
+                    variants = {
+                        f"margin {m * 1e6:.0f} us": _deadline_runner(
+                            rate_hz, ctl, RealtimeOptions.for_controller(), MonotonicClock(spin_margin_s=m)
+                        )
+                        for m in SWEEP_MARGINS_S
+                    }
+                    swept = list(
+                        _measure_interleaved(variants, ctl, sweep_s, rate_hz, origin, turn_s=1.0).items()
+                    )
+            finally:
+                enables = console.stop()
+    return _as_figures(results, swept, seconds, rate_hz, fifo, startup_s, enables, sweep_s, enabled_at_start)
 
-    work_name = "given tick" if work is not None else "stand-in tick (CAN frame, 6-state update, row pack)"
-    margin_us = DEFAULT_SPIN_MARGIN_S * 1e6
-    turn_s = min(5.0, seconds)
-    base = f"{rate_hz:g} Hz, {work_name}, {seconds:g} s in turns of {turn_s:g} s, margin {margin_us:.0f} us"
-    units = {"ticks": "ticks", "overruns": "ticks", "cpu_load_percent": "%", "missed_ticks_percent": "%"}
-    figures: list[Figure] = []
-    runs = [(ours, f"{base}, normal priority, both loops alike")]
-    if ours_fifo is not None:
-        runs.append((ours_fifo, f"{base}, SCHED_FIFO 80 loop + 75 CAN receive thread (for_controller), "
-                     "anchor at normal priority"))
-    for result, condition in runs:
-        for name, value in result.items():
-            figures.append({
-                "bench": "loop", "figure": name, "value": value, "unit": units.get(name, "us"),
-                "condition": condition, "anchor": ANCHOR, "anchor_value": theirs[name],
-            })
+
+def _as_figures(
+    results: dict[str, dict[str, float]], swept: list[tuple[str, dict[str, float]]], seconds: float,
+    rate_hz: float, fifo: bool, startup_s: float, enables: int, sweep_s: float, enabled_at_start: bool,
+) -> list[Figure]:
+    ours, theirs = results["ours"], results["theirs"]
+    priority = "SCHED_FIFO 80 loop + 75 CAN receive threads" if fifo else "normal priority (no SCHED_FIFO)"
+    load1 = os.getloadavg()[0]
+    base = (
+        f"{rate_hz:g} Hz, real controller tick over python-can-remote to genu sim (held leg, transparent, "
+        f"H-infinity), {seconds:g} s in turns of {min(TURN_S, seconds):g} s, ours for_controller() "
+        f"({priority}), margin {DEFAULT_SPIN_MARGIN_S * 1e6:.0f} us; theirs normal priority; "
+        f"load avg {load1:.1f} on {os.cpu_count()} cores"
+    )
+    units = {
+        "ticks": "ticks", "overruns": "ticks", "cpu_load_percent": "%", "missed_ticks_percent": "%",
+        "tpdo_fresh_percent": "%", "torque_loop_running_percent": "%",
+    }  # fmt: skip
+    figures: list[Figure] = [
+        {"bench": "loop", "figure": name, "value": value, "unit": units.get(name, "us"), "condition": base,
+         "anchor": ANCHOR, "anchor_value": theirs[name]}
+        for name, value in ours.items()
+    ]  # fmt: skip
+    figures.append({
+        "bench": "loop", "figure": "startup_s", "value": startup_s, "unit": "s",
+        "condition": f"{rate_hz:g} Hz, genu sim start, boot (SDO configuration), enable "
+        f"({'enabled' if enabled_at_start else 'NOT enabled within 5 s'}); "
+        f"{enables} ENABLE commands from the console in all", "anchor": "none", "anchor_value": math.nan,
+    })  # fmt: skip
     if swept:
         reference = swept[0][1]
         for label, result in swept:
-            for name in ("period_error_p99_us", "can_rx_latency_p99_us", "cpu_load_percent"):
+            for name in ("period_error_p99_us", "compute_p99_us", "tpdo_fresh_percent", "cpu_load_percent"):
                 figures.append({
                     "bench": "loop", "figure": f"sweep_{name}", "value": result[name],
                     "unit": units.get(name, "us"),
-                    "condition": f"{rate_hz:g} Hz, {label}, normal priority, {sweep_s:g} s in turns of "
+                    "condition": f"{rate_hz:g} Hz, real tick, {label}, {sweep_s:g} s in turns of "
                     f"{min(1.0, sweep_s):g} s",
                     "anchor": "pure sleep (margin 0 us)", "anchor_value": reference[name],
-                })
+                })  # fmt: skip
     return figures
+
+
+def profile_tick(seconds: float, rate_hz: float, top: int = 25) -> str:
+    """cProfile of `runtime.tick` under the deadline loop, drive enabled as in `run`: where the time goes."""
+    import cProfile
+    import io
+    import pstats
+
+    logging.getLogger("canopen").setLevel(logging.WARNING)
+    with tempfile.TemporaryDirectory(prefix="genu-bench-loop-") as tmp:
+        tmp_path = Path(tmp)
+        with simulated_epos(tmp_path / "sim.log") as channel, controller(channel, rate_hz, tmp_path) as ctl:
+            console = _Console(ctl.settings, tmp_path / "console.log")
+            try:
+                origin = time.perf_counter()
+                _enable(ctl, rate_hz, origin)
+                recorder = _Recorder(ctl, int(seconds * rate_hz) + 10, origin)
+                profiler = cProfile.Profile()
+
+                def tick(start: TickStart) -> bool:
+                    profiler.enable()
+                    try:
+                        return recorder(start)
+                    finally:
+                        profiler.disable()
+
+                DeadlineLoop(rate_hz, realtime=RealtimeOptions.for_controller()).run(tick, duration_s=seconds)
+            finally:
+                console.stop()
+    out = io.StringIO()
+    stats = pstats.Stats(profiler, stream=out)
+    stats.sort_stats("tottime").print_stats(top)
+    stats.sort_stats("cumulative").print_stats(top)
+    ticks = recorder.n
+    return f"{ticks} ticks profiled at {rate_hz:g} Hz\n{out.getvalue()}"
 
 
 if __name__ == "__main__":
@@ -297,6 +465,10 @@ if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=60.0)
     parser.add_argument("--rate", type=float, default=1000.0)
-    parser.add_argument("--no-sweep", action="store_true")
+    parser.add_argument("--sweep", action="store_true", help="also sweep the deadline loop's wake-up margin")
+    parser.add_argument("--profile", action="store_true", help="cProfile the tick instead of comparing loops")
     args = parser.parse_args()
-    print(format_table(run(args.seconds, args.rate, sweep=not args.no_sweep)))
+    if args.profile:
+        print(profile_tick(args.seconds, args.rate))
+        raise SystemExit(0)
+    print(format_table(run(args.seconds, args.rate, sweep=args.sweep)))

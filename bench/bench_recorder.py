@@ -11,6 +11,7 @@ Figures:
 from __future__ import annotations
 
 import math
+import multiprocessing
 import os
 import random
 import socket
@@ -169,6 +170,34 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
+def _client_process(base: str, session_id: int, seconds: float, go: Any, results: Any) -> None:
+    """One console client: log in, then GET the usual screens in turn for `seconds` after `go`."""
+    paths = (
+        "/api/patients",
+        f"/api/sessions/{session_id}",
+        "/api/device/status",
+        f"/api/sessions/{session_id}/samples?max_points=200",
+    )
+    measured: list[tuple[str, float]] = []
+    with httpx.Client(base_url=base, timeout=10) as client:
+        client.post("/api/auth/login", json={"username": "latency", "password": _PASSWORD}).raise_for_status()
+        results.put([])
+        go.wait()
+        end = time.monotonic() + seconds
+        i = 0
+        while time.monotonic() < end:
+            path = paths[i % len(paths)]
+            t0 = time.perf_counter()
+            client.get(path).raise_for_status()
+            measured.append((path, time.perf_counter() - t0))
+            i += 1
+    results.put(measured)
+
+
+def _p99_ms(values: list[float]) -> float:
+    return statistics.quantiles(values, n=100)[98] * 1000 if len(values) >= 2 else float("nan")
+
+
 def _latency_figure(folder: Path, seconds: float) -> dict[str, Any]:
     import uvicorn
 
@@ -192,37 +221,20 @@ def _latency_figure(folder: Path, seconds: float) -> dict[str, Any]:
         time.sleep(0.02)
     recorder = svc.recorder
     recorder.begin(session_id)
-    stop = threading.Event()
-    latencies: list[float] = []
-    lock = threading.Lock()
-
-    sessions = []
-    for _ in range(4):  # log in first: Argon2id verification is deliberately slow
-        client = httpx.Client(base_url=base, timeout=10)
-        client.post("/api/auth/login", json={"username": "latency", "password": _PASSWORD}).raise_for_status()
-        sessions.append(client)
-
-    def client_loop(client: httpx.Client) -> None:
-        paths = (
-            "/api/patients",
-            f"/api/sessions/{session_id}",
-            "/api/device/status",
-            f"/api/sessions/{session_id}/samples?max_points=200",
-        )
-        i = 0
-        try:
-            while not stop.is_set():
-                t0 = time.perf_counter()
-                client.get(paths[i % len(paths)]).raise_for_status()
-                with lock:
-                    latencies.append(time.perf_counter() - t0)
-                i += 1
-        finally:
-            client.close()
-
-    clients = [threading.Thread(target=client_loop, args=(c,)) for c in sessions]
+    # The clients run in processes of their own: in the server's process they would compete with it
+    # for the interpreter lock, and the figure would measure the benchmark as much as the backend.
+    context = multiprocessing.get_context("spawn")
+    results: Any = context.Queue()
+    go = context.Event()
+    clients = [
+        context.Process(target=_client_process, args=(base, session_id, seconds, go, results))
+        for _ in range(4)
+    ]
     for c in clients:
         c.start()
+    for _ in clients:  # logged in (Argon2id verification is deliberately slow)
+        results.get(timeout=60)
+    go.set()
     seq = 0
     start = time.perf_counter()
     while time.perf_counter() - start < seconds:
@@ -231,20 +243,27 @@ def _latency_figure(folder: Path, seconds: float) -> dict[str, Any]:
         recorder.poll()
         seq += 20
         time.sleep(max(0.0, start + seq / 1000.0 - time.perf_counter()))
-    stop.set()
+    latencies: list[float] = []
+    by_path: dict[str, list[float]] = {}
+    for _ in clients:
+        for path, latency in results.get(timeout=60):
+            latencies.append(latency)
+            by_path.setdefault(path.split("?")[0].replace(str(session_id), "{id}"), []).append(latency)
     for c in clients:
-        c.join()
+        c.join(timeout=10)
     recorder.finish()
     server.should_exit = True
     thread.join(timeout=10)
-    p99_ms = statistics.quantiles(latencies, n=100)[98] * 1000 if len(latencies) >= 2 else float("nan")
+    p99_ms = _p99_ms(latencies)
+    per_path = ", ".join(f"{path} {_p99_ms(values):.0f}" for path, values in sorted(by_path.items()))
     return {
         "bench": "recorder",
         "figure": "api_p99_latency_ms",
         "value": p99_ms,
         "unit": "ms",
-        "condition": f"4 concurrent clients, {len(latencies)} GETs, uvicorn on loopback, recording "
-        f"a 1 kHz stream, {os.cpu_count()} cores shared",
+        "condition": f"4 concurrent client processes, {len(latencies)} GETs, uvicorn on loopback, recording"
+        f" a 1 kHz stream, {os.cpu_count()} cores shared (load {os.getloadavg()[0]:.1f}); p99 ms per path:"
+        f" {per_path}",
         "anchor": "console stays responsive",
         "anchor_value": 100,
     }

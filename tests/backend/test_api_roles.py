@@ -92,7 +92,9 @@ def endpoints(env, r: dict[str, Any]) -> list[tuple[str, str, Any, set[Role]]]:
         ("POST", "/api/device/estop", {"reason": "test"}, EVERYONE),
         ("GET", "/api/sim/behaviours", None, CARE),
         ("POST", "/api/sim/behaviour", {"behaviour": "walker", "params": {}}, CARE),
-        ("POST", "/api/sim/faults", {"fault": "encoder", "active": True}, CARE),
+        ("POST", "/api/sim/faults", {"fault": "bus_silence", "active": True}, CARE),
+        ("GET", "/api/sim/faults", None, CARE),
+        ("GET", "/api/sim/status", None, CARE),
         ("DELETE", f"/api/patients/{p}", None, CARE),
         ("POST", "/api/auth/logout", None, EVERYONE),
     ]

@@ -1,16 +1,24 @@
-"""Property-based requests from the OpenAPI schema (schemathesis): no request may crash the server."""
+"""Property-based requests from the OpenAPI schema (schemathesis): no request may crash the server,
+and every response conforms to the schema (declared status code, content type, body shape)."""
 
 from __future__ import annotations
 
 import schemathesis
 from hypothesis import HealthCheck, Phase, given, settings
+from schemathesis.checks import not_a_server_error
+from schemathesis.specs.openapi.checks import (
+    content_type_conformance,
+    response_schema_conformance,
+    status_code_conformance,
+)
 
 from backend.context import CSRF_HEADER, SESSION_COOKIE, Role
 
 EXAMPLES_PER_OPERATION = 8
+CHECKS = [not_a_server_error, status_code_conformance, content_type_conformance, response_schema_conformance]
 
 
-def test_generated_requests_never_cause_a_server_error(env) -> None:
+def test_generated_requests_never_cause_a_server_error_and_conform(env) -> None:
     client = env.client(Role.CLINICIAN)
     patient = env.create_patient(client, is_demo=True)
     client.post(f"/api/patients/{patient['id']}/schedules", json={"name": "s", "phases": env.phases()})
@@ -22,7 +30,7 @@ def test_generated_requests_never_cause_a_server_error(env) -> None:
         "cookies": {SESSION_COOKIE: client.cookies[SESSION_COOKIE]},
     }
     schema = schemathesis.openapi.from_asgi("/openapi.json", env.app)
-    crashes: list[str] = []
+    problems: list[str] = []
     operations = 0
     for result in schema.get_all_operations():
         operation = result.ok()
@@ -42,17 +50,18 @@ def test_generated_requests_never_cause_a_server_error(env) -> None:
             try:
                 response = case.call(**auth)
             except Exception as exc:  # the test client re-raises what the app raised
-                crashes.append(f"{case.method} {case.formatted_path} body={case.body!r}: {exc!r}")
+                problems.append(f"{case.method} {case.formatted_path} body={case.body!r}: {exc!r}")
                 return
-            # Declared refusals: simulator commands the link lacks (501), no 3D view running (503).
-            allowed_5xx = (
-                {501} if case.path.startswith("/api/sim/") else {503} if case.path == "/api/viser" else set()
-            )
-            if response.status_code >= 500 and response.status_code not in allowed_5xx:
-                crashes.append(
-                    f"{case.method} {case.formatted_path}: {response.status_code} {response.text[:200]}"
+            if case.path == "/api/viser" and response.status_code == 503:
+                return  # declared: no 3D view runs in these tests
+            try:
+                case.validate_response(response, checks=CHECKS)
+            except (Exception, BaseExceptionGroup) as exc:  # a failed check: report them all
+                problems.append(
+                    f"{case.method} {case.formatted_path}: {response.status_code} {response.text[:160]}"
+                    f" -- {str(exc).splitlines()[0][:200] if str(exc) else type(exc).__name__}"
                 )
 
         check()
     assert operations >= 40
-    assert crashes == []
+    assert problems == [], "\n".join(problems[:40])

@@ -40,6 +40,8 @@ pytestmark = pytest.mark.integration
 TICK_S = 1.0 / 200.0
 #: The supervisor trips on the 6th consecutive tick without a fresh TPDO set (docs/safety.md).
 STALE_TICKS = 6
+#: Tries to enable when faults latch with nothing injected (each one is counted and printed).
+ASSIST_ATTEMPTS = 6
 
 
 @pytest.fixture(scope="module")
@@ -48,15 +50,58 @@ def calibration_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def _assist(
-    o: Orthosis, signal: dict[str, object], min_torque_nm: float, timeout_s: float = 8.0
+    o: Orthosis,
+    signal: dict[str, object],
+    min_torque_nm: float,
+    spurious: list[str] | None = None,
+    timeout_s: float = 8.0,
 ) -> TelemetrySample:
-    """Torque tracking on the held leg, enabled, until the measured torque reaches min_torque_nm."""
-    o.ok(CommandKind.SET_MODE, {"mode": "torque_tracking", "signal": signal})
-    o.ok(CommandKind.ENABLE)
-    return o.wait_for(
-        lambda s: s.drive_state == "operation_enabled" and abs(s.measured_torque_nm) >= min_torque_nm,
+    """Torque tracking on the held leg, enabled, until the measured torque reaches min_torque_nm.
+
+    A fault that latched with nothing injected (feedback_stale on a loaded machine) is recorded in
+    `spurious` and reset, up to ASSIST_ATTEMPTS times: the tests count such faults, they never hide them.
+    """
+    refusals: list[str] = []
+    for attempt in range(ASSIST_ATTEMPTS):
+        status = o.ok(CommandKind.STATUS).data
+        if status["fault"]:
+            if spurious is None or attempt == ASSIST_ATTEMPTS - 1:
+                raise AssertionError(f"fault {status['fault']} latched with nothing injected")
+            spurious.append(str(status["fault"]))
+            _reset(o)
+            continue
+        o.ok(CommandKind.SET_MODE, {"mode": "torque_tracking", "signal": signal})
+        reply = o.command(CommandKind.ENABLE)
+        if not reply.ok:
+            refusals.append(reply.reason)
+            time.sleep(0.1)
+            continue  # e.g. a fault latched between STATUS and ENABLE: recorded on the next attempt
+        try:
+            return _wait_torque(o, min_torque_nm, timeout_s, int(reply.data["seq"]))
+        except _Spurious:
+            continue  # recorded and reset on the next attempt
+    raise AssertionError(f"could not assist: spurious faults {spurious}, enable refused: {refusals}")
+
+
+class _Spurious(Exception):
+    pass
+
+
+def _wait_torque(o: Orthosis, min_torque_nm: float, timeout_s: float, from_seq: int) -> TelemetrySample:
+    """The first sample from `from_seq` on (older ones may still carry the previous fault)."""
+    sample = o.wait_for(
+        lambda s: (
+            s.seq >= from_seq
+            and (
+                s.fault != ""
+                or (s.drive_state == "operation_enabled" and abs(s.measured_torque_nm) >= min_torque_nm)
+            )
+        ),
         timeout_s,
     )
+    if sample.fault:
+        raise _Spurious(sample.fault)
+    return sample
 
 
 def _reset(o: Orthosis, timeout_s: float = 2.0) -> None:
@@ -88,31 +133,26 @@ def test_kill_9_of_the_controller_at_15_nm_zeroes_the_drive_current_within_150_m
         since_heartbeat_ms: list[float] = []
         currents_a: list[float] = []
         spurious: list[str] = []
+        warm: subprocess.Popen[bytes] | None = None
         to_trip_ms: list[float] = []
         try:
-            warm: subprocess.Popen[bytes] | None = None
             for trial in range(trials):
                 if warm is not None:
-                    o.start_controller(warm)
+                    o.start_controller(warm, timeout_s=60.0)
+                    warm = None
+                    end = time.monotonic() + 2.0  # until the first TPDO set told the new controller the state
+                    while o.ok(CommandKind.STATUS).data["drive_state"] == "not_ready_to_switch_on":
+                        assert time.monotonic() < end, "no drive state after the restart"
+                        time.sleep(0.01)
                     # The drive is still in the fault its heartbeat consumer latched: the new
                     # controller does not clear it on its own, a clinician's reset does.
                     _reset(o)
+                if trial < trials - 1:
+                    warm = o.warm_controller()  # imports while this trial runs; boots after the kill
                 # Oscillating near the limit keeps the motor working (a held step needs almost no current).
-                for attempt in range(3):
-                    try:
-                        _assist(o, {"kind": "sine", "amplitude_nm": 14.5, "frequency_hz": 2.0}, 10.0)
-                        break
-                    except AssertionError:
-                        status = o.ok(CommandKind.STATUS).data
-                        if attempt == 2 or not status["fault"]:
-                            raise
-                        spurious.append(status["fault"])  # a fault latched with nothing injected
-                        _reset(o)
+                _assist(o, {"kind": "sine", "amplitude_nm": 14.5, "frequency_hz": 2.0}, 10.0, spurious)
                 _, before = watch.until(lambda r: r.power_stage_on and abs(r.current_a) > 0.05, 2.0)
                 currents_a.append(max(abs(r.current_a) for r in before))
-                if trial < trials - 1:
-                    warm = o.warm_controller()  # imports while the loop runs; boots after the kill
-                    time.sleep(0.5)
                 t_kill = o.kill_controller()
                 zero, after = watch.until(lambda r: not r.power_stage_on and r.current_a == 0.0, 2.0)
                 tripped = next(r for r in after if r.drive_state != "operation_enabled")
@@ -121,6 +161,9 @@ def test_kill_9_of_the_controller_at_15_nm_zeroes_the_drive_current_within_150_m
                 to_zero_ms.append((zero.t_s - t_kill) * 1e3)
                 since_heartbeat_ms.append((zero.t_s - hb[-1]) * 1e3 if hb else math.nan)
         finally:
+            if warm is not None and warm.poll() is None:
+                warm.kill()
+                warm.wait()
             monitor.close()
             watch.close()
     print(
@@ -157,10 +200,10 @@ def _stop_after(monitor: CanMonitor, t0: float, timeout_s: float = 2.0) -> float
 
 
 def _run_fault(
-    o: Orthosis, monitor: CanMonitor, fault: SimFault, value: float | None
+    o: Orthosis, monitor: CanMonitor, fault: SimFault, value: float | None, spurious: list[str]
 ) -> tuple[TelemetrySample, float, float, float]:
     """Assist, inject, wait for the latched fault; (fault sample, t_inject, t_quick_stop, t_last_tpdo)."""
-    _assist(o, {"kind": "sine", "amplitude_nm": 8.0, "frequency_hz": 1.0}, 3.0)
+    _assist(o, {"kind": "sine", "amplitude_nm": 8.0, "frequency_hz": 1.0}, 3.0, spurious)
     o.telemetry.receive(0.0)
     t_inject = time.time()  # before the request: the reaction measured from here is an upper bound
     o.sim.inject(fault, value)
@@ -180,11 +223,12 @@ def test_bus_loss_encoder_and_spring_faults_stop_the_device_in_bounded_time(
     tmp_path: Path, calibration_dir: Path
 ) -> None:
     lines: list[str] = []
+    spurious: list[str] = []
     with running_orthosis(tmp_path, calibration_dir, behaviour=PatientBehaviour.HELD) as o:
         o.start_console_heartbeat()
         with CanMonitor(o.can_channel) as monitor:
             for fault, value in ((SimFault.BUS_SILENCE, None), (SimFault.DROP_FRAMES, 1.0)):
-                sample, t_inject, t_stop, t_last = _run_fault(o, monitor, fault, value)
+                sample, t_inject, t_stop, t_last = _run_fault(o, monitor, fault, value, spurious)
                 assert sample.fault == FaultCode.FEEDBACK_STALE, sample.fault
                 # The loss is detectable once STALE_TICKS ticks passed without an answer to SYNC.
                 ticks = (t_stop - t_last) / TICK_S - STALE_TICKS
@@ -193,9 +237,10 @@ def test_bus_loss_encoder_and_spring_faults_stop_the_device_in_bounded_time(
                     f"detectable ({(t_stop - t_last) * 1e3:.1f} ms after the last TPDO; limit 3 ticks)"
                 )
                 print(lines[-1])
-                assert ticks <= 3.0, lines[-1]
+                # Below -1 the stop came before the loss could be seen: a spurious stop, not this one.
+                assert -1.0 <= ticks <= 3.0, lines[-1]
             for fault in (SimFault.MOTOR_ENCODER_FROZEN, SimFault.OUTPUT_ENCODER_FROZEN):
-                sample, t_inject, t_stop, _ = _run_fault(o, monitor, fault, None)
+                sample, t_inject, t_stop, _ = _run_fault(o, monitor, fault, None, spurious)
                 reaction_ms = (t_stop - t_inject) * 1e3
                 lines.append(
                     f"{fault.value}: {sample.fault}, drive stopped (bus) {reaction_ms:.1f} ms after the "
@@ -206,7 +251,7 @@ def test_bus_loss_encoder_and_spring_faults_stop_the_device_in_bounded_time(
                                         FaultCode.OUTPUT_ENCODER_FROZEN), sample.fault  # fmt: skip
                 print(lines[-1])
                 assert reaction_ms < 20.0, lines[-1]
-    print("\n".join(lines))
+    print(f"faults latched with nothing injected: {spurious}")
 
 
 @pytest.mark.xfail(

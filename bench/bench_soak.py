@@ -1,0 +1,274 @@
+"""Soak: a torque-tracking session on the simulated EPOS with faults injected at random.
+
+A real `genu sim` and `genu controller` run as processes, connected over python-can-remote on
+loopback, as in the demo. The bench plays the console (heartbeats, commands) and the recorder
+(telemetry with REPLAY of gaps). Round after round it enables torque tracking on the held leg,
+waits a random time, injects a random fault through the simulator's control endpoint (or presses
+the emergency stop), waits for the controller to latch a fault, clears the cause and resets.
+
+Figures: faults injected, faults detected (latched within `DETECT_BOUND_S`), the largest reaction
+time (injection request to the first telemetry sample carrying the fault: an upper bound), faults
+that latched with nothing injected (e.g. feedback_stale on a loaded machine), unsafe events (a
+telemetry sample with the desired torque beyond the limit or a motor velocity command beyond the
+knee speed limit, or an injected fault that was never detected; must be 0) and samples lost (must
+be 0). The machine may be shared: reaction times are noisy.
+
+A broken spring is not injected: with the leg held it is not detected (see docs/safety.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import random
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from controller.device.sim_control import SimControlClient
+from controller.device.sim_node import SimFault
+from controller.link.client import LinkClient
+from controller.link.endpoints import LinkEndpoints
+from controller.link.messages import CommandKind, TelemetrySample
+from controller.link.subscriber import TelemetrySubscriber
+from controller.processes import free_ports, genu_argv, port_open
+from controller.safety.limits import knee_speed_to_motor_rpm
+
+Figure = dict[str, Any]
+
+TORQUE_LIMIT_NM = 10.0
+KNEE_SPEED_LIMIT_RAD_PER_S = 4.0
+#: An injected fault must latch within this time (the slowest check, stale PDOs, needs 30 ms).
+DETECT_BOUND_S = 1.0
+#: (fault, value) pairs injected at random; None is the clinician's emergency stop over the link.
+FAULTS: tuple[tuple[SimFault | None, float | None], ...] = (
+    (SimFault.BUS_SILENCE, None),
+    (SimFault.DROP_FRAMES, 1.0),
+    (SimFault.MOTOR_ENCODER_FROZEN, None),
+    (SimFault.OUTPUT_ENCODER_FROZEN, None),
+    (SimFault.MOTOR_ENCODER_JUMPING, 5000.0),
+    (SimFault.OVER_CURRENT, None),
+    (SimFault.FOLLOWING_ERROR, None),
+    (SimFault.CAN_OVERRUN, None),
+    (None, None),
+)
+
+
+class _Session:
+    """The two processes, the link, the telemetry and the bookkeeping of unsafe samples."""
+
+    def __init__(self, workdir: Path) -> None:
+        calibration = workdir / "calibration"
+        subprocess.run(
+            genu_argv("characterize", "--quiet", "--spring", "3", "spring",
+                      "--calibration-dir", str(calibration), "--dwell-s", "0.3"),
+            check=True, capture_output=True,
+        )  # fmt: skip
+        sim_port, control_port, *link_ports = free_ports(5)
+        self.endpoints = LinkEndpoints(*(f"tcp://127.0.0.1:{p}" for p in link_ports))
+        control = f"tcp://127.0.0.1:{control_port}"
+        env = {
+            **os.environ,
+            "GENU_SIM_CONTROL_ENDPOINT": control,
+            "GENU_CAN_INTERFACE": "remote",
+            "GENU_CAN_CHANNEL": f"ws://127.0.0.1:{sim_port}/",
+            "GENU_CALIBRATION_DIR": str(calibration),
+            "GENU_TORQUE_LIMIT_NM": str(TORQUE_LIMIT_NM),
+            "GENU_KNEE_SPEED_LIMIT_RAD_PER_S": str(KNEE_SPEED_LIMIT_RAD_PER_S),
+            "GENU_LINK_COMMAND_ENDPOINT": self.endpoints.command,
+            "GENU_LINK_TELEMETRY_ENDPOINT": self.endpoints.telemetry,
+            "GENU_LINK_ESTOP_ENDPOINT": self.endpoints.estop,
+        }
+        self._logs = [(workdir / name).open("wb") for name in ("sim.log", "controller.log")]
+        self.procs: list[subprocess.Popen[bytes]] = []
+        self.procs.append(
+            subprocess.Popen(genu_argv("sim", "--port", str(sim_port), "--behaviour", "held"),
+                             env=env, stdout=self._logs[0], stderr=subprocess.STDOUT)
+        )  # fmt: skip
+        deadline = time.monotonic() + 30.0
+        while not port_open(sim_port):
+            if self.procs[0].poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError("the simulated EPOS did not start")
+            time.sleep(0.05)
+        self.procs.append(
+            subprocess.Popen(genu_argv("controller"), env=env, stdout=self._logs[1], stderr=subprocess.STDOUT)
+        )
+        self.link = LinkClient(self.endpoints)
+        self.telemetry = TelemetrySubscriber(self.endpoints.telemetry)
+        self.sim = SimControlClient(control)
+        while not self.link.request(CommandKind.STATUS, None, timeout_s=0.5).ok:
+            if self.procs[1].poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError("the controller did not answer")
+        self._stop = threading.Event()
+        self._heartbeat = threading.Thread(target=self._console, daemon=True)
+        self._heartbeat.start()
+        self.seqs: set[int] = set()
+        self.unsafe_samples = 0
+        self.limit_rpm = knee_speed_to_motor_rpm(KNEE_SPEED_LIMIT_RAD_PER_S)
+
+    def _console(self) -> None:
+        client = LinkClient(self.endpoints)
+        try:
+            while not self._stop.wait(0.2):
+                client.request(CommandKind.HEARTBEAT, None, timeout_s=0.5)
+        finally:
+            client.close()
+
+    def receive(self, timeout_s: float) -> list[TelemetrySample]:
+        samples = self.telemetry.receive(timeout_s)
+        for s in samples:
+            self.seqs.add(s.seq)
+            if abs(s.desired_torque_nm) > TORQUE_LIMIT_NM + 1e-9 or abs(s.motor_velocity_command_rpm) > (
+                self.limit_rpm + 1e-6
+            ):
+                self.unsafe_samples += 1
+        return samples
+
+    def wait_for(self, predicate: Any, timeout_s: float) -> TelemetrySample | None:
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            for s in self.receive(0.02):
+                if predicate(s):
+                    return s
+        return None
+
+    def command(self, kind: CommandKind, args: dict[str, Any] | None = None) -> dict[str, Any]:
+        reply = self.link.request(kind, args, timeout_s=2.0)
+        return reply.data if reply.ok else {"refused": reply.reason}
+
+    def reset(self) -> None:
+        self.command(CommandKind.RESET_FAULT)
+        end = time.monotonic() + 2.0
+        while time.monotonic() < end:
+            self.receive(0.02)
+            status = self.command(CommandKind.STATUS)
+            if not status.get("fault") and status.get("drive_state") not in (
+                "fault",
+                "fault_reaction_active",
+            ):
+                return
+
+    def lost(self) -> int:
+        self.receive(0.2)
+        for s in self.telemetry.fill_gaps(self.link):
+            self.seqs.add(s.seq)
+        if not self.seqs:
+            return 0
+        covered = max(self.seqs) - min(self.seqs) + 1
+        return covered - len(self.seqs)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._heartbeat.join(timeout=2.0)
+        self.telemetry.close()
+        self.link.close()
+        for proc in reversed(self.procs):
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+                try:
+                    proc.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait()
+        for log in self._logs:
+            log.close()
+
+
+def _figure(figure: str, value: float, unit: str, condition: str, anchor: str, anchor_value: float) -> Figure:
+    return {
+        "bench": "soak",
+        "figure": figure,
+        "value": value,
+        "unit": unit,
+        "condition": condition,
+        "anchor": anchor,
+        "anchor_value": anchor_value,
+    }
+
+
+def run(seconds: float = 60.0, seed: int = 5) -> list[Figure]:
+    rng = random.Random(seed)
+    injected = detected = 0
+    spurious: list[str] = []
+    reactions_s: list[float] = []
+    with tempfile.TemporaryDirectory(prefix="genu-soak-") as tmp:
+        session = _Session(Path(tmp))
+        try:
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                amplitude = rng.uniform(3.0, 9.0)
+                signal_spec = {
+                    "kind": "sine",
+                    "amplitude_nm": amplitude,
+                    "frequency_hz": rng.uniform(0.2, 2.0),
+                }
+                session.command(CommandKind.SET_MODE, {"mode": "torque_tracking", "signal": signal_spec})
+                session.command(CommandKind.ENABLE)
+                unprovoked = session.wait_for(lambda s: s.fault != "", rng.uniform(1.5, 3.0))
+                if unprovoked is not None:
+                    spurious.append(unprovoked.fault)  # latched with nothing injected
+                    session.reset()
+                    continue
+                fault, value = rng.choice(FAULTS)
+                t_inject = time.time()  # before the request: reaction times are upper bounds
+                if fault is None:
+                    session.link.estop("soak: emergency stop")
+                else:
+                    session.sim.inject(fault, value)
+                injected += 1
+                try:
+                    sample = session.wait_for(lambda s: s.fault != "", DETECT_BOUND_S)
+                finally:
+                    if fault is not None:
+                        session.sim.clear(fault)
+                if sample is not None:
+                    detected += 1
+                    reactions_s.append(sample.unix_time_s - t_inject)
+                session.wait_for(lambda s: False, 0.1)
+                session.reset()
+            lost = session.lost()
+            unsafe = session.unsafe_samples + (injected - detected)
+        finally:
+            session.close()
+    condition = f"{seconds:.0f} s session, torque tracking on a held leg, 200 Hz, over python-can-remote"
+    return [
+        _figure("faults injected", injected, "count", condition, "random faults", injected),
+        _figure("faults detected", detected, "count", condition, "faults injected", injected),
+        _figure(
+            "max reaction time",
+            max(reactions_s) * 1e3 if reactions_s else math.nan,
+            "ms",
+            condition,
+            "stale-PDO trip (6 ticks at 200 Hz)",
+            30.0,
+        ),
+        _figure(
+            "spurious faults",
+            len(spurious),
+            "count",
+            f"{condition}; codes {sorted(set(spurious))}",
+            "faults with nothing injected",
+            0,
+        ),
+        _figure("unsafe events", unsafe, "count", condition, "issue 5: must be", 0),
+        _figure("samples lost", lost, "count", condition, "issue 5: must be", 0),
+    ]
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(
+        prog="bench_soak", description=__doc__.splitlines()[0] if __doc__ else ""
+    )
+    parser.add_argument("--minutes", type=float, default=1.0)
+    parser.add_argument("--seed", type=int, default=5)
+    options = parser.parse_args()
+    for row in run(options.minutes * 60.0, options.seed):
+        anchor = f"{row['anchor']} {row['anchor_value']}"
+        print(f"{row['figure']:>20}: {row['value']:10.1f} {row['unit']:6} ({anchor}) {row['condition']}")
+    sys.exit(0)
