@@ -78,8 +78,10 @@ class LinkClient:
         self, endpoints: LinkEndpoints, *, context: zmq.Context[zmq.Socket[bytes]] | None = None
     ) -> None:
         self.endpoints = endpoints
-        self._own_context = context is None
-        self._ctx: zmq.Context[zmq.Socket[bytes]] = context if context is not None else zmq.Context()
+        # The process-wide context by default, never terminated here: a private context that became
+        # garbage with a socket still open would block the collector (and so a tick) in term().
+        self._own_context = False
+        self._ctx: zmq.Context[zmq.Socket[bytes]] = context if context is not None else zmq.Context.instance()
         self._commands = _LazyPirate(self._ctx, endpoints.command)
         self._estop = _LazyPirate(self._ctx, endpoints.estop)
         self._ids = itertools.count(1)

@@ -44,8 +44,10 @@ class TelemetrySubscriber:
     ) -> None:
         if expect_seq is not None and expect_seq < 0:
             raise ValueError(f"expect_seq={expect_seq} must not be negative")
-        self._own_context = context is None
-        self._ctx: zmq.Context[zmq.Socket[bytes]] = context if context is not None else zmq.Context()
+        # The process-wide context by default, never terminated here: a private context that became
+        # garbage with a socket still open would block the collector (and so a tick) in term().
+        self._own_context = False
+        self._ctx: zmq.Context[zmq.Socket[bytes]] = context if context is not None else zmq.Context.instance()
         self._socket = self._ctx.socket(zmq.SUB)
         self._socket.setsockopt(zmq.LINGER, 0)
         self._socket.setsockopt(zmq.RCVHWM, receive_hwm_messages)
