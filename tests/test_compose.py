@@ -33,7 +33,9 @@ def test_compose_declares_backend_controller_and_sim_profile() -> None:
     assert {"backend", "controller", "sim"} <= set(services)
     assert services["controller"]["network_mode"] == "host"
     assert services["sim"].get("profiles") == ["sim"]
-    assert "sim" not in _config()["services"], "the simulator runs only in the sim profile"
+    # docker-compose 1.29 lists every service in `config`; only the simulator carries a profile
+    others = {name: svc for name, svc in services.items() if name != "sim"}
+    assert all(not svc.get("profiles") for svc in others.values()), "only the simulator is in a profile"
 
 
 def test_compose_commands_are_genu_subcommands() -> None:
