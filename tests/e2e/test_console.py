@@ -255,6 +255,11 @@ def test_trainee_picks_a_behaviour_and_injects_a_fault(stack_console: Any) -> No
     expect(page.get_by_role("button", name="Motor over-current", exact=True)).to_have_attribute(
         "aria-pressed", "false"
     )
+    # Leave the simulated patient as found: a walker keeps loading the unpowered orthosis, and the
+    # supervisor rightly keeps tripping on the torque it measures.
+    page.get_by_role("radio", name=re.compile("held")).check()
+    page.get_by_role("button", name="Apply behaviour").click()
+    expect(page.locator(".notice-ok")).to_contain_text("held")
 
 
 def _reset_fault_if_any(console: Any) -> None:
@@ -271,12 +276,6 @@ def _reset_fault_if_any(console: Any) -> None:
     expect(card).to_have_count(0, timeout=10_000)
 
 
-@pytest.mark.xfail(
-    raises=AssertionError,
-    strict=False,
-    reason="flaky on a heavily loaded 2-core machine: the simulated drive keeps faulting (EMCY 0x8130,"
-    " stale PDO feedback) so enable is refused; passed when the load was lower",
-)
 @pytest.mark.slow
 @pytest.mark.skipif(
     bool(_STACK_MISSING),

@@ -26,7 +26,10 @@ export function LiveProvider(props: { children: ReactNode }) {
     () => async () => {
       try {
         const { data, response } = await api.GET("/api/device/status");
-        if (response.ok && data) setStatusState((s) => ({ ...s, ...data }));
+        if (response.ok && data) {
+          setStatusState((s) => ({ ...s, ...data }));
+          if ("fault" in data && !data.fault) setLastFault(null); // reset: the fault is gone
+        }
       } catch {
         /* the shell shows the link state; nothing else to do */
       }
@@ -36,7 +39,10 @@ export function LiveProvider(props: { children: ReactNode }) {
 
   useEffect(() => {
     const offs = [
-      conn.onStatus((s) => setStatusState((old) => ({ ...old, ...s }))),
+      conn.onStatus((s) => {
+        setStatusState((old) => ({ ...old, ...s }));
+        if ("fault" in s && !s.fault) setLastFault(null); // a reset fault no longer shows
+      }),
       conn.onState(setLink),
       conn.onFault(setLastFault),
     ];
