@@ -6,8 +6,9 @@ costs about 150 bytes; the backend rebuilds them with `TelemetrySample.from_row`
 
 from __future__ import annotations
 
-from dataclasses import astuple, dataclass, field, fields
+from dataclasses import dataclass, field, fields
 from enum import StrEnum
+from operator import attrgetter
 from typing import Any
 
 
@@ -64,12 +65,16 @@ class TelemetrySample:
         return tuple(f.name for f in fields(cls))
 
     def to_row(self) -> tuple[Any, ...]:
-        return astuple(self)
+        # attrgetter, not dataclasses.astuple: astuple deep-copies every field (about 50x slower)
+        row: tuple[Any, ...] = _ROW(self)
+        return row
 
     @classmethod
     def from_row(cls, row: list[Any] | tuple[Any, ...]) -> TelemetrySample:
         return cls(*row)
 
+
+_ROW = attrgetter(*TelemetrySample.field_names())
 
 @dataclass(frozen=True, slots=True)
 class Reply:

@@ -120,10 +120,10 @@ class LinkServer:
             raise ValueError(f"batch_samples={batch_samples} must lie in [1, 100]")
         if not 1 <= max_commands_per_poll <= 100:
             raise ValueError(f"max_commands_per_poll={max_commands_per_poll} must lie in [1, 100]")
-        # The process-wide context by default, never terminated here: a private context that became
-        # garbage with a socket still open would block the collector (and so a tick) in term().
-        self._own_context = False
-        self._ctx: zmq.Context[zmq.Socket[bytes]] = context if context is not None else zmq.Context.instance()
+        # A private context, terminated by close(): the bound ports are released when close() returns,
+        # so a restarted server can bind them again at once. (The clients share the process-wide one.)
+        self._own_context = context is None
+        self._ctx: zmq.Context[zmq.Socket[bytes]] = context if context is not None else zmq.Context()
         self.on_estop = on_estop
         self.batch_samples = batch_samples
         self.max_commands_per_poll = max_commands_per_poll
