@@ -1,23 +1,11 @@
 // The console's WebSocket to /api/live: telemetry into a ring buffer, status and faults to
 // listeners, and a heartbeat every 250 ms (the controller stops a session when it is lost).
-import type { DeviceStatus } from "../api/types";
+import type { ChartSample, DeviceStatus } from "../api/types";
 import { phaseIndex } from "./phases";
 import { TelemetryRing } from "./ring";
 
-export interface LiveSample {
-  seq: number;
-  t_s: number;
-  knee_angle_deg: number;
-  reference_angle_deg: number;
-  desired_torque_nm: number;
-  measured_torque_nm: number;
-  gait_phase: string;
-  gait_progress: number;
-  stiffness_nm_per_rad: number;
-  damping_nm_s_per_rad: number;
-  drive_state: string;
-  fault: string;
-}
+/** A live sample is the same record as a chart sample from GET .../samples. */
+export type LiveSample = ChartSample;
 
 export interface FaultMessage {
   code: string;
