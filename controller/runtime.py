@@ -116,7 +116,9 @@ class ControllerRuntime:
         self._last_console_s = -math.inf
         self._last_backend_s = -math.inf
         self._safety: SafetyOutput | None = None
-        self._pending_inputs: dict[str, Any] = {}
+        # What the limiter hook (called inside chain.tick) needs from the tick in progress.
+        self._tick_feedback: DriveFeedback | None = None
+        self._tick_consecutive_overruns = 0
         self._lock = threading.Lock()
         self.last_sample: TelemetrySample | None = None
         self.last_output: TickOutput | None = None
@@ -133,10 +135,8 @@ class ControllerRuntime:
         self.link.poll(self.handle)
         feedback = self.drive.read_feedback()
         prev = start.previous
-        self._pending_inputs = {
-            "feedback": feedback,
-            "consecutive_overruns": prev.consecutive_overruns if prev else 0,
-        }
+        self._tick_feedback = feedback
+        self._tick_consecutive_overruns = prev.consecutive_overruns if prev else 0
         calibration_rpm = self.calibration.before_tick(self.chain)  # None unless a procedure sets it
         out = self.chain.tick(feedback, start.t_s)
         safety = self._safety
@@ -159,7 +159,8 @@ class ControllerRuntime:
     def _limit_desired_torque(self, tau_d: float) -> float:
         """Called by the chain with tau_d; returns what the torque controller may track."""
         sensed = self.chain.last_sensed
-        feedback: DriveFeedback = self._pending_inputs["feedback"]
+        feedback = self._tick_feedback
+        assert feedback is not None  # the hook runs only inside tick()
         now = self._clock()
         emcy = self.drive.emcy_codes
         new_emcy = emcy[self._emcy_seen :]
@@ -176,7 +177,7 @@ class ControllerRuntime:
             motor_velocity_command_rpm=0.0,  # clamped after the torque controller, see tick()
             feedback_fresh=feedback.fresh,
             time_since_drive_heartbeat_s=self.drive.time_since_drive_heartbeat_s(),
-            consecutive_overruns=int(self._pending_inputs["consecutive_overruns"]),
+            consecutive_overruns=self._tick_consecutive_overruns,
             time_since_console_s=now - self._last_console_s,
             time_since_backend_s=now - self._last_backend_s,
             session_active=self.supervisor.state in MOVING_STATES,
