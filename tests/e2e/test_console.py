@@ -201,12 +201,6 @@ def _modules_missing(*names: str) -> list[str]:
 _STACK_MISSING = _modules_missing("controller.app", "controller.device.sim_process", "backend.device_link")
 
 
-@pytest.mark.xfail(
-    raises=AssertionError,
-    strict=False,
-    reason="flaky while chromium loads the 2-core machine: the simulated drive sometimes misses the"
-    " controller heartbeat within its 60 ms window (EMCY 0x8130) and enable is refused",
-)
 @pytest.mark.slow
 @pytest.mark.skipif(
     bool(_STACK_MISSING),
@@ -282,6 +276,12 @@ def _reset_fault_if_any(console: Any) -> None:
     expect(card).to_have_count(0, timeout=10_000)
 
 
+@pytest.mark.xfail(
+    raises=AssertionError,
+    strict=False,
+    reason="flaky while chromium loads the 2-core machine: the simulated drive sometimes misses the"
+    " controller heartbeat within its 60 ms window (EMCY 0x8130) and enable is refused",
+)
 @pytest.mark.slow
 @pytest.mark.skipif(
     bool(_STACK_MISSING),
