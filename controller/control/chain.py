@@ -39,10 +39,11 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from enum import StrEnum
 
-from controller.control.gait_phase import GaitEstimate, OnlineGaitPhase, TimedGaitPhase
-from controller.control.gait_reference import GaitReference
+from controller.control.gait_phase import OnlineGaitPhase, TimedGaitPhase
+from controller.control.gait_reference import GaitReference, phase_at
 from controller.control.impedance import ImpedanceParameters, impedance_torque_nm
-from controller.control.schedule import ImpedanceTarget, ScheduleFollower, StiffnessSchedule
+from controller.control.records import builder
+from controller.control.schedule import ScheduleFollower, StiffnessSchedule
 from controller.control.sensing import SensedState, TorqueSensing
 from controller.control.torque import TorqueController
 from controller.control.torque_signals import TorqueSignal
@@ -59,6 +60,18 @@ POSITION_HOLD_DAMPING_NM_S_PER_RAD = 1.0
 class GaitTiming(StrEnum):
     TRAJECTORY = "trajectory"  # the patient follows the reference timing (CEP 2015 sec. 5.2)
     ONLINE = "online"  # the patient sets the pace; progress estimated from the knee
+
+
+# Module constants for the tick's identity tests (cheaper than an enum attribute lookup per tick).
+_ONLINE = GaitTiming.ONLINE
+_TORQUE_TRACKING = ControlMode.TORQUE_TRACKING
+_TRANSPARENT = ControlMode.TRANSPARENT
+_VARIABLE_IMPEDANCE = ControlMode.VARIABLE_IMPEDANCE
+_FIXED_IMPEDANCE = ControlMode.FIXED_IMPEDANCE
+#: Modes whose TickOutput reports the gait phase.
+_GAIT_MODES = frozenset(
+    (ControlMode.VARIABLE_IMPEDANCE, ControlMode.FIXED_IMPEDANCE, ControlMode.TRANSPARENT)
+)
 
 
 @dataclass(frozen=True, slots=True)
@@ -86,6 +99,9 @@ class TickOutput:
     current_a: float
     signal_finished: bool  # torque-tracking test generator has run out
     sensed: SensedState
+
+
+_make_tick_output = builder(TickOutput)
 
 
 class ControlChain:
@@ -256,117 +272,123 @@ class ControlChain:
     # -- the tick -------------------------------------------------------------------------------------
 
     def tick(self, feedback: DriveFeedback, t_s: float) -> TickOutput:
+        # The hot path of every loop: modes are compared by identity with module constants, the
+        # per-tick records are built with the fast constructors of controller.control.records, and
+        # the gait estimators advance without building their GaitEstimate records.
         if not math.isfinite(t_s):
             raise ConfigurationError(f"t_s={t_s}: must be finite")
-        dt = self.dt_s if self._last_t is None else max(t_s - self._last_t, 1e-9)
+        last_t = self._last_t
+        if last_t is None:
+            dt = self.dt_s
+        else:
+            dt = t_s - last_t
+            if not dt > 1e-9:  # as max(dt, 1e-9)
+                dt = 1e-9
         self._last_t = t_s
         sensed = self.sensing.update(feedback)
         self._last_sensed = sensed
+        knee = sensed.knee_angle_rad
+        knee_velocity = sensed.knee_velocity_rad_per_s
+        mode = self._mode
 
-        gait = self._gait(t_s, sensed)
-        target = self._impedance_target(gait, sensed, dt, t_s)
+        # Gait progress: the online estimator runs every tick so that it stays locked on.
+        if self._gait_restart_pending:
+            self._timed.restart(t_s)
+            self._gait_restart_pending = False
+        progress = self._online.advance(t_s, knee, knee_velocity)
+        if self.gait_timing is not _ONLINE:
+            progress = self._timed.progress(t_s)
+
+        # Impedance target (k_v, b_v, theta_d, dtheta_d) and the mode's desired torque.
         finished = False
-        if self._mode is ControlMode.TORQUE_TRACKING:
-            assert self._signal is not None
-            if self._mode_pending_start:
-                self._signal_t0 = t_s
-                self._mode_pending_start = False
-            ts = t_s - self._signal_t0
-            tau_mode = self._signal.value(ts)
-            finished = self._signal.finished(ts)
-        elif self._mode is ControlMode.TRANSPARENT:
-            tau_mode = 0.0
+        if mode is _TORQUE_TRACKING or mode is _TRANSPARENT:
+            # No virtual spring; the knee is reported as its own reference.
+            k_v = b_v = 0.0
+            theta_d = knee
+            dtheta_d = knee_velocity
+            if mode is _TORQUE_TRACKING:
+                signal = self._signal
+                assert signal is not None
+                if self._mode_pending_start:
+                    self._signal_t0 = t_s
+                    self._mode_pending_start = False
+                ts = t_s - self._signal_t0
+                tau_mode = signal.value(ts)
+                finished = signal.finished(ts)
+            else:
+                tau_mode = 0.0
         else:
-            tau_mode = impedance_torque_nm(
-                target.stiffness_nm_per_rad,
-                target.damping_nm_s_per_rad,
-                target.reference_angle_rad,
-                sensed.knee_angle_rad,
-                target.reference_velocity_rad_per_s,
-                sensed.knee_velocity_rad_per_s,
-            )
-        tau_d = self._blend(tau_mode, dt)
-        if not self._enabled:
+            if mode is _VARIABLE_IMPEDANCE:
+                target = self._follower.follow(progress, dt)
+                k_v = target.stiffness_nm_per_rad
+                b_v = target.damping_nm_s_per_rad
+                theta_d = target.reference_angle_rad
+                dtheta_d = target.reference_velocity_rad_per_s
+            elif mode is _FIXED_IMPEDANCE:
+                fixed = self._fixed
+                assert fixed is not None
+                k_v = fixed.stiffness_nm_per_rad
+                b_v = fixed.damping_nm_s_per_rad
+                if self._fixed_angle is None:
+                    theta_d = self.reference.angle_rad(progress)
+                    dtheta_d = self.reference.velocity_rad_per_s(progress)
+                else:
+                    theta_d, dtheta_d = self._fixed_angle, 0.0
+            else:  # position hold
+                if self._hold_angle is None:
+                    self._hold_angle = knee
+                k_v = POSITION_HOLD_STIFFNESS_NM_PER_RAD
+                b_v = POSITION_HOLD_DAMPING_NM_S_PER_RAD
+                theta_d = self._hold_angle
+                dtheta_d = 0.0
+            tau_mode = impedance_torque_nm(k_v, b_v, theta_d, knee, dtheta_d, knee_velocity)
+
+        tau_d = tau_mode if self._blend_elapsed_s >= self._mode_transition_s else self._blend(tau_mode, dt)
+        enabled = self._enabled
+        if not enabled:
             tau_d = 0.0
         unlimited = tau_d
-        if self._limiter is not None:
-            tau_d = self._limiter(tau_d)
+        limiter = self._limiter
+        if limiter is not None:
+            tau_d = limiter(tau_d)
             if not math.isfinite(tau_d):
                 raise ConfigurationError("desired_torque_limiter returned a non-finite torque")
 
-        if self._enabled:
+        measured = sensed.torque_nm
+        if enabled:
             # The controllers are discretised at the nominal period; the measured dt only checks it.
-            command = self._controller.update(tau_d, sensed.torque_nm, min(dt, self.dt_s))
+            period = self.dt_s
+            command = self._controller.update(tau_d, measured, dt if dt < period else period)
         else:
             # The controller is not stepped; enable() aligns it with the 0 rpm being sent.
             command = 0.0
         self._last_command_rpm = command
         self._last_desired_nm = tau_d
-        self._last_measured_nm = sensed.torque_nm
+        self._last_measured_nm = measured
 
-        gait_modes = (ControlMode.VARIABLE_IMPEDANCE, ControlMode.FIXED_IMPEDANCE, ControlMode.TRANSPARENT)
-        return TickOutput(
-            t_s=t_s,
-            enabled=self._enabled,
-            mode=self._mode,
-            torque_controller=self._controller.kind,
-            gait_phase=gait.phase if self._mode in gait_modes else None,
-            gait_progress=gait.progress,
-            knee_angle_rad=sensed.knee_angle_rad,
-            knee_velocity_rad_per_s=sensed.knee_velocity_rad_per_s,
-            reference_angle_rad=target.reference_angle_rad,
-            reference_velocity_rad_per_s=target.reference_velocity_rad_per_s,
-            stiffness_nm_per_rad=target.stiffness_nm_per_rad,
-            damping_nm_s_per_rad=target.damping_nm_s_per_rad,
-            desired_torque_nm=tau_d,
-            unlimited_desired_torque_nm=unlimited,
-            measured_torque_nm=sensed.torque_nm,
-            deflection_rad=sensed.deflection_rad,
-            motor_velocity_command_rpm=command,
-            motor_velocity_rpm=sensed.motor_velocity_rpm,
-            current_a=sensed.current_a,
-            signal_finished=finished,
-            sensed=sensed,
+        return _make_tick_output(
+            t_s,
+            enabled,
+            mode,
+            self._controller.kind,
+            phase_at(progress) if mode in _GAIT_MODES else None,
+            progress,
+            knee,
+            knee_velocity,
+            theta_d,
+            dtheta_d,
+            k_v,
+            b_v,
+            tau_d,
+            unlimited,
+            measured,
+            sensed.deflection_rad,
+            command,
+            sensed.motor_velocity_rpm,
+            sensed.current_a,
+            finished,
+            sensed,
         )
-
-    def _gait(self, t_s: float, sensed: SensedState) -> GaitEstimate:
-        if self._gait_restart_pending:
-            self._timed.restart(t_s)
-            self._gait_restart_pending = False
-        online = self._online.update(t_s, sensed.knee_angle_rad, sensed.knee_velocity_rad_per_s)
-        if self.gait_timing is GaitTiming.ONLINE:
-            return online
-        return self._timed.update(t_s)
-
-    def _impedance_target(
-        self, gait: GaitEstimate, sensed: SensedState, dt: float, t_s: float
-    ) -> ImpedanceTarget:
-        if self._mode is ControlMode.VARIABLE_IMPEDANCE:
-            return self._follower.follow(gait.progress, dt)
-        if self._mode is ControlMode.FIXED_IMPEDANCE:
-            assert self._fixed is not None
-            if self._fixed_angle is None:
-                theta, dtheta = (
-                    self.reference.angle_rad(gait.progress),
-                    self.reference.velocity_rad_per_s(gait.progress),
-                )
-            else:
-                theta, dtheta = self._fixed_angle, 0.0
-            return ImpedanceTarget(
-                self._fixed.stiffness_nm_per_rad, self._fixed.damping_nm_s_per_rad, theta, dtheta, 0
-            )
-        if self._mode is ControlMode.POSITION_HOLD:
-            if self._hold_angle is None:
-                self._hold_angle = sensed.knee_angle_rad
-            return ImpedanceTarget(
-                POSITION_HOLD_STIFFNESS_NM_PER_RAD,
-                POSITION_HOLD_DAMPING_NM_S_PER_RAD,
-                self._hold_angle,
-                0.0,
-                0,
-            )
-        # Transparent and torque tracking: no virtual spring; report the knee as its own reference.
-        return ImpedanceTarget(0.0, 0.0, sensed.knee_angle_rad, sensed.knee_velocity_rad_per_s, 0)
 
     def _blend(self, tau_mode: float, dt: float) -> float:
         if self._blend_elapsed_s >= self._mode_transition_s:

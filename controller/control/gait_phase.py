@@ -36,12 +36,19 @@ class GaitEstimate:
 class TimedGaitPhase:
     """Progress from the reference timing: (t - t_start) / cycle_time mod 1."""
 
+    __slots__ = ("_t0", "reference")
+
     def __init__(self, reference: GaitReference, start_time_s: float = 0.0) -> None:
         self.reference = reference
         self._t0 = start_time_s
 
     def restart(self, start_time_s: float) -> None:
         self._t0 = start_time_s
+
+    def progress(self, t_s: float) -> float:
+        """Progress 0..1 at t_s (what `update` reports, without building the estimate)."""
+        # GaitReference.progress_at, inlined (same arithmetic).
+        return ((t_s - self._t0) / self.reference.cycle_time_s) % 1.0
 
     def update(self, t_s: float) -> GaitEstimate:
         p = self.reference.progress_at(t_s - self._t0)
@@ -50,6 +57,24 @@ class TimedGaitPhase:
 
 class OnlineGaitPhase:
     """Progress estimated from the knee angle and velocity (see the module docstring)."""
+
+    __slots__ = (
+        "_alpha",
+        "_anchor_p",
+        "_anchor_t",
+        "_armed",
+        "_hi",
+        "_lo",
+        "_peaks",
+        "_period",
+        "_t_prev",
+        "_tmax",
+        "_tmin",
+        "_unwrapped",
+        "_v_prev",
+        "peak_progress",
+        "reference",
+    )
 
     def __init__(
         self,
@@ -85,65 +110,102 @@ class OnlineGaitPhase:
         self._lo = math.inf
         self._armed = False
 
+    @property
+    def cycle_time_s(self) -> float:
+        """The estimated cycle time (the nominal one until two peaks have been seen)."""
+        return self._period
+
+    @property
+    def confident(self) -> bool:
+        return self._peaks >= 2
+
     def update(self, t_s: float, knee_angle_rad: float, knee_velocity_rad_per_s: float) -> GaitEstimate:
-        if not (
-            math.isfinite(t_s) and math.isfinite(knee_angle_rad) and math.isfinite(knee_velocity_rad_per_s)
-        ):
+        p = self.advance(t_s, knee_angle_rad, knee_velocity_rad_per_s)
+        return GaitEstimate(p, phase_at(p), self._period, self._peaks >= 2)
+
+    def advance(self, t_s: float, knee_angle_rad: float, knee_velocity_rad_per_s: float) -> float:
+        """One sample: update the estimate and return the progress 0..1 (`update` without the record).
+
+        The state is read into locals and written back once: this runs on every control tick.
+        """
+        isfinite = math.isfinite
+        if not (isfinite(t_s) and isfinite(knee_angle_rad) and isfinite(knee_velocity_rad_per_s)):
             raise CommandRejected("gait phase: non-finite time, angle or velocity", field="knee_angle_rad")
-        if self._t_prev is None:
-            self._t_prev = t_s
+        a = knee_angle_rad
+        t_prev = self._t_prev
+        if t_prev is None:
+            t_prev = t_s
             self._unwrapped = 0.0
-        dt = max(0.0, t_s - self._t_prev)
+        unwrapped = self._unwrapped
+        assert unwrapped is not None
+        dt = t_s - t_prev
+        if not dt > 0.0:  # as max(0.0, dt)
+            dt = 0.0
         self._t_prev = t_s
-        assert self._unwrapped is not None
+        period = self._period
         # Recent range of the angle, forgetting over about two cycles.
-        decay = math.exp(-dt / (2.0 * self._period))
-        mid = 0.5 * (self._hi + self._lo) if math.isfinite(self._hi) else knee_angle_rad
-        self._hi = (
-            max(knee_angle_rad, mid + (self._hi - mid) * decay) if math.isfinite(self._hi) else knee_angle_rad
-        )
-        self._lo = (
-            min(knee_angle_rad, mid + (self._lo - mid) * decay) if math.isfinite(self._lo) else knee_angle_rad
-        )
-        span = self._hi - self._lo
-        high = span > 0.2 and knee_angle_rad > self._lo + 0.75 * span
+        decay = math.exp(-dt / (2.0 * period))
+        hi = self._hi
+        lo = self._lo
+        if isfinite(hi):
+            mid = 0.5 * (hi + lo)
+            h = mid + (hi - mid) * decay
+            hi = h if h > a else a
+        else:
+            mid = a
+            hi = a
+        if isfinite(lo):
+            low = mid + (lo - mid) * decay
+            lo = low if low < a else a
+        else:
+            lo = a
+        self._hi = hi
+        self._lo = lo
+        span = hi - lo
+        high = span > 0.2 and a > lo + 0.75 * span
         if not high:
             self._armed = True
+        anchor_t = self._anchor_t
         peak = (
             self._armed
             and high
             and self._v_prev > 0.0 >= knee_velocity_rad_per_s
-            and (self._anchor_t is None or t_s - self._anchor_t > 0.5 * self._period)
+            and (anchor_t is None or t_s - anchor_t > 0.5 * period)
         )
         self._v_prev = knee_velocity_rad_per_s
         if peak:
             self._armed = False
-            if self._anchor_t is not None:
-                interval = t_s - self._anchor_t
+            if anchor_t is not None:
+                interval = t_s - anchor_t
                 if self._tmin <= interval <= self._tmax:
                     # The first measured interval replaces the nominal cycle time outright.
                     alpha = 1.0 if self._peaks == 1 else self._alpha
-                    self._period = (1.0 - alpha) * self._period + alpha * interval
+                    period = (1.0 - alpha) * period + alpha * interval
+                    self._period = period
+            anchor_t = t_s
             self._anchor_t = t_s
             self._peaks += 1
             if self._peaks == 1:
                 # First anchor: the peak's progress in the cycle nearest to the running estimate.
-                running = self._unwrapped + dt / self._period
+                running = unwrapped + dt / period
                 self._anchor_p = round(running - self.peak_progress) + self.peak_progress
             else:
                 # One swing peak per cycle: each peak is the next cycle's.
                 self._anchor_p += 1.0
-        if self._anchor_t is None:
-            predicted = self._unwrapped + dt / self._period
+        if anchor_t is None:
+            predicted = unwrapped + dt / period
         else:
             # A slower patient: hold just before the next peak rather than run into the next cycle.
-            predicted = min(
-                self._anchor_p + (t_s - self._anchor_t) / self._period, self._anchor_p + 1.0 - 1e-6
-            )
+            anchor_p = self._anchor_p
+            predicted = anchor_p + (t_s - anchor_t) / period
+            ceiling = anchor_p + 1.0 - 1e-6
+            if ceiling < predicted:
+                predicted = ceiling
         # Never step back: after a late peak, progress holds until the anchored estimate catches up.
-        self._unwrapped = max(self._unwrapped, predicted)
-        p = self._unwrapped % 1.0
-        return GaitEstimate(p, phase_at(p), self._period, self._peaks >= 2)
+        if predicted > unwrapped:
+            unwrapped = predicted
+        self._unwrapped = unwrapped
+        return unwrapped % 1.0
 
 
 @dataclass(frozen=True, slots=True)

@@ -25,6 +25,7 @@ from controller.control.published import (
     TORQUE_FILTER_CUTOFF_HZ,
     spring,
 )
+from controller.control.records import builder
 from controller.device.drive_io import DriveFeedback
 from controller.errors import CalibrationError, ConfigurationError
 
@@ -113,6 +114,9 @@ class SensedState:
     statusword: int
 
 
+_make_sensed_state = builder(SensedState)
+
+
 class TorqueSensing:
     """Turns each DriveFeedback into a SensedState; holds the filter states."""
 
@@ -140,49 +144,72 @@ class TorqueSensing:
         self._ticks_since_fresh = 1
         self._last_raw_velocity = 0.0
 
+    @property
+    def calibration(self) -> SpringCalibration:
+        return self._calibration
+
+    @calibration.setter
+    def calibration(self, calibration: SpringCalibration) -> None:
+        """A new calibration (from the spring and backlash procedures) applies from the next tick."""
+        self._calibration = calibration
+        # The tick reads these as plain attributes rather than through the calibration object.
+        self._cal_terms = (
+            calibration.motor_offset_counts,
+            calibration.output_offset_counts,
+            calibration.blend_deflection_rad,
+            calibration.backlash_rad,
+            calibration.blend_deflection_rad - calibration.backlash_rad,
+            calibration.stiffness_compression_nm_per_rad,
+            calibration.stiffness_extension_nm_per_rad,
+        )
+
     def reset(self) -> None:
         """Forget the filter history; the next sample initialises the filters without a transient."""
         self._previous_knee_rad = None
 
     def update(self, feedback: DriveFeedback) -> SensedState:
-        cal = self.calibration
-        motor_counts = feedback.motor_position_counts - cal.motor_offset_counts
-        output_counts = feedback.output_position_counts - cal.output_offset_counts
-        theta_m = _TWO_PI * motor_counts / MOTOR_ENCODER_COUNTS_PER_REV
+        motor_offset, output_offset, blend, backlash, blend_minus_backlash, k_comp, k_ext = self._cal_terms
+        theta_m = _TWO_PI * (feedback.motor_position_counts - motor_offset) / MOTOR_ENCODER_COUNTS_PER_REV
         theta_ww = theta_m / self._gear
-        theta_l = _TWO_PI * output_counts / OUTPUT_ENCODER_COUNTS_PER_REV
+        theta_l = _TWO_PI * (feedback.output_position_counts - output_offset) / OUTPUT_ENCODER_COUNTS_PER_REV
         deflection = theta_ww - theta_l
-        compensated = cal.compensated_deflection_rad(deflection)
-        torque_raw = cal.torque_nm(deflection)
-        if self._previous_knee_rad is None:
+        # SpringCalibration.compensated_deflection_rad and .torque_nm, inlined (same arithmetic).
+        if deflection >= blend:
+            compensated = deflection - backlash
+        elif deflection <= -blend:
+            compensated = deflection + backlash
+        else:
+            compensated = deflection * blend_minus_backlash / blend
+        torque_raw = (k_comp if compensated > 0.0 else k_ext) * compensated
+        fresh = feedback.fresh
+        previous = self._previous_knee_rad
+        if previous is None:
             self._torque_filter.reset(torque_raw)
             self._velocity_filter.reset(0.0)
             raw_velocity = 0.0
             self._previous_knee_rad = theta_l
             self._ticks_since_fresh = 1
-        elif not feedback.fresh:
+        elif not fresh:
             # A missed PDO repeats the old counts: hold the last velocity rather than read a stop.
             raw_velocity = self._last_raw_velocity
             self._ticks_since_fresh += 1
         else:
-            raw_velocity = (theta_l - self._previous_knee_rad) / (self.dt_s * self._ticks_since_fresh)
+            raw_velocity = (theta_l - previous) / (self.dt_s * self._ticks_since_fresh)
             self._previous_knee_rad = theta_l
             self._ticks_since_fresh = 1
         self._last_raw_velocity = raw_velocity
-        torque = self._torque_filter.step(torque_raw)
-        velocity = self._velocity_filter.step(raw_velocity)
-        return SensedState(
-            timestamp_s=feedback.timestamp_s,
-            fresh=feedback.fresh,
-            motor_angle_rad=theta_m,
-            worm_wheel_angle_rad=theta_ww,
-            knee_angle_rad=theta_l,
-            knee_velocity_rad_per_s=velocity,
-            deflection_rad=deflection,
-            compensated_deflection_rad=compensated,
-            torque_raw_nm=torque_raw,
-            torque_nm=torque,
-            motor_velocity_rpm=float(feedback.motor_velocity_rpm),
-            current_a=feedback.current_ma / 1000.0,
-            statusword=feedback.statusword,
+        return _make_sensed_state(
+            feedback.timestamp_s,
+            fresh,
+            theta_m,
+            theta_ww,
+            theta_l,
+            self._velocity_filter.step(raw_velocity),
+            deflection,
+            compensated,
+            torque_raw,
+            self._torque_filter.step(torque_raw),
+            float(feedback.motor_velocity_rpm),
+            feedback.current_ma / 1000.0,
+            feedback.statusword,
         )

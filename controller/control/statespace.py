@@ -9,7 +9,7 @@ H-infinity synthesis (python-control, slycot) happens at design time, see `hinf.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Literal
 
 import numpy as np
@@ -43,7 +43,7 @@ class DiscreteStateSpace:
     The matrices are immutable; the state is the only thing that changes.
     """
 
-    __slots__ = ("_A", "_B", "_C", "_D", "_a", "_b", "_c", "_d", "_n", "_x", "dt_s")
+    __slots__ = ("_A", "_B", "_C", "_D", "_a", "_b", "_c", "_d", "_n", "_step", "_x", "dt_s")
 
     def __init__(
         self,
@@ -73,6 +73,7 @@ class DiscreteStateSpace:
         self._c: list[float] = [float(v) for v in self._C[0, :]]
         self._d: float = float(self._D[0, 0])
         self._x: list[float] = [0.0] * n
+        self._step = _compile_step(self._a, self._b, self._c, self._d)
 
     # -- construction -------------------------------------------------------------------------------
 
@@ -168,22 +169,7 @@ class DiscreteStateSpace:
 
     def step(self, u: float) -> float:
         """Output for input u at this sample, then advance the state by one sample."""
-        x = self._x
-        c = self._c
-        y = self._d * u
-        for i in range(self._n):
-            y += c[i] * x[i]
-        a = self._a
-        b = self._b
-        new = [0.0] * self._n
-        for i in range(self._n):
-            row = a[i]
-            acc = b[i] * u
-            for j in range(self._n):
-                acc += row[j] * x[j]
-            new[i] = acc
-        self._x = new
-        return y
+        return self._step(self, u)
 
     def output(self, u: float) -> float:
         """Output for input u without advancing the state."""
@@ -261,6 +247,33 @@ class DiscreteStateSpace:
             else:
                 out[k] = self._d
         return out
+
+
+def _compile_step(
+    a: list[list[float]], b: list[float], c: list[float], d: float
+) -> Callable[[DiscreteStateSpace, float], float]:
+    """`step` unrolled for these matrices, their entries as literals.
+
+    Same sums in the same order as the matrix products (y = D u + C_0 x_0 + C_1 x_1 + ...,
+    x'_i = B_i u + A_i0 x_0 + ...), so the result is bit-for-bit that of the loops, without the
+    per-sample loop and indexing overhead (the tick runs this for every torque sample).
+    """
+    n = len(b)
+    xs = [f"x{j}" for j in range(n)]
+
+    def dot(first: str, coefficients: list[float]) -> str:
+        return " + ".join([first] + [f"({v!r}) * {x}" for v, x in zip(coefficients, xs, strict=True)])
+
+    lines = ["def step(self, u):"]
+    if n:
+        lines.append(f"    {', '.join(xs)}, = self._x")
+    lines.append(f"    y = {dot(f'({d!r}) * u', c)}")
+    rows = [dot(f"({b[i]!r}) * u", a[i]) for i in range(n)]
+    lines.append(f"    self._x = [{', '.join(rows)}]")
+    lines.append("    return y")
+    namespace: dict[str, Callable[[DiscreteStateSpace, float], float]] = {}
+    exec("\n".join(lines) + "\n", namespace)  # generated from finite float literals
+    return namespace["step"]
 
 
 def _balancing_transform(a: FloatArray) -> FloatArray:

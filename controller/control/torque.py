@@ -105,6 +105,9 @@ def _check_inputs(desired_torque_nm: float, measured_torque_nm: float, dt: float
         raise ConfigurationError(f"dt={dt}: must be finite, > 0 and at most 10 x the nominal {nominal_dt} s")
 
 
+_isfinite = math.isfinite
+
+
 def _clamp(rpm: float) -> float:
     return max(-MOTOR_MAX_SPEED_RPM, min(MOTOR_MAX_SPEED_RPM, rpm))
 
@@ -135,9 +138,17 @@ class _ErrorDrivenController:
         return self._k.dt_s
 
     def update(self, desired_torque_nm: float, measured_torque_nm: float, dt: float) -> float:
-        _check_inputs(desired_torque_nm, measured_torque_nm, dt, self._k.dt_s)
-        r = desired_torque_nm if self._pre is None else self._pre.step(desired_torque_nm)
-        return _clamp(self._k.step(r - measured_torque_nm))
+        k = self._k
+        # One combined test per tick; the detailed checks name the culprit when it fails.
+        if not (_isfinite(desired_torque_nm) and _isfinite(measured_torque_nm) and 0.0 < dt <= 10.0 * k.dt_s):
+            _check_inputs(desired_torque_nm, measured_torque_nm, dt, k.dt_s)
+        pre = self._pre
+        u = k.step((desired_torque_nm if pre is None else pre.step(desired_torque_nm)) - measured_torque_nm)
+        if u > MOTOR_MAX_SPEED_RPM:
+            return MOTOR_MAX_SPEED_RPM
+        if u < -MOTOR_MAX_SPEED_RPM:
+            return -MOTOR_MAX_SPEED_RPM
+        return u
 
     def reset_bumpless(
         self, current_output_rpm: float, desired_torque_nm: float = 0.0, measured_torque_nm: float = 0.0

@@ -73,7 +73,7 @@ class ChirpTorque:
         return f0 + (f1 - f0) * (tau / h if tau <= h else (self.sweep_s - tau) / h)
 
     def value(self, t_s: float) -> float:
-        if self.finished(t_s) or t_s < 0.0:
+        if t_s >= self.sweep_s * self.repeats or t_s < 0.0:  # finished, or not started
             return 0.0
         h = self.sweep_s / 2.0
         tau = t_s % self.sweep_s

@@ -59,7 +59,10 @@ class EposVelocityLoop:
         if not math.isfinite(velocity_rad_per_s):
             velocity_rad_per_s = 0.0
         m = self.max_speed_rad_per_s
-        self.target_velocity_rad_per_s = max(-m, min(m, velocity_rad_per_s))
+        # max(-m, min(m, v)) as comparisons (called every SYNC)
+        self.target_velocity_rad_per_s = (
+            m if velocity_rad_per_s > m else (-m if velocity_rad_per_s < -m else velocity_rad_per_s)
+        )
 
     @property
     def current_limit_a(self) -> float:

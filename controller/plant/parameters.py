@@ -97,6 +97,10 @@ class DriveParameters:
     # EPOS "velocity actual value averaged": a first-order low-pass of the encoder velocity
     # (calibrated together with the PI; 40-80 Hz give the same figures within 2 %).
     velocity_filter_hz: float = 60.0
+    # Time from the SYNC at which a velocity set-point is applied to the moment the EPOS velocity
+    # loop acts on it (RPDO processing in the drive), on top of the one-period SYNC/PDO delay that
+    # the bus itself gives. Calibrated (docs/plant-calibration.md).
+    setpoint_delay_s: float = 0.0
     motor_encoder_counts_per_rev: int = 4096  # CEP 2015 sec. 3: magneto-resistive, quadrature
     output_encoder_counts_per_rev: int = 2000  # CEP 2015 sec. 3: HEDS 5540, quadrature
 
@@ -117,6 +121,7 @@ class DriveParameters:
             if not (math.isfinite(value) and value > 0.0):
                 raise ConfigurationError(f"{name}={value}: must be finite and > 0")
         non_negative = (
+            "setpoint_delay_s",
             "damping_worm_wheel_nm_s_per_rad",
             "coulomb_friction_motor_nm",
             "velocity_ki_a_per_rad",
@@ -127,6 +132,8 @@ class DriveParameters:
                 raise ConfigurationError(f"{name}={value}: must be finite and >= 0")
         if not (math.isfinite(self.gear_efficiency) and 0.1 <= self.gear_efficiency <= 1.0):
             raise ConfigurationError(f"gear_efficiency={self.gear_efficiency}: must lie in [0.1, 1]")
+        if self.setpoint_delay_s > 0.05:
+            raise ConfigurationError(f"setpoint_delay_s={self.setpoint_delay_s}: must be at most 0.05 s")
         if self.peak_current_a < self.continuous_current_a:
             raise ConfigurationError(
                 f"peak_current_a={self.peak_current_a} must be >= "

@@ -17,6 +17,7 @@ import math
 from enum import StrEnum
 
 from controller.control.chain import ControlChain, TickOutput
+from controller.control.records import builder
 from controller.device.drive_io import DriveCommand
 from controller.errors import CommandRejected, ConfigurationError
 from controller.plant.orthosis import SimulatedOrthosis
@@ -33,6 +34,13 @@ class RigDrive(StrEnum):
     OFF = "off"  # power stage off
     CHAIN = "chain"  # the chain's torque controller sets the motor velocity
     VELOCITY = "velocity"  # a direct motor velocity set-point
+
+
+_CHAIN = RigDrive.CHAIN
+_VELOCITY = RigDrive.VELOCITY
+_OFF = RigDrive.OFF
+_MAX_RPM = float(MAX_TARGET_RPM)
+_make_command = builder(DriveCommand)
 
 
 class LockstepRig:
@@ -82,22 +90,26 @@ class LockstepRig:
 
     def step(self) -> TickOutput:
         """One SYNC cycle: the command computed now takes effect at the next SYNC, as on the bus."""
-        self.io.sync()
-        out = self.chain.tick(self.io.read_feedback(), self.clock.now_s())
-        if self._drive is RigDrive.VELOCITY:
-            rpm = self._velocity_rpm
-        elif self._drive is RigDrive.CHAIN:
+        io = self.io
+        clock = self.clock
+        io.sync()
+        out = self.chain.tick(io.read_feedback(), clock.now_s())
+        drive = self._drive
+        if drive is _CHAIN:
             rpm = out.motor_velocity_command_rpm
+        elif drive is _VELOCITY:
+            rpm = self._velocity_rpm
         else:
             rpm = 0.0
-        clamped = max(-float(MAX_TARGET_RPM), min(float(MAX_TARGET_RPM), rpm))
-        if self._drive is RigDrive.CHAIN and clamped != rpm:
+        # max(-MAX, min(MAX, rpm)), as comparisons
+        clamped = _MAX_RPM if rpm > _MAX_RPM else (-_MAX_RPM if rpm < -_MAX_RPM else rpm)
+        if drive is _CHAIN and clamped != rpm:
             self.chain.applied_command(clamped)
-        self._sent_rpm = round(clamped)
-        cw = CW_SHUTDOWN if self._drive is RigDrive.OFF else CW_ENABLE_OPERATION
-        self.io.write_command(DriveCommand(controlword=cw, target_velocity_rpm=self._sent_rpm))
+        sent = round(clamped)
+        self._sent_rpm = sent
+        io.write_command(_make_command(CW_SHUTDOWN if drive is _OFF else CW_ENABLE_OPERATION, sent))
         self.orthosis.step(self.dt_s)
-        self.clock.advance(self.dt_s)
+        clock.advance(self.dt_s)
         self.last_output = out
         return out
 

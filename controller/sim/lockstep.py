@@ -13,6 +13,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from controller.control.records import builder
 from controller.device.drive_io import DriveCommand, DriveFeedback
 from controller.errors import ConfigurationError
 from controller.plant.orthosis import SimulatedOrthosis
@@ -32,6 +33,9 @@ SW_FAULT = 0x0008
 
 #: The EPOS velocity set-point range (RE 40 maximum speed).
 MAX_TARGET_RPM = 8200
+
+# One feedback record per SYNC: built without the frozen dataclass's per-field setattr.
+_make_feedback = builder(DriveFeedback)
 
 
 class SimulatedClock:
@@ -75,13 +79,13 @@ class LockstepDriveIO:
 
     def _latch(self) -> DriveFeedback:
         o = self.orthosis
-        return DriveFeedback(
+        return _make_feedback(
             self._statusword,
             o.motor_encoder.counts(o.motor_angle_rad),
             round(o.motor_velocity_rpm),
             o.output_encoder.counts(o.knee_angle_rad),
             round(o.current_a * 1000.0),
-            self.clock.now_s(),
+            self.clock._t,  # SimulatedClock.now_s(), read directly once per SYNC
             True,
         )
 

@@ -9,10 +9,9 @@ from controller.control.chain import ControlChain, TickOutput
 from controller.control.sensing import SpringCalibration, TorqueSensing
 from controller.control.torque import TorqueController
 from controller.identify.dut import MotionProfile
-from controller.identify.lockstep_dut import ImposedMotionPatient
 from controller.plant.orthosis import SimulatedOrthosis
 from controller.plant.parameters import default_parameters
-from controller.plant.patient import HeldPatient
+from controller.plant.patient import HeldPatient, ImposedMotionPatient
 from controller.sim.chain_rig import LockstepRig
 
 SPRING = 3

@@ -96,3 +96,27 @@ def test_runtime_module_does_not_import_design_tools() -> None:
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+@pytest.mark.parametrize("order", [0, 1, 3, 7])
+def test_step_is_bit_for_bit_the_matrix_recursion(order: int) -> None:
+    """The unrolled step sums in the order of x' = A x + B u, y = C x + D u, term by term."""
+    rng = np.random.default_rng(order)
+    a = rng.normal(size=(order, order)) * 0.3
+    b, c, d = rng.normal(size=(order, 1)), rng.normal(size=(1, order)), rng.normal(size=(1, 1))
+    f = DiscreteStateSpace(a, b, c, d, 0.005)
+    x = [0.0] * order
+    for _ in range(100):
+        u = float(rng.normal())
+        y = float(d[0, 0]) * u
+        for i in range(order):
+            y += float(c[0, i]) * x[i]
+        new = []
+        for i in range(order):
+            acc = float(b[i, 0]) * u
+            for j in range(order):
+                acc += float(a[i, j]) * x[j]
+            new.append(acc)
+        x = new
+        assert f.step(u) == y
+        assert f.state == tuple(x)

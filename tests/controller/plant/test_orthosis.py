@@ -269,3 +269,39 @@ def test_spastic_catch_brakes_a_fast_swing() -> None:
     assert free > 2.0
     assert spastic < 0.7 * free
     assert spastic > 1.0  # the catch acts only above the threshold
+
+
+def test_setpoint_reaches_the_velocity_loop_after_the_configured_delay() -> None:
+    from dataclasses import replace
+
+    base = default_parameters(3)
+    delayed = SimulatedOrthosis(replace(base, drive=replace(base.drive, setpoint_delay_s=0.012)))
+    at_once = SimulatedOrthosis(base)
+    for o in (delayed, at_once):
+        o.set_power_stage(True)
+        o.set_target_velocity_rpm(600.0)
+    assert at_once.loop.target_velocity_rad_per_s == pytest.approx(600.0 * RPM)
+    delayed.step(0.005)
+    delayed.step(0.005)
+    assert delayed.loop.target_velocity_rad_per_s == 0.0  # 10 ms in: not yet
+    delayed.set_target_velocity_rpm(-300.0)  # queued behind the first
+    delayed.step(0.005)  # the first falls due at 12 ms
+    assert delayed.loop.target_velocity_rad_per_s == pytest.approx(600.0 * RPM)
+    delayed.step(0.01)  # the second at 22 ms
+    assert delayed.loop.target_velocity_rad_per_s == pytest.approx(-300.0 * RPM)
+    delayed.set_target_velocity_rpm(900.0)
+    delayed.set_power_stage(False)  # power off forgets what was still in the drive's queue
+    delayed.set_power_stage(True)
+    delayed.step(0.05)
+    assert delayed.loop.target_velocity_rad_per_s == 0.0
+
+
+def test_setpoint_delay_is_bounded() -> None:
+    from dataclasses import replace
+
+    from controller.plant.parameters import DriveParameters
+
+    with pytest.raises(ConfigurationError, match="setpoint_delay_s"):
+        replace(default_parameters(3).drive, setpoint_delay_s=-0.001)
+    with pytest.raises(ConfigurationError, match="setpoint_delay_s"):
+        DriveParameters(setpoint_delay_s=0.2)

@@ -63,8 +63,9 @@ def test_tracking_error_leg_moving_matches_cep2015_fig19b() -> None:
 
 @pytest.mark.xfail(
     strict=True,
-    reason="0.124 N m against the paper's 0.1 (+24 %): the velocity-loop integral that gives the "
-    "Fig. 14 bandwidths leaves the spring load a 9 % droop at 0.1 Hz (docs/plant-calibration.md)",
+    reason="0.124 N m against the paper's 0.1 (+24 %): the inner-loop resonance that gives the "
+    "Fig. 14 bandwidths leaves a 9 % droop against the spring at 0.1 Hz, and the paper's backlash "
+    "compensation alone leaves 0.113 with an ideal inner loop (docs/plant-calibration.md)",
 )
 def test_tracking_error_leg_held_matches_cep2015_fig19a() -> None:
     result = sine_tracking(3, default_parameters(), leg_held=True)
