@@ -25,6 +25,7 @@ class FaultCode(StrEnum):
     KNEE_OUT_OF_DEVICE_RANGE = "knee_out_of_device_range"
     KNEE_VELOCITY_LIMIT = "knee_velocity_limit"
     DEFLECTION_IMPLAUSIBLE = "deflection_implausible"
+    SPRING_TORQUE_MISMATCH = "spring_torque_mismatch"
     MOTOR_ENCODER_FROZEN = "motor_encoder_frozen"
     OUTPUT_ENCODER_FROZEN = "output_encoder_frozen"
     MOTOR_ENCODER_JUMP = "motor_encoder_jump"
@@ -59,6 +60,9 @@ REACTIONS: dict[FaultCode, FaultReaction] = {
     FaultCode.KNEE_OUT_OF_DEVICE_RANGE: _Q,  # the mechanism cannot be there: angle sensing is wrong
     FaultCode.KNEE_VELOCITY_LIMIT: _P,
     FaultCode.DEFLECTION_IMPLAUSIBLE: _Q,  # broken spring or encoder: no torque estimate left
+    # The encoders still agree with each other, so the torque loop can ramp the (estimated) torque
+    # down; with a broken spring that only recentres the deflection, which moves nothing.
+    FaultCode.SPRING_TORQUE_MISMATCH: _P,
     FaultCode.MOTOR_ENCODER_FROZEN: _Q,
     FaultCode.OUTPUT_ENCODER_FROZEN: _Q,
     FaultCode.MOTOR_ENCODER_JUMP: _Q,
@@ -93,6 +97,11 @@ _TEMPLATES: dict[FaultCode, str] = {
     FaultCode.DEFLECTION_IMPLAUSIBLE: (
         "spring deflection {deflection_rad:.4f} rad outside its physical range "
         "[{min_rad:.4f}, {max_rad:.4f}] rad: broken spring or encoder fault"
+    ),
+    FaultCode.SPRING_TORQUE_MISMATCH: (
+        "the motor loaded the spring to {measured_torque_nm:.2f} N m with a motor-side torque of only "
+        "{motor_side_torque_nm:.2f} N m (current {current_a:.2f} A) for {samples:.0f} samples; loading needs "
+        "at least {required_nm:.2f} N m: broken spring or torque-sensing fault"
     ),
     FaultCode.MOTOR_ENCODER_FROZEN: (
         "motor encoder frozen at {motor_position_counts:.0f} counts for {frozen_s:.3f} s while "

@@ -43,6 +43,15 @@ JUMP_MARGIN = 1.5
 
 RAD_PER_S_TO_RPM = 60.0 / (2.0 * math.pi)
 
+#: Motor torque constant, N m/A: maxon RE 40 (CEP 2015 Table 3 prints 0.03).
+MOTOR_TORQUE_CONSTANT_NM_PER_A = 0.0302
+#: Rotor and worm inertia at the motor shaft, kg m^2: J_eq = 0.47 kg m^2 at the worm wheel
+#: (CEP 2015 Table 3) divided by N^2.
+MOTOR_SIDE_INERTIA_KG_M2 = 0.47 / GEAR_RATIO**2
+#: How long (s) the motor must load the spring with too little current before the spring counts as
+#: broken: 10 ticks at 200 Hz, a quarter of the loading phase of a 1 Hz torque sine.
+SPRING_CHECK_WINDOW_S = 0.05
+
 
 def spring_deflection_range_rad(spring: int) -> tuple[float, float]:
     """(min, max) deflection an intact spring can show: capacity / stiffness plus the backlash.
@@ -102,6 +111,16 @@ class SafetyLimits:
     backend_timeout_s: float = 2.0
     enable_ramp_s: float = 1.0
     stop_ramp_s: float = 0.5
+    loop_period_s: float = 0.005
+    #: A TPDO set not in by this long after its SYNC counts as missing; read sooner, it is not judged.
+    pdo_answer_window_s: float = 0.0025
+    #: Spring consistency check (docs/safety.md): evaluated while the motor loads the spring beyond
+    #: this torque at this speed or more; trips when the motor-side torque stays below the fraction
+    #: of the spring torque for this many consecutive loading samples.
+    spring_check_min_torque_nm: float = 3.0
+    spring_check_min_speed_rpm: float = 100.0
+    spring_check_fraction: float = 0.5
+    spring_check_samples: int = 10
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -177,11 +196,22 @@ class SafetyLimits:
             ("console_timeout_s", 0.0, 5.0),
             ("backend_timeout_s", 0.0, 10.0),
             ("stop_ramp_s", 0.0, 1.0),
+            ("loop_period_s", 0.0009, 0.011),
+            ("spring_check_min_torque_nm", 0.5, DEVICE_TORQUE_LIMIT_NM),
+            ("spring_check_min_speed_rpm", 10.0, 2000.0),
+            ("spring_check_fraction", 0.0, 1.0),
         )
         for name, low, high in bounds:
             value = getattr(self, name)
             if not low < value <= high:
                 _reject(name, value, f"must lie in ({low}, {high}]")
+        if not 0.0 < self.pdo_answer_window_s < self.loop_period_s:
+            _reject(
+                "pdo_answer_window_s",
+                self.pdo_answer_window_s,
+                f"must lie in (0, loop_period_s={self.loop_period_s}) s: "
+                "an on-time tick must judge its feedback",
+            )
         if not 1.0 <= self.enable_ramp_s <= 10.0:
             _reject(
                 "enable_ramp_s", self.enable_ramp_s, "must lie in [1, 10] s: torque returns over at least 1 s"
@@ -191,6 +221,7 @@ class SafetyLimits:
             ("output_jump_counts", 1, 10_000),
             ("max_consecutive_overruns", 1, 100),
             ("max_stale_ticks", 1, 100),
+            ("spring_check_samples", 1, 1000),
         )
         for name, ilow, ihigh in int_bounds:
             ivalue = getattr(self, name)
@@ -234,6 +265,12 @@ class SafetyLimits:
             motor_jump_counts=max(2, math.ceil(JUMP_MARGIN * motor_counts_per_tick)),
             output_jump_counts=max(3, math.ceil(JUMP_MARGIN * output_counts_per_tick)),
             console_timeout_s=settings.console_timeout_s,
+            loop_period_s=tick_s,
+            # The EPOS answers a SYNC with both TPDOs within a fraction of a millisecond at 1 Mbit/s; an
+            # on-time tick reads about a period after the SYNC, a catch-up tick after a late one reads
+            # at once and says nothing about the drive.
+            pdo_answer_window_s=0.5 * tick_s,
+            spring_check_samples=max(1, math.ceil(SPRING_CHECK_WINDOW_S / tick_s - 1e-9)),
         )
 
 

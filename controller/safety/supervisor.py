@@ -14,6 +14,11 @@ Use per tick, in this order:
 
 Faults latch: once stopped, motion resumes only after `reset_fault()` and a new enable, and the
 torque then returns through a ramp of `limits.enable_ramp_s` (at least 1 s).
+
+The tick path is written for its cost (it runs up to 1000 times a second in Python): inputs and
+outputs are named tuples rather than frozen dataclasses (whose construction costs several
+microseconds here), each check is evaluated once with plain comparisons, and a fault record, its
+values and its message are built only on the tick a fault latches.
 """
 
 from __future__ import annotations
@@ -24,15 +29,20 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, fields
+from typing import NamedTuple
 
 from controller.errors import CommandRejected
 from controller.modes import ControlMode
 from controller.safety.clamps import clamp_motor_velocity, clamp_torque
 from controller.safety.faults import FaultCode, FaultReaction, FaultRecord
-from controller.safety.limits import GEAR_RATIO, MOTOR_COUNTS_PER_REV, SafetyLimits
+from controller.safety.limits import (
+    GEAR_RATIO,
+    MOTOR_COUNTS_PER_REV,
+    MOTOR_SIDE_INERTIA_KG_M2,
+    MOTOR_TORQUE_CONSTANT_NM_PER_A,
+    SafetyLimits,
+)
 from controller.safety.states import (
-    MOVING_STATES,
     SAFE_STATE_BY_MODE,
     DriveAction,
     LimitFlag,
@@ -41,17 +51,33 @@ from controller.safety.states import (
 )
 
 _WHEEL_RAD_PER_MOTOR_COUNT = 2.0 * math.pi / (MOTOR_COUNTS_PER_REV * GEAR_RATIO)
+_RAD_PER_S_PER_RPM = 2.0 * math.pi / 60.0
 _RAMP = int(LimitFlag.RAMP)
 _MOTION_INHIBITED = int(LimitFlag.MOTION_INHIBITED)
 _FAULT_LOG_LENGTH = 256
+_INF = math.inf
+_NO_RECORDS: tuple[FaultRecord, ...] = ()
+_NO_CODES: frozenset[FaultCode] = frozenset()
+
+# Module-level aliases: one global lookup instead of an attribute chain on the tick path.
+_INHIBITED = SafetyState.INHIBITED
+_READY = SafetyState.READY
+_RAMPING_UP = SafetyState.RAMPING_UP
+_ACTIVE = SafetyState.ACTIVE
+_STOPPING = SafetyState.STOPPING
+_STOPPED_FAULT = SafetyState.STOPPED_FAULT
+_QUICK_STOP_STATE = SafetyState.QUICK_STOP
+_RUN = DriveAction.RUN
+_HOLD = DriveAction.HOLD
+_DISABLED = DriveAction.DISABLED
+_QUICK_STOP_ACTION = DriveAction.QUICK_STOP
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
-class SafetyInputs:
+class SafetyInputs(NamedTuple):
     """Everything the supervisor needs from one tick, raw where possible.
 
     Times since a heartbeat may be +inf (never heard); NaN anywhere is a fault. Counts are the
-    drive's int32 positions; they may wrap.
+    drive's int32 positions; they may wrap. Immutable (a named tuple: cheap to build every tick).
     """
 
     mode: ControlMode
@@ -63,7 +89,7 @@ class SafetyInputs:
     output_position_counts: int
     desired_torque_nm: float
     motor_velocity_command_rpm: float
-    feedback_fresh: bool  # a new TPDO set arrived since the previous tick
+    feedback_fresh: bool  # the TPDO set answering the latest SYNC has arrived
     time_since_drive_heartbeat_s: float
     consecutive_overruns: int
     time_since_console_s: float
@@ -73,14 +99,23 @@ class SafetyInputs:
     drive_verified: bool  # configured at boot and read back
     calibration_loaded: bool  # spring and backlash calibration loaded or done
     emcy_codes: tuple[int, ...] = ()  # EMCY error codes received since the previous tick
+    motor_current_a: float = 0.0  # the drive's current actual (0x6078), same TPDO set
+    motor_velocity_rpm: float = 0.0  # the drive's velocity actual (0x606C), same TPDO set
+    # Time from sending the previous SYNC to reading this feedback (inf: no SYNC yet or unknown).
+    feedback_wait_s: float = _INF
 
 
-_FLOAT_FIELDS = tuple(f.name for f in fields(SafetyInputs) if f.type in ("float", float))
-_TIME_FIELDS = frozenset({"time_since_drive_heartbeat_s", "time_since_console_s", "time_since_backend_s"})
+_FLOAT_FIELDS = tuple(
+    name
+    for name, kind in SafetyInputs.__annotations__.items()
+    if getattr(kind, "__forward_arg__", kind) in ("float", float)
+)
+_TIME_FIELDS = frozenset(
+    {"time_since_drive_heartbeat_s", "time_since_console_s", "time_since_backend_s", "feedback_wait_s"}
+)
 
 
-@dataclass(frozen=True, slots=True)
-class SafetyOutput:
+class SafetyOutput(NamedTuple):
     state: SafetyState
     drive_action: DriveAction
     allowed_torque_nm: float
@@ -94,16 +129,31 @@ class SafetyOutput:
 _Condition = tuple[FaultCode, tuple[tuple[str, float], ...], str]
 
 
-@dataclass(slots=True)
 class _Trackers:
-    """Per-tick memory of the encoder and bus watchdogs."""
+    """Per-tick memory of the encoder, bus and spring watchdogs."""
 
-    stale_ticks: int = 0
-    ticks_since_fresh: int = 1
-    prev_motor_counts: int | None = None
-    prev_output_counts: int | None = None
-    motor_frozen_since_s: float | None = None
-    wheel_travel_since_output_change_rad: float = 0.0
+    __slots__ = (
+        "motor_accel_rad_per_s2",
+        "motor_frozen_since_s",
+        "prev_motor_counts",
+        "prev_motor_rpm",
+        "prev_output_counts",
+        "spring_inconsistent",
+        "stale_ticks",
+        "ticks_since_fresh",
+        "wheel_travel_since_output_change_rad",
+    )
+
+    def __init__(self) -> None:
+        self.stale_ticks = 0
+        self.ticks_since_fresh = 1
+        self.prev_motor_counts: int | None = None
+        self.prev_output_counts: int | None = None
+        self.prev_motor_rpm: float | None = None
+        self.motor_frozen_since_s: float | None = None
+        self.wheel_travel_since_output_change_rad = 0.0
+        self.spring_inconsistent = 0  # consecutive loading samples with too little motor torque
+        self.motor_accel_rad_per_s2 = math.nan  # between the last two fresh sets; NaN when unknown
 
 
 class SafetySupervisor:
@@ -113,16 +163,16 @@ class SafetySupervisor:
         self._limits = limits
         self._clock = clock
         self._lock = threading.RLock()
-        self._estop = threading.Event()
+        # Emergency stops from any thread: a reason in the queue is a pending stop.
         self._estop_reasons: queue.SimpleQueue[str] = queue.SimpleQueue()
-        self._state = SafetyState.INHIBITED
+        self._state = _INHIBITED
         self._scale = 0.0
         self._ramp_t0_s = 0.0
         self._ramp_from = 0.0
         self._stop_is_fault = False
-        self._stopped_action = DriveAction.DISABLED
+        self._stopped_action = _DISABLED
         self._active_fault: FaultRecord | None = None
-        self._active_codes: set[FaultCode] = set()
+        self._active_codes: frozenset[FaultCode] | set[FaultCode] = _NO_CODES
         self._pending_records: list[FaultRecord] = []
         self._enable_pending = False
         self._disable_pending = False
@@ -162,18 +212,18 @@ class SafetySupervisor:
     def enable(self) -> None:
         """The clinician's enable; takes effect at the next tick. CommandRejected says why not."""
         with self._lock:
-            if self._estop.is_set():
+            if not self._estop_reasons.empty():
                 raise CommandRejected("an emergency stop is pending: reset it first", field="enable")
-            if self._state in (SafetyState.STOPPED_FAULT, SafetyState.QUICK_STOP) or (
-                self._state is SafetyState.STOPPING and self._stop_is_fault
+            if self._state in (_STOPPED_FAULT, _QUICK_STOP_STATE) or (
+                self._state is _STOPPING and self._stop_is_fault
             ):
                 code = self._active_fault.code.value if self._active_fault else "fault"
                 raise CommandRejected(f"fault {code} is latched: reset it first", field="enable")
-            if self._state is SafetyState.INHIBITED:
+            if self._state is _INHIBITED:
                 raise CommandRejected(f"cannot enable: {self._prereq_reason}", field="enable")
-            if self._state is SafetyState.STOPPING:
+            if self._state is _STOPPING:
                 raise CommandRejected("cannot enable while stopping: wait until stopped", field="enable")
-            if self._state in (SafetyState.RAMPING_UP, SafetyState.ACTIVE):
+            if self._state in (_RAMPING_UP, _ACTIVE):
                 raise CommandRejected("already enabled", field="enable")
             self._enable_pending = True
 
@@ -181,65 +231,77 @@ class SafetySupervisor:
         """The clinician's stop: torque ramps to zero, then the power stage goes off. No fault."""
         with self._lock:
             self._enable_pending = False
-            if self._state in (SafetyState.RAMPING_UP, SafetyState.ACTIVE):
+            if self._state in (_RAMPING_UP, _ACTIVE):
                 self._disable_pending = True
 
     def reset_fault(self) -> None:
         """Clear a latched fault once the stop is complete. Motion needs a new enable afterwards."""
         with self._lock:
-            if self._state is SafetyState.STOPPING and self._stop_is_fault:
+            if self._state is _STOPPING and self._stop_is_fault:
                 raise CommandRejected(
                     "the protective stop is still ramping the torque down: reset once stopped",
                     field="reset_fault",
                 )
-            if self._state not in (SafetyState.STOPPED_FAULT, SafetyState.QUICK_STOP):
+            if self._state not in (_STOPPED_FAULT, _QUICK_STOP_STATE):
                 raise CommandRejected("no latched fault to reset", field="reset_fault")
-            self._state = SafetyState.INHIBITED
+            self._state = _INHIBITED
             self._scale = 0.0
             self._active_fault = None
             # Forget which conditions were active so a fault that persists trips again, recorded anew.
-            self._active_codes = set()
+            self._active_codes = _NO_CODES
             self._enable_pending = False
             self._disable_pending = False
             self._stop_is_fault = False
-            self._stopped_action = DriveAction.DISABLED
+            self._stopped_action = _DISABLED
             self._trackers = _Trackers()
 
     def emergency_stop(self, reason: str) -> None:
         """Highest priority, safe from any thread, never blocks: the drive quick-stops at the latest
         at the end of the tick in progress (or the next one)."""
         self._estop_reasons.put(str(reason)[:200] or "requested")
-        self._estop.set()
 
     # ----- the tick -----------------------------------------------------------------------------
 
     def check(self, inputs: SafetyInputs) -> SafetyOutput:
         """All checks for one tick; returns what may leave the controller."""
         with self._lock:
-            now, clock_ok = self._now()
-            new: list[FaultRecord] = self._pending_records
-            self._pending_records = []
-            self._honour_estop(now, new)
+            now = float(self._clock())
+            clock_ok = now - now == 0.0  # False for NaN and +-inf
+            if clock_ok:
+                self._last_now_s = now
+            else:
+                now = self._last_now_s
+            new: list[FaultRecord] = []
+            if self._pending_records:  # latched by clamp_motor_velocity_command since the last tick
+                new, self._pending_records = self._pending_records, new
+            estops = self._estop_reasons
+            if not estops.empty():
+                self._honour_estop(now, new)
             conditions = self._conditions(inputs, now)
             if not clock_ok:
                 conditions.append((FaultCode.NON_FINITE, (), "the supervisor clock"))
-            codes: set[FaultCode] = set()
-            for code, values, detail in conditions:
-                codes.add(code)
-                if code not in self._active_codes:
-                    self._latch(FaultRecord.create(code, now, values, detail), inputs.mode, new)
-            self._active_codes = codes
+            if conditions:
+                active = self._active_codes
+                codes: set[FaultCode] = set()
+                for code, values, detail in conditions:
+                    codes.add(code)
+                    if code not in active:
+                        self._latch(FaultRecord.create(code, now, values, detail), inputs.mode, new)
+                self._active_codes = codes
+            elif self._active_codes:
+                self._active_codes = _NO_CODES
             self._advance(inputs, now)
             # An emergency stop that arrived while this tick ran still wins this tick.
-            self._honour_estop(now, new)
-            out = self._outputs(inputs, tuple(new))
+            if not estops.empty():
+                self._honour_estop(now, new)
+            out = self._outputs(inputs, tuple(new) if new else _NO_RECORDS)
             self._last_sent_rpm = out.allowed_motor_velocity_rpm
             return out
 
     def clamp_motor_velocity_command(self, command_rpm: float) -> float:
         """The motor velocity command that may be sent now (step 4 of the module docstring)."""
         with self._lock:
-            if not math.isfinite(command_rpm):
+            if command_rpm - command_rpm != 0.0:  # NaN or +-inf
                 record = FaultRecord.create(
                     FaultCode.NON_FINITE, self._last_now_s, (), "the motor velocity command"
                 )
@@ -250,26 +312,14 @@ class SafetySupervisor:
 
     # ----- internals ------------------------------------------------------------------------------
 
-    def _now(self) -> tuple[float, bool]:
-        now = float(self._clock())
-        if not math.isfinite(now):
-            return self._last_now_s, False
-        self._last_now_s = now
-        return now, True
-
     def _honour_estop(self, now: float, new: list[FaultRecord]) -> None:
-        if not self._estop.is_set():
-            return
-        self._estop.clear()
         reasons: list[str] = []
         while True:
             try:
                 reasons.append(self._estop_reasons.get_nowait())
             except queue.Empty:
                 break
-        if not reasons and self._state is SafetyState.QUICK_STOP:
-            return  # its reason was drained with an earlier request
-        for reason in reasons or ["requested"]:
+        for reason in reasons:
             self._latch(FaultRecord.create(FaultCode.EMERGENCY_STOP, now, (), reason), None, new)
 
     def _latch(self, record: FaultRecord, mode: ControlMode | None, new: list[FaultRecord]) -> None:
@@ -280,156 +330,178 @@ class SafetySupervisor:
         if self._active_fault is None:
             self._active_fault = record
         if record.reaction is FaultReaction.QUICK_STOP:
-            self._state = SafetyState.QUICK_STOP
+            self._state = _QUICK_STOP_STATE
             self._scale = 0.0
             return
-        if self._state in (SafetyState.RAMPING_UP, SafetyState.ACTIVE):
+        if self._state in (_RAMPING_UP, _ACTIVE):
             self._begin_stop(self._last_now_s)
-        if self._state is SafetyState.STOPPING:
+        if self._state is _STOPPING:
             self._stop_is_fault = True
             safe = SAFE_STATE_BY_MODE[mode] if mode is not None else SafeState.HOLD
-            self._stopped_action = DriveAction.RUN if safe is SafeState.FREE else DriveAction.HOLD
-        elif self._state in (SafetyState.INHIBITED, SafetyState.READY):
+            self._stopped_action = _RUN if safe is SafeState.FREE else _HOLD
+        elif self._state in (_INHIBITED, _READY):
             # Nothing was moving: stay unpowered, but latched.
-            self._state = SafetyState.STOPPED_FAULT
-            self._stopped_action = DriveAction.DISABLED
+            self._state = _STOPPED_FAULT
+            self._stopped_action = _DISABLED
 
     def _begin_stop(self, now: float) -> None:
-        self._state = SafetyState.STOPPING
+        self._state = _STOPPING
         self._ramp_t0_s = now
         self._ramp_from = self._scale
 
     def _advance(self, inputs: SafetyInputs, now: float) -> None:
         """Start-up gating, enable and disable requests, and the ramps."""
-        prereqs = inputs.drive_verified and inputs.calibration_loaded
-        if not inputs.drive_verified:
-            self._prereq_reason = "the drive is not configured and verified"
-        elif not inputs.calibration_loaded:
-            self._prereq_reason = "the spring and backlash calibration is not loaded"
-        edge = inputs.enable_requested and not self._last_enable_level
-        self._last_enable_level = inputs.enable_requested
-        if self._state is SafetyState.INHIBITED and prereqs:
-            self._state = SafetyState.READY
-        elif self._state is SafetyState.READY and not prereqs:
-            self._state = SafetyState.INHIBITED
-        if self._state is SafetyState.READY and (self._enable_pending or edge):
-            self._state = SafetyState.RAMPING_UP
+        verified = inputs.drive_verified
+        prereqs = verified and inputs.calibration_loaded
+        if not prereqs:
+            if not verified:
+                self._prereq_reason = "the drive is not configured and verified"
+            else:
+                self._prereq_reason = "the spring and backlash calibration is not loaded"
+        requested = inputs.enable_requested
+        edge = requested and not self._last_enable_level
+        self._last_enable_level = requested
+        state = self._state
+        if state is _INHIBITED and prereqs:
+            state = self._state = _READY
+        elif state is _READY and not prereqs:
+            state = self._state = _INHIBITED
+        if state is _READY and (self._enable_pending or edge):
+            state = self._state = _RAMPING_UP
             self._ramp_t0_s = now
             self._ramp_from = 0.0
             self._scale = 0.0
         self._enable_pending = False
-        if self._disable_pending and self._state in (SafetyState.RAMPING_UP, SafetyState.ACTIVE):
-            self._stop_is_fault = False
-            self._begin_stop(now)
-        self._disable_pending = False
-        elapsed = max(0.0, now - self._ramp_t0_s)
-        if self._state is SafetyState.RAMPING_UP:
+        if self._disable_pending:
+            if state is _RAMPING_UP or state is _ACTIVE:
+                self._stop_is_fault = False
+                self._begin_stop(now)
+                state = _STOPPING
+            self._disable_pending = False
+        if state is _ACTIVE:
+            return
+        elapsed = now - self._ramp_t0_s
+        if elapsed < 0.0:
+            elapsed = 0.0
+        if state is _RAMPING_UP:
             self._scale = min(1.0, self._ramp_from + elapsed / self._limits.enable_ramp_s)
             if self._scale >= 1.0:
-                self._state = SafetyState.ACTIVE
-        elif self._state is SafetyState.STOPPING:
+                self._state = _ACTIVE
+        elif state is _STOPPING:
             self._scale = max(0.0, self._ramp_from - elapsed / self._limits.stop_ramp_s)
             if self._scale <= 0.0:
                 if self._stop_is_fault:
-                    self._state = SafetyState.STOPPED_FAULT
+                    self._state = _STOPPED_FAULT
                 else:
-                    self._state = SafetyState.READY if prereqs else SafetyState.INHIBITED
-        elif self._state is not SafetyState.ACTIVE:
+                    self._state = _READY if prereqs else _INHIBITED
+        else:
             self._scale = 0.0
 
     def _drive_action(self) -> DriveAction:
-        if self._state in MOVING_STATES:
-            return DriveAction.RUN
-        if self._state is SafetyState.STOPPED_FAULT:
+        state = self._state
+        if state is _ACTIVE or state is _RAMPING_UP or state is _STOPPING:
+            return _RUN
+        if state is _STOPPED_FAULT:
             return self._stopped_action
-        if self._state is SafetyState.QUICK_STOP:
-            return DriveAction.QUICK_STOP
-        return DriveAction.DISABLED
+        if state is _QUICK_STOP_STATE:
+            return _QUICK_STOP_ACTION
+        return _DISABLED
 
     def _allowed_velocity(self, command_rpm: float) -> tuple[float, int]:
-        if self._drive_action() is not DriveAction.RUN:
+        if self._drive_action() is not _RUN:
             return 0.0, 0
         return clamp_motor_velocity(command_rpm, self._limits)
 
     def _outputs(self, inputs: SafetyInputs, new: tuple[FaultRecord, ...]) -> SafetyOutput:
         action = self._drive_action()
-        torque = 0.0
-        moving = self._state in MOVING_STATES
-        if moving:
-            clamped, flags = clamp_torque(inputs.desired_torque_nm, inputs.knee_angle_rad, self._limits)
-            torque = clamped * self._scale
-            if self._scale < 1.0:
+        state = self._state
+        limits = self._limits
+        if state is _ACTIVE or state is _RAMPING_UP or state is _STOPPING:
+            scale = self._scale
+            clamped, flags = clamp_torque(inputs.desired_torque_nm, inputs.knee_angle_rad, limits)
+            torque = clamped * scale
+            if scale < 1.0:
                 flags |= _RAMP
         else:
+            scale = 0.0
+            torque = 0.0
             flags = _MOTION_INHIBITED
-        rpm, velocity_flags = self._allowed_velocity(inputs.motor_velocity_command_rpm)
-        return SafetyOutput(
-            state=self._state,
-            drive_action=action,
-            allowed_torque_nm=torque + 0.0,  # no negative zero in telemetry
-            allowed_motor_velocity_rpm=rpm + 0.0,
-            torque_scale=self._scale if moving else 0.0,
-            limit_flags=flags | velocity_flags,
-            new_faults=new,
-            active_fault=self._active_fault,
-        )
+        if action is _RUN:
+            rpm, velocity_flags = clamp_motor_velocity(inputs.motor_velocity_command_rpm, limits)
+            flags |= velocity_flags
+        else:
+            rpm = 0.0
+        # "+ 0.0": no negative zero in telemetry.
+        return SafetyOutput(state, action, torque + 0.0, rpm + 0.0, scale, flags, new, self._active_fault)
 
     # ----- the checks -------------------------------------------------------------------------------
 
     def _conditions(self, inputs: SafetyInputs, now: float) -> list[_Condition]:
         """Every fault condition true this tick (recorded only on its onset)."""
         found: list[_Condition] = []
-        bad = [] if _all_acceptable(inputs) else _unacceptable_fields(inputs)
-        motor_counts = _as_count(inputs.motor_position_counts)
-        output_counts = _as_count(inputs.output_position_counts)
-        if motor_counts is None:
-            bad.append("motor_position_counts")
-        if output_counts is None:
-            bad.append("output_position_counts")
-        if bad:
-            found.append((FaultCode.NON_FINITE, (), ", ".join(bad)))
-        moving = self._state in MOVING_STATES or self._drive_action() in (DriveAction.RUN, DriveAction.HOLD)
-        if moving and not inputs.drive_verified:
-            found.append((FaultCode.DRIVE_NOT_VERIFIED, (), ""))
-        if moving and not inputs.calibration_loaded:
-            found.append((FaultCode.CALIBRATION_LOST, (), ""))
+        motor_counts = inputs.motor_position_counts
+        output_counts = inputs.output_position_counts
+        counts_ok = type(motor_counts) is int and type(output_counts) is int
+        if not counts_ok:
+            m, o = _as_count(motor_counts), _as_count(output_counts)
+            counts_ok = m is not None and o is not None
+            if counts_ok:
+                motor_counts, output_counts = int(motor_counts), int(output_counts)
+        if not (counts_ok and _all_acceptable(inputs)):
+            bad = _unacceptable_fields(inputs)
+            if _as_count(inputs.motor_position_counts) is None:
+                bad.append("motor_position_counts")
+            if _as_count(inputs.output_position_counts) is None:
+                bad.append("output_position_counts")
+            if bad:
+                found.append((FaultCode.NON_FINITE, (), ", ".join(bad)))
+        verified = inputs.drive_verified
+        state = self._state
+        if state is _ACTIVE or state is _RAMPING_UP or state is _STOPPING:
+            moving = True
+        else:
+            action = self._drive_action()
+            moving = action is _RUN or action is _HOLD
+        if moving:
+            if not verified:
+                found.append((FaultCode.DRIVE_NOT_VERIFIED, (), ""))
+            if not inputs.calibration_loaded:
+                found.append((FaultCode.CALIBRATION_LOST, (), ""))
+        limits = self._limits
         if inputs.session_active:
-            found += self._link_checks(inputs)
-        if not inputs.drive_verified:
+            if inputs.time_since_console_s > limits.console_timeout_s:
+                found.append(
+                    _cond(
+                        FaultCode.CONSOLE_LOST,
+                        since_s=inputs.time_since_console_s,
+                        timeout_s=limits.console_timeout_s,
+                    )
+                )
+            if inputs.time_since_backend_s > limits.backend_timeout_s:
+                found.append(
+                    _cond(
+                        FaultCode.BACKEND_LOST,
+                        since_s=inputs.time_since_backend_s,
+                        timeout_s=limits.backend_timeout_s,
+                    )
+                )
+        if not verified:
             # The bus and encoder watchdogs arm once the drive is configured and its PDOs run.
             self._trackers = _Trackers()
             return found
-        found += self._drive_checks(inputs)
-        if motor_counts is not None and output_counts is not None:
-            found += self._encoder_checks(motor_counts, output_counts, inputs.feedback_fresh, now)
+        self._drive_checks(inputs, found)
+        if counts_ok:
+            self._encoder_checks(inputs, motor_counts, output_counts, now, found)
         if inputs.calibration_loaded:
-            found += self._sensor_checks(inputs)
+            self._sensor_checks(inputs, found)
+            if not moving:
+                self._trackers.spring_inconsistent = 0
+            elif counts_ok and inputs.feedback_fresh:
+                self._spring_check(inputs, found)
         return found
 
-    def _link_checks(self, inputs: SafetyInputs) -> list[_Condition]:
+    def _drive_checks(self, inputs: SafetyInputs, found: list[_Condition]) -> None:
         limits = self._limits
-        found: list[_Condition] = []
-        if inputs.time_since_console_s > limits.console_timeout_s:
-            found.append(
-                _cond(
-                    FaultCode.CONSOLE_LOST,
-                    since_s=inputs.time_since_console_s,
-                    timeout_s=limits.console_timeout_s,
-                )
-            )
-        if inputs.time_since_backend_s > limits.backend_timeout_s:
-            found.append(
-                _cond(
-                    FaultCode.BACKEND_LOST,
-                    since_s=inputs.time_since_backend_s,
-                    timeout_s=limits.backend_timeout_s,
-                )
-            )
-        return found
-
-    def _drive_checks(self, inputs: SafetyInputs) -> list[_Condition]:
-        limits = self._limits
-        found: list[_Condition] = []
         if inputs.time_since_drive_heartbeat_s > limits.drive_heartbeat_timeout_s:
             found.append(
                 _cond(
@@ -438,12 +510,13 @@ class SafetySupervisor:
                     timeout_s=limits.drive_heartbeat_timeout_s,
                 )
             )
-        # EMCY code 0x0000 is "error reset or no error" (CiA 301): not a fault.
-        emcy = tuple(int(code) for code in inputs.emcy_codes if int(code) != 0)
-        if emcy:
-            detail = ", ".join(f"0x{code & 0xFFFF:04X}" for code in emcy)
-            values = tuple((f"emcy_{i}", float(code)) for i, code in enumerate(emcy))
-            found.append((FaultCode.DRIVE_EMCY, values, detail))
+        if inputs.emcy_codes:
+            # EMCY code 0x0000 is "error reset or no error" (CiA 301): not a fault.
+            emcy = tuple(int(code) for code in inputs.emcy_codes if int(code) != 0)
+            if emcy:
+                detail = ", ".join(f"0x{code & 0xFFFF:04X}" for code in emcy)
+                values = tuple((f"emcy_{i}", float(code)) for i, code in enumerate(emcy))
+                found.append((FaultCode.DRIVE_EMCY, values, detail))
         if inputs.consecutive_overruns > limits.max_consecutive_overruns:
             found.append(
                 _cond(
@@ -452,15 +525,19 @@ class SafetySupervisor:
                     limit=limits.max_consecutive_overruns,
                 )
             )
-        return found
 
-    def _encoder_checks(self, motor: int, output: int, fresh: bool, now: float) -> list[_Condition]:
+    def _encoder_checks(
+        self, inputs: SafetyInputs, motor: int, output: int, now: float, found: list[_Condition]
+    ) -> None:
         limits = self._limits
         tr = self._trackers
-        found: list[_Condition] = []
-        if not fresh:
-            tr.stale_ticks += 1
+        if not inputs.feedback_fresh:
             tr.ticks_since_fresh += 1
+            # A set is missing only once the drive has had its answer window since the SYNC: the
+            # catch-up tick after a late one reads at once, before any drive could have answered.
+            # (NaN waits are judged: only a measured short wait excuses a tick.)
+            if not inputs.feedback_wait_s < limits.pdo_answer_window_s:
+                tr.stale_ticks += 1
             if tr.stale_ticks > limits.max_stale_ticks:
                 found.append(
                     _cond(
@@ -469,16 +546,24 @@ class SafetySupervisor:
                         limit_ticks=limits.max_stale_ticks,
                     )
                 )
-            return found
+            return
         ticks = tr.ticks_since_fresh
         tr.stale_ticks = 0
         tr.ticks_since_fresh = 1
-        if tr.prev_motor_counts is None or tr.prev_output_counts is None:
-            tr.prev_motor_counts, tr.prev_output_counts = motor, output
-            return found
-        d_motor = _wrapped_delta(motor, tr.prev_motor_counts)
-        d_output = _wrapped_delta(output, tr.prev_output_counts)
+        rpm = inputs.motor_velocity_rpm
+        prev_rpm = tr.prev_motor_rpm
+        tr.prev_motor_rpm = rpm
+        tr.motor_accel_rad_per_s2 = (
+            math.nan
+            if prev_rpm is None
+            else (rpm - prev_rpm) * _RAD_PER_S_PER_RPM / (ticks * limits.loop_period_s)
+        )
+        prev_motor, prev_output = tr.prev_motor_counts, tr.prev_output_counts
         tr.prev_motor_counts, tr.prev_output_counts = motor, output
+        if prev_motor is None or prev_output is None:
+            return
+        d_motor = (motor - prev_motor + 0x80000000) % 0x100000000 - 0x80000000  # int32 wrap
+        d_output = (output - prev_output + 0x80000000) % 0x100000000 - 0x80000000
         if abs(d_motor) > limits.motor_jump_counts * ticks:
             found.append(
                 _cond(
@@ -530,44 +615,92 @@ class SafetySupervisor:
                         span_rad=span,
                     )
                 )
-        return found
 
-    def _sensor_checks(self, inputs: SafetyInputs) -> list[_Condition]:
+    def _spring_check(self, inputs: SafetyInputs, found: list[_Condition]) -> None:
+        """A spring that carries the torque the encoders report needs the motor to push it there.
+
+        While the motor turns the worm wheel into the loaded spring (velocity and torque of one sign),
+        the motor's torque through the gear must at least balance the spring: k_t i - J_m dw_m/dt
+        >= tau_l / N (CEP 2015 eq. 6-8; gear friction only adds to the current, so this holds for any
+        worm-gear efficiency). A broken spring leaves only friction and inertia: the motor-side torque
+        stays near zero while the encoders still show the deflection the loop asked for, which no
+        other check can see when the leg is held. Rotor inertia is taken out with the velocity
+        difference between fresh samples; the 50 Hz filter on the torque estimate and the drive's
+        averaging are covered by the fraction (0.5 of the lossless bound) and by needing
+        `spring_check_samples` consecutive loading samples short of it.
+        """
         limits = self._limits
-        found: list[_Condition] = []
+        tr = self._trackers
+        accel = tr.motor_accel_rad_per_s2
+        if accel != accel:
+            return  # no velocity difference yet
+        rpm = inputs.motor_velocity_rpm
         torque = inputs.measured_torque_nm
-        if math.isfinite(torque) and abs(torque) > limits.measured_torque_trip_nm:
+        if not (
+            abs(torque) >= limits.spring_check_min_torque_nm
+            and rpm * torque > 0.0
+            and abs(rpm) >= limits.spring_check_min_speed_rpm
+        ):
+            return  # not loading the spring: nothing to compare (unloading may be self-locked)
+        motor_nm = MOTOR_TORQUE_CONSTANT_NM_PER_A * inputs.motor_current_a - MOTOR_SIDE_INERTIA_KG_M2 * accel
+        motor_side_nm = GEAR_RATIO * motor_nm if torque > 0.0 else -GEAR_RATIO * motor_nm
+        required_nm = limits.spring_check_fraction * abs(torque)
+        if motor_side_nm >= required_nm:
+            tr.spring_inconsistent = 0
+            return
+        tr.spring_inconsistent += 1
+        if tr.spring_inconsistent >= limits.spring_check_samples:
+            found.append(
+                _cond(
+                    FaultCode.SPRING_TORQUE_MISMATCH,
+                    measured_torque_nm=torque,
+                    motor_side_torque_nm=motor_side_nm,
+                    current_a=inputs.motor_current_a,
+                    samples=tr.spring_inconsistent,
+                    required_nm=required_nm,
+                )
+            )
+
+    def _sensor_checks(self, inputs: SafetyInputs, found: list[_Condition]) -> None:
+        limits = self._limits
+        torque = inputs.measured_torque_nm
+        if abs(torque) > limits.measured_torque_trip_nm and torque - torque == 0.0:
             found.append(
                 _cond(
                     FaultCode.TORQUE_LIMIT, measured_torque_nm=torque, trip_nm=limits.measured_torque_trip_nm
                 )
             )
         knee = inputs.knee_angle_rad
-        device_low = limits.device_knee_min_rad - limits.device_range_margin_rad
-        device_high = limits.device_knee_max_rad + limits.device_range_margin_rad
-        patient_low = limits.knee_min_rad - limits.patient_range_margin_rad
-        patient_high = limits.knee_max_rad + limits.patient_range_margin_rad
-        if math.isfinite(knee) and not device_low <= knee <= device_high:
-            found.append(
-                _cond(
-                    FaultCode.KNEE_OUT_OF_DEVICE_RANGE,
-                    knee_angle_rad=knee,
-                    min_rad=limits.device_knee_min_rad,
-                    max_rad=limits.device_knee_max_rad,
+        if knee - knee == 0.0:  # finite
+            if not (
+                limits.device_knee_min_rad - limits.device_range_margin_rad
+                <= knee
+                <= limits.device_knee_max_rad + limits.device_range_margin_rad
+            ):
+                found.append(
+                    _cond(
+                        FaultCode.KNEE_OUT_OF_DEVICE_RANGE,
+                        knee_angle_rad=knee,
+                        min_rad=limits.device_knee_min_rad,
+                        max_rad=limits.device_knee_max_rad,
+                    )
                 )
-            )
-        elif math.isfinite(knee) and not patient_low <= knee <= patient_high:
-            found.append(
-                _cond(
-                    FaultCode.KNEE_OUT_OF_PATIENT_RANGE,
-                    knee_angle_rad=knee,
-                    min_rad=limits.knee_min_rad,
-                    max_rad=limits.knee_max_rad,
-                    margin_rad=limits.patient_range_margin_rad,
+            elif not (
+                limits.knee_min_rad - limits.patient_range_margin_rad
+                <= knee
+                <= limits.knee_max_rad + limits.patient_range_margin_rad
+            ):
+                found.append(
+                    _cond(
+                        FaultCode.KNEE_OUT_OF_PATIENT_RANGE,
+                        knee_angle_rad=knee,
+                        min_rad=limits.knee_min_rad,
+                        max_rad=limits.knee_max_rad,
+                        margin_rad=limits.patient_range_margin_rad,
+                    )
                 )
-            )
         velocity = inputs.knee_velocity_rad_per_s
-        if math.isfinite(velocity) and abs(velocity) > limits.knee_speed_limit_rad_per_s:
+        if abs(velocity) > limits.knee_speed_limit_rad_per_s and velocity - velocity == 0.0:
             found.append(
                 _cond(
                     FaultCode.KNEE_VELOCITY_LIMIT,
@@ -577,8 +710,8 @@ class SafetySupervisor:
             )
         deflection = inputs.deflection_rad
         if (
-            math.isfinite(deflection)
-            and not limits.deflection_min_rad <= deflection <= limits.deflection_max_rad
+            not limits.deflection_min_rad <= deflection <= limits.deflection_max_rad
+            and deflection - deflection == 0.0
         ):
             found.append(
                 _cond(
@@ -588,7 +721,6 @@ class SafetySupervisor:
                     max_rad=limits.deflection_max_rad,
                 )
             )
-        return found
 
 
 def _cond(code: FaultCode, detail: str = "", **values: float) -> _Condition:
@@ -604,18 +736,17 @@ def _all_acceptable(inputs: SafetyInputs) -> bool:
         + inputs.measured_torque_nm
         + inputs.desired_torque_nm
         + inputs.motor_velocity_command_rpm
+        + inputs.motor_current_a
+        + inputs.motor_velocity_rpm
     )
-    if not math.isfinite(total):
+    if total - total != 0.0:
         return False
     # "Time since" may be +inf (never heard); NaN and -inf are refused.
-    return all(
-        value == value and value != -math.inf
-        for value in (
-            inputs.time_since_drive_heartbeat_s,
-            inputs.time_since_console_s,
-            inputs.time_since_backend_s,
-        )
-    )
+    a = inputs.time_since_drive_heartbeat_s
+    b = inputs.time_since_console_s
+    c = inputs.time_since_backend_s
+    d = inputs.feedback_wait_s
+    return a == a and b == b and c == c and d == d and -_INF not in (a, b, c, d)
 
 
 def _unacceptable_fields(inputs: SafetyInputs) -> list[str]:
@@ -637,8 +768,3 @@ def _as_count(value: int) -> int | None:
     if isinstance(value, float) and not math.isfinite(value):
         return None
     return int(value)
-
-
-def _wrapped_delta(new: int, old: int) -> int:
-    """new - old on the drive's int32 position counters, across a wrap."""
-    return (new - old + (1 << 31)) % (1 << 32) - (1 << 31)

@@ -254,22 +254,28 @@ def test_bus_loss_encoder_and_spring_faults_stop_the_device_in_bounded_time(
     print(f"faults latched with nothing injected: {spurious}")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known gap: with the leg held, a broken spring leaves the sensed deflection inside its "
-    "plausible span, so no check trips (needs a current/torque consistency check in the supervisor)",
-)
 def test_spring_break_under_torque_tracking_stops_the_device(tmp_path: Path, calibration_dir: Path) -> None:
+    """With the leg held a broken spring leaves the sensed deflection inside its plausible span; the
+    motor current the loading takes does not (the spring consistency check, docs/safety.md)."""
+    spurious: list[str] = []
     with running_orthosis(tmp_path, calibration_dir, behaviour=PatientBehaviour.HELD) as o:
         o.start_console_heartbeat()
-        _assist(o, {"kind": "sine", "amplitude_nm": 8.0, "frequency_hz": 1.0}, 3.0)
+        _assist(o, {"kind": "sine", "amplitude_nm": 8.0, "frequency_hz": 1.0}, 3.0, spurious)
+        o.telemetry.receive(0.0)
         t_inject = time.time()
         o.sim.inject(SimFault.SPRING_BREAK)
         sample = _first_fault(o, 3.0)
+        # The protective stop ramps the torque scale to zero within stop_ramp_s (0.5 s).
+        stopped = o.wait_for(lambda s: s.seq > sample.seq and s.motor_velocity_command_rpm == 0.0, 2.0)
         print(
-            f"spring_break: {sample.fault}, stop {(sample.unix_time_s - t_inject) * 1e3:.1f} ms "
-            "after the injection request",
+            f"spring_break: {sample.fault} {(sample.unix_time_s - t_inject) * 1e3:.1f} ms after the "
+            f"injection request, motor command zero after {(stopped.unix_time_s - t_inject) * 1e3:.1f} ms; "
+            f"faults latched with nothing injected: {spurious}"
         )
+        assert sample.fault == FaultCode.SPRING_TORQUE_MISMATCH, sample.fault
+        assert stopped.unix_time_s - sample.unix_time_s <= 0.5 + 0.2
+        status = o.ok(CommandKind.STATUS).data
+        assert status["fault"] == FaultCode.SPRING_TORQUE_MISMATCH and not status["enabled"]
 
 
 # ---------------------------------------------------------------------------------------- bad commands

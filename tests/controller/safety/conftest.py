@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import replace
 from typing import Any
 
 import pytest
@@ -74,7 +73,7 @@ class Bench:
         self.clock.advance(TICK_S)
         self.motor_counts += self.last_rpm / 60.0 * 4096 * TICK_S
         fields = {"motor_position_counts": round(self.motor_counts), **overrides}
-        inputs = replace(self.base, **fields)
+        inputs = self.base._replace(**fields)
         out = self.supervisor.check(inputs)
         self.last_rpm = out.allowed_motor_velocity_rpm
         self.outputs.append(out)

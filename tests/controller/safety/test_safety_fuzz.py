@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from controller.errors import CommandRejected
@@ -92,12 +91,44 @@ FINITE_COMMANDS = {
 SEEN_STATES: set[SafetyState] = set()
 
 
+def _plain_tick(call: str, dt_s: float) -> dict[str, object]:
+    """A healthy tick of the explicit example below (its sensor values are replaced when healthy)."""
+    return {
+        "healthy": True, "dt_s": dt_s, "call": call, "mode": ControlMode.TORQUE_TRACKING,
+        "knee_angle_rad": 0.7, "knee_velocity_rad_per_s": 0.0, "deflection_rad": 0.0,
+        "measured_torque_nm": 0.0, "motor_position_counts": 0, "output_position_counts": 0,
+        "desired_torque_nm": 0.0, "motor_velocity_command_rpm": 0.0, "feedback_fresh": True,
+        "time_since_drive_heartbeat_s": 0.01, "consecutive_overruns": 0, "time_since_console_s": 0.1,
+        "time_since_backend_s": 0.1, "session_active": True, "enable_requested": False,
+        "drive_verified": True, "calibration_loaded": True, "emcy_codes": (),
+    }  # fmt: skip
+
+
+#: Enable, ramp up to ACTIVE, stop: run on every test run. Hypothesis mixes constants from every
+#: module imported so far into what it draws, so the random examples differ with the test session;
+#: this one makes sure the moving states are exercised whatever the session imported.
+MOVING_EXAMPLE = [
+    _plain_tick("none", 0.005),
+    _plain_tick("enable", 0.005),
+    _plain_tick("none", 0.005),
+    _plain_tick("none", 0.7),
+    _plain_tick("none", 0.7),
+    _plain_tick("disable", 0.005),
+    _plain_tick("none", 0.05),
+]
+
+
 @settings(
     max_examples=100,
     deadline=None,
     derandomize=True,  # a fixed sequence of examples: the coverage check below must not flake
     database=None,
     suppress_health_check=[HealthCheck.function_scoped_fixture],
+)
+@example(
+    ticks=MOVING_EXAMPLE,
+    commands=[{"desired_torque_nm": 2.0, "motor_velocity_command_rpm": 300.0}] * 25,
+    warm_up=False,
 )
 @given(
     ticks=st.lists(TICK, min_size=1, max_size=25),
@@ -185,8 +216,7 @@ def test_ten_thousand_bad_commands(make_inputs):
         # Inside the patient range plus its trip margin, so that clamping (not a fault) is exercised.
         knee = float(rng.uniform(LIMITS.knee_min_rad - 0.09, LIMITS.knee_max_rad + 0.09))
         wheel_counts = round(motor_counts)
-        inputs = replace(
-            base,
+        inputs = base._replace(
             knee_angle_rad=knee,
             desired_torque_nm=desired,
             motor_velocity_command_rpm=command,

@@ -221,13 +221,15 @@ def test_emergency_stop_from_another_thread_during_a_check(bench):
         pressed.append(True)
 
     class PressWhenRead(tuple):
-        """EMCY list whose reading, halfway through check(), presses the stop from another thread."""
+        """EMCY list whose reading, halfway through check(), presses the stop from another thread.
+
+        It holds one "error reset" (code 0, not a fault) so that the supervisor reads it at all."""
 
         def __iter__(self):
             press_from_other_thread()
             return super().__iter__()
 
-    out = bench.tick(desired_torque_nm=5.0, motor_velocity_command_rpm=900.0, emcy_codes=PressWhenRead())
+    out = bench.tick(desired_torque_nm=5.0, motor_velocity_command_rpm=900.0, emcy_codes=PressWhenRead((0,)))
     assert pressed == [True]
     assert out.state is SafetyState.QUICK_STOP
     assert out.allowed_torque_nm == 0.0 and out.allowed_motor_velocity_rpm == 0.0
