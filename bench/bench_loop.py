@@ -54,7 +54,13 @@ from typing import Any
 
 import numpy as np
 
-from controller.app import LoadedCalibration, build_runtime, connect_and_boot, drive_configuration
+from controller.app import (
+    LoadedCalibration,
+    build_runtime,
+    connect_and_boot,
+    controller_threads,
+    drive_configuration,
+)
 from controller.control.sensing import SpringCalibration
 from controller.device.cia402 import DriveState
 from controller.device.drive_io import DriveFeedback
@@ -65,12 +71,11 @@ from controller.loop import (
     DeadlineLoop,
     MonotonicClock,
     RealtimeOptions,
-    notifier_threads,
 )
 from controller.loop.deadline import TickStart
 from controller.loop.realtime import RealtimeSession
 from controller.modes import PatientBehaviour
-from controller.processes import free_ports, genu_argv, port_open
+from controller.processes import free_ports, running_sim
 from controller.runtime import ControllerRuntime
 from controller.safety.limits import SafetyLimits
 from controller.settings import CanSettings, ControllerSettings, load
@@ -99,30 +104,9 @@ class _CountingMaster(EposMaster):
 @contextmanager
 def simulated_epos(log_path: Path) -> Iterator[str]:
     """`genu sim` with a held leg on free loopback ports; yields its python-can-remote channel."""
-    sim_port, control_port = free_ports(2)
-    argv = genu_argv(
-        "sim", "--port", str(sim_port), "--control-endpoint", f"tcp://127.0.0.1:{control_port}",
-        "--behaviour", PatientBehaviour.HELD.value,
-    )  # fmt: skip
-    with log_path.open("wb") as out:
-        proc = subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT)
-    try:
-        deadline = time.monotonic() + SIM_START_TIMEOUT_S
-        while not port_open(sim_port):
-            if proc.poll() is not None:
-                raise RuntimeError(f"genu sim exited with {proc.returncode}: {log_path.read_text()}")
-            if time.monotonic() > deadline:
-                raise RuntimeError(f"genu sim did not open its port within {SIM_START_TIMEOUT_S:g} s")
-            time.sleep(0.05)
-        yield f"ws://127.0.0.1:{sim_port}/"
-    finally:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+    args = ("--behaviour", PatientBehaviour.HELD.value)
+    with running_sim(log_path=log_path, args=args, timeout_s=SIM_START_TIMEOUT_S) as sim:
+        yield sim.channel
 
 
 @dataclass
@@ -229,7 +213,7 @@ def _deadline_runner(
 ) -> Runner:
     def run_loop(recorder: _Recorder, seconds: float) -> None:
         loop = DeadlineLoop(
-            rate_hz, clock=clock, realtime=realtime, companions=notifier_threads(ctl.master.network.notifier)
+            rate_hz, clock=clock, realtime=realtime, companions=controller_threads()
         )
         loop.run(recorder, duration_s=seconds)
 
@@ -328,7 +312,8 @@ def _enable(ctl: _Controller, rate_hz: float, origin_s: float, timeout_s: float 
     ticks_per_check = max(1, int(0.1 * rate_hz))
     deadline = time.monotonic() + timeout_s
     recorder = _Recorder(ctl, ticks_per_check, origin_s)
-    loop = DeadlineLoop(rate_hz, realtime=RealtimeOptions.for_controller())
+    companions = controller_threads()
+    loop = DeadlineLoop(rate_hz, realtime=RealtimeOptions.for_controller(), companions=companions)
     while not (ctl.master.state is DriveState.OPERATION_ENABLED and ctl.runtime.status()["enabled"]):
         if time.monotonic() > deadline:
             log.warning("the drive did not enable within %.1f s: %s", timeout_s, ctl.runtime.status())
@@ -422,6 +407,94 @@ def _as_figures(
     return figures
 
 
+def _call_cost_us(call: Callable[[], object], calls: int, pace_s: float = 0.001) -> tuple[float, float]:
+    """p50 and p99 of one call, µs, each call paced like a tick (so the bus is never flooded)."""
+    samples = array("d", bytes(8 * calls))
+    for i in range(calls):
+        t = time.perf_counter()
+        call()
+        samples[i] = time.perf_counter() - t
+        time.sleep(max(0.0, pace_s - (time.perf_counter() - t)))
+    arr = np.frombuffer(samples, dtype=np.float64) * 1e6
+    return float(np.percentile(arr, 50)), float(np.percentile(arr, 99))
+
+
+def controller_threads_of(master: EposMaster) -> list[threading.Thread]:
+    """The master's receive threads (no link in the per-call measurement)."""
+    from controller.loop import notifier_threads
+
+    return notifier_threads(master.network.notifier)
+
+
+def device_call_costs(calls: int = 3000) -> list[Figure]:
+    """Per-call cost of the device side of the tick, against `genu sim` over python-can-remote.
+
+    Run as the loop runs (SCHED_FIFO where permitted, CAN receive thread raised, GC managed), each
+    EposMaster call beside what the same job costs through canopen's per-variable PdoVariable API
+    (`pdo[index].raw = value` for each mapped object, then `transmit()`; `pdo[index].raw` to decode),
+    and one bare frame sent through the bus (python-can-remote's framing plus the loopback socket:
+    the floor of any call that sends).
+    """
+    import can
+
+    from controller.device.drive_io import DriveCommand
+    from controller.device.epos_master import DriveConfiguration, pdo_layout
+
+    logging.getLogger("canopen").setLevel(logging.WARNING)
+    figures: list[Figure] = []
+    with (
+        tempfile.TemporaryDirectory(prefix="genu-bench-calls-") as tmp,
+        simulated_epos(Path(tmp) / "sim.log") as channel,
+    ):
+        can_settings = load(CanSettings, interface="remote", channel=channel)
+        master = EposMaster(can_settings, DriveConfiguration(loop_period_s=0.001))
+        connect_and_boot(master, 30, 0.5)
+        session = RealtimeSession(RealtimeOptions.for_controller(), controller_threads_of(master))
+        session.enter()
+        try:
+            rpdo, tpdo1 = master.node.rpdo[1], master.node.tpdo[1]
+            tpdo1_layout = pdo_layout(tpdo1)
+            command = DriveCommand(int(master.controlword), 0)
+            frame = can.Message(arbitration_id=0x77F, data=b"\x05", is_extended_id=False)
+            bus = master.network.bus
+
+            def rpdo_per_variable() -> None:
+                rpdo[0x6040].raw = command.controlword
+                rpdo[0x206B].raw = command.target_velocity_rpm
+                rpdo.transmit()
+
+            master.sync()
+            master.wait_feedback(0.05)
+            pairs: list[tuple[str, Callable[[], object], str, Callable[[], object] | None]] = [
+                ("write_command (RPDO1)", lambda: master.write_command(command),
+                 "canopen per-variable encode + transmit", rpdo_per_variable),
+                ("TPDO1 decode", lambda: tpdo1_layout.unpack_from(tpdo1.data),
+                 "canopen per-variable decode",
+                 lambda: (tpdo1[0x6041].raw, tpdo1[0x6064].raw, tpdo1[0x6078].raw)),
+                ("sync (SYNC, heartbeat every 10 ms)", master.sync,
+                 "one bare frame through the bus", lambda: bus.send(frame)),
+                ("read_feedback", master.read_feedback, "none", None),
+                ("step (CiA 402)", lambda: master.step(DriveState.SWITCHED_ON), "none", None),
+            ]  # fmt: skip
+            for name, ours, anchor, theirs in pairs:
+                p50, p99 = _call_cost_us(ours, calls)
+                a50, a99 = _call_cost_us(theirs, calls) if theirs is not None else (math.nan, math.nan)
+                condition = (
+                    f"{calls} calls paced at 1 ms, EposMaster over python-can-remote to genu sim, "
+                    f"RealtimeOptions.for_controller(); load avg {os.getloadavg()[0]:.1f} "
+                    f"on {os.cpu_count()} cores"
+                )
+                for q, value, anchor_value in (("p50", p50, a50), ("p99", p99, a99)):
+                    figures.append({
+                        "bench": "loop", "figure": f"{name} {q}", "value": value, "unit": "us",
+                        "condition": condition, "anchor": anchor, "anchor_value": anchor_value,
+                    })  # fmt: skip
+        finally:
+            session.exit()
+            master.close()
+    return figures
+
+
 def profile_tick(seconds: float, rate_hz: float, top: int = 25) -> str:
     """cProfile of `runtime.tick` under the deadline loop, drive enabled as in `run`: where the time goes."""
     import cProfile
@@ -467,7 +540,11 @@ if __name__ == "__main__":
     parser.add_argument("--rate", type=float, default=1000.0)
     parser.add_argument("--sweep", action="store_true", help="also sweep the deadline loop's wake-up margin")
     parser.add_argument("--profile", action="store_true", help="cProfile the tick instead of comparing loops")
+    parser.add_argument("--calls", action="store_true", help="per-call cost of the device side of the tick")
     args = parser.parse_args()
+    if args.calls:
+        print(format_table(device_call_costs()))
+        raise SystemExit(0)
     if args.profile:
         print(profile_tick(args.seconds, args.rate))
         raise SystemExit(0)

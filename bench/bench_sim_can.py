@@ -12,10 +12,7 @@ simulated drive). The machine may be shared: figures are noisy.
 
 from __future__ import annotations
 
-import os
 import signal
-import socket
-import subprocess
 import sys
 import time
 import uuid
@@ -27,6 +24,7 @@ import numpy as np
 from controller.device.cia402 import DriveState
 from controller.device.drive_io import DriveCommand
 from controller.device.epos_master import DriveConfiguration, EposMaster
+from controller.processes import start_sim, stop_sim
 from controller.settings import CanSettings
 
 Figure = dict[str, Any]
@@ -36,36 +34,6 @@ TICK_S = 0.005
 ANCHOR = "python-can-remote round trip measured in the same run"
 _PING_ID = 0x7E0
 _PONG_ID = 0x7E1
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def _start_sim(port: int) -> subprocess.Popen[str]:
-    channel = f"genu-bench-{uuid.uuid4().hex}"
-    control = f"tcp://127.0.0.1:{_free_port()}"
-    args = [
-        sys.executable,
-        "-m",
-        "controller.cli",
-        "sim",
-        "--port",
-        str(port),
-        "--channel",
-        channel,
-        "--control-endpoint",
-        control,
-    ]
-    proc = subprocess.Popen(args, stdout=subprocess.PIPE, text=True, env=dict(os.environ))
-    line = proc.stdout.readline() if proc.stdout else ""
-    if not line.startswith("genu sim: ready"):
-        proc.kill()
-        proc.wait()
-        raise RuntimeError(f"genu sim did not start: {line!r}")
-    return proc
 
 
 class _Echo(can.Listener):
@@ -119,9 +87,8 @@ def _percentiles_us(samples: list[float]) -> tuple[float, float]:
 
 
 def run(seconds: float) -> list[Figure]:
-    port = _free_port()
-    proc = _start_sim(port)
-    channel = f"ws://127.0.0.1:{port}/"
+    sim = start_sim(args=("--channel", f"genu-bench-{uuid.uuid4().hex}"))
+    channel = sim.channel
     master = EposMaster(CanSettings(interface="remote", channel=channel))
     bus_a = can.Bus(interface="remote", channel=channel)
     bus_b = can.Bus(
@@ -163,12 +130,7 @@ def run(seconds: float) -> list[Figure]:
         bus_a.shutdown()
         bus_b.shutdown()
         master.close()
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(5.0)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        stop_sim(sim, signal.SIGTERM, timeout_s=5.0)
     c50, c99 = _percentiles_us(cycles)
     a50, a99 = _percentiles_us(trips)
     condition = (

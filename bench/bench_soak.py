@@ -13,7 +13,9 @@ telemetry sample with the desired torque beyond the limit or a motor velocity co
 knee speed limit, or an injected fault that was never detected; must be 0) and samples lost (must
 be 0). The machine may be shared: reaction times are noisy.
 
-A broken spring is not injected: with the leg held it is not detected (see docs/safety.md).
+A broken spring is not injected: its check (motor-side torque against spring torque, docs/safety.md)
+acts only while the spring carries at least 3 N m, which a slow small sine here may not reach within
+`DETECT_BOUND_S`; tests/integration/test_faults.py injects it at a load that does.
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ from controller.link.client import LinkClient
 from controller.link.endpoints import LinkEndpoints
 from controller.link.messages import CommandKind, TelemetrySample
 from controller.link.subscriber import TelemetrySubscriber
-from controller.processes import free_ports, genu_argv, port_open
+from controller.processes import free_ports, genu_argv, start_sim
 from controller.safety.limits import knee_speed_to_motor_rpm
 
 Figure = dict[str, Any]
@@ -85,26 +87,27 @@ class _Session:
             "GENU_LINK_TELEMETRY_ENDPOINT": self.endpoints.telemetry,
             "GENU_LINK_ESTOP_ENDPOINT": self.endpoints.estop,
         }
-        self._logs = [(workdir / name).open("wb") for name in ("sim.log", "controller.log")]
-        self.procs: list[subprocess.Popen[bytes]] = []
-        self.procs.append(
-            subprocess.Popen(genu_argv("sim", "--port", str(sim_port), "--behaviour", "held"),
-                             env=env, stdout=self._logs[0], stderr=subprocess.STDOUT)
+        sim = start_sim(
+            log_path=workdir / "sim.log", port=sim_port, control_port=control_port,
+            args=("--behaviour", "held"), env=env,
         )  # fmt: skip
-        deadline = time.monotonic() + 30.0
-        while not port_open(sim_port):
-            if self.procs[0].poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError("the simulated EPOS did not start")
-            time.sleep(0.05)
-        self.procs.append(
-            subprocess.Popen(genu_argv("controller"), env=env, stdout=self._logs[1], stderr=subprocess.STDOUT)
-        )
-        self.link = LinkClient(self.endpoints)
-        self.telemetry = TelemetrySubscriber(self.endpoints.telemetry)
-        self.sim = SimControlClient(control)
-        while not self.link.request(CommandKind.STATUS, None, timeout_s=0.5).ok:
-            if self.procs[1].poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError("the controller did not answer")
+        self._logs = [(workdir / "controller.log").open("wb")]
+        self.procs: list[subprocess.Popen[bytes]] = [sim.proc]
+        try:
+            deadline = time.monotonic() + 30.0
+            controller = genu_argv("controller")
+            self.procs.append(
+                subprocess.Popen(controller, env=env, stdout=self._logs[0], stderr=subprocess.STDOUT)
+            )
+            self.link = LinkClient(self.endpoints)
+            self.telemetry = TelemetrySubscriber(self.endpoints.telemetry)
+            self.sim = SimControlClient(control)
+            while not self.link.request(CommandKind.STATUS, None, timeout_s=0.5).ok:
+                if self.procs[1].poll() is not None or time.monotonic() > deadline:
+                    raise RuntimeError("the controller did not answer")
+        except BaseException:
+            self._stop_processes()  # a failed start leaves no simulator or controller behind
+            raise
         self._stop = threading.Event()
         self._heartbeat = threading.Thread(target=self._console, daemon=True)
         self._heartbeat.start()
@@ -168,6 +171,9 @@ class _Session:
         self._heartbeat.join(timeout=2.0)
         self.telemetry.close()
         self.link.close()
+        self._stop_processes()
+
+    def _stop_processes(self) -> None:
         for proc in reversed(self.procs):
             if proc.poll() is None:
                 proc.send_signal(signal.SIGINT)

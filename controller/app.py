@@ -11,8 +11,9 @@ import argparse
 import logging
 import signal
 import sys
+import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from types import FrameType
 
@@ -20,11 +21,12 @@ from controller.control.chain import ControlChain
 from controller.control.sensing import SpringCalibration, TorqueSensing
 from controller.control.torque import make_torque_controller
 from controller.device.epos_master import DriveConfiguration, EposMaster
-from controller.errors import CalibrationError, DeviceError
+from controller.device.torque_sensor import TorqueSensorReader
+from controller.errors import CalibrationError, DeviceError, GenuError
 from controller.identify.calibration_store import load_calibration
 from controller.link.server import LinkServer
 from controller.loop.deadline import DeadlineLoop
-from controller.loop.realtime import RealtimeOptions, notifier_threads
+from controller.loop.realtime import RealtimeOptions
 from controller.runtime import ControllerRuntime
 from controller.safety.drive_protection import drive_protection_parameters
 from controller.safety.limits import SafetyLimits
@@ -72,7 +74,12 @@ def drive_configuration(settings: ControllerSettings, limits: SafetyLimits) -> D
 
 
 def build_runtime(
-    settings: ControllerSettings, master: EposMaster, link: LinkServer, calibration: LoadedCalibration
+    settings: ControllerSettings,
+    master: EposMaster,
+    link: LinkServer,
+    calibration: LoadedCalibration,
+    *,
+    reference_torque: Callable[[], float] | None = None,
 ) -> ControllerRuntime:
     dt_s = 1.0 / settings.loop_rate_hz
     # Without a stored calibration the torque estimate uses the published stiffness of the fitted
@@ -90,6 +97,7 @@ def build_runtime(
         supervisor,
         link,
         calibration_loaded=calibration.calibration is not None,
+        reference_torque=reference_torque,
     )
 
 
@@ -108,6 +116,37 @@ def connect_and_boot(master: EposMaster, attempts: int, wait_s: float) -> None:
                 raise
             log.warning("drive not ready (%s); retrying in %.1f s", exc, wait_s)
             time.sleep(wait_s)
+
+
+def controller_threads() -> list[threading.Thread]:
+    """Every other live Python thread of the controller, to run SCHED_FIFO one step below the loop.
+
+    Call it from the loop's thread just before the loop starts. That is the CAN receive thread,
+    because the tick needs its TPDOs (raising the loop alone delays them: bench/bench_loop.py), the
+    link's estop listener and any worker started before the loop (the design checks of the other
+    torque controllers). None may stay at normal priority: such a thread, preempted by ordinary load
+    (a browser) while it holds the GIL, stalls the loop for tens of ms, and with it the heartbeat the
+    drive's consumer watches (docs/safety.md). Threads the loop thread starts inherit its priority.
+    """
+    me = threading.current_thread()
+    return [thread for thread in threading.enumerate() if thread is not me and thread.is_alive()]
+
+
+def open_torque_sensor(settings: ControllerSettings, master: EposMaster) -> Callable[[], float] | None:
+    """The reference torque sensor's reading, when one is configured and answers; else None (the
+    spring calibration is then refused with that reason, everything else runs)."""
+    if not settings.torque_sensor_node_id:
+        return None
+    try:
+        sensor = TorqueSensorReader(
+            master.network, settings.torque_sensor_node_id, scale_nm=settings.torque_sensor_scale_nm
+        )
+        sensor.open()
+    except GenuError as exc:
+        log.error("torque sensor not used: %s", exc)
+        return None
+    log.info("reference torque sensor on node %d", settings.torque_sensor_node_id)
+    return sensor.torque_nm
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -134,14 +173,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     log.info("drive configured and verified on %s %s", can_settings.interface, can_settings.channel)
 
     link = LinkServer.from_settings(settings)
-    runtime = build_runtime(settings, master, link, calibration)
+    runtime = build_runtime(
+        settings, master, link, calibration, reference_torque=open_torque_sensor(settings, master)
+    )
     link.on_estop = runtime.emergency_stop
-    # SCHED_FIFO for the loop thread and, one step below, the CAN receive thread where permitted
-    # (raising the loop alone delays the TPDOs: bench/bench_loop.py); GC kept out of the tick.
     loop = DeadlineLoop(
         settings.loop_rate_hz,
         realtime=RealtimeOptions.for_controller(),
-        companions=notifier_threads(master.network.notifier),
+        companions=controller_threads(),
     )
 
     def _stop(signum: int, frame: FrameType | None) -> None:

@@ -12,8 +12,10 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import time
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -108,6 +110,100 @@ class ProcessGroup:
 
     def __exit__(self, *exc: object) -> None:
         self.stop()
+
+
+#: What `genu sim` prints once it serves CAN clients (controller/device/sim_process.py).
+SIM_READY_LINE = "genu sim: ready"
+
+
+@dataclass(frozen=True)
+class SimProcess:
+    """A running `genu sim`: its process, python-can-remote channel and control endpoint."""
+
+    proc: subprocess.Popen[bytes]
+    port: int
+    control_endpoint: str
+    log_path: Path
+    temporary_log: bool = False  # made by start_sim; removed by stop_sim
+
+    @property
+    def channel(self) -> str:
+        """The `channel` for python-can's `interface="remote"`."""
+        return f"ws://127.0.0.1:{self.port}/"
+
+    def log(self) -> str:
+        return self.log_path.read_text(errors="replace") if self.log_path.exists() else ""
+
+
+def start_sim(
+    *,
+    log_path: Path | None = None,
+    port: int | None = None,
+    control_port: int | None = None,
+    args: Sequence[str] = (),
+    env: Mapping[str, str] | None = None,
+    timeout_s: float = 30.0,
+) -> SimProcess:
+    """Start `genu sim` on free loopback ports and wait until it says it is ready.
+
+    `args` go to `genu sim` after the ports (e.g. "--behaviour", "held"); `env` replaces the
+    environment. Output goes to `log_path` (a temporary file if None). Ready means the ready line
+    is in the log: the CAN server then accepts clients with its threads already at their priority,
+    which an open port alone does not show. Raises ProcessGroupError if it exits or times out.
+    """
+    ports = free_ports(2)
+    port = ports[0] if port is None else port
+    control_port = ports[1] if control_port is None else control_port
+    control = f"tcp://127.0.0.1:{control_port}"
+    temporary = log_path is None
+    if log_path is None:
+        handle, name = tempfile.mkstemp(prefix="genu-sim-", suffix=".log")
+        os.close(handle)
+        log_path = Path(name)
+    argv = genu_argv("sim", "--port", str(port), "--control-endpoint", control, *args)
+    with log_path.open("wb") as out:
+        proc = subprocess.Popen(argv, env=dict(env) if env is not None else None,
+                                stdout=out, stderr=subprocess.STDOUT)  # fmt: skip
+    sim = SimProcess(proc, port, control, log_path, temporary)
+    deadline = time.monotonic() + timeout_s
+    while SIM_READY_LINE not in sim.log():
+        if proc.poll() is not None:
+            raise ProcessGroupError(f"genu sim exited with code {proc.returncode} at start: {sim.log()}")
+        if time.monotonic() > deadline:
+            stop_sim(sim)
+            raise ProcessGroupError(f"genu sim was not ready within {timeout_s:g} s: {sim.log()}")
+        time.sleep(0.02)
+    return sim
+
+
+def stop_sim(sim: SimProcess, sig: signal.Signals = signal.SIGINT, timeout_s: float = 10.0) -> int:
+    """Stop `genu sim` with `sig` (killed after `timeout_s`); its exit code (negative if killed)."""
+    if sim.proc.poll() is None:
+        sim.proc.send_signal(sig)
+        try:
+            sim.proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            sim.proc.kill()
+            sim.proc.wait()
+    if sim.temporary_log:
+        sim.log_path.unlink(missing_ok=True)
+    return sim.proc.returncode
+
+
+@contextmanager
+def running_sim(
+    *,
+    log_path: Path | None = None,
+    args: Sequence[str] = (),
+    env: Mapping[str, str] | None = None,
+    timeout_s: float = 30.0,
+) -> Iterator[SimProcess]:
+    """`start_sim` for a with-block; stopped with SIGINT at the end."""
+    sim = start_sim(log_path=log_path, args=args, env=env, timeout_s=timeout_s)
+    try:
+        yield sim
+    finally:
+        stop_sim(sim)
 
 
 def wait_for_first_exit(group: ProcessGroup) -> tuple[str, int]:

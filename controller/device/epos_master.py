@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import logging
 import math
+import struct
 import threading
 import time
 from collections.abc import Callable
@@ -53,6 +54,30 @@ RPDO1_OBJECTS: tuple[obj.ObjectAddress, ...] = (obj.CONTROLWORD, obj.VELOCITY_MO
 
 #: RE 40 maximum speed (CEP 2015 Table 1).
 MOTOR_MAX_SPEED_RPM = 8200
+
+
+def pdo_layout(pdo: Any) -> struct.Struct:
+    """One struct for a whole mapped PDO (a canopen PdoMap), from its variables' own formats.
+
+    canopen encodes and decodes a PDO one variable at a time (a map lookup, a bounds check, a debug
+    log line and a copy each); with every variable byte-aligned and in order, the same bytes come
+    from one `pack_into` / `unpack_from` on the map's `data`. Refuses a mapping it cannot express.
+    """
+    formats: list[str] = []
+    offset_bits = 0
+    for var in pdo.map:
+        od_var = var.od
+        if var.offset != offset_bits or var.length % 8 or var.length != len(od_var):
+            raise ConfigurationError(
+                f"{pdo.name}: 0x{var.index:04X}:{var.subindex:02X} is not byte-aligned in order "
+                f"(offset {var.offset} bits, length {var.length} bits)"
+            )
+        formats.append(od_var.STRUCT_TYPES[od_var.data_type].format.lstrip("<>=!@"))
+        offset_bits += var.length
+    layout = struct.Struct("<" + "".join(formats))
+    if layout.size != len(pdo.data):
+        raise ConfigurationError(f"{pdo.name}: layout of {layout.size} bytes for {len(pdo.data)} data bytes")
+    return layout
 
 
 @dataclass(frozen=True, slots=True)
@@ -181,6 +206,14 @@ class EposMaster:
         self.node.tpdo[2].add_callback(self._on_tpdo2)
         self._own_bus = bus is None
         self._booted = False  # RPDO1 is mapped only by boot()
+        # Per-tick fast paths, set by boot() once the mapping is written and read back.
+        self._rpdo1: Any = None
+        self._rpdo1_layout: struct.Struct | None = None
+        self._tpdo1_layout: struct.Struct | None = None
+        self._tpdo2_layout: struct.Struct | None = None
+        self._heartbeat_cob_id = 0x700 + self._config.controller_node_id
+        self._heartbeat_data = bytes([0x05])  # NMT state operational
+        self._heartbeat_period_s = self._config.controller_heartbeat_ms / 1000.0 - 1e-6
 
     # ------------------------------------------------------------------ connection and boot
 
@@ -222,6 +255,10 @@ class EposMaster:
             raise
         self._controlword = int(Command.DISABLE_VOLTAGE)
         self._target_velocity_rpm = 0
+        self._rpdo1 = self.node.rpdo[1]
+        self._rpdo1_layout = pdo_layout(self._rpdo1)
+        self._tpdo1_layout = pdo_layout(self.node.tpdo[1])
+        self._tpdo2_layout = pdo_layout(self.node.tpdo[2])
         self._booted = True
         self.node.nmt.send_command(0x01)  # start: PDOs from now on
 
@@ -328,10 +365,8 @@ class EposMaster:
     def sync(self) -> None:
         """Send the controller heartbeat when due, then SYNC. Call once per tick."""
         now = self._clock()
-        if self._heartbeat_enabled and now - self._last_heartbeat_sent_s >= (
-            self._config.controller_heartbeat_ms / 1000.0 - 1e-6
-        ):
-            self.network.send_message(0x700 + self._config.controller_node_id, bytes([0x05]))
+        if self._heartbeat_enabled and now - self._last_heartbeat_sent_s >= self._heartbeat_period_s:
+            self.network.send_message(self._heartbeat_cob_id, self._heartbeat_data)
             self._last_heartbeat_sent_s = now
         with self._lock:
             self._sync_count += 1
@@ -385,14 +420,19 @@ class EposMaster:
         self._send_rpdo(int(Command.QUICK_STOP), 0)
 
     def _send_rpdo(self, controlword: int, velocity_rpm: int) -> None:
-        if not self._booted:
+        rpdo, layout = self._rpdo1, self._rpdo1_layout
+        if not self._booted or layout is None:
             raise DeviceError("the drive is not booted: call boot() before sending commands")
         # One lock around packing and sending: a quick stop from another thread never mixes its
-        # controlword with the loop's velocity in one frame.
+        # controlword with the loop's velocity in one frame. RPDO1 maps (controlword, velocity
+        # mode setting) in this order (RPDO1_OBJECTS, read back at boot).
         with self._tx_lock:
-            rpdo = self.node.rpdo[1]
-            rpdo[obj.CONTROLWORD[0]].raw = controlword
-            rpdo[obj.VELOCITY_MODE_SETTING[0]].raw = velocity_rpm
+            try:
+                layout.pack_into(rpdo.data, 0, controlword, velocity_rpm)
+            except struct.error as exc:  # out of the mapped objects' range
+                raise CommandRejected(
+                    f"RPDO1 ({controlword}, {velocity_rpm}): {exc}", field="controlword"
+                ) from exc
             rpdo.transmit()
 
     @property
@@ -519,9 +559,11 @@ class EposMaster:
         )
 
     def _on_tpdo1(self, pdo: Any) -> None:
-        statusword = int(pdo[obj.STATUSWORD[0]].raw)
-        position = int(pdo[obj.POSITION_ACTUAL[0]].raw)
-        current = int(pdo[obj.CURRENT_ACTUAL[0]].raw)
+        layout = self._tpdo1_layout
+        if layout is None or len(pdo.data) != layout.size:
+            return  # before boot, or a frame of the wrong length: not a feedback set
+        # TPDO1_OBJECTS order: statusword, position actual, current actual.
+        statusword, position, current = layout.unpack_from(pdo.data)
         with self._arrived:
             latest = self._latest
             latest.statusword, latest.motor_position_counts, latest.current_ma = statusword, position, current
@@ -530,8 +572,11 @@ class EposMaster:
             self._arrived.notify_all()
 
     def _on_tpdo2(self, pdo: Any) -> None:
-        velocity = int(pdo[obj.VELOCITY_ACTUAL[0]].raw)
-        output = int(pdo[obj.OUTPUT_ENCODER_OBJECT[0]].raw)
+        layout = self._tpdo2_layout
+        if layout is None or len(pdo.data) != layout.size:
+            return
+        # TPDO2_OBJECTS order: velocity actual, output encoder.
+        velocity, output = layout.unpack_from(pdo.data)
         with self._arrived:
             latest = self._latest
             latest.motor_velocity_rpm, latest.output_position_counts = velocity, output

@@ -169,6 +169,11 @@ class LinkServer:
         self._listener = EstopListener(estop, self)
         self._listener.start()
 
+    @property
+    def threads(self) -> tuple[threading.Thread, ...]:
+        """The server's own Python threads (the estop listener), to run at real-time priority."""
+        return (self._listener,)
+
     @classmethod
     def from_settings(cls, settings: ControllerSettings, **options: Any) -> LinkServer:
         return cls(LinkEndpoints.from_settings(settings), **options)

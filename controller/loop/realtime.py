@@ -9,9 +9,10 @@
   receive thread then waits both for a CPU and for the GIL held by a loop that wins the CPU back.
 - The thread's timer slack (Linux prctl PR_SET_TIMERSLACK, allowed without privileges): the kernel
   may otherwise defer a sleeping thread's wake-up by 50 us to batch timers.
-- The interpreter's GIL switch interval, when asked (off by default): a thread waiting for the GIL
-  waits up to 5 ms while the loop computes; shorter intervals (50-500 us) showed no measurable
-  benefit on the loaded development machine, so the option stays for experiments on the target.
+- The interpreter's GIL switch interval: a woken loop waits up to one interval (5 ms by default)
+  for the GIL while another thread computes in Python. With only the CAN receive thread beside it,
+  shorter intervals (50-500 us) showed no measurable benefit; with a worker computing at start-up
+  (the design checks of the other torque controllers) they do, so `for_controller` asks 0.5 ms.
 - Garbage collection kept out of the tick: after start-up the heap is collected once and frozen
   (`gc.freeze()`, so the long-lived objects of the controller are never scanned again), the automatic
   collector is disabled, and the loop runs `gc.collect(0)` itself in the slack after a tick when
@@ -57,11 +58,22 @@ class RealtimeOptions:
     @classmethod
     def for_controller(cls) -> RealtimeOptions:
         """What the controller process asks for: SCHED_FIFO 80 for the loop and 75 for its companion
-        threads (pass the CAN receive thread, see `notifier_threads`), 1 us timer slack, GC managed.
+        threads, 1 us timer slack, a 0.5 ms GIL switch interval, GC managed.
 
-        Linux applies a policy per thread, so other threads keep normal priority.
+        Linux applies a policy per thread, so pass every other Python thread of the process as a
+        companion (controller/app.py `controller_threads`: the CAN receive thread, see
+        `notifier_threads`, the link's estop listener, workers): one left at normal priority can be
+        preempted while it holds the GIL and stall the loop. Threads the loop starts inherit its policy.
         """
-        return cls(fifo_priority=80, companion_fifo_priority=75, manage_gc=True, timer_slack_ns=1000)
+        return cls(
+            fifo_priority=80,
+            companion_fifo_priority=75,
+            manage_gc=True,
+            timer_slack_ns=1000,
+            # A worker computing in Python (a design check) keeps the GIL for a whole switch interval
+            # before the woken loop gets it: 0.5 ms instead of 5 ms bounds that lateness.
+            switch_interval_s=0.0005,
+        )
 
     def __post_init__(self) -> None:
         if self.fifo_priority is not None and not 1 <= self.fifo_priority <= 99:

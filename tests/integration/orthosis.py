@@ -25,7 +25,7 @@ from controller.link.endpoints import LinkEndpoints
 from controller.link.messages import CommandKind, Reply, TelemetrySample
 from controller.link.subscriber import TelemetrySubscriber
 from controller.modes import PatientBehaviour
-from controller.processes import free_ports, genu_argv, port_open
+from controller.processes import free_ports, genu_argv, start_sim
 
 
 @dataclass
@@ -161,22 +161,17 @@ def running_orthosis(
         **(extra_env or {}),
     }
     tmp.mkdir(parents=True, exist_ok=True)
-    sim_log = (tmp / "sim.log").open("wb")
+    sim_proc = start_sim(
+        log_path=tmp / "sim.log", port=sim_port, control_port=control_port,
+        args=("--behaviour", behaviour.value), env=env,
+    ).proc  # fmt: skip
     ctl_log = (tmp / "controller.log").open("wb")
-    sim_proc = subprocess.Popen(
-        genu_argv("sim", "--port", str(sim_port), "--behaviour", behaviour.value),
-        env=env, stdout=sim_log, stderr=subprocess.STDOUT,
-    )  # fmt: skip
     controller_proc: subprocess.Popen[bytes] | None = None
     link: LinkClient | None = None
     telemetry: TelemetrySubscriber | None = None
     orthosis_ref: list[Orthosis] = []
     try:
         deadline = time.monotonic() + 30
-        while not port_open(sim_port):
-            assert sim_proc.poll() is None, (tmp / "sim.log").read_text()
-            assert time.monotonic() < deadline, "simulated EPOS did not start"
-            time.sleep(0.05)
         controller_proc = subprocess.Popen(
             genu_argv("controller"), env=env, stdout=ctl_log, stderr=subprocess.STDOUT
         )
@@ -208,5 +203,4 @@ def running_orthosis(
                 except subprocess.TimeoutExpired:
                     proc.kill()
                     proc.wait()
-        sim_log.close()
         ctl_log.close()

@@ -18,6 +18,7 @@ import canopen
 import pytest
 from canopen.sdo.exceptions import SdoAbortedError
 
+from controller import processes
 from controller.device.cia402 import DriveState
 from controller.device.drive_io import DriveCommand
 from controller.device.epos_master import EposMaster
@@ -54,50 +55,34 @@ def _read_line(proc: subprocess.Popen[str], timeout_s: float) -> str:
 
 @dataclass
 class SimProcess:
-    proc: subprocess.Popen[str]
-    channel: str
-    control: str
+    sim: processes.SimProcess
+
+    @property
+    def channel(self) -> str:
+        return self.sim.channel
 
     @property
     def client(self) -> SimControlClient:
-        return SimControlClient(self.control, timeout_s=2.0)
+        return SimControlClient(self.sim.control_endpoint, timeout_s=2.0)
 
 
 @pytest.fixture
-def sim_process() -> Iterator[SimProcess]:
-    port, control_port = _free_port(), _free_port()
-    control = f"tcp://127.0.0.1:{control_port}"
-    args = [
-        sys.executable,
-        "-m",
-        "controller.cli",
-        "sim",
-        "--port",
-        str(port),
-        "--channel",
-        f"genu-xproc-{uuid.uuid4().hex}",
-        "--physics",
-        "device_physics:make",
-        "--behaviour",
-        "compliant",
-        "--control-endpoint",
-        control,
-    ]
-    proc = subprocess.Popen(args, stdout=subprocess.PIPE, text=True, env=_env())
+def sim_process(tmp_path: Path) -> Iterator[SimProcess]:
+    sim = processes.start_sim(
+        log_path=tmp_path / "sim.log",
+        args=(
+            "--channel", f"genu-xproc-{uuid.uuid4().hex}",
+            "--physics", "device_physics:make",
+            "--behaviour", "compliant",
+        ),
+        env=_env(),
+        timeout_s=15.0,
+    )  # fmt: skip
     try:
-        line = _read_line(proc, 15.0)
-        assert line.startswith("genu sim: ready"), line
-        yield SimProcess(proc, f"ws://127.0.0.1:{port}/", control)
+        yield SimProcess(sim)
     finally:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGTERM)
-        try:
-            code = proc.wait(5.0)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-            raise
-    assert code == 0  # clean shutdown on SIGTERM
+        code = processes.stop_sim(sim, signal.SIGTERM, timeout_s=5.0)
+    assert code == 0, sim.log()  # clean shutdown on SIGTERM
 
 
 def test_master_over_remote_boots_enables_and_exchanges_pdos(sim_process: SimProcess) -> None:

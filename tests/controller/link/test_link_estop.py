@@ -108,3 +108,25 @@ def test_estop_without_a_controller_times_out_with_a_reason() -> None:
         reply = c.estop("nobody home", timeout_s=0.05, attempts=2)
     assert not reply.ok and "did not acknowledge" in reply.reason
     assert c.resets == 2
+
+
+def test_the_estop_listener_is_offered_for_real_time_priority(server: LinkServer) -> None:
+    """app.controller_threads raises it with the loop: a normal-priority thread that holds the GIL
+    while preempted by other load stalls the loop and its heartbeat."""
+    import os
+
+    from controller.loop import RealtimeOptions, RealtimeSession
+
+    (listener,) = server.threads
+    assert listener.is_alive() and listener.name == "genu-estop"
+    tid = listener.native_id
+    assert tid is not None
+    before = os.sched_getscheduler(tid)
+    session = RealtimeSession(RealtimeOptions(companion_fifo_priority=5, manage_gc=False), server.threads)
+    session.enter()
+    try:
+        if session.companions_raised:
+            assert os.sched_getscheduler(tid) == os.SCHED_FIFO
+    finally:
+        session.exit()
+    assert os.sched_getscheduler(tid) == before

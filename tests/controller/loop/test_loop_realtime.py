@@ -110,3 +110,37 @@ def test_companion_threads_are_raised_with_the_loop_and_restored() -> None:
     finally:
         notifier.stop()
         bus.shutdown()
+
+
+def _fifo_permitted() -> bool:
+    session = RealtimeSession(RealtimeOptions(fifo_priority=1, manage_gc=False))
+    session.enter()
+    permitted = session.fifo_applied
+    session.exit()
+    return permitted
+
+
+def test_loop_thread_runs_fifo_and_threads_it_starts_inherit_it() -> None:
+    """What app.py relies on: a worker the tick starts (a calibration procedure) is real-time too."""
+    import os
+    import threading
+
+    if not _fifo_permitted():
+        pytest.skip("SCHED_FIFO is not permitted for this process")
+    before = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
+    seen: list[tuple[int, int]] = []
+
+    def worker() -> None:
+        seen.append((os.sched_getscheduler(0), os.sched_getparam(0).sched_priority))
+
+    def tick(start: object) -> None:
+        seen.append((os.sched_getscheduler(0), os.sched_getparam(0).sched_priority))
+        thread = threading.Thread(target=worker)
+        thread.start()
+        thread.join()
+
+    options = RealtimeOptions(fifo_priority=7, manage_gc=False)
+    loop = DeadlineLoop(1000.0, clock=ManualClock(), realtime=options)
+    loop.run(tick, max_ticks=1)
+    assert seen == [(os.SCHED_FIFO, 7), (os.SCHED_FIFO, 7)]
+    assert (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority) == before
