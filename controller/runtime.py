@@ -32,10 +32,18 @@ from controller.device.drive_io import DriveCommand, DriveFeedback
 from controller.errors import CommandRejected, GenuError
 from controller.identify.calibration_store import save_calibration
 from controller.identify.controller_calibration import CalibrationProcedure, ControllerCalibration
+from controller.identify.controller_characterization import (
+    CharacterizationTest,
+    ControllerCharacterization,
+    parse_request,
+    store_result,
+)
 from controller.identify.dut import KneeFixture
+from controller.identify.spring_calibration import SpringCalibrationSpec
 from controller.link.messages import CommandKind, Reply, TelemetrySample
 from controller.loop.deadline import TickStart
 from controller.modes import ControlMode, TorqueControllerKind
+from controller.safety.design_gate import DesignGate, LoopModel
 from controller.safety.limits import SafetyLimits
 from controller.safety.states import MOVING_STATES, DriveAction
 from controller.safety.supervisor import SafetyInputs, SafetyOutput, SafetySupervisor
@@ -102,6 +110,7 @@ class ControllerRuntime:
         wall_clock: Callable[[], float] = time.time,
         reference_torque: Callable[[], float] | None = None,
         fixture_setter: Callable[[KneeFixture], None] | None = None,
+        loop_model: LoopModel | None = None,
     ) -> None:
         self.settings = settings
         self.drive = drive
@@ -119,13 +128,28 @@ class ControllerRuntime:
         # What the limiter hook (called inside chain.tick) needs from the tick in progress.
         self._tick_feedback: DriveFeedback | None = None
         self._tick_consecutive_overruns = 0
+        # When the last SYNC went out and how long before the read it was: the supervisor judges a
+        # missing TPDO set only once the drive has had its answer window.
+        self._last_sync_sent_s = -math.inf
+        self._tick_feedback_wait_s = math.inf
         self._lock = threading.Lock()
         self.last_sample: TelemetrySample | None = None
         self.last_output: TickOutput | None = None
         chain.set_desired_torque_limiter(self._limit_desired_torque)  # called between tau_d and K(z)
+        # ENABLE needs the design check of the running controller (controller/safety/design_gate.py).
+        # Every kind SET_TORQUE_CONTROLLER can build is checked now, before the loop starts, so that
+        # no check competes with the tick for the interpreter and a switch finds its verdict ready.
+        self.design_gate = DesignGate(loop_model or LoopModel.for_spring(settings.spring))
+        self.design_gate.prime(chain.torque_controller)
+        for other in TorqueControllerKind:
+            self.design_gate.prime(make_torque_controller(other, chain.dt_s, spring_number=settings.spring))
         # CALIBRATE: a procedure in a worker thread while this loop keeps ticking. The reference
         # torque is an external torque sensor channel; without one only the backlash is recentred.
         self.calibration = ControllerCalibration(
+            settings.loop_rate_hz, reference_torque=reference_torque, fixture_setter=fixture_setter
+        )
+        # START_TEST: frequency response and motor impedance, run like a calibration procedure.
+        self.characterization = ControllerCharacterization(
             settings.loop_rate_hz, reference_torque=reference_torque, fixture_setter=fixture_setter
         )
 
@@ -134,10 +158,13 @@ class ControllerRuntime:
     def tick(self, start: TickStart) -> None:
         self.link.poll(self.handle)
         feedback = self.drive.read_feedback()
+        self._tick_feedback_wait_s = self._clock() - self._last_sync_sent_s
         prev = start.previous
         self._tick_feedback = feedback
         self._tick_consecutive_overruns = prev.consecutive_overruns if prev else 0
         calibration_rpm = self.calibration.before_tick(self.chain)  # None unless a procedure sets it
+        if calibration_rpm is None:
+            calibration_rpm = self.characterization.before_tick(self.chain)
         out = self.chain.tick(feedback, start.t_s)
         safety = self._safety
         assert safety is not None  # set by the limiter hook inside chain.tick
@@ -152,8 +179,10 @@ class ControllerRuntime:
         self.drive.step(_TARGET_STATE[action])
         self.drive.write_command(DriveCommand(self.drive.controlword, round(rpm)))
         self.drive.sync()
+        self._last_sync_sent_s = self._clock()
         self.last_output = out
         self._calibration_tick(out, feedback, rpm, safety)
+        self._characterization_tick(out, feedback, rpm, safety)
         self._publish(start, out, safety, rpm, feedback)
 
     def _limit_desired_torque(self, tau_d: float) -> float:
@@ -187,6 +216,9 @@ class ControllerRuntime:
             # While a procedure runs it stands in for the calibration it is establishing.
             calibration_loaded=self.calibration_loaded or self.calibration.active,
             emcy_codes=tuple(c for c in new_emcy if c != 0),
+            motor_current_a=sensed.current_a,
+            motor_velocity_rpm=sensed.motor_velocity_rpm,
+            feedback_wait_s=self._tick_feedback_wait_s,
         )
         safety = self.supervisor.check(inputs)
         self._safety = safety
@@ -211,18 +243,78 @@ class ControllerRuntime:
             self.calibration_loaded = True
             log.info("calibration loaded: %s", self.calibration.status()["message"])
 
+    def _characterization_tick(
+        self, out: TickOutput, feedback: DriveFeedback, rpm: float, safety: SafetyOutput
+    ) -> None:
+        if not self.characterization.active:
+            return
+        fault = safety.active_fault
+        if self.characterization.after_tick(
+            out,
+            feedback,
+            rpm,
+            None if fault is None else f"fault {fault.code.value}: {fault.message}",
+            self.supervisor.state in MOVING_STATES,
+        ):
+            log.info("test ended: %s", self.characterization.status()["message"])
+
+    def _start_test(self, args: dict[str, Any]) -> Reply:
+        """START_TEST {test, ...} starts one (controller/identify/controller_characterization.py);
+        {confirm: true} confirms the knee fixture; {result: test} returns that test's newest result."""
+        if args.get("confirm") is True:
+            if not self.characterization.confirm_fixture():
+                raise CommandRejected("confirm: no knee fixture is waiting for confirmation", field="confirm")
+            return Reply.accept(**self.status())
+        if "result" in args:
+            test = commands.enum_value(args, "result", CharacterizationTest)
+            found = self.characterization.result(test)
+            if found is None:
+                raise CommandRejected(f"result={test.value}: no result of this test yet", field="result")
+            return Reply.accept(result=found)
+        limit_nm, rate_hz = self.supervisor.limits.torque_limit_nm, self.settings.loop_rate_hz
+        request = parse_request(args, torque_limit_nm=limit_nm, loop_rate_hz=rate_hz)
+        if self.supervisor.state in MOVING_STATES or self.calibration.active:
+            raise CommandRejected(
+                f"test={request.test.value}: refused while a session or a calibration runs; stop it first",
+                field="test",
+            )
+        if not self.calibration_loaded:
+            raise CommandRejected(f"test={request.test.value}: calibrate the spring first", field="test")
+        # The tests drive the torque loop: the same design check as ENABLE.
+        self.design_gate.require_enable(self.chain.torque_controller)
+        directory = self.settings.calibration_dir / "characterization"
+        context = {
+            "torque_controller": self.chain.torque_controller.kind.value,
+            "spring": self.settings.spring,
+            "loop_rate_hz": self.settings.loop_rate_hz,
+        }
+        self.characterization.start(
+            request,
+            context,
+            enable=self.supervisor.enable,
+            disable=self.supervisor.disable,
+            settle_s=self.supervisor.limits.enable_ramp_s + 0.5,
+            store=lambda payload: store_result(directory, payload),
+        )
+        return Reply.accept(**self.status())
+
     def _calibrate(self, args: dict[str, Any]) -> Reply:
-        """CALIBRATE {procedure: backlash|spring} starts one; {confirm: true} confirms the knee fixture."""
+        """CALIBRATE {procedure: backlash|spring, dwell_s} starts one; {confirm: true} confirms the
+        knee fixture."""
         if args.get("confirm") is True:
             if not self.calibration.confirm_fixture():
                 raise CommandRejected("confirm: no knee fixture is waiting for confirmation", field="confirm")
             return Reply.accept(**self.status())
         procedure = commands.enum_value(args, "procedure", CalibrationProcedure)
-        if self.supervisor.state in MOVING_STATES:
+        if self.supervisor.state in MOVING_STATES or self.characterization.active:
             raise CommandRejected(
-                f"procedure={procedure.value}: refused while a session is moving; stop it first",
+                f"procedure={procedure.value}: refused while a session is moving or a test runs",
                 field="procedure",
             )
+        # Procedures may route their commands through the chain: the same design check as ENABLE.
+        self.design_gate.require_enable(self.chain.torque_controller)
+        dwell_s = commands.optional_number(args, "dwell_s", low=0.05, high=60.0, unit="s")
+        spec = SpringCalibrationSpec() if dwell_s is None else SpringCalibrationSpec(dwell_s=dwell_s)
         directory, spring = self.settings.calibration_dir, self.settings.spring
         self.calibration.start(
             procedure,
@@ -232,6 +324,7 @@ class ControllerRuntime:
             store=lambda cal: save_calibration(
                 cal, directory, spring, source=f"genu controller, {procedure.value} procedure"
             ),
+            spec=spec,
         )
         return Reply.accept(**self.status())
 
@@ -317,6 +410,7 @@ class ControllerRuntime:
                 # e.g. the heartbeat consumer's stop after a previous controller run died: the
                 # supervisor never saw that EMCY, so it must not report the device as enabled.
                 raise CommandRejected("the drive is in fault: reset the fault first", field="enable")
+            self.design_gate.require_enable(self.chain.torque_controller)
             self.supervisor.enable()
             return Reply.accept(**self.status())
         if kind in (CommandKind.DISABLE, CommandKind.STOP):
@@ -334,6 +428,8 @@ class ControllerRuntime:
             self.drive.reset_fault()
             self.link.clear_estop()
             return Reply.accept(**self.status())
+        if kind in (CommandKind.SET_MODE, CommandKind.SET_TORQUE_CONTROLLER, CommandKind.LOAD_SCHEDULE):
+            self._refuse_during_procedure(kind)
         if kind is CommandKind.SET_MODE:
             return self._set_mode(args)
         if kind is CommandKind.SET_TORQUE_CONTROLLER:
@@ -341,6 +437,7 @@ class ControllerRuntime:
             self.chain.set_torque_controller(
                 make_torque_controller(controller_kind, self.chain.dt_s, spring_number=self.settings.spring)
             )
+            self.design_gate.request(self.chain.torque_controller)  # off the tick; ENABLE waits for it
             return Reply.accept(**self.status())
         if kind is CommandKind.LOAD_SCHEDULE:
             phases = args.get("schedule")
@@ -357,7 +454,17 @@ class ControllerRuntime:
             return Reply.accept(**self.status())
         if kind is CommandKind.CALIBRATE:
             return self._calibrate(args)
+        if kind is CommandKind.START_TEST:
+            return self._start_test(args)
         raise CommandRejected(f"{kind.value}: not available on this controller", field="kind")
+
+    def _refuse_during_procedure(self, kind: CommandKind) -> None:
+        """A calibration or a test owns the chain while it runs; changing it underneath would void
+        the measurement and could move the knee in a way the procedure does not expect."""
+        if self.calibration.active or self.characterization.active:
+            raise CommandRejected(
+                f"{kind.value}: refused while a calibration or a test runs; stop it first", field="kind"
+            )
 
     def _set_mode(self, args: dict[str, Any]) -> Reply:
         mode = commands.enum_value(args, "mode", ControlMode)
@@ -390,7 +497,16 @@ class ControllerRuntime:
             "fault_reason": fault.message if fault is not None else "",
             "calibrated": self.calibration_loaded,
             "calibration": self.calibration.status(),
+            "characterization": self.characterization.status(),
             "loop_rate_hz": self.settings.loop_rate_hz,
             "seq": self._seq,
             "torque_limit_nm": self.supervisor.limits.torque_limit_nm,
+            "design_check": _design_status(self.design_gate, self.chain),
         }
+
+
+def _design_status(gate: DesignGate, chain: ControlChain) -> dict[str, Any]:
+    verdict = gate.verdict(chain.torque_controller)
+    if verdict is None:
+        return {"state": "running", "controller": chain.torque_controller.kind.value}
+    return verdict.as_status()

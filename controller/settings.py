@@ -82,6 +82,11 @@ class ControllerSettings(_GenuSettings):
     link_telemetry_endpoint: str = "tcp://127.0.0.1:5561"
     link_estop_endpoint: str = "tcp://127.0.0.1:5562"
     console_timeout_s: float = Field(default=1.0, gt=0.0, le=5.0)
+    #: The reference torque sensor of the spring calibration (CEP 2015 sec. 3.1), a CiA 404 node on
+    #: the drive's CAN bus (controller/device/torque_sensor.py); 0 = none fitted.
+    torque_sensor_node_id: int = Field(default=0, ge=0, le=127)
+    #: N m per unit the sensor reports (negative for a sensor mounted the other way).
+    torque_sensor_scale_nm: float = Field(default=1.0, ge=-1000.0, le=1000.0, allow_inf_nan=False)
 
     @field_validator("torque_limit_nm")
     @classmethod
@@ -123,6 +128,8 @@ class SimulatorSettings(_GenuSettings):
     node_id: int = Field(default=1, ge=1, le=127)
     spring: int = Field(default=3, ge=1, le=3)
     physics_rate_hz: float = Field(default=2000.0, ge=1000.0, le=20000.0)
+    #: Node id of the simulated reference torque sensor (ground-truth spring torque); 0 = none.
+    torque_sensor_node_id: int = Field(default=0, ge=0, le=127)
     #: Trainee actions (patient behaviour, fault injection); empty means tcp://host:(port + 1).
     control_endpoint: str = ""
 

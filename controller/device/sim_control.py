@@ -14,6 +14,7 @@ import zmq
 from controller.device.sim_node import SimFault
 from controller.errors import CommandRejected, ConfigurationError, DriveTimeout
 from controller.modes import PatientBehaviour
+from controller.plant.patient import ImposedMotion, motion_to_wire
 
 
 class SimControlClient:
@@ -35,6 +36,11 @@ class SimControlClient:
         if params:
             request["params"] = dict(params)
         self._call(request)
+
+    def impose_motion(self, motion: ImposedMotion) -> None:
+        """Drive the knee along a test motion (CEP 2015 sec. 4.4, Kong 2009 sec. V-B): the simulated
+        patient becomes a stiff drive that takes the knee to the motion's start and follows it."""
+        self._call({"op": "impose_motion", "motion": motion_to_wire(motion)})
 
     def set_thigh_angle(self, thigh_angle_rad: float) -> None:
         """The patient's posture: 0 standing, pi/2 seated (thigh horizontal)."""

@@ -34,6 +34,7 @@ from controller.device import epos_objects as obj
 from controller.device.cia402 import POWERED_STATES, DriveState, StatusBit, apply_command, statusword_bits
 from controller.device.epos_objects import EposErrorCode, OperationMode
 from controller.device.sim_bus import FaultyNetwork, LinkFaults
+from controller.device.torque_sensor import SimulatedTorqueSensor
 from controller.errors import CommandRejected, ConfigurationError
 from controller.modes import PatientBehaviour
 from controller.plant.interface import DrivePhysics
@@ -120,6 +121,14 @@ class PosturePhysics(Protocol):
     def set_thigh_angle(self, thigh_angle_rad: float) -> None: ...
 
 
+@runtime_checkable
+class TorqueTruthPhysics(Protocol):
+    """Physics that knows the true spring torque on the knee (the simulated torque sensor reads it)."""
+
+    @property
+    def true_spring_torque_nm(self) -> float: ...
+
+
 class FaultReaction(Enum):
     QUICK_STOP_RAMP = "quick_stop_ramp"  # fault reaction active: ramp down, then power off
     DISABLE_VOLTAGE = "disable_voltage"  # power off at once
@@ -190,6 +199,7 @@ class SimulatedEpos:
         clock: Clock = time.monotonic,
         drive_rate_hz: float = 1000.0,
         seed: int = 0,
+        torque_sensor_node_id: int = 0,
     ) -> None:
         if not 1 <= node_id <= 127:
             raise ConfigurationError(f"node_id={node_id} must lie in 1..127")
@@ -216,6 +226,18 @@ class SimulatedEpos:
         self.network.subscribe(self._sync_cob_id, self._on_sync)
         for rpdo in self._node.rpdo.map.values():
             rpdo.add_callback(self._on_rpdo)
+        # The bench's reference torque sensor, a node of its own on this bus (device/torque_sensor.py).
+        self._torque_sensor: SimulatedTorqueSensor | None = None
+        if torque_sensor_node_id:
+            if torque_sensor_node_id == node_id or not isinstance(physics, TorqueTruthPhysics):
+                raise ConfigurationError(
+                    f"torque_sensor_node_id={torque_sensor_node_id}: needs its own node id and "
+                    "physics that know the true spring torque"
+                )
+            truth = physics
+            self._torque_sensor = SimulatedTorqueSensor(
+                self.network, torque_sensor_node_id, lambda: truth.true_spring_torque_nm
+            )
         self._rpdo_pending: set[int] = set()
         self._pdo_dirty = True
         self._sync_count = 0
@@ -354,6 +376,12 @@ class SimulatedEpos:
             patient = make_patient(behaviour, patient_parameters(behaviour, params) if params else None)
         except ConfigurationError as exc:
             raise CommandRejected(str(exc), field="params") from None
+        self.set_patient(patient)
+
+    def set_patient(self, patient: Patient) -> None:
+        """Any patient model, e.g. the drive that imposes a test motion (plant.patient)."""
+        if not isinstance(self._physics, PatientPhysics):
+            raise CommandRejected("this physics has no simulated patient", field="behaviour")
         with self._lock:
             self._physics.set_patient(patient)
 
@@ -519,6 +547,8 @@ class SimulatedEpos:
                     for var in tpdo.map:
                         var.set_data(self._node.get_data(var.index, var.subindex))
                     tpdo.transmit()
+            if self._torque_sensor is not None:
+                self._torque_sensor.on_sync()
 
     def _reload_pdos(self) -> None:
         """Read the PDO configuration from the dictionary (after SDO changes) and subscribe RPDOs."""

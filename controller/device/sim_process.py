@@ -8,6 +8,8 @@ with interface="remote", channel="ws://HOST:PORT/".
 Control requests (msgpack maps) and replies:
     {"op": "status"}                                   -> {"ok": true, "status": {...}}
     {"op": "set_behaviour", "behaviour": "walker", "params": {"cycle_time_s": 2.2}} -> {"ok": true}
+    {"op": "impose_motion", "motion": {"kind": "angle_chirp", "centre_rad": 0.5, ...}} -> {"ok": true}
+        (the knee driven along a test motion, controller.plant.patient.motion_to_wire)
     {"op": "set_thigh_angle", "thigh_angle_rad": 1.5708}  -> {"ok": true}  (seated)
     {"op": "inject", "fault": "drop_frames", "value": 0.2} -> {"ok": true}  (value optional)
     {"op": "clear", "fault": "bus_silence" | null}     -> {"ok": true}
@@ -36,6 +38,7 @@ from controller.errors import CommandRejected, ConfigurationError
 from controller.loop.realtime import RealtimeOptions, RealtimeSession, notifier_threads
 from controller.modes import PatientBehaviour
 from controller.plant.interface import DrivePhysics
+from controller.plant.patient import ImposedMotion, imposed_motion_patient, motion_from_wire
 from controller.settings import SimulatorSettings, load
 
 E = TypeVar("E", SimFault, PatientBehaviour)
@@ -79,6 +82,9 @@ def handle_control(sim: SimulatedEpos, request: Any) -> dict[str, Any]:
                 raise CommandRejected("params must be a map of parameter names to numbers", field="params")
             sim.set_patient_behaviour(_enum(PatientBehaviour, request.get("behaviour"), "behaviour"), params)
             return {"ok": True}
+        if op == "impose_motion":
+            sim.set_patient(imposed_motion_patient(_motion(request.get("motion"))))
+            return {"ok": True}
         if op == "set_thigh_angle":
             angle = request.get("thigh_angle_rad")
             if isinstance(angle, bool) or not isinstance(angle, (int, float)):
@@ -101,9 +107,21 @@ def handle_control(sim: SimulatedEpos, request: Any) -> dict[str, Any]:
         return {"ok": False, "error": exc.reason, "field": exc.field}
     return {
         "ok": False,
-        "error": f"unknown op {op!r}; one of status, set_behaviour, set_thigh_angle, inject, clear",
+        "error": (
+            f"unknown op {op!r}; one of status, set_behaviour, impose_motion, set_thigh_angle, "
+            "inject, clear"
+        ),
         "field": "op",
     }
+
+
+def _motion(value: Any) -> ImposedMotion:
+    if not isinstance(value, dict):
+        raise CommandRejected("motion must be a map with a 'kind' field", field="motion")
+    try:
+        return motion_from_wire(value)
+    except ConfigurationError as exc:
+        raise CommandRejected(str(exc), field="motion") from None
 
 
 def _enum(kind: type[E], value: Any, field: str) -> E:
@@ -131,6 +149,8 @@ def _serve_control(sim: SimulatedEpos, socket: zmq.Socket[bytes], stop: threadin
 
 #: Below the controller's loop (80) and CAN receive thread (75).
 SIM_FIFO_PRIORITY = 70
+#: The simulator's main thread (control endpoint): real-time too, below its drive threads.
+SIM_CONTROL_FIFO_PRIORITY = 60
 
 
 def main(argv: Sequence[str]) -> int:
@@ -198,7 +218,15 @@ def _run(
         server = RemoteServer(settings.host, settings.port, interface="virtual", channel=settings.channel)
     except OSError as exc:
         raise ConfigurationError(f"port={settings.port}: cannot listen on {settings.host} ({exc})") from exc
-    server_thread = threading.Thread(target=server.serve_forever, name="can-remote", daemon=True)
+    # The listening socket queues connections from now on; they are served only once the server
+    # thread has its priority, so every per-client thread it starts inherits it.
+    serve = threading.Event()
+
+    def serve_when_raised() -> None:
+        serve.wait()
+        server.serve_forever()
+
+    server_thread = threading.Thread(target=serve_when_raised, name="can-remote", daemon=True)
     server_thread.start()
     context = zmq.Context()
     socket = context.socket(zmq.REP)
@@ -215,6 +243,7 @@ def _run(
             physics,
             node_id=settings.node_id,
             seed=seed,
+            torque_sensor_node_id=settings.torque_sensor_node_id,
         )
         if behaviour is not None:
             try:
@@ -224,15 +253,24 @@ def _run(
         sim.start()
         drive_thread = threading.Thread(target=sim.run_realtime, args=(stop,), name="sim-epos", daemon=True)
         drive_thread.start()
-        # A real EPOS is dedicated real-time hardware. Where permitted, the simulated drive's own
-        # threads run SCHED_FIFO (below the controller's loop and CAN thread): the drive thread, the
-        # CAN server (its per-client threads inherit it) and the node's receive thread; never the
-        # main thread, so nothing started from this process later inherits the priority.
+        # A real EPOS is dedicated real-time hardware. Where permitted, every Python thread of the
+        # simulated drive runs SCHED_FIFO (below the controller's loop and CAN thread): the drive
+        # thread, the CAN server (its per-client threads inherit it), the node's receive thread and,
+        # a step lower, this main thread serving the control endpoint. A thread left at normal
+        # priority is preempted by ordinary load (a browser) while it holds the GIL and stalls the
+        # others for tens of ms: the drive then misses the controller's heartbeat (EMCY 0x8130)
+        # although the controller sent it on time. Nothing is started from this process later, so
+        # no child inherits the priority.
         priority = RealtimeSession(
-            RealtimeOptions(manage_gc=False, companion_fifo_priority=SIM_FIFO_PRIORITY),
+            RealtimeOptions(
+                manage_gc=False,
+                fifo_priority=SIM_CONTROL_FIFO_PRIORITY,
+                companion_fifo_priority=SIM_FIFO_PRIORITY,
+            ),
             [drive_thread, server_thread, *notifier_threads(sim.network.notifier)],
         )
         priority.enter()
+        serve.set()
         print(
             f"genu sim: ready on ws://{settings.host}:{settings.port}/ channel {settings.channel!r} "
             f"node {settings.node_id}; control {endpoint}",
@@ -241,6 +279,7 @@ def _run(
         _serve_control(sim, socket, stop)
     finally:
         stop.set()
+        serve.set()  # shutdown() waits for serve_forever to run and return
         if drive_thread is not None:
             drive_thread.join(timeout=2.0)
         socket.close()

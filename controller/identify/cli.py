@@ -50,7 +50,8 @@ def _parser() -> argparse.ArgumentParser:
     fr.add_argument("--repetitions", type=int, default=4)
     fr.add_argument("--gain", type=float, default=30.0, help="b_v or k_v (damping / stiffness tests)")
     sub.add_parser("impedance", help="motor impedance fit (Kong 2009 sec. V-B)")
-    sub.add_parser("design", help="H-infinity design report (CEP 2015 sec. 4.3)")
+    de = sub.add_parser("design", help="H-infinity design report (CEP 2015 sec. 4.3)")
+    de.add_argument("--out", type=Path, default=None, help="write the report's PNG plots here")
     return p
 
 
@@ -58,9 +59,13 @@ def main(argv: Sequence[str]) -> int:
     args = _parser().parse_args(list(argv))
     progress = (lambda f, m: None) if args.quiet else _print_progress
     if args.procedure == "design":
-        from controller.identify.design_report import design_report
+        from controller.identify.design_report import design_report, write_design_plots
 
-        print(design_report(args.spring).text())
+        report = design_report(args.spring)
+        print(report.text())
+        if args.out is not None:
+            for path in write_design_plots(report, args.out):
+                print(f"wrote {path}")
         return 0
     dut = LockstepDut(LockstepOptions(spring_number=args.spring, torque_controller=args.torque_controller))
     if args.procedure == "backlash":

@@ -31,7 +31,7 @@ from controller.identify.controller_dut import ControllerDut, FixtureConfirmatio
 from controller.identify.dut import DutCommand, KneeFixture, MotorVelocity
 from controller.identify.lockstep_dut import sample_of
 from controller.identify.progress import scaled
-from controller.identify.spring_calibration import calibrate_spring
+from controller.identify.spring_calibration import SpringCalibrationSpec, calibrate_spring
 from controller.sim.chain_rig import RigDrive
 
 #: How long the worker keeps asking the supervisor to enable (it must first see the procedure run).
@@ -90,8 +90,10 @@ class ControllerCalibration:
         enable: Callable[[], None],
         disable: Callable[[], None],
         store: Callable[[SpringCalibration], Path],
+        spec: SpringCalibrationSpec | None = None,
     ) -> None:
-        """Start `procedure` in a worker thread (called from the loop thread)."""
+        """Start `procedure` in a worker thread (called from the loop thread); `spec` sets the
+        spring procedure's steps and dwell (the paper's 0.14 deg, 10 s by default)."""
         if self._dut is not None:
             raise CommandRejected(
                 f"procedure={procedure.value}: a {self._procedure} calibration is running", field="procedure"
@@ -114,7 +116,7 @@ class ControllerCalibration:
         self._was_moving = False
         self._thread = threading.Thread(
             target=self._work,
-            args=(dut, procedure, current, enable, disable, store),
+            args=(dut, procedure, current, enable, disable, store, spec),
             name=f"calibration-{procedure.value}",
             daemon=True,
         )
@@ -212,6 +214,7 @@ class ControllerCalibration:
         enable: Callable[[], None],
         disable: Callable[[], None],
         store: Callable[[SpringCalibration], Path],
+        spec: SpringCalibrationSpec | None,
     ) -> None:
         try:
             self._enable(dut, enable)
@@ -227,6 +230,7 @@ class ControllerCalibration:
                 b = centre_backlash(dut, progress=scaled(self._report, 0.0, 0.3))
                 calibration = calibrate_spring(
                     dut,
+                    spec,
                     motor_offset_counts=b.centre_motor_counts,
                     output_offset_counts=b.output_counts_at_centre,
                     progress=scaled(self._report, 0.3, 0.95),

@@ -9,7 +9,8 @@ with a CalibrationError, which aborts the procedure.
 
 The knee fixture (clamped, free, moved) is asked of the clinician through the progress message and
 `FixtureConfirmation` waits until it is confirmed over the link. On the simulator the backend
-confirms after setting the simulated patient (`fixture_behaviour`), so both run the same code.
+confirms after setting the simulated patient (`fixture_behaviour`, or for an imposed motion
+SimControlClient.impose_motion with the fixture's motion), so both run the same code.
 """
 
 from __future__ import annotations
@@ -49,7 +50,8 @@ def fixture_behaviour(fixture: KneeFixture) -> PatientBehaviour:
     if isinstance(fixture, FreeKnee):
         return PatientBehaviour.COMPLIANT
     raise ConfigurationError(
-        f"fixture {fixture_name(fixture)}: the simulated patient cannot impose a motion profile"
+        f"fixture {fixture_name(fixture)}: not a patient behaviour; the simulator imposes the "
+        "fixture's motion itself (SimControlClient.impose_motion)"
     )
 
 

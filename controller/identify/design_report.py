@@ -1,27 +1,72 @@
 """Controller design report (CEP 2015 sec. 4.3): gamma, S and KS against the weights, the
 synthesised K(s) against the published one (ICAR eq. 14), and the discrete margins at the loop rate
-(controller.control.hinf and controller.control.design_check)."""
+(controller.control.hinf and controller.control.design_check), as text and as matplotlib PNGs.
+
+The plotted discrete open loop is built again with python-control from the same parts the design
+check uses (K(z) of the running controller, one sample of delay, the ZOH plant in rpm, the 50 Hz
+Butterworth on the measured torque); its margins are checked against the design check's in tests.
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from pathlib import Path
 
+import control as ct
 import numpy as np
+import numpy.typing as npt
 
 from controller.control.design_check import DesignCheck, LoopPlant, check_loop
+from controller.control.filters import Biquad
 from controller.control.hinf import (
     compare_with_published,
     controller_response,
+    published_response,
     synthesise,
 )
 from controller.control.published import (
     PUBLISHED_GAMMA,
     PUBLISHED_LOOP_RATE_HZ,
+    TORQUE_FILTER_CUTOFF_HZ,
     MixedSensitivityWeights,
     actuator_model,
     fixed_load_plant,
 )
+from controller.control.statespace import DiscreteStateSpace
 from controller.control.torque import HinfSource, HinfTorqueController
+
+FloatArray = npt.NDArray[np.float64]
+ComplexArray = npt.NDArray[np.complex128]
+
+
+@dataclass(frozen=True, slots=True)
+class DiscreteLoop:
+    """Open loop L(e^jwT) of the sampled torque loop and its margins (python-control)."""
+
+    frequency_hz: FloatArray
+    response: ComplexArray
+    gain_margin_db: float
+    phase_margin_deg: float
+    crossover_hz: float
+
+
+def discrete_open_loop(
+    controller: DiscreteStateSpace, plant: LoopPlant, frequency_hz: FloatArray
+) -> DiscreteLoop:
+    """K(z) z^-1 P_zoh(z) F(z), as in controller.control.design_check.check_loop (CEP 2015 eq. 14)."""
+    dt = controller.dt_s
+    num, den = plant.transfer_function()
+    p = ct.c2d(ct.tf(num, den), dt, method="zoh")
+    k = ct.ss(
+        np.array(controller.A), np.array(controller.B), np.array(controller.C), np.array(controller.D), dt
+    )
+    (b0, b1, b2), (_, a1, a2) = Biquad.butterworth_lowpass(TORQUE_FILTER_CUTOFF_HZ, 1.0 / dt).coefficients
+    loop = ct.tf(k) * ct.tf([1.0], [1.0, 0.0], dt) * p * ct.tf([b0, b1, b2], [1.0, a1, a2], dt)
+    f = np.asarray(frequency_hz, dtype=np.float64)
+    response = np.asarray(loop(np.exp(1j * 2.0 * np.pi * f * dt)), dtype=np.complex128).reshape(-1)
+    gm, pm, _, wpc = ct.margin(loop)
+    gm_db = float(20.0 * np.log10(gm)) if np.isfinite(gm) and gm > 0 else float("inf")
+    return DiscreteLoop(f, response, gm_db, float(pm), float(wpc) / (2.0 * np.pi))
 
 
 @dataclass(frozen=True, slots=True)
@@ -35,6 +80,15 @@ class DesignReport:
     synthesised: DesignCheck
     published: DesignCheck
     loop_rate_hz: float
+    # Curves for the plots (continuous design frequencies, then the sampled loop's).
+    frequency_hz: FloatArray = field(default_factory=lambda: np.zeros(0), repr=False)
+    sensitivity: ComplexArray = field(default_factory=lambda: np.zeros(0, complex), repr=False)  # S
+    control_sensitivity: ComplexArray = field(default_factory=lambda: np.zeros(0, complex), repr=False)  # KS
+    we: ComplexArray = field(default_factory=lambda: np.zeros(0, complex), repr=False)
+    wu: ComplexArray = field(default_factory=lambda: np.zeros(0, complex), repr=False)
+    k_synthesised: ComplexArray = field(default_factory=lambda: np.zeros(0, complex), repr=False)
+    k_published: ComplexArray = field(default_factory=lambda: np.zeros(0, complex), repr=False)
+    loops: tuple[DiscreteLoop, ...] = ()  # synthesised, published
 
     def text(self) -> str:
         def margins(name: str, c: DesignCheck) -> str:
@@ -79,6 +133,13 @@ def design_report(spring_number: int, loop_rate_hz: float = PUBLISHED_LOOP_RATE_
         )
         for src in (HinfSource.SYNTHESISED, HinfSource.PUBLISHED)
     }
+    f_loop = np.logspace(-1, np.log10(0.5 * loop_rate_hz * 0.999), 600)
+    loops = tuple(
+        discrete_open_loop(
+            HinfTorqueController(dt, source=src, spring_number=spring_number).feedback_model(), plant, f_loop
+        )
+        for src in (HinfSource.SYNTHESISED, HinfSource.PUBLISHED)
+    )
     return DesignReport(
         spring_number=spring_number,
         gamma=design.gamma,
@@ -89,4 +150,86 @@ def design_report(spring_number: int, loop_rate_hz: float = PUBLISHED_LOOP_RATE_
         synthesised=checks[HinfSource.SYNTHESISED],
         published=checks[HinfSource.PUBLISHED],
         loop_rate_hz=loop_rate_hz,
+        frequency_hz=f,
+        sensitivity=sens,
+        control_sensitivity=k * sens,
+        we=we,
+        wu=wu,
+        k_synthesised=k,
+        k_published=published_response(f),
+        loops=loops,
     )
+
+
+def _db(h: ComplexArray) -> FloatArray:
+    return np.asarray(20.0 * np.log10(np.maximum(np.abs(h), 1e-300)), dtype=np.float64)
+
+
+def write_design_plots(report: DesignReport, out: Path) -> list[Path]:
+    """design_weights (S, KS against gamma/|W|), design_k_bode (designed vs published K(s)) and
+    design_discrete_margins (sampled open loop at the loop rate) as PNGs in `out`."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out.mkdir(parents=True, exist_ok=True)
+    n = report.spring_number
+    f = report.frequency_hz
+    written: list[Path] = []
+
+    fig, (ax_s, ax_ks) = plt.subplots(2, 1, sharex=True, figsize=(7, 7))
+    ax_s.semilogx(f, _db(report.sensitivity), label="|S|")
+    ax_s.semilogx(f, _db(report.gamma / report.we), "--", label="gamma / |W_e|")
+    ax_s.set_ylabel("dB")
+    ax_s.legend()
+    ax_ks.semilogx(f, _db(report.control_sensitivity), label="|K S|")
+    ax_ks.semilogx(f, _db(report.gamma / report.wu), "--", label="gamma / |W_u|")
+    ax_ks.set_ylabel("dB")
+    ax_ks.set_xlabel("frequency [Hz]")
+    ax_ks.legend()
+    fig.suptitle(f"spring {n}: mixed sensitivity, CEP 2015 Table 4 weights, gamma {report.gamma:.4f}")
+    written.append(_save(fig, out / f"design_weights_spring{n}.png", plt))
+
+    fig, (ax_m, ax_p) = plt.subplots(2, 1, sharex=True, figsize=(7, 7))
+    for h, label in (
+        (report.k_synthesised, "designed K(s)"),
+        (report.k_published, "published K(s), ICAR eq. 14"),
+    ):
+        ax_m.semilogx(f, _db(h), label=label)
+        ax_p.semilogx(f, np.degrees(np.unwrap(np.angle(h))), label=label)
+    ax_m.set_ylabel("magnitude [dB]")
+    ax_m.legend()
+    ax_p.set_ylabel("phase [deg]")
+    ax_p.set_xlabel("frequency [Hz]")
+    fig.suptitle(f"spring {n}: H-infinity controller, designed vs published")
+    written.append(_save(fig, out / f"design_k_bode_spring{n}.png", plt))
+
+    fig, (ax_m, ax_p) = plt.subplots(2, 1, sharex=True, figsize=(7, 7))
+    for loop, label in zip(report.loops, ("designed K", "published K"), strict=True):
+        text = f"{label}: GM {loop.gain_margin_db:.1f} dB, PM {loop.phase_margin_deg:.1f} deg"
+        (line,) = ax_m.semilogx(loop.frequency_hz, _db(loop.response), label=text)
+        ax_p.semilogx(
+            loop.frequency_hz, np.degrees(np.unwrap(np.angle(loop.response))), color=line.get_color()
+        )
+        if np.isfinite(loop.crossover_hz):
+            ax_m.axvline(loop.crossover_hz, color=line.get_color(), ls=":", lw=0.8)
+    ax_m.set_ylim(bottom=-80.0)  # |L| dives to -inf at Nyquist, where the ZOH plant has its zero
+    ax_m.axhline(0.0, color="k", lw=0.6)
+    ax_p.axhline(-180.0, color="k", lw=0.6)
+    ax_m.set_ylabel("|L| [dB]")
+    ax_m.legend()
+    ax_p.set_ylabel("phase of L [deg]")
+    ax_p.set_xlabel("frequency [Hz]")
+    fig.suptitle(
+        f"spring {n}: sampled open loop at {report.loop_rate_hz:.0f} Hz "
+        "(one sample of delay, 50 Hz Butterworth)"
+    )
+    written.append(_save(fig, out / f"design_discrete_margins_spring{n}.png", plt))
+    return written
+
+
+def _save(fig: object, path: Path, plt: object) -> Path:
+    fig.savefig(path, dpi=90)  # type: ignore[attr-defined]
+    plt.close(fig)  # type: ignore[attr-defined]
+    return path

@@ -18,6 +18,7 @@ from typing import Protocol
 
 from controller.control.torque_signals import TorqueSignal
 from controller.errors import ConfigurationError
+from controller.plant.patient import ImposedMotion
 
 
 def _finite(name: str, value: float) -> None:
@@ -113,9 +114,13 @@ class FreeKnee:
 
 @dataclass(frozen=True, slots=True)
 class ImposedKneeMotion:
-    """A stiff external motion of the output (a person, or a second motor as in Kong 2009 sec. V-B)."""
+    """A stiff external motion of the output (a person, or a second motor as in Kong 2009 sec. V-B).
 
-    profile: MotionProfile
+    `motion` is a plain description (controller.plant.patient), so the lockstep twin and the
+    simulator's control endpoint impose the same profile; on the real device a rig follows it.
+    """
+
+    motion: ImposedMotion
     description: str
 
 

@@ -21,6 +21,7 @@ from controller.identify.dut import DesiredTorque, DeviceUnderTest, HeldKnee, Im
 from controller.identify.frf import BandwidthEstimate, FrequencyResponse, measure_bandwidth
 from controller.identify.progress import ProgressCallback, no_progress
 from controller.identify.signals import ChirpSpec
+from controller.plant.patient import DEFAULT_APPROACH_S, AngleChirpMotion
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -89,6 +90,19 @@ class ImposedChirpSpec:
         default_factory=lambda: ChirpSpec(amplitude=1.0, stop_hz=8.0, sweep_s=40.0, repetitions=2)
     )
 
+    def motion(self) -> AngleChirpMotion:
+        """The imposed motion: the chirp's phase, this amplitude of angle, after a 2 s approach."""
+        c = self.chirp
+        return AngleChirpMotion(
+            centre_rad=self.centre_rad,
+            amplitude_rad=self.amplitude_rad,
+            start_hz=c.start_hz,
+            stop_hz=c.stop_hz,
+            sweep_s=c.sweep_s,
+            repetitions=c.repetitions,
+            approach_s=DEFAULT_APPROACH_S,
+        )
+
     def __post_init__(self) -> None:
         if not (math.isfinite(self.amplitude_rad) and 0.0 < self.amplitude_rad <= 0.3):
             raise ConfigurationError(f"amplitude_rad={self.amplitude_rad}: must lie in (0, 0.3] rad")
@@ -112,32 +126,26 @@ def impedance_bandwidth(
     if not (math.isfinite(gain) and 0.0 < gain <= 200.0):
         raise ConfigurationError(f"gain={gain}: must lie in (0, 200]")
     rate = dut.loop_rate_hz
-    x = spec.chirp.samples(rate)
-    dx = np.gradient(x, 1.0 / rate)
-    amp, centre = spec.amplitude_rad, spec.centre_rad
-    ramp_s = 2.0
-
-    def profile(t_s: float) -> tuple[float, float]:
-        # Ramp to the centre posture first, then the chirp; the profile is sampled at the loop rate.
-        if t_s < ramp_s:
-            u = max(t_s, 0.0) / ramp_s
-            return centre * (3.0 * u * u - 2.0 * u**3), centre * 6.0 * u * (1.0 - u) / ramp_s
-        k = min(int((t_s - ramp_s) * rate), x.size - 1)
-        return centre + amp * float(x[k]), amp * float(dx[k])
+    spec.chirp.check_sampling(rate)
+    motion = spec.motion()
+    centre = spec.centre_rad
 
     progress(0.0, f"{test.value} FRF: the output is moved by an imposed oscillation")
     stiffness, damping = (gain, 0.0) if test is ImpedanceTest.STIFFNESS else (0.0, gain)
-    dut.set_fixture(ImposedKneeMotion(profile, "chirp of knee angle"))
-    lead = round(ramp_s * rate)
-    n = lead + x.size
+    dut.set_fixture(ImposedKneeMotion(motion, "chirp of knee angle"))
+    # The drive takes the knee to the centre posture first; only the oscillation is analysed.
+    lead = round(motion.approach_s * rate)
+    n = lead + round(motion.duration_s * rate)
     angle = np.empty(n)
     velocity = np.empty(n)
     torque = np.empty(n)
     t = np.empty(n)
     marks = set(_progress_every(progress, n, test.value))
+    law = Impedance(stiffness, damping, reference_angle_rad=centre)
     for k in range(n):
-        # The impedance law acts about the centre posture, so the ramp does not load the spring.
-        dut.apply(Impedance(stiffness, damping, reference_angle_rad=centre))
+        # Transparent (zero torque) while the knee is taken to the centre posture, so that the
+        # approach does not load the spring; the impedance law about the centre from then on.
+        dut.apply(law if k >= lead else DesiredTorque(0.0))
         dut.step()
         s = dut.read()
         angle[k], velocity[k], torque[k], t[k] = (

@@ -32,46 +32,12 @@ from controller.identify.dut import (
     Idle,
     ImposedKneeMotion,
     KneeFixture,
-    MotionProfile,
 )
-from controller.modes import PatientBehaviour, TorqueControllerKind
+from controller.modes import TorqueControllerKind
 from controller.plant.orthosis import SimulatedOrthosis
 from controller.plant.parameters import PlantParameters, default_parameters
-from controller.plant.patient import CompliantPatient, HeldPatient
+from controller.plant.patient import CompliantPatient, HeldPatient, imposed_motion_patient
 from controller.sim.chain_rig import LockstepRig, RigDrive
-
-
-class ImposedMotionPatient:
-    """A stiff PD that drags the knee along a profile: the second motor of Kong 2009 sec. V-B, or a
-    person imposing oscillations on the output shaft (CEP 2015 sec. 4.4)."""
-
-    behaviour = PatientBehaviour.RESISTING  # a resisting patient whose intent is the test profile
-
-    def __init__(
-        self,
-        profile: MotionProfile,
-        start_s: float,
-        *,
-        stiffness_nm_per_rad: float = 3000.0,
-        damping_nm_s_per_rad: float = 50.0,
-    ) -> None:
-        self.profile = profile
-        self.start_s = start_s
-        self.stiffness_nm_per_rad = stiffness_nm_per_rad
-        self.damping_nm_s_per_rad = damping_nm_s_per_rad
-
-    @property
-    def constrains_leg(self) -> bool:
-        return False
-
-    def torque_nm(self, t_s: float, knee_angle_rad: float, knee_velocity_rad_per_s: float) -> float:
-        angle, velocity = self.profile(t_s - self.start_s)
-        return self.stiffness_nm_per_rad * (angle - knee_angle_rad) + self.damping_nm_s_per_rad * (
-            velocity - knee_velocity_rad_per_s
-        )
-
-    def gait_progress(self, t_s: float) -> float | None:
-        return None
 
 
 @dataclass(frozen=True, slots=True)
@@ -177,7 +143,7 @@ class LockstepDut:
             o.set_thigh_angle(o.true_knee_angle_rad)
             o.set_patient(CompliantPatient())
         elif isinstance(fixture, ImposedKneeMotion):
-            o.set_patient(ImposedMotionPatient(fixture.profile, start_s=o.time_s))
+            o.set_patient(imposed_motion_patient(fixture.motion))
         else:  # pragma: no cover - the union is closed
             raise ConfigurationError(f"fixture {fixture!r}: unknown")
 

@@ -17,6 +17,7 @@ import numpy.typing as npt
 from controller.errors import CalibrationError, ConfigurationError
 from controller.identify.dut import DesiredTorque, DeviceUnderTest, ImposedKneeMotion
 from controller.identify.progress import ProgressCallback, no_progress
+from controller.plant.patient import DEFAULT_APPROACH_S, VelocityStrokeMotion
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -64,12 +65,21 @@ def fit_motor_impedance(
 
 @dataclass(frozen=True, slots=True)
 class ImpedanceTestSpec:
-    """Constant-velocity strokes between two knee angles, one pair (flex, extend) per speed."""
+    """Constant-velocity strokes between two knee angles, one pair (flex, extend) per speed.
+
+    Each stroke is a trapezoid of velocity: it accelerates at `acceleration_rad_per_s2`, cruises and
+    decelerates to rest at the other angle. Only the cruise is fitted, from `settle_s` after it
+    begins: eq. 35 describes the impedance at constant velocity, and a torque loop with integral
+    action (PI, the DOB's 1/(1 - Q)) answers a step of imposed velocity with a transient that decays
+    but is not an impedance. A velocity step at each reversal (an infinitely stiff second motor)
+    would excite that transient in every stroke, and at 2 rad/s a stroke of 0.4 s is all transient.
+    """
 
     speeds_rad_per_s: tuple[float, ...] = (0.25, 0.5, 1.0, 1.5, 2.0)
-    low_angle_rad: float = 0.3
-    high_angle_rad: float = 1.1
-    settle_fraction: float = 0.3  # the start of each stroke is left out (acceleration)
+    low_angle_rad: float = 0.2
+    high_angle_rad: float = 1.4
+    acceleration_rad_per_s2: float = 10.0
+    settle_s: float = 0.25
 
     def __post_init__(self) -> None:
         if not self.speeds_rad_per_s:
@@ -82,20 +92,30 @@ class ImpedanceTestSpec:
                 f"low_angle_rad={self.low_angle_rad}, high_angle_rad={self.high_angle_rad}: "
                 "need 0 <= low < high <= 1.8"
             )
-        if not 0.0 <= self.settle_fraction < 0.9:
-            raise ConfigurationError(f"settle_fraction={self.settle_fraction}: must lie in [0, 0.9)")
+        if not (math.isfinite(self.acceleration_rad_per_s2) and 0.5 <= self.acceleration_rad_per_s2 <= 200.0):
+            raise ConfigurationError(
+                f"acceleration_rad_per_s2={self.acceleration_rad_per_s2}: must lie in [0.5, 200] rad/s^2"
+            )
+        if not (math.isfinite(self.settle_s) and 0.0 <= self.settle_s <= 5.0):
+            raise ConfigurationError(f"settle_s={self.settle_s}: must lie in [0, 5] s")
+        span = self.high_angle_rad - self.low_angle_rad
+        for v in self.speeds_rad_per_s:
+            ramp_s = v / self.acceleration_rad_per_s2
+            if span / v - ramp_s <= self.settle_s:
+                raise ConfigurationError(
+                    f"speeds_rad_per_s: at {v} rad/s the cruise over {span:.2f} rad lasts "
+                    f"{span / v - ramp_s:.2f} s, not more than settle_s={self.settle_s} s"
+                )
 
-
-def _stroke_profile(spec: ImpedanceTestSpec) -> tuple[list[tuple[float, float, float, float]], float]:
-    """(start time, duration, start angle, velocity) of each stroke after a 2 s approach."""
-    strokes: list[tuple[float, float, float, float]] = []
-    t = 2.0
-    span = spec.high_angle_rad - spec.low_angle_rad
-    for v in spec.speeds_rad_per_s:
-        for start, vel in ((spec.low_angle_rad, v), (spec.high_angle_rad, -v)):
-            strokes.append((t, span / v, start, vel))
-            t += span / v
-    return strokes, t
+    def motion(self) -> VelocityStrokeMotion:
+        """The strokes the output is driven through, after a 2 s approach to the low angle."""
+        return VelocityStrokeMotion(
+            speeds_rad_per_s=self.speeds_rad_per_s,
+            low_angle_rad=self.low_angle_rad,
+            high_angle_rad=self.high_angle_rad,
+            acceleration_rad_per_s2=self.acceleration_rad_per_s2,
+            approach_s=DEFAULT_APPROACH_S,
+        )
 
 
 @dataclass(frozen=True, slots=True)
@@ -103,51 +123,80 @@ class ImpedanceTestResult:
     fit: ImpedanceFit
     velocity_rad_per_s: FloatArray
     resistive_torque_nm: FloatArray
+    motion_offset_s: float  # how late the measured strokes ran on the procedure's clock
+
+
+#: How far the imposed motion may run ahead of or behind the procedure's clock, s: the rig (or the
+#: simulator in another process) starts it when the fixture is set, the procedure once confirmed.
+MAX_MOTION_OFFSET_S = 1.0
+
+
+def motion_offset_ticks(measured_angle_rad: FloatArray, planned_angle_rad: FloatArray, max_ticks: int) -> int:
+    """Ticks by which the measured angle lags the plan (negative: leads), by least squares.
+
+    `planned_angle_rad` holds the plan from `max_ticks` before the first measured tick to `max_ticks`
+    after the last one; the offset minimises the mean squared difference.
+    """
+    n = measured_angle_rad.size
+    if planned_angle_rad.size != n + 2 * max_ticks:
+        raise ConfigurationError(
+            f"planned_angle_rad: {planned_angle_rad.size} samples, {n + 2 * max_ticks} expected"
+        )
+    errors = [
+        float(np.mean((measured_angle_rad - planned_angle_rad[max_ticks - lag : max_ticks - lag + n]) ** 2))
+        for lag in range(-max_ticks, max_ticks + 1)
+    ]
+    return int(np.argmin(errors)) - max_ticks
 
 
 def motor_impedance_test(
     dut: DeviceUnderTest, spec: ImpedanceTestSpec | None = None, *, progress: ProgressCallback = no_progress
 ) -> ImpedanceTestResult:
-    """Kong 2009 Fig. 17 / Table III with the torque loop asked for zero torque."""
+    """Kong 2009 Fig. 17 / Table III with the torque loop asked for zero torque.
+
+    The fitted windows are placed on the strokes as measured: the offset between the procedure's
+    clock and the imposed motion (which starts when the fixture is set, on a rig or in the simulator)
+    is found from the knee angle before the cruise samples are picked.
+    """
     spec = spec or ImpedanceTestSpec()
-    strokes, total_s = _stroke_profile(spec)
-    low = spec.low_angle_rad
-
-    def profile(t_s: float) -> tuple[float, float]:
-        if t_s < 2.0:
-            u = max(t_s, 0.0) / 2.0
-            return low * (3.0 * u * u - 2.0 * u**3), low * 3.0 * u * (1.0 - u)
-        for start, duration, angle, vel in strokes:
-            if t_s < start + duration:
-                return angle + vel * (t_s - start), vel
-        return low, 0.0
-
+    motion = spec.motion()
+    strokes = motion.strokes()
     progress(0.0, "motor impedance: the output is driven at constant speeds, desired torque 0")
-    dut.set_fixture(ImposedKneeMotion(profile, "constant-velocity strokes"))
+    dut.set_fixture(ImposedKneeMotion(motion, "constant-velocity strokes"))
     rate = dut.loop_rate_hz
-    n = round(total_s * rate)
-    velocity: list[float] = []
-    torque: list[float] = []
-    stroke = 0
+    lead = round(motion.approach_s * rate)
+    n = lead + round(motion.duration_s * rate)
+    angle = np.empty(n)
+    velocity = np.empty(n)
+    torque = np.empty(n)
+    index = 0
     for k in range(n):
         dut.apply(DesiredTorque(0.0))
         dut.step()
         s = dut.read()
-        t = k / rate
-        while stroke < len(strokes) and t >= strokes[stroke][0] + strokes[stroke][1]:
-            stroke += 1
-            progress(0.95 * stroke / len(strokes), f"motor impedance: stroke {stroke}/{len(strokes)}")
-        if stroke < len(strokes):
-            start, duration, _, _ = strokes[stroke]
-            if t >= start + spec.settle_fraction * duration:
-                velocity.append(s.knee_velocity_rad_per_s)
-                torque.append(-s.measured_torque_nm)
-    w = np.asarray(velocity)
-    tau = np.asarray(torque)
+        angle[k], velocity[k], torque[k] = s.knee_angle_rad, s.knee_velocity_rad_per_s, -s.measured_torque_nm
+        t = k / rate - motion.approach_s
+        while index < len(strokes) and t >= strokes[index].start_s + strokes[index].duration_s:
+            index += 1
+            progress(0.95 * index / len(strokes), f"motor impedance: stroke {index}/{len(strokes)}")
+    dut.apply(DesiredTorque(0.0))
+    max_ticks = round(MAX_MOTION_OFFSET_S * rate)
+    strokes_part = slice(lead, n)
+    plan_t = (np.arange(lead - max_ticks, n + max_ticks) - lead) / rate
+    planned = np.array([motion.at(float(t))[0] for t in plan_t])
+    lag = motion_offset_ticks(angle[strokes_part], planned, max_ticks)
+    # Motion time of every measured tick, with the offset removed.
+    t_motion = (np.arange(n) - lead - lag) / rate
+    keep = np.zeros(n, dtype=bool)
+    for stroke in strokes:
+        u = t_motion - stroke.start_s
+        keep |= (u >= stroke.ramp_s + spec.settle_s) & (u < stroke.ramp_s + stroke.cruise_s)
+    w = velocity[keep]
+    tau = torque[keep]
     fit = fit_motor_impedance(w, tau)
     progress(
         1.0,
         f"motor impedance: a1 {fit.bias_nm:.3g} N m, a2 {fit.friction_nm:.3g} N m, "
-        f"a3 {fit.damping_nm_s_per_rad:.3g} N m s/rad",
+        f"a3 {fit.damping_nm_s_per_rad:.3g} N m s/rad (motion offset {lag / rate * 1000:.0f} ms)",
     )
-    return ImpedanceTestResult(fit, w, tau)
+    return ImpedanceTestResult(fit, w, tau, lag / rate)

@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from controller.identify.design_report import design_report, write_design_plots
 from controller.identify.frequency_response import ImpedanceTest, impedance_bandwidth
 from controller.identify.lockstep_dut import LockstepDut, LockstepOptions
 from controller.identify.motor_impedance import motor_impedance_test
@@ -189,6 +190,16 @@ def _job_stiffness(kv: float) -> JobResult:
     return JobResult((row,))
 
 
+def _kong_note(kind: TorqueControllerKind) -> str:
+    """Why the velocity-sourced SEA differs from Kong's torque-sourced motor (docs/characterization.md)."""
+    if kind is TorqueControllerKind.HINF:
+        return "; no integrator in K(s): a damper, a3 ~ N (60/2 pi) / K(0)"
+    return (
+        "; integral action: zero torque at constant speed, a3 is the loop's leftover ringing"
+        " (docs/characterization.md)"
+    )
+
+
 def _job_kong(kind: TorqueControllerKind) -> JobResult:
     result = motor_impedance_test(LockstepDut(LockstepOptions(spring_number=3, torque_controller=kind)))
     fit = result.fit
@@ -203,7 +214,7 @@ def _job_kong(kind: TorqueControllerKind) -> JobResult:
             paper[i] if paper else None,
             values[i],
             unit,
-            f"fit rms {fit.residual_rms_nm:.3f} N m" if i == 2 else "",
+            f"fit rms {fit.residual_rms_nm:.3f} N m" + _kong_note(kind) if i == 2 else "",
         )
         for i, (name, unit) in enumerate(names)
     )
@@ -349,6 +360,8 @@ def main(argv: Sequence[str]) -> int:
         for res in results:
             plots.update(res.plots)
         write_plots(plots, args.out)
+        # The design report's plots: S and KS against the weights, K(s), discrete margins (spring 3).
+        write_design_plots(design_report(3), args.out)
     if args.update_readme:
         update_readme(args.readme, table)
     sys.stdout.write(table)

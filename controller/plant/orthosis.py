@@ -15,6 +15,7 @@ stays stable whatever the step. With the leg held (I_H -> infinity) the knee doe
 from __future__ import annotations
 
 import math
+from collections import deque
 
 from controller.errors import ConfigurationError
 from controller.plant.encoders import IncrementalEncoder
@@ -30,6 +31,7 @@ _RAD_PER_S_PER_RPM = _TWO_PI / 60.0
 
 #: Fade-in of a newly selected patient's muscle torque, s.
 PATIENT_ONSET_S = 1.5
+
 
 class SimulatedOrthosis:
     """One orthosis with one patient, stepped in simulated time (no wall clock anywhere)."""
@@ -57,11 +59,17 @@ class SimulatedOrthosis:
         self._eps = d.friction_smoothing_rad_per_s
         self._loss = 1.0 / d.gear_efficiency - 1.0
         self._h_max = 1.0 / p.physics_rate_hz
+        self._inv_n = 1.0 / self._n
+        self._step_dt_s = math.nan  # step length the cached terms below are for
+        self._step_terms = (1, self._h_max, 0.0, 1.0, 0.0)
         self._k_ext = p.spring.stiffness_extension_nm_per_rad
         self._k_comp = p.spring.stiffness_compression_nm_per_rad
         self._b = p.spring.backlash_rad
         self._i_leg = p.leg.inertia_kg_m2
         self._overcurrent_a = 1.05 * d.peak_current_a
+        self._setpoint_delay_s = d.setpoint_delay_s
+        # Set-points not yet acting on the velocity loop: (time due, rad/s), oldest first.
+        self._pending_setpoints: deque[tuple[float, float]] = deque()
         self._patient: Patient = patient or HeldPatient()
         self._patient_since_s = 0.0  # the patient's own time origin
         self._onset_since_s = -math.inf  # the patient present at start is fully engaged
@@ -94,7 +102,9 @@ class SimulatedOrthosis:
         """
         self._patient = patient
         self._patient_since_s = self.time_s
-        self._onset_since_s = self.time_s
+        # A test rig's drive (ImposedMotionPatient) engages at once: a faded-in hold would let the
+        # shank drop under gravity and load the spring before the test begins.
+        self._onset_since_s = -math.inf if getattr(patient, "engages_at_once", False) else self.time_s
         if patient.constrains_leg:
             self.knee_velocity_rad_per_s = 0.0
 
@@ -103,12 +113,17 @@ class SimulatedOrthosis:
     def set_power_stage(self, enabled: bool) -> None:
         if self.powered and not enabled:
             self.loop.power_off()
+            self._pending_setpoints.clear()
         self.powered = enabled
 
     def set_target_velocity_rpm(self, rpm: float) -> None:
+        """New set-point; it reaches the velocity loop `setpoint_delay_s` later (DriveParameters)."""
         if not math.isfinite(rpm):
             raise ConfigurationError(f"target velocity {rpm} rpm: must be finite")
-        self.loop.set_target(rpm * _RAD_PER_S_PER_RPM)
+        if self._setpoint_delay_s > 0.0:
+            self._pending_setpoints.append((self.time_s + self._setpoint_delay_s, rpm * _RAD_PER_S_PER_RPM))
+        else:
+            self.loop.set_target(rpm * _RAD_PER_S_PER_RPM)
 
     def set_current_limit_a(self, limit_a: float, peak_a: float | None = None) -> None:
         """The drive's configured continuous current limit (EPOS 0x6410.1) and output limit (0x6410.2).
@@ -131,15 +146,22 @@ class SimulatedOrthosis:
             raise ConfigurationError(f"dt_s={dt_s}: must be finite and >= 0")
         if dt_s == 0.0:
             return
-        n_sub = math.ceil(dt_s / self._h_max - 1e-9)
-        h = dt_s / n_sub
         # Locals: this loop is the simulator's hot path. The EPOS PI (EposVelocityLoop.update) is
-        # inlined on its state, which is written back after the loop.
-        n = self._n
-        inv_n = 1.0 / n
-        jm = self._jm
-        h_over_jm = h / jm
-        visc = 1.0 + h * self._bm / jm
+        # inlined on its state, which is written back after the loop. What depends only on the step
+        # length is computed once per length.
+        if dt_s != self._step_dt_s:
+            n_sub = math.ceil(dt_s / self._h_max - 1e-9)
+            h = dt_s / n_sub
+            self._step_terms = (
+                n_sub,
+                h,
+                h / self._jm,
+                1.0 + h * self._bm / self._jm,
+                h / self._i_leg,
+            )
+            self._step_dt_s = dt_s
+        n_sub, h, h_over_jm, visc, h_over_il = self._step_terms
+        inv_n = self._inv_n
         kt = self._kt
         coulomb = self._coulomb
         eps = self._eps
@@ -148,7 +170,6 @@ class SimulatedOrthosis:
         k_ext = 0.0 if self.spring_broken else self._k_ext
         k_comp = 0.0 if self.spring_broken else self._k_comp
         b = self._b
-        h_over_il = h / self._i_leg
         loop = self.loop
         leg = self.leg
         passive = leg.passive_torque_nm
@@ -177,14 +198,25 @@ class SimulatedOrthosis:
         t = self.time_s
         tau_s = 0.0
         tau_h = 0.0
+        pending = self._pending_setpoints
         for _ in range(n_sub):
+            if pending and pending[0][0] <= t + 1e-9:
+                # A delayed set-point falls due at the start of this sub-step.
+                while pending and pending[0][0] <= t + 1e-9:
+                    loop.set_target(pending.popleft()[1])
+                target = loop.target_velocity_rad_per_s
+            # Spring behind the backlash; friction magnitude: Coulomb + gear losses growing with
+            # the load (|tau_s| taken from the branch rather than by abs()).
             d = qm * inv_n - ql
             if d > b:
                 tau_s = k_comp * (d - b)
+                f_mag = coulomb + loss * tau_s * inv_n
             elif d < -b:
                 tau_s = k_ext * (d + b)
+                f_mag = coulomb + loss * -tau_s * inv_n
             else:
                 tau_s = 0.0
+                f_mag = coulomb
             vm += a_f * (wm - vm)
             if powered:
                 err = target - vm
@@ -204,10 +236,9 @@ class SimulatedOrthosis:
             else:
                 current = 0.0
                 heat -= heat * heat_rate
-            # Motor: drive minus load; friction (Coulomb + gear losses growing with the load, viscous)
-            # taken implicitly so the smoothing slope never destabilises the step.
+            # Motor: drive minus load; friction (and the viscous term) taken implicitly so the
+            # smoothing slope never destabilises the step.
             drive = kt * current - tau_s * inv_n
-            f_mag = coulomb + loss * abs(tau_s) * inv_n
             if wm > eps:
                 wm = (wm + h_over_jm * (drive - f_mag)) / visc
             elif wm < -eps:
@@ -216,15 +247,15 @@ class SimulatedOrthosis:
                 wm = (wm + h_over_jm * drive) / (visc + h_over_jm * f_mag / eps)
             qm += h * wm
             t += h
-            if held:
-                wl = 0.0
-                tau_h = 0.0
-            else:
+            if not held:
                 tau_h = human(t - since, ql, wl)
                 if t - onset < PATIENT_ONSET_S:
                     tau_h *= max(0.0, (t - onset) / PATIENT_ONSET_S)
                 wl += h_over_il * (tau_s + tau_h + passive(ql, wl))
                 ql += h * wl
+        if held:
+            wl = 0.0
+            tau_h = 0.0
         loop.measured_velocity_rad_per_s = vm
         loop.integral_a = integ
         loop.heat_a2 = heat
@@ -273,7 +304,10 @@ class SimulatedOrthosis:
         """Torque the spring puts on the knee now (positive flexes)."""
         if self.spring_broken:
             return 0.0
-        d = self.true_deflection_rad
+        # true_deflection_rad inlined: the identification procedures read this every tick.
+        m = self.motor_angle_rad / self._n - self.knee_angle_rad
+        b = self._b
+        d = m - b if m > b else (m + b if m < -b else 0.0)
         return (self._k_comp if d > 0.0 else self._k_ext) * d
 
     @property

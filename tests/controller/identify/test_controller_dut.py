@@ -9,6 +9,7 @@ from controller.errors import CalibrationError, ConfigurationError
 from controller.identify.controller_dut import ControllerDut, FixtureConfirmation, fixture_behaviour
 from controller.identify.dut import DutSample, FreeKnee, HeldKnee, ImposedKneeMotion, MotorVelocity
 from controller.modes import PatientBehaviour
+from controller.plant.patient import VelocityStrokeMotion
 
 
 def sample(k: int) -> DutSample:
@@ -72,7 +73,7 @@ def test_fixtures_map_to_simulated_patients() -> None:
     assert fixture_behaviour(HeldKnee()) is PatientBehaviour.HELD
     assert fixture_behaviour(FreeKnee()) is PatientBehaviour.COMPLIANT
     with pytest.raises(ConfigurationError, match="imposed"):
-        fixture_behaviour(ImposedKneeMotion(lambda t: (0.0, 0.0), "rig"))
+        fixture_behaviour(ImposedKneeMotion(VelocityStrokeMotion(), "rig"))
     dut = ControllerDut(200.0, lambda f: None)
     with pytest.raises(CalibrationError, match="torque sensor"):
-        dut.set_fixture(ImposedKneeMotion(lambda t: (0.0, 0.0), "rig"))
+        dut.set_fixture(ImposedKneeMotion(VelocityStrokeMotion(), "rig"))

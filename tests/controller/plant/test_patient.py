@@ -1,18 +1,28 @@
 import math
 
+import numpy as np
 import pytest
 
 from controller.control.gait_reference import GaitReference
 from controller.errors import ConfigurationError
+from controller.identify.signals import ChirpSpec
 from controller.modes import PatientBehaviour
+from controller.plant.orthosis import SimulatedOrthosis
+from controller.plant.parameters import default_parameters
 from controller.plant.patient import (
+    AngleChirpMotion,
     CompliantParameters,
     FatiguingParameters,
     FatiguingPatient,
+    HeldPatient,
     ResistingParameters,
     SpasticParameters,
+    VelocityStrokeMotion,
     WalkerParameters,
+    imposed_motion_patient,
     make_patient,
+    motion_from_wire,
+    motion_to_wire,
 )
 
 
@@ -103,3 +113,83 @@ def test_patient_parameters_from_plain_numbers() -> None:
         except ConfigurationError:
             continue
         raise AssertionError(f"{bad} was accepted")
+
+
+# -- imposed motion -------------------------------------------------------------------------------
+
+
+def test_angle_chirp_is_the_torque_chirp_in_angle_and_its_velocity_is_the_derivative() -> None:
+    motion = AngleChirpMotion(centre_rad=0.5, amplitude_rad=0.05, stop_hz=8.0, sweep_s=6.0, repetitions=2)
+    rate = 200.0
+    x = ChirpSpec(amplitude=1.0, stop_hz=8.0, sweep_s=6.0, repetitions=2).samples(rate)
+    angles = np.array([motion.at(k / rate)[0] for k in range(x.size)])
+    assert np.max(np.abs((angles - 0.5) / 0.05 - x)) < 1e-9
+    h = 1e-6
+    for t in (0.3, 2.9, 3.1, 5.5, 7.7):  # both halves of both sweeps
+        numeric = (motion.at(t + h)[0] - motion.at(t - h)[0]) / (2 * h)
+        assert motion.at(t)[1] == pytest.approx(numeric, rel=1e-5, abs=1e-6)
+    assert motion.at(-1.0) == (0.5, 0.0) and motion.at(motion.duration_s) == (0.5, 0.0)
+    sine = AngleChirpMotion(start_hz=1.0, stop_hz=1.0, sweep_s=2.0, repetitions=1)
+    assert sine.at(0.25)[0] == pytest.approx(sine.centre_rad + sine.amplitude_rad)  # a 1 Hz sine
+
+
+def test_velocity_strokes_cruise_at_each_speed_both_ways_and_are_continuous() -> None:
+    motion = VelocityStrokeMotion(speeds_rad_per_s=(0.5, 2.0), low_angle_rad=0.2, high_angle_rad=1.0)
+    strokes = motion.strokes()
+    assert [s.velocity_rad_per_s for s in strokes] == [0.5, -0.5, 2.0, -2.0]
+    for s in strokes:
+        mid = s.start_s + s.ramp_s + s.cruise_s / 2
+        assert motion.at(mid)[1] == pytest.approx(s.velocity_rad_per_s)
+        end_angle = motion.at(s.start_s + s.duration_s - 1e-9)[0]
+        assert end_angle == pytest.approx(1.0 if s.velocity_rad_per_s > 0 else 0.2, abs=1e-6)
+    t = np.arange(0.0, motion.duration_s, 1e-3)
+    angle = np.array([motion.at(float(v))[0] for v in t])
+    assert np.max(np.abs(np.diff(angle))) < 2.0 * 1e-3 * 1.01  # no jumps: at most the top speed
+    assert motion.at(motion.duration_s + 1.0) == (0.2, 0.0)
+
+
+def test_motions_travel_as_plain_values_and_bad_ones_are_refused_by_name() -> None:
+    for motion in (AngleChirpMotion(sweep_s=6.0), VelocityStrokeMotion(speeds_rad_per_s=(0.5, 1.0))):
+        wire = motion_to_wire(motion)
+        assert all(isinstance(v, str | int | float | list) for v in wire.values())
+        assert motion_from_wire(wire) == motion
+    with pytest.raises(ConfigurationError, match="kind"):
+        motion_from_wire({"kind": "sine_of_torque"})
+    with pytest.raises(ConfigurationError, match="speed_rad_per_s"):
+        motion_from_wire({"kind": "velocity_strokes", "speed_rad_per_s": [1.0]})
+    with pytest.raises(ConfigurationError, match="amplitude_rad"):
+        motion_from_wire({"kind": "angle_chirp", "amplitude_rad": float("nan")})
+    with pytest.raises(ConfigurationError, match="speeds_rad_per_s"):
+        motion_from_wire({"kind": "velocity_strokes", "speeds_rad_per_s": [9.0]})
+    with pytest.raises(ConfigurationError, match="repetitions"):
+        motion_from_wire({"kind": "angle_chirp", "repetitions": 1.5})
+    with pytest.raises(ConfigurationError, match="knee must stay"):
+        AngleChirpMotion(centre_rad=0.1, amplitude_rad=0.2)
+
+
+def test_imposing_drive_approaches_from_where_the_knee_is_then_follows_the_motion() -> None:
+    motion = VelocityStrokeMotion(speeds_rad_per_s=(1.0,), approach_s=2.0)
+    patient = imposed_motion_patient(motion)
+    assert patient.engages_at_once and not patient.constrains_leg
+    assert patient.target(0.0, 0.9) == (0.9, 0.0)  # starts where the knee is
+    assert patient.target(1.0, 0.0)[0] == pytest.approx((0.9 + motion.low_angle_rad) / 2)
+    assert patient.target(2.5, 0.0) == motion.at(0.5)
+    # A stiff PD on the profile: pulls towards it, damps the velocity error.
+    angle, velocity = patient.target(2.5, 0.0)
+    assert patient.torque_nm(2.5, angle - 0.01, velocity) == pytest.approx(30.0)
+    assert patient.torque_nm(2.5, angle, velocity + 0.1) == pytest.approx(-5.0)
+
+
+def test_the_orthosis_follows_an_imposed_motion_without_a_fade_in() -> None:
+    orthosis = SimulatedOrthosis(default_parameters(3), HeldPatient(), knee_angle_rad=0.0)
+    motion = AngleChirpMotion(centre_rad=0.6, amplitude_rad=0.05, stop_hz=2.0, sweep_s=4.0, repetitions=1)
+    orthosis.set_patient(imposed_motion_patient(motion))
+    plan = imposed_motion_patient(motion)  # the same drive's plan, from the same knee angle (0)
+    worst = 0.0
+    dt = 0.005
+    for k in range(round((motion.approach_s + motion.duration_s) / dt)):
+        orthosis.step(dt)
+        worst = max(worst, abs(orthosis.true_knee_angle_rad - plan.target((k + 1) * dt, 0.0)[0]))
+    # The seated shank's weight (about 9 N m at full extension) on a 3000 N m/rad drive: mrad. A
+    # drive that faded in like a person would let the shank drop first (0.07 rad when tried).
+    assert worst < 0.01, worst

@@ -1,0 +1,114 @@
+"""The engineer's characterization tests on the running controller (START_TEST): torque bandwidth
+(CEP 2015 Fig. 14), damping and stiffness control (Fig. 16, Table 5) and the motor impedance test
+(Kong 2009 Table III). Start one, follow its progress, confirm the knee fixture it asks for, fetch
+its result. On the simulated device the fixture is provided by the simulated patient before the
+confirmation is sent (held, relaxed, or driven along the test's imposed motion), as the clinician
+would clamp, free or move the knee with a rig on the real one. Trainees may
+run tests on the simulated device only (as for calibration, backend/device.py)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import APIRouter, HTTPException
+from pydantic import BaseModel, ConfigDict, Field
+
+from backend.context import CareUser, Svc
+from backend.device import _device_kind, _may_drive, _sim_call, _simulator
+from backend.sessions import command
+from controller.errors import ConfigurationError
+from controller.identify.controller_characterization import CharacterizationTest
+from controller.identify.controller_dut import fixture_behaviour
+from controller.identify.dut import FreeKnee, HeldKnee, KneeFixture
+from controller.link.messages import CommandKind
+from controller.modes import DeviceKind
+from controller.plant.patient import ImposedMotion, motion_from_wire
+
+router = APIRouter(tags=["characterization"])
+
+#: Fixtures the simulated patient provides as a behaviour; an imposed motion is sent as its profile.
+_SIM_FIXTURES: dict[str, KneeFixture] = {"held": HeldKnee(), "free": FreeKnee()}
+
+
+def _imposed_motion(wire: object, pending: str) -> ImposedMotion:
+    """The motion the controller asks for (STATUS characterization.fixture_motion), re-checked."""
+    try:
+        if not isinstance(wire, dict):
+            raise ConfigurationError("the controller did not say which motion to impose")
+        return motion_from_wire(wire)
+    except ConfigurationError as exc:
+        raise HTTPException(status_code=409, detail=f"fixture {pending}: {exc}") from exc
+
+
+class TestIn(BaseModel):
+    """What the test needs; omitted values are the paper's protocol. The controller checks again."""
+
+    __test__ = False
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+    test: CharacterizationTest
+    amplitude_nm: float | None = Field(default=None, ge=0.1, le=15.0)  # torque chirp amplitude
+    stop_hz: float | None = Field(default=None, ge=0.5, le=200.0)  # top of the sweep
+    sweep_s: float | None = Field(default=None, ge=1.0, le=120.0)  # one up-and-down sweep
+    repetitions: int | None = Field(default=None, ge=1, le=10)
+    gain: float | None = Field(default=None, gt=0.0, le=200.0)  # damping or stiffness under test
+    amplitude_rad: float | None = Field(default=None, ge=0.01, le=0.3)  # imposed oscillation
+
+
+def _status(svc: Svc) -> dict[str, Any]:
+    reply = command(svc, CommandKind.STATUS)
+    found = reply.data.get("characterization", {})
+    return dict(found) if isinstance(found, dict) else {}
+
+
+@router.post("/api/characterization/tests")
+def start_test(body: TestIn, user: CareUser, svc: Svc) -> dict[str, Any]:
+    _may_drive(svc, user)
+    args = body.model_dump(exclude_none=True, mode="json")
+    reply = command(svc, CommandKind.START_TEST, args)
+    svc.audit_now(user, f"device.test.{body.test.value}", "device", None)
+    found = reply.data.get("characterization", {})
+    return {"ok": True, "characterization": dict(found) if isinstance(found, dict) else {}}
+
+
+@router.get("/api/characterization/status")
+def test_status(user: CareUser, svc: Svc) -> dict[str, Any]:
+    """Test, state (idle, running, succeeded, failed), progress 0..1, message, fixture asked for."""
+    return _status(svc)
+
+
+@router.post("/api/characterization/confirm")
+def confirm_fixture(user: CareUser, svc: Svc) -> dict[str, Any]:
+    """The knee is held, free or moved as the running test asks; on the simulator Genu sets the
+    simulated patient first (for an imposed motion, a stiff drive along the test's profile)."""
+    _may_drive(svc, user)
+    status = _status(svc)
+    pending = str(status.get("fixture", ""))
+    if not pending:
+        raise HTTPException(status_code=409, detail="no test is waiting for a knee fixture")
+    if _device_kind(svc) is DeviceKind.SIMULATED:
+        sim = _simulator(svc, user)
+        fixture = _SIM_FIXTURES.get(pending)
+        if fixture is not None:
+            _sim_call(lambda: sim.set_behaviour(fixture_behaviour(fixture)))
+        else:  # an imposed motion: the simulated patient drives the knee along the test's profile
+            motion = _imposed_motion(status.get("fixture_motion"), pending)
+            _sim_call(lambda: sim.impose_motion(motion))
+    reply = command(svc, CommandKind.START_TEST, {"confirm": True})
+    svc.audit_now(user, f"device.test.fixture.{pending}", "device", None)
+    found = reply.data.get("characterization", {})
+    return {"ok": True, "characterization": dict(found) if isinstance(found, dict) else {}}
+
+
+@router.get("/api/characterization/results/{test}")
+def test_result(test: CharacterizationTest, user: CareUser, svc: Svc) -> dict[str, Any]:
+    """The newest result of `test` on this controller: bandwidth and FRF, or Kong's a1, a2, a3."""
+    if svc.link is None:
+        raise HTTPException(status_code=503, detail="controller not connected")
+    reply = svc.link.request(
+        CommandKind.START_TEST, {"result": test.value}, timeout_s=svc.settings.controller_timeout_s
+    )
+    if not reply.ok:
+        raise HTTPException(status_code=404, detail=reply.reason)
+    result = reply.data.get("result", {})
+    return dict(result) if isinstance(result, dict) else {}

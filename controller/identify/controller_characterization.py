@@ -1,0 +1,403 @@
+"""Frequency-response and motor-impedance tests on the running controller (START_TEST).
+
+The runtime's side of CEP 2015 sec. 4.3.1 / 4.4 and Kong 2009 sec. V-B, built like CALIBRATE
+(controller/identify/controller_calibration.py): START_TEST starts one test in a worker thread on a
+`ControllerDut`; each tick the runtime asks `before_tick` whether the procedure's command replaces
+the chain's (it never does for these tests: their commands are desired torques and impedances, so
+the chain's torque controller and the safety supervisor act on every tick), and reports the tick
+with `after_tick`. A fault or a stop of the session aborts the test. The result (bandwidth with its
+uncertainty and the FRF, or the fitted coefficients) is kept for STATUS and the `result` query and
+written as JSON by the worker (file I/O stays off the loop thread).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import threading
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from enum import StrEnum
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from controller import commands
+from controller.control.chain import ControlChain, TickOutput
+from controller.device.drive_io import DriveFeedback
+from controller.errors import CommandRejected, ConfigurationError, GenuError
+from controller.identify.chain_route import route_command
+from controller.identify.controller_dut import ControllerDut, FixtureConfirmation, fixture_name
+from controller.identify.dut import (
+    DesiredTorque,
+    DutCommand,
+    ImposedKneeMotion,
+    KneeFixture,
+    MotorVelocity,
+    run_for,
+)
+from controller.identify.frequency_response import (
+    FrfRun,
+    ImpedanceTest,
+    ImposedChirpSpec,
+    impedance_bandwidth,
+    torque_bandwidth,
+)
+from controller.identify.lockstep_dut import sample_of
+from controller.identify.motor_impedance import ImpedanceTestResult, motor_impedance_test
+from controller.identify.progress import ProgressCallback, scaled
+from controller.identify.signals import ChirpSpec
+from controller.plant.patient import motion_to_wire
+from controller.sim.chain_rig import RigDrive
+
+#: How long the worker keeps asking the supervisor to enable (it must first see the test run).
+ENABLE_WAIT_S = 2.0
+#: Points of the FRF kept in the result payload (log-spaced), enough for a Bode plot.
+RESULT_FRF_POINTS = 200
+
+
+class CharacterizationTest(StrEnum):
+    TORQUE_BANDWIDTH = "torque_bandwidth"  # CEP 2015 Fig. 14, knee clamped
+    DAMPING = "damping"  # CEP 2015 Fig. 16, T_b against an imposed oscillation
+    STIFFNESS = "stiffness"  # CEP 2015 Table 5, T_k against an imposed oscillation
+    MOTOR_IMPEDANCE = "motor_impedance"  # Kong 2009 Table III, tau_d = 0 against imposed velocities
+
+
+class TestState(StrEnum):
+    __test__ = False  # not a pytest class
+
+    IDLE = "idle"
+    RUNNING = "running"
+    SUCCEEDED = "succeeded"
+    FAILED = "failed"
+
+
+@dataclass(frozen=True, slots=True)
+class TestRequest:
+    """One START_TEST, its arguments re-validated in the controller."""
+
+    __test__ = False
+
+    test: CharacterizationTest
+    chirp: ChirpSpec | None = None  # torque bandwidth: the desired-torque chirp
+    gain: float | None = None  # damping (N m s/rad) or stiffness (N m/rad) of the impedance law
+    imposed: ImposedChirpSpec | None = None  # damping / stiffness: the imposed angle chirp
+
+
+def parse_request(args: Mapping[str, Any], *, torque_limit_nm: float, loop_rate_hz: float) -> TestRequest:
+    """START_TEST {test, ...}: the paper's protocol by default; every given value range-checked."""
+    test = commands.enum_value(args, "test", CharacterizationTest)
+
+    def opt(name: str, default: float, low: float, high: float, unit: str) -> float:
+        value = commands.optional_number(args, name, low=low, high=high, unit=unit)
+        return default if value is None else value
+
+    try:
+        if test is CharacterizationTest.TORQUE_BANDWIDTH:
+            default = ChirpSpec()
+            paper = min(default.amplitude, torque_limit_nm)
+            amplitude = opt("amplitude_nm", paper, 0.1, torque_limit_nm, "N m")
+            chirp = _chirp(args, default, amplitude, loop_rate_hz)
+            return TestRequest(test, chirp=chirp)
+        if test in (CharacterizationTest.DAMPING, CharacterizationTest.STIFFNESS):
+            unit = "N m s/rad" if test is CharacterizationTest.DAMPING else "N m/rad"
+            gain = commands.number(args, "gain", low=0.1, high=200.0, unit=unit)
+            base = ImposedChirpSpec()
+            amplitude_rad = opt("amplitude_rad", base.amplitude_rad, 0.01, 0.3, "rad")
+            imposed = ImposedChirpSpec(
+                amplitude_rad=amplitude_rad,
+                centre_rad=base.centre_rad,
+                chirp=_chirp(args, base.chirp, base.chirp.amplitude, loop_rate_hz),
+            )
+            return TestRequest(test, gain=gain, imposed=imposed)
+    except ConfigurationError as exc:  # a combination ChirpSpec refuses
+        raise CommandRejected(str(exc), field="test") from exc
+    return TestRequest(test)
+
+
+def _chirp(args: Mapping[str, Any], default: ChirpSpec, amplitude: float, rate_hz: float) -> ChirpSpec:
+    def opt(name: str, fallback: float, low: float, high: float, unit: str) -> float:
+        value = commands.optional_number(args, name, low=low, high=high, unit=unit)
+        return fallback if value is None else value
+
+    stop = opt("stop_hz", default.stop_hz, 0.5, rate_hz / 5.0, "Hz")
+    sweep = opt("sweep_s", default.sweep_s, 1.0, 120.0, "s")
+    repetitions = round(opt("repetitions", default.repetitions, 1, 10, ""))
+    return ChirpSpec(amplitude=amplitude, start_hz=0.0, stop_hz=stop, sweep_s=sweep, repetitions=repetitions)
+
+
+def _finite_or_none(value: float) -> float | None:
+    """JSON has no NaN: a bandwidth that was not reached travels as null."""
+    return value if math.isfinite(value) else None
+
+
+def frf_payload(run: FrfRun) -> dict[str, Any]:
+    """Bandwidth, its uncertainty, the coherence verdict and a log-spaced FRF for plotting."""
+    bw = run.bandwidth
+    f = run.frf.frequency_hz
+    keep = np.flatnonzero(f > 0.0)
+    if keep.size > RESULT_FRF_POINTS:
+        idx = np.unique(np.geomspace(1, keep.size, RESULT_FRF_POINTS).astype(int) - 1)
+        keep = keep[idx]
+    return {
+        "bandwidth_hz": _finite_or_none(bw.bandwidth_hz),
+        "lower_hz": _finite_or_none(bw.lower_hz),
+        "upper_hz": _finite_or_none(bw.upper_hz),
+        "uncertainty_hz": _finite_or_none(bw.uncertainty_hz),
+        "reference_gain": bw.reference_gain,
+        "estimator": bw.estimator.value,
+        "coherence_ok": bw.coherence_ok,
+        "low_coherence_bands_hz": [list(b) for b in bw.low_coherence_bands_hz],
+        "repetition_bandwidths_hz": [_finite_or_none(b) for b in bw.repetition_bandwidths_hz],
+        "warnings": list(bw.warnings),
+        "frequency_hz": f[keep].tolist(),
+        "magnitude_db": run.frf.magnitude_db(bw.estimator)[keep].tolist(),
+        "phase_deg": run.frf.phase_deg(bw.estimator)[keep].tolist(),
+        "coherence": np.nan_to_num(run.frf.coherence[keep], nan=0.0).tolist(),
+    }
+
+
+def impedance_payload(result: ImpedanceTestResult) -> dict[str, Any]:
+    """Kong 2009 eq. 35 coefficients a1, a2, a3 of the resistive torque."""
+    fit = result.fit
+    return {
+        "bias_nm": fit.bias_nm,
+        "friction_nm": fit.friction_nm,
+        "damping_nm_s_per_rad": fit.damping_nm_s_per_rad,
+        "residual_rms_nm": fit.residual_rms_nm,
+        "points": fit.points,
+        "motion_offset_s": result.motion_offset_s,
+    }
+
+
+def store_result(directory: Path, payload: Mapping[str, Any]) -> Path:
+    """Write one result atomically as JSON (temporary file + rename)."""
+    directory.mkdir(parents=True, exist_ok=True)
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime(float(payload["finished_unix_s"])))
+    path = directory / f"{payload['test']}-{stamp}.json"
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(payload, indent=1, sort_keys=True) + "\n", encoding="utf-8")
+    os.replace(tmp, path)
+    return path
+
+
+class ControllerCharacterization:
+    """One test at a time on the running controller; see the module docstring."""
+
+    def __init__(
+        self,
+        loop_rate_hz: float,
+        *,
+        has_reference_torque: bool = False,
+        reference_torque: Callable[[], float] | None = None,
+        fixture_setter: Callable[[KneeFixture], None] | None = None,
+        wall_clock: Callable[[], float] = time.time,
+    ) -> None:
+        self._rate = loop_rate_hz
+        self._reference = reference_torque
+        self._has_reference = has_reference_torque or reference_torque is not None
+        self._confirmation = FixtureConfirmation()
+        self._fixture_setter = fixture_setter or self._confirmation
+        self._wall = wall_clock
+        self._lock = threading.Lock()
+        self._test: CharacterizationTest | None = None
+        self._state = TestState.IDLE
+        self._progress = 0.0
+        self._message = ""
+        self._results: dict[CharacterizationTest, dict[str, Any]] = {}
+        self._dut: ControllerDut | None = None
+        self._thread: threading.Thread | None = None
+        self._previous: DutCommand = MotorVelocity(0.0)
+        self._drive = RigDrive.VELOCITY
+        self._override_rpm = 0.0
+        self._was_moving = False
+
+    @property
+    def active(self) -> bool:
+        """A test runs, or has ended and the drive has not stopped yet."""
+        return self._dut is not None
+
+    def start(
+        self,
+        request: TestRequest,
+        context: Mapping[str, Any],
+        *,
+        enable: Callable[[], None],
+        disable: Callable[[], None],
+        settle_s: float,
+        store: Callable[[Mapping[str, Any]], Path],
+    ) -> None:
+        """Start `request` in a worker thread (called from the loop thread).
+
+        `context` (torque controller, spring, ...) is copied into the result; `settle_s` is waited
+        at zero torque after enabling so that the supervisor's enable ramp is over before the test.
+        """
+        if self._dut is not None:
+            raise CommandRejected(f"test={request.test.value}: a {self._test} test is running", field="test")
+        dut = ControllerDut(self._rate, self._fixture_setter, has_reference_torque=self._has_reference)
+        with self._lock:
+            self._test, self._state = request.test, TestState.RUNNING
+            self._progress, self._message = 0.0, "starting"
+        self._confirmation.reset()
+        self._dut = dut
+        self._previous, self._drive, self._override_rpm = MotorVelocity(0.0), RigDrive.VELOCITY, 0.0
+        self._was_moving = False
+        self._thread = threading.Thread(
+            target=self._work,
+            args=(dut, request, dict(context), enable, disable, settle_s, store),
+            name=f"test-{request.test.value}",
+            daemon=True,
+        )
+        self._thread.start()
+
+    def confirm_fixture(self) -> bool:
+        return self._confirmation.confirm()
+
+    def abort(self, reason: str) -> None:
+        if self._dut is not None:
+            self._dut.abort(reason)
+            self._confirmation.cancel(reason)
+
+    def result(self, test: CharacterizationTest) -> dict[str, Any] | None:
+        """The newest successful result of `test`, or None."""
+        with self._lock:
+            found = self._results.get(test)
+            return dict(found) if found is not None else None
+
+    # -- the loop thread ------------------------------------------------------------------------------
+
+    def before_tick(self, chain: ControlChain) -> float | None:
+        """The velocity set-point that replaces the chain's this tick, or None if the chain drives."""
+        dut = self._dut
+        if dut is None:
+            return None
+        if dut.aborted is not None:
+            return 0.0
+        command = dut.command
+        if command != self._previous:
+            try:
+                self._drive, self._override_rpm = route_command(chain, command, self._previous)
+            except GenuError as exc:
+                dut.abort(f"command refused: {exc}")
+                self._drive, self._override_rpm = RigDrive.VELOCITY, 0.0
+            self._previous = command
+        if self._drive is RigDrive.CHAIN:
+            return None
+        return self._override_rpm if self._drive is RigDrive.VELOCITY else 0.0
+
+    def after_tick(
+        self, out: TickOutput, feedback: DriveFeedback, sent_rpm: float, fault: str | None, moving: bool
+    ) -> bool:
+        """Report the tick; True once, when the test has ended and the drive stopped."""
+        dut = self._dut
+        if dut is None:
+            return False
+        if fault is not None:
+            self.abort(fault)
+        elif self._was_moving and not moving:
+            self.abort("the session stopped during the test")
+        self._was_moving = moving
+        reference = self._reference() if self._reference is not None else None
+        dut.publish(sample_of(out, feedback, sent_rpm, reference))
+        thread = self._thread
+        if thread is None or thread.is_alive() or moving:
+            return False
+        thread.join()
+        self._dut, self._thread = None, None
+        return True
+
+    def status(self) -> dict[str, Any]:
+        with self._lock:
+            pending = self._confirmation.pending
+            test = self._test
+            return {
+                "test": test.value if test is not None else "",
+                "progress": self._progress,
+                "message": self._message,
+                "state": self._state.value,
+                "fixture": fixture_name(pending) if pending is not None else "",
+                # What the rig (or the simulated patient) is to impose, for the one who confirms.
+                "fixture_motion": (
+                    motion_to_wire(pending.motion) if isinstance(pending, ImposedKneeMotion) else None
+                ),
+                "results": sorted(t.value for t in self._results),
+            }
+
+    # -- the worker thread ----------------------------------------------------------------------------
+
+    def _report(self, fraction: float, message: str) -> None:
+        with self._lock:
+            self._progress = max(0.0, min(1.0, fraction))
+            self._message = message
+
+    def _enable(self, dut: ControllerDut, enable: Callable[[], None]) -> None:
+        last: CommandRejected | None = None
+        for _ in range(max(1, round(ENABLE_WAIT_S * self._rate))):
+            dut.step()
+            try:
+                enable()
+                return
+            except CommandRejected as exc:  # the supervisor leaves INHIBITED one tick after start
+                last = exc
+        raise last if last is not None else CommandRejected("enable: not allowed", field="enable")
+
+    def _run(self, dut: ControllerDut, request: TestRequest, progress: ProgressCallback) -> dict[str, Any]:
+        if request.test is CharacterizationTest.TORQUE_BANDWIDTH:
+            return frf_payload(torque_bandwidth(dut, request.chirp, progress=progress))
+        if request.test is CharacterizationTest.MOTOR_IMPEDANCE:
+            return impedance_payload(motor_impedance_test(dut, progress=progress))
+        damping = request.test is CharacterizationTest.DAMPING
+        test = ImpedanceTest.DAMPING if damping else ImpedanceTest.STIFFNESS
+        assert request.gain is not None
+        run = impedance_bandwidth(dut, test, request.gain, request.imposed, progress=progress)
+        payload = frf_payload(run)
+        return payload | {"gain": request.gain}
+
+    def _work(
+        self,
+        dut: ControllerDut,
+        request: TestRequest,
+        context: dict[str, Any],
+        enable: Callable[[], None],
+        disable: Callable[[], None],
+        settle_s: float,
+        store: Callable[[Mapping[str, Any]], Path],
+    ) -> None:
+        name = request.test.value
+        try:
+            progress = scaled(self._report, 0.0, 0.95)
+            dut.apply(DesiredTorque(0.0))
+            self._enable(dut, enable)
+            progress(0.0, f"{name}: waiting {settle_s:.1f} s for the enable ramp")
+            run_for(dut, settle_s)
+            payload = self._run(dut, request, progress)
+            payload = {"test": name, "finished_unix_s": self._wall(), **context, **payload}
+            path = store(payload)
+            with self._lock:
+                self._results[request.test] = payload | {"stored_in": str(path)}
+                self._state, self._progress = TestState.SUCCEEDED, 1.0
+                self._message = f"{name}: {_summary(request.test, payload)}; stored in {path}"
+        except (GenuError, OSError) as exc:
+            with self._lock:
+                self._state, self._message = TestState.FAILED, f"{name}: {exc}"
+        finally:
+            with contextlib.suppress(GenuError):  # aborted: the loop sends zero torque anyway
+                dut.apply(DesiredTorque(0.0))
+            disable()
+
+
+def _summary(test: CharacterizationTest, payload: Mapping[str, Any]) -> str:
+    if test is CharacterizationTest.MOTOR_IMPEDANCE:
+        return (
+            f"a1 {payload['bias_nm']:.3g} N m, a2 {payload['friction_nm']:.3g} N m, "
+            f"a3 {payload['damping_nm_s_per_rad']:.3g} N m s/rad"
+        )
+    verdict = "" if payload["coherence_ok"] else " (low coherence: see warnings)"
+    bw, spread = payload["bandwidth_hz"], payload["uncertainty_hz"]
+    if bw is None:
+        return f"bandwidth not reached within the sweep{verdict}"
+    return f"bandwidth {bw:.2f} Hz ± {spread or 0.0:.2f} Hz{verdict}"
