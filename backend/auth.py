@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 import secrets
-from typing import Any
 
 from fastapi import APIRouter, HTTPException, Request, Response
 from pydantic import BaseModel, Field
@@ -19,6 +18,7 @@ from backend.context import (
     token_sha256,
 )
 from backend.passwords import verify_password
+from backend.replies import OkOut
 
 router = APIRouter(prefix="/api/auth", tags=["auth"])
 
@@ -81,12 +81,12 @@ def login(body: LoginRequest, request: Request, response: Response, svc: Svc) ->
 
 
 @router.post("/logout")
-def logout(response: Response, user: AnyUser, svc: Svc) -> dict[str, Any]:
+def logout(response: Response, user: AnyUser, svc: Svc) -> OkOut:
     with svc.store.write() as db:
         db.execute("DELETE FROM auth_sessions WHERE token_sha256 = ?", [user.token_sha256])
         svc.audit(db, user, "logout", "account", user.id)
     response.delete_cookie(SESSION_COOKIE, path="/")
-    return {"ok": True}
+    return OkOut(ok=True)
 
 
 @router.get("/me")

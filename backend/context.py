@@ -24,6 +24,7 @@ from backend.settings import BackendSettings
 from backend.throttle import LoginThrottle
 
 if TYPE_CHECKING:
+    from backend.compaction import Compactor
     from backend.device_link import DeviceLink
     from backend.recorder import Recorder
     from backend.telemetry_hub import TelemetryHub
@@ -70,6 +71,7 @@ class Services:
     link: DeviceLink | None = None
     recorder: Recorder | None = None
     hub: TelemetryHub | None = None
+    compactor: Compactor | None = None
     extras: dict[str, Any] = field(default_factory=dict)
 
     def audit(

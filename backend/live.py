@@ -10,9 +10,10 @@ from typing import Any
 from fastapi import APIRouter, HTTPException, WebSocket, WebSocketDisconnect
 from starlette.concurrency import run_in_threadpool
 
+from backend.chart_samples import live_sample
 from backend.context import Services, User, websocket_user
 from backend.device import device_status
-from backend.sessions import emergency_stop, live_sample
+from backend.sessions import emergency_stop
 from controller.link.messages import CommandKind, TelemetrySample
 
 router = APIRouter()

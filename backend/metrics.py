@@ -7,8 +7,30 @@ import sqlite3
 from typing import Any
 
 import numpy as np
+from pydantic import BaseModel
 
 from backend.sample_store import iter_batches
+
+
+class SessionMetrics(BaseModel):
+    """GET /api/sessions/{id}/metrics: what `compute_metrics` returns (None: no samples to say it)."""
+
+    sample_count: int
+    duration_s: float
+    gait_cycles: int
+    cadence_steps_per_min: float
+    knee_min_deg: float | None
+    knee_max_deg: float | None
+    knee_rom_deg: float
+    rms_torque_error_nm: float | None
+    assistance_work_positive_j: float
+    assistance_work_net_j: float
+    mean_stiffness_nm_per_rad: float | None
+    loop_period_mean_us: float | None
+    loop_jitter_us: float | None
+    loop_period_max_us: float | None
+    overruns: int
+
 
 _COLUMNS = (
     "t_s",

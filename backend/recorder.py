@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 from backend.db import Store
 from backend.device_link import DeviceLink, samples_from_reply
-from backend.sample_store import insert_blocks, stats
+from backend.sample_store import backfill_overview, insert_blocks, stats
 from controller.link.messages import CommandKind, TelemetrySample
 
 
@@ -247,7 +247,9 @@ class Recorder:
 
 
 def recover_interrupted(store: Store, now_unix_s: float) -> list[int]:
-    """At start: sessions left running by a crash are closed as incomplete at their last stored sample."""
+    """At start: sessions left running by a crash are closed as incomplete at their last stored sample,
+    and sessions recorded before schema version 5 get their chart overview (`backfill_overview`)."""
+    backfill_overview(store)
     with store.write() as db:
         rows = list(db.query("SELECT id FROM sessions WHERE state IN ('running', 'paused')"))
         for row in rows:

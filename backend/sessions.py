@@ -9,10 +9,10 @@ import math
 from enum import StrEnum
 from typing import Any
 
-import pyarrow as pa
 from fastapi import APIRouter, HTTPException, Query
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter
 
+from backend.chart_samples import SamplesOut, chart_samples
 from backend.context import (
     INT64_MAX,
     CareUser,
@@ -25,8 +25,8 @@ from backend.context import (
     visible_patient,
 )
 from backend.device_link import LinkReply
-from backend.metrics import compute_metrics
-from backend.sample_store import iter_batches, to_samples
+from backend.metrics import SessionMetrics, compute_metrics
+from backend.sample_store import compact, summarise_overview
 from backend.schedules import (
     DAMPING_MAX_NM_S_PER_RAD,
     STIFFNESS_MAX_NM_PER_RAD,
@@ -213,6 +213,8 @@ def _finish_recording(svc: Services, session_id: int, reason: str = "") -> None:
                 " AND recording_complete IS NULL",
                 [0 if reason else 1, reason, session_id],
             )
+    with svc.store.write() as db:
+        summarise_overview(db, session_id)
     conn = svc.store.reader()
     try:
         metrics = compute_metrics(conn, session_id)
@@ -224,6 +226,12 @@ def _finish_recording(svc: Services, session_id: int, reason: str = "") -> None:
             " VALUES (?, ?, ?)",
             [session_id, json.dumps(metrics), svc.clock()],
         )
+    # The record is closed: its 100 ms blocks are merged in the background (exports then decode a
+    # few large ones); the therapist's "finish" does not wait for it (backend/compaction.py).
+    if svc.compactor is not None:
+        svc.compactor.submit(session_id)
+    else:
+        compact(svc.store, session_id)
 
 
 @router.post("/api/sessions", status_code=201)
@@ -505,10 +513,10 @@ def session_metrics(svc: Services, session_id: int) -> dict[str, Any]:
 
 
 @router.get("/api/sessions/{session_id}/metrics")
-def get_metrics(session_id: RowId, user: CareUser, svc: Svc) -> dict[str, Any]:
+def get_metrics(session_id: RowId, user: CareUser, svc: Svc) -> SessionMetrics:
     visible_session(svc, user, session_id)
     svc.audit_now(user, "session.metrics.read", "session", session_id)
-    return session_metrics(svc, session_id)
+    return SessionMetrics.model_validate(session_metrics(svc, session_id))
 
 
 @router.get("/api/sessions/{session_id}/samples")
@@ -519,46 +527,37 @@ def get_samples(
     from_seq: SeqNo = None,
     to_seq: SeqNo = None,
     max_points: int = Query(default=2000, ge=2, le=MAX_CHART_POINTS),
-) -> dict[str, Any]:
+) -> SamplesOut:
     row = visible_session(svc, user, session_id)
     lo = from_seq if from_seq is not None else (row["first_seq"] or 0)
     hi = to_seq if to_seq is not None else (row["last_seq"] if row["last_seq"] is not None else -1)
-    span = max(hi - lo + 1, 0)
-    stride = max(1, math.ceil(span / max_points))
     conn = svc.store.reader()
-    kept: list[pa.RecordBatch] = []
     try:
-        # Block by block, keeping only the chart's points: a whole session never sits in memory.
-        for batch in iter_batches(conn, session_id, lo, hi) if hi >= lo else ():
-            keep = (batch.column("seq").to_numpy() - lo) % stride == 0
-            kept.append(batch.filter(pa.array(keep)))
+        out = chart_samples(conn, session_id, lo, hi, max_points)
     finally:
         conn.close()
     svc.audit_now(user, "session.samples.read", "session", session_id)
-    samples = [s for batch in kept for s in to_samples(batch)]
-    return {"stride": stride, "samples": [live_sample(s) for s in samples]}
+    return out
 
 
-def live_sample(s: Any) -> dict[str, Any]:
-    """A sample as the console's charts and live view take it (angles in degrees)."""
-    return {
-        "seq": s.seq,
-        "t_s": s.t_s,
-        "knee_angle_deg": math.degrees(s.knee_angle_rad),
-        "reference_angle_deg": math.degrees(s.reference_angle_rad),
-        "desired_torque_nm": s.desired_torque_nm,
-        "measured_torque_nm": s.measured_torque_nm,
-        "gait_phase": s.gait_phase,
-        "gait_progress": s.gait_progress,
-        "stiffness_nm_per_rad": s.stiffness_nm_per_rad,
-        "damping_nm_s_per_rad": s.damping_nm_s_per_rad,
-        "drive_state": s.drive_state,
-        "fault": s.fault,
-    }
+class ProgressPoint(BaseModel):
+    session_id: int
+    started_at_unix_s: float | None
+    mode: ControlMode
+    knee_rom_deg: float
+    mean_stiffness_nm_per_rad: float | None
+    rms_torque_error_nm: float | None
+    duration_s: float
+    gait_cycles: int
+
+
+class ProgressOut(BaseModel):
+    patient_id: int
+    sessions: list[ProgressPoint]
 
 
 @router.get("/api/patients/{patient_id}/progress")
-def get_progress(patient_id: RowId, user: CareUser, svc: Svc) -> dict[str, Any]:
+def get_progress(patient_id: RowId, user: CareUser, svc: Svc) -> ProgressOut:
     visible_patient(svc, user, patient_id, include_deleted=True)
     rows = svc.store.query_all(
         "SELECT id, started_at_unix_s, mode, device_kind FROM sessions WHERE patient_id = ?"
@@ -571,16 +570,16 @@ def get_progress(patient_id: RowId, user: CareUser, svc: Svc) -> dict[str, Any]:
     for r in rows:
         m = session_metrics(svc, r["id"])
         points.append(
-            {
-                "session_id": r["id"],
-                "started_at_unix_s": r["started_at_unix_s"],
-                "mode": r["mode"],
-                "knee_rom_deg": m["knee_rom_deg"],
-                "mean_stiffness_nm_per_rad": m["mean_stiffness_nm_per_rad"],
-                "rms_torque_error_nm": m["rms_torque_error_nm"],
-                "duration_s": m["duration_s"],
-                "gait_cycles": m["gait_cycles"],
-            }
+            ProgressPoint(
+                session_id=r["id"],
+                started_at_unix_s=r["started_at_unix_s"],
+                mode=ControlMode(r["mode"]),
+                knee_rom_deg=m["knee_rom_deg"],
+                mean_stiffness_nm_per_rad=m["mean_stiffness_nm_per_rad"],
+                rms_torque_error_nm=m["rms_torque_error_nm"],
+                duration_s=m["duration_s"],
+                gait_cycles=m["gait_cycles"],
+            )
         )
     svc.audit_now(user, "patient.progress.read", "patient", patient_id)
-    return {"patient_id": patient_id, "sessions": points}
+    return ProgressOut(patient_id=patient_id, sessions=points)

@@ -25,7 +25,7 @@ from backend.export.pdf_export import stream_pdf
 from backend.export.source import ExportSource
 from backend.export.zip_export import stream_zip
 from backend.metrics import compute_metrics
-from backend.sample_store import insert_blocks
+from backend.sample_store import compact, insert_blocks, summarise_overview
 from backend.settings import BackendSettings
 from bench.bench_recorder import _new_session, _samples
 
@@ -43,9 +43,10 @@ def _rss_bytes() -> int:
         return int(f.read().split()[1]) * _PAGE
 
 
-def _record(store: Store, seconds: float) -> ExportSource:
+def _record(store: Store, seconds: float) -> tuple[ExportSource, float]:
     """The session as the recorder stores it live: blocks of 100 samples (100 ms at 1 kHz); here many
-    blocks share one transaction, to build a long session quickly."""
+    blocks share one transaction, to build a long session quickly. Then merged as at the end of every
+    recording (`compact`, timed: the second value)."""
     session_id = _new_session(store)
     total = int(seconds * RATE_HZ)
     per_transaction = 10_000
@@ -60,6 +61,11 @@ def _record(store: Store, seconds: float) -> ExportSource:
             " sample_count = ?, recording_complete = 1 WHERE id = ?",
             [total - 1, total, session_id],
         )
+    start = time.perf_counter()
+    compact(store, session_id)
+    with store.write() as db:
+        summarise_overview(db, session_id)
+    compact_s = time.perf_counter() - start
     session = store.query_one("SELECT * FROM sessions WHERE id = ?", (session_id,))
     assert session is not None
     patient = store.query_one("SELECT * FROM patients WHERE id = ?", (session["patient_id"],))
@@ -67,7 +73,7 @@ def _record(store: Store, seconds: float) -> ExportSource:
     conn = store.reader()
     metrics = compute_metrics(conn, session_id)
     conn.close()
-    return ExportSource(
+    source = ExportSource(
         store=store,
         session=session,
         patient=patient,
@@ -77,6 +83,7 @@ def _record(store: Store, seconds: float) -> ExportSource:
         pseudonymised=False,
         pseudonym="P-bench",
     )
+    return source, compact_s
 
 
 def _measure(
@@ -121,8 +128,8 @@ def run(seconds: float) -> list[dict[str, Any]]:
     with tempfile.TemporaryDirectory(prefix="genu-bench-export-") as tmp:
         store = Store(Path(tmp) / "export.sqlite", BackendSettings().migrations_dir)
         t0 = time.perf_counter()
-        source = _record(store, seconds)
-        record_s = time.perf_counter() - t0
+        source, compact_s = _record(store, seconds)
+        record_s = time.perf_counter() - t0 - compact_s
         n = int(source.session["sample_count"])
         condition = f"session of {seconds:g} s at 1 kHz ({n} samples, 25 channels)"
         for fmt, write in writers.items():
@@ -160,6 +167,17 @@ def run(seconds: float) -> list[dict[str, Any]]:
                     "anchor_value": MEMORY_ANCHOR_MB,
                 },
             ]
+        figures.append(
+            {
+                "bench": "export",
+                "figure": "compact_session_s",
+                "value": compact_s,
+                "unit": "s",
+                "condition": f"{condition}: 100-sample blocks merged after the recording ends",
+                "anchor": "background merge after a 30-minute session's stop (no target)",
+                "anchor_value": float("nan"),
+            }
+        )
         figures.append(
             {
                 "bench": "export",

@@ -264,8 +264,8 @@ def _latency_figure(folder: Path, seconds: float) -> dict[str, Any]:
         "condition": f"4 concurrent client processes, {len(latencies)} GETs, uvicorn on loopback, recording"
         f" a 1 kHz stream, {os.cpu_count()} cores shared (load {os.getloadavg()[0]:.1f}); p99 ms per path:"
         f" {per_path}",
-        "anchor": "console stays responsive",
-        "anchor_value": 100,
+        "anchor": "issue 7 target, p99 under concurrent requests",
+        "anchor_value": 50,
     }
 
 

@@ -91,7 +91,18 @@ def writers() -> dict[ExportFormat, Callable[[ExportSource], Iterator[bytes]]]:
     }
 
 
-@router.get("/api/sessions/{session_id}/export/{fmt}", response_class=StreamingResponse)
+#: The body of each format, for the OpenAPI schema (a streamed file, not JSON).
+_BODIES = {
+    media: {"schema": {"type": "string", "format": "binary"}}
+    for media in dict.fromkeys([*MEDIA_TYPES.values(), "application/zip"])
+}
+
+
+@router.get(
+    "/api/sessions/{session_id}/export/{fmt}",
+    response_class=StreamingResponse,
+    responses={200: {"description": "The session in the format asked for, streamed", "content": _BODIES}},
+)
 def export_session(
     session_id: RowId, fmt: ExportFormat, user: CareUser, svc: Svc, pseudonymised: bool = False
 ) -> StreamingResponse:

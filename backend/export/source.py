@@ -16,7 +16,7 @@ from typing import Any
 import pyarrow as pa
 
 from backend.db import Store
-from backend.sample_store import SAMPLE_FIELDS, UNITS, iter_batches, rechunk
+from backend.sample_store import SAMPLE_FIELDS, SCHEMA, UNITS, iter_batches, rechunk
 
 #: Samples per batch handed to the writers: 64 s at 1 kHz, about 13 MB in Arrow; sizes Parquet row groups.
 EXPORT_BATCH_ROWS = 65_536
@@ -49,6 +49,24 @@ class ExportSource:
         conn = self.reader()
         try:
             yield from rechunk(iter_batches(conn, self.session_id), EXPORT_BATCH_ROWS)
+        finally:
+            conn.close()
+
+    def tables(self) -> Iterator[pa.Table]:
+        """Samples in seq order as tables of about `EXPORT_BATCH_ROWS` samples, the stored blocks as
+        their chunks: no copy, for writers that take chunked columns (Parquet, CSV)."""
+        conn = self.reader()
+        try:
+            pending: list[pa.RecordBatch] = []
+            count = 0
+            for batch in iter_batches(conn, self.session_id):
+                pending.append(batch)
+                count += batch.num_rows
+                if count >= EXPORT_BATCH_ROWS:
+                    yield pa.Table.from_batches(pending, schema=SCHEMA)
+                    pending, count = [], 0
+            if pending:
+                yield pa.Table.from_batches(pending, schema=SCHEMA)
         finally:
             conn.close()
 

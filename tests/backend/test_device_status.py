@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pytest
+
 from backend.context import Role
 from controller.link.messages import CommandKind
 from tests.backend.conftest import Env
@@ -62,3 +64,18 @@ def test_without_a_controller_nothing_is_claimed(env: Env) -> None:
     status = env.client(Role.CLINICIAN).get("/api/device/status").json()
     assert status["connected"] is False and status["fault_reason"] == "timeout"
     assert status["torque_limit_nm"] is None and status["safety_state"] == ""
+
+
+def test_status_carries_the_controllers_design_check(env: Env) -> None:
+    from controller.control.torque import make_torque_controller
+    from controller.modes import TorqueControllerKind
+    from controller.safety.design_gate import DesignGate, LoopModel
+
+    verdict = DesignGate(LoopModel.for_spring(3)).prime(
+        make_torque_controller(TorqueControllerKind.HINF, 1 / 200.0, spring_number=3)
+    )
+    env.controller.status = dict(RUNTIME_STATUS) | {"design_check": verdict.as_status()}
+    shown = env.client(Role.CLINICIAN).get("/api/device/status").json()["design_check"]
+    assert shown["state"] == "passed" and shown["controller"] == "hinf"
+    assert shown["gain_margin_db"] == pytest.approx(verdict.check.gain_margin_db)
+    assert shown["gain_margin_db"] >= shown["min_gain_margin_db"]
