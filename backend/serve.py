@@ -1,4 +1,9 @@
-"""`genu serve`: run the backend with uvicorn."""
+"""`genu serve`: run the backend with uvicorn, and the 3D knee view beside it.
+
+The knee view (backend/viser_scene.py) is a viser server on loopback, port `viser_port` of the
+settings (`GENU_VISER_PORT`, `--viser-port`; 0 runs none); it follows the controller's telemetry
+(newest sample only) and the console embeds it (GET /api/viser).
+"""
 
 from __future__ import annotations
 
@@ -15,6 +20,7 @@ def main(argv: Sequence[str]) -> int:
     parser.add_argument("--host", help="listen address (default from settings: 127.0.0.1)")
     parser.add_argument("--port", type=int, help="listen port (default 8000)")
     parser.add_argument("--db", help="SQLite database file")
+    parser.add_argument("--viser-port", type=int, help="3D knee view port on 127.0.0.1 (8010; 0: none)")
     parser.add_argument(
         "--no-controller",
         action="store_true",
@@ -28,12 +34,15 @@ def main(argv: Sequence[str]) -> int:
         overrides["port"] = args.port
     if args.db:
         overrides["db_path"] = args.db
+    if args.viser_port is not None:
+        overrides["viser_port"] = args.viser_port
     settings = load(BackendSettings, **overrides)
 
     import uvicorn
 
-    from backend.app import create_app
+    from backend.app import StartupHook, create_app
     from backend.device_link import DeviceLink, connect_controller
+    from backend.viser_scene import KneeViews, knee_scene_hook
 
     link: DeviceLink | None = None
     if not args.no_controller:
@@ -42,6 +51,13 @@ def main(argv: Sequence[str]) -> int:
         except ImportError as exc:
             print(f"genu serve: controller link unavailable ({exc}); use --no-controller", file=sys.stderr)
             return 2
-    app = create_app(settings, link)
-    uvicorn.run(app, host=settings.host, port=settings.port, log_level="info")
+    # The 3D view listens on loopback whatever the API's address: it has no login of its own.
+    hooks: tuple[StartupHook, ...] = (knee_scene_hook(settings.viser_port),) if settings.viser_port else ()
+    app = create_app(settings, link, startup_hooks=hooks)
+    try:
+        uvicorn.run(app, host=settings.host, port=settings.port, log_level="info")
+    finally:
+        views = app.state.services.extras.get("knee_views")
+        if isinstance(views, KneeViews):
+            views.close()
     return 0

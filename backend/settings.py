@@ -31,6 +31,8 @@ class BackendSettings(_GenuSettings):
     #: Live console rate; the console needs at least 50 Hz for smooth plots.
     live_rate_hz: float = Field(default=50.0, ge=50.0, le=500.0)
     viser_url: str = ""
+    #: Loopback port of the 3D knee view that `genu serve` runs (viser); 0: no 3D view.
+    viser_port: int = Field(default=8010, ge=0, le=65535)
     #: Control endpoint of a running `genu sim` (trainee behaviours and faults); empty: no simulator.
     sim_control_endpoint: str = ""
     #: Cookie `Secure` flag: on behind TLS, off on plain loopback HTTP.

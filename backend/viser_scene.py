@@ -2,7 +2,13 @@
 
 The console embeds this server's page in an iframe (URL from GET /api/viser). Telemetry arrives far
 faster than a browser needs it, so `update` only keeps the newest sample and a render thread applies
-it at a fixed rate: the picture never lags behind a queue of old samples.
+it at a fixed rate (40 Hz by default, above the 30 Hz the console needs): the picture never lags
+behind a queue of old samples. A read-out in the view's panel gives the knee angle and torque it
+shows, in words and as data attributes (seq, t_s, angle) that the browser tests compare with
+telemetry.
+
+A second scene (`KneeViews.replay_scene`, started on first use) shows a recorded session at the time
+the review screen's slider picks, so a review never takes over the live view.
 
 Geometry is the sagittal plane (x forward, z up, knee axis along y). Knee angle 0 is full extension,
 flexion positive swings the shank backwards; positive torque flexes the knee (project conventions).
@@ -14,6 +20,7 @@ from __future__ import annotations
 
 import bisect
 import math
+import socket
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -85,6 +92,51 @@ class ScenePose:
     reference_angle_rad: float
     torque_nm: float
     phase_colour: RGB
+    gait_phase: str = ""
+    seq: int | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class ReplaySample:
+    """The few channels a replay needs, kept per decimated sample (a TelemetrySample is ~10x larger)."""
+
+    seq: int
+    t_s: float
+    knee_angle_rad: float
+    reference_angle_rad: float
+    measured_torque_nm: float
+    gait_phase: str
+
+
+def pose_of(sample: KneeSample) -> ScenePose:
+    """The pose the scene draws for `sample`: non-finite channels fall back to neutral values."""
+    angle = _finite_or(sample.knee_angle_rad, 0.0)
+    seq = getattr(sample, "seq", None)
+    return ScenePose(
+        t_s=float(sample.t_s),
+        knee_angle_rad=angle,
+        reference_angle_rad=_finite_or(sample.reference_angle_rad, angle),
+        torque_nm=_finite_or(sample.measured_torque_nm, 0.0),
+        phase_colour=phase_colour(sample.gait_phase),
+        gait_phase=str(sample.gait_phase),
+        seq=int(seq) if isinstance(seq, int) else None,
+    )
+
+
+_READOUT_STYLE = "font: 600 14px system-ui, sans-serif; line-height: 1.4"
+
+
+def readout_html(pose: ScenePose) -> str:
+    """The panel's read-out: what the view shows, in words with units and as data attributes."""
+    knee_deg = math.degrees(pose.knee_angle_rad)
+    phase = pose.gait_phase.replace("_", " ") if pose.gait_phase else "no phase"
+    seq = "" if pose.seq is None else f' data-seq="{pose.seq}"'
+    return (
+        f'<div class="genu-knee-readout"{seq} data-t-s="{pose.t_s:.4f}"'
+        f' data-knee-angle-deg="{knee_deg:.3f}" data-torque-nm="{pose.torque_nm:.3f}"'
+        f' style="{_READOUT_STYLE}">'
+        f"Knee {knee_deg:.1f}° · torque {pose.torque_nm:+.1f} N·m · {phase}</div>"
+    )
 
 
 def rotation_about_knee_axis(angle_rad: float) -> tuple[float, float, float, float]:
@@ -131,7 +183,8 @@ class KneeScene:
         port: int,
         *,
         host: str = "127.0.0.1",
-        render_rate_hz: float = 30.0,
+        render_rate_hz: float = 40.0,
+        label: str = "Genu knee",
         clock: Callable[[], float] = time.monotonic,
         start_render_thread: bool = True,
     ) -> None:
@@ -146,12 +199,13 @@ class KneeScene:
         self._latest_version = 0
         self._applied_version = 0
         self._applied: ScenePose | None = None
-        self._replay: list[KneeSample] = []
-        self._replay_times: list[float] = []
+        # (samples, their times) replaced in one assignment: a seek on another thread never sees
+        # the samples of one replay with the times of another.
+        self._replay: tuple[Sequence[KneeSample], list[float]] = ((), [])
         self._replay_slider: Any = None
         self._renders = 0
         self._stop = threading.Event()
-        self.server = viser.ViserServer(host=host, port=port, label="Genu knee", verbose=False)
+        self.server = viser.ViserServer(host=host, port=port, label=label, verbose=False)
         self._build_scene()
         self._thread: threading.Thread | None = None
         if start_render_thread:
@@ -184,7 +238,7 @@ class KneeScene:
         """Keep `sample` as the newest one; older unrendered samples are dropped, never queued.
 
         During a replay live samples are ignored, so the slider alone decides what is shown."""
-        if self._replay:
+        if self._replay[0]:
             return
         self._store(sample)
 
@@ -193,22 +247,25 @@ class KneeScene:
             self._latest = sample
             self._latest_version += 1
 
-    def replay(self, samples: Sequence[KneeSample]) -> None:
-        """Show a recorded session: a GUI time slider picks the sample shown (live updates pause)."""
+    def replay(self, samples: Sequence[KneeSample], *, show_slider: bool = True) -> None:
+        """Show a recorded session (live updates pause); `show_slider` adds a time slider in the view,
+        otherwise `seek` alone (the console's slider) picks the sample shown."""
         ordered = sorted(samples, key=lambda s: s.t_s)
         if not ordered:
             raise ConfigurationError("replay needs at least one sample, got none")
         if self._replay_slider is not None:
             self._replay_slider.remove()
-        self._replay = ordered
-        self._replay_times = [s.t_s for s in ordered]
-        t0, t1 = self._replay_times[0], self._replay_times[-1]
+            self._replay_slider = None
+        self._replay = (ordered, [s.t_s for s in ordered])
+        t0, t1 = ordered[0].t_s, ordered[-1].t_s
+        if not show_slider:
+            self.seek(t0)
+            return
         step = max((t1 - t0) / 1000.0, 1e-3)
         slider = self.server.gui.add_slider(
             "Time (s)", min=t0, max=max(t1, t0 + step), step=step, initial_value=t0
         )
         self._replay_slider = slider
-        self.server.gui.main_panel.expand()
 
         @slider.on_update
         def _(_event: Any) -> None:
@@ -216,25 +273,34 @@ class KneeScene:
 
         self.seek(t0)
 
-    def seek(self, t_s: float) -> None:
-        """In replay, show the last sample at or before `t_s`."""
-        if not self._replay:
+    def seek(self, t_s: float) -> ScenePose:
+        """In replay, show the last sample at or before `t_s` (the first one before the start);
+        returns the pose the scene will show."""
+        samples, times = self._replay
+        if not samples:
             raise ConfigurationError("seek needs a replay; call replay(samples) first")
-        i = max(0, bisect.bisect_right(self._replay_times, t_s) - 1)
-        self._store(self._replay[i])
+        if not math.isfinite(t_s):
+            raise ConfigurationError(f"t_s must be a finite time in seconds, got {t_s}")
+        sample = samples[max(0, bisect.bisect_right(times, t_s) - 1)]
+        self._store(sample)
+        return pose_of(sample)
+
+    @property
+    def replay_span_s(self) -> tuple[float, float] | None:
+        """(first, last) sample time of the replay, None when live."""
+        times = self._replay[1]
+        return (times[0], times[-1]) if times else None
 
     def live(self) -> None:
         """Leave replay: remove the slider; the next `update` shows live data again."""
         if self._replay_slider is not None:
             self._replay_slider.remove()
             self._replay_slider = None
-            self.server.gui.main_panel.minimize()
-        self._replay = []
-        self._replay_times = []
+        self._replay = ((), [])
 
     @property
     def replaying(self) -> bool:
-        return bool(self._replay)
+        return bool(self._replay[0])
 
     def render_once(self) -> bool:
         """Apply the newest sample if it is new; True when the scene changed."""
@@ -272,9 +338,13 @@ class KneeScene:
             self._stop.wait(delay)
 
     def _build_scene(self) -> None:
-        self.server.gui.configure_theme(show_logo=False, show_share_button=False, brand_color=(15, 118, 110))
-        # The console shows the numbers; the panel only carries the replay slider, so start minimized.
-        self.server.gui.main_panel.minimize()
+        self.server.gui.configure_theme(
+            show_logo=False, show_share_button=False, brand_color=(15, 118, 110), control_width="small"
+        )
+        # The panel carries the read-out of what the view shows (and the replay slider, if any).
+        self._readout = self.server.gui.add_html(
+            f'<div class="genu-knee-readout" style="{_READOUT_STYLE}">Waiting for telemetry</div>'
+        )
         # Side view from the lateral side, where the actuator sits.
         camera = self.server.initial_camera
         camera.position = (0.35, 1.25, 0.62)
@@ -282,6 +352,14 @@ class KneeScene:
         camera.up = (0.0, 0.0, 1.0)
         scene = self.server.scene
         scene.set_up_direction("+z")
+        # Plain lights, no shadows, no image-based lighting: a clinic's browser (or a tablet) may
+        # render WebGL in software, where shadow maps and environment lighting cost most of a frame.
+        scene.configure_environment_map(hdri=None)
+        scene.configure_default_lights(enabled=True, cast_shadow=False)
+        # A cheap sky/ground fill in place of the environment map, so skin and shells stay readable.
+        scene.add_light_hemisphere(
+            "/fill", sky_color=(255, 255, 255), ground_color=(180, 170, 160), intensity=1.2
+        )
         scene.add_grid("/floor", width=1.2, height=1.2, cell_size=0.1, plane="xy")
         self._hip = scene.add_frame("/hip", show_axes=False, position=(0.0, 0.0, HIP_HEIGHT_M))
         skin: RGB = (226, 205, 186)
@@ -359,10 +437,13 @@ class KneeScene:
         )
 
     def _apply(self, sample: KneeSample) -> None:
-        angle = _finite_or(sample.knee_angle_rad, 0.0)
-        reference = _finite_or(sample.reference_angle_rad, angle)
-        torque = _finite_or(sample.measured_torque_nm, 0.0)
-        colour = phase_colour(sample.gait_phase)
+        pose = pose_of(sample)
+        angle, reference, torque, colour = (
+            pose.knee_angle_rad,
+            pose.reference_angle_rad,
+            pose.torque_nm,
+            pose.phase_colour,
+        )
         with self.server.atomic():
             self._shank.wxyz = rotation_about_knee_axis(angle)
             self._ghost.wxyz = rotation_about_knee_axis(reference)
@@ -374,13 +455,8 @@ class KneeScene:
             self._shank_cuff.color = colour
             self._housing.color = colour
             self._label.text = f"{torque:+.1f} N·m"
-        self._applied = ScenePose(
-            t_s=float(sample.t_s),
-            knee_angle_rad=angle,
-            reference_angle_rad=reference,
-            torque_nm=torque,
-            phase_colour=colour,
-        )
+            self._readout.content = readout_html(pose)
+        self._applied = pose
 
 
 def _finite_or(value: float, default: float) -> float:
@@ -388,15 +464,68 @@ def _finite_or(value: float, default: float) -> float:
     return v if math.isfinite(v) else default
 
 
-def knee_scene_hook(port: int, *, host: str = "127.0.0.1") -> Callable[[FastAPI, Services], None]:
-    """A `create_app(startup_hooks=...)` hook: start a KneeScene, feed it from the telemetry hub and
-    publish its URL for GET /api/viser (services.extras["viser_url"])."""
+class KneeViews:
+    """The backend's two knee scenes: `live` follows telemetry; `replay_scene` (started on first use,
+    on a free loopback port) shows recorded sessions, one at a time, for the review screen."""
+
+    def __init__(self, live: KneeScene, *, host: str = "127.0.0.1", render_rate_hz: float = 40.0) -> None:
+        self.live = live
+        self._host = host
+        self._rate_hz = render_rate_hz
+        self._lock = threading.Lock()
+        self._replay_scene: KneeScene | None = None
+        #: The session the replay scene holds now (None before the first replay).
+        self.replay_session_id: int | None = None
+
+    def replay_scene(self) -> KneeScene:
+        with self._lock:
+            if self._replay_scene is None:
+                self._replay_scene = KneeScene(
+                    free_loopback_port(self._host),
+                    host=self._host,
+                    render_rate_hz=self._rate_hz,
+                    label="Genu knee replay",
+                )
+            return self._replay_scene
+
+    def current_replay(self) -> KneeScene | None:
+        """The replay scene if one was started (never starts one)."""
+        with self._lock:
+            return self._replay_scene
+
+    def follow(self, samples: Sequence[KneeSample]) -> None:
+        """A telemetry hub listener: only the newest sample of each batch is kept."""
+        if samples:
+            self.live.update(samples[-1])
+
+    def close(self) -> None:
+        self.live.close()
+        with self._lock:
+            if self._replay_scene is not None:
+                self._replay_scene.close()
+                self._replay_scene = None
+
+
+def free_loopback_port(host: str = "127.0.0.1") -> int:
+    with socket.socket() as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+def knee_scene_hook(
+    port: int, *, host: str = "127.0.0.1", render_rate_hz: float = 40.0
+) -> Callable[[FastAPI, Services], None]:
+    """A `create_app(startup_hooks=...)` hook: start the live KneeScene, feed it from the telemetry hub
+    (newest sample only) and publish it for GET /api/viser (services.extras["viser_url"]) and the
+    replay endpoints (services.extras["knee_views"])."""
 
     def hook(_app: FastAPI, svc: Services) -> None:
-        scene = KneeScene(port, host=host)
+        scene = KneeScene(port, host=host, render_rate_hz=render_rate_hz)
+        views = KneeViews(scene, host=host, render_rate_hz=render_rate_hz)
         svc.extras["knee_scene"] = scene
+        svc.extras["knee_views"] = views
         svc.extras["viser_url"] = scene.url
         if svc.hub is not None:
-            svc.hub.add_listener(lambda samples: scene.update(samples[-1]))
+            svc.hub.add_listener(views.follow)
 
     return hook

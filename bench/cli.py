@@ -39,6 +39,8 @@ REGISTRY: dict[str, tuple[BenchSpec, ...]] = {
     "recorder": (BenchSpec("bench.bench_recorder", 20.0),),
     "export": (BenchSpec("bench.bench_export", 1800.0),),
     "soak": (BenchSpec("bench.bench_soak", 300.0),),
+    "live": (BenchSpec("bench.bench_live", 20.0),),
+    "supervisor": (BenchSpec("bench.bench_supervisor", 5.0),),
 }
 
 REQUIRED_KEYS = ("bench", "figure", "value", "unit", "condition", "anchor", "anchor_value")

@@ -108,7 +108,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     (data / "logs").mkdir(parents=True, exist_ok=True)
     calibration_dir = data / "calibration"
     db_path = data / "genu.sqlite"
-    sim_port, control_port, *link_ports = free_ports(5, avoid={args.port})
+    sim_port, control_port, viser_port, *link_ports = free_ports(6, avoid={args.port})
     names = ("COMMAND", "TELEMETRY", "ESTOP")
     endpoints = {name: f"tcp://127.0.0.1:{port}" for name, port in zip(names, link_ports, strict=True)}
     sim_control = f"tcp://127.0.0.1:{control_port}"
@@ -158,7 +158,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         group.start(
             ChildSpec(
                 "backend",
-                genu_argv("serve", "--port", str(args.port), "--db", str(db_path)),
+                genu_argv(
+                    "serve", "--port", str(args.port), "--db", str(db_path), "--viser-port", str(viser_port)
+                ),
                 common,
                 ready_port=args.port,
                 log_path=data / "logs" / "backend.log",
@@ -169,6 +171,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         _demo_patients(f"http://127.0.0.1:{args.port}", clinician, logins[clinician][1])
         print()
         print(f"Genu is running on the simulated orthosis:  http://127.0.0.1:{args.port}/")
+        print(f"3D knee view (also embedded in the live session): http://127.0.0.1:{viser_port}/")
         print("One-time logins (new passwords at every start):")
         for username, (role, password) in logins.items():
             print(f"  {role:<10} user {username:<10} password {password}")

@@ -4,17 +4,20 @@ from __future__ import annotations
 
 import math
 import socket
+import subprocess
 import time
 import urllib.request
 from dataclasses import dataclass
 from pathlib import Path
 from typing import cast
 
+import httpx
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
 from backend.app import build_services, create_app
+from backend.context import Role
 from backend.device_link import DeviceLink
 from backend.settings import BackendSettings
 from backend.telemetry_hub import TelemetryHub
@@ -196,3 +199,149 @@ def test_startup_hook_publishes_the_url_and_follows_the_hub(tmp_path: Path) -> N
     finally:
         scene.close()
         svc.store.close()
+
+
+# -- replay endpoints -------------------------------------------------------------------------
+
+
+def _recorded_session(env, client, *, is_demo: bool, samples: int = 1000) -> int:
+    patient = env.create_patient(client, is_demo=is_demo)
+    session = client.post(
+        "/api/sessions",
+        json={
+            "patient_id": patient["id"],
+            "mode": "transparent",
+            "device": "simulated",
+            "device_serial": "S",
+        },
+    ).json()
+    assert client.post(f"/api/sessions/{session['id']}/start").status_code == 200
+    env.controller.produce(samples)
+    env.pump()
+    assert client.post(f"/api/sessions/{session['id']}/stop").status_code == 200
+    return int(session["id"])
+
+
+@pytest.fixture
+def views_env(env):
+    """The backend test app with its 3D views started as `genu serve` starts them."""
+    knee_scene_hook(free_port())(env.app, env.svc)
+    views = env.svc.extras["knee_views"]
+    yield env
+    views.close()
+
+
+def test_replay_loads_a_decimated_session_and_seeks(views_env) -> None:
+    env = views_env
+    clinician = env.client(Role.CLINICIAN)
+    sid = _recorded_session(env, clinician, is_demo=False)
+    r = clinician.post(f"/api/sessions/{sid}/replay")
+    assert r.status_code == 200, r.text
+    body = r.json()
+    # 1000 samples of the 200 Hz stand-in, kept at 50 samples/s: every 4th.
+    assert body["stride"] == 4 and body["samples"] == 250
+    assert body["t_start_s"] == pytest.approx(0.0) and body["t_end_s"] == pytest.approx(996 / 200)
+    live_url = env.svc.extras["viser_url"]
+    assert body["url"].startswith("http://127.0.0.1:") and body["url"] != live_url
+    with urllib.request.urlopen(body["url"], timeout=5) as page:
+        assert page.status == 200
+    views = env.svc.extras["knee_views"]
+    replay = views.current_replay()
+    assert replay is not None and replay.replaying and not views.live.replaying
+
+    seek = clinician.post(f"/api/sessions/{sid}/replay/seek", json={"t_s": 2.51})
+    assert seek.status_code == 200, seek.text
+    pose = seek.json()
+    assert pose["seq"] == 500 and pose["t_s"] == pytest.approx(2.5)  # last kept sample at or before
+    recorded = env.controller.make_sample(500)
+    assert pose["knee_angle_deg"] == pytest.approx(math.degrees(recorded.knee_angle_rad))
+    assert pose["torque_nm"] == pytest.approx(recorded.measured_torque_nm)
+    replay.render_once()
+    assert replay.applied is not None and replay.applied.seq == 500
+    assert 'data-seq="500"' in replay._readout.content
+
+    # Out of the session's time span, or not a number: 422 naming t_s and the limit.
+    late = clinician.post(f"/api/sessions/{sid}/replay/seek", json={"t_s": 99.0})
+    assert late.status_code == 422 and late.json()["detail"][0]["loc"] == ["body", "t_s"]
+    assert "0.000 to 4.980 s" in late.text
+    nan = clinician.post(
+        f"/api/sessions/{sid}/replay/seek",
+        content=b'{"t_s": NaN}',
+        headers={"content-type": "application/json"},
+    )
+    assert nan.status_code == 422 and "t_s" in nan.text
+
+
+def test_replay_follows_the_role_rules(views_env) -> None:
+    env = views_env
+    clinician, trainee, admin = (env.client(r) for r in (Role.CLINICIAN, Role.TRAINEE, Role.ADMIN))
+    demo = _recorded_session(env, clinician, is_demo=True, samples=200)
+    real_patient = _recorded_session(env, clinician, is_demo=False, samples=200)
+    assert trainee.post(f"/api/sessions/{demo}/replay").status_code == 200
+    assert trainee.post(f"/api/sessions/{demo}/replay/seek", json={"t_s": 0.5}).status_code == 200
+    # A trainee never learns of a non-demo patient's session; an admin has no care role.
+    assert trainee.post(f"/api/sessions/{real_patient}/replay").status_code == 404
+    assert trainee.post(f"/api/sessions/{real_patient}/replay/seek", json={"t_s": 0.5}).status_code == 404
+    assert admin.post(f"/api/sessions/{demo}/replay").status_code == 403
+    assert env.client().post(f"/api/sessions/{demo}/replay").status_code == 401
+    # Seeking in a session the replay scene does not hold (another review took it over) is a conflict.
+    assert clinician.post(f"/api/sessions/{real_patient}/replay").status_code == 200
+    taken = trainee.post(f"/api/sessions/{demo}/replay/seek", json={"t_s": 0.5})
+    assert taken.status_code == 409 and f"session {real_patient}" in taken.text
+    # State-changing: without the CSRF header the request is refused.
+    bare = TestClient(env.app)
+    bare.cookies.update(clinician.cookies)
+    assert bare.post(f"/api/sessions/{demo}/replay").status_code == 403
+    actions = [
+        r["action"]
+        for r in env.svc.store.query_all("SELECT action FROM audit_log WHERE target_type = 'session'", ())
+    ]
+    assert actions.count("session.replay") == 2
+
+
+def test_replay_needs_samples_and_a_running_view(env) -> None:
+    clinician = env.client(Role.CLINICIAN)
+    patient = env.create_patient(clinician)
+    empty = clinician.post(
+        "/api/sessions", json={"patient_id": patient["id"], "mode": "transparent", "device": "simulated"}
+    ).json()["id"]
+    # Without the 3D view (tests, `genu serve --viser-port 0`): 503 with the reason.
+    r = clinician.post(f"/api/sessions/{empty}/replay")
+    assert r.status_code == 503 and "3D view" in r.text
+    knee_scene_hook(free_port())(env.app, env.svc)
+    try:
+        r = clinician.post(f"/api/sessions/{empty}/replay")
+        assert r.status_code == 409 and "no recorded samples" in r.text
+        seek = clinician.post(f"/api/sessions/{empty}/replay/seek", json={"t_s": 0.0})
+        assert seek.status_code == 409
+    finally:
+        env.svc.extras["knee_views"].close()
+
+
+def test_genu_serve_runs_the_knee_view_on_its_port(tmp_path: Path) -> None:
+    """`genu serve` itself (a process, as `genu demo` starts it) publishes its 3D view."""
+    from controller.processes import genu_argv
+
+    port, viser_port = free_port(), free_port()
+    argv = genu_argv(
+        "serve", "--no-controller", "--port", str(port), "--viser-port", str(viser_port),
+        "--db", str(tmp_path / "genu.sqlite"),
+    )  # fmt: skip
+    with (tmp_path / "serve.log").open("wb") as log:
+        proc = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT)
+    try:
+        deadline = time.monotonic() + 120.0  # a loaded machine starts it slowly
+        while True:
+            try:
+                answer = httpx.get(f"http://127.0.0.1:{port}/api/viser", timeout=2)
+                break
+            except httpx.HTTPError:
+                assert proc.poll() is None, (tmp_path / "serve.log").read_text()
+                assert time.monotonic() < deadline, "genu serve did not answer within 120 s"
+                time.sleep(0.2)
+        assert answer.json() == {"url": f"http://127.0.0.1:{viser_port}/"}
+        with urllib.request.urlopen(answer.json()["url"], timeout=5) as page:
+            assert page.status == 200
+    finally:
+        proc.terminate()
+        proc.wait(timeout=20)

@@ -12,7 +12,15 @@ import pytest
 
 from bench.cli import REGISTRY, REQUIRED_KEYS, format_table, main, run_bench
 
-SMOKE_SECONDS = {"sim": 1.0, "loop": 1.0, "recorder": 1.0, "export": 5.0, "soak": 5.0}
+SMOKE_SECONDS = {
+    "sim": 1.0,
+    "loop": 1.0,
+    "recorder": 1.0,
+    "export": 5.0,
+    "soak": 5.0,
+    "live": 3.0,
+    "supervisor": 0.5,
+}
 
 
 @pytest.mark.parametrize("name", sorted(REGISTRY))

@@ -4,6 +4,7 @@ import { api, call, callAs } from "../api/client";
 import type { Metrics, SamplesOut } from "../api/types";
 import { messageOf } from "../api/errors";
 import { Chart, type AxisSpec, type SeriesSpec } from "../components/Chart";
+import { ReplayKneeView } from "../components/KneeView";
 import { Loading, Notice } from "../components/ui";
 import { phaseIndex } from "../live/phases";
 import { CONTROLLER_LABELS, fmt, fmtDate, fmtDuration, MODE_LABELS } from "../util/format";
@@ -159,6 +160,12 @@ export function SessionReview(props: { sessionId: number }) {
           <p className="muted">No samples recorded.</p>
         )}
       </div>
+      {data ? (
+        <div className="card">
+          <h2>3D replay</h2>
+          <ReplayKneeView sessionId={s.id} />
+        </div>
+      ) : null}
       <div className="grid-2">
         <div className="card">
           <h2>Events and notes</h2>

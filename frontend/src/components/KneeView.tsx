@@ -1,0 +1,158 @@
+// The Viser 3D knee view, run by the backend (backend/viser_scene.py) and embedded here: the live
+// view on the live-session screen, and the replay of a recorded session, moved by a time slider, on
+// the session review.
+import { useEffect, useRef, useState } from "react";
+import { api, call } from "../api/client";
+import { messageOf } from "../api/errors";
+import type { components } from "../api/schema";
+import { phaseLabel } from "../live/phases";
+import { fmt } from "../util/format";
+import { Notice } from "./ui";
+
+type ReplayInfo = components["schemas"]["ReplayOut"];
+type Pose = components["schemas"]["PoseOut"];
+
+/**
+ * The 3D view is a WebGL page; on the console's own site the browser runs it in the console's
+ * renderer process, where a busy (or software-rendered) 3D frame delays the live charts. Naming the
+ * same loopback server by its other name (127.0.0.1 <-> localhost) makes it another site, which the
+ * browser isolates in its own process.
+ */
+export function isolatedViewUrl(url: string, consoleHost: string = window.location.hostname): string {
+  try {
+    const u = new URL(url);
+    if (u.hostname !== consoleHost) return url;
+    if (u.hostname === "127.0.0.1") u.hostname = "localhost";
+    else if (u.hostname === "localhost") u.hostname = "127.0.0.1";
+    return u.toString();
+  } catch {
+    return url;
+  }
+}
+
+function ViewFrame(props: { url: string; title: string; testId: string }) {
+  return <iframe className="viser" src={isolatedViewUrl(props.url)} title={props.title} data-testid={props.testId} />;
+}
+
+/** The live view: the backend's scene follows the newest telemetry sample by itself. */
+export function LiveKneeView() {
+  const [url, setUrl] = useState<string | null | undefined>(undefined);
+  useEffect(() => {
+    api
+      .GET("/api/viser")
+      .then(({ data, response }) => setUrl(response.ok && data?.url ? data.url : null))
+      .catch(() => setUrl(null));
+  }, []);
+  if (url === undefined) return <p className="muted">Starting the 3D view…</p>;
+  if (url === null) return <p className="muted">The 3D view is not available.</p>;
+  return (
+    <>
+      <ViewFrame url={url} title="3D view of the knee and orthosis" testId="knee-view" />
+      <p className="small muted">Shank posed from the measured knee angle; the ghost is the reference, the arc the measured torque, the colour the gait phase.</p>
+    </>
+  );
+}
+
+function PoseLine(props: { pose: Pose | null }) {
+  const p = props.pose;
+  if (!p) return null;
+  return (
+    <p className="small" data-testid="replay-pose" data-knee-angle-deg={p.knee_angle_deg} data-t-s={p.t_s}>
+      At {fmt(p.t_s, "s", 2)}: knee {fmt(p.knee_angle_deg, "°")}, reference {fmt(p.reference_angle_deg, "°")}, torque {fmt(p.torque_nm, "N·m", 1)}
+      {p.gait_phase ? `, ${phaseLabel(p.gait_phase)}` : ""}
+    </p>
+  );
+}
+
+/**
+ * The replay of a recorded session: loaded into the backend's replay scene on request; the slider
+ * seeks it. At most one seek is in flight; while it runs, further slider moves only update the time
+ * to send next, so the view follows the newest slider position, never a queue of old ones.
+ */
+export function ReplayKneeView(props: { sessionId: number }) {
+  const id = props.sessionId;
+  const [info, setInfo] = useState<ReplayInfo | null>(null);
+  const [t, setT] = useState(0);
+  const [pose, setPose] = useState<Pose | null>(null);
+  const [error, setError] = useState("");
+  const [loading, setLoading] = useState(false);
+  const inFlight = useRef(false);
+  const wanted = useRef<number | null>(null);
+
+  async function load() {
+    setError("");
+    setLoading(true);
+    try {
+      const r = await call(api.POST("/api/sessions/{session_id}/replay", { params: { path: { session_id: id } } }));
+      setInfo(r);
+      setT(r.t_start_s);
+      setPose(r.pose);
+    } catch (e) {
+      setError(messageOf(e));
+    } finally {
+      setLoading(false);
+    }
+  }
+
+  async function pump() {
+    if (inFlight.current) return;
+    inFlight.current = true;
+    try {
+      while (wanted.current !== null) {
+        const next = wanted.current;
+        wanted.current = null;
+        const p = await call(api.POST("/api/sessions/{session_id}/replay/seek", { params: { path: { session_id: id } }, body: { t_s: next } }));
+        setPose(p);
+      }
+      setError("");
+    } catch (e) {
+      setError(messageOf(e));
+    } finally {
+      inFlight.current = false;
+    }
+  }
+
+  function seek(value: number) {
+    setT(value);
+    wanted.current = value;
+    void pump();
+  }
+
+  if (!info) {
+    return (
+      <>
+        {error ? <Notice>{error}</Notice> : null}
+        <button type="button" className="btn" disabled={loading} onClick={() => void load()}>
+          {loading ? "Loading the 3D replay…" : "Replay in 3D"}
+        </button>
+      </>
+    );
+  }
+  const span = info.t_end_s - info.t_start_s;
+  return (
+    <>
+      {error ? <Notice>{error}</Notice> : null}
+      <ViewFrame url={info.url} title="3D replay of the recorded knee motion" testId="replay-view" />
+      <div className="slider-row">
+        <label htmlFor="replay-time" className="small">
+          Time
+        </label>
+        <input
+          id="replay-time"
+          type="range"
+          aria-label="Replay time"
+          min={info.t_start_s}
+          max={info.t_end_s}
+          step={span > 0 ? Math.max(span / 2000, 0.005) : 1}
+          value={t}
+          onChange={(e) => seek(Number(e.target.value))}
+        />
+        <output htmlFor="replay-time">{fmt(t, "s", 2)}</output>
+      </div>
+      <PoseLine pose={pose} />
+      <p className="small muted">
+        {info.samples} poses from {fmt(info.t_start_s, "s", 1)} to {fmt(info.t_end_s, "s", 1)}, one per {info.stride} recorded samples.
+      </p>
+    </>
+  );
+}
