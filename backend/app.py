@@ -10,7 +10,19 @@ from fastapi import FastAPI, HTTPException, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse
 
-from backend import accounts, audit, auth, device, live, patients, schedules, sessions
+from backend import (
+    accounts,
+    audit,
+    auth,
+    characterization,
+    device,
+    knee_view,
+    live,
+    patients,
+    schedules,
+    sessions,
+)
+from backend.compaction import Compactor
 from backend.context import Services, now_clock
 from backend.db import Store
 from backend.device_link import DeviceLink
@@ -18,6 +30,7 @@ from backend.errors_out import ERROR_RESPONSES
 from backend.export import router as export_router
 from backend.faults import FaultRecorder
 from backend.recorder import Recorder, recover_interrupted
+from backend.replies import HealthOut, ViserOut
 from backend.settings import BackendSettings
 from backend.telemetry_hub import TelemetryHub
 from backend.throttle import LoginThrottle
@@ -35,7 +48,14 @@ def build_services(
     hub = TelemetryHub(link, recorder) if link is not None else None
     throttle = LoginThrottle(settings.login_max_failures, settings.login_lockout_s, clock)
     svc = Services(
-        settings=settings, store=store, clock=clock, throttle=throttle, link=link, recorder=recorder, hub=hub
+        settings=settings,
+        store=store,
+        clock=clock,
+        throttle=throttle,
+        link=link,
+        recorder=recorder,
+        hub=hub,
+        compactor=Compactor(store),
     )
     if hub is not None:
         hub.add_listener(FaultRecorder(svc))
@@ -57,6 +77,8 @@ def create_app(
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         if pump and svc.hub is not None:
             svc.hub.start()
+        if svc.compactor is not None:
+            svc.compactor.requeue_unmerged()  # merges a crash or a stop interrupted
         try:
             yield
         finally:
@@ -64,6 +86,8 @@ def create_app(
                 svc.hub.stop()
             if svc.recorder is not None and svc.recorder.session_id is not None:
                 svc.recorder.flush()
+            if svc.compactor is not None:
+                svc.compactor.close()
             svc.store.close()
 
     app = FastAPI(
@@ -89,19 +113,21 @@ def create_app(
         sessions.router,
         export_router.router,
         device.router,
+        characterization.router,
         live.router,
+        knee_view.router,
     ):
         app.include_router(router, responses=ERROR_RESPONSES)
 
     @app.get("/api/viser", tags=["device"], responses={503: ERROR_RESPONSES[503]})
-    def viser_url() -> dict[str, str]:
+    def viser_url() -> ViserOut:
         if not settings.viser_url and "viser_url" not in svc.extras:
             raise HTTPException(status_code=503, detail="3D view not running")
-        return {"url": str(svc.extras.get("viser_url", settings.viser_url))}
+        return ViserOut(url=str(svc.extras.get("viser_url", settings.viser_url)))
 
     @app.get("/api/health", tags=["device"])
-    def health() -> dict[str, object]:
-        return {"ok": True, "schema_version": svc.store.version}
+    def health() -> HealthOut:
+        return HealthOut(ok=True, schema_version=svc.store.version)
 
     for hook in startup_hooks:
         hook(app, svc)

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from enum import StrEnum
-from typing import Any, TypeVar
+from typing import Any, Literal, TypeVar
 
 from fastapi import APIRouter, HTTPException
 from pydantic import BaseModel, ConfigDict, Field
@@ -19,10 +19,13 @@ from backend.context import (
     Svc,
     User,
 )
+from backend.replies import CommandOut, OkOut
 from backend.sessions import EstopIn, command, emergency_stop
 from controller.device.sim_control import SimControlClient
 from controller.device.sim_node import SimFault
 from controller.errors import CommandRejected, DriveTimeout
+from controller.identify.controller_dut import fixture_behaviour, fixture_name
+from controller.identify.dut import FreeKnee, HeldKnee
 from controller.link.messages import CommandKind
 from controller.modes import DeviceKind, PatientBehaviour
 
@@ -44,9 +47,12 @@ STATUS_FIELDS: dict[str, Any] = {
     "controller_alive": False,
     "loop_rate_hz": 0.0,
     "torque_limit_nm": None,
+    "design_check": None,
 }
 #: Fields the backend fills itself; the rest come from the controller's STATUS reply.
 _OWN_FIELDS = frozenset({"connected", "controller_alive", "device_kind"})
+#: The simulated patient that provides a calibration's knee fixture (controller_dut.fixture_behaviour).
+_SIM_FIXTURE_BEHAVIOURS = {fixture_name(f): fixture_behaviour(f) for f in (HeldKnee(), FreeKnee())}
 
 
 class CalibrationProcedure(StrEnum):
@@ -83,6 +89,83 @@ class SimFaultIn(BaseModel):
     value: float | None = Field(default=None, ge=0.0, le=1e6)
 
 
+class DesignCheckOut(BaseModel):
+    """The controller's design check of its torque loop (controller/safety/design_gate.py): ENABLE
+    is refused unless it passed. Margins are None where the loop never crosses."""
+
+    state: Literal["running", "passed", "failed"]
+    controller: str
+    loop_rate_hz: float | None = None
+    delay_samples: int | None = None
+    stable: bool | None = None
+    gain_margin_db: float | None = None
+    phase_margin_deg: float | None = None
+    crossover_hz: float | None = None
+    spectral_radius: float | None = None
+    bandwidth_hz: float | None = None
+    min_gain_margin_db: float | None = None
+    min_phase_margin_deg: float | None = None
+    reason: str = ""
+
+
+class DeviceStatus(BaseModel):
+    """GET /api/device/status, and the live socket's {"type": "status"} messages."""
+
+    connected: bool
+    device_kind: DeviceKind | None
+    drive_state: str
+    safety_state: str
+    mode: str
+    torque_controller: str
+    fault: str
+    fault_reason: str
+    enabled: bool
+    calibrated: bool
+    controller_alive: bool
+    loop_rate_hz: float
+    torque_limit_nm: float | None
+    design_check: DesignCheckOut | None = None
+
+
+class CalibrationOut(BaseModel):
+    calibrated: bool
+    #: The controller's calibration state (procedure, progress, fixture asked for, results).
+    calibration: dict[str, Any]
+
+
+class CalibrationConfirmOut(BaseModel):
+    ok: bool
+    calibration: dict[str, Any]
+
+
+class SimStatusOut(BaseModel):
+    """The simulated EPOS node (controller/device/sim_node.py SimStatus)."""
+
+    nmt_state: str
+    drive_state: str
+    power_stage_on: bool
+    error_code: int
+    error_name: str
+    faults_injected: list[str]
+    velocity_demand_rpm: float
+    motor_velocity_rpm: float
+    motor_position_counts: int
+    output_position_counts: int
+    current_a: float
+    heartbeat_consumer_ok: bool
+    sim_time_s: float
+
+
+class BehaviourOut(BaseModel):
+    ok: bool
+    behaviour: PatientBehaviour
+
+
+class SimFaultsOut(BaseModel):
+    ok: bool
+    faults_injected: list[str]
+
+
 def _known_device_kind(svc: Services) -> str | None:
     """The device named by the connect call, else by the open session (the controller does not say)."""
     kind = svc.extras.get("device_kind")
@@ -109,6 +192,8 @@ def device_status(svc: Services) -> dict[str, Any]:
         status["device_kind"] = str(reply.data["device_kind"])
     status["connected"] = True
     status["controller_alive"] = True
+    if status["device_kind"] not in {k.value for k in DeviceKind}:
+        status["device_kind"] = None  # a device this backend does not know is not claimed as one
     return status
 
 
@@ -123,12 +208,12 @@ def _may_drive(svc: Services, user: User) -> None:
 
 
 @router.get("/api/device/status")
-def get_status(user: AnyUser, svc: Svc) -> dict[str, Any]:
-    return device_status(svc)
+def get_status(user: AnyUser, svc: Svc) -> DeviceStatus:
+    return DeviceStatus.model_validate(device_status(svc))
 
 
 @router.post("/api/device/connect")
-def connect(body: ConnectIn, user: CareUser, svc: Svc) -> dict[str, Any]:
+def connect(body: ConnectIn, user: CareUser, svc: Svc) -> DeviceStatus:
     if user.role is Role.TRAINEE and body.device is not DeviceKind.SIMULATED:
         raise HTTPException(status_code=403, detail="trainees may only use the simulated device")
     status = device_status(svc)
@@ -140,15 +225,15 @@ def connect(body: ConnectIn, user: CareUser, svc: Svc) -> dict[str, Any]:
         )
     svc.extras["device_kind"] = body.device.value
     svc.audit_now(user, f"device.connect.{body.device.value}", "device", None)
-    return status | {"device_kind": body.device.value}
+    return DeviceStatus.model_validate(status | {"device_kind": body.device.value})
 
 
 def _simple(kind: CommandKind, action: str, args: dict[str, Any] | None = None):  # type: ignore[no-untyped-def]
-    def endpoint(user: CareUser, svc: Svc) -> dict[str, Any]:
+    def endpoint(user: CareUser, svc: Svc) -> CommandOut:
         _may_drive(svc, user)
         reply = command(svc, kind, args)
         svc.audit_now(user, action, "device", None)
-        return {"ok": True, "data": dict(reply.data)}
+        return CommandOut(ok=True, data=dict(reply.data))
 
     return endpoint
 
@@ -161,32 +246,61 @@ router.add_api_route(
 
 
 @router.post("/api/device/estop")
-def estop(user: AnyUser, svc: Svc, body: EstopIn | None = None) -> dict[str, Any]:
+def estop(user: AnyUser, svc: Svc, body: EstopIn | None = None) -> OkOut:
     """Every logged-in user may stop the device, from every screen, with or without a session."""
     reply = emergency_stop(svc, user, body.reason if body else "emergency stop from the console")
     if not reply.ok:
         raise HTTPException(
             status_code=503, detail=f"emergency stop not confirmed by the controller: {reply.reason}"
         )
-    return {"ok": True}
+    return OkOut(ok=True)
 
 
 @router.post("/api/device/calibrate")
-def calibrate(body: CalibrateIn, user: CareUser, svc: Svc) -> dict[str, Any]:
+def calibrate(body: CalibrateIn, user: CareUser, svc: Svc) -> CommandOut:
     _may_drive(svc, user)
     reply = command(svc, CommandKind.CALIBRATE, {"procedure": body.procedure.value})
     svc.audit_now(user, f"device.calibrate.{body.procedure.value}", "device", None)
-    return {"ok": True, "data": dict(reply.data)}
+    return CommandOut(ok=True, data=dict(reply.data))
 
 
 @router.get("/api/device/calibration")
-def calibration(user: CareUser, svc: Svc) -> dict[str, Any]:
+def calibration(user: CareUser, svc: Svc) -> CalibrationOut:
     reply = command(svc, CommandKind.STATUS)
     found = reply.data.get("calibration", {})
-    return {
-        "calibrated": bool(reply.data.get("calibrated", False)),
-        "calibration": dict(found) if isinstance(found, dict) else {},
-    }
+    return CalibrationOut(
+        calibrated=bool(reply.data.get("calibrated", False)),
+        calibration=dict(found) if isinstance(found, dict) else {},
+    )
+
+
+@router.post("/api/device/calibration/confirm")
+def confirm_calibration_fixture(user: CareUser, svc: Svc) -> CalibrationConfirmOut:
+    """The knee is free (or clamped) as the running calibration asks; on the simulator the simulated
+    patient provides that fixture first, as for the characterization tests (backend/characterization.py)."""
+    _may_drive(svc, user)
+    found = command(svc, CommandKind.STATUS).data.get("calibration", {})
+    pending = str(found.get("fixture", "")) if isinstance(found, dict) else ""
+    if not pending:
+        raise HTTPException(status_code=409, detail="no calibration is waiting for a knee fixture")
+    if _device_kind(svc) is DeviceKind.SIMULATED:
+        behaviour = _SIM_FIXTURE_BEHAVIOURS.get(pending)
+        if behaviour is None:
+            raise HTTPException(
+                status_code=409, detail=f"fixture {pending}: the simulated patient cannot provide it"
+            )
+        sim = _simulator(svc, user)
+        latest = svc.hub.latest() if svc.hub is not None else None
+        if behaviour is PatientBehaviour.COMPLIANT and latest is not None:
+            # A free knee is a relaxed shank hanging where it is (posture first, then the relaxed
+            # leg): no gravity torque on the spring when the procedure starts to turn the motor.
+            knee_rad = latest.knee_angle_rad
+            _sim_call(lambda: sim.set_thigh_angle(knee_rad))
+        _sim_call(lambda: sim.set_behaviour(behaviour))
+    reply = command(svc, CommandKind.CALIBRATE, {"confirm": True})
+    svc.audit_now(user, f"device.calibrate.fixture.{pending}", "device", None)
+    confirmed = reply.data.get("calibration", {})
+    return CalibrationConfirmOut(ok=True, calibration=dict(confirmed) if isinstance(confirmed, dict) else {})
 
 
 def _simulator(svc: Services, user: User) -> SimControlClient:
@@ -227,21 +341,21 @@ def faults(user: CareUser) -> list[str]:
 
 
 @router.get("/api/sim/status")
-def sim_status(user: CareUser, svc: Svc) -> dict[str, Any]:
+def sim_status(user: CareUser, svc: Svc) -> SimStatusOut:
     sim = _simulator(svc, user)
-    return _sim_call(sim.status)
+    return SimStatusOut.model_validate(_sim_call(sim.status))
 
 
 @router.post("/api/sim/behaviour")
-def set_behaviour(body: BehaviourIn, user: CareUser, svc: Svc) -> dict[str, Any]:
+def set_behaviour(body: BehaviourIn, user: CareUser, svc: Svc) -> BehaviourOut:
     sim = _simulator(svc, user)
     _sim_call(lambda: sim.set_behaviour(body.behaviour))
     svc.audit_now(user, f"sim.behaviour.{body.behaviour.value}", "device", None)
-    return {"ok": True, "behaviour": body.behaviour.value}
+    return BehaviourOut(ok=True, behaviour=body.behaviour)
 
 
 @router.post("/api/sim/faults")
-def set_fault(body: SimFaultIn, user: CareUser, svc: Svc) -> dict[str, Any]:
+def set_fault(body: SimFaultIn, user: CareUser, svc: Svc) -> SimFaultsOut:
     sim = _simulator(svc, user)
     if body.active:
         _sim_call(lambda: sim.inject(body.fault, body.value))
@@ -249,4 +363,4 @@ def set_fault(body: SimFaultIn, user: CareUser, svc: Svc) -> dict[str, Any]:
         _sim_call(lambda: sim.clear(body.fault))
     svc.audit_now(user, f"sim.fault.{body.fault.value}.{'on' if body.active else 'off'}", "device", None)
     status = _sim_call(sim.status)
-    return {"ok": True, "faults_injected": list(status.get("faults_injected", ()))}
+    return SimFaultsOut(ok=True, faults_injected=list(status.get("faults_injected", ())))

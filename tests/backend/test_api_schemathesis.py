@@ -15,6 +15,8 @@ from schemathesis.specs.openapi.checks import (
 from backend.context import CSRF_HEADER, SESSION_COOKIE, Role
 
 EXAMPLES_PER_OPERATION = 8
+#: Operations that answer 503 (declared) when no 3D knee view runs, as in these tests.
+_NEEDS_3D_VIEW = ("/api/viser", "/api/sessions/{session_id}/replay")
 CHECKS = [not_a_server_error, status_code_conformance, content_type_conformance, response_schema_conformance]
 
 
@@ -52,7 +54,7 @@ def test_generated_requests_never_cause_a_server_error_and_conform(env) -> None:
             except Exception as exc:  # the test client re-raises what the app raised
                 problems.append(f"{case.method} {case.formatted_path} body={case.body!r}: {exc!r}")
                 return
-            if case.path == "/api/viser" and response.status_code == 503:
+            if case.path.startswith(_NEEDS_3D_VIEW) and response.status_code == 503:
                 return  # declared: no 3D view runs in these tests
             try:
                 case.validate_response(response, checks=CHECKS)

@@ -59,33 +59,34 @@ def _need_browser_parts() -> None:
         pytest.skip("the console is not built (cd frontend && npm ci && npm run build)")
 
 
-def _create_accounts(db_path: Path) -> None:
-    env = os.environ | {"GENU_DB_PATH": str(db_path)}
-    for username, role, display in DEMO_ACCOUNTS:
-        subprocess.run(
-            [
-                sys.executable,
-                "-m",
-                "controller.cli",
-                "admin",
-                "--db",
-                str(db_path),
-                "create",
-                "--username",
-                username,
-                "--role",
-                role,
-                "--display-name",
-                display,
-                "--password-stdin",
-            ],
-            input=DEMO_PASSWORD + "\n",
-            text=True,
-            check=True,
-            capture_output=True,
-            env=env,
-            cwd=REPO,
-        )
+def _start_account_creation(db_path: Path) -> subprocess.Popen[str]:
+    """The demo accounts, made by `genu admin create` (backend.admin_cli.main) once per account, in
+    one interpreter: three separate starts cost seconds on a loaded machine. Runs in the background
+    while the rest of the stack starts; `_finish_account_creation` waits for it."""
+    create = ("--db", str(db_path), "create", "--password-stdin")
+    argvs = [[*create, "--username", u, "--role", r, "--display-name", d] for u, r, d in DEMO_ACCOUNTS]
+    script = f"import sys\nfrom backend.admin_cli import main\nsys.exit(max([main(a) for a in {argvs!r}]))"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", script],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=os.environ | {"GENU_DB_PATH": str(db_path)},
+        cwd=REPO,
+    )
+    assert proc.stdin is not None
+    proc.stdin.write((DEMO_PASSWORD + "\n") * len(DEMO_ACCOUNTS))
+    proc.stdin.close()
+    return proc
+
+
+def _finish_account_creation(proc: subprocess.Popen[str]) -> None:
+    assert proc.stdout is not None
+    with proc.stdout:
+        out = proc.stdout.read()
+    if proc.wait(timeout=120) != 0:
+        raise RuntimeError(f"genu admin create failed: {out}")
 
 
 def login(client: httpx.Client, username: str) -> str:
@@ -146,10 +147,10 @@ def _stop(proc: subprocess.Popen[bytes]) -> None:
 
 
 def _start_backend(
-    tmp: Path, env: dict[str, str], *, controller: bool
+    tmp: Path, env: dict[str, str], *, controller: bool, accounts: subprocess.Popen[str] | None = None
 ) -> tuple[subprocess.Popen[bytes], str]:
     db_path = tmp / "genu.sqlite"
-    _create_accounts(db_path)
+    _finish_account_creation(accounts or _start_account_creation(db_path))
     port, viser_port = free_port(), free_port()
     log_path = tmp / "backend.log"
     argv = [sys.executable, str(Path(__file__).with_name("launch_backend.py")), str(db_path), str(port)]
@@ -158,7 +159,7 @@ def _start_backend(
         proc = subprocess.Popen(argv, cwd=REPO, stdout=log, stderr=subprocess.STDOUT, env=env)
     base_url = f"http://127.0.0.1:{port}"
     try:
-        _wait_for_health(proc, base_url, log_path, 60.0)
+        _wait_for_health(proc, base_url, log_path, 120.0)  # a loaded 2-core machine
     except RuntimeError:
         _stop(proc)
         raise
@@ -178,10 +179,12 @@ def backend(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Backend]:
         _stop(proc)
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Backend]:
     """The whole system on the simulated orthosis, wired as `genu demo` wires it: simulated EPOS
-    node (python-can-remote on loopback), controller process, backend with the controller link."""
+    node (python-can-remote on loopback), controller process, backend with the controller link.
+    One for the whole run (it takes tens of seconds to start): tests using it leave the device as
+    they found it (no fault, the simulated patient held)."""
     _need_browser_parts()
     from controller.processes import genu_argv, port_open
 
@@ -197,6 +200,7 @@ def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Backend]:
         "GENU_SIM_CONTROL_ENDPOINT": f"tcp://127.0.0.1:{free_port()}",
     }
     children: list[subprocess.Popen[bytes]] = []
+    accounts = _start_account_creation(tmp / "genu.sqlite")  # meanwhile, in the background
     try:
         with (tmp / "sim.log").open("w") as log:
             children.append(
@@ -235,12 +239,18 @@ def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Backend]:
                     stderr=subprocess.STDOUT,
                 )
             )
-        proc, base_url = _start_backend(tmp, env, controller=True)
+        proc, base_url = _start_backend(tmp, env, controller=True, accounts=accounts)
         children.append(proc)
+        if children[1].poll() is not None:
+            log = (tmp / "controller.log").read_text()[-2000:]
+            raise RuntimeError(f"the controller exited with {children[1].returncode}: {log}")
         # Within the controller's configured torque limit (ControllerSettings), which it enforces.
         patient_id = _seed_demo_patient(base_url, torque_limit_nm=8.0)
         yield Backend(base_url=base_url, db_path=tmp / "genu.sqlite", demo_patient_id=patient_id)
     finally:
+        if accounts.poll() is None:
+            accounts.kill()
+            accounts.wait()
         for child in reversed(children):  # backend first, then controller, then the simulated drive
             _stop(child)
 
@@ -275,6 +285,7 @@ class Console:
 
     page: Any
     backend: Backend
+    password: str = DEMO_PASSWORD
 
     def shot(self, name: str) -> Path:
         ARTIFACTS.mkdir(parents=True, exist_ok=True)

@@ -608,6 +608,27 @@ export interface paths {
         patch?: never;
         trace?: never;
     };
+    "/api/device/calibration/confirm": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Confirm Calibration Fixture
+         * @description The knee is free (or clamped) as the running calibration asks; on the simulator the simulated
+         *     patient provides that fixture first, as for the characterization tests (backend/characterization.py).
+         */
+        post: operations["confirm_calibration_fixture_api_device_calibration_confirm_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/sim/behaviours": {
         parameters: {
             query?: never;
@@ -674,6 +695,118 @@ export interface paths {
         put?: never;
         /** Set Behaviour */
         post: operations["set_behaviour_api_sim_behaviour_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/characterization/tests": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /** Start Test */
+        post: operations["start_test_api_characterization_tests_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/characterization/status": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Test Status
+         * @description Test, state (idle, running, succeeded, failed), progress 0..1, message, fixture asked for.
+         */
+        get: operations["test_status_api_characterization_status_get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/characterization/confirm": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /**
+         * Confirm Fixture
+         * @description The knee is held, free or moved as the running test asks; on the simulator Genu sets the
+         *     simulated patient first (for an imposed motion, a stiff drive along the test's profile).
+         */
+        post: operations["confirm_fixture_api_characterization_confirm_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/characterization/results/{test}": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        /**
+         * Test Result
+         * @description The newest result of `test` on this controller: bandwidth and FRF, or Kong's a1, a2, a3.
+         */
+        get: operations["test_result_api_characterization_results__test__get"];
+        put?: never;
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/sessions/{session_id}/replay": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /** Start Replay */
+        post: operations["start_replay_api_sessions__session_id__replay_post"];
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
+    "/api/sessions/{session_id}/replay/seek": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        put?: never;
+        /** Seek Replay */
+        post: operations["seek_replay_api_sessions__session_id__replay_seek_post"];
         delete?: never;
         options?: never;
         head?: never;
@@ -750,6 +883,39 @@ export interface components {
             /** Password */
             password?: string | null;
         };
+        /**
+         * AuditRecordOut
+         * @description One audit record: ids and actions only, never health data (migrations/0001_initial.sql).
+         */
+        AuditRecordOut: {
+            /** Id */
+            id: number;
+            /** At Unix S */
+            at_unix_s: number;
+            /** Account Id */
+            account_id: number | null;
+            /** Action */
+            action: string;
+            /** Target Type */
+            target_type: string;
+            /** Target Id */
+            target_id: number | null;
+            /** Prev Sha256 */
+            prev_sha256: string;
+            /** Sha256 */
+            sha256: string;
+        };
+        /** AuditVerifyOut */
+        AuditVerifyOut: {
+            /** Records */
+            records: number;
+            /** Ok */
+            ok: boolean;
+            /** First Bad Id */
+            first_bad_id: number | null;
+            /** Problem */
+            problem: string;
+        };
         /** BehaviourIn */
         BehaviourIn: {
             behaviour: components["schemas"]["PatientBehaviour"];
@@ -758,15 +924,74 @@ export interface components {
                 [key: string]: number;
             };
         };
+        /** BehaviourOut */
+        BehaviourOut: {
+            /** Ok */
+            ok: boolean;
+            behaviour: components["schemas"]["PatientBehaviour"];
+        };
         /** CalibrateIn */
         CalibrateIn: {
             procedure: components["schemas"]["CalibrationProcedure"];
+        };
+        /** CalibrationConfirmOut */
+        CalibrationConfirmOut: {
+            /** Ok */
+            ok: boolean;
+            /** Calibration */
+            calibration: {
+                [key: string]: unknown;
+            };
+        };
+        /** CalibrationOut */
+        CalibrationOut: {
+            /** Calibrated */
+            calibrated: boolean;
+            /** Calibration */
+            calibration: {
+                [key: string]: unknown;
+            };
         };
         /**
          * CalibrationProcedure
          * @enum {string}
          */
         CalibrationProcedure: "backlash" | "spring";
+        /**
+         * CharacterizationTest
+         * @enum {string}
+         */
+        CharacterizationTest: "torque_bandwidth" | "damping" | "stiffness" | "motor_impedance";
+        /**
+         * ChartSample
+         * @description A sample as the console's charts and live view take it (angles in degrees).
+         */
+        ChartSample: {
+            /** Seq */
+            seq: number;
+            /** T S */
+            t_s: number;
+            /** Knee Angle Deg */
+            knee_angle_deg: number;
+            /** Reference Angle Deg */
+            reference_angle_deg: number;
+            /** Desired Torque Nm */
+            desired_torque_nm: number;
+            /** Measured Torque Nm */
+            measured_torque_nm: number;
+            /** Gait Phase */
+            gait_phase: string;
+            /** Gait Progress */
+            gait_progress: number;
+            /** Stiffness Nm Per Rad */
+            stiffness_nm_per_rad: number;
+            /** Damping Nm S Per Rad */
+            damping_nm_s_per_rad: number;
+            /** Drive State */
+            drive_state: string;
+            /** Fault */
+            fault: string;
+        };
         /** ChirpSignal */
         ChirpSignal: {
             /**
@@ -800,6 +1025,18 @@ export interface components {
              */
             repeats: number;
         };
+        /**
+         * CommandOut
+         * @description A controller command the controller accepted, with its reply's data (command-specific).
+         */
+        CommandOut: {
+            /** Ok */
+            ok: boolean;
+            /** Data */
+            data: {
+                [key: string]: unknown;
+            };
+        };
         /** ConnectIn */
         ConnectIn: {
             device: components["schemas"]["DeviceKind"];
@@ -811,10 +1048,81 @@ export interface components {
          */
         ControlMode: "transparent" | "torque_tracking" | "fixed_impedance" | "variable_impedance" | "position_hold";
         /**
+         * DesignCheckOut
+         * @description The controller's design check of its torque loop (controller/safety/design_gate.py): ENABLE
+         *     is refused unless it passed. Margins are None where the loop never crosses.
+         */
+        DesignCheckOut: {
+            /**
+             * State
+             * @enum {string}
+             */
+            state: "running" | "passed" | "failed";
+            /** Controller */
+            controller: string;
+            /** Loop Rate Hz */
+            loop_rate_hz?: number | null;
+            /** Delay Samples */
+            delay_samples?: number | null;
+            /** Stable */
+            stable?: boolean | null;
+            /** Gain Margin Db */
+            gain_margin_db?: number | null;
+            /** Phase Margin Deg */
+            phase_margin_deg?: number | null;
+            /** Crossover Hz */
+            crossover_hz?: number | null;
+            /** Spectral Radius */
+            spectral_radius?: number | null;
+            /** Bandwidth Hz */
+            bandwidth_hz?: number | null;
+            /** Min Gain Margin Db */
+            min_gain_margin_db?: number | null;
+            /** Min Phase Margin Deg */
+            min_phase_margin_deg?: number | null;
+            /**
+             * Reason
+             * @default
+             */
+            reason: string;
+        };
+        /**
          * DeviceKind
          * @enum {string}
          */
         DeviceKind: "simulated" | "real";
+        /**
+         * DeviceStatus
+         * @description GET /api/device/status, and the live socket's {"type": "status"} messages.
+         */
+        DeviceStatus: {
+            /** Connected */
+            connected: boolean;
+            device_kind: components["schemas"]["DeviceKind"] | null;
+            /** Drive State */
+            drive_state: string;
+            /** Safety State */
+            safety_state: string;
+            /** Mode */
+            mode: string;
+            /** Torque Controller */
+            torque_controller: string;
+            /** Fault */
+            fault: string;
+            /** Fault Reason */
+            fault_reason: string;
+            /** Enabled */
+            enabled: boolean;
+            /** Calibrated */
+            calibrated: boolean;
+            /** Controller Alive */
+            controller_alive: boolean;
+            /** Loop Rate Hz */
+            loop_rate_hz: number;
+            /** Torque Limit Nm */
+            torque_limit_nm: number | null;
+            design_check?: components["schemas"]["DesignCheckOut"] | null;
+        };
         /** ErrorOut */
         ErrorOut: {
             /** Detail */
@@ -863,6 +1171,13 @@ export interface components {
             /** Type */
             type: string;
         };
+        /** HealthOut */
+        HealthOut: {
+            /** Ok */
+            ok: boolean;
+            /** Schema Version */
+            schema_version: number;
+        };
         /** ImpedanceChange */
         ImpedanceChange: {
             /** Stiffness Nm Per Rad */
@@ -887,6 +1202,14 @@ export interface components {
         NoteIn: {
             /** Text */
             text: string;
+        };
+        /**
+         * OkOut
+         * @description An action that was carried out (logout, emergency stop).
+         */
+        OkOut: {
+            /** Ok */
+            ok: boolean;
         };
         /**
          * PatientBehaviour
@@ -1057,15 +1380,92 @@ export interface components {
             phases: components["schemas"]["Phase"][];
         };
         /**
+         * PoseOut
+         * @description What the 3D view shows: the sample at the sought time (angles in degrees).
+         */
+        PoseOut: {
+            /** Seq */
+            seq: number | null;
+            /** T S */
+            t_s: number;
+            /** Knee Angle Deg */
+            knee_angle_deg: number;
+            /** Reference Angle Deg */
+            reference_angle_deg: number;
+            /** Torque Nm */
+            torque_nm: number;
+            /** Gait Phase */
+            gait_phase: string;
+        };
+        /** ProgressOut */
+        ProgressOut: {
+            /** Patient Id */
+            patient_id: number;
+            /** Sessions */
+            sessions: components["schemas"]["ProgressPoint"][];
+        };
+        /** ProgressPoint */
+        ProgressPoint: {
+            /** Session Id */
+            session_id: number;
+            /** Started At Unix S */
+            started_at_unix_s: number | null;
+            mode: components["schemas"]["ControlMode"];
+            /** Knee Rom Deg */
+            knee_rom_deg: number;
+            /** Mean Stiffness Nm Per Rad */
+            mean_stiffness_nm_per_rad: number | null;
+            /** Rms Torque Error Nm */
+            rms_torque_error_nm: number | null;
+            /** Duration S */
+            duration_s: number;
+            /** Gait Cycles */
+            gait_cycles: number;
+        };
+        /**
          * Reference
          * @enum {string}
          */
         Reference: "trajectory" | "equilibrium";
+        /** ReplayOut */
+        ReplayOut: {
+            /** Session Id */
+            session_id: number;
+            /**
+             * Url
+             * @description page of the replay scene, for the review screen's iframe
+             */
+            url: string;
+            /** T Start S */
+            t_start_s: number;
+            /** T End S */
+            t_end_s: number;
+            /**
+             * Samples
+             * @description samples loaded into the scene after decimation
+             */
+            samples: number;
+            /**
+             * Stride
+             * @description every stride-th recorded sample was kept
+             */
+            stride: number;
+            pose: components["schemas"]["PoseOut"];
+        };
         /**
          * Role
          * @enum {string}
          */
         Role: "admin" | "clinician" | "trainee";
+        /** SamplesOut */
+        SamplesOut: {
+            /** Stride */
+            stride: number;
+            /** Min Max */
+            min_max: boolean;
+            /** Samples */
+            samples: components["schemas"]["ChartSample"][];
+        };
         /** ScheduleCreate */
         ScheduleCreate: {
             /** Phases */
@@ -1085,6 +1485,14 @@ export interface components {
             /** Versions */
             versions: components["schemas"]["VersionRef"][];
         };
+        /** SeekIn */
+        SeekIn: {
+            /**
+             * T S
+             * @description session time (controller clock), s
+             */
+            t_s: number;
+        };
         /** SessionCreate */
         SessionCreate: {
             /** Patient Id */
@@ -1102,6 +1510,42 @@ export interface components {
             device_serial: string;
             /** Signal */
             signal?: (components["schemas"]["SineSignal"] | components["schemas"]["ChirpSignal"] | components["schemas"]["StepSignal"]) | null;
+        };
+        /**
+         * SessionMetrics
+         * @description GET /api/sessions/{id}/metrics: what `compute_metrics` returns (None: no samples to say it).
+         */
+        SessionMetrics: {
+            /** Sample Count */
+            sample_count: number;
+            /** Duration S */
+            duration_s: number;
+            /** Gait Cycles */
+            gait_cycles: number;
+            /** Cadence Steps Per Min */
+            cadence_steps_per_min: number;
+            /** Knee Min Deg */
+            knee_min_deg: number | null;
+            /** Knee Max Deg */
+            knee_max_deg: number | null;
+            /** Knee Rom Deg */
+            knee_rom_deg: number;
+            /** Rms Torque Error Nm */
+            rms_torque_error_nm: number | null;
+            /** Assistance Work Positive J */
+            assistance_work_positive_j: number;
+            /** Assistance Work Net J */
+            assistance_work_net_j: number;
+            /** Mean Stiffness Nm Per Rad */
+            mean_stiffness_nm_per_rad: number | null;
+            /** Loop Period Mean Us */
+            loop_period_mean_us: number | null;
+            /** Loop Jitter Us */
+            loop_jitter_us: number | null;
+            /** Loop Period Max Us */
+            loop_period_max_us: number | null;
+            /** Overruns */
+            overruns: number;
         };
         /** SessionOut */
         SessionOut: {
@@ -1162,6 +1606,45 @@ export interface components {
             /** Value */
             value?: number | null;
         };
+        /** SimFaultsOut */
+        SimFaultsOut: {
+            /** Ok */
+            ok: boolean;
+            /** Faults Injected */
+            faults_injected: string[];
+        };
+        /**
+         * SimStatusOut
+         * @description The simulated EPOS node (controller/device/sim_node.py SimStatus).
+         */
+        SimStatusOut: {
+            /** Nmt State */
+            nmt_state: string;
+            /** Drive State */
+            drive_state: string;
+            /** Power Stage On */
+            power_stage_on: boolean;
+            /** Error Code */
+            error_code: number;
+            /** Error Name */
+            error_name: string;
+            /** Faults Injected */
+            faults_injected: string[];
+            /** Velocity Demand Rpm */
+            velocity_demand_rpm: number;
+            /** Motor Velocity Rpm */
+            motor_velocity_rpm: number;
+            /** Motor Position Counts */
+            motor_position_counts: number;
+            /** Output Position Counts */
+            output_position_counts: number;
+            /** Current A */
+            current_a: number;
+            /** Heartbeat Consumer Ok */
+            heartbeat_consumer_ok: boolean;
+            /** Sim Time S */
+            sim_time_s: number;
+        };
         /** SineSignal */
         SineSignal: {
             /**
@@ -1204,6 +1687,25 @@ export interface components {
             description: string;
             /** Phases */
             phases: components["schemas"]["Phase"][];
+        };
+        /**
+         * TestIn
+         * @description What the test needs; omitted values are the paper's protocol. The controller checks again.
+         */
+        TestIn: {
+            test: components["schemas"]["CharacterizationTest"];
+            /** Amplitude Nm */
+            amplitude_nm?: number | null;
+            /** Stop Hz */
+            stop_hz?: number | null;
+            /** Sweep S */
+            sweep_s?: number | null;
+            /** Repetitions */
+            repetitions?: number | null;
+            /** Gain */
+            gain?: number | null;
+            /** Amplitude Rad */
+            amplitude_rad?: number | null;
         };
         /**
          * TorqueControllerKind
@@ -1253,6 +1755,14 @@ export interface components {
             version: number;
             /** Created At Unix S */
             created_at_unix_s: number;
+        };
+        /**
+         * ViserOut
+         * @description Where the console finds the 3D knee view (an iframe on loopback).
+         */
+        ViserOut: {
+            /** Url */
+            url: string;
         };
     };
     responses: never;
@@ -1361,9 +1871,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["OkOut"];
                 };
             };
             /** @description not logged in, or the login expired */
@@ -1788,9 +2296,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["AuditVerifyOut"];
                 };
             };
             /** @description not logged in, or the login expired */
@@ -1875,9 +2381,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    }[];
+                    "application/json": components["schemas"]["AuditRecordOut"][];
                 };
             };
             /** @description not logged in, or the login expired */
@@ -3774,9 +4278,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["SessionMetrics"];
                 };
             };
             /** @description not logged in, or the login expired */
@@ -3865,9 +4367,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["SamplesOut"];
                 };
             };
             /** @description not logged in, or the login expired */
@@ -3952,9 +4452,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["ProgressOut"];
                 };
             };
             /** @description not logged in, or the login expired */
@@ -4036,12 +4534,19 @@ export interface operations {
         };
         requestBody?: never;
         responses: {
-            /** @description Successful Response */
+            /** @description The session in the format asked for, streamed */
             200: {
                 headers: {
                     [name: string]: unknown;
                 };
-                content?: never;
+                content: {
+                    "text/csv; charset=utf-8": string;
+                    "application/vnd.apache.parquet": string;
+                    "application/octet-stream": string;
+                    "application/json": string;
+                    "application/pdf": string;
+                    "application/zip": string;
+                };
             };
             /** @description not logged in, or the login expired */
             401: {
@@ -4123,9 +4628,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["DeviceStatus"];
                 };
             };
             /** @description not logged in, or the login expired */
@@ -4212,9 +4715,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["DeviceStatus"];
                 };
             };
             /** @description not logged in, or the login expired */
@@ -4297,9 +4798,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["CommandOut"];
                 };
             };
             /** @description not logged in, or the login expired */
@@ -4382,9 +4881,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["CommandOut"];
                 };
             };
             /** @description not logged in, or the login expired */
@@ -4467,9 +4964,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["CommandOut"];
                 };
             };
             /** @description not logged in, or the login expired */
@@ -4556,9 +5051,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["OkOut"];
                 };
             };
             /** @description not logged in, or the login expired */
@@ -4645,9 +5138,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["CommandOut"];
                 };
             };
             /** @description not logged in, or the login expired */
@@ -4730,9 +5221,90 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["CalibrationOut"];
+                };
+            };
+            /** @description not logged in, or the login expired */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description this role may not do this, or the CSRF or origin check failed */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description no such record, or not visible to this user */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description refused in the current state (by the console or the controller) */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description bad input: each refused field with its limit */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description too many failed logins; try again later */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the controller or the simulator does not answer */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+        };
+    };
+    confirm_calibration_fixture_api_device_calibration_confirm_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["CalibrationConfirmOut"];
                 };
             };
             /** @description not logged in, or the login expired */
@@ -4985,9 +5557,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["SimFaultsOut"];
                 };
             };
             /** @description not logged in, or the login expired */
@@ -5070,9 +5640,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["SimStatusOut"];
                 };
             };
             /** @description not logged in, or the login expired */
@@ -5159,9 +5727,527 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
+                    "application/json": components["schemas"]["BehaviourOut"];
+                };
+            };
+            /** @description not logged in, or the login expired */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description this role may not do this, or the CSRF or origin check failed */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description no such record, or not visible to this user */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description refused in the current state (by the console or the controller) */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description bad input: each refused field with its limit */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description too many failed logins; try again later */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the controller or the simulator does not answer */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+        };
+    };
+    start_test_api_characterization_tests_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["TestIn"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
                     "application/json": {
                         [key: string]: unknown;
                     };
+                };
+            };
+            /** @description not logged in, or the login expired */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description this role may not do this, or the CSRF or origin check failed */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description no such record, or not visible to this user */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description refused in the current state (by the console or the controller) */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description bad input: each refused field with its limit */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description too many failed logins; try again later */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the controller or the simulator does not answer */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+        };
+    };
+    test_status_api_characterization_status_get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": {
+                        [key: string]: unknown;
+                    };
+                };
+            };
+            /** @description not logged in, or the login expired */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description this role may not do this, or the CSRF or origin check failed */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description no such record, or not visible to this user */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description refused in the current state (by the console or the controller) */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description bad input: each refused field with its limit */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description too many failed logins; try again later */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the controller or the simulator does not answer */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+        };
+    };
+    confirm_fixture_api_characterization_confirm_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": {
+                        [key: string]: unknown;
+                    };
+                };
+            };
+            /** @description not logged in, or the login expired */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description this role may not do this, or the CSRF or origin check failed */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description no such record, or not visible to this user */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description refused in the current state (by the console or the controller) */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description bad input: each refused field with its limit */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description too many failed logins; try again later */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the controller or the simulator does not answer */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+        };
+    };
+    test_result_api_characterization_results__test__get: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                test: components["schemas"]["CharacterizationTest"];
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": {
+                        [key: string]: unknown;
+                    };
+                };
+            };
+            /** @description not logged in, or the login expired */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description this role may not do this, or the CSRF or origin check failed */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description no such record, or not visible to this user */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description refused in the current state (by the console or the controller) */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description bad input: each refused field with its limit */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description too many failed logins; try again later */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the controller or the simulator does not answer */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+        };
+    };
+    start_replay_api_sessions__session_id__replay_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                session_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody?: never;
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ReplayOut"];
+                };
+            };
+            /** @description not logged in, or the login expired */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description this role may not do this, or the CSRF or origin check failed */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description no such record, or not visible to this user */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description refused in the current state (by the console or the controller) */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description bad input: each refused field with its limit */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description too many failed logins; try again later */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the controller or the simulator does not answer */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+        };
+    };
+    seek_replay_api_sessions__session_id__replay_seek_post: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                session_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["SeekIn"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["PoseOut"];
                 };
             };
             /** @description not logged in, or the login expired */
@@ -5244,9 +6330,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: string;
-                    };
+                    "application/json": components["schemas"]["ViserOut"];
                 };
             };
             /** @description the controller or the simulator does not answer */
@@ -5275,9 +6359,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["HealthOut"];
                 };
             };
         };

@@ -44,7 +44,10 @@ export function LiveProvider(props: { children: ReactNode }) {
         if ("fault" in s && !s.fault) setLastFault(null); // a reset fault no longer shows
       }),
       conn.onState(setLink),
-      conn.onFault(setLastFault),
+      conn.onFault((f) => {
+        setLastFault(f);
+        void refreshStatus(); // the socket names the fault; the status carries its reason
+      }),
     ];
     conn.start();
     void refreshStatus();

@@ -14,7 +14,8 @@ export function DeviceScreen() {
   const [busy, setBusy] = useState(false);
   const [confirmReset, setConfirmReset] = useState(false);
   const [calibration, setCalibration] = useState<CalibrationOut | null>(null);
-  const [calibrating, setCalibrating] = useState<"" | "backlash" | "spring">("");
+  // Set from the click until the controller reports the procedure (the POST returns at once).
+  const [starting, setStarting] = useState(false);
 
   async function act(fn: () => Promise<unknown>) {
     setBusy(true);
@@ -32,6 +33,9 @@ export function DeviceScreen() {
 
   const connect = (device: DeviceKind) => act(() => callAs<DeviceStatus>(api.POST("/api/device/connect", { body: { device } })));
 
+  const procedure = calibrationView(calibration?.calibration);
+  const running = starting || procedure.state === "running";
+
   useEffect(() => {
     let alive = true;
     const poll = async () => {
@@ -44,17 +48,27 @@ export function DeviceScreen() {
     };
     void poll();
     // Poll faster while a procedure runs so its progress moves smoothly.
-    const t = window.setInterval(() => void poll(), calibrating ? 400 : 3000);
+    const t = window.setInterval(() => void poll(), running ? 400 : 3000);
     return () => {
       alive = false;
       window.clearInterval(t);
     };
-  }, [calibrating]);
+  }, [running]);
 
-  async function calibrate(procedure: "backlash" | "spring") {
-    setCalibrating(procedure);
-    await act(() => call(api.POST("/api/device/calibrate", { body: { procedure } })));
-    setCalibrating("");
+  async function calibrate(which: "backlash" | "spring") {
+    setStarting(true);
+    await act(async () => {
+      const r = await callAs<{ data?: { calibration?: Record<string, unknown> } }>(api.POST("/api/device/calibrate", { body: { procedure: which } }));
+      setCalibration((c) => ({ ...c, calibration: r.data?.calibration ?? {} }));
+    });
+    setStarting(false);
+  }
+
+  async function confirmFixture() {
+    await act(async () => {
+      const r = await callAs<{ calibration?: Record<string, unknown> }>(api.POST("/api/device/calibration/confirm"));
+      setCalibration((c) => ({ ...c, calibration: r.calibration ?? {} }));
+    });
   }
 
   const trainee = user?.role === "trainee";
@@ -117,30 +131,36 @@ export function DeviceScreen() {
           <dl className="facts" data-testid="calibration">
             <dt>Calibrated</dt>
             <dd>{(calibration?.calibrated ?? status.calibrated) ? "Yes" : "No"}</dd>
-            {Object.entries(calibration?.calibration ?? {})
-              .filter(([k]) => k !== "progress")
-              .map(([k, v]) => (
-                <FactRow key={k} name={k} value={v} />
-              ))}
           </dl>
-          {calibrating ? (
+          {running ? (
             <div className="progress-block" data-testid="calibration-progress">
-              <span className="small">{calibrating === "backlash" ? "Centring the backlash…" : "Measuring the spring…"}</span>
-              {typeof calibration?.calibration?.progress === "number" ? (
-                <>
-                  <progress max={1} value={Math.max(0, Math.min(1, calibration.calibration.progress))} aria-label="Calibration progress" />
-                  <span className="small">{fmt(100 * calibration.calibration.progress, "%", 0)}</span>
-                </>
-              ) : (
-                <progress aria-label="Calibration in progress" />
-              )}
+              <span className="small">{procedure.procedure === "spring" ? "Measuring the spring…" : "Centring the backlash…"}</span>
+              <progress max={1} value={procedure.progress} aria-label="Calibration progress" />
+              <span className="small" data-testid="calibration-percent">
+                {fmt(100 * procedure.progress, "%", 0)}
+              </span>
+              {procedure.message ? <span className="small">{sentence(procedure.message)}</span> : null}
             </div>
           ) : null}
+          {running && procedure.fixture ? (
+            <div className="fixture-step" data-testid="calibration-fixture">
+              <p>{FIXTURE_STEPS[procedure.fixture]?.ask ?? `Set the knee fixture “${procedure.fixture}”, then continue.`}</p>
+              <button type="button" className="btn btn-primary" disabled={busy} onClick={() => void confirmFixture()}>
+                {FIXTURE_STEPS[procedure.fixture]?.confirm ?? "The fixture is set"}
+              </button>
+            </div>
+          ) : null}
+          {!running && procedure.state === "succeeded" ? (
+            <Notice kind="ok">
+              <span data-testid="calibration-result">{sentence(procedure.message || `${procedure.procedure} calibration finished`)}</span>
+            </Notice>
+          ) : null}
+          {!running && procedure.state === "failed" ? <Notice>Calibration failed: {sentence(procedure.message || "no reason reported")}</Notice> : null}
           <div className="actions">
-            <button type="button" className="btn" disabled={busy || !status.connected || calibrating !== ""} onClick={() => void calibrate("backlash")}>
+            <button type="button" className="btn" disabled={busy || !status.connected || running} onClick={() => void calibrate("backlash")}>
               Centre backlash
             </button>
-            <button type="button" className="btn" disabled={busy || !status.connected || calibrating !== ""} onClick={() => void calibrate("spring")}>
+            <button type="button" className="btn" disabled={busy || !status.connected || running} onClick={() => void calibrate("spring")}>
               Measure spring
             </button>
           </div>
@@ -168,23 +188,23 @@ export function DeviceScreen() {
   );
 }
 
-/** A calibration result: the unit comes from the key's suffix (project naming convention). */
-function FactRow(props: { name: string; value: unknown }) {
-  const units: [string, string][] = [
-    ["_nm_per_rad", "N·m/rad"],
-    ["_rad", "rad"],
-    ["_deg", "°"],
-    ["_counts", "counts"],
-    ["_s", "s"],
-  ];
-  const unit = units.find(([suffix]) => props.name.endsWith(suffix));
-  const label = (unit ? props.name.slice(0, -unit[0].length) : props.name).replace(/_/g, " ");
-  const v = props.value;
-  const text = typeof v === "number" ? fmt(v, unit?.[1] ?? "", unit?.[1] === "rad" ? 4 : 2) : typeof v === "boolean" ? (v ? "yes" : "no") : String(v ?? "—");
-  return (
-    <>
-      <dt>{label}</dt>
-      <dd>{text}</dd>
-    </>
-  );
+/** What the knee must be for each fixture a procedure asks for (controller/identify/controller_dut.py). */
+const FIXTURE_STEPS: Record<string, { ask: string; confirm: string }> = {
+  free: { ask: "Free the knee: the leg relaxed, the shank hanging, nothing touching the orthosis.", confirm: "The knee is free — continue" },
+  held: { ask: "Clamp the knee so it cannot move.", confirm: "The knee is clamped — continue" },
+};
+
+interface CalibrationView {
+  procedure: string;
+  state: "idle" | "running" | "succeeded" | "failed" | string;
+  progress: number;
+  message: string;
+  fixture: string;
+}
+
+/** The controller's calibration status (procedure, state, progress 0..1, message, fixture asked for). */
+export function calibrationView(c: Record<string, unknown> | undefined): CalibrationView {
+  const str = (k: string) => (typeof c?.[k] === "string" ? (c[k] as string) : "");
+  const p = typeof c?.progress === "number" && Number.isFinite(c.progress) ? Math.max(0, Math.min(1, c.progress)) : 0;
+  return { procedure: str("procedure"), state: str("state") || "idle", progress: p, message: str("message"), fixture: str("fixture") };
 }

@@ -4,6 +4,7 @@ import { ApiError, messageOf, sentence } from "../api/errors";
 import type { ControlMode, DeviceKind, Session, TorqueController } from "../api/types";
 import { useAuth } from "../auth";
 import { ESTOP_EVENT } from "../components/EmergencyStop";
+import { LiveKneeView } from "../components/KneeView";
 import { Field, FormErrors, Loading, Notice } from "../components/ui";
 import { LiveChart, type LiveAxis, type LiveSeries } from "../live/LiveChart";
 import { useLive } from "../live/LiveContext";
@@ -32,23 +33,7 @@ const PHASE_AXES: LiveAxis[] = [
   { scale: "phase", label: "Gait phase", side: 1, range: [-1, 6.5], values: (v) => (Number.isInteger(v) && v >= 0 && v < 7 ? String(v + 1) : "") },
 ];
 
-/**
- * The 3D view is a WebGL page; on the console's own site the browser runs it in the console's
- * renderer process, where a busy (or software-rendered) 3D frame delays the live charts. Naming the
- * same loopback server by its other name (127.0.0.1 <-> localhost) makes it another site, which the
- * browser isolates in its own process.
- */
-export function isolatedViewUrl(url: string, consoleHost: string = window.location.hostname): string {
-  try {
-    const u = new URL(url);
-    if (u.hostname !== consoleHost) return url;
-    if (u.hostname === "127.0.0.1") u.hostname = "localhost";
-    else if (u.hostname === "localhost") u.hostname = "127.0.0.1";
-    return u.toString();
-  } catch {
-    return url;
-  }
-}
+export { isolatedViewUrl } from "../components/KneeView";
 
 function query(name: string): string | null {
   const q = window.location.hash.split("?")[1] ?? "";
@@ -207,7 +192,6 @@ function LiveSession(props: { sessionId: number }) {
   const [b, setB] = useState(0);
   const [impErrors, setImpErrors] = useState<Record<string, string>>({});
   const [impMsg, setImpMsg] = useState("");
-  const [viserUrl, setViserUrl] = useState<string | null>(null);
   const [note, setNote] = useState("");
 
   useEffect(() => {
@@ -230,13 +214,6 @@ function LiveSession(props: { sessionId: number }) {
       window.clearInterval(t);
     };
   }, [id, open]);
-
-  useEffect(() => {
-    api
-      .GET("/api/viser")
-      .then(({ data, response }) => setViserUrl(response.ok && data?.url ? data.url : null))
-      .catch(() => setViserUrl(null));
-  }, []);
 
   // Numbers at 10 Hz are readable; the charts run at the display rate on their own.
   useEffect(() => {
@@ -295,6 +272,8 @@ function LiveSession(props: { sessionId: number }) {
   if (sessionQ.error) return <Notice>{sessionQ.error}</Notice>;
   if (!session) return <Loading />;
   const running = session.state === "running";
+  // A finished or emergency-stopped session is over: nothing to start, pause or finish.
+  const ended = session.state === "stopped" || session.state === "aborted";
   const fault = status.fault || lastFault?.code;
   return (
     <section aria-labelledby="live-title" className="live">
@@ -306,13 +285,13 @@ function LiveSession(props: { sessionId: number }) {
           <span className={`state-pill state-${session.state}`} data-testid="session-state">
             {session.state}
           </span>
-          <button type="button" className="btn btn-primary" disabled={running || session.state === "stopped"} onClick={() => void control("start")}>
+          <button type="button" className="btn btn-primary" disabled={running || ended} onClick={() => void control("start")}>
             {session.state === "paused" ? "Resume" : "Start"}
           </button>
           <button type="button" className="btn" disabled={!running} onClick={() => void control("pause")}>
             Pause
           </button>
-          <button type="button" className="btn" disabled={session.state === "stopped"} onClick={() => void control("stop")}>
+          <button type="button" className="btn" disabled={ended} onClick={() => void control("stop")}>
             Finish
           </button>
           <a className="btn" href={`#/sessions/${session.id}`}>
@@ -321,6 +300,16 @@ function LiveSession(props: { sessionId: number }) {
         </div>
       </div>
       {error ? <Notice>{error}</Notice> : null}
+      {session.state === "aborted" ? (
+        <Notice kind="warn">
+          <span data-testid="session-ended">This session was ended by the emergency stop; its recording is kept for the review. Prepare a new session to continue.</span>
+        </Notice>
+      ) : null}
+      {session.state === "stopped" ? (
+        <Notice kind="ok">
+          <span data-testid="session-ended">This session is finished; open the review for its charts, metrics and exports.</span>
+        </Notice>
+      ) : null}
       {fault ? (
         <Notice>
           Fault {fault}: {sentence(status.fault_reason || lastFault?.reason || "no reason reported")} The drive is stopped; see the{" "}
@@ -340,7 +329,7 @@ function LiveSession(props: { sessionId: number }) {
         <aside className="live-side">
           <div className="card">
             <h2>3D view</h2>
-            {viserUrl ? <iframe className="viser" src={isolatedViewUrl(viserUrl)} title="3D view of the knee and orthosis" /> : <p className="muted">The 3D view is not available.</p>}
+            <LiveKneeView />
           </div>
           <div className="card">
             <h2>Adjust impedance</h2>
