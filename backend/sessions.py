@@ -34,6 +34,7 @@ from backend.schedules import (
     load_version,
 )
 from backend.torque_signal import TorqueSignalIn, controller_args
+from controller.control.chain import GaitTiming
 from controller.link.messages import CommandKind
 from controller.modes import ControlMode, DeviceKind, TorqueControllerKind
 
@@ -72,6 +73,9 @@ class SessionCreate(BaseModel):
     device_serial: str = Field(default="", max_length=64)
     #: Required for mode torque_tracking, refused for every other mode.
     signal: TorqueSignalIn | None = None
+    #: Variable impedance: the gait progress from the reference's clock (the orthosis leads, CEP 2015
+    #: sec. 5.2) or estimated from the knee (the patient leads). Other modes take the default only.
+    gait_timing: GaitTiming = GaitTiming.TRAJECTORY
 
 
 class SessionOut(BaseModel):
@@ -93,6 +97,7 @@ class SessionOut(BaseModel):
     recording_complete: bool | None
     incomplete_reason: str
     signal: TorqueSignalIn | None = None
+    gait_timing: GaitTiming = GaitTiming.TRAJECTORY
 
 
 _SIGNAL = TypeAdapter(TorqueSignalIn)
@@ -153,6 +158,7 @@ def session_out(row: dict[str, Any]) -> SessionOut:
         recording_complete=None if complete is None else bool(complete),
         incomplete_reason=row["incomplete_reason"],
         signal=_SIGNAL.validate_json(row["torque_signal_json"]) if row["torque_signal_json"] else None,
+        gait_timing=GaitTiming(row["gait_timing"]),
     )
 
 
@@ -253,6 +259,13 @@ def create_session(body: SessionCreate, user: CareUser, svc: Svc) -> SessionOut:
         raise _unprocessable(
             "signal", "extra_forbidden", f"signal is only for mode torque_tracking, not {body.mode.value}"
         )
+    if body.gait_timing is not GaitTiming.TRAJECTORY and body.mode is not ControlMode.VARIABLE_IMPEDANCE:
+        raise _unprocessable(
+            "gait_timing",
+            "extra_forbidden",
+            f"gait_timing {body.gait_timing.value} is only for mode variable_impedance,"
+            f" not {body.mode.value}",
+        )
     if user.role is Role.TRAINEE and body.device is not DeviceKind.SIMULATED:
         raise HTTPException(status_code=403, detail="trainees may only use the simulated device")
     if body.device is DeviceKind.REAL and not body.device_serial.strip():
@@ -305,8 +318,8 @@ def create_session(body: SessionCreate, user: CareUser, svc: Svc) -> SessionOut:
     with svc.store.write() as db:
         cursor = db.execute(
             "INSERT INTO sessions (patient_id, schedule_version_id, mode, torque_controller, device_kind,"
-            " device_serial, state, created_by, created_at_unix_s, torque_signal_json)"
-            " VALUES (?, ?, ?, ?, ?, ?, 'created', ?, ?, ?)",
+            " device_serial, state, created_by, created_at_unix_s, torque_signal_json, gait_timing)"
+            " VALUES (?, ?, ?, ?, ?, ?, 'created', ?, ?, ?, ?)",
             [
                 body.patient_id,
                 body.schedule_version_id,
@@ -317,6 +330,7 @@ def create_session(body: SessionCreate, user: CareUser, svc: Svc) -> SessionOut:
                 user.id,
                 svc.clock(),
                 None if body.signal is None else body.signal.model_dump_json(),
+                body.gait_timing.value,
             ],
         )
         session_id = int(cursor.lastrowid or 0)
@@ -377,6 +391,8 @@ def start_session(session_id: RowId, user: CareUser, svc: Svc) -> SessionOut:
                 }
                 if first.equilibrium_angle_deg is not None:
                     mode_args["equilibrium_angle_rad"] = math.radians(first.equilibrium_angle_deg)
+        if row["mode"] == ControlMode.VARIABLE_IMPEDANCE.value:
+            mode_args["gait_timing"] = row["gait_timing"]
         if row["torque_signal_json"]:
             mode_args["signal"] = controller_args(_SIGNAL.validate_json(row["torque_signal_json"]))
         command(svc, CommandKind.SET_MODE, mode_args)

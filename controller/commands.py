@@ -48,6 +48,13 @@ def enum_value(args: Mapping[str, Any], name: str, kind: type[E]) -> E:
         raise CommandRejected(f"{name}={raw!r}: must be one of {allowed}", field=name) from None
 
 
+def optional_enum_value(args: Mapping[str, Any], name: str, kind: type[E], default: E) -> E:
+    """`enum_value`, with `default` when the field is absent or null."""
+    if args.get(name) is None:
+        return default
+    return enum_value(args, name, kind)
+
+
 def torque_signal(args: Mapping[str, Any]) -> TorqueSignal:
     """{"kind": "sine"|"chirp"|"step", ...the generator's fields}."""
     spec = args.get("signal")

@@ -24,7 +24,7 @@ from collections.abc import Callable
 from typing import Any, Protocol
 
 from controller import commands
-from controller.control.chain import ControlChain, TickOutput
+from controller.control.chain import ControlChain, GaitTiming, TickOutput
 from controller.control.schedule import StiffnessSchedule
 from controller.control.torque import make_torque_controller
 from controller.device.cia402 import DriveState
@@ -471,7 +471,11 @@ class ControllerRuntime:
         signal = commands.torque_signal(args) if mode is ControlMode.TORQUE_TRACKING else None
         impedance = commands.impedance(args) if mode is ControlMode.FIXED_IMPEDANCE else None
         angle = commands.optional_number(args, "equilibrium_angle_rad", low=-0.5, high=2.5, unit="rad")
-        self.chain.set_mode(mode, signal=signal, impedance=impedance, equilibrium_angle_rad=angle)
+        # Where the gait progress comes from: the reference's clock unless the patient sets the pace.
+        timing = commands.optional_enum_value(args, "gait_timing", GaitTiming, GaitTiming.TRAJECTORY)
+        self.chain.set_mode(
+            mode, signal=signal, impedance=impedance, equilibrium_angle_rad=angle, gait_timing=timing
+        )
         return Reply.accept(**self.status())
 
     def shutdown(self, ticks: int = 20) -> None:
@@ -492,6 +496,7 @@ class ControllerRuntime:
             "safety_state": self.supervisor.state.value,
             "enabled": self.supervisor.state in MOVING_STATES,
             "mode": self.chain.mode.value,
+            "gait_timing": self.chain.gait_timing.value,
             "torque_controller": self.chain.torque_controller.kind.value,
             "fault": fault.code.value if fault is not None else "",
             "fault_reason": fault.message if fault is not None else "",

@@ -15,6 +15,7 @@ Per-tick data flow (CEP 2015 sec. 4, Fig. 9-11):
       TORQUE_TRACKING      tau_d = sine / chirp / step generator (torque_signals.py)
       FIXED_IMPEDANCE      constant k_v, b_v about the gait trajectory or an angle
       VARIABLE_IMPEDANCE   schedule.ScheduleFollower: k_v, b_v, theta_d per phase, ramped transitions
+                           (online timing: theta_d = knee until the estimator has locked on)
       POSITION_HOLD        stiff spring about the knee angle held when the mode was entered
       │  impedance law tau_d = k_v(theta_d - theta) + b_v(dtheta_d - dtheta)   (CEP 2015 eq. 17)
       │  mode changes blend tau_d from its previous value over `mode_transition_s` (no torque step)
@@ -133,6 +134,7 @@ class ControlChain:
         self._follower = ScheduleFollower(self._schedule, self.reference)
         self._timed = TimedGaitPhase(self.reference)
         self._online = OnlineGaitPhase(self.reference)
+        self._online_locked = False
         self.gait_timing = gait_timing
         self._mode = ControlMode.TRANSPARENT
         self._signal: TorqueSignal | None = None
@@ -200,10 +202,18 @@ class ControlChain:
         signal: TorqueSignal | None = None,
         impedance: ImpedanceParameters | None = None,
         equilibrium_angle_rad: float | None = None,
+        gait_timing: GaitTiming | None = None,
     ) -> None:
-        """Change the outer-loop mode; parameters are checked before anything changes."""
+        """Change the outer-loop mode; parameters are checked before anything changes.
+
+        `gait_timing` (None keeps the present one) chooses where the gait progress comes from: the
+        reference's own clock, which the patient follows (CEP 2015 sec. 5.2), or the knee, for a
+        patient who sets the pace.
+        """
         if not isinstance(mode, ControlMode):
             raise CommandRejected(f"mode={mode!r}: not a control mode", field="mode")
+        if gait_timing is not None and not isinstance(gait_timing, GaitTiming):
+            raise CommandRejected(f"gait_timing={gait_timing!r}: not a gait timing", field="gait_timing")
         if mode is ControlMode.TORQUE_TRACKING and signal is None:
             raise CommandRejected("signal: torque tracking needs a sine, chirp or step", field="signal")
         if mode is ControlMode.FIXED_IMPEDANCE and impedance is None:
@@ -217,6 +227,8 @@ class ControlChain:
             # A walking session starts at heel strike of the reference (progress 0).
             self._gait_restart_pending = True
         self._mode = mode
+        if gait_timing is not None:
+            self.gait_timing = gait_timing
         self._signal = signal if mode is ControlMode.TORQUE_TRACKING else None
         self._fixed = impedance if mode is ControlMode.FIXED_IMPEDANCE else None
         self._fixed_angle = equilibrium_angle_rad if mode is ControlMode.FIXED_IMPEDANCE else None
@@ -231,6 +243,7 @@ class ControlChain:
         self._follower.reference = reference
         self._timed = TimedGaitPhase(reference)
         self._online = OnlineGaitPhase(reference)
+        self._online_locked = False
         self._gait_restart_pending = True
         self._start_blend(self._last_desired_nm)
 
@@ -295,8 +308,19 @@ class ControlChain:
         if self._gait_restart_pending:
             self._timed.restart(t_s)
             self._gait_restart_pending = False
-        progress = self._online.advance(t_s, knee, knee_velocity)
-        if self.gait_timing is not _ONLINE:
+        online = self._online
+        progress = online.advance(t_s, knee, knee_velocity)
+        # A patient who sets the pace: until the estimator has locked on (two swing peaks), its
+        # progress is a guess, so no spring is rendered (theta_d follows the knee); at lock-on the
+        # spring blends in like a mode change instead of stepping in.
+        unlocked = False
+        if self.gait_timing is _ONLINE:
+            locked = online.confident
+            unlocked = not locked
+            if locked and not self._online_locked:
+                self._start_blend(self._last_desired_nm)
+            self._online_locked = locked
+        else:
             progress = self._timed.progress(t_s)
 
         # Impedance target (k_v, b_v, theta_d, dtheta_d) and the mode's desired torque.
@@ -322,8 +346,11 @@ class ControlChain:
                 target = self._follower.follow(progress, dt)
                 k_v = target.stiffness_nm_per_rad
                 b_v = target.damping_nm_s_per_rad
-                theta_d = target.reference_angle_rad
-                dtheta_d = target.reference_velocity_rad_per_s
+                if unlocked:
+                    theta_d, dtheta_d = knee, knee_velocity
+                else:
+                    theta_d = target.reference_angle_rad
+                    dtheta_d = target.reference_velocity_rad_per_s
             elif mode is _FIXED_IMPEDANCE:
                 fixed = self._fixed
                 assert fixed is not None

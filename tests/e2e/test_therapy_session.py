@@ -33,6 +33,8 @@ pytestmark = [pytest.mark.e2e, pytest.mark.slow]
 STANCE_K_NM_PER_RAD = 8.0
 SWING_K_NM_PER_RAD = 3.0
 SCHEDULE_NAME = "Stance 8 / swing 3"
+#: The simulated treadmill walker's gait cycle (CEP 2015 Fig. 18: 3 s), not the reference's 2.2 s.
+WALKER_CYCLE_S = 3.0
 #: The walking time the issue asks for.
 WALK_S = 30.0
 #: The controller's configured torque limit (10 N·m), which it enforces; it trips at 1.2 times that.
@@ -196,13 +198,25 @@ def _set_behaviour(console: Any, behaviour: str) -> None:
         c.post("/api/sim/behaviour", headers=headers, json={"behaviour": behaviour}).raise_for_status()
 
 
-def _prepare_and_start(console: Any, patient_id: int) -> int:
+#: The pace choices of the session form, in the therapist's words.
+ORTHOSIS_LEADS = "The orthosis leads"
+PATIENT_LEADS = "The patient leads"
+
+
+def _prepare_and_start(console: Any, patient_id: int, *, patient_leads: bool = False) -> int:
+    """A variable-impedance session with the schedule; `patient_leads`: the walker sets the pace
+    (gait progress estimated from the knee) instead of following the reference's clock."""
     page = console.page
     page.goto(f"/#/patients/{patient_id}")
     page.get_by_role("link", name="Start a session").click()
     expect(page.get_by_role("heading", name="New session")).to_be_visible()
     page.get_by_label("Mode").select_option("variable_impedance")
     expect(page.get_by_label("Stiffness schedule")).to_contain_text(f"{SCHEDULE_NAME} (version 1)")
+    pace = page.get_by_role("radiogroup", name="Pace")
+    expect(pace.get_by_role("radio", name=re.compile(ORTHOSIS_LEADS))).to_be_checked()  # the paper's default
+    if patient_leads:
+        pace.get_by_role("radio", name=re.compile(PATIENT_LEADS)).check()
+        expect(pace.get_by_role("radio", name=re.compile(ORTHOSIS_LEADS))).not_to_be_checked()
     page.get_by_role("button", name="Prepare session").click()
     expect(page.get_by_role("heading", name=re.compile("Variable impedance"))).to_be_visible()
     state = page.get_by_test_id("session-state")
@@ -267,6 +281,11 @@ def _check_walking(seen: Watched) -> None:
     assert all(SWING_K_NM_PER_RAD <= k <= STANCE_K_NM_PER_RAD for k in seen.stiffness), seen.stiffness
 
 
+#: The console sends the stop over HTTP and over the live socket; whichever arrives first gives the
+#: reason (frontend/src/components/EmergencyStop.tsx, backend/live.py).
+CONSOLE_STOP = re.compile(r"[Ee]mergency stop (pressed on|from) the console")
+
+
 def _emergency_stop_and_reset(console: Any, earlier_fault: bool) -> str:
     """Esc stops; the fault and its reason show on the live screen and the device panel; the reset
     asks first. With `earlier_fault` (the walk ended in a fault) that fault is the one latched, and
@@ -284,7 +303,7 @@ def _emergency_stop_and_reset(console: Any, earlier_fault: bool) -> str:
     notice = page.locator(".live .notice-error", has_text="Fault")
     expect(notice).to_contain_text(code)
     if not earlier_fault:
-        expect(notice).to_contain_text("Emergency stop pressed on the console")
+        expect(notice).to_contain_text(CONSOLE_STOP)
     expect(page.get_by_test_id("session-ended")).to_contain_text("ended by the emergency stop")
     for name in ("Start", "Pause", "Finish"):
         expect(page.get_by_role("button", name=name, exact=True)).to_be_disabled()
@@ -296,7 +315,7 @@ def _emergency_stop_and_reset(console: Any, earlier_fault: bool) -> str:
     expect(card.get_by_role("heading")).to_have_text(re.compile(f"^Fault: {code.pattern}$"))
     expect(card.locator("p").first).to_have_text(re.compile(r"^[A-Z].{10,}\.$"))  # a reason, as a sentence
     if not earlier_fault:
-        expect(card).to_contain_text("Emergency stop pressed on the console")
+        expect(card).to_contain_text(CONSOLE_STOP)
     expect(page.get_by_test_id("drive-state")).not_to_have_text("operation_enabled")
     # The reset asks first; cancelling sends nothing and keeps the fault.
     card.get_by_role("button", name="Reset fault…").click()
@@ -344,6 +363,7 @@ def _review(console: Any, session_id: int, watched: Watched) -> dict[str, str]:
     expect(page.get_by_role("heading", name=re.compile(f"Session review #{session_id}"))).to_be_visible()
     session_card = page.locator(".card", has=page.get_by_role("heading", name="Session", exact=True))
     expect(session_card).to_contain_text("Variable impedance (schedule)")
+    assert _fact(page, session_card, "Pace") == f"{PATIENT_LEADS} (estimated from the knee)"
     assert _fact(page, session_card, "State") == "aborted"
     metrics = page.get_by_test_id("metrics")
     expect(metrics).to_be_visible()
@@ -359,8 +379,12 @@ def _review(console: Any, session_id: int, watched: Watched) -> dict[str, str]:
     assert m, shown
     seconds = 60 * int(m.group(1) or 0) + int(m.group(2))
     assert watched.walked_s - 1 <= seconds <= watched.walked_s + 60, (shown, watched.walked_s)
-    # The walker's gait cycle is 2.2 s (CEP 2015 sec. 5.2); the first and the last may be partial.
-    assert int(shown["Gait cycles"]) >= max(1, int(watched.walked_s / 2.2) - 2), (shown, watched.walked_s)
+    # The simulated walker's own cycle is 3.0 s (controller/plant/patient.py WalkerParameters), which
+    # the session follows (the patient leads); the first and the last may be partial.
+    assert int(shown["Gait cycles"]) >= max(1, int(watched.walked_s / WALKER_CYCLE_S) - 2), (
+        shown,
+        watched.walked_s,
+    )
     mean_k = _number(shown["Mean stiffness"], "N·m/rad")
     assert SWING_K_NM_PER_RAD < mean_k < STANCE_K_NM_PER_RAD, shown
     rom = _number(shown["Knee range of motion"].split(" (")[0], "°")
@@ -428,6 +452,7 @@ def _check_exports(files: dict[str, Path], shown: dict[str, str], walked_s: floa
         assert identity not in text, identity
     assert any(e.get("kind") == "estop" for e in meta["events"]), meta["events"]
     assert meta["session"]["state"] == "aborted"
+    assert meta["session"]["gait_timing"] == "online"
     assert meta["session"]["sample_count"] == samples
     assert meta["schedule_version"]["name"] == SCHEDULE_NAME
     assert meta["metrics"]["mean_stiffness_nm_per_rad"] == pytest.approx(mean_k)
@@ -479,7 +504,8 @@ def _therapy(console: Any, tmp_path: Path) -> None:
     patient_id = _create_patient(console, "WALK-030")
     _write_schedule(console)
     _connect_and_calibrate(console)
-    session_id = _prepare_and_start(console, patient_id)
+    # The walker keeps its own 3.0 s cycle: the orthosis follows its pace, estimated from the knee.
+    session_id = _prepare_and_start(console, patient_id, patient_leads=True)
     watched = _walk(console, session_id)
     _check_walking(watched)
     unconfirmed = _emergency_stop_and_reset(console, earlier_fault=bool(watched.cut_short))

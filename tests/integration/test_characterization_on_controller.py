@@ -208,6 +208,12 @@ def calibrated(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Orthosis]:
 
 
 def run_test(o: Orthosis, args: dict[str, Any]) -> dict[str, Any]:
+    # The three share one orthosis: a fault latched by the one before (e.g. a heartbeat trip on a
+    # loaded machine) is reset first, as the engineer would, so that each test judges its own run.
+    status = o.ok(CommandKind.STATUS).data
+    if status["fault"] or status["drive_state"] == "fault":
+        o.ok(CommandKind.RESET_FAULT)
+        wait_until_ready(o)
     o.ok(CommandKind.START_TEST, args)
     final, progress = play_backend(o, 50.0)
     assert final["state"] == "succeeded", final

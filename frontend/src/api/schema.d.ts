@@ -1171,6 +1171,11 @@ export interface components {
             /** Type */
             type: string;
         };
+        /**
+         * GaitTiming
+         * @enum {string}
+         */
+        GaitTiming: "trajectory" | "online";
         /** HealthOut */
         HealthOut: {
             /** Ok */
@@ -1510,6 +1515,8 @@ export interface components {
             device_serial: string;
             /** Signal */
             signal?: (components["schemas"]["SineSignal"] | components["schemas"]["ChirpSignal"] | components["schemas"]["StepSignal"]) | null;
+            /** @default trajectory */
+            gait_timing: components["schemas"]["GaitTiming"];
         };
         /**
          * SessionMetrics
@@ -1581,6 +1588,8 @@ export interface components {
             incomplete_reason: string;
             /** Signal */
             signal?: (components["schemas"]["SineSignal"] | components["schemas"]["ChirpSignal"] | components["schemas"]["StepSignal"]) | null;
+            /** @default trajectory */
+            gait_timing: components["schemas"]["GaitTiming"];
         };
         /**
          * SessionState

@@ -17,6 +17,7 @@ export type Session = S["SessionOut"];
 export type SessionEvent = S["EventOut"];
 export type ControlMode = S["ControlMode"];
 export type TorqueController = S["TorqueControllerKind"];
+export type GaitTiming = S["GaitTiming"];
 export type DeviceKind = S["DeviceKind"];
 export type PatientBehaviour = S["PatientBehaviour"];
 export type SimFault = S["SimFault"];

@@ -1,7 +1,7 @@
 import { useEffect, useMemo, useState } from "react";
 import { api, call } from "../api/client";
 import { ApiError, messageOf, sentence } from "../api/errors";
-import type { ControlMode, DeviceKind, Session, TorqueController } from "../api/types";
+import type { ControlMode, DeviceKind, GaitTiming, Session, TorqueController } from "../api/types";
 import { useAuth } from "../auth";
 import { ESTOP_EVENT } from "../components/EmergencyStop";
 import { LiveKneeView } from "../components/KneeView";
@@ -10,7 +10,7 @@ import { LiveChart, type LiveAxis, type LiveSeries } from "../live/LiveChart";
 import { useLive } from "../live/LiveContext";
 import { GAIT_PHASES, PHASE_LABELS, phaseLabel } from "../live/phases";
 import { LIMITS } from "../schedule/model";
-import { CONTROLLER_LABELS, fmt, MODE_LABELS } from "../util/format";
+import { CONTROLLER_LABELS, fmt, GAIT_TIMING_LABELS, MODE_LABELS } from "../util/format";
 import { navigate } from "../util/router";
 import { useAsync } from "../util/useAsync";
 
@@ -55,6 +55,7 @@ function SessionSetup() {
   );
   const [versionId, setVersionId] = useState<number | null>(null);
   const [mode, setMode] = useState<ControlMode>("transparent");
+  const [gaitTiming, setGaitTiming] = useState<GaitTiming>("trajectory");
   const [controller, setController] = useState<TorqueController>("hinf");
   const [device, setDevice] = useState<DeviceKind>("simulated");
   const [serial, setSerial] = useState("SIM-0001");
@@ -70,6 +71,8 @@ function SessionSetup() {
 
   // Impedance modes take their stiffness and damping from a schedule version.
   const usesSchedule = mode === "variable_impedance" || mode === "fixed_impedance";
+  // Only variable impedance follows the gait phase by schedule; the others keep the paper's timing.
+  const choosesPace = mode === "variable_impedance";
 
   async function create() {
     if (patientId === null) return;
@@ -78,7 +81,7 @@ function SessionSetup() {
     try {
       const s = await call(
         api.POST("/api/sessions", {
-          body: { patient_id: patientId, schedule_version_id: usesSchedule ? versionId : null, mode, torque_controller: controller, device, device_serial: serial },
+          body: { patient_id: patientId, schedule_version_id: usesSchedule ? versionId : null, mode, gait_timing: choosesPace ? gaitTiming : "trajectory", torque_controller: controller, device, device_serial: serial },
         }),
       );
       navigate(`/sessions/${s.id}/live`);
@@ -94,7 +97,7 @@ function SessionSetup() {
         <h1 id="setup-title">New session</h1>
       </div>
       {patients.error ? <Notice>{patients.error}</Notice> : null}
-      <FormErrors message={error} errors={errors} shown={["patient_id", "mode", ...(usesSchedule ? ["schedule_version_id"] : []), "torque_controller", "device", "device_serial"]} />
+      <FormErrors message={error} errors={errors} shown={["patient_id", "mode", ...(usesSchedule ? ["schedule_version_id"] : []), ...(choosesPace ? ["gait_timing"] : []), "torque_controller", "device", "device_serial"]} />
       <div className="card form-grid">
         <fieldset>
           <legend>Patient and schedule</legend>
@@ -133,6 +136,29 @@ function SessionSetup() {
                 </select>
               )}
             </Field>
+          ) : null}
+          {choosesPace ? (
+            <div className={`field${errors.gait_timing ? " has-error" : ""}`}>
+              <span className="field-label" id="pace-label">
+                Pace
+              </span>
+              <div className="choice-list" role="radiogroup" aria-labelledby="pace-label" aria-describedby={errors.gait_timing ? "pace-err" : undefined}>
+                {(["trajectory", "online"] as const).map((t) => (
+                  <label key={t} className={`choice${t === gaitTiming ? " selected" : ""}`}>
+                    <input type="radio" name="gait_timing" value={t} checked={t === gaitTiming} onChange={() => setGaitTiming(t)} />
+                    <span>
+                      <strong>{GAIT_TIMING_LABELS[t]!.short}</strong>
+                      <span className="muted small"> ({GAIT_TIMING_LABELS[t]!.detail})</span>
+                    </span>
+                  </label>
+                ))}
+              </div>
+              {errors.gait_timing ? (
+                <div className="field-error" id="pace-err" role="alert">
+                  {errors.gait_timing}
+                </div>
+              ) : null}
+            </div>
           ) : null}
         </fieldset>
         <fieldset>

@@ -7,7 +7,7 @@ import { Chart, type AxisSpec, type SeriesSpec } from "../components/Chart";
 import { ReplayKneeView } from "../components/KneeView";
 import { Loading, Notice } from "../components/ui";
 import { phaseIndex } from "../live/phases";
-import { CONTROLLER_LABELS, fmt, fmtDate, fmtDuration, MODE_LABELS } from "../util/format";
+import { CONTROLLER_LABELS, fmt, fmtDate, fmtDuration, GAIT_TIMING_LABELS, MODE_LABELS } from "../util/format";
 import { useAsync } from "../util/useAsync";
 
 const FORMATS = [
@@ -104,6 +104,12 @@ export function SessionReview(props: { sessionId: number }) {
           <dl className="facts">
             <dt>Mode</dt>
             <dd>{MODE_LABELS[s.mode] ?? s.mode}</dd>
+            {s.mode === "variable_impedance" ? (
+              <>
+                <dt>Pace</dt>
+                <dd>{paceLabel(s.gait_timing)}</dd>
+              </>
+            ) : null}
             <dt>Torque controller</dt>
             <dd>{CONTROLLER_LABELS[s.torque_controller] ?? s.torque_controller}</dd>
             <dt>Device</dt>
@@ -204,4 +210,9 @@ function describe(detail: Record<string, unknown>): string {
   if (typeof detail.reason === "string") return detail.reason;
   const parts = Object.entries(detail).map(([k, v]) => `${k.replace(/_/g, " ")}: ${String(v)}`);
   return parts.join(", ");
+}
+
+function paceLabel(timing: string): string {
+  const label = GAIT_TIMING_LABELS[timing];
+  return label ? `${label.short} (${label.detail})` : timing;
 }

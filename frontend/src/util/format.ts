@@ -31,4 +31,10 @@ export const CONTROLLER_LABELS: Record<string, string> = {
   dob: "Disturbance observer",
 };
 
+/** Who sets the pace of a variable-impedance session, in a therapist's words. */
+export const GAIT_TIMING_LABELS: Record<string, { short: string; detail: string }> = {
+  trajectory: { short: "The orthosis leads", detail: "reference timing" },
+  online: { short: "The patient leads", detail: "estimated from the knee" },
+};
+
 export const DEG_PER_RAD = 180 / Math.PI;

@@ -7,14 +7,18 @@ import numpy as np
 import pytest
 
 from controller.control.chain import ControlChain, GaitTiming, TickOutput
+from controller.control.gait_phase import circular_error
 from controller.control.gait_reference import GaitReference
 from controller.control.impedance import ImpedanceParameters
-from controller.control.schedule import StiffnessSchedule
+from controller.control.schedule import PhaseSpec, StiffnessSchedule
 from controller.control.torque import make_torque_controller
 from controller.control.torque_signals import SineTorque, StepTorque
 from controller.errors import CommandRejected, ConfigurationError
 from controller.link.messages import TelemetrySample
 from controller.modes import ControlMode, GaitPhase, TorqueControllerKind
+from controller.plant.orthosis import SimulatedOrthosis
+from controller.plant.parameters import default_parameters
+from controller.plant.patient import WalkerPatient
 from controller.sim.chain_rig import LockstepRig
 
 from .plant_rig import make_rig, move_knee, sensing
@@ -175,6 +179,13 @@ def test_supervisor_hooks() -> None:
 def test_online_gait_timing_is_selectable() -> None:
     chain, _ = make(gait_timing=GaitTiming.ONLINE)
     assert chain.gait_timing is GaitTiming.ONLINE
+    chain.set_mode(ControlMode.VARIABLE_IMPEDANCE)  # None keeps the timing in force
+    assert chain.gait_timing is GaitTiming.ONLINE
+    chain.set_mode(ControlMode.VARIABLE_IMPEDANCE, gait_timing=GaitTiming.TRAJECTORY)
+    assert chain.gait_timing is GaitTiming.TRAJECTORY
+    with pytest.raises(CommandRejected, match="gait_timing"):
+        chain.set_mode(ControlMode.VARIABLE_IMPEDANCE, gait_timing="online")  # type: ignore[arg-type]
+    assert chain.gait_timing is GaitTiming.TRAJECTORY and chain.mode is ControlMode.VARIABLE_IMPEDANCE
 
 
 def test_bad_commands_refused() -> None:
@@ -201,3 +212,67 @@ def test_walking_starts_at_heel_strike_of_the_reference() -> None:
     chain.set_reference(GaitReference(cycle_time_s=3.0))
     outs = run(chain, sim, 1.5 + DT)
     assert outs[-1].gait_progress == pytest.approx(0.5, abs=1e-6)
+
+
+def _walk_in_variable_impedance(timing: GaitTiming, seconds: float) -> tuple[list[TickOutput], list[float]]:
+    """The simulated treadmill walker (3.0 s cycle, its own pace) in variable impedance about the
+    paper's 2.2 s reference (CEP 2015 sec. 5.2), soft enough (8 / 3 N m/rad) that the walker's
+    stiff muscles keep their pace; every tick's output and the walker's true progress."""
+    walker = WalkerPatient()
+    assert walker.params.gait.cycle_time_s == 3.0
+    chain = ControlChain(
+        sensing(RATE),
+        make_torque_controller(TorqueControllerKind.HINF, DT, stiffness_nm_per_rad=105.0),
+        reference=GaitReference(cycle_time_s=2.2),
+        schedule=StiffnessSchedule((PhaseSpec(0.0, 60.0, 8.0, 0.0), PhaseSpec(60.0, 100.0, 3.0, 0.0))),
+    )
+    sim = LockstepRig(SimulatedOrthosis(default_parameters(3), walker), chain)
+    run(chain, sim, 1.0)  # the walker is under way before the session starts
+    chain.enable()
+    chain.set_mode(ControlMode.VARIABLE_IMPEDANCE, gait_timing=timing)
+    outs: list[TickOutput] = []
+    truth: list[float] = []
+    for _ in range(round(seconds / DT)):
+        sim.drive_with_chain()
+        outs.append(sim.step())
+        progress = sim.orthosis.gait_progress
+        assert progress is not None
+        truth.append(progress)
+    return outs, truth
+
+
+def test_online_gait_timing_follows_a_walker_with_its_own_pace() -> None:
+    seconds, settled = 24.0, 12.0  # two peaks lock the estimator; judge the last 12 s (4 cycles)
+    n = round(settled / DT)
+    results = {}
+    for timing in GaitTiming:
+        outs, truth = _walk_in_variable_impedance(timing, seconds)
+        assert all(o.mode is ControlMode.VARIABLE_IMPEDANCE for o in outs)
+        err = np.array([o.reference_angle_rad - o.knee_angle_rad for o in outs[-n:]])
+        phase = np.array(
+            [circular_error(o.gait_progress, t) for o, t in zip(outs[-n:], truth[-n:], strict=True)]
+        )
+        results[timing] = (float(np.sqrt(np.mean(err**2))), float(np.sqrt(np.mean(phase**2))))
+    print(
+        {
+            t.value: f"impedance error {e:.3f} rad rms, progress error {p:.3f} rms"
+            for t, (e, p) in results.items()
+        }
+    )
+    # Until two swing peaks lock the estimator on, no spring (theta_d = knee); the spring then blends in.
+    outs, _ = _walk_in_variable_impedance(GaitTiming.ONLINE, 8.0)
+    unlocked = [o for o in outs if o.reference_angle_rad == o.knee_angle_rad]
+    assert 0.5 / DT < len(unlocked) < len(outs) - 1.0 / DT, len(unlocked)
+    assert all(o.desired_torque_nm == 0.0 for o in unlocked[round(0.2 / DT) :])
+    steps = np.abs(np.diff([o.desired_torque_nm for o in outs]))
+    print(f"online: largest desired-torque change per tick {np.max(steps):.3f} N m")
+    # Stepping the spring in at lock-on would change tau_d by k_v (theta_d - theta), 8 N m/rad times
+    # a few tenths of a radian; walking itself changes it by under 0.2 N m per tick.
+    assert np.max(steps) < 0.25
+    online_err, online_phase = results[GaitTiming.ONLINE]
+    trajectory_err, trajectory_phase = results[GaitTiming.TRAJECTORY]
+    # The reference's own 2.2 s clock drifts through the walker's 3.0 s cycle ...
+    assert trajectory_phase > 0.15 and trajectory_err > 0.3
+    # ... the knee-driven estimate stays within a few percent of the cycle, and theta_d with the knee.
+    assert online_phase < 0.03
+    assert online_err < 0.1

@@ -1,0 +1,27 @@
+"""SET_MODE's optional gait_timing, through the link to the controller runtime on the simulated EPOS
+(the in-process rig of the design-gate tests: EposMaster on a virtual bus, LinkServer on loopback)."""
+
+from __future__ import annotations
+
+from controller.link.messages import CommandKind
+from tests.controller.safety.test_enable_design_gate import rig
+
+
+def test_set_mode_applies_and_reports_the_gait_timing_and_refuses_unknown_ones() -> None:
+    with rig(200.0) as r:
+        assert r.command(CommandKind.STATUS).data["gait_timing"] == "trajectory"  # as in the paper
+        reply = r.command(CommandKind.SET_MODE, {"mode": "variable_impedance", "gait_timing": "online"})
+        assert reply.ok, reply.reason
+        assert reply.data["gait_timing"] == "online" and reply.data["mode"] == "variable_impedance"
+        assert r.runtime.chain.gait_timing.value == "online"
+
+        bad = r.command(CommandKind.SET_MODE, {"mode": "variable_impedance", "gait_timing": "patient"})
+        assert not bad.ok and bad.data["field"] == "gait_timing"
+        assert "trajectory, online" in bad.reason
+        assert r.command(CommandKind.STATUS).data["gait_timing"] == "online"  # nothing changed
+
+        # Absent (or null) means the paper's reference timing again.
+        reply = r.command(CommandKind.SET_MODE, {"mode": "variable_impedance", "gait_timing": None})
+        assert reply.ok and reply.data["gait_timing"] == "trajectory"
+        reply = r.command(CommandKind.SET_MODE, {"mode": "transparent"})
+        assert reply.ok and reply.data["gait_timing"] == "trajectory"
