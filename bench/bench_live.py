@@ -34,27 +34,13 @@ from typing import Any
 import httpx
 import numpy as np
 
+from bench.browser import CHROMIUM, UNTHROTTLED_ARGS
 from controller.link.endpoints import LinkEndpoints
 from controller.link.subscriber import TelemetrySubscriber
 from controller.processes import free_ports, genu_argv, port_open, start_sim
 
 Figure = dict[str, Any]
 
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    # A headless page counts as a background tab: without these, timers and frames are throttled.
-    "--disable-background-timer-throttling",
-    "--disable-renderer-backgrounding",
-    "--disable-backgrounding-occluded-windows",
-]
 LATENCY_TARGET_P95_MS = 50.0
 VIEW_RATE_TARGET_HZ = 30.0
 WARM_UP_S = 3.0
@@ -291,7 +277,7 @@ def run(seconds: float = 20.0, view_3d: bool = True) -> list[Figure]:
             ticks = _Ticks(stack.endpoints.telemetry)
             session_id = _session(stack.base_url, stack.username, stack.password)
             with sync_playwright() as pw:
-                browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+                browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=UNTHROTTLED_ARGS)
                 try:
                     context = browser.new_context(
                         viewport={"width": 1280, "height": 800}, base_url=stack.base_url

@@ -26,16 +26,12 @@ from controller.control.sensing import SpringCalibration
 from controller.device.drive_io import DriveFeedback
 from controller.errors import CommandRejected, GenuError
 from controller.identify.backlash import centre_backlash
-from controller.identify.chain_route import route_command
 from controller.identify.controller_dut import ControllerDut, FixtureConfirmation, fixture_name
-from controller.identify.dut import DutCommand, KneeFixture, MotorVelocity
+from controller.identify.dut import KneeFixture, MotorVelocity
 from controller.identify.lockstep_dut import sample_of
+from controller.identify.procedure_drive import ProcedureDrive, enable_when_allowed
 from controller.identify.progress import scaled
 from controller.identify.spring_calibration import SpringCalibrationSpec, calibrate_spring
-from controller.sim.chain_rig import RigDrive
-
-#: How long the worker keeps asking the supervisor to enable (it must first see the procedure run).
-ENABLE_WAIT_S = 2.0
 
 
 class CalibrationProcedure(StrEnum):
@@ -72,10 +68,7 @@ class ControllerCalibration:
         self._dut: ControllerDut | None = None
         self._thread: threading.Thread | None = None
         self._result: SpringCalibration | None = None
-        self._previous: DutCommand = MotorVelocity(0.0)
-        self._drive = RigDrive.VELOCITY
-        self._override_rpm = 0.0
-        self._was_moving = False
+        self._route = ProcedureDrive()
 
     @property
     def active(self) -> bool:
@@ -112,8 +105,7 @@ class ControllerCalibration:
             self._progress, self._message, self._result = 0.0, "starting", None
         self._confirmation.reset()
         self._dut = dut
-        self._previous, self._drive, self._override_rpm = MotorVelocity(0.0), RigDrive.VELOCITY, 0.0
-        self._was_moving = False
+        self._route.reset()
         self._thread = threading.Thread(
             target=self._work,
             args=(dut, procedure, current, enable, disable, store, spec),
@@ -137,19 +129,7 @@ class ControllerCalibration:
         dut = self._dut
         if dut is None:
             return None
-        if dut.aborted is not None:
-            return 0.0
-        command = dut.command
-        if command != self._previous:
-            try:
-                self._drive, self._override_rpm = route_command(chain, command, self._previous)
-            except GenuError as exc:
-                dut.abort(f"command refused: {exc}")
-                self._drive, self._override_rpm = RigDrive.VELOCITY, 0.0
-            self._previous = command
-        if self._drive is RigDrive.CHAIN:
-            return None
-        return self._override_rpm if self._drive is RigDrive.VELOCITY else 0.0
+        return self._route.velocity_rpm(dut, chain)
 
     def after_tick(
         self, out: TickOutput, feedback: DriveFeedback, sent_rpm: float, fault: str | None, moving: bool
@@ -158,13 +138,13 @@ class ControllerCalibration:
         dut = self._dut
         if dut is None:
             return None
+        stopped = self._route.session_stopped(moving)
         if fault is not None:
             dut.abort(fault)
             self._confirmation.cancel(fault)
-        elif self._was_moving and not moving:
+        elif stopped:
             dut.abort("the session stopped during the calibration")
             self._confirmation.cancel("the session stopped during the calibration")
-        self._was_moving = moving
         reference = self._reference() if self._reference is not None else None
         dut.publish(sample_of(out, feedback, sent_rpm, reference))
         thread = self._thread
@@ -195,17 +175,6 @@ class ControllerCalibration:
             self._progress = max(0.0, min(1.0, fraction))
             self._message = message
 
-    def _enable(self, dut: ControllerDut, enable: Callable[[], None]) -> None:
-        last: CommandRejected | None = None
-        for _ in range(max(1, round(ENABLE_WAIT_S * self._rate))):
-            dut.step()
-            try:
-                enable()
-                return
-            except CommandRejected as exc:  # the supervisor leaves INHIBITED one tick after start
-                last = exc
-        raise last if last is not None else CommandRejected("enable: not allowed", field="enable")
-
     def _work(
         self,
         dut: ControllerDut,
@@ -217,7 +186,7 @@ class ControllerCalibration:
         spec: SpringCalibrationSpec | None,
     ) -> None:
         try:
-            self._enable(dut, enable)
+            enable_when_allowed(dut, enable, self._rate)
             if procedure is CalibrationProcedure.BACKLASH:
                 b = centre_backlash(dut, progress=scaled(self._report, 0.0, 0.95))
                 calibration = dataclasses.replace(

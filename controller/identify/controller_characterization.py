@@ -30,14 +30,11 @@ from controller import commands
 from controller.control.chain import ControlChain, TickOutput
 from controller.device.drive_io import DriveFeedback
 from controller.errors import CommandRejected, ConfigurationError, GenuError
-from controller.identify.chain_route import route_command
 from controller.identify.controller_dut import ControllerDut, FixtureConfirmation, fixture_name
 from controller.identify.dut import (
     DesiredTorque,
-    DutCommand,
     ImposedKneeMotion,
     KneeFixture,
-    MotorVelocity,
     run_for,
 )
 from controller.identify.frequency_response import (
@@ -49,13 +46,11 @@ from controller.identify.frequency_response import (
 )
 from controller.identify.lockstep_dut import sample_of
 from controller.identify.motor_impedance import ImpedanceTestResult, motor_impedance_test
+from controller.identify.procedure_drive import ProcedureDrive, enable_when_allowed
 from controller.identify.progress import ProgressCallback, scaled
 from controller.identify.signals import ChirpSpec
 from controller.plant.patient import motion_to_wire
-from controller.sim.chain_rig import RigDrive
 
-#: How long the worker keeps asking the supervisor to enable (it must first see the test run).
-ENABLE_WAIT_S = 2.0
 #: Points of the FRF kept in the result payload (log-spaced), enough for a Bode plot.
 RESULT_FRF_POINTS = 200
 
@@ -211,10 +206,7 @@ class ControllerCharacterization:
         self._results: dict[CharacterizationTest, dict[str, Any]] = {}
         self._dut: ControllerDut | None = None
         self._thread: threading.Thread | None = None
-        self._previous: DutCommand = MotorVelocity(0.0)
-        self._drive = RigDrive.VELOCITY
-        self._override_rpm = 0.0
-        self._was_moving = False
+        self._route = ProcedureDrive()
 
     @property
     def active(self) -> bool:
@@ -244,8 +236,7 @@ class ControllerCharacterization:
             self._progress, self._message = 0.0, "starting"
         self._confirmation.reset()
         self._dut = dut
-        self._previous, self._drive, self._override_rpm = MotorVelocity(0.0), RigDrive.VELOCITY, 0.0
-        self._was_moving = False
+        self._route.reset()
         self._thread = threading.Thread(
             target=self._work,
             args=(dut, request, dict(context), enable, disable, settle_s, store),
@@ -275,19 +266,7 @@ class ControllerCharacterization:
         dut = self._dut
         if dut is None:
             return None
-        if dut.aborted is not None:
-            return 0.0
-        command = dut.command
-        if command != self._previous:
-            try:
-                self._drive, self._override_rpm = route_command(chain, command, self._previous)
-            except GenuError as exc:
-                dut.abort(f"command refused: {exc}")
-                self._drive, self._override_rpm = RigDrive.VELOCITY, 0.0
-            self._previous = command
-        if self._drive is RigDrive.CHAIN:
-            return None
-        return self._override_rpm if self._drive is RigDrive.VELOCITY else 0.0
+        return self._route.velocity_rpm(dut, chain)
 
     def after_tick(
         self, out: TickOutput, feedback: DriveFeedback, sent_rpm: float, fault: str | None, moving: bool
@@ -296,11 +275,11 @@ class ControllerCharacterization:
         dut = self._dut
         if dut is None:
             return False
+        stopped = self._route.session_stopped(moving)
         if fault is not None:
             self.abort(fault)
-        elif self._was_moving and not moving:
+        elif stopped:
             self.abort("the session stopped during the test")
-        self._was_moving = moving
         reference = self._reference() if self._reference is not None else None
         dut.publish(sample_of(out, feedback, sent_rpm, reference))
         thread = self._thread
@@ -334,17 +313,6 @@ class ControllerCharacterization:
             self._progress = max(0.0, min(1.0, fraction))
             self._message = message
 
-    def _enable(self, dut: ControllerDut, enable: Callable[[], None]) -> None:
-        last: CommandRejected | None = None
-        for _ in range(max(1, round(ENABLE_WAIT_S * self._rate))):
-            dut.step()
-            try:
-                enable()
-                return
-            except CommandRejected as exc:  # the supervisor leaves INHIBITED one tick after start
-                last = exc
-        raise last if last is not None else CommandRejected("enable: not allowed", field="enable")
-
     def _run(self, dut: ControllerDut, request: TestRequest, progress: ProgressCallback) -> dict[str, Any]:
         if request.test is CharacterizationTest.TORQUE_BANDWIDTH:
             return frf_payload(torque_bandwidth(dut, request.chirp, progress=progress))
@@ -371,7 +339,7 @@ class ControllerCharacterization:
         try:
             progress = scaled(self._report, 0.0, 0.95)
             dut.apply(DesiredTorque(0.0))
-            self._enable(dut, enable)
+            enable_when_allowed(dut, enable, self._rate)
             progress(0.0, f"{name}: waiting {settle_s:.1f} s for the enable ramp")
             run_for(dut, settle_s)
             payload = self._run(dut, request, progress)

@@ -28,23 +28,10 @@ from pathlib import Path
 import httpx
 from playwright.sync_api import sync_playwright
 
+from bench.browser import CHROMIUM, UNTHROTTLED_ARGS
 from controller.control.gait_reference import NORMAL_GAIT_KEY_POINTS_DEG
 
 REPO = Path(__file__).resolve().parents[2]
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    # A headless page counts as a background tab: without these, timers run at 1 Hz and frames stop.
-    "--disable-background-timer-throttling",
-    "--disable-renderer-backgrounding",
-    "--disable-backgrounding-occluded-windows",
-]
 PASSWORD = "genu-bench-password-1"
 ANCHOR_FPS = 30.0
 GAIT_CYCLE_S = 2.2
@@ -206,7 +193,7 @@ def main(argv: list[str]) -> int:
                 "period_ms": 1000.0 / MESSAGES_PER_S,
             }
             with sync_playwright() as pw:
-                browser = pw.chromium.launch(executable_path="/usr/bin/chromium", args=CHROMIUM_ARGS)
+                browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=UNTHROTTLED_ARGS)
                 page = browser.new_context(viewport={"width": 1280, "height": 800}, base_url=base).new_page()
                 page.add_init_script(feed)
                 if args.no_3d:

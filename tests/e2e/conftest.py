@@ -16,20 +16,11 @@ from typing import Any
 import httpx
 import pytest
 
+from bench.browser import CHROMIUM, CHROMIUM_ARGS
+
 REPO = Path(__file__).resolve().parents[2]
 DIST = REPO / "frontend" / "dist" / "index.html"
-CHROMIUM = Path("/usr/bin/chromium")
 ARTIFACTS = REPO / "test-artifacts" / "e2e"
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
 DEMO_PASSWORD = "genu-demo-password-1"
 #: The demo accounts every e2e run starts with (username, role, display name).
 DEMO_ACCOUNTS = (

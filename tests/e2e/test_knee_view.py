@@ -242,14 +242,18 @@ def test_review_replays_the_recorded_session_under_the_slider(stack_console: Any
 
         angles = []
         for fraction in (0.5, 0.6, 0.7, 0.8):
-            target = lo + fraction * (hi - lo)
-            slider.evaluate(
-                """(el, v) => {
-                     const set = Object.getOwnPropertyDescriptor(HTMLInputElement.prototype, 'value').set;
-                     set.call(el, String(v));
-                     el.dispatchEvent(new Event('input', { bubbles: true }));
-                   }""",
-                target,
+            # The range input snaps the value to its step (possibly upwards): the sought time is
+            # the value it took, read back.
+            target = float(
+                slider.evaluate(
+                    """(el, v) => {
+                         const set = Object.getOwnPropertyDescriptor(HTMLInputElement.prototype, 'value').set;
+                         set.call(el, String(v));
+                         el.dispatchEvent(new Event('input', { bubbles: true }));
+                         return Number(el.value);
+                       }""",
+                    lo + fraction * (hi - lo),
+                )
             )
             shown_t = _wait_for_pose_near(page, pose_line, target, tolerance_s=0.05)
             # The 3D view shows the sought sample: its read-out names the same time and angle ...
