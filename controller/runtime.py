@@ -26,7 +26,7 @@ from typing import Any, Protocol
 from controller import commands
 from controller.control.chain import ControlChain, GaitTiming, TickOutput
 from controller.control.schedule import StiffnessSchedule
-from controller.control.torque import make_torque_controller
+from controller.control.torque import TorqueController, make_torque_controller
 from controller.device.cia402 import DriveState
 from controller.device.drive_io import DriveCommand, DriveFeedback
 from controller.errors import CommandRejected, GenuError
@@ -139,10 +139,22 @@ class ControllerRuntime:
         # ENABLE needs the design check of the running controller (controller/safety/design_gate.py).
         # Every kind SET_TORQUE_CONTROLLER can build is checked now, before the loop starts, so that
         # no check competes with the tick for the interpreter and a switch finds its verdict ready.
+        # The controllers themselves are built here too, once per kind: building one (Tustin
+        # discretisation) on the loop thread took 1 to 6 ms alone and up to 550 ms in a loaded
+        # controller, which silenced the heartbeat and tripped the drive's consumer (EMCY 0x8130)
+        # at a session's start. A switch reuses the instance; reset_bumpless re-initialises
+        # all of its state.
         self.design_gate = DesignGate(loop_model or LoopModel.for_spring(settings.spring))
-        self.design_gate.prime(chain.torque_controller)
+        self._torque_controllers: dict[TorqueControllerKind, TorqueController] = {
+            chain.torque_controller.kind: chain.torque_controller
+        }
         for other in TorqueControllerKind:
-            self.design_gate.prime(make_torque_controller(other, chain.dt_s, spring_number=settings.spring))
+            if other not in self._torque_controllers:
+                self._torque_controllers[other] = make_torque_controller(
+                    other, chain.dt_s, spring_number=settings.spring
+                )
+        for controller in self._torque_controllers.values():
+            self.design_gate.prime(controller)
         # CALIBRATE: a procedure in a worker thread while this loop keeps ticking. The reference
         # torque is an external torque sensor channel; without one only the backlash is recentred.
         self.calibration = ControllerCalibration(
@@ -434,9 +446,7 @@ class ControllerRuntime:
             return self._set_mode(args)
         if kind is CommandKind.SET_TORQUE_CONTROLLER:
             controller_kind = commands.enum_value(args, "kind", TorqueControllerKind)
-            self.chain.set_torque_controller(
-                make_torque_controller(controller_kind, self.chain.dt_s, spring_number=self.settings.spring)
-            )
+            self.chain.set_torque_controller(self._torque_controllers[controller_kind])
             self.design_gate.request(self.chain.torque_controller)  # off the tick; ENABLE waits for it
             return Reply.accept(**self.status())
         if kind is CommandKind.LOAD_SCHEDULE:

@@ -623,6 +623,8 @@ class SimulatedEpos:
         last = self._consumer_last_s
         if last is not None and not self._consumer_tripped and now - last > self._consumer_time_s:
             self._consumer_tripped = True
+            # The simulator's log says how late the master was, for whoever reads the trip.
+            logger.warning("controller heartbeat missing for %.1f ms: EMCY 0x8130", (now - last) * 1e3)
             self._raise_error(EposErrorCode.CAN_LIFE_GUARD)
 
     def _leave_operational(self) -> None:

@@ -271,7 +271,7 @@ def _walk(console: Any, session_id: int) -> Watched:
 
 def _check_walking(seen: Watched) -> None:
     if seen.cut_short and seen.walked_s < 5:
-        return  # under two gait cycles of 2.2 s: nothing to judge; the test ends as a known failure
+        return  # under two gait cycles of 2.2 s: nothing to judge; the cut is judged at the end
     assert max(seen.knee_deg) - min(seen.knee_deg) > 15, seen.knee_deg  # a walking knee flexes
     assert min(seen.knee_deg) > -5 and max(seen.knee_deg) < 95, seen.knee_deg  # within the patient's limits
     # Up to the trip level; the read-out (10 Hz) may show the sample that tripped, not beyond.
@@ -468,11 +468,15 @@ def _check_exports(files: dict[str, Path], shown: dict[str, str], walked_s: floa
         assert archive.read(inner) == files["CSV"].read_bytes()
 
 
-#: Faults of the controller that this machine's load is known to cause, owned by the real-time and
-#: control code, not by the console: the simulated drive missing the controller's heartbeat (60 ms
-#: window, EMCY 0x8130), the console's heartbeat stalling past 1 s, and the measured torque passing
-#: the trip level while the simulated walker walks in variable impedance.
+#: Faults of the controller that an overloaded machine can cause, owned by the real-time and control
+#: code, not by the console: the simulated drive missing the controller's heartbeat (50 ms window,
+#: EMCY 0x8130), the console's heartbeat stalling past 1 s, and the measured torque passing the trip
+#: level while the simulated walker walks in variable impedance.
 KNOWN_TRIPS = ("0x8130", "fault console_lost", "fault torque_limit")
+
+#: Above this one-minute load average per core the machine is overloaded (other suites or builds on
+#: it); only then is one of the known trips an expected failure. At a normal load any trip fails.
+OVERLOAD_PER_CORE = 2.0
 
 
 def _known_trips(stack: Any) -> list[str]:
@@ -481,17 +485,25 @@ def _known_trips(stack: Any) -> list[str]:
     return [line for line in log.read_text().splitlines() if any(t in line for t in KNOWN_TRIPS)]
 
 
+def _overloaded() -> str:
+    """The load average if the machine is overloaded, else ''."""
+    load = os.getloadavg()
+    if load[0] <= OVERLOAD_PER_CORE * (os.cpu_count() or 1):
+        return ""
+    return ", ".join(f"{x:.1f}" for x in load)
+
+
 def test_a_whole_therapy_session(stack_console: Any, tmp_path: Path) -> None:
     console = stack_console
     known = len(_known_trips(console.backend))
     try:
         _therapy(console, tmp_path)
     except (AssertionError, PlaywrightError) as exc:
-        # Only a failure that comes with one of the known trips is expected; it is named with the
-        # load it happened under. Any other failure fails.
+        # Only a failure that comes with one of the known trips on an overloaded machine is
+        # expected; it is named with the load it happened under. Any other failure fails.
         trips = _known_trips(console.backend)[known:]
-        if trips:
-            load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+        load = _overloaded()
+        if trips and load:
             pytest.xfail(f"known trip under load average {load}: {trips}; then {str(exc)[:600]}")
         raise
     finally:
@@ -513,6 +525,10 @@ def _therapy(console: Any, tmp_path: Path) -> None:
     shown = _review(console, session_id, watched)
     _check_exports(_download_all(console, tmp_path), shown, watched.walked_s)
     if watched.cut_short:
-        # Everything after the walk was checked; the walk itself is a known failure of the
-        # controller with the simulated walker (the measured torque passes the trip level).
-        pytest.xfail(f"the {WALK_S:.0f} s walk was cut short {watched.cut_short}; {unconfirmed}")
+        # Everything after the walk was checked; a walk cut short by a trip fails, unless the
+        # machine was overloaded (then it is the known failure, named with the load).
+        load = _overloaded()
+        message = f"the {WALK_S:.0f} s walk was cut short {watched.cut_short}; {unconfirmed}"
+        if load:
+            pytest.xfail(f"under load average {load}: {message}")
+        pytest.fail(message)
