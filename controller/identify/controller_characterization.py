@@ -315,15 +315,18 @@ class ControllerCharacterization:
 
     def _run(self, dut: ControllerDut, request: TestRequest, progress: ProgressCallback) -> dict[str, Any]:
         if request.test is CharacterizationTest.TORQUE_BANDWIDTH:
-            return frf_payload(torque_bandwidth(dut, request.chirp, progress=progress))
+            chirp = request.chirp or ChirpSpec()
+            run = torque_bandwidth(dut, chirp, progress=progress)
+            # The top of the sweep: above it the response is noise, which a plot must leave out.
+            return frf_payload(run) | {"sweep_stop_hz": chirp.stop_hz}
         if request.test is CharacterizationTest.MOTOR_IMPEDANCE:
             return impedance_payload(motor_impedance_test(dut, progress=progress))
         damping = request.test is CharacterizationTest.DAMPING
         test = ImpedanceTest.DAMPING if damping else ImpedanceTest.STIFFNESS
         assert request.gain is not None
-        run = impedance_bandwidth(dut, test, request.gain, request.imposed, progress=progress)
-        payload = frf_payload(run)
-        return payload | {"gain": request.gain}
+        imposed = request.imposed or ImposedChirpSpec()
+        run = impedance_bandwidth(dut, test, request.gain, imposed, progress=progress)
+        return frf_payload(run) | {"gain": request.gain, "sweep_stop_hz": imposed.chirp.stop_hz}
 
     def _work(
         self,

@@ -5,6 +5,7 @@ import { DeviceBadge } from "./components/DeviceBadge";
 import { LiveProvider } from "./live/LiveContext";
 import { AdminScreen } from "./screens/AdminScreen";
 import { DeviceScreen } from "./screens/DeviceScreen";
+import { EngineeringScreen } from "./screens/EngineeringScreen";
 import { LiveScreen } from "./screens/LiveScreen";
 import { PatientForm } from "./screens/PatientForm";
 import { PatientPage } from "./screens/PatientPage";
@@ -50,6 +51,7 @@ function Shell() {
     { path: "/patients", label: "Patients", show: care },
     { path: "/live", label: "Live session", show: care },
     { path: "/device", label: "Device", show: true },
+    { path: "/engineering", label: "Tests", show: care },
     { path: "/trainee", label: "Trainee", show: care },
     { path: "/admin", label: "Accounts", show: role === "admin" },
   ];
@@ -105,6 +107,7 @@ function route(fullPath: string): ReactNode {
   if ((m = match("/sessions/:id/live", path))) return <LiveScreen sessionId={Number(m.id)} />;
   if ((m = match("/sessions/:id", path))) return <SessionReview sessionId={Number(m.id)} />;
   if (path === "/device") return <DeviceScreen />;
+  if (path === "/engineering") return <EngineeringScreen />;
   if (path === "/trainee") return <TraineeScreen />;
   if (path === "/admin") return <AdminScreen />;
   return (

@@ -20,7 +20,14 @@ from controller.plant.patient import ImposedMotionPatient, VelocityStrokeMotion,
 from tests.backend.conftest import Env, FakeController
 from tests.backend.test_api_sim import _env, sim_endpoint  # noqa: F401  (a fixture)
 
-RESULT = {"test": "torque_bandwidth", "bandwidth_hz": 9.3, "uncertainty_hz": 0.2, "coherence_ok": True}
+#: A result as the controller keeps it (controller/identify/controller_characterization.py: the
+#: context of the run, the FRF payload, where it was stored).
+RESULT = {
+    "test": "torque_bandwidth", "finished_unix_s": 1_797_000_000.0, "torque_controller": "hinf",
+    "spring": 3, "loop_rate_hz": 200.0, "stored_in": "/var/genu/characterization/t.json",
+    "bandwidth_hz": 9.3, "uncertainty_hz": 0.2, "coherence_ok": True, "frequency_hz": [1.0, 2.0],
+    "magnitude_db": [0.0, -0.5], "phase_deg": [-5.0, -11.0], "coherence": [0.99, 0.98],
+}  # fmt: skip
 
 
 class TestingController(FakeController):
@@ -89,7 +96,14 @@ def test_start_progress_confirm_and_result(testing_env: Env) -> None:
     missing = client.get("/api/characterization/results/torque_bandwidth")
     assert missing.status_code == 404 and "no result" in missing.json()["detail"]
     controller.results["torque_bandwidth"] = RESULT
-    assert client.get("/api/characterization/results/torque_bandwidth").json() == RESULT
+    shown = client.get("/api/characterization/results/torque_bandwidth").json()
+    assert {k: shown[k] for k in RESULT} == RESULT
+    assert shown["bias_nm"] is None and shown["warnings"] == []  # fields of the other tests
+
+    # A controller answering with a malformed result is the backend's 502, not a crash.
+    controller.results["torque_bandwidth"] = {"test": "torque_bandwidth"}
+    bad = client.get("/api/characterization/results/torque_bandwidth")
+    assert bad.status_code == 502 and "malformed" in bad.json()["detail"]
 
 
 @pytest.mark.parametrize(

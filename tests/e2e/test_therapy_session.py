@@ -469,7 +469,7 @@ def _check_exports(files: dict[str, Path], shown: dict[str, str], walked_s: floa
 
 
 #: Faults of the controller that an overloaded machine can cause, owned by the real-time and control
-#: code, not by the console: the simulated drive missing the controller's heartbeat (50 ms window,
+#: code, not by the console: the simulated drive missing the controller's heartbeat (60 ms window,
 #: EMCY 0x8130), the console's heartbeat stalling past 1 s, and the measured torque passing the trip
 #: level while the simulated walker walks in variable impedance.
 KNOWN_TRIPS = ("0x8130", "fault console_lost", "fault torque_limit")

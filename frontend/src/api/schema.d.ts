@@ -957,6 +957,116 @@ export interface components {
          * @enum {string}
          */
         CalibrationProcedure: "backlash" | "spring";
+        /** CharacterizationReply */
+        CharacterizationReply: {
+            /** Ok */
+            ok: boolean;
+            characterization: components["schemas"]["CharacterizationStatus"];
+        };
+        /**
+         * CharacterizationResult
+         * @description One finished test. Torque bandwidth, damping and stiffness give a frequency response and its
+         *     -3 dB point; the motor impedance test gives Kong 2009's a1, a2, a3.
+         */
+        CharacterizationResult: {
+            test: components["schemas"]["CharacterizationTest"];
+            /** Finished Unix S */
+            finished_unix_s: number;
+            /** Torque Controller */
+            torque_controller: string;
+            /** Spring */
+            spring: number;
+            /** Loop Rate Hz */
+            loop_rate_hz: number;
+            /** Stored In */
+            stored_in: string;
+            /** Gain */
+            gain?: number | null;
+            /** Sweep Stop Hz */
+            sweep_stop_hz?: number | null;
+            /** Bandwidth Hz */
+            bandwidth_hz?: number | null;
+            /** Lower Hz */
+            lower_hz?: number | null;
+            /** Upper Hz */
+            upper_hz?: number | null;
+            /** Uncertainty Hz */
+            uncertainty_hz?: number | null;
+            /** Reference Gain */
+            reference_gain?: number | null;
+            /** Estimator */
+            estimator?: string | null;
+            /** Coherence Ok */
+            coherence_ok?: boolean | null;
+            /**
+             * Low Coherence Bands Hz
+             * @default []
+             */
+            low_coherence_bands_hz: number[][];
+            /**
+             * Repetition Bandwidths Hz
+             * @default []
+             */
+            repetition_bandwidths_hz: (number | null)[];
+            /**
+             * Warnings
+             * @default []
+             */
+            warnings: string[];
+            /**
+             * Frequency Hz
+             * @default []
+             */
+            frequency_hz: number[];
+            /**
+             * Magnitude Db
+             * @default []
+             */
+            magnitude_db: number[];
+            /**
+             * Phase Deg
+             * @default []
+             */
+            phase_deg: number[];
+            /**
+             * Coherence
+             * @default []
+             */
+            coherence: number[];
+            /** Bias Nm */
+            bias_nm?: number | null;
+            /** Friction Nm */
+            friction_nm?: number | null;
+            /** Damping Nm S Per Rad */
+            damping_nm_s_per_rad?: number | null;
+            /** Residual Rms Nm */
+            residual_rms_nm?: number | null;
+            /** Points */
+            points?: number | null;
+            /** Motion Offset S */
+            motion_offset_s?: number | null;
+        };
+        /**
+         * CharacterizationStatus
+         * @description The controller's test state (STATUS characterization).
+         */
+        CharacterizationStatus: {
+            /** Test */
+            test: components["schemas"]["CharacterizationTest"] | "";
+            state: components["schemas"]["TestState"];
+            /** Progress */
+            progress: number;
+            /** Message */
+            message: string;
+            /** Fixture */
+            fixture: string;
+            /** Fixture Motion */
+            fixture_motion?: {
+                [key: string]: unknown;
+            } | null;
+            /** Results */
+            results: components["schemas"]["CharacterizationTest"][];
+        };
         /**
          * CharacterizationTest
          * @enum {string}
@@ -1716,6 +1826,11 @@ export interface components {
             /** Amplitude Rad */
             amplitude_rad?: number | null;
         };
+        /**
+         * TestState
+         * @enum {string}
+         */
+        TestState: "idle" | "running" | "succeeded" | "failed";
         /**
          * TorqueControllerKind
          * @description Torque controller in the inner cascade (output: desired motor velocity).
@@ -5823,9 +5938,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["CharacterizationReply"];
                 };
             };
             /** @description not logged in, or the login expired */
@@ -5908,9 +6021,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["CharacterizationStatus"];
                 };
             };
             /** @description not logged in, or the login expired */
@@ -5993,9 +6104,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["CharacterizationReply"];
                 };
             };
             /** @description not logged in, or the login expired */
@@ -6080,9 +6189,7 @@ export interface operations {
                     [name: string]: unknown;
                 };
                 content: {
-                    "application/json": {
-                        [key: string]: unknown;
-                    };
+                    "application/json": components["schemas"]["CharacterizationResult"];
                 };
             };
             /** @description not logged in, or the login expired */

@@ -34,3 +34,7 @@ export type SimStatus = S["SimStatusOut"];
 export type CommandOut = S["CommandOut"];
 export type AuditRecord = S["AuditRecordOut"];
 export type AuditVerify = S["AuditVerifyOut"];
+export type CharacterizationTest = S["CharacterizationTest"];
+export type CharacterizationStatus = S["CharacterizationStatus"];
+export type CharacterizationResult = S["CharacterizationResult"];
+export type TestIn = S["TestIn"];

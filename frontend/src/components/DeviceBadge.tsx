@@ -1,5 +1,17 @@
 import { useLive } from "../live/LiveContext";
 
+/** The CiA 402 drive states in a word (the device screen shows the state's own name). */
+const DRIVE_WORDS: Record<string, string> = {
+  not_ready_to_switch_on: "starting",
+  switch_on_disabled: "off",
+  ready_to_switch_on: "ready",
+  switched_on: "ready",
+  operation_enabled: "enabled",
+  quick_stop_active: "quick stop",
+  fault_reaction_active: "fault",
+  fault: "fault",
+};
+
 /** Drive state at a glance, in the shell: fault in red, enabled in green, otherwise neutral. */
 export function DeviceBadge() {
   const { status, link } = useLive();
@@ -10,7 +22,7 @@ export function DeviceBadge() {
     text = `Fault: ${status.fault}`;
   } else if (status.connected) {
     kind = status.enabled ? "enabled" : "neutral";
-    text = `${status.device_kind === "real" ? "Orthosis" : "Simulated"} · ${status.drive_state || "unknown"}`;
+    text = `${status.device_kind === "real" ? "Orthosis" : "Simulated"} · ${DRIVE_WORDS[status.drive_state ?? ""] ?? (status.drive_state || "unknown")}`;
   }
   return (
     <a href="#/device" className={`badge badge-${kind}`} data-testid="device-badge" title={`Live link: ${link}`}>
