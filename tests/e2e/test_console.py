@@ -21,6 +21,7 @@ SCREENS = (
     ("clinician", "/patients/{demo}/schedules/new", "New stiffness schedule"),
     ("clinician", "/live", "New session"),
     ("clinician", "/device", "Device"),
+    ("clinician", "/engineering", "Tests and controller design"),
     ("trainee", "/trainee", "Trainee practice"),
     ("admin", "/admin", "Accounts"),
 )
