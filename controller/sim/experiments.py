@@ -15,12 +15,14 @@ the drive as rpm (VelocityCommandScaling.NUMERIC_RPM), see docs/plant-calibratio
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 
 from controller.control.published import PUBLISHED_LOOP_RATE_HZ
+from controller.control.sensing import SpringCalibration
 from controller.control.torque import HinfTorqueController, VelocityCommandScaling
 from controller.control.torque_signals import ChirpTorque, SineTorque, TorqueSignal
 from controller.errors import ConfigurationError
@@ -51,13 +53,22 @@ def _dut(
     orthosis: SimulatedOrthosis,
     rate_hz: float,
     scaling: VelocityCommandScaling,
+    calibration: SpringCalibration | None = None,
 ) -> LockstepDut:
     controller = HinfTorqueController(1.0 / rate_hz, spring_number=spring_number, scaling=scaling)
     return LockstepDut(
         LockstepOptions(spring_number=spring_number, loop_rate_hz=rate_hz),
         torque_controller=controller,
+        calibration=calibration,
         orthosis=orthosis,
     )
+
+
+def _plant(params: PlantParameters | None, spring_number: int) -> PlantParameters:
+    """`params` with spring `spring_number` fitted; a spring of that number already fitted (say,
+    with its backlash changed) is kept."""
+    plant = params or default_parameters()
+    return plant if plant.spring.number == spring_number else plant.with_spring(spring_number)
 
 
 def _track(dut: LockstepDut, signal: TorqueSignal, duration_s: float) -> list[DutSample]:
@@ -91,7 +102,7 @@ def chirp_bandwidth(
     """CEP 2015 Fig. 14 on the simulator: leg held still, chirp on the desired torque, H1, -3 dB."""
     if repeats < 1:
         raise ConfigurationError(f"repeats={repeats}: must be >= 1")
-    plant = (params or default_parameters()).with_spring(spring_number)
+    plant = _plant(params, spring_number)
     dut = _dut(spring_number, SimulatedOrthosis(plant, HeldPatient(), knee_angle_rad=0.0), rate_hz, scaling)
     dut.set_fixture(HeldKnee())
     chirp = ChirpTorque(amplitude_nm, 0.0, CHIRP_MAX_HZ, sweep_s, repeats)
@@ -118,6 +129,13 @@ def chirp_bandwidth(
 
 @dataclass(frozen=True, slots=True)
 class TrackingResult:
+    """The rms error is the paper's figure: desired minus the filtered estimate the loop tracks.
+
+    Two variants of the measurement are kept to show how much the figure depends on which torque
+    signal it is taken on (docs/plant-calibration.md): the same estimate before its 50 Hz
+    Butterworth, and the spring's true torque (the simulator's ground truth at the same SYNC).
+    """
+
     spring_number: int
     leg_held: bool
     rms_error_nm: float
@@ -127,6 +145,9 @@ class TrackingResult:
     desired_torque_nm: FloatArray
     measured_torque_nm: FloatArray
     knee_angle_rad: FloatArray
+    unfiltered_torque_nm: FloatArray  # the estimate before the Butterworth, each tick
+    rms_error_unfiltered_nm: float  # desired - the estimate before the Butterworth (same tick)
+    rms_error_true_torque_nm: float  # desired - the spring torque at the SYNC the feedback is from
 
 
 def sine_tracking(
@@ -139,15 +160,18 @@ def sine_tracking(
     rate_hz: float = PUBLISHED_LOOP_RATE_HZ,
     scaling: VelocityCommandScaling = VelocityCommandScaling.NUMERIC_RPM,
     patient: Patient | None = None,
+    calibration: SpringCalibration | None = None,
 ) -> TrackingResult:
     """CEP 2015 Fig. 19 on the simulator: 6 N m, 0.1 Hz sine; rms of desired - measured torque.
 
     Held: the knee cannot move (Fig. 19a). Moving: the subject sits, thigh horizontal, relaxed,
-    and the torque swings the shank about its hanging position (Fig. 19b).
+    and the torque swings the shank about its hanging position (Fig. 19b). `calibration` is the
+    controller's spring calibration (default: CEP 2015 Table 2 with the paper's backlash
+    compensation), given only to take the error apart (docs/plant-calibration.md).
     """
     if cycles < 1:
         raise ConfigurationError(f"cycles={cycles}: must be >= 1")
-    plant = (params or default_parameters()).with_spring(spring_number)
+    plant = _plant(params, spring_number)
     if leg_held:
         orthosis = SimulatedOrthosis(plant, patient or HeldPatient(), knee_angle_rad=0.0)
     else:
@@ -157,23 +181,41 @@ def sine_tracking(
             knee_angle_rad=THIGH_SEATED_RAD,
             thigh_angle_rad=THIGH_SEATED_RAD,
         )
-    dut = _dut(spring_number, orthosis, rate_hz, scaling)
+    dut = _dut(spring_number, orthosis, rate_hz, scaling, calibration)
     duration = settle_s + cycles / SINE_FREQUENCY_HZ
-    samples = _track(dut, SineTorque(SINE_AMPLITUDE_NM, SINE_FREQUENCY_HZ), duration)
+    dut.apply(TrackedSignal(SineTorque(SINE_AMPLITUDE_NM, SINE_FREQUENCY_HZ)))
+    # identify.dut.run_for, with the unfiltered estimate and the true torque of each tick beside it.
+    samples: list[DutSample] = []
+    unfiltered: list[float] = []
+    true_torque: list[float] = []
+    for _ in range(round(duration * rate_hz)):
+        # The feedback of this tick is latched at the SYNC that opens it, before the physics step.
+        true_torque.append(orthosis.true_spring_torque_nm)
+        dut.step()
+        samples.append(dut.read())
+        last = dut.rig.last_output
+        unfiltered.append(last.sensed.torque_raw_nm if last is not None else math.nan)
     t = np.array([s.t_s for s in samples])
     desired = np.array([s.desired_torque_nm for s in samples])
     measured = np.array([s.measured_torque_nm for s in samples])
     knee = np.array([s.knee_angle_rad for s in samples])
+    raw = np.array(unfiltered)
     skip = round(settle_s * rate_hz)
-    err = desired[skip:] - measured[skip:]
     return TrackingResult(
         spring_number,
         leg_held,
-        float(np.sqrt(np.mean(err * err))),
+        _rms(desired[skip:] - measured[skip:]),
         float(np.ptp(knee[skip:])),
         duration,
         t,
         desired,
         measured,
         knee,
+        raw,
+        _rms(desired[skip:] - raw[skip:]),
+        _rms(desired[skip:] - np.array(true_torque)[skip:]),
     )
+
+
+def _rms(x: FloatArray) -> float:
+    return float(np.sqrt(np.mean(x * x)))
