@@ -69,10 +69,7 @@ _TORQUE_TRACKING = ControlMode.TORQUE_TRACKING
 _TRANSPARENT = ControlMode.TRANSPARENT
 _VARIABLE_IMPEDANCE = ControlMode.VARIABLE_IMPEDANCE
 _FIXED_IMPEDANCE = ControlMode.FIXED_IMPEDANCE
-#: Modes whose TickOutput reports the gait phase.
-_GAIT_MODES = frozenset(
-    (ControlMode.VARIABLE_IMPEDANCE, ControlMode.FIXED_IMPEDANCE, ControlMode.TRANSPARENT)
-)
+_isfinite = math.isfinite
 
 
 @dataclass(frozen=True, slots=True)
@@ -108,6 +105,39 @@ _make_tick_output = builder(TickOutput)
 class ControlChain:
     """Sensing -> gait phase -> mode -> impedance law -> torque controller, once per tick."""
 
+    # Slots: the tick reads most of these every period (plain slot loads, no instance dictionary).
+    __slots__ = (
+        "_blend_elapsed_s",
+        "_blend_from_nm",
+        "_controller",
+        "_controller_kind",
+        "_enabled",
+        "_fixed",
+        "_fixed_angle",
+        "_follower",
+        "_gait_restart_pending",
+        "_hold_angle",
+        "_last_command_rpm",
+        "_last_desired_nm",
+        "_last_measured_nm",
+        "_last_sensed",
+        "_last_t",
+        "_limiter",
+        "_mode",
+        "_mode_pending_start",
+        "_mode_transition_s",
+        "_online",
+        "_online_locked",
+        "_schedule",
+        "_signal",
+        "_signal_t0",
+        "_timed",
+        "dt_s",
+        "gait_timing",
+        "reference",
+        "sensing",
+    )
+
     def __init__(
         self,
         sensing: TorqueSensing,
@@ -129,6 +159,7 @@ class ControlChain:
         self.sensing = sensing
         self.dt_s = sensing.dt_s
         self._controller = torque_controller
+        self._controller_kind = torque_controller.kind  # reported every tick
         self.reference = reference or GaitReference()
         self._schedule = schedule or StiffnessSchedule.template()
         self._follower = ScheduleFollower(self._schedule, self.reference)
@@ -269,6 +300,7 @@ class ControlChain:
             )
         controller.reset_bumpless(self._last_command_rpm, self._last_desired_nm, self._last_measured_nm)
         self._controller = controller
+        self._controller_kind = controller.kind
 
     def applied_command(self, rpm: float) -> None:
         """The set-point actually sent (after the supervisor's clamps); keeps the controller aligned."""
@@ -288,7 +320,7 @@ class ControlChain:
         # The hot path of every loop: modes are compared by identity with module constants, the
         # per-tick records are built with the fast constructors of controller.control.records, and
         # the gait estimators advance without building their GaitEstimate records.
-        if not math.isfinite(t_s):
+        if not _isfinite(t_s):
             raise ConfigurationError(f"t_s={t_s}: must be finite")
         last_t = self._last_t
         if last_t is None:
@@ -378,7 +410,7 @@ class ControlChain:
         limiter = self._limiter
         if limiter is not None:
             tau_d = limiter(tau_d)
-            if not math.isfinite(tau_d):
+            if not _isfinite(tau_d):
                 raise ConfigurationError("desired_torque_limiter returned a non-finite torque")
 
         measured = sensed.torque_nm
@@ -393,12 +425,15 @@ class ControlChain:
         self._last_desired_nm = tau_d
         self._last_measured_nm = measured
 
+        # The gait-related modes (variable and fixed impedance, transparent) report the gait phase.
         return _make_tick_output(
             t_s,
             enabled,
             mode,
-            self._controller.kind,
-            phase_at(progress) if mode in _GAIT_MODES else None,
+            self._controller_kind,
+            phase_at(progress)
+            if mode is _VARIABLE_IMPEDANCE or mode is _FIXED_IMPEDANCE or mode is _TRANSPARENT
+            else None,
             progress,
             knee,
             knee_velocity,

@@ -2,7 +2,7 @@
 
 A frozen slots dataclass sets each field through `object.__setattr__` in its generated `__init__`
 (the class's own `__setattr__` refuses writes), which costs several times a plain attribute store:
-for the 56 fields the lockstep path built every tick it was about a sixth of the tick. `builder(cls)`
+for the 56 fields the lockstep path once built every tick it was about a sixth of the tick. `builder(cls)`
 returns a constructor taking the same arguments as `cls` (positional or by name, all required)
 that fills a layout-identical mutable twin with plain stores and then re-labels the object as `cls`
 (`__class__` assignment, which CPython allows between classes with the same slots). The result is
@@ -36,8 +36,9 @@ def builder(cls: type[T]) -> Callable[..., T]:
     twin = type(f"_{cls.__name__}Twin", (), {"__slots__": names})
     params = ", ".join(names)
     body = "".join(f"    o.{n} = {n}\n" for n in names)
-    source = f"def build({params}):\n    o = _new(_twin)\n{body}    o.__class__ = _cls\n    return o\n"
-    namespace: dict[str, Any] = {"_new": object.__new__, "_twin": twin, "_cls": cls}
+    # `_twin()` (no __init__ of its own) is cheaper than object.__new__(_twin).
+    source = f"def build({params}):\n    o = _twin()\n{body}    o.__class__ = _cls\n    return o\n"
+    namespace: dict[str, Any] = {"_twin": twin, "_cls": cls}
     exec(source, namespace)  # generated from the dataclass field names
     build: Callable[..., T] = namespace["build"]
     build.__qualname__ = build.__name__ = f"build_{cls.__name__}"

@@ -19,6 +19,7 @@ import numpy as np
 
 from controller.control.chain import ControlChain, TickOutput
 from controller.control.published import PUBLISHED_LOOP_RATE_HZ
+from controller.control.records import builder
 from controller.control.sensing import SensedState, SpringCalibration, TorqueSensing
 from controller.control.torque import TorqueController, make_torque_controller
 from controller.device.drive_io import DriveFeedback
@@ -158,20 +159,26 @@ class LockstepDut:
             self.rig.drive_with_chain()
 
     def step(self) -> None:
-        out = self.rig.step()
-        self._sample = sample_of(
-            out, self.io.read_feedback(), self.rig.sent_rpm, self.orthosis.true_spring_torque_nm
-        )
+        rig = self.rig
+        # The reference is read at the SYNC, as a torque sensor node sends it with the drive's
+        # TPDOs: before the step, which latches the feedback and then advances the physics.
+        reference_nm = self.orthosis.true_spring_torque_nm
+        out = rig.step()
+        self._sample = sample_of(out, self.io.read_feedback(), rig.sent_rpm, reference_nm)
 
     def read(self) -> DutSample:
         return self._sample
+
+
+# One sample per tick: built without the frozen dataclass's per-field setattr (records.builder).
+_make_sample = builder(DutSample)
 
 
 def sample_of(
     out: TickOutput, feedback: DriveFeedback, sent_rpm: float, reference_torque_nm: float | None
 ) -> DutSample:
     """A procedure's view of one chain tick."""
-    return DutSample(
+    return _make_sample(
         t_s=out.t_s,
         motor_position_counts=feedback.motor_position_counts,
         output_position_counts=feedback.output_position_counts,

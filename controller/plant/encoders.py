@@ -11,6 +11,7 @@ import math
 from controller.errors import ConfigurationError
 
 _TWO_PI = 2.0 * math.pi
+_floor = math.floor  # read at every SYNC, for both encoders
 
 
 class IncrementalEncoder:
@@ -30,7 +31,7 @@ class IncrementalEncoder:
         """What the drive reads for the true angle."""
         if self._frozen_at is not None:
             return self._frozen_at
-        return math.floor(angle_rad * self._counts_per_rad) + self._offset_counts
+        return _floor(angle_rad * self._counts_per_rad) + self._offset_counts
 
     def angle_of_counts_rad(self, counts: int) -> float:
         """The angle a reader of `counts` infers (lower edge of the count)."""

@@ -27,7 +27,12 @@ from controller.plant.sea import spring_deflection_rad
 
 _TWO_PI = 2.0 * math.pi
 _RAD_PER_S_PER_RPM = _TWO_PI / 60.0
+#: rad/s per rpm (the motor velocity readings divide by it).
+RAD_PER_S_PER_RPM = _RAD_PER_S_PER_RPM
 
+
+# (n_sub, h, h/J, 1 + h B/J, h/I_H, 1/N, k_t, Coulomb, eps, -eps, loss, backlash, -backlash)
+_StepTerms = tuple[int, float, float, float, float, float, float, float, float, float, float, float, float]
 
 #: Fade-in of a newly selected patient's muscle torque, s.
 PATIENT_ONSET_S = 1.5
@@ -35,6 +40,47 @@ PATIENT_ONSET_S = 1.5
 
 class SimulatedOrthosis:
     """One orthosis with one patient, stepped in simulated time (no wall clock anywhere)."""
+
+    # Slots: the physics step reads and writes these every sub-step period; with more than 30
+    # attributes an instance dictionary would lose CPython's shared-key fast path.
+    __slots__ = (
+        "_b",
+        "_bm",
+        "_coulomb",
+        "_eps",
+        "_h_max",
+        "_i_leg",
+        "_inv_n",
+        "_jm",
+        "_k_comp",
+        "_k_ext",
+        "_kt",
+        "_loss",
+        "_n",
+        "_onset_since_s",
+        "_patient",
+        "_patient_since_s",
+        "_pending_setpoints",
+        "_setpoint_delay_s",
+        "_step_dt_s",
+        "_step_terms",
+        "human_torque_nm",
+        "knee_angle_rad",
+        "knee_velocity_rad_per_s",
+        "leg",
+        "loop",
+        "motor_angle_rad",
+        "motor_encoder",
+        "motor_velocity_rad_per_s",
+        "output_encoder",
+        "overcurrent_forced",
+        "overcurrent_limit_a",
+        "params",
+        "powered",
+        "spring_broken",
+        "spring_torque_nm",
+        "time_s",
+    )
 
     def __init__(
         self,
@@ -60,13 +106,14 @@ class SimulatedOrthosis:
         self._loss = 1.0 / d.gear_efficiency - 1.0
         self._h_max = 1.0 / p.physics_rate_hz
         self._inv_n = 1.0 / self._n
-        self._step_dt_s = math.nan  # step length the cached terms below are for
-        self._step_terms = (1, self._h_max, 0.0, 1.0, 0.0)
         self._k_ext = p.spring.stiffness_extension_nm_per_rad
         self._k_comp = p.spring.stiffness_compression_nm_per_rad
         self._b = p.spring.backlash_rad
         self._i_leg = p.leg.inertia_kg_m2
-        self._overcurrent_a = 1.05 * d.peak_current_a
+        #: Current magnitude above which the drive faults (`overcurrent`): 5 % over the peak rating.
+        self.overcurrent_limit_a = 1.05 * d.peak_current_a
+        self._step_dt_s = self._h_max  # the step length `_step_terms` are for
+        self._step_terms = self._terms_for_step(self._h_max)
         self._setpoint_delay_s = d.setpoint_delay_s
         # Set-points not yet acting on the velocity loop: (time due, rad/s), oldest first.
         self._pending_setpoints: deque[tuple[float, float]] = deque()
@@ -120,10 +167,19 @@ class SimulatedOrthosis:
         """New set-point; it reaches the velocity loop `setpoint_delay_s` later (DriveParameters)."""
         if not math.isfinite(rpm):
             raise ConfigurationError(f"target velocity {rpm} rpm: must be finite")
+        self.apply_target_velocity_rpm(rpm)
+
+    def apply_target_velocity_rpm(self, rpm: float) -> None:
+        """`set_target_velocity_rpm` for a set-point already known finite (the lockstep drive's
+        integer RPDO value, every SYNC): the check is not repeated."""
         if self._setpoint_delay_s > 0.0:
             self._pending_setpoints.append((self.time_s + self._setpoint_delay_s, rpm * _RAD_PER_S_PER_RPM))
-        else:
-            self.loop.set_target(rpm * _RAD_PER_S_PER_RPM)
+            return
+        # EposVelocityLoop.set_target inlined for a finite value: clamped to the maximum speed.
+        loop = self.loop
+        v = rpm * _RAD_PER_S_PER_RPM
+        m = loop.max_speed_rad_per_s
+        loop.target_velocity_rad_per_s = m if v > m else (-m if v < -m else v)
 
     def set_current_limit_a(self, limit_a: float, peak_a: float | None = None) -> None:
         """The drive's configured continuous current limit (EPOS 0x6410.1) and output limit (0x6410.2).
@@ -140,6 +196,26 @@ class SimulatedOrthosis:
         self.loop.continuous_current_a = cont
         self.loop.peak_current_a = max(cont, min(peak, d.peak_current_a))
 
+    def _terms_for_step(self, dt_s: float) -> _StepTerms:
+        """Sub-step count and length, and the fixed coefficients of the loop below, for one step length."""
+        n_sub = math.ceil(dt_s / self._h_max - 1e-9)
+        h = dt_s / n_sub
+        return (
+            n_sub,
+            h,
+            h / self._jm,
+            1.0 + h * self._bm / self._jm,
+            h / self._i_leg,
+            self._inv_n,
+            self._kt,
+            self._coulomb,
+            self._eps,
+            -self._eps,
+            self._loss,
+            self._b,
+            -self._b,
+        )
+
     def step(self, dt_s: float) -> None:
         """Advance by dt_s in sub-steps no longer than 1 / physics_rate_hz."""
         if not (math.isfinite(dt_s) and dt_s >= 0.0):
@@ -148,44 +224,41 @@ class SimulatedOrthosis:
             return
         # Locals: this loop is the simulator's hot path. The EPOS PI (EposVelocityLoop.update) is
         # inlined on its state, which is written back after the loop. What depends only on the step
-        # length is computed once per length.
+        # length and the fixed parameters is computed once per length (`_step_terms`); the loop's
+        # gains and limits are read every step (set_current_limit_a changes them).
         if dt_s != self._step_dt_s:
-            n_sub = math.ceil(dt_s / self._h_max - 1e-9)
-            h = dt_s / n_sub
-            self._step_terms = (
-                n_sub,
-                h,
-                h / self._jm,
-                1.0 + h * self._bm / self._jm,
-                h / self._i_leg,
-            )
+            self._step_terms = self._terms_for_step(dt_s)
             self._step_dt_s = dt_s
-        n_sub, h, h_over_jm, visc, h_over_il = self._step_terms
-        inv_n = self._inv_n
-        kt = self._kt
-        coulomb = self._coulomb
-        eps = self._eps
-        loss = self._loss
+        (n_sub, h, h_over_jm, visc, h_over_il, inv_n, kt, coulomb, eps, neg_eps, loss, b, neg_b) = (
+            self._step_terms
+        )
         # A broken spring carries nothing: both stiffnesses zero for this step.
-        k_ext = 0.0 if self.spring_broken else self._k_ext
-        k_comp = 0.0 if self.spring_broken else self._k_comp
-        b = self._b
+        if self.spring_broken:
+            k_ext = k_comp = 0.0
+        else:
+            k_ext = self._k_ext
+            k_comp = self._k_comp
         loop = self.loop
         leg = self.leg
-        passive = leg.passive_torque_nm
         patient = self._patient
-        human = patient.torque_nm
+        held = patient.constrains_leg or leg.constrained
+        if not held:  # only a moving knee needs the leg's and the patient's torques
+            passive = leg.passive_torque_nm
+            human = patient.torque_nm
         since = self._patient_since_s
         onset = self._onset_since_s
-        held = patient.constrains_leg or leg.constrained
         powered = self.powered
         kp = loop.kp_a_per_rad_s
         ki_h = loop.ki_a_per_rad * h
-        a_f = min(1.0, loop.filter_rad_per_s * h)
+        a_f = loop.filter_rad_per_s * h
+        if a_f > 1.0:  # min(1.0, filter x h)
+            a_f = 1.0
         heat_rate = h / loop.thermal_time_constant_s
         i_peak = loop.peak_current_a
         i_cont = loop.continuous_current_a
         i_cont_sq = i_cont * i_cont
+        neg_i_peak = -i_peak
+        neg_i_cont = -i_cont
         target = loop.target_velocity_rad_per_s
         vm = loop.measured_velocity_rad_per_s
         integ = loop.integral_a
@@ -199,19 +272,22 @@ class SimulatedOrthosis:
         tau_s = 0.0
         tau_h = 0.0
         pending = self._pending_setpoints
+        # Set-points are queued only between steps: an empty queue stays empty for the whole step.
+        has_pending = bool(pending)
         for _ in range(n_sub):
-            if pending and pending[0][0] <= t + 1e-9:
+            if has_pending and pending[0][0] <= t + 1e-9:
                 # A delayed set-point falls due at the start of this sub-step.
                 while pending and pending[0][0] <= t + 1e-9:
                     loop.set_target(pending.popleft()[1])
                 target = loop.target_velocity_rad_per_s
+                has_pending = bool(pending)
             # Spring behind the backlash; friction magnitude: Coulomb + gear losses growing with
             # the load (|tau_s| taken from the branch rather than by abs()).
             d = qm * inv_n - ql
             if d > b:
                 tau_s = k_comp * (d - b)
                 f_mag = coulomb + loss * tau_s * inv_n
-            elif d < -b:
+            elif d < neg_b:
                 tau_s = k_ext * (d + b)
                 f_mag = coulomb + loss * -tau_s * inv_n
             else:
@@ -220,18 +296,23 @@ class SimulatedOrthosis:
             vm += a_f * (wm - vm)
             if powered:
                 err = target - vm
-                limit = i_peak if heat < i_cont_sq else i_cont
+                if heat < i_cont_sq:
+                    limit = i_peak
+                    neg_limit = neg_i_peak
+                else:
+                    limit = i_cont
+                    neg_limit = neg_i_cont
                 new_integ = integ + ki_h * err
                 current = kp * err + new_integ
                 if current > limit:
                     current = limit
                     if err > 0.0:
                         new_integ = integ
-                elif current < -limit:
-                    current = -limit
+                elif current < neg_limit:
+                    current = neg_limit
                     if err < 0.0:
                         new_integ = integ
-                integ = limit if new_integ > limit else -limit if new_integ < -limit else new_integ
+                integ = limit if new_integ > limit else neg_limit if new_integ < neg_limit else new_integ
                 heat += (current * current - heat) * heat_rate
             else:
                 current = 0.0
@@ -241,7 +322,7 @@ class SimulatedOrthosis:
             drive = kt * current - tau_s * inv_n
             if wm > eps:
                 wm = (wm + h_over_jm * (drive - f_mag)) / visc
-            elif wm < -eps:
+            elif wm < neg_eps:
                 wm = (wm + h_over_jm * (drive + f_mag)) / visc
             else:
                 wm = (wm + h_over_jm * drive) / (visc + h_over_jm * f_mag / eps)
@@ -342,7 +423,7 @@ class SimulatedOrthosis:
     @property
     def overcurrent(self) -> bool:
         """Current above the drive's peak limit: the EPOS would fault."""
-        return self.overcurrent_forced or abs(self.loop.current_a) > self._overcurrent_a
+        return self.overcurrent_forced or abs(self.loop.current_a) > self.overcurrent_limit_a
 
     def clear_faults(self) -> None:
         """Repair everything injected: spring, encoders, current."""

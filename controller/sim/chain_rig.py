@@ -17,8 +17,6 @@ import math
 from enum import StrEnum
 
 from controller.control.chain import ControlChain, TickOutput
-from controller.control.records import builder
-from controller.device.drive_io import DriveCommand
 from controller.errors import CommandRejected, ConfigurationError
 from controller.plant.orthosis import SimulatedOrthosis
 from controller.sim.lockstep import (
@@ -40,11 +38,22 @@ _CHAIN = RigDrive.CHAIN
 _VELOCITY = RigDrive.VELOCITY
 _OFF = RigDrive.OFF
 _MAX_RPM = float(MAX_TARGET_RPM)
-_make_command = builder(DriveCommand)
 
 
 class LockstepRig:
     """`ControlChain` + `LockstepDriveIO` + `SimulatedOrthosis`, stepped one loop period at a time."""
+
+    __slots__ = (
+        "_drive",
+        "_sent_rpm",
+        "_velocity_rpm",
+        "chain",
+        "clock",
+        "dt_s",
+        "io",
+        "last_output",
+        "orthosis",
+    )
 
     def __init__(
         self, orthosis: SimulatedOrthosis, chain: ControlChain, clock: SimulatedClock | None = None
@@ -93,7 +102,9 @@ class LockstepRig:
         io = self.io
         clock = self.clock
         io.sync()
-        out = self.chain.tick(io.read_feedback(), clock.now_s())
+        # LockstepDriveIO.read_feedback() and SimulatedClock.now_s() / .advance() read directly:
+        # the rig's period is the chain's, checked finite and > 0 when the chain was built.
+        out = self.chain.tick(io._feedback, clock._t)
         drive = self._drive
         if drive is _CHAIN:
             rpm = out.motor_velocity_command_rpm
@@ -105,11 +116,12 @@ class LockstepRig:
         clamped = _MAX_RPM if rpm > _MAX_RPM else (-_MAX_RPM if rpm < -_MAX_RPM else rpm)
         if drive is _CHAIN and clamped != rpm:
             self.chain.applied_command(clamped)
-        sent = round(clamped)
+        sent = clamped.__round__()  # round(clamped), without the builtin's special-method lookup
         self._sent_rpm = sent
-        io.write_command(_make_command(CW_SHUTDOWN if drive is _OFF else CW_ENABLE_OPERATION, sent))
-        self.orthosis.step(self.dt_s)
-        clock.advance(self.dt_s)
+        io.write_setpoint(CW_SHUTDOWN if drive is _OFF else CW_ENABLE_OPERATION, sent)
+        dt = self.dt_s
+        self.orthosis.step(dt)
+        clock._t += dt
         self.last_output = out
         return out
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from controller.control.records import builder
 from controller.device.drive_io import DriveCommand, DriveFeedback
 from controller.errors import ConfigurationError
-from controller.plant.orthosis import SimulatedOrthosis
+from controller.plant.orthosis import RAD_PER_S_PER_RPM, SimulatedOrthosis
 
 # CiA 402 controlword / statusword values the lockstep drive understands (EPOS 24/5 firmware spec).
 CW_SHUTDOWN = 0x0006
@@ -68,39 +68,62 @@ class LockstepDriveIO:
     injected overcurrent latches a fault (power off) until a fault-reset controlword.
     """
 
+    __slots__ = (
+        "_applied_cw",
+        "_applied_rpm",
+        "_fault",
+        "_feedback",
+        "_has_pending",
+        "_pending_cw",
+        "_pending_rpm",
+        "_statusword",
+        "clock",
+        "orthosis",
+    )
+
     def __init__(self, orthosis: SimulatedOrthosis, clock: SimulatedClock) -> None:
         self.orthosis = orthosis
         self.clock = clock
-        self._pending: DriveCommand | None = None
-        self._applied = DriveCommand(controlword=CW_SHUTDOWN, target_velocity_rpm=0)
+        # The command as its two RPDO values: received since the last SYNC, and in force.
+        self._has_pending = False
+        self._pending_cw = CW_SHUTDOWN
+        self._pending_rpm = 0
+        self._applied_cw = CW_SHUTDOWN
+        self._applied_rpm = 0
         self._statusword = SW_SWITCH_ON_DISABLED
         self._fault = False
         self._feedback = self._latch()
 
     def _latch(self) -> DriveFeedback:
         o = self.orthosis
+        # SimulatedOrthosis.motor_velocity_rpm, .current_a (but for a forced overcurrent) and
+        # SimulatedClock.now_s() read directly, once per SYNC (the same arithmetic as the properties).
+        # x.__round__() is round(x) without the builtin's special-method lookup.
+        loop = o.loop
+        current_a = o.current_a if o.overcurrent_forced else (loop.current_a if o.powered else 0.0)
         return _make_feedback(
             self._statusword,
             o.motor_encoder.counts(o.motor_angle_rad),
-            round(o.motor_velocity_rpm),
+            (loop.measured_velocity_rad_per_s / RAD_PER_S_PER_RPM).__round__(),
             o.output_encoder.counts(o.knee_angle_rad),
-            round(o.current_a * 1000.0),
-            self.clock._t,  # SimulatedClock.now_s(), read directly once per SYNC
+            (current_a * 1000.0).__round__(),
+            self.clock._t,
             True,
         )
 
     def sync(self) -> None:
         """SYNC: apply the command received since the last SYNC, then sample the TPDO set."""
         o = self.orthosis
-        cmd = self._pending
-        if cmd is None:
-            cmd = self._applied
+        if self._has_pending:
+            self._has_pending = False
+            cw = self._applied_cw = self._pending_cw
+            rpm = self._applied_rpm = self._pending_rpm
         else:
-            self._pending = None
-            self._applied = cmd
-        if o.overcurrent:
+            cw = self._applied_cw
+            rpm = self._applied_rpm
+        # SimulatedOrthosis.overcurrent, inlined (read at every SYNC).
+        if o.overcurrent_forced or abs(o.loop.current_a) > o.overcurrent_limit_a:
             self._fault = True
-        cw = cmd.controlword
         if self._fault:
             if cw & CW_FAULT_RESET and not o.overcurrent:
                 self._fault = False
@@ -111,12 +134,12 @@ class LockstepDriveIO:
         elif cw & 0x000F == CW_ENABLE_OPERATION:
             if not o.powered:
                 o.set_power_stage(True)
-            rpm = cmd.target_velocity_rpm
             if rpm > MAX_TARGET_RPM:
                 rpm = MAX_TARGET_RPM
             elif rpm < -MAX_TARGET_RPM:
                 rpm = -MAX_TARGET_RPM
-            o.set_target_velocity_rpm(float(rpm))
+            # An int from the RPDO: always finite, so the set-point goes in without a check.
+            o.apply_target_velocity_rpm(float(rpm))
             self._statusword = SW_OPERATION_ENABLED
         elif cw & 0x0007 == CW_QUICK_STOP:
             o.set_power_stage(True)
@@ -137,7 +160,21 @@ class LockstepDriveIO:
         return self._feedback
 
     def write_command(self, command: DriveCommand) -> None:
-        self._pending = command
+        rpm = command.target_velocity_rpm
+        if not math.isfinite(rpm):
+            raise ConfigurationError(f"target velocity {rpm} rpm: must be finite")
+        self._pending_cw = command.controlword
+        self._pending_rpm = command.target_velocity_rpm
+        self._has_pending = True
+
+    def write_setpoint(self, controlword: int, target_velocity_rpm: int) -> None:
+        """`write_command` without building the DriveCommand record (the lockstep rig, every tick).
+
+        `target_velocity_rpm` is an int, as on the bus: finite by type, so not checked here.
+        """
+        self._pending_cw = controlword
+        self._pending_rpm = target_velocity_rpm
+        self._has_pending = True
 
 
 TickFn = Callable[[DriveFeedback], DriveCommand]

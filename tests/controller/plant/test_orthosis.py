@@ -1,3 +1,4 @@
+import dataclasses
 import math
 
 import pytest
@@ -305,3 +306,40 @@ def test_setpoint_delay_is_bounded() -> None:
         replace(default_parameters(3).drive, setpoint_delay_s=-0.001)
     with pytest.raises(ConfigurationError, match="setpoint_delay_s"):
         DriveParameters(setpoint_delay_s=0.2)
+
+
+@pytest.mark.parametrize("delay_s", [0.0, 0.003])
+def test_apply_target_velocity_is_set_target_velocity_without_the_check(delay_s: float) -> None:
+    """The lockstep drive's unchecked set-point path moves the motor exactly as the checked one."""
+    params = default_parameters()
+    params = PlantParameters(
+        spring=params.spring,
+        drive=dataclasses.replace(params.drive, setpoint_delay_s=delay_s),
+        leg=params.leg,
+    )
+    states = []
+    for checked in (True, False):
+        o = SimulatedOrthosis(params, HeldPatient())
+        o.set_power_stage(True)
+        trace = []
+        for k in range(60):
+            rpm = 9500.0 if k < 20 else -800.0  # beyond the RE 40's 8200 rpm, then back
+            if checked:
+                o.set_target_velocity_rpm(rpm)
+            else:
+                o.apply_target_velocity_rpm(rpm)
+            o.step(0.005)
+            trace.append((o.motor_angle_rad, o.loop.target_velocity_rad_per_s, o.current_a))
+        states.append(trace)
+    assert states[0] == states[1]
+    assert max(t for _, t, _ in states[0]) == pytest.approx(8200 * RPM)
+    with pytest.raises(ConfigurationError, match="must be finite"):
+        SimulatedOrthosis(params).set_target_velocity_rpm(math.inf)
+
+
+def test_overcurrent_above_the_limit() -> None:
+    o = SimulatedOrthosis()
+    assert o.overcurrent_limit_a == pytest.approx(1.05 * o.params.drive.peak_current_a)
+    assert not o.overcurrent
+    o.force_overcurrent()
+    assert o.overcurrent

@@ -112,3 +112,32 @@ def test_bad_run_refused() -> None:
         run_lockstep(lambda fb: DriveCommand(0, 0), o, 200.0, float("nan"), clock)
     with pytest.raises(ConfigurationError, match="io"):
         run_lockstep(lambda fb: DriveCommand(0, 0), o, 200.0, 1.0, SimulatedClock(), io=io)
+
+
+def test_write_setpoint_is_write_command_without_the_record() -> None:
+    """The rig's record-free write gives the same drive state and feedback as a DriveCommand."""
+    runs = []
+    for use_record in (True, False):
+        o, clock, io = make()
+        latched = []
+        for k in range(40):
+            cw = CW_ENABLE_OPERATION if k < 30 else CW_SHUTDOWN
+            rpm = 9000 if k < 10 else -1500  # 9000 is clamped to the EPOS range
+            if use_record:
+                io.write_command(DriveCommand(cw, rpm))
+            else:
+                io.write_setpoint(cw, rpm)
+            io.sync()
+            latched.append((io.read_feedback(), o.loop.target_velocity_rad_per_s))
+            o.step(0.005)
+            clock.advance(0.005)
+        runs.append(latched)
+    assert runs[0] == runs[1]
+    assert runs[0][0][1] * RPM_PER_RAD_S == pytest.approx(8200.0)  # clamped to the EPOS range
+    assert runs[0][-1][0].statusword != SW_OPERATION_ENABLED
+
+
+def test_non_finite_set_point_refused_when_written() -> None:
+    _o, _clock, io = make()
+    with pytest.raises(ConfigurationError, match="target velocity"):
+        io.write_command(DriveCommand(CW_ENABLE_OPERATION, float("nan")))  # type: ignore[arg-type]
