@@ -21,7 +21,10 @@ supervisor leave INHIBITED; the tick's work is the same.
 Both loops are timed the same way (perf_counter at the start and end of the tick):
 
 - period error |start_k − start_{k−1} − T|, p50 / p99 / max, µs (the step between turns excluded)
-- compute time p99, µs; overruns: periods longer than 1.5 T
+- compute time p99, µs (the target's figure: the whole tick), and the same time in parts: the loop
+  thread's CPU time of the tick (wall minus CPU is waiting: for the GIL held by the CAN receive or
+  zmq threads, or for a core), its bus I/O (`drive.sync()`: the tick's frames written), the rest
+  ("tick work") and start to SYNC sent; overruns: periods longer than 1.5 T
 - TPDO freshness: share of ticks whose feedback answered the previous tick's SYNC
 - torque-loop share: ticks in which the supervisor let the chain run its torque loop (shows how much
   of the measurement is the full, enabled tick; a feedback_stale or heartbeat stop ends it until the
@@ -173,15 +176,20 @@ class _Console:
 
 
 class _Recorder:
-    """Start and compute time, feedback freshness and torque-loop state of every tick (preallocated)."""
+    """Start and compute time (wall and the loop thread's CPU), its bus I/O and after-SYNC parts,
+    feedback freshness and torque-loop state of every tick (preallocated)."""
 
     def __init__(self, ctl: _Controller, capacity: int, origin_s: float) -> None:
+        self.runtime = ctl.runtime
         self.tick = ctl.runtime.tick
         self.master = ctl.master
         self.chain = ctl.runtime.chain
         self.origin_s = origin_s
         self.starts = array("d", bytes(8 * capacity))
         self.computes = array("d", bytes(8 * capacity))
+        self.cpu = array("d", bytes(8 * capacity))
+        self.bus_io = array("d", bytes(8 * capacity))
+        self.after_sync = array("d", bytes(8 * capacity))
         self.fresh = array("b", bytes(capacity))
         self.enabled = array("b", bytes(capacity))
         self.n = 0
@@ -191,14 +199,19 @@ class _Recorder:
         self.wall_s = 0.0
 
     def __call__(self, start: TickStart) -> bool:
+        cpu0 = time.thread_time()  # outside the wall-clock window: it costs about 0.5 us itself
         t = time.perf_counter()
         # One controller clock across all turns: each loop run starts its own at 0.
         self.tick(TickStart(start.index, t - self.origin_s, start.deadline_s, start.lateness_s,
                             start.period_s, start.previous))  # fmt: skip
         end = time.perf_counter()
+        cpu1 = time.thread_time()
         if self.n < self.capacity:
             self.starts[self.n] = t
             self.computes[self.n] = end - t
+            self.cpu[self.n] = cpu1 - cpu0
+            self.bus_io[self.n] = self.runtime.last_bus_io_s
+            self.after_sync[self.n] = self.runtime.last_after_sync_s
             self.fresh[self.n] = self.master.last_fresh
             self.enabled[self.n] = self.chain.enabled
             self.n += 1
@@ -265,6 +278,13 @@ def _figures(recorder: _Recorder, seconds: float, rate_hz: float) -> dict[str, f
     error = np.abs(periods - period) if periods.size else np.zeros(1)
     fresh = np.frombuffer(recorder.fresh, dtype=np.int8, count=n)
     enabled = np.frombuffer(recorder.enabled, dtype=np.int8, count=n)
+    cpu = np.frombuffer(recorder.cpu, dtype=np.float64, count=n)
+    bus_io = np.frombuffer(recorder.bus_io, dtype=np.float64, count=n)
+    after_sync = np.frombuffer(recorder.after_sync, dtype=np.float64, count=n)
+
+    def p(values: np.ndarray[Any, Any], q: float) -> float:
+        return float(np.percentile(values, q) * 1e6) if n else 0.0
+
     return {
         "ticks": float(n),
         "period_error_p50_us": float(np.percentile(error, 50) * 1e6),
@@ -272,6 +292,16 @@ def _figures(recorder: _Recorder, seconds: float, rate_hz: float) -> dict[str, f
         "period_error_max_us": float(error.max() * 1e6),
         "compute_p99_us": float(np.percentile(computes, 99) * 1e6) if n else 0.0,
         "compute_p50_us": float(np.percentile(computes, 50) * 1e6) if n else 0.0,
+        # The same compute time in parts (per tick, then the percentile): the loop thread's CPU time
+        # (wall minus CPU: waits for the GIL or a core), the bus I/O (drive.sync(): the tick's
+        # frames written), the rest (tick work), and start to SYNC sent (what delays the drive).
+        "compute_cpu_p50_us": p(cpu, 50),
+        "compute_cpu_p99_us": p(cpu, 99),
+        "bus_io_p50_us": p(bus_io, 50),
+        "bus_io_p99_us": p(bus_io, 99),
+        "tick_work_p50_us": p(computes - bus_io, 50),
+        "tick_work_p99_us": p(computes - bus_io, 99),
+        "start_to_sync_p99_us": p(computes - after_sync, 99),
         "overruns": float(int(np.count_nonzero(periods > 1.5 * period))),
         "tpdo_fresh_percent": float(100.0 * fresh.mean()) if n else 0.0,
         "torque_loop_running_percent": float(100.0 * enabled.mean()) if n else 0.0,
@@ -431,9 +461,9 @@ def device_call_costs(calls: int = 3000) -> list[Figure]:
 
     Run as the loop runs (SCHED_FIFO where permitted, CAN receive thread raised, GC managed), each
     EposMaster call beside what the same job costs through canopen's per-variable PdoVariable API
-    (`pdo[index].raw = value` for each mapped object, then `transmit()`; `pdo[index].raw` to decode),
-    and one bare frame sent through the bus (python-can-remote's framing plus the loopback socket:
-    the floor of any call that sends).
+    (`pdo[index].raw = value` for each mapped object, then `transmit()`, and `sync.transmit()`;
+    `pdo[index].raw` to decode), and one bare frame sent through the bus (python-can-remote's
+    framing plus the loopback socket: what one frame sent on its own costs).
     """
     import can
 
@@ -465,9 +495,18 @@ def device_call_costs(calls: int = 3000) -> list[Figure]:
 
             master.sync()
             master.wait_feedback(0.05)
+            def rpdo_and_sync_through_canopen() -> None:
+                rpdo_per_variable()
+                master.network.sync.transmit()
+
+            def rpdo_and_sync() -> None:
+                master.write_command(command)
+                master.sync()
+
             pairs: list[tuple[str, Callable[[], object], str, Callable[[], object] | None]] = [
-                ("write_command (RPDO1)", lambda: master.write_command(command),
-                 "canopen per-variable encode + transmit", rpdo_per_variable),
+                ("write_command + sync (RPDO1 and SYNC in one burst, heartbeat every 10 ms)", rpdo_and_sync,
+                 "canopen per-variable encode, RPDO1 transmit, SYNC transmit", rpdo_and_sync_through_canopen),
+                ("write_command (queues RPDO1)", lambda: master.write_command(command), "none", None),
                 ("TPDO1 decode", lambda: tpdo1_layout.unpack_from(tpdo1.data),
                  "canopen per-variable decode",
                  lambda: (tpdo1[0x6041].raw, tpdo1[0x6064].raw, tpdo1[0x6078].raw)),

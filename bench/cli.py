@@ -41,6 +41,10 @@ REGISTRY: dict[str, tuple[BenchSpec, ...]] = {
     "soak": (BenchSpec("bench.bench_soak", 300.0),),
     "live": (BenchSpec("bench.bench_live", 20.0),),
     "supervisor": (BenchSpec("bench.bench_supervisor", 5.0),),
+    "commands": (
+        BenchSpec("bench.bench_commands", 10.0, {"rate_hz": 200.0}),
+        BenchSpec("bench.bench_commands", 10.0, {"rate_hz": 1000.0}),
+    ),
 }
 
 REQUIRED_KEYS = ("bench", "figure", "value", "unit", "condition", "anchor", "anchor_value")

@@ -16,6 +16,7 @@ The same code runs against the real EPOS and the simulated one: only the CAN bus
 
 from __future__ import annotations
 
+import collections
 import logging
 import math
 import threading
@@ -25,6 +26,7 @@ from typing import Any, Protocol
 
 from controller import commands
 from controller.control.chain import ControlChain, GaitTiming, TickOutput
+from controller.control.records import builder
 from controller.control.schedule import StiffnessSchedule
 from controller.control.torque import TorqueController, make_torque_controller
 from controller.device.cia402 import DriveState
@@ -90,6 +92,19 @@ _TARGET_STATE: dict[DriveAction, DriveState] = {
 }
 
 
+#: How long a stop recorded by `emergency_stop` (the link's estop callback) waits for the link to hand
+#: the same stop to the command handler, which then does not record it again: the link does so in
+#: the same poll (command socket) or the next tick (estop socket).
+_ESTOP_HANDOVER_S = 2.0
+
+# The tick's records, built without the frozen dataclasses' per-field setattr (records.builder):
+# the 25-field sample cost about 7 us a tick through its generated __init__.
+_make_sample = builder(TelemetrySample)
+_make_command = builder(DriveCommand)
+
+#: No new EMCY this tick (the usual case; one shared empty tuple).
+_NO_EMCY: tuple[int, ...] = ()
+
 #: Drive states only an explicit fault reset leaves.
 _DRIVE_FAULT_STATES = (DriveState.FAULT, DriveState.FAULT_REACTION_ACTIVE)
 
@@ -132,7 +147,16 @@ class ControllerRuntime:
         # missing TPDO set only once the drive has had its answer window.
         self._last_sync_sent_s = -math.inf
         self._tick_feedback_wait_s = math.inf
+        #: Time the last tick spent sending its frames (`drive.sync()`), s: the bus I/O part of the
+        #: tick's compute time (bench/bench_loop.py reports both).
+        self.last_bus_io_s = 0.0
+        #: Time the last tick spent after its SYNC went out (procedures' bookkeeping, telemetry), s.
+        self.last_after_sync_s = 0.0
         self._lock = threading.Lock()
+        # Stops emergency_stop() recorded that the link is still to hand to the handler (bounded: a
+        # link without an estop callback never consumes what a direct caller recorded).
+        self._estop_lock = threading.Lock()
+        self._estops_recorded: collections.deque[tuple[str, float]] = collections.deque(maxlen=64)
         self.last_sample: TelemetrySample | None = None
         self.last_output: TickOutput | None = None
         chain.set_desired_torque_limiter(self._limit_desired_torque)  # called between tau_d and K(z)
@@ -189,13 +213,16 @@ class ControllerRuntime:
         if rpm != out.motor_velocity_command_rpm:
             self.chain.applied_command(rpm)
         self.drive.step(_TARGET_STATE[action])
-        self.drive.write_command(DriveCommand(self.drive.controlword, round(rpm)))
-        self.drive.sync()
+        self.drive.write_command(_make_command(self.drive.controlword, round(rpm)))
+        io_start_s = self._clock()
+        self.drive.sync()  # the tick's frames go out: RPDO1, heartbeat when due, SYNC
         self._last_sync_sent_s = self._clock()
+        self.last_bus_io_s = self._last_sync_sent_s - io_start_s
         self.last_output = out
         self._calibration_tick(out, feedback, rpm, safety)
         self._characterization_tick(out, feedback, rpm, safety)
         self._publish(start, out, safety, rpm, feedback)
+        self.last_after_sync_s = self._clock() - self._last_sync_sent_s
 
     def _limit_desired_torque(self, tau_d: float) -> float:
         """Called by the chain with tau_d; returns what the torque controller may track."""
@@ -204,8 +231,10 @@ class ControllerRuntime:
         assert feedback is not None  # the hook runs only inside tick()
         now = self._clock()
         emcy = self.drive.emcy_codes
-        new_emcy = emcy[self._emcy_seen :]
-        self._emcy_seen = len(emcy)
+        new_emcy = _NO_EMCY
+        if len(emcy) != self._emcy_seen:  # rare: only then build the tuple of new codes
+            new_emcy = tuple(c for c in emcy[self._emcy_seen :] if c != 0)
+            self._emcy_seen = len(emcy)
         inputs = SafetyInputs(
             mode=self.chain.mode,
             knee_angle_rad=sensed.knee_angle_rad,
@@ -227,7 +256,7 @@ class ControllerRuntime:
             drive_verified=True,
             # While a procedure runs it stands in for the calibration it is establishing.
             calibration_loaded=self.calibration_loaded or self.calibration.active,
-            emcy_codes=tuple(c for c in new_emcy if c != 0),
+            emcy_codes=new_emcy,
             motor_current_a=sensed.current_a,
             motor_velocity_rpm=sensed.motor_velocity_rpm,
             feedback_wait_s=self._tick_feedback_wait_s,
@@ -355,7 +384,7 @@ class ControllerRuntime:
     ) -> None:
         prev = start.previous
         fault = safety.active_fault
-        sample = TelemetrySample(
+        sample = _make_sample(
             seq=self._seq,
             t_s=start.t_s,
             unix_time_s=self._wall(),
@@ -389,13 +418,32 @@ class ControllerRuntime:
     # ------------------------------------------------------------------ emergency stop (any thread)
 
     def emergency_stop(self, reason: str) -> None:
-        """Top priority: the supervisor latches a quick stop, and the drive is told at once by SDO so
-        that the stop works even while the loop thread is busy."""
+        """Top priority: the supervisor latches a quick stop, and the drive is told at once (RPDO with
+        the quick-stop controlword) so that the stop works even while the loop thread is busy.
+
+        The link calls this at once from its estop thread (`on_estop`) and then hands the same stop
+        to the command handler as ESTOP: the handler records it only if this has not (`_stop_recorded`),
+        so one press is one fault record and one log line.
+        """
+        with self._estop_lock:
+            self._estops_recorded.append((reason, self._clock()))
         self.supervisor.emergency_stop(reason)
         try:
             self.drive.quick_stop_now()
         except GenuError as exc:  # the loop still sends quick stop on its next tick
             log.error("immediate quick stop failed (%s); the next tick sends it", exc)
+
+    def _stop_recorded(self, reason: str) -> bool:
+        """True (once) if `emergency_stop(reason)` ran for the ESTOP now being handled: the same
+        reason recorded within `_ESTOP_HANDOVER_S` and not since reset. Doubt records it again (two
+        records of one stop are harmless; a stop not recorded is not)."""
+        now = self._clock()
+        with self._estop_lock:
+            for i, (recorded, at_s) in enumerate(self._estops_recorded):
+                if recorded == reason and 0.0 <= now - at_s <= _ESTOP_HANDOVER_S:
+                    del self._estops_recorded[i]
+                    return True
+            return False
 
     # ------------------------------------------------------------------ commands (loop thread)
 
@@ -427,9 +475,17 @@ class ControllerRuntime:
             return Reply.accept(**self.status())
         if kind in (CommandKind.DISABLE, CommandKind.STOP):
             self.supervisor.disable()
+            # A procedure ends too, even one whose worker has not yet enabled the drive (it would
+            # otherwise enable after this stop and wait for a fixture nobody is setting).
+            reason = f"{kind.value} by the clinician"
+            self.calibration.abort(reason)
+            self.characterization.abort(reason)
             return Reply.accept(**self.status())
         if kind is CommandKind.ESTOP:
-            self.emergency_stop(str(args.get("reason", "emergency stop")))
+            reason = str(args.get("reason", "emergency stop"))
+            if not self._stop_recorded(reason):  # the link's on_estop call has not recorded it
+                self.emergency_stop(reason)
+                self._stop_recorded(reason)
             return Reply.accept(**self.status())
         if kind is CommandKind.RESET_FAULT:
             try:
@@ -439,6 +495,8 @@ class ControllerRuntime:
                     raise
             self.drive.reset_fault()
             self.link.clear_estop()
+            with self._estop_lock:
+                self._estops_recorded.clear()
             return Reply.accept(**self.status())
         if kind in (CommandKind.SET_MODE, CommandKind.SET_TORQUE_CONTROLLER, CommandKind.LOAD_SCHEDULE):
             self._refuse_during_procedure(kind)

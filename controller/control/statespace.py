@@ -43,7 +43,10 @@ class DiscreteStateSpace:
     The matrices are immutable; the state is the only thing that changes.
     """
 
-    __slots__ = ("_A", "_B", "_C", "_D", "_a", "_b", "_c", "_d", "_n", "_step", "_x", "dt_s")
+    __slots__ = (
+        "_A", "_B", "_C", "_D", "_a", "_b", "_bumpless_target", "_bumpless_u", "_c", "_d", "_dc_gain",
+        "_n", "_step", "_x", "dt_s",
+    )  # fmt: skip
 
     def __init__(
         self,
@@ -74,6 +77,10 @@ class DiscreteStateSpace:
         self._d: float = float(self._D[0, 0])
         self._x: list[float] = [0.0] * n
         self._step = _compile_step(self._a, self._b, self._c, self._d)
+        # initialise_bumpless runs on the loop thread (a controller switch, an enable, a clamped
+        # set-point): its least-squares solution is linear in (u0, target), so it is solved once here.
+        self._bumpless_u, self._bumpless_target = _bumpless_gains(self._A, self._B, self._C)
+        self._dc_gain = self._compute_dc_gain()
 
     # -- construction -------------------------------------------------------------------------------
 
@@ -192,6 +199,9 @@ class DiscreteStateSpace:
 
     def dc_gain(self) -> float:
         """y/u at steady state, C (I - A)^-1 B + D; inf when the filter integrates."""
+        return self._dc_gain
+
+    def _compute_dc_gain(self) -> float:
         if self._n == 0:
             return self._d
         m = np.eye(self._n) - self._A
@@ -214,26 +224,9 @@ class DiscreteStateSpace:
         if n == 0:
             return
         target = y0 - self._d * u0
-        if not np.any(self._C):
-            self._x = [float(v) for v in self._steady(u0)]
-            return
-        # min ||(I - A) x - B u0||^2  subject to  C x = target  (KKT system; lstsq for singular I - A).
-        m = np.eye(n) - self._A
-        kkt = np.zeros((n + 1, n + 1))
-        kkt[:n, :n] = m.T @ m
-        kkt[:n, n] = self._C[0]
-        kkt[n, :n] = self._C[0]
-        rhs = np.concatenate([m.T @ self._B[:, 0] * u0, [target]])
-        sol = np.linalg.lstsq(kkt, rhs, rcond=None)[0]
-        x = sol[:n]
-        # Polish the output match (lstsq on a nearly singular system can leave a tiny residual).
-        c = self._C[0]
-        x = x + c * (target - float(c @ x)) / float(c @ c)
-        self._x = [float(v) for v in x]
-
-    def _steady(self, u0: float) -> FloatArray:
-        m = np.eye(self._n) - self._A
-        return np.asarray(np.linalg.lstsq(m, self._B[:, 0] * u0, rcond=None)[0], dtype=np.float64)
+        self._x = [
+            gu * u0 + gt * target for gu, gt in zip(self._bumpless_u, self._bumpless_target, strict=True)
+        ]
 
     def frequency_response(self, freqs_hz: npt.ArrayLike) -> npt.NDArray[np.complex128]:
         """H(e^{jωT}) at the given frequencies (analysis only)."""
@@ -247,6 +240,35 @@ class DiscreteStateSpace:
             else:
                 out[k] = self._d
         return out
+
+
+def _bumpless_gains(a: FloatArray, b: FloatArray, c: FloatArray) -> tuple[list[float], list[float]]:
+    """x = g_u u0 + g_t target: the state of `initialise_bumpless`, as two vectors.
+
+    With C = 0 the state is the steady one, x = (I - A)^+ B u0. Otherwise the state minimises
+    ||(I - A) x - B u0||^2 subject to C x = target (KKT system; its pseudo-inverse, computed with
+    lstsq's cut-off, also covers a singular I - A), then the output match is polished (lstsq on a
+    nearly singular system can leave a tiny residual): x + c (target - c x) / (c c).
+    """
+    n = a.shape[0]
+    if n == 0:
+        return [], []
+    m = np.eye(n) - a
+    if not np.any(c):
+        steady = np.linalg.lstsq(m, np.eye(n), rcond=None)[0] @ b[:, 0]
+        return [float(v) for v in steady], [0.0] * n
+    kkt = np.zeros((n + 1, n + 1))
+    kkt[:n, :n] = m.T @ m
+    kkt[:n, n] = c[0]
+    kkt[n, :n] = c[0]
+    pinv = np.linalg.lstsq(kkt, np.eye(n + 1), rcond=None)[0][:n]
+    raw_u = pinv[:, :n] @ (m.T @ b[:, 0])
+    raw_t = pinv[:, n]
+    cv = c[0]
+    cc = float(cv @ cv)
+    g_u = raw_u - cv * float(cv @ raw_u) / cc
+    g_t = raw_t + cv * (1.0 - float(cv @ raw_t)) / cc
+    return [float(v) for v in g_u], [float(v) for v in g_t]
 
 
 def _compile_step(

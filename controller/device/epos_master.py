@@ -4,11 +4,13 @@ Boot (blocking, before the loop): NMT reset communication, wait for boot-up, dis
 every drive parameter by SDO and read it back (a mismatch raises DriveConfigurationMismatch and
 leaves the drive disabled), map the PDOs and read the mapping back, NMT start.
 
-Loop (never blocks, no SDO): `sync()` sends the controller heartbeat when due and the SYNC;
-the drive answers with TPDO1 (statusword, motor position, current) and TPDO2 (motor velocity,
-output encoder); `read_feedback()` returns the newest set and says whether it answers the latest
-SYNC; `write_command()` sends RPDO1 (controlword, velocity set-point), which the drive applies at the
-next SYNC; `step()` moves the CiA 402 state machine one transition towards a requested state.
+Loop (never blocks, no SDO): `write_command()` queues RPDO1 (controlword, velocity set-point);
+`sync()` sends the queued RPDO1, the controller heartbeat when due and the SYNC, in this order, as
+one burst (controller/device/frame_burst.py), and the drive applies the RPDO1 at that SYNC; the drive
+answers with TPDO1 (statusword, motor position, current) and TPDO2 (motor velocity, output encoder);
+`read_feedback()` returns the newest set and says whether it answers the latest SYNC; `step()`
+moves the CiA 402 state machine one transition towards a requested state. `quick_stop_now()` sends
+its RPDO1 at once, from any thread, and leaves it queued for the next SYNC as well.
 
 The controller heartbeat is sent from `sync()` on purpose: if the loop stops, the heartbeat stops,
 and the drive's consumer (0x1016) stops the motor.
@@ -30,10 +32,12 @@ import canopen
 from canopen import objectdictionary
 from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 
+from controller.control.records import builder
 from controller.device import epos_objects as obj
 from controller.device.cia402 import Command, DriveState, command_towards, decode_statusword
 from controller.device.drive_io import DriveCommand, DriveFeedback, DriveIO
 from controller.device.epos_objects import EposErrorCode, OperationMode
+from controller.device.frame_burst import Frame, FrameBurst, frame_burst
 from controller.errors import (
     CommandRejected,
     ConfigurationError,
@@ -51,6 +55,9 @@ Clock = Callable[[], float]
 TPDO1_OBJECTS: tuple[obj.ObjectAddress, ...] = (obj.STATUSWORD, obj.POSITION_ACTUAL, obj.CURRENT_ACTUAL)
 TPDO2_OBJECTS: tuple[obj.ObjectAddress, ...] = (obj.VELOCITY_ACTUAL, obj.OUTPUT_ENCODER_OBJECT)
 RPDO1_OBJECTS: tuple[obj.ObjectAddress, ...] = (obj.CONTROLWORD, obj.VELOCITY_MODE_SETTING)
+
+#: DriveFeedback without its frozen dataclass's per-field setattr: one per TPDO set (records.builder).
+_make_feedback = builder(DriveFeedback)
 
 #: RE 40 maximum speed (CEP 2015 Table 1).
 MOTOR_MAX_SPEED_RPM = 8200
@@ -163,7 +170,12 @@ class _Latest:
     tpdo1_sync: int = -1  # SYNC number each TPDO answered
     tpdo2_sync: int = -1
     timestamp_s: float = 0.0
+    drive_state: DriveState = DriveState.NOT_READY_TO_SWITCH_ON  # decoded once per statusword
+    # The fresh DriveFeedback of a complete set (both TPDOs answering one SYNC), built by the receive
+    # thread as the set completes, so that the loop's read is a lookup; None until then.
+    complete: DriveFeedback | None = None
     faults: list[DriveFaultReport] = field(default_factory=list)
+    emcy_codes: tuple[int, ...] = ()  # int(code) of each of `faults`, kept so a read costs nothing
 
 
 class EposMaster:
@@ -208,11 +220,15 @@ class EposMaster:
         self._booted = False  # RPDO1 is mapped only by boot()
         # Per-tick fast paths, set by boot() once the mapping is written and read back.
         self._rpdo1: Any = None
+        self._rpdo1_cob_id = 0
         self._rpdo1_layout: struct.Struct | None = None
         self._tpdo1_layout: struct.Struct | None = None
         self._tpdo2_layout: struct.Struct | None = None
-        self._heartbeat_cob_id = 0x700 + self._config.controller_node_id
-        self._heartbeat_data = bytes([0x05])  # NMT state operational
+        self._burst: FrameBurst | None = None  # set by open()
+        self._pending_rpdo: Frame | None = None  # RPDO1 queued by write_command for the next SYNC
+        # NMT state operational (0x05) on the master's heartbeat COB-ID (CiA 301 sec. 7.2.8.3.2.2).
+        self._heartbeat_frame: Frame = (0x700 + self._config.controller_node_id, bytes([0x05]))
+        self._sync_frame: Frame = (int(self.network.sync.cob_id), b"")  # SYNC without counter
         self._heartbeat_period_s = self._config.controller_heartbeat_ms / 1000.0 - 1e-6
 
     # ------------------------------------------------------------------ connection and boot
@@ -233,6 +249,7 @@ class EposMaster:
                 f"cannot open the CAN bus interface={self._settings.interface!r} "
                 f"channel={self._settings.channel!r}: {exc}"
             ) from exc
+        self._burst = frame_burst(self.network)
 
     def close(self) -> None:
         """Leave the bus. The drive is not told: its heartbeat consumer stops the motor."""
@@ -255,7 +272,10 @@ class EposMaster:
             raise
         self._controlword = int(Command.DISABLE_VOLTAGE)
         self._target_velocity_rpm = 0
+        with self._tx_lock:
+            self._pending_rpdo = None
         self._rpdo1 = self.node.rpdo[1]
+        self._rpdo1_cob_id = int(self._rpdo1.cob_id)
         self._rpdo1_layout = pdo_layout(self._rpdo1)
         self._tpdo1_layout = pdo_layout(self.node.tpdo[1])
         self._tpdo2_layout = pdo_layout(self.node.tpdo[2])
@@ -363,17 +383,30 @@ class EposMaster:
     # ------------------------------------------------------------------ per tick
 
     def sync(self) -> None:
-        """Send the controller heartbeat when due, then SYNC. Call once per tick."""
+        """Send the queued RPDO1, the controller heartbeat when due, then SYNC. Call once per tick."""
+        burst = self._burst
+        if burst is None:
+            raise DeviceError("not connected: call open() before sync()")
         now = self._clock()
-        if self._heartbeat_enabled and now - self._last_heartbeat_sent_s >= self._heartbeat_period_s:
-            self.network.send_message(self._heartbeat_cob_id, self._heartbeat_data)
-            self._last_heartbeat_sent_s = now
-        with self._lock:
-            self._sync_count += 1
-        self.network.sync.transmit()
+        # One lock around taking the queued RPDO1 and sending: a quick stop from another thread goes
+        # either before this burst (and is what it carries) or after it (and is queued for the next).
+        with self._tx_lock:
+            pending = self._pending_rpdo
+            self._pending_rpdo = None
+            frames: list[Frame] = [] if pending is None else [pending]
+            if self._heartbeat_enabled and now - self._last_heartbeat_sent_s >= self._heartbeat_period_s:
+                frames.append(self._heartbeat_frame)
+                self._last_heartbeat_sent_s = now
+            frames.append(self._sync_frame)
+            with self._lock:
+                self._sync_count += 1
+            burst.send(frames)
 
     def read_feedback(self) -> DriveFeedback:
         with self._lock:
+            complete = self._latest.complete
+            if complete is not None and self._is_fresh():
+                return complete
             return self._feedback()
 
     def wait_feedback(self, timeout_s: float) -> DriveFeedback:
@@ -386,7 +419,8 @@ class EposMaster:
             return self._feedback()
 
     def write_command(self, command: DriveCommand) -> None:
-        """Send RPDO1; the drive applies it at the next SYNC. Refuses non-integers, clamps the velocity."""
+        """Queue RPDO1 for the next `sync()`, which the drive applies. Refuses non-integers, clamps the
+        velocity."""
         cw = command.controlword
         rpm = command.target_velocity_rpm
         if not isinstance(cw, int) or not 0 <= cw <= 0xFFFF:
@@ -399,13 +433,18 @@ class EposMaster:
             )
         limit = self._config.max_velocity_rpm
         rpm = max(-limit, min(limit, rpm))
+        frame = self._rpdo_frame(cw, rpm)
         with self._lock:
             self._controlword = cw
             self._target_velocity_rpm = rpm
-        self._send_rpdo(cw, rpm)
+        with self._tx_lock:
+            self._pending_rpdo = frame
 
     def quick_stop_now(self) -> None:
         """Send quick stop (velocity 0) at once, from any thread; the drive acts at the next SYNC.
+
+        It also replaces a queued RPDO1, so the next `sync()` repeats the quick stop rather than
+        the command the loop queued before it.
 
         The drive ramps down at 0x6085 and then disables (quick stop option code 2). From a state
         without power the same controlword leads to switch on disabled, which is as safe.
@@ -417,34 +456,36 @@ class EposMaster:
         if not self._booted:
             logger.warning("quick stop before boot: the drive was never enabled by this master")
             return
-        self._send_rpdo(int(Command.QUICK_STOP), 0)
+        frame = self._rpdo_frame(int(Command.QUICK_STOP), 0)
+        burst = self._burst
+        if burst is None:  # booted on a network connected without open(): nothing to send through
+            raise DeviceError("not connected: call open() before quick_stop_now()")
+        with self._tx_lock:
+            self._pending_rpdo = frame
+            burst.send((frame,))
 
-    def _send_rpdo(self, controlword: int, velocity_rpm: int) -> None:
-        rpdo, layout = self._rpdo1, self._rpdo1_layout
+    def _rpdo_frame(self, controlword: int, velocity_rpm: int) -> Frame:
+        """RPDO1 as a frame: (controlword, velocity mode setting), the order of RPDO1_OBJECTS read back
+        at boot, packed in one go (never mixing two commands: each frame is built whole)."""
+        layout = self._rpdo1_layout
         if not self._booted or layout is None:
             raise DeviceError("the drive is not booted: call boot() before sending commands")
-        # One lock around packing and sending: a quick stop from another thread never mixes its
-        # controlword with the loop's velocity in one frame. RPDO1 maps (controlword, velocity
-        # mode setting) in this order (RPDO1_OBJECTS, read back at boot).
-        with self._tx_lock:
-            try:
-                layout.pack_into(rpdo.data, 0, controlword, velocity_rpm)
-            except struct.error as exc:  # out of the mapped objects' range
-                raise CommandRejected(
-                    f"RPDO1 ({controlword}, {velocity_rpm}): {exc}", field="controlword"
-                ) from exc
-            rpdo.transmit()
+        try:
+            data = layout.pack(controlword, velocity_rpm)
+        except struct.error as exc:  # out of the mapped objects' range
+            raise CommandRejected(
+                f"RPDO1 ({controlword}, {velocity_rpm}): {exc}", field="controlword"
+            ) from exc
+        return (self._rpdo1_cob_id, data)
 
     @property
     def controlword(self) -> int:
         """The controlword `step()` chose last (send it with `write_command`)."""
-        with self._lock:
-            return self._controlword
+        return self._controlword  # one reference, replaced whole: no lock needed to read it
 
     @property
     def state(self) -> DriveState:
-        with self._lock:
-            return decode_statusword(self._latest.statusword)
+        return self._latest.drive_state  # decoded by the receive thread as the statusword arrives
 
     def step(self, target: DriveState) -> DriveState:
         """Choose the controlword one transition closer to `target`; returns the state the drive reports.
@@ -453,7 +494,7 @@ class EposMaster:
         A pending `reset_fault()` takes two calls (bit 7 must rise).
         """
         with self._lock:
-            current = decode_statusword(self._latest.statusword)
+            current = self._latest.drive_state
             if current is not DriveState.FAULT and self._pending_reset == 2:
                 self._pending_reset = 0  # nothing to reset: do not drop the voltage for nothing
             if self._pending_reset == 2:
@@ -504,8 +545,7 @@ class EposMaster:
         return self._last_heartbeat_sent_s
 
     def time_since_drive_heartbeat_s(self) -> float:
-        with self._lock:
-            last = self._drive_heartbeat_s
+        last = self._drive_heartbeat_s  # one reference, replaced whole by the receive thread
         return math.inf if last is None else self._clock() - last
 
     @property
@@ -529,8 +569,7 @@ class EposMaster:
     @property
     def emcy_codes(self) -> tuple[int, ...]:
         """The code of every EMCY since open, oldest first, 0 for error resets (grows only)."""
-        with self._lock:
-            return tuple(int(report.code) for report in self._latest.faults)
+        return self._latest.emcy_codes  # an immutable tuple, replaced whole by the receive thread
 
     @property
     def active_fault(self) -> DriveFaultReport | None:
@@ -548,7 +587,7 @@ class EposMaster:
 
     def _feedback(self) -> DriveFeedback:
         latest = self._latest
-        return DriveFeedback(
+        return _make_feedback(
             statusword=latest.statusword,
             motor_position_counts=latest.motor_position_counts,
             motor_velocity_rpm=latest.motor_velocity_rpm,
@@ -564,11 +603,14 @@ class EposMaster:
             return  # before boot, or a frame of the wrong length: not a feedback set
         # TPDO1_OBJECTS order: statusword, position actual, current actual.
         statusword, position, current = layout.unpack_from(pdo.data)
+        state = decode_statusword(statusword)
         with self._arrived:
             latest = self._latest
             latest.statusword, latest.motor_position_counts, latest.current_ma = statusword, position, current
+            latest.drive_state = state
             latest.tpdo1_sync = self._sync_count
             latest.timestamp_s = self._clock()
+            self._set_complete(latest)
             self._arrived.notify_all()
 
     def _on_tpdo2(self, pdo: Any) -> None:
@@ -582,7 +624,15 @@ class EposMaster:
             latest.motor_velocity_rpm, latest.output_position_counts = velocity, output
             latest.tpdo2_sync = self._sync_count
             latest.timestamp_s = self._clock()
+            self._set_complete(latest)
             self._arrived.notify_all()
+
+    def _set_complete(self, latest: _Latest) -> None:
+        """With the lock held: the set's DriveFeedback once both TPDOs answered the same SYNC."""
+        if latest.tpdo1_sync == latest.tpdo2_sync == self._sync_count:
+            latest.complete = self._feedback()
+        else:
+            latest.complete = None
 
     def _on_drive_heartbeat(self, state: int) -> None:
         with self._lock:
@@ -595,6 +645,7 @@ class EposMaster:
         report = DriveFaultReport(EposErrorCode.decode(int(error.code)), int(error.register), self._clock())
         with self._lock:
             self._latest.faults.append(report)
+            self._latest.emcy_codes = (*self._latest.emcy_codes, int(report.code))
 
 
 def _implements_drive_io(master: EposMaster) -> DriveIO:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import threading
 from collections.abc import Callable
 from enum import StrEnum
@@ -30,6 +31,7 @@ from controller.identify.controller_dut import ControllerDut, FixtureConfirmatio
 from controller.identify.dut import KneeFixture, MotorVelocity
 from controller.identify.lockstep_dut import sample_of
 from controller.identify.procedure_drive import ProcedureDrive, enable_when_allowed
+from controller.identify.procedure_worker import ProcedureJob, ProcedureWorker
 from controller.identify.progress import scaled
 from controller.identify.spring_calibration import SpringCalibrationSpec, calibrate_spring
 
@@ -66,7 +68,9 @@ class ControllerCalibration:
         self._progress = 0.0
         self._message = ""
         self._dut: ControllerDut | None = None
-        self._thread: threading.Thread | None = None
+        self._thread: ProcedureJob | None = None
+        # Started now, before the loop: Thread.start() on the loop thread would stall a tick.
+        self._worker = ProcedureWorker("calibration")
         self._result: SpringCalibration | None = None
         self._route = ProcedureDrive()
 
@@ -106,13 +110,9 @@ class ControllerCalibration:
         self._confirmation.reset()
         self._dut = dut
         self._route.reset()
-        self._thread = threading.Thread(
-            target=self._work,
-            args=(dut, procedure, current, enable, disable, store, spec),
-            name=f"calibration-{procedure.value}",
-            daemon=True,
+        self._thread = self._worker.submit(
+            functools.partial(self._work, dut, procedure, current, enable, disable, store, spec)
         )
-        self._thread.start()
 
     def confirm_fixture(self) -> bool:
         return self._confirmation.confirm()

@@ -13,6 +13,7 @@ written as JSON by the worker (file I/O stays off the loop thread).
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import math
 import os
@@ -47,6 +48,7 @@ from controller.identify.frequency_response import (
 from controller.identify.lockstep_dut import sample_of
 from controller.identify.motor_impedance import ImpedanceTestResult, motor_impedance_test
 from controller.identify.procedure_drive import ProcedureDrive, enable_when_allowed
+from controller.identify.procedure_worker import ProcedureJob, ProcedureWorker
 from controller.identify.progress import ProgressCallback, scaled
 from controller.identify.signals import ChirpSpec
 from controller.plant.patient import motion_to_wire
@@ -205,7 +207,9 @@ class ControllerCharacterization:
         self._message = ""
         self._results: dict[CharacterizationTest, dict[str, Any]] = {}
         self._dut: ControllerDut | None = None
-        self._thread: threading.Thread | None = None
+        self._thread: ProcedureJob | None = None
+        # Started now, before the loop: Thread.start() on the loop thread would stall a tick.
+        self._worker = ProcedureWorker("characterization")
         self._route = ProcedureDrive()
 
     @property
@@ -237,13 +241,9 @@ class ControllerCharacterization:
         self._confirmation.reset()
         self._dut = dut
         self._route.reset()
-        self._thread = threading.Thread(
-            target=self._work,
-            args=(dut, request, dict(context), enable, disable, settle_s, store),
-            name=f"test-{request.test.value}",
-            daemon=True,
+        self._thread = self._worker.submit(
+            functools.partial(self._work, dut, request, dict(context), enable, disable, settle_s, store)
         )
-        self._thread.start()
 
     def confirm_fixture(self) -> bool:
         return self._confirmation.confirm()

@@ -30,6 +30,7 @@ _ENVELOPE_FIELDS = frozenset({"id", "kind", "args"})
 _N_FIELDS = len(TelemetrySample.field_names())
 _KINDS = {kind.value: kind for kind in CommandKind}
 _packer_header = msgpack.Packer()
+_FLOATS_ONLY = {float}
 
 
 def check_plain(value: Any, where: str, depth: int = 0) -> None:
@@ -47,6 +48,11 @@ def check_plain(value: Any, where: str, depth: int = 0) -> None:
             raise CommandRejected(f"{where}: non-finite value {value!r} refused", field=where)
         return
     if isinstance(value, list | tuple):
+        # Fast path for a list of floats (a test's frequency response in a reply, checked on the
+        # loop thread): C-level passes instead of a call and a field name per item (0.8 ms for
+        # 4 x 200 points). A finite sum means finite items; an overflowing one takes the slow path.
+        if value and set(map(type, value)) == _FLOATS_ONLY and math.isfinite(sum(value)):
+            return
         for i, item in enumerate(value):
             check_plain(item, f"{where}[{i}]", depth + 1)
         return
@@ -54,6 +60,11 @@ def check_plain(value: Any, where: str, depth: int = 0) -> None:
         for key, item in value.items():
             if not isinstance(key, str):
                 raise CommandRejected(f"{where}: map key {key!r} is not a string", field=where)
+            # Plain strings and finite floats inline: every reply carries the controller's status,
+            # and naming each field before checking it cost most of the reply's encoding.
+            kind = type(item)
+            if kind is str or (kind is float and item - item == 0.0):
+                continue
             check_plain(item, f"{where}.{key}", depth + 1)
         return
     raise CommandRejected(f"{where}: unsupported value of type {type(value).__name__}", field=where)

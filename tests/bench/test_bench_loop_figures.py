@@ -20,6 +20,10 @@ class _Recorded:
         self.n = len(starts)
         self.starts = array("d", starts)
         self.computes = array("d", computes)
+        # The loop thread's CPU time and the bus I/O and after-SYNC parts of each compute time.
+        self.cpu = array("d", [c * 0.8 for c in computes])
+        self.bus_io = array("d", [c * 0.25 for c in computes])
+        self.after_sync = array("d", [c * 0.5 for c in computes])
         self.fresh = array("b", fresh)
         self.enabled = array("b", [1] * len(starts))
         self.chunk_starts = chunks
@@ -47,6 +51,8 @@ def test_late_tick_counts_as_overrun_and_error() -> None:
     assert figures["tpdo_fresh_percent"] == pytest.approx(75.0)
     assert figures["compute_p99_us"] == pytest.approx(200.0)
     assert figures["cpu_load_percent"] == pytest.approx(50.0)
+    assert figures["compute_cpu_p99_us"] == pytest.approx(160.0)
+    assert figures["bus_io_p99_us"] == pytest.approx(50.0)
 
 
 def test_console_refuses_wrong_arguments() -> None:

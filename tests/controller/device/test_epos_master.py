@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import socket
+import struct
 import threading
 from typing import Any
 
+import can
 import pytest
 
 from controller.device import epos_objects as obj
@@ -255,3 +257,45 @@ def test_commands_before_boot_are_refused(master: EposMaster) -> None:
     with pytest.raises(DeviceError, match="not booted"):
         master.write_command(DriveCommand(0x06, 0))
     master.quick_stop_now()  # harmless: nothing was ever enabled
+
+
+def _tick_frames(listener: can.BusABC) -> list[tuple[int, bytes]]:
+    """RPDO1, controller heartbeat and SYNC frames seen on the bus so far, in order."""
+    seen = []
+    while (msg := listener.recv(0.05)) is not None:
+        if msg.arbitration_id in (0x201, 0x77F, 0x080):
+            seen.append((msg.arbitration_id, bytes(msg.data)))
+    return seen
+
+
+def test_the_command_is_sent_with_the_next_sync_in_one_burst(
+    master: EposMaster, sim: SimulatedEpos, channel: str
+) -> None:
+    master.boot()
+    listener = can.Bus(interface="virtual", channel=channel)
+    try:
+        master.write_command(DriveCommand(0x06, 1234))
+        assert _tick_frames(listener) == []  # queued: the drive applies it at the next SYNC anyway
+        master.sync()  # first sync: the heartbeat is due
+        rpdo = (0x201, struct.pack("<Hi", 0x06, 1234))
+        assert _tick_frames(listener) == [rpdo, (0x77F, b"\x05"), (0x080, b"")]
+        master.sync()  # nothing queued, heartbeat not due (the test clock stands still): SYNC alone
+        assert _tick_frames(listener) == [(0x080, b"")]
+    finally:
+        listener.shutdown()
+    assert sim.value(obj.VELOCITY_MODE_SETTING) == 1234
+
+
+def test_quick_stop_replaces_the_queued_command(master: EposMaster, sim: SimulatedEpos, channel: str) -> None:
+    master.boot()
+    listener = can.Bus(interface="virtual", channel=channel)
+    try:
+        master.write_command(DriveCommand(0x0F, 3000))
+        master.quick_stop_now()  # e.g. the estop listener, between the loop's write and its SYNC
+        quick_stop = (0x201, struct.pack("<Hi", 0x02, 0))
+        assert _tick_frames(listener) == [quick_stop]  # at once
+        master.sync()
+        assert [frame for frame in _tick_frames(listener) if frame[0] == 0x201] == [quick_stop]
+    finally:
+        listener.shutdown()
+    assert sim.value(obj.CONTROLWORD) == 0x02
