@@ -38,7 +38,7 @@ from controller.device.torque_sensor import SimulatedTorqueSensor
 from controller.errors import CommandRejected, ConfigurationError
 from controller.modes import PatientBehaviour
 from controller.plant.interface import DrivePhysics
-from controller.plant.patient import Patient, make_patient, patient_parameters
+from controller.plant.patient import STANDING_BEHAVIOURS, Patient, make_patient, patient_parameters
 
 logger = logging.getLogger(__name__)
 
@@ -376,6 +376,8 @@ class SimulatedEpos:
             patient = make_patient(behaviour, patient_parameters(behaviour, params) if params else None)
         except ConfigurationError as exc:
             raise CommandRejected(str(exc), field="params") from None
+        if behaviour in STANDING_BEHAVIOURS and isinstance(self._physics, PosturePhysics):
+            self.set_thigh_angle(0.0)  # a treadmill walker stands
         self.set_patient(patient)
 
     def set_patient(self, patient: Patient) -> None:

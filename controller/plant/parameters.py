@@ -175,10 +175,14 @@ class LegParameters:
     # Mechanism range of the orthosis (controller.settings DEVICE_KNEE_*), enforced as stiff stops.
     hard_stop_min_rad: float = DEVICE_KNEE_MIN_RAD
     hard_stop_max_rad: float = DEVICE_KNEE_MAX_RAD
-    # Stiff contact: 3000 N m/rad with the shank is a 13 Hz contact mode (stable at 1 kHz physics),
-    # damped to about 0.3 of critical so it does not bounce.
-    hard_stop_stiffness_nm_per_rad: float = 3000.0
-    hard_stop_damping_nm_s_per_rad: float = 22.0
+    # The orthosis' metal end stops: 30000 N m/rad with the shank is a 41 Hz contact mode (stable at
+    # the 500 Hz slowest physics rate, omega h = 0.51), damped to half of critical so it does not
+    # bounce. Stiff enough that the knee stays within the device range plus the supervisor's 0.02 rad
+    # margin when it hits a stop at the device speed limit (5.7 rad/s) under the strongest push a
+    # patient model accepts plus the spring at its trip level
+    # (tests/controller/plant/test_hard_stops_hold_every_patient.py); 3000 N m/rad let it 0.06 rad past.
+    hard_stop_stiffness_nm_per_rad: float = 30000.0
+    hard_stop_damping_nm_s_per_rad: float = 117.0
     gravity_m_per_s2: float = 9.81
 
     def __post_init__(self) -> None:

@@ -153,29 +153,66 @@ class ResistingPatient:
 # -- treadmill walker -----------------------------------------------------------------------------
 
 
+#: Winter's reference subject (Winter 2009, Biomechanics and Motor Control of Human Movement, 4th
+#: ed., ch. 4): the same 70 kg the plant's shank and foot are scaled to (plant/parameters.py).
+WALKER_BODY_MASS_KG = 70.0
+#: Peak knee moment of normal walking on level ground, N m/kg (Winter 2009, Appendix A; Winter 1991,
+#: The Biomechanics and Motor Control of Human Gait): 0.3-0.7 in stance, where the knee carries the
+#: body weight, 0.2-0.3 in swing. The simulated shank carries no body weight (no ground reaction), so
+#: the walker's strongest effort is the swing level.
+WALKER_PEAK_MOMENT_NM_PER_KG = 0.25
+
+
 @dataclass(frozen=True, slots=True)
 class WalkerParameters:
     """A person walking on a treadmill, the knee following a normal gait profile (CEP 2015 Fig. 18).
 
-    The muscles track the profile with a stiff PD; `gait` sets cycle time and range of motion.
+    The muscles track the profile with a PD whose effort is capped at the peak knee moment of normal
+    walking (`max_torque_nm`, Winter's 0.25 N m/kg of swing for 70 kg). A person who meets a large
+    interaction torque does not keep pushing into it: when the knee stops following (the perceived
+    lag, |intended - knee| low-passed over `reaction_time_s`, exceeds `lag_tolerance_rad`) the walker
+    yields within a reaction time, keeping its sustained effort (|PD| low-passed the same way) at
+    `tolerated_torque_nm`; once the knee follows again it returns to full effort over
+    `resume_time_s`. Reaction time: voluntary responses to an unexpected perturbation of the leg
+    begin 100-200 ms after it (long-latency and voluntary components; e.g. Nashner 1976, Exp. Brain
+    Res. 26: 59-72, for the leg in stance), hence 0.15 s. `gait` sets cycle time and range of motion.
     """
 
     gait: GaitReference = field(default_factory=lambda: GaitReference(cycle_time_s=3.0))
     stiffness_nm_per_rad: float = 600.0
     damping_nm_s_per_rad: float = 20.0
-    max_torque_nm: float = 80.0
+    max_torque_nm: float = WALKER_PEAK_MOMENT_NM_PER_KG * WALKER_BODY_MASS_KG
+    # A light push kept up against a knee that does not move (a sixth of the peak): a stopped or
+    # unpowered orthosis then stays below the 12 N m trip (tests/controller/plant/test_walker_yields.py).
+    tolerated_torque_nm: float = 3.0
+    # Walking freely the PD lags the profile by under 0.03 rad (10 N m at 600 N m/rad).
+    lag_tolerance_rad: float = 0.08
+    reaction_time_s: float = 0.15
+    resume_time_s: float = 3.0  # about one gait cycle
 
     def __post_init__(self) -> None:
         _check("stiffness_nm_per_rad", self.stiffness_nm_per_rad, 0.0, 5000.0)
         _check("damping_nm_s_per_rad", self.damping_nm_s_per_rad, 0.0, 200.0)
-        _check("max_torque_nm", self.max_torque_nm, 0.0, 300.0)
+        # At most Winter's stance peak, 0.7 N m/kg of a heavy (120 kg) subject.
+        _check("max_torque_nm", self.max_torque_nm, 0.0, 0.7 * 120.0)
+        _check("tolerated_torque_nm", self.tolerated_torque_nm, 0.0, 0.7 * 120.0)  # >= max: never yields
+        _check("lag_tolerance_rad", self.lag_tolerance_rad, 0.01, 1.0)
+        _check("reaction_time_s", self.reaction_time_s, 0.01, 1.0)
+        _check("resume_time_s", self.resume_time_s, 0.05, 10.0)
 
 
 class WalkerPatient:
+    """See WalkerParameters. The yield state advances with the times `torque_nm` is called at (the
+    physics sub-steps); a time earlier than the last call (a new run) starts afresh."""
+
     behaviour = PatientBehaviour.WALKER
 
     def __init__(self, params: WalkerParameters | None = None) -> None:
         self.params = params or WalkerParameters()
+        self._last_t_s = -math.inf
+        self._perceived_effort_nm = 0.0
+        self._perceived_lag_rad = 0.0
+        self.effort_fraction = 1.0  # 1 = full effort; below 1 while yielding
 
     @property
     def constrains_leg(self) -> bool:
@@ -188,7 +225,8 @@ class WalkerPatient:
     def torque_nm(self, t_s: float, knee_angle_rad: float, knee_velocity_rad_per_s: float) -> float:
         p = self.params
         _progress, angle, velocity = p.gait.at_time(t_s)
-        return _pd(
+        lag = angle - knee_angle_rad
+        intent = _pd(
             p.stiffness_nm_per_rad,
             p.damping_nm_s_per_rad,
             p.max_torque_nm,
@@ -197,6 +235,26 @@ class WalkerPatient:
             knee_angle_rad,
             knee_velocity_rad_per_s,
         )
+        dt = t_s - self._last_t_s
+        if not dt >= 0.0:  # an earlier time: a new run
+            self._perceived_effort_nm = self._perceived_lag_rad = 0.0
+            self.effort_fraction = 1.0
+            dt = 0.0
+        elif dt == math.inf:  # the first call
+            dt = 0.0
+        self._last_t_s = t_s
+        a = min(1.0, dt / p.reaction_time_s)
+        effort = self._perceived_effort_nm
+        effort += a * (abs(intent) - effort)
+        self._perceived_effort_nm = effort
+        self._perceived_lag_rad += a * (abs(lag) - self._perceived_lag_rad)
+        fraction = self.effort_fraction
+        if self._perceived_lag_rad > p.lag_tolerance_rad and effort > p.tolerated_torque_nm:
+            fraction = min(fraction, p.tolerated_torque_nm / effort)  # yields
+        elif fraction < 1.0:
+            fraction = min(1.0, fraction + dt / p.resume_time_s)  # the knee follows again
+        self.effort_fraction = fraction
+        return fraction * intent
 
     def gait_progress(self, t_s: float) -> float | None:
         return self.params.gait.progress_at(t_s)
@@ -306,6 +364,12 @@ PatientParameters = (
     | SpasticParameters
     | FatiguingParameters
 )
+
+
+#: Behaviours that walk on the treadmill, and therefore stand (thigh vertical, 0 rad). A walker left
+#: in the seated posture of an earlier calibration (the shank hanging under 10.9 N m of gravity,
+#: more than the walker's tolerated effort) could never take its first step.
+STANDING_BEHAVIOURS = frozenset({PatientBehaviour.WALKER, PatientBehaviour.FATIGUING})
 
 
 def make_patient(behaviour: PatientBehaviour, params: PatientParameters | None = None) -> Patient:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from typing import Any
@@ -18,6 +19,8 @@ from controller.device.epos_objects import EposErrorCode
 from controller.device.sim_node import SimFault, SimulatedEpos
 from controller.errors import CommandRejected, ConfigurationError
 from controller.modes import PatientBehaviour
+from controller.plant.orthosis import SimulatedOrthosis
+from controller.plant.parameters import default_parameters
 
 
 def _step(sim: SimulatedEpos, clock: Any, seconds: float) -> None:
@@ -153,3 +156,20 @@ def test_run_realtime_follows_the_wall_clock(channel: str, motor: Any) -> None:
     drive.close()
     assert not runner.is_alive()
     assert 0.15 <= drive.status().sim_time_s <= elapsed + 0.01
+
+
+def test_a_walking_patient_stands_up(channel: str) -> None:
+    # Seated (as a free-knee calibration leaves the leg), a walker could not lift the hanging shank.
+    orthosis = SimulatedOrthosis(default_parameters(3))
+    sim = SimulatedEpos(can.Bus(interface="virtual", channel=channel), orthosis)
+    try:
+        sim.set_thigh_angle(math.pi / 2)
+        sim.set_patient_behaviour(PatientBehaviour.HELD)
+        assert orthosis.leg.thigh_angle_rad == pytest.approx(math.pi / 2)  # others keep the posture
+        for walking in (PatientBehaviour.WALKER, PatientBehaviour.FATIGUING):
+            sim.set_thigh_angle(math.pi / 2)
+            sim.set_patient_behaviour(walking)
+            assert orthosis.leg.thigh_angle_rad == 0.0, walking
+            assert orthosis.patient.behaviour is walking
+    finally:
+        sim.close()

@@ -28,14 +28,16 @@ def test_gravity_stiffness_matches_winter_anthropometry() -> None:
 def test_hard_stops_push_back_inside_the_range() -> None:
     p = LegParameters()
     leg = Leg(p)
+    push = 0.01 * p.hard_stop_stiffness_nm_per_rad  # 0.01 rad into a stop
+    assert push > 100.0  # a metal end stop, not a soft one (test_hard_stops_hold_every_patient.py)
     assert leg.hard_stop_torque_nm(1.0, 0.0) == 0.0
-    assert leg.hard_stop_torque_nm(p.hard_stop_max_rad + 0.01, 0.0) == pytest.approx(-30.0)
-    assert leg.hard_stop_torque_nm(p.hard_stop_min_rad - 0.01, 0.0) == pytest.approx(30.0)
+    assert leg.hard_stop_torque_nm(p.hard_stop_max_rad + 0.01, 0.0) == pytest.approx(-push)
+    assert leg.hard_stop_torque_nm(p.hard_stop_min_rad - 0.01, 0.0) == pytest.approx(push)
     # Damped only while moving into the stop: leaving it, the stop does not pull.
     into = leg.hard_stop_torque_nm(p.hard_stop_max_rad + 0.01, 1.0)
     out = leg.hard_stop_torque_nm(p.hard_stop_max_rad + 0.01, -1.0)
-    assert into < -30.0
-    assert out == pytest.approx(-30.0)
+    assert into < -push
+    assert out == pytest.approx(-push)
 
 
 def test_bad_leg_refused() -> None:
