@@ -28,8 +28,9 @@ class BackendSettings(_GenuSettings):
     controller_telemetry_endpoint: str = "tcp://127.0.0.1:5561"
     controller_estop_endpoint: str = "tcp://127.0.0.1:5562"
     controller_timeout_s: float = Field(default=1.0, gt=0.0, le=10.0)
-    #: Live console rate; the console needs at least 50 Hz for smooth plots.
-    live_rate_hz: float = Field(default=50.0, ge=50.0, le=500.0)
+    #: Most telemetry messages per second to each live console (samples are pushed as they arrive,
+    #: coalesced; at 200 Hz they arrive about 100 times a second). At least 50 for smooth plots.
+    live_rate_hz: float = Field(default=200.0, ge=50.0, le=500.0)
     viser_url: str = ""
     #: Loopback port of the 3D knee view that `genu serve` runs (viser); 0: no 3D view.
     viser_port: int = Field(default=8010, ge=0, le=65535)

@@ -1,12 +1,17 @@
-"""One reader of the controller's telemetry, feeding the recorder and the live console.
+"""One reader of the controller's telemetry, feeding the live console, the 3D view and the recorder.
 
-The pump thread calls `link.receive()` and hands each batch to the recorder and to a short ring of
-recent samples that the live WebSocket reads (decimated) at its own pace.
+The pump thread calls `link.receive()` and hands each batch first to a short ring of recent samples,
+waking the live WebSockets at once (`on_fresh`), then to the listeners (the 3D view keeps only the
+newest sample), and last to the recorder, whose database writes must not delay the console: the
+path from a control tick to the console's chart has a budget of 50 ms at the 95th percentile
+(issue 8), the recorder none.
 """
 
 from __future__ import annotations
 
+import itertools
 import threading
+import time
 from collections import deque
 from collections.abc import Callable, Sequence
 
@@ -20,45 +25,83 @@ _RING_SAMPLES = 2000
 
 class TelemetryHub:
     def __init__(
-        self, link: DeviceLink, recorder: Recorder | None, *, receive_timeout_s: float = 0.02
+        self,
+        link: DeviceLink,
+        recorder: Recorder | None,
+        *,
+        receive_timeout_s: float = 0.02,
+        wall_clock: Callable[[], float] = time.time,
     ) -> None:
         self._link = link
         self._recorder = recorder
         self._timeout_s = receive_timeout_s
+        self._wall = wall_clock
         self._ring: deque[TelemetrySample] = deque(maxlen=_RING_SAMPLES)
+        #: Host wall-clock time each sample in the ring reached the backend (for latency figures).
+        self._arrivals: deque[float] = deque(maxlen=_RING_SAMPLES)
         self._ring_lock = threading.Lock()
+        #: Samples ever put in the ring: the position a reader continues from (sequence numbers
+        #: start again when the controller restarts, this count does not).
+        self._total = 0
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._listeners: list[Callable[[Sequence[TelemetrySample]], None]] = []
+        self._wakers: dict[int, Callable[[], None]] = {}
+        self._next_waker = 0
         self.errors = 0
         self.last_error = ""
 
     def publish(self, samples: Sequence[TelemetrySample]) -> None:
         if samples:
+            received = self._wall()
             with self._ring_lock:
                 self._ring.extend(samples)
+                self._arrivals.extend([received] * len(samples))
+                self._total += len(samples)
+                wakers = list(self._wakers.values())
+            for wake in wakers:
+                wake()
+            for listener in self._listeners:
+                listener(samples)
         if self._recorder is not None:
             self._recorder.ingest(samples)
             self._recorder.poll()
-        if samples:
-            for listener in self._listeners:
-                listener(samples)
 
     def add_listener(self, listener: Callable[[Sequence[TelemetrySample]], None]) -> None:
         """Also hand every non-empty batch to `listener` (e.g. the 3D scene), on the pump thread."""
         self._listeners.append(listener)
+
+    def on_fresh(self, wake: Callable[[], None]) -> Callable[[], None]:
+        """Call `wake()` on the pump thread as soon as new samples are in the ring; it must be quick
+        and thread-safe (e.g. `loop.call_soon_threadsafe(event.set)`). Returns the unsubscriber."""
+        with self._ring_lock:
+            key = self._next_waker
+            self._next_waker += 1
+            self._wakers[key] = wake
+
+        def remove() -> None:
+            with self._ring_lock:
+                self._wakers.pop(key, None)
+
+        return remove
 
     def pump_once(self) -> int:
         samples = self._link.receive(self._timeout_s)
         self.publish(samples)
         return len(samples)
 
-    def recent(self, after_seq: int | None) -> list[TelemetrySample]:
-        """Samples newer than `after_seq` still in the ring (all of them when None)."""
+    def since(self, position: int | None) -> tuple[list[TelemetrySample], list[float], int]:
+        """(samples put in the ring after `position`, the wall-clock time each reached the backend,
+        the new position); everything in the ring when `position` is None or fell out of it. A
+        reader passes the position back on its next call: the cost is that of the new samples."""
         with self._ring_lock:
-            if after_seq is None:
-                return list(self._ring)
-            return [s for s in self._ring if s.seq > after_seq]
+            total = self._total
+            count = len(self._ring) if position is None else min(len(self._ring), max(0, total - position))
+            fresh = list(itertools.islice(reversed(self._ring), count))
+            arrivals = list(itertools.islice(reversed(self._arrivals), count))
+        fresh.reverse()
+        arrivals.reverse()
+        return fresh, arrivals, total
 
     def latest(self) -> TelemetrySample | None:
         with self._ring_lock:

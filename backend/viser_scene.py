@@ -1,11 +1,16 @@
 """The 3D knee view: thigh, shank and the orthosis at the knee, drawn by a viser server on loopback.
 
 The console embeds this server's page in an iframe (URL from GET /api/viser). Telemetry arrives far
-faster than a browser needs it, so `update` only keeps the newest sample and a render thread applies
-it at a fixed rate (40 Hz by default, above the 30 Hz the console needs): the picture never lags
-behind a queue of old samples. A read-out in the view's panel gives the knee angle and torque it
-shows, in words and as data attributes (seq, t_s, angle) that the browser tests compare with
-telemetry.
+faster than a browser needs it, so `update` only keeps the newest sample and wakes a render thread,
+which applies it at once, at most `render_rate_hz` times a second (50 Hz by default: a margin over
+the 30 Hz the console needs, at under 1 ms of CPU per pose), and flushes viser's outgoing window
+(viser otherwise holds a message up to 1/60 s after the previous one): the picture never lags
+behind a queue of old samples. viser itself keeps only the newest value of each property for a
+client that is slow to read, and its client applies whatever arrived at its next frame (and, once
+poses come more than 4 times a second, draws continuously at its frame rate). A read-out in the
+view's panel, updated in the same atomic batch as the pose, gives the knee angle and torque it
+shows, in words and as data attributes (seq, t_s, angle, and the host wall-clock time the pose was
+applied) that the browser tests and `genu bench live` compare with telemetry.
 
 A second scene (`KneeViews.replay_scene`, started on first use) shows a recorded session at the time
 the review screen's slider picks, so a review never takes over the live view.
@@ -48,6 +53,8 @@ FULL_SCALE_TORQUE_NM = 15.0
 FULL_SCALE_ARC_RAD = math.radians(240.0)
 ARC_RADIUS_M = 0.11
 ARC_SEGMENTS = 32
+#: Poses per second at most; the console needs >= 30 Hz (issue 8).
+DEFAULT_RENDER_RATE_HZ = 50.0
 #: Actuator housing sits on the lateral side of the knee.
 LATERAL_OFFSET_M = 0.085
 
@@ -126,13 +133,14 @@ def pose_of(sample: KneeSample) -> ScenePose:
 _READOUT_STYLE = "font: 600 14px system-ui, sans-serif; line-height: 1.4"
 
 
-def readout_html(pose: ScenePose) -> str:
+def readout_html(pose: ScenePose, applied_unix_s: float | None = None) -> str:
     """The panel's read-out: what the view shows, in words with units and as data attributes."""
     knee_deg = math.degrees(pose.knee_angle_rad)
     phase = pose.gait_phase.replace("_", " ") if pose.gait_phase else "no phase"
     seq = "" if pose.seq is None else f' data-seq="{pose.seq}"'
+    applied = "" if applied_unix_s is None else f' data-applied-unix-s="{applied_unix_s:.6f}"'
     return (
-        f'<div class="genu-knee-readout"{seq} data-t-s="{pose.t_s:.4f}"'
+        f'<div class="genu-knee-readout"{seq}{applied} data-t-s="{pose.t_s:.4f}"'
         f' data-knee-angle-deg="{knee_deg:.3f}" data-torque-nm="{pose.torque_nm:.3f}"'
         f' style="{_READOUT_STYLE}">'
         f"Knee {knee_deg:.1f}° · torque {pose.torque_nm:+.1f} N·m · {phase}</div>"
@@ -174,8 +182,9 @@ def torque_arc_points(knee_angle_rad: float, torque_nm: float) -> npt.NDArray[np
 class KneeScene:
     """A viser server showing the knee, posed from the newest telemetry sample.
 
-    `update(sample)` is cheap and thread-safe (it only stores the sample); a render thread applies
-    the newest one at `render_rate_hz`. `replay(samples)` shows a recorded session with a time slider.
+    `update(sample)` is cheap and thread-safe (it stores the sample and wakes the render thread); the
+    render thread applies the newest one at once, at most `render_rate_hz` times a second.
+    `replay(samples)` shows a recorded session with a time slider.
     """
 
     def __init__(
@@ -183,9 +192,10 @@ class KneeScene:
         port: int,
         *,
         host: str = "127.0.0.1",
-        render_rate_hz: float = 40.0,
+        render_rate_hz: float = DEFAULT_RENDER_RATE_HZ,
         label: str = "Genu knee",
         clock: Callable[[], float] = time.monotonic,
+        wall_clock: Callable[[], float] = time.time,
         start_render_thread: bool = True,
     ) -> None:
         if not (1 <= port <= 65535):
@@ -193,6 +203,8 @@ class KneeScene:
         if not (math.isfinite(render_rate_hz) and 1.0 <= render_rate_hz <= 240.0):
             raise ConfigurationError(f"render_rate_hz must be within 1..240 Hz, got {render_rate_hz}")
         self._clock = clock
+        self._wall = wall_clock
+        self._fresh = threading.Event()
         self._period_s = 1.0 / render_rate_hz
         self._lock = threading.Lock()
         self._latest: KneeSample | None = None
@@ -246,6 +258,7 @@ class KneeScene:
         with self._lock:
             self._latest = sample
             self._latest_version += 1
+        self._fresh.set()
 
     def replay(self, samples: Sequence[KneeSample], *, show_slider: bool = True) -> None:
         """Show a recorded session (live updates pause); `show_slider` adds a time slider in the view,
@@ -329,13 +342,16 @@ class KneeScene:
     def _render_loop(self) -> None:
         next_t = self._clock()
         while not self._stop.is_set():
-            self.render_once()
-            next_t += self._period_s
+            if not self._fresh.wait(0.25):  # wakes now and then to notice close()
+                continue
             delay = next_t - self._clock()
-            if delay < 0:  # fell behind (busy machine): skip ahead rather than catch up
-                next_t = self._clock()
-                delay = 0.0
-            self._stop.wait(delay)
+            if delay > 0 and self._stop.wait(delay):  # at most render_rate_hz; samples meanwhile coalesce
+                break
+            self._fresh.clear()
+            if self.render_once():
+                self.server.flush()  # send now, not at the end of viser's 1/60 s window
+            # the next pose a period after this one, or at once after a stall (no catching up)
+            next_t = max(next_t + self._period_s, self._clock())
 
     def _build_scene(self) -> None:
         self.server.gui.configure_theme(
@@ -455,7 +471,7 @@ class KneeScene:
             self._shank_cuff.color = colour
             self._housing.color = colour
             self._label.text = f"{torque:+.1f} N·m"
-            self._readout.content = readout_html(pose)
+            self._readout.content = readout_html(pose, self._wall())
         self._applied = pose
 
 
@@ -468,7 +484,9 @@ class KneeViews:
     """The backend's two knee scenes: `live` follows telemetry; `replay_scene` (started on first use,
     on a free loopback port) shows recorded sessions, one at a time, for the review screen."""
 
-    def __init__(self, live: KneeScene, *, host: str = "127.0.0.1", render_rate_hz: float = 40.0) -> None:
+    def __init__(
+        self, live: KneeScene, *, host: str = "127.0.0.1", render_rate_hz: float = DEFAULT_RENDER_RATE_HZ
+    ) -> None:
         self.live = live
         self._host = host
         self._rate_hz = render_rate_hz
@@ -513,7 +531,7 @@ def free_loopback_port(host: str = "127.0.0.1") -> int:
 
 
 def knee_scene_hook(
-    port: int, *, host: str = "127.0.0.1", render_rate_hz: float = 40.0
+    port: int, *, host: str = "127.0.0.1", render_rate_hz: float = DEFAULT_RENDER_RATE_HZ
 ) -> Callable[[FastAPI, Services], None]:
     """A `create_app(startup_hooks=...)` hook: start the live KneeScene, feed it from the telemetry hub
     (newest sample only) and publish it for GET /api/viser (services.extras["viser_url"]) and the

@@ -1,33 +1,49 @@
-"""Live console in the real browser: latency from a control tick to its point on the chart, and the
-3D knee view's update rate, on the whole system.
+"""Live console in the real browser: latency from a control tick to its point on the chart, hop by
+hop, and the 3D knee view's update rate, on the whole system.
 
 A real `genu sim`, `genu controller` (over python-can-remote on loopback) and `genu serve` (with its
 3D view) run as processes, as in `genu demo`; headless Debian chromium (playwright) shows the live
-session screen. The bench subscribes to the controller's telemetry itself: every sample carries the
-controller's `unix_time_s`, taken at its tick. In the page, an init script notes when each sample
-arrives on /api/live, and a MutationObserver on the knee-angle chart notes each draw (the chart sets
-`data-frames` right after uPlot drew the frame; the observer runs before any other task, so every
-sample that arrived before it is on the canvas). Latency = draw time (performance.timeOrigin +
-performance.now()) - the tick's unix_time_s; both clocks are this machine's, and their offset is
-measured (page clock read between two host clock reads) and removed. The 3D view's rate is counted
-in its own frame: distinct samples its read-out showed per second.
+session screen. Every sample carries the controller's `unix_time_s`, taken at its tick; every
+figure is a time on this machine's wall clock minus that. The hops of the chart's path:
 
-Figures: chart latency p50 and p95 (target p95 <= 50 ms, issue 8), its first part (tick to the
-sample's arrival on the page's socket), the 3D view's update rate in the browser (target >= 30 Hz),
-the 3D view's latency p50 (tick to its read-out; no target), and the page clock's offset. Software
-WebGL on a shared 2-core machine: the 3D figures are a floor.
+1. the link: the bench subscribes to the controller's telemetry itself and notes when each sample
+   arrives (the controller's batching plus ZeroMQ; this subscriber shares its process with the
+   browser's driver, so its tail is longer than the backend's own);
+2. the backend: each /api/live message names when its newest sample reached the backend's telemetry
+   hub (`received_unix_s`) and when the message was sent (`sent_unix_s`);
+3. the page: an init script notes when each message arrives on the page's socket;
+4. the chart: a MutationObserver on the knee-angle chart notes each draw (the chart sets
+   `data-frames` right after uPlot drew the frame; the observer runs before any other task, so
+   every sample that arrived before it is on the canvas).
+
+Page times are performance.timeOrigin + performance.now(); the page clock's offset from the host
+clock is measured (page clock read between two host clock reads) and removed.
+
+The 3D view is counted twice. On the wire: the bench connects its own viser client (it decodes the
+messages but renders nothing) and counts the distinct poses the server sent per second, with their
+latency. In the browser: in the view's frame, the distinct samples its read-out showed per second
+(the read-out is updated in the same atomic batch as the pose, and viser's client applies a batch at
+its next 3D frame). Headless chromium here renders WebGL in software on a shared 2-core machine, so
+the browser's 3D rate is a floor set by this machine's frame rate; the wire rate beside it is what
+the server delivers.
+
+Targets (issue 8): tick to chart point p95 <= 50 ms; charts at >= 30 frames per second; the 3D
+view at >= 30 Hz from the newest sample.
 """
 
 from __future__ import annotations
 
+import asyncio
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
 import tempfile
 import threading
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -43,15 +59,17 @@ Figure = dict[str, Any]
 
 LATENCY_TARGET_P95_MS = 50.0
 VIEW_RATE_TARGET_HZ = 30.0
+CHART_FPS_TARGET = 30.0
 WARM_UP_S = 3.0
 
-#: In the console: arrival of each /api/live sample, and per knee-angle chart draw the samples it drew.
-#: In the 3D view's frame: each distinct sample its read-out showed, with the time.
+#: In the console: arrival of each /api/live sample, per message its newest sample with the backend's
+#: times, and per knee-angle chart draw the samples it drew. In the 3D view's frame: each distinct
+#: sample its read-out showed, with the time the server applied it and the time it showed.
 PAGE_JS = """
 (() => {
   const now = () => performance.timeOrigin + performance.now();
   if (window.top === window) {
-    const bench = { pending: [], drawn: [], arrived: [] };
+    const bench = { pending: [], drawn: [], arrived: [], messages: [], draws: 0 };
     window.__bench = bench;
     const Real = window.WebSocket;
     window.WebSocket = class extends Real {
@@ -59,11 +77,13 @@ PAGE_JS = """
         super(url, protocols);
         if (!String(url).endsWith('/api/live')) return;
         this.addEventListener('message', (ev) => {
+          const t = now();
           let m;
           try { m = JSON.parse(ev.data); } catch { return; }
-          if (m.type !== 'telemetry') return;
-          const t = now();
+          if (m.type !== 'telemetry' || !m.samples.length) return;
           for (const s of m.samples) { bench.pending.push(s.seq); bench.arrived.push([s.seq, t]); }
+          const newest = m.samples[m.samples.length - 1].seq;
+          bench.messages.push([newest, m.received_unix_s ?? NaN, m.sent_unix_s ?? NaN, t]);
         });
       }
     };
@@ -72,6 +92,7 @@ PAGE_JS = """
       if (!box) { setTimeout(watch, 50); return; }
       new MutationObserver(() => {
         const t = now();
+        bench.draws += 1;
         for (const seq of bench.pending) bench.drawn.push([seq, t]);
         bench.pending = [];
       }).observe(box, { attributes: true, attributeFilter: ['data-frames'] });
@@ -85,13 +106,72 @@ PAGE_JS = """
       if (!document.body) { setTimeout(start, 50); return; }
       new MutationObserver(() => {
         const r = document.querySelector('.genu-knee-readout[data-seq]');
-        if (r && r.dataset.seq !== last) { last = r.dataset.seq; view.shown.push([Number(last), now()]); }
+        if (r && r.dataset.seq !== last) {
+          last = r.dataset.seq;
+          view.shown.push([Number(last), Number(r.dataset.appliedUnixS ?? NaN), now()]);
+        }
       }).observe(document.body, { subtree: true, childList: true, attributes: true, characterData: true });
     };
     start();
   }
 })();
 """
+
+_READOUT_SEQ = re.compile(r'data-seq="(\d+)"')
+_READOUT_APPLIED = re.compile(r'data-applied-unix-s="([0-9.]+)"')
+
+
+class _ViewWire:
+    """A viser client of the 3D view that renders nothing: the poses the server sends, as they
+    arrive (seq, host time the server applied it, host time it arrived)."""
+
+    def __init__(self, port: int) -> None:
+        self.poses: list[tuple[int, float, float]] = []
+        self.error = ""
+        self._url = f"ws://127.0.0.1:{port}/"
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="bench-live-viser", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        try:
+            asyncio.run(self._receive())
+        except Exception as exc:  # reported with the figures, not raised from a thread
+            self.error = f"{type(exc).__name__}: {exc}"
+
+    async def _receive(self) -> None:
+        import msgspec
+        import viser
+        import zstandard
+        from websockets.asyncio.client import connect
+
+        decompress = zstandard.ZstdDecompressor()
+        last = -1
+        async with connect(self._url, subprotocols=[f"viser-v{viser.__version__}"], max_size=None) as ws:  # type: ignore[list-item]
+            while not self._stop.is_set():
+                try:
+                    raw = await asyncio.wait_for(ws.recv(), 0.25)
+                except TimeoutError:
+                    continue
+                t = time.time()
+                assert isinstance(raw, bytes)
+                size = int.from_bytes(raw[:8], "little")
+                compressed = int.from_bytes(raw[8:16], "little")
+                window = msgspec.msgpack.decode(decompress.decompress(raw[16 : 16 + compressed], size))
+                for message in window["messages"]:
+                    if message.get("type") != "GuiUpdateMessage":
+                        continue
+                    content = message.get("updates", {}).get("content")
+                    if not isinstance(content, str):
+                        continue
+                    seq, applied = _READOUT_SEQ.search(content), _READOUT_APPLIED.search(content)
+                    if seq is not None and int(seq.group(1)) != last:
+                        last = int(seq.group(1))
+                        self.poses.append((last, float(applied.group(1)) if applied else math.nan, t))
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=3.0)
 
 
 def _figure(figure: str, value: float, unit: str, condition: str, anchor: str, anchor_value: float) -> Figure:
@@ -228,6 +308,8 @@ class _Ticks:
 
     def __init__(self, endpoint: str) -> None:
         self.unix_time_s: dict[int, float] = {}
+        #: seq -> host time the sample arrived here (a subscriber like the backend's own)
+        self.arrived_unix_s: dict[int, float] = {}
         self._sub = TelemetrySubscriber(endpoint)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="bench-live-ticks", daemon=True)
@@ -235,8 +317,11 @@ class _Ticks:
 
     def _run(self) -> None:
         while not self._stop.is_set():
-            for s in self._sub.receive(0.05):
+            batch = self._sub.receive(0.05)
+            t = time.time()
+            for s in batch:
                 self.unix_time_s[s.seq] = s.unix_time_s
+                self.arrived_unix_s[s.seq] = t
 
     def close(self) -> None:
         self._stop.set()
@@ -273,8 +358,10 @@ def run(seconds: float = 20.0, view_3d: bool = True) -> list[Figure]:
     with tempfile.TemporaryDirectory(prefix="genu-bench-live-") as tmp:
         stack = _Stack(Path(tmp), view_3d=view_3d)
         ticks: _Ticks | None = None
+        wire: _ViewWire | None = None
         try:
             ticks = _Ticks(stack.endpoints.telemetry)
+            wire = _ViewWire(stack.viser_port) if view_3d else None
             session_id = _session(stack.base_url, stack.username, stack.password)
             with sync_playwright() as pw:
                 browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=UNTHROTTLED_ARGS)
@@ -300,64 +387,98 @@ def run(seconds: float = 20.0, view_3d: bool = True) -> list[Figure]:
                     else:
                         page.get_by_test_id("chart-angle").wait_for()
                     page.wait_for_timeout(WARM_UP_S * 1000)
-                    page.evaluate("window.__bench.drawn = []; window.__bench.arrived = []")
+                    page.evaluate(
+                        "Object.assign(window.__bench, {drawn: [], arrived: [], messages: [], draws: 0})"
+                    )
                     if frame is not None:
                         frame.evaluate("window.__view.shown = []")
                     t0 = time.time()
+                    wire_start = len(wire.poses) if wire is not None else 0
                     page.wait_for_timeout(seconds * 1000)
                     t1 = time.time()
-                    drawn: list[list[float]] = page.evaluate("window.__bench.drawn")
-                    arrived: list[list[float]] = page.evaluate("window.__bench.arrived")
+                    wire_poses = list(wire.poses[wire_start:]) if wire is not None else []
+                    bench: dict[str, Any] = page.evaluate("window.__bench")
                     shown: list[list[float]] = [] if frame is None else frame.evaluate("window.__view.shown")
                     offset_ms, offset_err_ms = _clock_offset_ms(page)
                 finally:
                     browser.close()
             time.sleep(0.2)  # the last ticks' telemetry
             ticks.close()
-            unix = ticks.unix_time_s
+            unix, link_arrived = ticks.unix_time_s, ticks.arrived_unix_s
             ticks = None
         finally:
+            if wire is not None:
+                wire.close()
             if ticks is not None:
                 ticks.close()
             stack.close()
-    chart_ms = [t - offset_ms - 1000.0 * unix[int(seq)] for seq, t in drawn if int(seq) in unix]
-    arrival_ms = [t - offset_ms - 1000.0 * unix[int(seq)] for seq, t in arrived if int(seq) in unix]
-    view_ms = [t - offset_ms - 1000.0 * unix[int(seq)] for seq, t in shown if int(seq) in unix]
     window_s = t1 - t0
-    view_rate_hz = len(shown) / window_s if window_s > 0 else math.nan
+    messages: list[list[float]] = bench["messages"]
+
+    def page_ms(rows: list[list[float]], at: int) -> list[float]:
+        return [
+            float(r[at]) - offset_ms - 1000.0 * unix[int(r[0])]
+            for r in rows
+            if int(r[0]) in unix and math.isfinite(float(r[at]))
+        ]
+
+    def host_ms(rows: Sequence[Sequence[float]], at: int) -> list[float]:
+        return [
+            1000.0 * (float(r[at]) - unix[int(r[0])])
+            for r in rows
+            if int(r[0]) in unix and math.isfinite(float(r[at]))
+        ]
+
+    window_seqs = {int(r[0]) for r in bench["arrived"]}
+    link_ms = [1000.0 * (link_arrived[q] - unix[q]) for q in window_seqs if q in link_arrived]
+    hub_ms = host_ms(messages, 1)
+    sent_ms = host_ms(messages, 2)
+    arrival_ms = page_ms(bench["arrived"], 1)
+    chart_ms = page_ms(bench["drawn"], 1)
+    chart_fps = bench["draws"] / window_s if window_s > 0 else math.nan
     condition = (
         f"200 Hz loop, walking simulated patient, chromium headless (software WebGL),"
-        f" {'with' if view_3d else 'without'} the 3D view, {window_s:.0f} s;"
-        f" {len(chart_ms)} chart samples, {len(view_ms)} 3D poses matched to their ticks"
+        f" {'with' if view_3d else 'without'} the 3D view, {window_s:.0f} s; {len(chart_ms)} chart"
+        f" samples, {len(messages)} messages; load average {os.getloadavg()[0]:.1f}"
     )
-    figures = [
-        _figure("tick to chart point, p50", _percentile(chart_ms, 50), "ms", condition, "none", math.nan),
-        _figure(
-            "tick to chart point, p95",
-            _percentile(chart_ms, 95),
-            "ms",
-            condition,
-            "issue 8 target p95 <=",
-            LATENCY_TARGET_P95_MS,
-        ),
-        _figure(
-            "tick to arrival in the page, p50", _percentile(arrival_ms, 50), "ms", condition, "none", math.nan
-        ),
-    ]
-    if view_3d:
-        figures += [
-            _figure(
-                "3D view updates in the browser",
-                view_rate_hz,
-                "Hz",
-                condition,
-                "issue 8 target >=",
-                VIEW_RATE_TARGET_HZ,
-            ),
-            _figure(
-                "tick to 3D view read-out, p50", _percentile(view_ms, 50), "ms", condition, "none", math.nan
-            ),
+    per_message = condition + "; newest sample of each /api/live message"
+
+    def pair(name: str, values: list[float], cond: str, target: float | None = None) -> list[Figure]:
+        anchor = ("issue 8 target p95 <=", target) if target is not None else ("none", math.nan)
+        return [
+            _figure(f"{name}, p50", _percentile(values, 50), "ms", cond, "none", math.nan),
+            _figure(f"{name}, p95", _percentile(values, 95), "ms", cond, *anchor),
         ]
+
+    figures = [
+        *pair("tick to the link (a subscriber like the backend's)", link_ms, condition),
+        *pair("tick to the backend's telemetry hub", hub_ms, per_message),
+        *pair("tick to the backend's send on /api/live", sent_ms, per_message),
+        *pair("tick to arrival in the page", arrival_ms, condition),
+        *pair("tick to chart point", chart_ms, condition, LATENCY_TARGET_P95_MS),
+        _figure("knee-angle chart draws per second", chart_fps, "fps", condition, "issue 8 target >=",
+                CHART_FPS_TARGET),
+    ]  # fmt: skip
+    if view_3d:
+        view_condition = (
+            f"{condition}; {len(wire_poses)} poses on the wire, {len(shown)} shown in the browser"
+            f" (software WebGL: the browser's rate is a floor set by this machine)"
+        )
+        if wire is not None and wire.error:
+            view_condition += f"; the bench's viser client failed: {wire.error}"
+        figures += [
+            _figure("3D poses the server sent per second (on the wire)",
+                    len(wire_poses) / window_s if window_s > 0 else math.nan, "Hz", view_condition,
+                    "issue 8 target >=", VIEW_RATE_TARGET_HZ),
+            _figure("3D view updates in the browser per second",
+                    len(shown) / window_s if window_s > 0 else math.nan, "Hz", view_condition,
+                    "issue 8 target >=", VIEW_RATE_TARGET_HZ),
+            _figure("tick to 3D pose applied on the server, p50", _percentile(host_ms(wire_poses, 1), 50),
+                    "ms", view_condition, "none", math.nan),
+            _figure("tick to 3D pose on the wire, p50", _percentile(host_ms(wire_poses, 2), 50), "ms",
+                    view_condition, "none", math.nan),
+            *pair("tick to 3D view read-out in the browser", page_ms(shown, 2), view_condition),
+        ]  # fmt: skip
     figures.append(
         _figure(
             "page clock minus host clock",

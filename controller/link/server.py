@@ -47,6 +47,9 @@ EstopCallback = Callable[[str], None]
 
 #: Rows per REPLAY reply: about 75 kB, a fraction of a millisecond to assemble in the tick.
 REPLAY_CHUNK_ROWS = 500
+#: Longest a telemetry sample waits in the controller for its batch: one tick at 200 Hz, so the
+#: console's latency target (issue 8: p95 <= 50 ms from tick to chart) is not spent here.
+DEFAULT_MAX_BATCH_AGE_S = 0.005
 
 
 def _split_envelope(frames: list[bytes]) -> tuple[list[bytes], list[bytes]]:
@@ -111,13 +114,16 @@ class LinkServer:
         *,
         on_estop: EstopCallback | None = None,
         ring_capacity: int = DEFAULT_CAPACITY,
-        batch_samples: int = 4,
+        batch_samples: int = 8,
+        max_batch_age_s: float = DEFAULT_MAX_BATCH_AGE_S,
         max_commands_per_poll: int = 4,
         telemetry_hwm_messages: int = 2000,
         context: zmq.Context[zmq.Socket[bytes]] | None = None,
     ) -> None:
         if not 1 <= batch_samples <= 100:
             raise ValueError(f"batch_samples={batch_samples} must lie in [1, 100]")
+        if not 0.0 <= max_batch_age_s <= 1.0:  # also refuses NaN
+            raise ValueError(f"max_batch_age_s={max_batch_age_s} must lie in [0, 1] s")
         if not 1 <= max_commands_per_poll <= 100:
             raise ValueError(f"max_commands_per_poll={max_commands_per_poll} must lie in [1, 100]")
         # A private context, terminated by close(): the bound ports are released when close() returns,
@@ -126,12 +132,14 @@ class LinkServer:
         self._ctx: zmq.Context[zmq.Socket[bytes]] = context if context is not None else zmq.Context()
         self.on_estop = on_estop
         self.batch_samples = batch_samples
+        self.max_batch_age_s = max_batch_age_s
         self.max_commands_per_poll = max_commands_per_poll
         self.ring = TelemetryRing(ring_capacity)
         #: Identifies this run of the controller on the telemetry stream and in REPLAY replies.
         self.stream_id = secrets.randbits(62)
         self._pending: list[bytes] = []
         self._pending_first_seq = -1
+        self._pending_first_t_s = 0.0
         self._estop_event = threading.Event()
         self._estop_lock = threading.Lock()
         self._estop_reason = ""
@@ -297,17 +305,25 @@ class LinkServer:
     # -- telemetry (loop thread) -------------------------------------------------------------------
 
     def publish(self, sample: TelemetrySample) -> None:
-        """Keep the sample for replay and send it (in batches of `batch_samples`).
+        """Keep the sample for replay and send it, batched by age and by count.
+
+        The batch goes out as soon as its oldest sample is `max_batch_age_s` old by the tick clock
+        (`t_s`; half a tick early, so float rounding never holds it one tick more) or holds
+        `batch_samples`: at 200 Hz with the default 5 ms a sample waits at most one tick, at 1 kHz
+        six samples go in one message. A clock that went backwards (a restarted loop) sends at once.
 
         Raises ValueError if `sample.seq` does not increase: sequence numbers are the recorder's
         only way to detect loss.
         """
         packed = codec.pack_row(sample)
         self.ring.append(sample.seq, packed)
-        if not self._pending:
+        pending = self._pending
+        if not pending:
             self._pending_first_seq = sample.seq
-        self._pending.append(packed)
-        if len(self._pending) >= self.batch_samples:
+            self._pending_first_t_s = sample.t_s
+        pending.append(packed)
+        age_s = sample.t_s - self._pending_first_t_s + 5e-7 * sample.period_us
+        if len(pending) >= self.batch_samples or not 0.0 <= age_s < self.max_batch_age_s:
             self.flush()
 
     def flush(self) -> None:

@@ -100,6 +100,24 @@ def test_render_thread_applies_samples_by_itself() -> None:
         assert knee.applied.knee_angle_rad == pytest.approx(0.3)
 
 
+def test_render_thread_shows_the_newest_sample_at_most_at_its_rate() -> None:
+    """Samples faster than the rate coalesce: never more poses than the rate allows, and the last
+    sample is the one left on show (with the time it was applied, for the latency figures)."""
+    with KneeScene(free_port(), render_rate_hz=20.0) as knee:
+        start = time.monotonic()
+        for i in range(100):  # 0.5 s at 200 Hz
+            knee.update(Sample(i * 0.005, math.radians(i * 0.5), 0.0, 0.0, ""))
+            time.sleep(0.005)
+        deadline = time.monotonic() + 5.0
+        while (knee.applied is None or knee.applied.t_s < 99 * 0.005) and time.monotonic() < deadline:
+            time.sleep(0.01)
+        elapsed_total = time.monotonic() - start
+        assert knee.applied is not None and knee.applied.t_s == pytest.approx(99 * 0.005)
+        assert 1 <= knee.render_count <= 20.0 * elapsed_total + 1
+        applied = float(knee._readout.content.split('data-applied-unix-s="')[1].split('"')[0])
+        assert abs(applied - time.time()) < 60.0
+
+
 def test_torque_arc_span_is_proportional_and_saturates() -> None:
     def span(torque: float) -> float:
         pts = torque_arc_points(0.0, torque)

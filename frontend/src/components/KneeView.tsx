@@ -30,8 +30,48 @@ export function isolatedViewUrl(url: string, consoleHost: string = window.locati
   }
 }
 
+/** WebGL renderers that draw on the CPU (Chrome's SwiftShader, Mesa's llvmpipe and softpipe). */
+const SOFTWARE_RENDERER = /swiftshader|llvmpipe|softpipe|software/i;
+
+let softwareWebGl: boolean | undefined;
+
+/** Whether this browser renders WebGL in software (probed once, with a throwaway context). */
+export function rendersWebGlInSoftware(): boolean {
+  if (softwareWebGl !== undefined) return softwareWebGl;
+  softwareWebGl = false;
+  try {
+    const gl = document.createElement("canvas").getContext("webgl");
+    if (gl) {
+      const info = gl.getExtension("WEBGL_debug_renderer_info");
+      const renderer = String(gl.getParameter(info ? info.UNMASKED_RENDERER_WEBGL : gl.RENDERER));
+      softwareWebGl = SOFTWARE_RENDERER.test(renderer);
+      gl.getExtension("WEBGL_lose_context")?.loseContext();
+    }
+  } catch {
+    /* no WebGL at all: the view says so itself */
+  }
+  return softwareWebGl;
+}
+
+/**
+ * The view's page URL as the console embeds it. Where WebGL is drawn on the CPU, the view renders
+ * at half resolution (viser's `fixedDpr`): a frame then costs about a quarter, which keeps the view
+ * at its 30 Hz and leaves the CPU to the live charts; with a GPU the view keeps full resolution.
+ */
+export function embeddedViewUrl(url: string, software: boolean = rendersWebGlInSoftware()): string {
+  const isolated = isolatedViewUrl(url);
+  if (!software) return isolated;
+  try {
+    const u = new URL(isolated);
+    u.searchParams.set("fixedDpr", "0.5");
+    return u.toString();
+  } catch {
+    return isolated;
+  }
+}
+
 function ViewFrame(props: { url: string; title: string; testId: string }) {
-  return <iframe className="viser" src={isolatedViewUrl(props.url)} title={props.title} data-testid={props.testId} />;
+  return <iframe className="viser" src={embeddedViewUrl(props.url)} title={props.title} data-testid={props.testId} />;
 }
 
 /** The live view: the backend's scene follows the newest telemetry sample by itself. */
