@@ -1,8 +1,11 @@
 """Per-tick torque and knee-state estimate from the drive's encoder counts (CEP 2015 sec. 3.1, 4.1).
 
-theta_m = 2 pi (motor counts - offset) / 4096, theta_ww = theta_m / N, theta_l = 2 pi output counts / 2000;
-deflection = theta_ww - theta_l; the worm-gear backlash (± 0.0044 rad) is compensated by two lines
-from the origin to the regression lines at ± 0.01 rad of deflection (CEP 2015 sec. 3.1, Fig. 7d);
+theta_m = 2 pi (motor counts - offset) / 4096, theta_ww = theta_m / N + 2 pi output offset / 2000,
+theta_l = 2 pi output counts / 2000; deflection = theta_ww - theta_l (the calibration's pair of
+offsets only says where the spring is unloaded: the knee angle keeps the output encoder's own zero,
+the knee at power-up, wherever the knee was when the backlash was centred); the worm-gear backlash
+(± 0.0044 rad) is compensated by two lines from the origin to the regression lines at ± 0.01 rad
+of deflection (CEP 2015 sec. 3.1, Fig. 7d);
 tau_l = k_s x compensated deflection, with k_s for compression (positive deflection, the stiffer side)
 or extension (negative deflection) from Table 2; then a 2nd-order 50 Hz Butterworth low-pass.
 
@@ -120,6 +123,18 @@ _make_sensed_state = builder(SensedState)
 class TorqueSensing:
     """Turns each DriveFeedback into a SensedState; holds the filter states."""
 
+    __slots__ = (
+        "_cal_terms",
+        "_calibration",
+        "_gear",
+        "_last_raw_velocity",
+        "_previous_knee_rad",
+        "_ticks_since_fresh",
+        "_torque_filter",
+        "_velocity_filter",
+        "dt_s",
+    )
+
     def __init__(
         self,
         calibration: SpringCalibration,
@@ -155,8 +170,10 @@ class TorqueSensing:
         # The tick reads these as plain attributes rather than through the calibration object.
         self._cal_terms = (
             calibration.motor_offset_counts,
-            calibration.output_offset_counts,
+            # The worm wheel's angle in the knee's frame at the motor offset.
+            _TWO_PI * calibration.output_offset_counts / OUTPUT_ENCODER_COUNTS_PER_REV,
             calibration.blend_deflection_rad,
+            -calibration.blend_deflection_rad,
             calibration.backlash_rad,
             calibration.blend_deflection_rad - calibration.backlash_rad,
             calibration.stiffness_compression_nm_per_rad,
@@ -168,15 +185,19 @@ class TorqueSensing:
         self._previous_knee_rad = None
 
     def update(self, feedback: DriveFeedback) -> SensedState:
-        motor_offset, output_offset, blend, backlash, blend_minus_backlash, k_comp, k_ext = self._cal_terms
+        (motor_offset, ww_offset_rad, blend, neg_blend, backlash, blend_minus_backlash, k_comp, k_ext) = (
+            self._cal_terms
+        )
         theta_m = _TWO_PI * (feedback.motor_position_counts - motor_offset) / MOTOR_ENCODER_COUNTS_PER_REV
-        theta_ww = theta_m / self._gear
-        theta_l = _TWO_PI * (feedback.output_position_counts - output_offset) / OUTPUT_ENCODER_COUNTS_PER_REV
+        theta_ww = theta_m / self._gear + ww_offset_rad
+        # The knee angle is not shifted by the calibration: a backlash centred with the knee flexed
+        # once made the flexed knee read as 0 rad, and the range limits then guarded the wrong angles.
+        theta_l = _TWO_PI * feedback.output_position_counts / OUTPUT_ENCODER_COUNTS_PER_REV
         deflection = theta_ww - theta_l
         # SpringCalibration.compensated_deflection_rad and .torque_nm, inlined (same arithmetic).
         if deflection >= blend:
             compensated = deflection - backlash
-        elif deflection <= -blend:
+        elif deflection <= neg_blend:
             compensated = deflection + backlash
         else:
             compensated = deflection * blend_minus_backlash / blend
@@ -198,17 +219,26 @@ class TorqueSensing:
             self._previous_knee_rad = theta_l
             self._ticks_since_fresh = 1
         self._last_raw_velocity = raw_velocity
+        # Biquad.step inlined on each filter's own state (same arithmetic, transposed direct form II).
+        f = self._velocity_filter
+        knee_velocity = f._b0 * raw_velocity + f._z1
+        f._z1 = f._b1 * raw_velocity - f._a1 * knee_velocity + f._z2
+        f._z2 = f._b2 * raw_velocity - f._a2 * knee_velocity
+        f = self._torque_filter
+        torque = f._b0 * torque_raw + f._z1
+        f._z1 = f._b1 * torque_raw - f._a1 * torque + f._z2
+        f._z2 = f._b2 * torque_raw - f._a2 * torque
         return _make_sensed_state(
             feedback.timestamp_s,
             fresh,
             theta_m,
             theta_ww,
             theta_l,
-            self._velocity_filter.step(raw_velocity),
+            knee_velocity,
             deflection,
             compensated,
             torque_raw,
-            self._torque_filter.step(torque_raw),
+            torque,
             float(feedback.motor_velocity_rpm),
             feedback.current_ma / 1000.0,
             feedback.statusword,

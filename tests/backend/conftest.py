@@ -49,7 +49,12 @@ class FakeController:
             "enabled": False,
             "calibrated": True,
             "loop_rate_hz": rate_hz,
-        }
+            # As the runtime reports it before any characterization test (STATUS characterization).
+            "characterization": {
+                "test": "", "state": "idle", "progress": 0.0, "message": "", "fixture": "",
+                "fixture_motion": None, "results": [],
+            },
+        }  # fmt: skip
         self.fault = ""
         self._lock = threading.Lock()
 
@@ -124,6 +129,11 @@ class FakeController:
                 return LinkReply(True, "", {"samples": rows})
             if kind is CommandKind.STATUS:
                 return LinkReply(True, "", dict(self.status))
+            if kind is CommandKind.START_TEST:
+                # As the runtime answers: no result before a test has run; a start reports the state.
+                if args and "result" in args:
+                    return LinkReply(False, f"result={args['result']}: no result of this test yet")
+                return LinkReply(True, "", {"characterization": dict(self.status["characterization"])})
             if kind is CommandKind.ENABLE:
                 self.status["enabled"] = True
             if kind in (CommandKind.DISABLE, CommandKind.STOP):

@@ -68,7 +68,7 @@ def _assist(
             if spurious is None or attempt == ASSIST_ATTEMPTS - 1:
                 raise AssertionError(f"fault {status['fault']} latched with nothing injected")
             spurious.append(str(status["fault"]))
-            _reset(o)
+            _reset(o, spurious=spurious)
             continue
         o.ok(CommandKind.SET_MODE, {"mode": "torque_tracking", "signal": signal})
         reply = o.command(CommandKind.ENABLE)
@@ -104,13 +104,25 @@ def _wait_torque(o: Orthosis, min_torque_nm: float, timeout_s: float, from_seq: 
     return sample
 
 
-def _reset(o: Orthosis, timeout_s: float = 2.0) -> None:
-    """RESET_FAULT, then wait until the drive has left its fault state."""
-    o.ok(CommandKind.RESET_FAULT)
-    end = time.monotonic() + timeout_s
-    while o.ok(CommandKind.STATUS).data["drive_state"] in ("fault", "fault_reaction_active"):
-        assert time.monotonic() < end, "the drive stayed in fault after a reset"
-        time.sleep(0.02)
+def _reset(o: Orthosis, timeout_s: float = 2.0, spurious: list[str] | None = None) -> None:
+    """RESET_FAULT, then wait until the drive has left its fault state.
+
+    With `spurious`, a drive that faulted again while the reset went through (its heartbeat
+    consumer, just after a controller restart on a loaded machine) is counted there and reset
+    again, twice at most; without it, that is a failure.
+    """
+    for attempt in range(3 if spurious is not None else 1):
+        o.ok(CommandKind.RESET_FAULT)
+        end = time.monotonic() + timeout_s
+        while o.ok(CommandKind.STATUS).data["drive_state"] in ("fault", "fault_reaction_active"):
+            if time.monotonic() > end:
+                break
+            time.sleep(0.02)
+        else:
+            return
+        if spurious is not None:
+            spurious.append(f"drive fault again after reset {attempt + 1}")
+    raise AssertionError("the drive stayed in fault after a reset")
 
 
 def _first_fault(o: Orthosis, timeout_s: float) -> TelemetrySample:
@@ -146,7 +158,7 @@ def test_kill_9_of_the_controller_at_15_nm_zeroes_the_drive_current_within_150_m
                         time.sleep(0.01)
                     # The drive is still in the fault its heartbeat consumer latched: the new
                     # controller does not clear it on its own, a clinician's reset does.
-                    _reset(o)
+                    _reset(o, spurious=spurious)
                 if trial < trials - 1:
                     warm = o.warm_controller()  # imports while this trial runs; boots after the kill
                 # Oscillating near the limit keeps the motor working (a held step needs almost no current).

@@ -34,6 +34,23 @@ def test_angles_from_counts() -> None:
     assert out.current_a == pytest.approx(0.25)
 
 
+def test_a_calibration_made_with_the_knee_flexed_does_not_move_the_knee_zero() -> None:
+    # Backlash centred with the knee at 45 deg (250 output counts) and the motor at its centre there.
+    flexed_counts = 250
+    motor_centre = 123_456
+    cal = SpringCalibration(
+        103.0, 106.0, motor_offset_counts=motor_centre, output_offset_counts=flexed_counts
+    )
+    s = TorqueSensing(cal, 1000.0)
+    out = s.update(fb(motor_centre, flexed_counts))
+    assert out.knee_angle_rad == pytest.approx(math.pi / 4)  # the knee's own angle, not 0
+    assert out.deflection_rad == pytest.approx(0.0, abs=1e-12)  # the spring unloaded, as calibrated
+    # Flex the worm wheel by 0.02 rad with the knee still: the spring deflects by exactly that.
+    out = s.update(fb(motor_centre + motor_counts_for(0.02), flexed_counts))
+    assert out.knee_angle_rad == pytest.approx(math.pi / 4)
+    assert out.deflection_rad == pytest.approx(0.02, abs=1e-5)
+
+
 def test_backlash_compensation_is_continuous_and_matches_regression_lines() -> None:
     cal = SpringCalibration.published(1)
     # Regression lines beyond 0.01 rad: tau = k (d -+ 0.0044).
