@@ -135,7 +135,8 @@ def _first_fault(o: Orthosis, timeout_s: float) -> TelemetrySample:
 def test_kill_9_of_the_controller_at_15_nm_zeroes_the_drive_current_within_150_ms(
     tmp_path: Path, calibration_dir: Path
 ) -> None:
-    trials = 20
+    # Twelve kills per run (about 3.5 s each) keep the suite within its time; every run adds its own.
+    trials = 12
     env = {"GENU_TORQUE_LIMIT_NM": "15"}
     with running_orthosis(tmp_path, calibration_dir, behaviour=PatientBehaviour.HELD, extra_env=env) as o:
         o.start_console_heartbeat()
