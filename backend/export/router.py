@@ -91,9 +91,14 @@ def writers() -> dict[ExportFormat, Callable[[ExportSource], Iterator[bytes]]]:
     }
 
 
-#: The body of each format, for the OpenAPI schema (a streamed file, not JSON).
+#: The body of each format, for the OpenAPI schema: a streamed file; the JSON export is the session's
+#: metadata document (an object: a binary string there made every JSON export fail the schema).
 _BODIES = {
-    media: {"schema": {"type": "string", "format": "binary"}}
+    media: {
+        "schema": {"type": "object"}
+        if media == MEDIA_TYPES[ExportFormat.JSON]
+        else {"type": "string", "format": "binary"}
+    }
     for media in dict.fromkeys([*MEDIA_TYPES.values(), "application/zip"])
 }
 

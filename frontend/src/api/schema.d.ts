@@ -4667,7 +4667,7 @@ export interface operations {
                     "text/csv; charset=utf-8": string;
                     "application/vnd.apache.parquet": string;
                     "application/octet-stream": string;
-                    "application/json": string;
+                    "application/json": Record<string, never>;
                     "application/pdf": string;
                     "application/zip": string;
                 };

@@ -1,4 +1,4 @@
-import { useEffect, useState } from "react";
+import { useState } from "react";
 import { api, call, callAs } from "../api/client";
 import { messageOf, sentence } from "../api/errors";
 import type { CalibrationOut, DeviceKind, DeviceStatus } from "../api/types";
@@ -6,6 +6,7 @@ import { useAuth } from "../auth";
 import { ConfirmDialog, Notice } from "../components/ui";
 import { useLive } from "../live/LiveContext";
 import { fmt } from "../util/format";
+import { usePoll } from "../util/usePoll";
 
 export function DeviceScreen() {
   const { user } = useAuth();
@@ -36,24 +37,15 @@ export function DeviceScreen() {
   const procedure = calibrationView(calibration?.calibration);
   const running = starting || procedure.state === "running";
 
-  useEffect(() => {
-    let alive = true;
-    const poll = async () => {
-      try {
-        const { data, response } = await api.GET("/api/device/calibration");
-        if (alive && response.ok && data) setCalibration(data as CalibrationOut);
-      } catch {
-        /* shown through the status instead */
-      }
-    };
-    void poll();
-    // Poll faster while a procedure runs so its progress moves smoothly.
-    const t = window.setInterval(() => void poll(), running ? 400 : 3000);
-    return () => {
-      alive = false;
-      window.clearInterval(t);
-    };
-  }, [running]);
+  // Polled faster while a procedure runs so its progress moves smoothly.
+  usePoll(
+    async () => {
+      const { data, response } = await api.GET("/api/device/calibration");
+      return response.ok ? (data as CalibrationOut | undefined) : undefined;
+    },
+    setCalibration,
+    running ? 400 : 3000,
+  );
 
   async function calibrate(which: "backlash" | "spring") {
     setStarting(true);

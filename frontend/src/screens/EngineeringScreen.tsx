@@ -9,6 +9,7 @@ import { Chart } from "../components/Chart";
 import { Field, Notice } from "../components/ui";
 import { useLive } from "../live/LiveContext";
 import { CONTROLLER_LABELS, fmt } from "../util/format";
+import { usePoll } from "../util/usePoll";
 
 interface TestInfo {
   label: string;
@@ -84,25 +85,16 @@ export function EngineeringScreen() {
   const running = status.state === "running";
   const connected = device.connected === true;
 
-  // Poll the test state: fast while a test runs so its progress moves smoothly.
-  useEffect(() => {
-    if (!connected) return;
-    let alive = true;
-    const poll = async () => {
-      try {
-        const { data, response } = await api.GET("/api/characterization/status");
-        if (alive && response.ok && data) setStatus(data);
-      } catch {
-        /* the device badge shows a lost controller */
-      }
-    };
-    void poll();
-    const t = window.setInterval(() => void poll(), running ? 400 : 3000);
-    return () => {
-      alive = false;
-      window.clearInterval(t);
-    };
-  }, [running, connected]);
+  // The test state, polled fast while a test runs so its progress moves smoothly.
+  usePoll(
+    async () => {
+      const { data, response } = await api.GET("/api/characterization/status");
+      return response.ok ? data : undefined;
+    },
+    setStatus,
+    running ? 400 : 3000,
+    connected,
+  );
 
   // The newest result of the selected test, fetched again when a run of it finishes.
   const finished = status.state === "succeeded" && status.test === test;
