@@ -16,7 +16,6 @@ The same code runs against the real EPOS and the simulated one: only the CAN bus
 
 from __future__ import annotations
 
-import collections
 import logging
 import math
 import threading
@@ -95,8 +94,6 @@ _TARGET_STATE: dict[DriveAction, DriveState] = {
 #: How long a stop recorded by `emergency_stop` (the link's estop callback) waits for the link to hand
 #: the same stop to the command handler, which then does not record it again: the link does so in
 #: the same poll (command socket) or the next tick (estop socket).
-_ESTOP_HANDOVER_S = 2.0
-
 # The tick's records, built without the frozen dataclasses' per-field setattr (records.builder):
 # the 25-field sample cost about 7 us a tick through its generated __init__.
 _make_sample = builder(TelemetrySample)
@@ -155,8 +152,6 @@ class ControllerRuntime:
         self._lock = threading.Lock()
         # Stops emergency_stop() recorded that the link is still to hand to the handler (bounded: a
         # link without an estop callback never consumes what a direct caller recorded).
-        self._estop_lock = threading.Lock()
-        self._estops_recorded: collections.deque[tuple[str, float]] = collections.deque(maxlen=64)
         self.last_sample: TelemetrySample | None = None
         self.last_output: TickOutput | None = None
         chain.set_desired_torque_limiter(self._limit_desired_torque)  # called between tau_d and K(z)
@@ -422,28 +417,13 @@ class ControllerRuntime:
         the quick-stop controlword) so that the stop works even while the loop thread is busy.
 
         The link calls this at once from its estop thread (`on_estop`) and then hands the same stop
-        to the command handler as ESTOP: the handler records it only if this has not (`_stop_recorded`),
-        so one press is one fault record and one log line.
+        to the command handler as ESTOP marked `applied`: one press, one fault record, one log line.
         """
-        with self._estop_lock:
-            self._estops_recorded.append((reason, self._clock()))
         self.supervisor.emergency_stop(reason)
         try:
             self.drive.quick_stop_now()
         except GenuError as exc:  # the loop still sends quick stop on its next tick
             log.error("immediate quick stop failed (%s); the next tick sends it", exc)
-
-    def _stop_recorded(self, reason: str) -> bool:
-        """True (once) if `emergency_stop(reason)` ran for the ESTOP now being handled: the same
-        reason recorded within `_ESTOP_HANDOVER_S` and not since reset. Doubt records it again (two
-        records of one stop are harmless; a stop not recorded is not)."""
-        now = self._clock()
-        with self._estop_lock:
-            for i, (recorded, at_s) in enumerate(self._estops_recorded):
-                if recorded == reason and 0.0 <= now - at_s <= _ESTOP_HANDOVER_S:
-                    del self._estops_recorded[i]
-                    return True
-            return False
 
     # ------------------------------------------------------------------ commands (loop thread)
 
@@ -483,9 +463,8 @@ class ControllerRuntime:
             return Reply.accept(**self.status())
         if kind is CommandKind.ESTOP:
             reason = str(args.get("reason", "emergency stop"))
-            if not self._stop_recorded(reason):  # the link's on_estop call has not recorded it
+            if args.get("applied") is not True:  # the link's on_estop call has not applied it
                 self.emergency_stop(reason)
-                self._stop_recorded(reason)
             return Reply.accept(**self.status())
         if kind is CommandKind.RESET_FAULT:
             try:
@@ -495,8 +474,6 @@ class ControllerRuntime:
                     raise
             self.drive.reset_fault()
             self.link.clear_estop()
-            with self._estop_lock:
-                self._estops_recorded.clear()
             return Reply.accept(**self.status())
         if kind in (CommandKind.SET_MODE, CommandKind.SET_TORQUE_CONTROLLER, CommandKind.LOAD_SCHEDULE):
             self._refuse_during_procedure(kind)

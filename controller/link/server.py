@@ -143,7 +143,7 @@ class LinkServer:
         self._estop_event = threading.Event()
         self._estop_lock = threading.Lock()
         self._estop_reason = ""
-        self._estop_queue: collections.deque[str] = collections.deque(maxlen=64)
+        self._estop_queue: collections.deque[tuple[str, bool]] = collections.deque(maxlen=64)
         self.dropped_messages = 0
         self._closed = False
 
@@ -209,22 +209,27 @@ class LinkServer:
             self._estop_reason = ""
 
     def trigger_estop(self, reason: str, *, source: str = "local", queue: bool = True) -> Reply:
-        """Raise the flag, call `on_estop` now, and queue the stop for the handler's next poll()."""
+        """Raise the flag, call `on_estop` now, and queue the stop for the handler's next poll().
+
+        The queued ESTOP says whether `on_estop` already applied it (`applied`), so that the
+        handler records the stop once and applies it itself only when the callback did not."""
         with self._estop_lock:
             if not self._estop_event.is_set():
                 self._estop_reason = reason
             self._estop_event.set()
-        if queue:
-            self._estop_queue.append(reason)
         callback = self.on_estop
+        reply = Reply.accept(stopped=callback is not None, reason=reason)
         if callback is not None:
             try:
                 callback(reason)
             except Exception as exc:  # the stop is still flagged and queued for the loop
                 log.exception("quick-stop callback failed for estop from %s", source)
-                return Reply.refuse(f"quick stop could not be commanded at once: {exc}; the loop will stop")
-        log.warning("emergency stop from %s: %s", source, reason)
-        return Reply.accept(stopped=callback is not None, reason=reason)
+                reply = Reply.refuse(f"quick stop could not be commanded at once: {exc}; the loop will stop")
+        if queue:
+            self._estop_queue.append((reason, reply.ok and callback is not None))
+        if reply.ok:
+            log.warning("emergency stop from %s: %s", source, reason)
+        return reply
 
     # -- commands (loop thread) --------------------------------------------------------------------
 
@@ -261,8 +266,9 @@ class LinkServer:
     def _drain_estops(self, handler: CommandHandler) -> int:
         handled = 0
         while self._estop_queue:
-            reason = self._estop_queue.popleft()
-            reply = self._dispatch(handler, CommandKind.ESTOP, {"reason": reason, "source": "estop"})
+            reason, applied = self._estop_queue.popleft()
+            args = {"reason": reason, "source": "estop", "applied": applied}
+            reply = self._dispatch(handler, CommandKind.ESTOP, args)
             if not reply.ok:
                 log.error("the controller refused an emergency stop: %s", reply.reason)
             handled += 1
@@ -280,7 +286,8 @@ class LinkServer:
             reason = args.get("reason")
             text = reason[:200] if isinstance(reason, str) and reason else "emergency stop"
             stop_reply = self.trigger_estop(text, source="command socket", queue=False)  # handled below
-            reply = self._dispatch(handler, kind, {"reason": text, "source": "command"})
+            applied = stop_reply.ok and stop_reply.data.get("stopped") is True
+            reply = self._dispatch(handler, kind, {"reason": text, "source": "command", "applied": applied})
             return request_id, reply if stop_reply.ok else stop_reply
         if kind is CommandKind.REPLAY:
             return request_id, self._replay_reply(args)

@@ -3,7 +3,8 @@
 The link calls the controller's `emergency_stop` at once from its estop thread (`on_estop`, as
 controller/app.py wires it) and then hands the same stop to the command handler as ESTOP, so that
 the state machine records it even without the callback. Both used to queue it in the supervisor:
-every press latched two emergency-stop records and logged "fault emergency_stop: ..." twice.
+every press latched two emergency-stop records and logged "fault emergency_stop: ..." twice. The
+link now marks the handed-over ESTOP `applied` when its callback ran.
 """
 
 from __future__ import annotations

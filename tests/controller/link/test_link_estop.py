@@ -44,7 +44,8 @@ def test_estop_works_while_the_tick_handler_is_blocked(
         assert client.request(CommandKind.STATUS, timeout_s=2.0).ok
     assert replies and replies[0].ok
     assert handler.kinds() == [CommandKind.CALIBRATE, CommandKind.ESTOP, CommandKind.STATUS]
-    assert handler.calls[1][1] == {"reason": "patient pressed the button", "source": "estop"}
+    # Marked applied: on_estop already stopped the drive, so the handler only records it.
+    assert handler.calls[1][1] == {"reason": "patient pressed the button", "source": "estop", "applied": True}
 
 
 def test_estop_is_handled_before_queued_commands(server: LinkServer, handler: Any) -> None:
