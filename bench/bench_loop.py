@@ -25,6 +25,8 @@ Both loops are timed the same way (perf_counter at the start and end of the tick
   thread's CPU time of the tick (wall minus CPU is waiting: for the GIL held by the CAN receive or
   zmq threads, or for a core), its bus I/O (`drive.sync()`: the tick's frames written), the rest
   ("tick work") and start to SYNC sent; overruns: periods longer than 1.5 T
+- what the tick no longer does itself, so that it stays in view: the CPU time per tick of the link
+  thread (receiving and answering commands, packing and sending telemetry)
 - TPDO freshness: share of ticks whose feedback answered the previous tick's SYNC
 - torque-loop share: ticks in which the supervisor let the chain run its torque loop (shows how much
   of the measurement is the full, enabled tick; a feedback_stale or heartbeat stop ends it until the
@@ -39,6 +41,7 @@ SoftRealtimeLoop installs signal handlers, so `run` must be called from the main
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import os
@@ -197,6 +200,8 @@ class _Recorder:
         self.chunk_starts: list[int] = []
         self.cpu_s = 0.0
         self.wall_s = 0.0
+        #: CPU seconds of the controller's other threads during the turns, by thread name.
+        self.thread_cpu_s: dict[str, float] = {}
 
     def __call__(self, start: TickStart) -> bool:
         cpu0 = time.thread_time()  # outside the wall-clock window: it costs about 0.5 us itself
@@ -256,12 +261,30 @@ def _soft_realtime_runner(rate_hz: float) -> Runner:
     return run_loop
 
 
+#: The controller's threads besides the loop whose CPU time is reported per tick.
+COMPANIONS = ("genu-link",)
+
+
+def _thread_cpu_s() -> dict[str, float]:
+    """CPU time of each companion thread so far (its POSIX thread CPU clock)."""
+    out: dict[str, float] = {}
+    for thread in threading.enumerate():
+        if thread.name in COMPANIONS and thread.ident is not None:
+            with contextlib.suppress(OSError):  # ended meanwhile
+                out[thread.name] = time.clock_gettime(time.pthread_getcpuclockid(thread.ident))
+    return out
+
+
 def _run_turn(runner: Runner, recorder: _Recorder, seconds: float) -> None:
     recorder.chunk_starts.append(recorder.n)
+    threads0 = _thread_cpu_s()
     cpu0, wall0 = time.process_time(), time.perf_counter()
     runner(recorder, seconds)
     recorder.cpu_s += time.process_time() - cpu0
     recorder.wall_s += time.perf_counter() - wall0
+    for name, cpu in _thread_cpu_s().items():
+        if name in threads0:
+            recorder.thread_cpu_s[name] = recorder.thread_cpu_s.get(name, 0.0) + cpu - threads0[name]
 
 
 def _figures(recorder: _Recorder, seconds: float, rate_hz: float) -> dict[str, float]:
@@ -302,6 +325,12 @@ def _figures(recorder: _Recorder, seconds: float, rate_hz: float) -> dict[str, f
         "tick_work_p50_us": p(computes - bus_io, 50),
         "tick_work_p99_us": p(computes - bus_io, 99),
         "start_to_sync_p99_us": p(computes - after_sync, 99),
+        **{
+            f"{name.removeprefix('genu-').replace('-', '_')}_thread_cpu_per_tick_us": (
+                recorder.thread_cpu_s.get(name, 0.0) / n * 1e6 if n else 0.0
+            )
+            for name in COMPANIONS
+        },
         "overruns": float(int(np.count_nonzero(periods > 1.5 * period))),
         "tpdo_fresh_percent": float(100.0 * fresh.mean()) if n else 0.0,
         "torque_loop_running_percent": float(100.0 * enabled.mean()) if n else 0.0,

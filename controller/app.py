@@ -123,10 +123,11 @@ def controller_threads() -> list[threading.Thread]:
 
     Call it from the loop's thread just before the loop starts. That is the CAN receive thread,
     because the tick needs its TPDOs (raising the loop alone delays them: bench/bench_loop.py), the
-    link's estop listener and any worker started before the loop (the design checks of the other
-    torque controllers). None may stay at normal priority: such a thread, preempted by ordinary load
-    (a browser) while it holds the GIL, stalls the loop for tens of ms, and with it the heartbeat the
-    drive's consumer watches (docs/safety.md). Threads the loop thread starts inherit its priority.
+    link's threads (estop listener; commands and telemetry) and any worker
+    started before the loop (the design checks of the other torque controllers). None may stay at
+    normal priority: such a thread, preempted by ordinary load (a browser) while it holds the GIL,
+    stalls the loop for tens of ms, and with it the heartbeat the drive's consumer watches
+    (docs/safety.md). Threads the loop thread starts inherit its priority.
     """
     me = threading.current_thread()
     return [thread for thread in threading.enumerate() if thread is not me and thread.is_alive()]

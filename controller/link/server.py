@@ -1,9 +1,13 @@
-"""Controller side of the link: command RPC, emergency stop and telemetry, polled from the tick.
+"""Controller side of the link: command RPC, emergency stop and telemetry, kept off the tick.
 
-`LinkServer.poll(handler)` is called once per tick and never blocks: it first handles every
-emergency stop that arrived, then at most `max_commands_per_poll` command requests. A malformed
-request (garbage bytes, wrong types, unknown command, missing or extra fields, non-finite numbers)
-is answered with a refusal naming the problem; nothing raises out of `poll()`.
+The loop thread only touches two queues. A link thread (`LinkWorker`, "genu-link") owns the command
+and telemetry sockets: it receives and parses commands, answers malformed ones and REPLAY requests
+itself, and queues the others for the tick; it sends the replies the tick queued, and packs, keeps
+(ring buffer) and sends the telemetry batches the tick handed over. `LinkServer.poll(handler)` is
+called once per tick and never blocks: it first handles every emergency stop that arrived, then at
+most `max_commands_per_poll` queued commands; nothing raises out of it. An idle poll is two empty
+checks, where reading the command socket's state cost about 20 us of the tick (bench/bench_loop.py),
+and `publish` appends a sample where packing and sending it cost about 15 us.
 
 The emergency stop has its own socket, owned by a small background thread (`EstopListener`) so
 that it works even while the tick is busy or stuck: the thread sets a thread-safe flag, calls the
@@ -11,12 +15,13 @@ registered `on_estop` callback at once (meant to command the drive's quick stop 
 CiA 402 quick-stop controlword), acknowledges, and queues the stop for the next `poll()`, which
 passes it to the handler before any command so the controller's state machine records the fault.
 Any message on that socket stops the device, readable or not: an unreadable stop request is still a
-stop request.
+stop request. An ESTOP on the command socket is applied the same way by the link thread as soon as
+it is read, then queued ahead of the other commands.
 
-Thread-safety: `poll`, `publish`, `flush`, `replay` and `close` belong to the loop thread.
-`estop_requested`, `estop_reason`, `trigger_estop` and `on_estop` may be used from any thread; the
-`on_estop` callback runs in the estop thread (or in the caller of `trigger_estop`) and must
-therefore itself be thread-safe (python-can's `Bus.send` is).
+Thread-safety: `poll`, `publish` and `flush` belong to the loop thread (one producer); `close` to
+the thread that owns the server. `estop_requested`, `estop_reason`, `trigger_estop` and `on_estop`
+may be used from any thread; the `on_estop` callback runs in the estop or link thread (or in the
+caller of `trigger_estop`) and must therefore itself be thread-safe (python-can's `Bus.send` is).
 """
 
 from __future__ import annotations
@@ -24,9 +29,12 @@ from __future__ import annotations
 import collections
 import contextlib
 import logging
+import os
 import secrets
 import threading
+import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import zmq
@@ -45,8 +53,13 @@ CommandHandler = Callable[[CommandKind, dict[str, Any]], Reply]
 #: Called with the stop's reason as soon as an emergency stop arrives, from the estop thread.
 EstopCallback = Callable[[str], None]
 
-#: Rows per REPLAY reply: about 75 kB, a fraction of a millisecond to assemble in the tick.
+#: Rows per REPLAY reply: about 75 kB, a fraction of a millisecond to assemble in the link thread.
 REPLAY_CHUNK_ROWS = 500
+#: Commands the link thread holds for the tick at most; further ones are refused (a stuck tick).
+INBOX_LIMIT = 256
+#: How often the link thread looks at its closing flag when nothing arrives, ms.
+_IDLE_POLL_MS = 50
+
 #: Longest a telemetry sample waits in the controller for its batch: one tick at 200 Hz, so the
 #: console's latency target (issue 8: p95 <= 50 ms from tick to chart) is not spent here.
 DEFAULT_MAX_BATCH_AGE_S = 0.005
@@ -105,6 +118,63 @@ class EstopListener(threading.Thread):
         self._closing.set()
 
 
+@dataclass(frozen=True, slots=True)
+class _Request:
+    """A parsed command waiting for the tick: where its reply goes and, for an ESTOP the link
+    thread already answered for, the refusal to send instead of the handler's reply."""
+
+    envelope: list[bytes]
+    request_id: int
+    kind: CommandKind
+    args: dict[str, Any]
+    override: Reply | None = None
+
+
+#: A reply the tick queued for the link thread to send: (envelope, request id, reply).
+_Outgoing = tuple[list[bytes], int | None, Reply]
+#: A telemetry batch the tick handed over: its samples, oldest first.
+_Batch = list[TelemetrySample]
+
+
+class LinkWorker(threading.Thread):
+    """The link thread: command socket and telemetry socket, so that the tick never does socket I/O.
+
+    It sleeps in zmq's poll (the interpreter lock released) on the command socket and on a wake-up
+    pipe the loop thread writes one byte to when it queued a reply or a batch.
+    """
+
+    def __init__(self, server: LinkServer) -> None:
+        super().__init__(name="genu-link", daemon=True)
+        self._server = server
+        self.closing = threading.Event()
+
+    def run(self) -> None:
+        server = self._server
+        command = server._command
+        poller = zmq.Poller()
+        poller.register(command, zmq.POLLIN)
+        poller.register(server._wake_read, zmq.POLLIN)
+        while True:
+            try:
+                events = dict(poller.poll(_IDLE_POLL_MS))
+                if server._wake_read in events:
+                    server._drain_wake()
+                server._send_outgoing()
+                if command in events:
+                    server._receive_commands()
+                if self.closing.is_set():
+                    server._send_outgoing()  # what the loop handed over before close() goes out
+                    return
+            except zmq.ZMQError as exc:
+                if self.closing.is_set():
+                    return
+                log.error("link thread: %s", exc)
+                self.closing.wait(0.01)
+            except Exception:  # a bug here must not end the link: the console would lose the device
+                log.exception("link thread failed; it carries on")
+                self.closing.wait(0.01)
+
+
 class LinkServer:
     """The controller's end of the link (bind side of all three sockets)."""
 
@@ -134,12 +204,25 @@ class LinkServer:
         self.batch_samples = batch_samples
         self.max_batch_age_s = max_batch_age_s
         self.max_commands_per_poll = max_commands_per_poll
+        #: Packed rows of the last samples, for REPLAY; only the link thread touches it.
         self.ring = TelemetryRing(ring_capacity)
         #: Identifies this run of the controller on the telemetry stream and in REPLAY replies.
         self.stream_id = secrets.randbits(62)
-        self._pending: list[bytes] = []
-        self._pending_first_seq = -1
+        # Loop thread -> link thread. deque appends and pops are atomic, so one producer and one
+        # consumer need no lock; the pipe only wakes the link thread.
+        self._pending: _Batch = []
         self._pending_first_t_s = 0.0
+        self._last_seq = -1
+        self._batches: collections.deque[_Batch] = collections.deque()
+        self._batches_handed = 0  # by the loop thread
+        self._batches_sent = 0  # by the link thread
+        self._outbox: collections.deque[_Outgoing] = collections.deque()
+        # Link thread -> loop thread.
+        self._inbox: collections.deque[_Request] = collections.deque()
+        self._wake_read, self._wake_write = os.pipe()
+        os.set_blocking(self._wake_read, False)
+        os.set_blocking(self._wake_write, False)  # a full pipe already means "wake up"
+        self._wake_pending = False
         self._estop_event = threading.Event()
         self._estop_lock = threading.Lock()
         self._estop_reason = ""
@@ -173,14 +256,18 @@ class LinkServer:
                 sock.close(linger=0)
             if self._own_context:
                 self._ctx.term()
+            os.close(self._wake_read)
+            os.close(self._wake_write)
             raise
         self._listener = EstopListener(estop, self)
         self._listener.start()
+        self._worker = LinkWorker(self)
+        self._worker.start()
 
     @property
     def threads(self) -> tuple[threading.Thread, ...]:
-        """The server's own Python threads (the estop listener), to run at real-time priority."""
-        return (self._listener,)
+        """The server's own Python threads (estop listener, link thread), to run at real-time priority."""
+        return (self._listener, self._worker)
 
     @classmethod
     def from_settings(cls, settings: ControllerSettings, **options: Any) -> LinkServer:
@@ -237,30 +324,22 @@ class LinkServer:
         """Handle pending stops, then at most `max_commands_per_poll` commands; never blocks or raises."""
         if self._closed:
             return 0
-        handled = self._drain_estops(handler)
-        command = self._command
+        handled = self._drain_estops(handler) if self._estop_queue else 0
+        inbox = self._inbox
+        if not inbox:
+            return handled
+        outbox = self._outbox
         for _ in range(self.max_commands_per_poll):
-            handled += self._drain_estops(handler)  # a stop that came in meanwhile goes first
-            # checking the event mask first avoids raising zmq.Again on every idle tick
-            events = command.getsockopt(zmq.EVENTS)
-            if not (isinstance(events, int) and events & zmq.POLLIN):
-                break
+            if self._estop_queue:
+                handled += self._drain_estops(handler)  # a stop that came in meanwhile goes first
             try:
-                frames = command.recv_multipart(zmq.NOBLOCK)
-            except zmq.Again:
+                request = inbox.popleft()
+            except IndexError:
                 break
-            except zmq.ZMQError as exc:
-                log.error("command socket receive failed: %s", exc)
-                break
-            envelope, body = _split_envelope(frames)
-            request_id, reply = self._answer(body, handler)
+            reply = self._dispatch(handler, request.kind, request.args)
+            outbox.append((request.envelope, request.request_id, request.override or reply))
             handled += 1
-            if not envelope:
-                continue
-            try:
-                self._command.send_multipart([*envelope, codec.encode_reply(request_id, reply)], zmq.NOBLOCK)
-            except zmq.ZMQError:
-                self.dropped_messages += 1  # requester gone or too slow; it will time out and retry
+        self._wake()
         return handled
 
     def _drain_estops(self, handler: CommandHandler) -> int:
@@ -273,25 +352,6 @@ class LinkServer:
                 log.error("the controller refused an emergency stop: %s", reply.reason)
             handled += 1
         return handled
-
-    def _answer(self, body: list[bytes], handler: CommandHandler) -> tuple[int | None, Reply]:
-        if len(body) != 1:
-            return None, Reply.refuse(f"a command is one message frame, got {len(body)}")
-        raw = body[0]
-        try:
-            request_id, kind, args = codec.decode_request(raw)
-        except CommandRejected as exc:
-            return codec.peek_request_id(raw), Reply.refuse(exc.reason, field=exc.field)
-        if kind is CommandKind.ESTOP:
-            reason = args.get("reason")
-            text = reason[:200] if isinstance(reason, str) and reason else "emergency stop"
-            stop_reply = self.trigger_estop(text, source="command socket", queue=False)  # handled below
-            applied = stop_reply.ok and stop_reply.data.get("stopped") is True
-            reply = self._dispatch(handler, kind, {"reason": text, "source": "command", "applied": applied})
-            return request_id, reply if stop_reply.ok else stop_reply
-        if kind is CommandKind.REPLAY:
-            return request_id, self._replay_reply(args)
-        return request_id, self._dispatch(handler, kind, args)
 
     @staticmethod
     def _dispatch(handler: CommandHandler, kind: CommandKind, args: dict[str, Any]) -> Reply:
@@ -309,43 +369,149 @@ class LinkServer:
             return Reply.refuse(f"internal error in the controller on {kind.value}: no reply")
         return reply
 
+    def _wake(self) -> None:
+        """Wake the link thread (loop thread; one byte, only when it is not already woken)."""
+        if not self._wake_pending:
+            self._wake_pending = True
+            with contextlib.suppress(BlockingIOError, OSError):  # full: it is awake anyway; closed: gone
+                os.write(self._wake_write, b"\0")
+
+    # -- commands (link thread) --------------------------------------------------------------------
+
+    def _drain_wake(self) -> None:
+        # Drain first, then clear the flag: a wake-up written in between stays in the pipe.
+        with contextlib.suppress(BlockingIOError, OSError):
+            while os.read(self._wake_read, 4096):
+                pass
+        self._wake_pending = False
+
+    def _receive_commands(self) -> None:
+        command = self._command
+        while True:
+            try:
+                frames = command.recv_multipart(zmq.NOBLOCK)
+            except zmq.Again:
+                return
+            except zmq.ZMQError as exc:
+                log.error("command socket receive failed: %s", exc)
+                return
+            envelope, body = _split_envelope(frames)
+            answered = self._parse(envelope, body)
+            if answered is not None:
+                self._send_reply(envelope, *answered)
+
+    def _parse(self, envelope: list[bytes], body: list[bytes]) -> tuple[int | None, Reply] | None:
+        """Queue a well-formed command for the tick (None), or the reply the link thread sends itself."""
+        if len(body) != 1:
+            return None, Reply.refuse(f"a command is one message frame, got {len(body)}")
+        raw = body[0]
+        try:
+            request_id, kind, args = codec.decode_request(raw)
+        except CommandRejected as exc:
+            return codec.peek_request_id(raw), Reply.refuse(exc.reason, field=exc.field)
+        if kind is CommandKind.REPLAY:
+            return request_id, self._replay_reply(args)
+        if kind is CommandKind.ESTOP:
+            reason = args.get("reason")
+            text = reason[:200] if isinstance(reason, str) and reason else "emergency stop"
+            stop_reply = self.trigger_estop(text, source="command socket", queue=False)  # queued below
+            applied = stop_reply.ok and stop_reply.data.get("stopped") is True
+            stop_args: dict[str, Any] = {"reason": text, "source": "command", "applied": applied}
+            override = None if stop_reply.ok else stop_reply
+            # Ahead of every command waiting, as a stop on the estop socket is.
+            self._inbox.appendleft(_Request(envelope, request_id, kind, stop_args, override))
+            return None
+        if len(self._inbox) >= INBOX_LIMIT:
+            return request_id, Reply.refuse(
+                f"{kind.value}: the controller has {INBOX_LIMIT} commands waiting; try again", field="kind"
+            )
+        self._inbox.append(_Request(envelope, request_id, kind, args))
+        return None
+
+    def _send_reply(self, envelope: list[bytes], request_id: int | None, reply: Reply) -> None:
+        if not envelope:
+            return
+        try:
+            self._command.send_multipart([*envelope, codec.encode_reply(request_id, reply)], zmq.NOBLOCK)
+        except zmq.ZMQError:
+            self.dropped_messages += 1  # requester gone or too slow; it will time out and retry
+
+    def _send_outgoing(self) -> None:
+        """The replies and telemetry batches the loop handed over, in the order it did."""
+        outbox, batches = self._outbox, self._batches
+        while outbox:
+            self._send_reply(*outbox.popleft())
+        while batches:
+            self._send_batch(batches.popleft())
+            self._batches_sent += 1
+
     # -- telemetry (loop thread) -------------------------------------------------------------------
 
     def publish(self, sample: TelemetrySample) -> None:
-        """Keep the sample for replay and send it, batched by age and by count.
+        """Hand the sample to the link thread, batched by age and by count.
 
         The batch goes out as soon as its oldest sample is `max_batch_age_s` old by the tick clock
         (`t_s`; half a tick early, so float rounding never holds it one tick more) or holds
         `batch_samples`: at 200 Hz with the default 5 ms a sample waits at most one tick, at 1 kHz
         six samples go in one message. A clock that went backwards (a restarted loop) sends at once.
+        The link thread packs the rows, keeps them in the ring buffer for replay and sends them.
 
         Raises ValueError if `sample.seq` does not increase: sequence numbers are the recorder's
         only way to detect loss.
         """
-        packed = codec.pack_row(sample)
-        self.ring.append(sample.seq, packed)
+        seq = sample.seq
+        if seq <= self._last_seq or seq < 0:
+            raise ValueError(f"seq={seq} must be greater than the last one, {self._last_seq}, and >= 0")
+        self._last_seq = seq
         pending = self._pending
         if not pending:
-            self._pending_first_seq = sample.seq
             self._pending_first_t_s = sample.t_s
-        pending.append(packed)
+        pending.append(sample)
         age_s = sample.t_s - self._pending_first_t_s + 5e-7 * sample.period_us
         if len(pending) >= self.batch_samples or not 0.0 <= age_s < self.max_batch_age_s:
             self.flush()
 
     def flush(self) -> None:
-        """Send the samples not yet sent (PUB never blocks: a slow subscriber loses, then replays)."""
+        """Hand the samples not yet sent to the link thread now."""
         if not self._pending:
             return
-        message = codec.batch_message(self.stream_id, self._pending_first_seq, self._pending)
+        self._batches.append(self._pending)
+        self._batches_handed += 1
         self._pending = []
+        self._wake()
+
+    def wait_sent(self, timeout_s: float = 2.0) -> bool:
+        """Flush, then wait until the link thread has sent every batch handed over (shutdown, tests)."""
+        self.flush()
+        deadline = time.monotonic() + timeout_s
+        while self._batches_sent < self._batches_handed:
+            if time.monotonic() > deadline or not self._worker.is_alive():
+                return False
+            time.sleep(0.0005)
+        return True
+
+    # -- telemetry (link thread) -------------------------------------------------------------------
+
+    def _send_batch(self, samples: _Batch) -> None:
+        """Pack, keep for replay, send (PUB never blocks: a slow subscriber loses, then replays)."""
+        rows = [codec.pack_row(sample) for sample in samples]
+        ring = self.ring
+        for sample, row in zip(samples, rows, strict=True):
+            ring.append(sample.seq, row)
+        message = codec.batch_message(self.stream_id, samples[0].seq if samples else 0, rows)
         try:
             self._telemetry.send(message, zmq.NOBLOCK)
         except zmq.ZMQError:
             self.dropped_messages += 1
 
+    def send_empty_batch(self) -> None:
+        """An empty batch: the stream id and no sample, which lets a new subscriber see it has joined."""
+        self._batches.append([])
+        self._batches_handed += 1
+        self._wake()
+
     def replay(self, from_seq: int, to_seq: int) -> list[TelemetrySample]:
-        """Samples from_seq..to_seq (inclusive) still in the ring buffer."""
+        """Samples from_seq..to_seq (inclusive) still in the ring buffer (once the link thread is idle)."""
         rows: list[bytes] = []
         seq = from_seq
         while seq <= to_seq:
@@ -381,12 +547,18 @@ class LinkServer:
             return
         self._closed = True
         self.flush()
+        self._worker.closing.set()
+        self._wake_pending = False
+        self._wake()
+        self._worker.join(timeout=2.0)
         self._listener.close()
         self._listener.join(timeout=2.0)
         self._command.close(linger=0)
         self._telemetry.close(linger=0)
         if self._own_context:
             self._ctx.term()
+        os.close(self._wake_read)
+        os.close(self._wake_write)
 
     def __enter__(self) -> LinkServer:
         return self

@@ -299,3 +299,22 @@ def test_quick_stop_replaces_the_queued_command(master: EposMaster, sim: Simulat
     finally:
         listener.shutdown()
     assert sim.value(obj.CONTROLWORD) == 0x02
+
+
+def test_a_quick_stop_is_never_followed_by_an_older_command(
+    master: EposMaster, sim: SimulatedEpos, channel: str
+) -> None:
+    """A quick stop after the tick's burst goes behind it, and the next SYNC carries it again."""
+    master.boot()
+    listener = can.Bus(interface="virtual", channel=channel)
+    try:
+        master.write_command(DriveCommand(0x0F, 3000))
+        master.sync()
+        master.quick_stop_now()
+        enable = (0x201, struct.pack("<Hi", 0x0F, 3000))
+        quick_stop = (0x201, struct.pack("<Hi", 0x02, 0))
+        assert _tick_frames(listener) == [enable, (0x77F, b"\x05"), (0x080, b""), quick_stop]
+        master.sync()
+        assert _tick_frames(listener) == [quick_stop, (0x080, b"")]
+    finally:
+        listener.shutdown()

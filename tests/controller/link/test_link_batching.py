@@ -32,7 +32,7 @@ class _Wire:
         self._sock.connect(server.endpoints.telemetry)
         deadline = time.monotonic() + 5.0
         while time.monotonic() < deadline:  # PUB drops everything before the subscription lands
-            server._telemetry.send(codec.batch_message(server.stream_id, 0, []))
+            server.send_empty_batch()
             if self._sock.poll(20):
                 self.messages()
                 return

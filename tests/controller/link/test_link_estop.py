@@ -111,23 +111,24 @@ def test_estop_without_a_controller_times_out_with_a_reason() -> None:
     assert c.resets == 2
 
 
-def test_the_estop_listener_is_offered_for_real_time_priority(server: LinkServer) -> None:
-    """app.controller_threads raises it with the loop: a normal-priority thread that holds the GIL
+def test_the_link_threads_are_offered_for_real_time_priority(server: LinkServer) -> None:
+    """app.controller_threads raises them with the loop: a normal-priority thread that holds the GIL
     while preempted by other load stalls the loop and its heartbeat."""
     import os
 
     from controller.loop import RealtimeOptions, RealtimeSession
 
-    (listener,) = server.threads
-    assert listener.is_alive() and listener.name == "genu-estop"
-    tid = listener.native_id
-    assert tid is not None
-    before = os.sched_getscheduler(tid)
-    session = RealtimeSession(RealtimeOptions(companion_fifo_priority=5, manage_gc=False), server.threads)
+    threads = server.threads
+    assert [t.name for t in threads] == ["genu-estop", "genu-link"]
+    assert all(t.is_alive() for t in threads)
+    tids = [t.native_id for t in threads]
+    assert None not in tids
+    before = [os.sched_getscheduler(tid) for tid in tids if tid is not None]
+    session = RealtimeSession(RealtimeOptions(companion_fifo_priority=5, manage_gc=False), threads)
     session.enter()
     try:
         if session.companions_raised:
-            assert os.sched_getscheduler(tid) == os.SCHED_FIFO
+            assert all(os.sched_getscheduler(tid) == os.SCHED_FIFO for tid in tids if tid is not None)
     finally:
         session.exit()
-    assert os.sched_getscheduler(tid) == before
+    assert [os.sched_getscheduler(tid) for tid in tids if tid is not None] == before

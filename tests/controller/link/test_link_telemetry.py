@@ -8,7 +8,7 @@ from typing import Any
 
 import pytest
 
-from controller.link import LinkClient, LinkEndpoints, LinkServer, TelemetryRing, TelemetrySubscriber, codec
+from controller.link import LinkClient, LinkEndpoints, LinkServer, TelemetryRing, TelemetrySubscriber
 from controller.link.messages import TelemetrySample
 
 Loop = Callable[..., Any]
@@ -30,7 +30,7 @@ def _connect(server: LinkServer, sample: Sample, **options: Any) -> TelemetrySub
     deadline = time.monotonic() + 5.0
     while time.monotonic() < deadline:
         # an empty batch carries no sample and no sequence number, only the stream id
-        server._telemetry.send(codec.batch_message(server.stream_id, 0, []))
+        server.send_empty_batch()
         assert sub.receive(0.02) == []
         if sub.received_messages > 0:
             return sub
@@ -124,6 +124,7 @@ def test_replay_in_chunks_recovers_a_long_gap(handler: Any, run_loop: Loop, samp
     with LinkServer(LinkEndpoints.loopback_any()) as server:
         for seq in range(3000):
             server.publish(sample(seq))  # no subscriber yet: all of these are gone from the stream
+        assert server.wait_sent()
         sub = _connect(server, sample, expect_seq=0)
         server.publish(sample(3000))
         server.flush()
