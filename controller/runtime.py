@@ -9,7 +9,10 @@ One tick, in this order (see docs/architecture.md):
    CiA 402 state is stepped towards what the supervisor allows;
 5. the RPDO (controlword, target velocity) is written and SYNC sent: the drive applies it and
    answers with the next TPDO set;
-6. the tick's telemetry sample is published and kept in the ring buffer.
+6. the tick's telemetry sample is handed to the link thread, which sends it and keeps it in the
+   ring buffer.
+
+The CAN frames are the tick's only socket I/O: the link thread does the rest (docs/architecture.md).
 
 The same code runs against the real EPOS and the simulated one: only the CAN bus differs.
 """
@@ -225,11 +228,15 @@ class ControllerRuntime:
         feedback = self._tick_feedback
         assert feedback is not None  # the hook runs only inside tick()
         now = self._clock()
-        emcy = self.drive.emcy_codes
+        drive = self.drive
+        emcy = drive.emcy_codes
         new_emcy = _NO_EMCY
         if len(emcy) != self._emcy_seen:  # rare: only then build the tuple of new codes
             new_emcy = tuple(c for c in emcy[self._emcy_seen :] if c != 0)
             self._emcy_seen = len(emcy)
+        supervisor = self.supervisor
+        # By keyword on purpose: a positional build would be about 2 us cheaper, and one slip in
+        # the order would feed the supervisor the wrong signal without any error.
         inputs = SafetyInputs(
             mode=self.chain.mode,
             knee_angle_rad=sensed.knee_angle_rad,
@@ -241,11 +248,11 @@ class ControllerRuntime:
             desired_torque_nm=tau_d,
             motor_velocity_command_rpm=0.0,  # clamped after the torque controller, see tick()
             feedback_fresh=feedback.fresh,
-            time_since_drive_heartbeat_s=self.drive.time_since_drive_heartbeat_s(),
+            time_since_drive_heartbeat_s=drive.time_since_drive_heartbeat_s(),
             consecutive_overruns=self._tick_consecutive_overruns,
             time_since_console_s=now - self._last_console_s,
             time_since_backend_s=now - self._last_backend_s,
-            session_active=self.supervisor.state in MOVING_STATES,
+            session_active=supervisor.state in MOVING_STATES,
             enable_requested=False,
             # The runtime exists only once boot() wrote and read back every drive parameter.
             drive_verified=True,
@@ -256,7 +263,7 @@ class ControllerRuntime:
             motor_velocity_rpm=sensed.motor_velocity_rpm,
             feedback_wait_s=self._tick_feedback_wait_s,
         )
-        safety = self.supervisor.check(inputs)
+        safety = supervisor.check(inputs)
         self._safety = safety
         return safety.allowed_torque_nm
 
@@ -367,12 +374,16 @@ class ControllerRuntime:
     def _follow_safety(self, safety: SafetyOutput) -> None:
         """The chain runs its torque loop only while the supervisor lets the drive run."""
         run = safety.drive_action is DriveAction.RUN and self.drive.state is DriveState.OPERATION_ENABLED
-        if run and not self.chain.enabled:
-            self.chain.enable()
-        elif not run and self.chain.enabled:
-            self.chain.disable()
-        for record in safety.new_faults:
-            log.warning("fault %s: %s", record.code.value, record.message)
+        chain = self.chain
+        enabled = chain.enabled
+        if run and not enabled:
+            chain.enable()
+        elif not run and enabled:
+            chain.disable()
+        new_faults = safety.new_faults
+        if new_faults:  # the usual tick has none
+            for record in new_faults:
+                log.warning("fault %s: %s", record.code.value, record.message)
 
     def _publish(
         self, start: TickStart, out: TickOutput, safety: SafetyOutput, rpm: float, feedback: DriveFeedback

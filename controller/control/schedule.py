@@ -19,6 +19,8 @@ from typing import Any
 
 from controller.control.gait_reference import GaitReference
 from controller.control.impedance import MAX_DAMPING_NM_S_PER_RAD, MAX_STIFFNESS_NM_PER_RAD
+from controller.control.records import builder
+from controller.control.reference_sampler import ReferenceSampler
 from controller.errors import CommandRejected
 from controller.settings import DEVICE_KNEE_MAX_RAD, DEVICE_KNEE_MIN_RAD
 
@@ -235,6 +237,11 @@ class ImpedanceTarget:
     phase_index: int
 
 
+_make_target = builder(ImpedanceTarget)
+_EQUILIBRIUM = ReferenceKind.EQUILIBRIUM
+_isfinite = math.isfinite
+
+
 class ScheduleFollower:
     """Per tick: the active phase's (k_v, b_v, theta_d, dtheta_d), with rate-limited transitions.
 
@@ -242,8 +249,27 @@ class ScheduleFollower:
     blends from where it was to the new reference, both over the new phase's `transition_s`.
     """
 
+    # `follow` runs every tick: the schedule's phases and their end points are kept as plain tuples,
+    # the reference is evaluated by a ReferenceSampler and the target built with records.builder.
+    __slots__ = (
+        "_b",
+        "_b_from",
+        "_duration_s",
+        "_elapsed_s",
+        "_ends",
+        "_index",
+        "_k",
+        "_k_from",
+        "_last",
+        "_phases",
+        "_reference",
+        "_sampler",
+        "_schedule",
+        "_theta_from",
+    )
+
     def __init__(self, schedule: StiffnessSchedule, reference: GaitReference) -> None:
-        self._schedule = schedule
+        self._use_schedule(schedule)
         self.reference = reference
         self._index: int | None = None
         self._k = 0.0
@@ -256,12 +282,26 @@ class ScheduleFollower:
         self._last: ImpedanceTarget | None = None
 
     @property
+    def reference(self) -> GaitReference:
+        return self._reference
+
+    @reference.setter
+    def reference(self, reference: GaitReference) -> None:
+        self._reference = reference
+        self._sampler = ReferenceSampler(reference)
+
+    @property
     def schedule(self) -> StiffnessSchedule:
         return self._schedule
 
+    def _use_schedule(self, schedule: StiffnessSchedule) -> None:
+        self._schedule = schedule
+        self._phases = schedule.phases
+        self._ends = tuple(p.end_percent for p in schedule.phases)
+
     def set_schedule(self, schedule: StiffnessSchedule) -> None:
         """Replace the schedule; the next tick transitions from the present values."""
-        self._schedule = schedule
+        self._use_schedule(schedule)
         self._index = None if self._last is None else -1
 
     def reset(self) -> None:
@@ -269,49 +309,59 @@ class ScheduleFollower:
         self._index = None
         self._last = None
 
-    def _target_reference(self, phase: PhaseSpec, progress: float) -> tuple[float, float]:
-        if phase.reference is ReferenceKind.EQUILIBRIUM:
-            assert phase.equilibrium_angle_rad is not None  # validated by PhaseSpec
-            return phase.equilibrium_angle_rad, 0.0
-        return self.reference.angle_rad(progress), self.reference.velocity_rad_per_s(progress)
-
     def follow(self, progress: float, dt_s: float) -> ImpedanceTarget:
-        if not (math.isfinite(progress) and math.isfinite(dt_s) and dt_s >= 0.0):
+        if not (_isfinite(progress) and _isfinite(dt_s) and dt_s >= 0.0):
             raise CommandRejected(
                 f"progress={progress}, dt_s={dt_s}: must be finite (dt_s >= 0)", field="progress"
             )
-        index = self._schedule.index_at(progress)
-        phase = self._schedule.phases[index]
-        theta_t, dtheta_t = self._target_reference(phase, progress)
-        if self._index is None or self._last is None:
+        # StiffnessSchedule.index_at, on the cached end points (same comparisons).
+        percent = (progress % 1.0) * 100.0
+        ends = self._ends
+        index = len(ends) - 1
+        for i, end in enumerate(ends):
+            if percent < end:
+                index = i
+                break
+        phase = self._phases[index]
+        if phase.reference is _EQUILIBRIUM:
+            theta_t = phase.equilibrium_angle_rad
+            assert theta_t is not None  # validated by PhaseSpec
+            dtheta_t = 0.0
+        else:
+            theta_t, dtheta_t = self._sampler.sample(progress)
+        last = self._last
+        if self._index is None or last is None:
             # First tick: start at the phase's values.
             self._index = index
             self._duration_s = 0.0
             self._elapsed_s = 0.0
-            out = ImpedanceTarget(
+            out = _make_target(
                 phase.stiffness_nm_per_rad, phase.damping_nm_s_per_rad, theta_t, dtheta_t, index
             )
             self._last = out
             return out
         if index != self._index:
-            last = self._last
             self._index = index
             self._k_from, self._b_from = last.stiffness_nm_per_rad, last.damping_nm_s_per_rad
             self._theta_from = last.reference_angle_rad
-            self._elapsed_s = 0.0
-            self._duration_s = phase.transition_s
+            elapsed = self._elapsed_s = 0.0
+            duration = self._duration_s = phase.transition_s
         else:
-            self._elapsed_s += dt_s
-        if self._duration_s > 0.0 and self._elapsed_s < self._duration_s:
-            w = self._elapsed_s / self._duration_s
-            k = self._k_from + w * (phase.stiffness_nm_per_rad - self._k_from)
-            b = self._b_from + w * (phase.damping_nm_s_per_rad - self._b_from)
-            theta = self._theta_from + w * (theta_t - self._theta_from)
+            elapsed = self._elapsed_s = self._elapsed_s + dt_s
+            duration = self._duration_s
+        if duration > 0.0 and elapsed < duration:
+            w = elapsed / duration
+            k_from = self._k_from
+            b_from = self._b_from
+            theta_from = self._theta_from
+            k = k_from + w * (phase.stiffness_nm_per_rad - k_from)
+            b = b_from + w * (phase.damping_nm_s_per_rad - b_from)
+            theta = theta_from + w * (theta_t - theta_from)
             # The blend's own rate plus the weighted target rate.
-            dtheta = w * dtheta_t + (theta_t - self._theta_from) / self._duration_s
-            out = ImpedanceTarget(k, b, theta, dtheta, index)
+            dtheta = w * dtheta_t + (theta_t - theta_from) / duration
+            out = _make_target(k, b, theta, dtheta, index)
         else:
-            out = ImpedanceTarget(
+            out = _make_target(
                 phase.stiffness_nm_per_rad, phase.damping_nm_s_per_rad, theta_t, dtheta_t, index
             )
         self._last = out

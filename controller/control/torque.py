@@ -124,6 +124,10 @@ class _ErrorDrivenController:
         self._kind = kind
         self._k = feedback
         self._pre = prefilter
+        # For update(), every tick: the input check's bound and K's generated step function (the
+        # one DiscreteStateSpace.step calls), so the tick makes one call for K rather than two.
+        self._max_dt_s = 10.0 * feedback.dt_s
+        self._k_step = feedback._step
         self._k_matrices = (feedback.A, feedback.B, feedback.C, feedback.D)
         self._pre_matrices = (
             None if prefilter is None else (prefilter.A, prefilter.B, prefilter.C, prefilter.D)
@@ -138,12 +142,15 @@ class _ErrorDrivenController:
         return self._k.dt_s
 
     def update(self, desired_torque_nm: float, measured_torque_nm: float, dt: float) -> float:
-        k = self._k
         # One combined test per tick; the detailed checks name the culprit when it fails.
-        if not (_isfinite(desired_torque_nm) and _isfinite(measured_torque_nm) and 0.0 < dt <= 10.0 * k.dt_s):
-            _check_inputs(desired_torque_nm, measured_torque_nm, dt, k.dt_s)
+        if not (
+            _isfinite(desired_torque_nm) and _isfinite(measured_torque_nm) and 0.0 < dt <= self._max_dt_s
+        ):
+            _check_inputs(desired_torque_nm, measured_torque_nm, dt, self._k.dt_s)
         pre = self._pre
-        u = k.step((desired_torque_nm if pre is None else pre.step(desired_torque_nm)) - measured_torque_nm)
+        u = self._k_step(
+            self._k, (desired_torque_nm if pre is None else pre.step(desired_torque_nm)) - measured_torque_nm
+        )
         if u > MOTOR_MAX_SPEED_RPM:
             return MOTOR_MAX_SPEED_RPM
         if u < -MOTOR_MAX_SPEED_RPM:
