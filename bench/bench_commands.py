@@ -1,6 +1,6 @@
 """Loop-thread time of each link command on the real controller, beside the tick period.
 
-The controller's commands are polled and handled on the control loop's thread (runtime `tick()` ->
+The controller's commands are handled on the control loop's thread (runtime `tick()` ->
 `LinkServer.poll` -> `ControllerRuntime.handle`), so a command that computes, builds or starts
 something stalls the tick. As bench/bench_loop.py does, `genu sim` runs as a subprocess (a held leg)
 and this process builds what `genu controller` builds (controller/app.py: EposMaster,
@@ -13,7 +13,8 @@ RESET_FAULT, START_TEST {result} (the frequency response travels in the reply) a
 STOP).
 
 Per command kind: the loop thread's CPU time (thread_time) in `handle()`, p50 and max, and the
-whole `poll()` that carried it (decode, handle, encode and send the reply), p50 and max; wall
+whole `poll()` that carried it (take it from the link thread's queue, handle, queue the reply and
+wake the link thread, which decodes requests and encodes and sends replies itself), p50 and max; wall
 times are left out (the client runs in this process and takes the interpreter from the loop
 thread). Anchor: one tick period; a tenth of it is the budget the issue sets for a command.
 
