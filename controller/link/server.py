@@ -60,9 +60,11 @@ INBOX_LIMIT = 256
 #: How often the link thread looks at its closing flag when nothing arrives, ms.
 _IDLE_POLL_MS = 50
 
-#: Longest a telemetry sample waits in the controller for its batch: one tick at 200 Hz, so the
-#: console's latency target (issue 8: p95 <= 50 ms from tick to chart) is not spent here.
-DEFAULT_MAX_BATCH_AGE_S = 0.005
+#: Longest a telemetry sample waits in the controller for its batch: less than a tick at 200 Hz, so
+#: there every sample leaves at once (the console shows every other one: a batch of two delayed the
+#: shown one by a whole tick, 5 ms of the console's 50 ms budget, issue 8); at 1 kHz three samples
+#: share a message. Sending costs the link thread, not the tick.
+DEFAULT_MAX_BATCH_AGE_S = 0.002
 
 
 def _split_envelope(frames: list[bytes]) -> tuple[list[bytes], list[bytes]]:
@@ -452,8 +454,8 @@ class LinkServer:
 
         The batch goes out as soon as its oldest sample is `max_batch_age_s` old by the tick clock
         (`t_s`; half a tick early, so float rounding never holds it one tick more) or holds
-        `batch_samples`: at 200 Hz with the default 5 ms a sample waits at most one tick, at 1 kHz
-        six samples go in one message. A clock that went backwards (a restarted loop) sends at once.
+        `batch_samples`: at 200 Hz with the default 2 ms every sample goes at once, at 1 kHz three
+        samples go in one message. A clock that went backwards (a restarted loop) sends at once.
         The link thread packs the rows, keeps them in the ring buffer for replay and sends them.
 
         Raises ValueError if `sample.seq` does not increase: sequence numbers are the recorder's

@@ -1,5 +1,6 @@
 """Telemetry batching: a batch leaves the controller when its oldest sample is `max_batch_age_s`
-old by the tick clock (one tick at 200 Hz) or when it holds `batch_samples`, whichever comes first."""
+old by the tick clock (2 ms: at 200 Hz every sample at once) or when it holds `batch_samples`,
+whichever comes first."""
 
 from __future__ import annotations
 
@@ -66,16 +67,32 @@ def wire_and_server() -> Iterator[tuple[_Wire, LinkServer]]:
     server.close()
 
 
-def test_at_200_hz_a_sample_waits_at_most_one_tick(wire_and_server: tuple[_Wire, LinkServer]) -> None:
+def test_at_200_hz_every_sample_goes_at_once(wire_and_server: tuple[_Wire, LinkServer]) -> None:
     wire, server = wire_and_server
     seen: list[list[int]] = []
     for seq in range(20):
         server.publish(_at(seq, 200.0))
-        got = wire.messages(wait_s=2.0 if seq % 2 else 0.0)
-        if seq % 2 == 0:
-            assert got == [], f"sample {seq} went out before its batch was a tick old"
+        got = wire.messages(wait_s=2.0)
+        assert got == [[seq]], f"sample {seq} waited for a batch"
         seen += got
-    assert seen == [[s, s + 1] for s in range(0, 20, 2)]
+    assert seen == [[s] for s in range(20)]
+
+
+def test_a_longer_age_holds_a_sample_until_its_batch_is_due() -> None:
+    server = _server(max_batch_age_s=0.005)
+    wire = _Wire(server)
+    try:
+        seen: list[list[int]] = []
+        for seq in range(20):
+            server.publish(_at(seq, 200.0))
+            got = wire.messages(wait_s=2.0 if seq % 2 else 0.05)
+            if seq % 2 == 0:
+                assert got == [], f"sample {seq} went out before its batch was a tick old"
+            seen += got
+        assert seen == [[s, s + 1] for s in range(0, 20, 2)]
+    finally:
+        wire.close()
+        server.close()
 
 
 def test_at_1_khz_batches_are_bounded_by_age(wire_and_server: tuple[_Wire, LinkServer]) -> None:
@@ -87,7 +104,7 @@ def test_at_1_khz_batches_are_bounded_by_age(wire_and_server: tuple[_Wire, LinkS
     deadline = time.monotonic() + 5.0
     while sum(map(len, got)) < 60 and time.monotonic() < deadline:
         got += wire.messages(wait_s=0.1)
-    assert [len(m) for m in got] == [6] * 10  # the oldest of each is 5 ms old when it leaves
+    assert [len(m) for m in got] == [3] * 20  # the oldest of each is 2 ms old when it leaves
     assert [s for m in got for s in m] == list(range(60))
 
 
