@@ -17,7 +17,8 @@ figure is a time on this machine's wall clock minus that. The hops of the chart'
    every sample that arrived before it is on the canvas).
 
 Page times are performance.timeOrigin + performance.now(); the page clock's offset from the host
-clock is measured (page clock read between two host clock reads) and removed.
+clock is measured NTP-style (many page clock reads, each between two host clock reads; the one with
+the shortest round trip is kept, before and after the window) and removed.
 
 The 3D view is counted twice. On the wire: the bench connects its own viser client (it decodes the
 messages but renders nothing) and counts the distinct poses the server sent per second, with their
@@ -44,6 +45,8 @@ import tempfile
 import threading
 import time
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -61,6 +64,8 @@ LATENCY_TARGET_P95_MS = 50.0
 VIEW_RATE_TARGET_HZ = 30.0
 CHART_FPS_TARGET = 30.0
 WARM_UP_S = 3.0
+#: Page clock reads for the clock offset, before and after the measured window.
+CLOCK_READS = 40
 
 #: In the console: arrival of each /api/live sample, per message its newest sample with the backend's
 #: times, and per knee-angle chart draw the samples it drew. In the 3D view's frame: each distinct
@@ -329,10 +334,15 @@ class _Ticks:
         self._sub.close()
 
 
-def _clock_offset_ms(page: Any) -> tuple[float, float]:
-    """(page clock - host clock, uncertainty) in ms: the best of a few bracketed reads."""
+def _clock_offset_ms(page: Any, reads: int = CLOCK_READS) -> tuple[float, float]:
+    """(page clock - host clock, uncertainty) in ms, NTP-style: the page clock is read between two
+    host clock reads, many times, and the read with the shortest round trip is kept. Its page read
+    lies somewhere inside that round trip, so the offset is the page time minus the round trip's
+    midpoint, within half the round trip. A read that waited in the busy page's task queue comes
+    back late and biased (the page read sits near the end of its round trip); the shortest did not
+    wait, which is why one short read beats the average of many."""
     best: tuple[float, float] | None = None
-    for _ in range(7):
+    for _ in range(reads):
         before = time.time()
         page_ms = float(page.evaluate("performance.timeOrigin + performance.now()"))
         after = time.time()
@@ -343,15 +353,84 @@ def _clock_offset_ms(page: Any) -> tuple[float, float]:
     return best
 
 
+def _view_isolated(browser: Any, view_url: str) -> bool:
+    """Whether chromium runs the 3D view's frame in a renderer process of its own: an out-of-process
+    iframe is a target of its own in the DevTools protocol (an in-process one is not)."""
+    cdp = browser.new_browser_cdp_session()
+    try:
+        targets = cdp.send("Target.getTargets")["targetInfos"]
+    finally:
+        cdp.detach()
+    return any(t["type"] == "iframe" and str(t["url"]).startswith(view_url) for t in targets)
+
+
 def _percentile(values: list[float], q: float) -> float:
     return float(np.percentile(values, q)) if values else math.nan
+
+
+@dataclass(frozen=True)
+class _Window:
+    """What the page and the 3D view's frame noted during the measured window."""
+
+    t0_unix_s: float
+    t1_unix_s: float
+    bench: dict[str, Any]
+    shown: list[list[float]]
+    wire_poses: list[tuple[int, float, float]]
+    clock_before_ms: tuple[float, float]
+    clock_after_ms: tuple[float, float]
+    view_isolated: bool
+
+
+def _watch(stack: _Stack, session_id: int, seconds: float, view_3d: bool, wire: _ViewWire | None) -> _Window:
+    """Sign in, open the live session screen in headless chromium and note `seconds` of it."""
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=UNTHROTTLED_ARGS)
+        try:
+            context = browser.new_context(viewport={"width": 1280, "height": 800}, base_url=stack.base_url)
+            context.add_init_script(PAGE_JS)
+            page = context.new_page()
+            page.set_default_timeout(60_000)
+            page.goto("/")
+            page.get_by_label("User name").fill(stack.username)
+            page.get_by_label("Password").fill(stack.password)
+            page.get_by_role("button", name="Sign in").click()
+            page.get_by_role("heading", name="Patients", exact=True).wait_for()
+            page.goto(f"/#/sessions/{session_id}/live")
+            frame = None
+            isolated = False
+            if view_3d:
+                view = page.get_by_test_id("knee-view")
+                view.wait_for()
+                frame = view.element_handle().content_frame()
+                assert frame is not None
+            else:
+                page.get_by_test_id("chart-angle").wait_for()
+            page.wait_for_timeout(WARM_UP_S * 1000)
+            if frame is not None:
+                isolated = _view_isolated(browser, frame.url)
+            clock_before = _clock_offset_ms(page)
+            page.evaluate("Object.assign(window.__bench, {drawn: [], arrived: [], messages: [], draws: 0})")
+            if frame is not None:
+                frame.evaluate("window.__view.shown = []")
+            t0 = time.time()
+            wire_start = len(wire.poses) if wire is not None else 0
+            page.wait_for_timeout(seconds * 1000)
+            t1 = time.time()
+            wire_poses = list(wire.poses[wire_start:]) if wire is not None else []
+            bench: dict[str, Any] = page.evaluate("window.__bench")
+            shown: list[list[float]] = [] if frame is None else frame.evaluate("window.__view.shown")
+            clock_after = _clock_offset_ms(page)
+        finally:
+            browser.close()
+    return _Window(t0, t1, bench, shown, wire_poses, clock_before, clock_after, isolated)
 
 
 def run(seconds: float = 20.0, view_3d: bool = True) -> list[Figure]:
     """`view_3d=False` runs the backend without its 3D view (the console then says so): the
     chart latency without the 3D view's cost, for comparison."""
-    from playwright.sync_api import sync_playwright
-
     repo = Path(__file__).resolve().parents[1]
     if not (repo / "frontend" / "dist" / "index.html").exists():
         raise RuntimeError("build the console first: cd frontend && npm run build")
@@ -363,45 +442,10 @@ def run(seconds: float = 20.0, view_3d: bool = True) -> list[Figure]:
             ticks = _Ticks(stack.endpoints.telemetry)
             wire = _ViewWire(stack.viser_port) if view_3d else None
             session_id = _session(stack.base_url, stack.username, stack.password)
-            with sync_playwright() as pw:
-                browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=UNTHROTTLED_ARGS)
-                try:
-                    context = browser.new_context(
-                        viewport={"width": 1280, "height": 800}, base_url=stack.base_url
-                    )
-                    context.add_init_script(PAGE_JS)
-                    page = context.new_page()
-                    page.set_default_timeout(60_000)
-                    page.goto("/")
-                    page.get_by_label("User name").fill(stack.username)
-                    page.get_by_label("Password").fill(stack.password)
-                    page.get_by_role("button", name="Sign in").click()
-                    page.get_by_role("heading", name="Patients", exact=True).wait_for()
-                    page.goto(f"/#/sessions/{session_id}/live")
-                    frame = None
-                    if view_3d:
-                        view = page.get_by_test_id("knee-view")
-                        view.wait_for()
-                        frame = view.element_handle().content_frame()
-                        assert frame is not None
-                    else:
-                        page.get_by_test_id("chart-angle").wait_for()
-                    page.wait_for_timeout(WARM_UP_S * 1000)
-                    page.evaluate(
-                        "Object.assign(window.__bench, {drawn: [], arrived: [], messages: [], draws: 0})"
-                    )
-                    if frame is not None:
-                        frame.evaluate("window.__view.shown = []")
-                    t0 = time.time()
-                    wire_start = len(wire.poses) if wire is not None else 0
-                    page.wait_for_timeout(seconds * 1000)
-                    t1 = time.time()
-                    wire_poses = list(wire.poses[wire_start:]) if wire is not None else []
-                    bench: dict[str, Any] = page.evaluate("window.__bench")
-                    shown: list[list[float]] = [] if frame is None else frame.evaluate("window.__view.shown")
-                    offset_ms, offset_err_ms = _clock_offset_ms(page)
-                finally:
-                    browser.close()
+            # In a thread of its own: playwright's sync API refuses a thread that already runs one
+            # (a test session's own browser, say).
+            with ThreadPoolExecutor(1, thread_name_prefix="bench-live-browser") as pool:
+                window = pool.submit(_watch, stack, session_id, seconds, view_3d, wire).result()
             time.sleep(0.2)  # the last ticks' telemetry
             ticks.close()
             unix, link_arrived = ticks.unix_time_s, ticks.arrived_unix_s
@@ -412,8 +456,11 @@ def run(seconds: float = 20.0, view_3d: bool = True) -> list[Figure]:
             if ticks is not None:
                 ticks.close()
             stack.close()
-    window_s = t1 - t0
+    window_s = window.t1_unix_s - window.t0_unix_s
+    bench, shown, wire_poses, isolated = window.bench, window.shown, window.wire_poses, window.view_isolated
     messages: list[list[float]] = bench["messages"]
+    offset_ms, offset_err_ms = min(window.clock_before_ms, window.clock_after_ms, key=lambda c: c[1])
+    clock_drift_ms = window.clock_after_ms[0] - window.clock_before_ms[0]
 
     def page_ms(rows: list[list[float]], at: int) -> list[float]:
         return [
@@ -460,9 +507,11 @@ def run(seconds: float = 20.0, view_3d: bool = True) -> list[Figure]:
                 CHART_FPS_TARGET),
     ]  # fmt: skip
     if view_3d:
+        process = "a renderer process of its own" if isolated else "the console renderer process"
         view_condition = (
             f"{condition}; {len(wire_poses)} poses on the wire, {len(shown)} shown in the browser"
-            f" (software WebGL: the browser's rate is a floor set by this machine)"
+            f" (software WebGL: the browser's rate is a floor set by this machine);"
+            f" the view's frame in {process}"
         )
         if wire is not None and wire.error:
             view_condition += f"; the bench's viser client failed: {wire.error}"
@@ -484,7 +533,8 @@ def run(seconds: float = 20.0, view_3d: bool = True) -> list[Figure]:
             "page clock minus host clock",
             offset_ms,
             "ms",
-            f"measured to +/- {offset_err_ms:.1f} ms and removed from the latencies",
+            f"measured to +/- {offset_err_ms:.2f} ms (shortest of {CLOCK_READS} round trips before and after"
+            f" the window; they differ by {clock_drift_ms:+.2f} ms) and removed from the latencies",
             "none",
             math.nan,
         )

@@ -16,7 +16,11 @@ type Pose = components["schemas"]["PoseOut"];
  * The 3D view is a WebGL page; on the console's own site the browser runs it in the console's
  * renderer process, where a busy (or software-rendered) 3D frame delays the live charts. Naming the
  * same loopback server by its other name (127.0.0.1 <-> localhost) makes it another site, which the
- * browser isolates in its own process.
+ * browser isolates in its own process (`genu bench live` checks that it does: the frame is then a
+ * DevTools target of its own). The same holds on a clinic tablet's browser that isolates sites: the
+ * 3D view's JavaScript and WebGL calls run on another process's main thread, so a long 3D frame can
+ * never hold back a chart frame, a live sample or the emergency stop's click; the two share only
+ * the CPU.
  */
 export function isolatedViewUrl(url: string, consoleHost: string = window.location.hostname): string {
   try {

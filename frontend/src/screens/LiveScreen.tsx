@@ -1,4 +1,4 @@
-import { useEffect, useMemo, useState } from "react";
+import { memo, useEffect, useMemo, useRef, useState } from "react";
 import { api, call } from "../api/client";
 import { ApiError, messageOf, sentence } from "../api/errors";
 import type { ControlMode, DeviceKind, GaitTiming, Session, TorqueController } from "../api/types";
@@ -7,6 +7,7 @@ import { ESTOP_EVENT } from "../components/EmergencyStop";
 import { LiveKneeView } from "../components/KneeView";
 import { Field, FormErrors, Loading, Notice } from "../components/ui";
 import { LiveChart, type LiveAxis, type LiveSeries } from "../live/LiveChart";
+import type { LiveConnection, LiveSample } from "../live/LiveConnection";
 import { useLive } from "../live/LiveContext";
 import { GAIT_PHASES, PHASE_LABELS, phaseLabel } from "../live/phases";
 import { LIMITS } from "../schedule/model";
@@ -196,15 +197,55 @@ function SessionSetup() {
   );
 }
 
-interface Readout {
-  knee: number;
-  ref: number;
-  tauD: number;
-  tau: number;
-  phase: string;
-  k: number;
-  b: number;
-}
+/** The live numbers: what each read-out shows of the newest sample. */
+const READOUTS: { label: string; show: (s: LiveSample) => string }[] = [
+  { label: "Knee angle", show: (s) => fmt(s.knee_angle_deg, "°") },
+  { label: "Reference", show: (s) => fmt(s.reference_angle_deg, "°") },
+  { label: "Desired torque", show: (s) => fmt(s.desired_torque_nm, "N·m", 2) },
+  { label: "Measured torque", show: (s) => fmt(s.measured_torque_nm, "N·m", 2) },
+  { label: "Gait phase", show: (s) => phaseLabel(s.gait_phase) },
+  { label: "Stiffness", show: (s) => fmt(s.stiffness_nm_per_rad, "N·m/rad", 0) },
+];
+
+/**
+ * The live numbers, 10 times a second (readable; the charts run at the display rate on their own).
+ * They are written straight into their text nodes: a React state here would re-render the whole
+ * live screen ten times a second on the main thread that also draws the charts and takes the stop.
+ */
+const LiveReadouts = memo(function LiveReadouts(props: { conn: LiveConnection }) {
+  const values = useRef<(HTMLDivElement | null)[]>([]);
+  useEffect(() => {
+    let shown: LiveSample | null = null;
+    const t = window.setInterval(() => {
+      const s = props.conn.latest;
+      if (!s || s === shown) return;
+      shown = s;
+      READOUTS.forEach((r, i) => {
+        const el = values.current[i];
+        const text = r.show(s);
+        if (el && el.textContent !== text) el.textContent = text;
+      });
+    }, 100);
+    return () => window.clearInterval(t);
+  }, [props.conn]);
+  return (
+    <div className="readouts" aria-live="off">
+      {READOUTS.map((r, i) => (
+        <div className="stat" key={r.label}>
+          <div className="stat-label">{r.label}</div>
+          <div
+            className="stat-value"
+            ref={(el) => {
+              values.current[i] = el;
+            }}
+          >
+            —
+          </div>
+        </div>
+      ))}
+    </div>
+  );
+});
 
 function LiveSession(props: { sessionId: number }) {
   const id = props.sessionId;
@@ -213,7 +254,6 @@ function LiveSession(props: { sessionId: number }) {
   const sessionQ = useAsync(() => call(api.GET("/api/sessions/{session_id}", pathP)), [id]);
   const [session, setSession] = useState<Session | null>(null);
   const [error, setError] = useState("");
-  const [readout, setReadout] = useState<Readout | null>(null);
   const [k, setK] = useState(25);
   const [b, setB] = useState(0);
   const [impErrors, setImpErrors] = useState<Record<string, string>>({});
@@ -240,16 +280,6 @@ function LiveSession(props: { sessionId: number }) {
       window.clearInterval(t);
     };
   }, [id, open]);
-
-  // Numbers at 10 Hz are readable; the charts run at the display rate on their own.
-  useEffect(() => {
-    const t = window.setInterval(() => {
-      const s = conn.latest;
-      if (!s) return;
-      setReadout({ knee: s.knee_angle_deg, ref: s.reference_angle_deg, tauD: s.desired_torque_nm, tau: s.measured_torque_nm, phase: s.gait_phase, k: s.stiffness_nm_per_rad, b: s.damping_nm_s_per_rad });
-    }, 100);
-    return () => window.clearInterval(t);
-  }, [conn]);
 
   async function control(action: "start" | "pause" | "stop") {
     setError("");
@@ -342,14 +372,7 @@ function LiveSession(props: { sessionId: number }) {
           <a href="#/device">device panel</a>.
         </Notice>
       ) : null}
-      <div className="readouts" aria-live="off">
-        <Stat label="Knee angle" value={fmt(readout?.knee, "°")} />
-        <Stat label="Reference" value={fmt(readout?.ref, "°")} />
-        <Stat label="Desired torque" value={fmt(readout?.tauD, "N·m", 2)} />
-        <Stat label="Measured torque" value={fmt(readout?.tau, "N·m", 2)} />
-        <Stat label="Gait phase" value={readout ? phaseLabel(readout.phase) : "—"} />
-        <Stat label="Stiffness" value={fmt(readout?.k, "N·m/rad", 0)} />
-      </div>
+      <LiveReadouts conn={conn} />
       <div className="live-grid">
         <div className="live-charts">{charts}</div>
         <aside className="live-side">
@@ -398,14 +421,5 @@ function LiveSession(props: { sessionId: number }) {
         </aside>
       </div>
     </section>
-  );
-}
-
-function Stat(props: { label: string; value: string }) {
-  return (
-    <div className="stat">
-      <div className="stat-label">{props.label}</div>
-      <div className="stat-value">{props.value}</div>
-    </div>
   );
 }
