@@ -29,6 +29,7 @@ class _Recorded:
         self.chunk_starts = chunks
         self.cpu_s = 0.5
         self.wall_s = 1.0
+        self.thread_cpu_s = {"genu-link": 0.0004 * len(starts)}  # 400 us of link thread per tick
 
 
 def _as_recorder(r: _Recorded) -> _Recorder:
@@ -53,6 +54,7 @@ def test_late_tick_counts_as_overrun_and_error() -> None:
     assert figures["cpu_load_percent"] == pytest.approx(50.0)
     assert figures["compute_cpu_p99_us"] == pytest.approx(160.0)
     assert figures["bus_io_p99_us"] == pytest.approx(50.0)
+    assert figures["link_thread_cpu_per_tick_us"] == pytest.approx(400.0)
 
 
 def test_console_refuses_wrong_arguments() -> None:
