@@ -29,7 +29,9 @@ the browser's 3D rate is a floor set by this machine's frame rate; the wire rate
 the server delivers.
 
 Targets (issue 8): tick to chart point p95 <= 50 ms; charts at >= 30 frames per second; the 3D
-view at >= 30 Hz from the newest sample.
+view at >= 30 Hz from the newest sample. `genu bench live` runs twice, with the 3D view and without
+it (the condition says which): on a machine that draws WebGL in software the difference is what the
+3D view's rendering takes from the charts.
 """
 
 from __future__ import annotations
