@@ -36,17 +36,14 @@ controller with that 0 rpm and blends tau_d in from zero, so it starts without a
 from __future__ import annotations
 
 import math
-from bisect import bisect_right
 from collections.abc import Callable
 from dataclasses import dataclass
 from enum import StrEnum
-from itertools import pairwise
 
 from controller.control.gait_phase import OnlineGaitPhase, TimedGaitPhase
-from controller.control.gait_reference import PERRY_PHASES, GaitReference
+from controller.control.gait_reference import GaitReference, phase_at
 from controller.control.impedance import ImpedanceParameters, impedance_torque_nm
 from controller.control.records import builder
-from controller.control.reference_sampler import ReferenceSampler
 from controller.control.schedule import ScheduleFollower, StiffnessSchedule
 from controller.control.sensing import SensedState, TorqueSensing
 from controller.control.torque import TorqueController
@@ -73,19 +70,6 @@ _TRANSPARENT = ControlMode.TRANSPARENT
 _VARIABLE_IMPEDANCE = ControlMode.VARIABLE_IMPEDANCE
 _FIXED_IMPEDANCE = ControlMode.FIXED_IMPEDANCE
 _isfinite = math.isfinite
-
-# gait_reference.phase_at as a bisection: the first Perry phase whose end exceeds the percentage is
-# bisect_right's insertion point in the (increasing) end points; past the last one (or NaN) it is
-# terminal swing, as there.
-_PERRY_ENDS_PERCENT = tuple(end for _phase, _start, end in PERRY_PHASES)
-_PERRY_BY_INDEX = (*(phase for phase, _start, _end in PERRY_PHASES), GaitPhase.TERMINAL_SWING)
-if not all(a < b for a, b in pairwise(_PERRY_ENDS_PERCENT)):  # bisection needs increasing ends
-    raise ConfigurationError(f"Perry phase ends {_PERRY_ENDS_PERCENT}: must increase")
-
-
-def _phase_at(progress: float) -> GaitPhase:
-    """gait_reference.phase_at (same result; tests/controller/control/test_chain_fast_paths.py)."""
-    return _PERRY_BY_INDEX[bisect_right(_PERRY_ENDS_PERCENT, (progress % 1.0) * 100.0)]
 
 
 @dataclass(frozen=True, slots=True)
@@ -144,14 +128,13 @@ class ControlChain:
         "_mode_transition_s",
         "_online",
         "_online_locked",
-        "_reference",
-        "_sampler",
         "_schedule",
         "_signal",
         "_signal_t0",
         "_timed",
         "dt_s",
         "gait_timing",
+        "reference",
         "sensing",
     )
 
@@ -204,15 +187,6 @@ class ControlChain:
         self._last_sensed: SensedState | None = None
 
     # -- configuration (called between ticks, from the command handler) ----------------------------
-
-    @property
-    def reference(self) -> GaitReference:
-        return self._reference
-
-    @reference.setter
-    def reference(self, reference: GaitReference) -> None:
-        self._reference = reference
-        self._sampler = ReferenceSampler(reference)  # fixed impedance's theta_d, dtheta_d
 
     @property
     def mode(self) -> ControlMode:
@@ -379,9 +353,7 @@ class ControlChain:
                 self._start_blend(self._last_desired_nm)
             self._online_locked = locked
         else:
-            # TimedGaitPhase.progress, inlined (same arithmetic).
-            timed = self._timed
-            progress = ((t_s - timed._t0) / timed.reference.cycle_time_s) % 1.0
+            progress = self._timed.progress(t_s)
 
         # Impedance target (k_v, b_v, theta_d, dtheta_d) and the mode's desired torque.
         finished = False
@@ -417,7 +389,7 @@ class ControlChain:
                 k_v = fixed.stiffness_nm_per_rad
                 b_v = fixed.damping_nm_s_per_rad
                 if self._fixed_angle is None:
-                    theta_d, dtheta_d = self._sampler.sample(progress)
+                    theta_d, dtheta_d = self.reference.angle_and_velocity(progress)
                 else:
                     theta_d, dtheta_d = self._fixed_angle, 0.0
             else:  # position hold
@@ -458,7 +430,7 @@ class ControlChain:
             enabled,
             mode,
             self._controller_kind,
-            _phase_at(progress)
+            phase_at(progress)
             if mode is _VARIABLE_IMPEDANCE or mode is _FIXED_IMPEDANCE or mode is _TRANSPARENT
             else None,
             progress,

@@ -18,6 +18,7 @@ swing.
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
 from dataclasses import dataclass
 
 import numpy as np
@@ -83,22 +84,24 @@ def _fit() -> tuple[float, tuple[float, ...], tuple[float, ...]]:
 _A0, _A, _B = _fit()
 
 
-def _raw_angle(progress: float) -> float:
+def _raw_angle_and_slope(progress: float) -> tuple[float, float]:
+    """(angle, d(angle)/d(progress) in rad per cycle) of the fitted series, from one set of harmonics.
+
+    The impedance modes need both every tick: cos(k w) and sin(k w) are evaluated once for the two
+    sums (12 trigonometric calls, not 24)."""
     w = 2.0 * math.pi * progress
     y = _A0
+    slope = 0.0
     for k in range(HARMONICS):
-        y += _A[k] * math.cos((k + 1) * w) + _B[k] * math.sin((k + 1) * w)
-    return y
+        c = math.cos((k + 1) * w)
+        s = math.sin((k + 1) * w)
+        y += _A[k] * c + _B[k] * s
+        slope += 2.0 * math.pi * (k + 1) * (-_A[k] * s + _B[k] * c)
+    return y, slope
 
 
-def _raw_slope(progress: float) -> float:
-    """d(angle)/d(progress), rad per cycle."""
-    w = 2.0 * math.pi * progress
-    y = 0.0
-    for k in range(HARMONICS):
-        m = 2.0 * math.pi * (k + 1)
-        y += m * (-_A[k] * math.sin((k + 1) * w) + _B[k] * math.cos((k + 1) * w))
-    return y
+def _raw_angle(progress: float) -> float:
+    return _raw_angle_and_slope(progress)[0]
 
 
 _GRID = np.linspace(0.0, 1.0, 2001)
@@ -143,11 +146,20 @@ class GaitReference:
 
     def angle_rad(self, progress: float) -> float:
         """Knee flexion at gait progress 0..1 (wraps)."""
-        return self.minimum_angle_rad + (_raw_angle(progress % 1.0) - NATIVE_MIN_RAD) * self._scale
+        return self.angle_and_velocity(progress)[0]
 
     def velocity_rad_per_s(self, progress: float) -> float:
         """d(angle)/dt at progress, for the configured cycle time."""
-        return _raw_slope(progress % 1.0) * self._scale / self.cycle_time_s
+        return self.angle_and_velocity(progress)[1]
+
+    def angle_and_velocity(self, progress: float) -> tuple[float, float]:
+        """(knee flexion rad, its rate rad/s) at gait progress 0..1 (wraps), in one evaluation."""
+        raw_angle, raw_slope = _raw_angle_and_slope(progress % 1.0)
+        scale = self._scale
+        return (
+            self.minimum_angle_rad + (raw_angle - NATIVE_MIN_RAD) * scale,
+            raw_slope * scale / self.cycle_time_s,
+        )
 
     def progress_at(self, t_s: float) -> float:
         return (t_s / self.cycle_time_s) % 1.0
@@ -158,13 +170,17 @@ class GaitReference:
         return p, self.angle_rad(p), self.velocity_rad_per_s(p)
 
 
+#: The Perry phases' end points (increasing) and the phase each bisection index names: past the last
+#: end (or NaN) it is terminal swing.
+_PERRY_ENDS_PERCENT = tuple(end for _phase, _start, end in PERRY_PHASES)
+_PERRY_BY_INDEX = (*(phase for phase, _start, _end in PERRY_PHASES), GaitPhase.TERMINAL_SWING)
+
+
 def phase_at(progress: float) -> GaitPhase:
-    """Perry phase at gait progress 0..1 (wraps)."""
-    percent = (progress % 1.0) * 100.0
-    for phase, _start, end in PERRY_PHASES:
-        if percent < end:
-            return phase
-    return GaitPhase.TERMINAL_SWING
+    """Perry phase at gait progress 0..1 (wraps): the first phase whose end exceeds the progress.
+
+    A bisection on the end points (the control chain asks every tick)."""
+    return _PERRY_BY_INDEX[bisect_right(_PERRY_ENDS_PERCENT, (progress % 1.0) * 100.0)]
 
 
 def phase_bounds_percent(phase: GaitPhase) -> tuple[float, float]:

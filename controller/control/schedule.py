@@ -20,7 +20,6 @@ from typing import Any
 from controller.control.gait_reference import GaitReference
 from controller.control.impedance import MAX_DAMPING_NM_S_PER_RAD, MAX_STIFFNESS_NM_PER_RAD
 from controller.control.records import builder
-from controller.control.reference_sampler import ReferenceSampler
 from controller.errors import CommandRejected
 from controller.settings import DEVICE_KNEE_MAX_RAD, DEVICE_KNEE_MIN_RAD
 
@@ -249,27 +248,24 @@ class ScheduleFollower:
     blends from where it was to the new reference, both over the new phase's `transition_s`.
     """
 
-    # `follow` runs every tick: the schedule's phases and their end points are kept as plain tuples,
-    # the reference is evaluated by a ReferenceSampler and the target built with records.builder.
+    # `follow` runs every tick: one evaluation of the reference for angle and velocity, the target
+    # built with records.builder.
     __slots__ = (
         "_b",
         "_b_from",
         "_duration_s",
         "_elapsed_s",
-        "_ends",
         "_index",
         "_k",
         "_k_from",
         "_last",
-        "_phases",
-        "_reference",
-        "_sampler",
         "_schedule",
         "_theta_from",
+        "reference",
     )
 
     def __init__(self, schedule: StiffnessSchedule, reference: GaitReference) -> None:
-        self._use_schedule(schedule)
+        self._schedule = schedule
         self.reference = reference
         self._index: int | None = None
         self._k = 0.0
@@ -282,26 +278,12 @@ class ScheduleFollower:
         self._last: ImpedanceTarget | None = None
 
     @property
-    def reference(self) -> GaitReference:
-        return self._reference
-
-    @reference.setter
-    def reference(self, reference: GaitReference) -> None:
-        self._reference = reference
-        self._sampler = ReferenceSampler(reference)
-
-    @property
     def schedule(self) -> StiffnessSchedule:
         return self._schedule
 
-    def _use_schedule(self, schedule: StiffnessSchedule) -> None:
-        self._schedule = schedule
-        self._phases = schedule.phases
-        self._ends = tuple(p.end_percent for p in schedule.phases)
-
     def set_schedule(self, schedule: StiffnessSchedule) -> None:
         """Replace the schedule; the next tick transitions from the present values."""
-        self._use_schedule(schedule)
+        self._schedule = schedule
         self._index = None if self._last is None else -1
 
     def reset(self) -> None:
@@ -314,21 +296,15 @@ class ScheduleFollower:
             raise CommandRejected(
                 f"progress={progress}, dt_s={dt_s}: must be finite (dt_s >= 0)", field="progress"
             )
-        # StiffnessSchedule.index_at, on the cached end points (same comparisons).
-        percent = (progress % 1.0) * 100.0
-        ends = self._ends
-        index = len(ends) - 1
-        for i, end in enumerate(ends):
-            if percent < end:
-                index = i
-                break
-        phase = self._phases[index]
+        schedule = self._schedule
+        index = schedule.index_at(progress)
+        phase = schedule.phases[index]
         if phase.reference is _EQUILIBRIUM:
             theta_t = phase.equilibrium_angle_rad
             assert theta_t is not None  # validated by PhaseSpec
             dtheta_t = 0.0
         else:
-            theta_t, dtheta_t = self._sampler.sample(progress)
+            theta_t, dtheta_t = self.reference.angle_and_velocity(progress)
         last = self._last
         if self._index is None or last is None:
             # First tick: start at the phase's values.

@@ -124,10 +124,7 @@ class _ErrorDrivenController:
         self._kind = kind
         self._k = feedback
         self._pre = prefilter
-        # For update(), every tick: the input check's bound and K's generated step function (the
-        # one DiscreteStateSpace.step calls), so the tick makes one call for K rather than two.
-        self._max_dt_s = 10.0 * feedback.dt_s
-        self._k_step = feedback._step
+        self._max_dt_s = 10.0 * feedback.dt_s  # update()'s input check, every tick
         self._k_matrices = (feedback.A, feedback.B, feedback.C, feedback.D)
         self._pre_matrices = (
             None if prefilter is None else (prefilter.A, prefilter.B, prefilter.C, prefilter.D)
@@ -148,9 +145,8 @@ class _ErrorDrivenController:
         ):
             _check_inputs(desired_torque_nm, measured_torque_nm, dt, self._k.dt_s)
         pre = self._pre
-        u = self._k_step(
-            self._k, (desired_torque_nm if pre is None else pre.step(desired_torque_nm)) - measured_torque_nm
-        )
+        reference_nm = desired_torque_nm if pre is None else pre.step(desired_torque_nm)
+        u = self._k.step(reference_nm - measured_torque_nm)
         if u > MOTOR_MAX_SPEED_RPM:
             return MOTOR_MAX_SPEED_RPM
         if u < -MOTOR_MAX_SPEED_RPM:

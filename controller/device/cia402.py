@@ -46,11 +46,6 @@ class Command(IntEnum):
     FAULT_RESET = 0x0080
 
 
-#: Command.ENABLE_OPERATION as a plain int: the controlword of every tick in operation (int() of an
-#: IntEnum member costs a call each time).
-ENABLE_OPERATION_CONTROLWORD = int(Command.ENABLE_OPERATION)
-
-
 #: (mask, value) of the statusword for each state (CiA 402).
 _PATTERNS: tuple[tuple[int, int, DriveState], ...] = (
     (0x4F, 0x00, DriveState.NOT_READY_TO_SWITCH_ON),

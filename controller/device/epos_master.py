@@ -34,13 +34,7 @@ from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 
 from controller.control.records import builder
 from controller.device import epos_objects as obj
-from controller.device.cia402 import (
-    ENABLE_OPERATION_CONTROLWORD,
-    Command,
-    DriveState,
-    command_towards,
-    decode_statusword,
-)
+from controller.device.cia402 import Command, DriveState, command_towards, decode_statusword
 from controller.device.drive_io import DriveCommand, DriveFeedback, DriveIO
 from controller.device.epos_objects import EposErrorCode, OperationMode
 from controller.device.frame_burst import Frame, FrameBurst, frame_burst
@@ -409,19 +403,11 @@ class EposMaster:
             burst.send(frames)
 
     def read_feedback(self) -> DriveFeedback:
-        # Every tick: acquire/try/release rather than `with` (the same locking at about half the cost
-        # here), and `_is_fresh` written out on the set read once under the lock.
-        lock = self._lock
-        lock.acquire()
-        try:
-            latest = self._latest
-            complete = latest.complete
-            sync = self._sync_count
-            if complete is not None and latest.tpdo1_sync == sync and latest.tpdo2_sync == sync:
+        with self._lock:
+            complete = self._latest.complete
+            if complete is not None and self._is_fresh():
                 return complete
             return self._feedback()
-        finally:
-            lock.release()
 
     def wait_feedback(self, timeout_s: float) -> DriveFeedback:
         """Block until the set answering the latest SYNC is in, or timeout (then not fresh).
@@ -448,20 +434,11 @@ class EposMaster:
         limit = self._config.max_velocity_rpm
         rpm = max(-limit, min(limit, rpm))
         frame = self._rpdo_frame(cw, rpm)
-        # acquire/try/release rather than `with`: the same locking at about half the cost here.
-        lock = self._lock
-        lock.acquire()
-        try:
+        with self._lock:
             self._controlword = cw
             self._target_velocity_rpm = rpm
-        finally:
-            lock.release()
-        tx_lock = self._tx_lock
-        tx_lock.acquire()
-        try:
+        with self._tx_lock:
             self._pending_rpdo = frame
-        finally:
-            tx_lock.release()
 
     def quick_stop_now(self) -> None:
         """Send quick stop (velocity 0) at once, from any thread; the drive acts at the next SYNC.
@@ -516,19 +493,14 @@ class EposMaster:
         Never blocks and sends nothing: the caller sends `controlword` with its next `write_command`.
         A pending `reset_fault()` takes two calls (bit 7 must rise).
         """
-        # Every tick: acquire/try/release rather than `with` (the same locking at about half the cost
-        # here); with no reset pending (the usual tick) no enum member is looked up but the target.
-        lock = self._lock
-        lock.acquire()
-        try:
+        with self._lock:
             current = self._latest.drive_state
-            pending = self._pending_reset
-            if pending == 2 and current is not DriveState.FAULT:
-                pending = self._pending_reset = 0  # nothing to reset: do not drop the voltage for nothing
-            if pending == 2:
+            if current is not DriveState.FAULT and self._pending_reset == 2:
+                self._pending_reset = 0  # nothing to reset: do not drop the voltage for nothing
+            if self._pending_reset == 2:
                 self._controlword = int(Command.DISABLE_VOLTAGE)
                 self._pending_reset = 1
-            elif pending == 1:
+            elif self._pending_reset == 1:
                 self._controlword = int(Command.FAULT_RESET)
                 self._pending_reset = 0
             else:
@@ -536,10 +508,8 @@ class EposMaster:
                 if command is not None:
                     self._controlword = int(command)
                 elif current is target and target is DriveState.OPERATION_ENABLED:
-                    self._controlword = ENABLE_OPERATION_CONTROLWORD
+                    self._controlword = int(Command.ENABLE_OPERATION)
             return current
-        finally:
-            lock.release()
 
     def reset_fault(self) -> None:
         """Ask for a fault reset (a rising edge of controlword bit 7) over the next two `step()` calls."""

@@ -483,7 +483,8 @@ class LinkServer:
         self._wake()
 
     def wait_sent(self, timeout_s: float = 2.0) -> bool:
-        """Flush, then wait until the link thread has sent every batch handed over (shutdown, tests)."""
+        """Flush, then wait until the link thread has sent every batch handed over (close() sends
+        them too, then ends the thread)."""
         self.flush()
         deadline = time.monotonic() + timeout_s
         while self._batches_sent < self._batches_handed:

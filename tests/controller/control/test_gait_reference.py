@@ -6,6 +6,7 @@ import pytest
 
 from controller.control.gait_reference import (
     NORMAL_GAIT_KEY_POINTS_DEG,
+    PERRY_PHASES,
     GaitReference,
     is_stance,
     normal_knee_angle_rad,
@@ -62,6 +63,22 @@ def test_perry_phases() -> None:
     assert ends[0][0] == 0.0 and ends[-1][1] == 100.0
     assert all(a[1] == b[0] for a, b in itertools.pairwise(ends))
     assert is_stance(GaitPhase.PRE_SWING) and not is_stance(GaitPhase.INITIAL_SWING)
+
+
+def test_phase_at_follows_the_perry_table_at_every_boundary() -> None:
+    """The bisection names the first phase whose end exceeds the progress, as the table reads."""
+    ends = [end for _phase, _start, end in PERRY_PHASES]
+    assert ends == sorted(set(ends))  # the bisection needs increasing ends
+
+    def by_table(progress: float) -> GaitPhase:
+        percent = (progress % 1.0) * 100.0
+        return next((ph for ph, _start, end in PERRY_PHASES if percent < end), GaitPhase.TERMINAL_SWING)
+
+    rng = np.random.default_rng(7)
+    edges = [0.0, -0.0, 1.0, math.nan, -0.01, 2.999]
+    edges += [e / 100.0 + d for e in ends for d in (-1e-12, 0.0, 1e-12)]
+    for progress in [*edges, *rng.uniform(-3.0, 3.0, 5000)]:
+        assert phase_at(float(progress)) is by_table(float(progress)), progress
 
 
 def test_bad_reference_refused() -> None:

@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from controller.control.gait_reference import GaitReference
+from controller.control.gait_reference import PERRY_PHASES, GaitReference
 from controller.control.schedule import PhaseSpec, ReferenceKind, ScheduleFollower, StiffnessSchedule
 from controller.errors import CommandRejected
 
@@ -206,3 +206,42 @@ def test_new_schedule_transitions_from_present_values() -> None:
     f.set_schedule(StiffnessSchedule.constant(10.0, 0.0))
     out = f.follow(0.1 + 0.005 / 2.2, 0.005)
     assert 10.0 < out.stiffness_nm_per_rad <= 100.0
+
+
+def test_follower_targets_come_from_the_active_phase() -> None:
+    bounds = [(start, end) for _phase, start, end in PERRY_PHASES]
+    phases = tuple(
+        PhaseSpec(
+            start,
+            end,
+            10.0 * (i + 1),
+            0.5 * i,
+            ReferenceKind.EQUILIBRIUM if i == 3 else ReferenceKind.TRAJECTORY,
+            0.4 if i == 3 else None,
+            0.05,
+        )
+        for i, (start, end) in enumerate(bounds)
+    )
+    schedule = StiffnessSchedule(phases)
+    reference = GaitReference(cycle_time_s=1.5)
+    follower = ScheduleFollower(schedule, reference)
+    dt = 0.001
+    index = None
+    since_change_s = 0.0
+    for k in range(4000):
+        progress = (k * dt / reference.cycle_time_s) % 1.0
+        target = follower.follow(progress, dt)
+        expected_index = schedule.index_at(progress)
+        assert target.phase_index == expected_index
+        since_change_s = 0.0 if expected_index != index else since_change_s + dt
+        index = expected_index
+        phase = phases[expected_index]
+        if k > 0 and since_change_s < phase.transition_s - 1e-9:
+            continue  # ramping between phases
+        assert target.stiffness_nm_per_rad == phase.stiffness_nm_per_rad
+        assert target.damping_nm_s_per_rad == phase.damping_nm_s_per_rad
+        if phase.reference is ReferenceKind.EQUILIBRIUM:
+            assert (target.reference_angle_rad, target.reference_velocity_rad_per_s) == (0.4, 0.0)
+        else:
+            assert target.reference_angle_rad == reference.angle_rad(progress)
+            assert target.reference_velocity_rad_per_s == reference.velocity_rad_per_s(progress)
