@@ -65,6 +65,8 @@ Figure = dict[str, Any]
 LATENCY_TARGET_P95_MS = 50.0
 VIEW_RATE_TARGET_HZ = 30.0
 CHART_FPS_TARGET = 30.0
+#: Time on the live screen before the window; a shorter run (a smoke test) warms up as long as it
+#: measures.
 WARM_UP_S = 3.0
 #: Page clock reads for the clock offset, before and after the measured window.
 CLOCK_READS = 40
@@ -410,7 +412,7 @@ def _watch(stack: _Stack, session_id: int, seconds: float, view_3d: bool, wire: 
                 assert frame is not None
             else:
                 page.get_by_test_id("chart-angle").wait_for()
-            page.wait_for_timeout(WARM_UP_S * 1000)
+            page.wait_for_timeout(min(WARM_UP_S, seconds) * 1000)
             if frame is not None:
                 isolated = _view_isolated(browser, frame.url)
             clock_before = _clock_offset_ms(page)

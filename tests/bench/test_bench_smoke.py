@@ -18,7 +18,7 @@ SMOKE_SECONDS = {
     "recorder": 1.0,
     "export": 5.0,
     "soak": 5.0,
-    "live": 3.0,
+    "live": 1.5,
     "supervisor": 0.5,
 }
 

@@ -157,7 +157,7 @@ def _start_backend(
     return proc, base_url
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def backend(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Backend]:
     _need_browser_parts()
     tmp = tmp_path_factory.mktemp("genu-e2e")
@@ -170,11 +170,11 @@ def backend(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Backend]:
         _stop(proc)
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Backend]:
     """The whole system on the simulated orthosis, wired as `genu demo` wires it: simulated EPOS
     node (python-can-remote on loopback), controller process, backend with the controller link.
-    One for the whole run (it takes tens of seconds to start): tests using it leave the device as
+    One for all the browser tests (it takes tens of seconds to start): tests using it leave the device as
     they found it (no fault, the simulated patient held)."""
     _need_browser_parts()
     from controller.processes import genu_argv, port_open
@@ -246,7 +246,7 @@ def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Backend]:
             _stop(child)
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def browser() -> Iterator[Any]:
     _need_browser_parts()
     from playwright.sync_api import sync_playwright
