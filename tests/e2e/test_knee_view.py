@@ -1,6 +1,7 @@
 """The Viser 3D knee view in the browser, on the whole system (simulated EPOS, controller, backend):
-it renders and moves with the knee, the angle it shows is the telemetry's, and a recorded session
-replays under the review screen's time slider. Screenshots in test-artifacts/e2e/."""
+it renders and moves with the knee, the angle it shows is the telemetry's, it can be hidden (and the
+browser remembers that), and a recorded session replays under the review screen's time slider.
+Screenshots in test-artifacts/e2e/."""
 
 from __future__ import annotations
 
@@ -186,6 +187,22 @@ def test_live_view_renders_moves_and_shows_the_telemetry_angle(stack_console: An
             # Not a speed target (that is `genu bench live`; software WebGL on a loaded machine can
             # draw a frame a second or less): the view must be updating, not frozen.
             assert rate_hz > 0.0, "the 3D view showed no new sample in 3 s"
+
+            # Hidden, the view's page is unloaded; the browser remembers it over a reload; shown
+            # again, it is back with its read-out.
+            toggle = page.get_by_test_id("knee-view-toggle")
+            expect(toggle).to_have_text("Hide the 3D view")
+            toggle.click()
+            expect(view).to_have_count(0)
+            expect(page.get_by_test_id("knee-view-hidden")).to_be_visible()
+            page.reload()
+            expect(page.get_by_test_id("knee-view-hidden")).to_be_visible(timeout=20_000)
+            expect(view).to_have_count(0)
+            expect(page.get_by_test_id("chart-angle")).to_be_visible()
+            expect(toggle).to_have_text("Show the 3D view")
+            toggle.click()
+            expect(view).to_be_visible()
+            expect(readout).to_have_text(re.compile(r"^Knee -?\d+\.\d°"), timeout=60_000)
         finally:
             _behaviour(api, "held")
 

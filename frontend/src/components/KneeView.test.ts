@@ -1,5 +1,5 @@
 import { describe, expect, it } from "vitest";
-import { embeddedViewUrl, isolatedViewUrl } from "./KneeView";
+import { LIVE_VIEW_HIDDEN_KEY, embeddedViewUrl, isolatedViewUrl, liveViewHidden, rememberLiveViewHidden } from "./KneeView";
 
 describe("the 3D view's embedded URL", () => {
   it("names the console's loopback host by its other name, so the view gets its own process", () => {
@@ -14,5 +14,45 @@ describe("the 3D view's embedded URL", () => {
     const soft = new URL(embeddedViewUrl(url, true));
     expect(soft.searchParams.get("fixedDpr")).toBe("0.5");
     expect(soft.host).toBe("viewer.example:8010");
+  });
+});
+
+function memoryStore() {
+  const m = new Map<string, string>();
+  return {
+    getItem: (k: string) => m.get(k) ?? null,
+    setItem: (k: string, v: string) => void m.set(k, v),
+    removeItem: (k: string) => void m.delete(k),
+    map: m,
+  };
+}
+
+describe("the live 3D view's hidden preference", () => {
+  it("is shown until hidden, and remembers both choices", () => {
+    const store = memoryStore();
+    expect(liveViewHidden(store)).toBe(false);
+    rememberLiveViewHidden(true, store);
+    expect(store.map.get(LIVE_VIEW_HIDDEN_KEY)).toBe("1");
+    expect(liveViewHidden(store)).toBe(true);
+    rememberLiveViewHidden(false, store);
+    expect(store.map.has(LIVE_VIEW_HIDDEN_KEY)).toBe(false);
+    expect(liveViewHidden(store)).toBe(false);
+  });
+
+  it("is shown when the browser refuses its storage", () => {
+    const refusing = {
+      getItem: () => {
+        throw new Error("denied");
+      },
+      setItem: () => {
+        throw new Error("denied");
+      },
+      removeItem: () => {
+        throw new Error("denied");
+      },
+    };
+    expect(liveViewHidden(refusing)).toBe(false);
+    expect(() => rememberLiveViewHidden(true, refusing)).not.toThrow();
+    expect(liveViewHidden(null)).toBe(false);
   });
 });

@@ -78,21 +78,87 @@ function ViewFrame(props: { url: string; title: string; testId: string }) {
   return <iframe className="viser" src={embeddedViewUrl(props.url)} title={props.title} data-testid={props.testId} />;
 }
 
-/** The live view: the backend's scene follows the newest telemetry sample by itself. */
+/** Where the console remembers, per browser, that the live 3D view is hidden. */
+export const LIVE_VIEW_HIDDEN_KEY = "genu.liveKneeView.hidden";
+
+type PreferenceStore = Pick<Storage, "getItem" | "setItem" | "removeItem">;
+
+function browserStore(): PreferenceStore | null {
+  try {
+    return window.localStorage;
+  } catch {
+    return null; // storage refused (a private window's policy, say): the choice lasts this page only
+  }
+}
+
+/** Whether this browser was told to hide the live 3D view (it is shown unless told otherwise). */
+export function liveViewHidden(store: PreferenceStore | null = browserStore()): boolean {
+  try {
+    return store?.getItem(LIVE_VIEW_HIDDEN_KEY) === "1";
+  } catch {
+    return false;
+  }
+}
+
+export function rememberLiveViewHidden(hidden: boolean, store: PreferenceStore | null = browserStore()): void {
+  try {
+    if (hidden) store?.setItem(LIVE_VIEW_HIDDEN_KEY, "1");
+    else store?.removeItem(LIVE_VIEW_HIDDEN_KEY);
+  } catch {
+    /* not remembered: it still holds on this page */
+  }
+}
+
+/**
+ * The live view: the backend's scene follows the newest telemetry sample by itself. It can be
+ * hidden, and the browser remembers that: on a tablet that draws WebGL on its CPU the 3D view takes
+ * the time the live charts need (`genu bench live` measures both ways), and a therapist who wants
+ * smooth charts switches it off there. Hidden, its page is unloaded, so it draws nothing.
+ */
 export function LiveKneeView() {
   const [url, setUrl] = useState<string | null | undefined>(undefined);
+  const [hidden, setHidden] = useState(liveViewHidden);
   useEffect(() => {
     api
       .GET("/api/viser")
       .then(({ data, response }) => setUrl(response.ok && data?.url ? data.url : null))
       .catch(() => setUrl(null));
   }, []);
+  const toggle = (
+    <button
+      type="button"
+      className="btn"
+      data-testid="knee-view-toggle"
+      onClick={() => {
+        rememberLiveViewHidden(!hidden);
+        setHidden(!hidden);
+      }}
+    >
+      {hidden ? "Show the 3D view" : "Hide the 3D view"}
+    </button>
+  );
   if (url === undefined) return <p className="muted">Starting the 3D view…</p>;
   if (url === null) return <p className="muted">The 3D view is not available.</p>;
+  if (hidden) {
+    return (
+      <>
+        <p className="small muted" data-testid="knee-view-hidden">
+          The 3D view is hidden in this browser. The charts and read-outs show the same session.
+        </p>
+        {toggle}
+      </>
+    );
+  }
   return (
     <>
       <ViewFrame url={url} title="3D view of the knee and orthosis" testId="knee-view" />
       <p className="small muted">Shank posed from the measured knee angle; the ghost is the reference, the arc the measured torque, the colour the gait phase.</p>
+      {rendersWebGlInSoftware() ? (
+        <p className="small muted" data-testid="knee-view-software">
+          This browser draws 3D without a graphics processor, which slows the live charts. Hide the 3D view if they lag.
+        </p>
+      ) : null}
+      {toggle}
     </>
   );
 }
