@@ -29,9 +29,11 @@ the browser's 3D rate is a floor set by this machine's frame rate; the wire rate
 the server delivers.
 
 Targets (issue 8): tick to chart point p95 <= 50 ms; charts at >= 30 frames per second; the 3D
-view at >= 30 Hz from the newest sample. `genu bench live` runs twice, with the 3D view and without
-it (the condition says which): on a machine that draws WebGL in software the difference is what the
-3D view's rendering takes from the charts.
+view at >= 30 Hz from the newest sample. The live screen is measured twice in one run: with the 3D
+view, as a therapist first sees it, then with it hidden by the screen's own "Hide the 3D view"
+button (its page unloaded; the backend's 3D server keeps running, with no client). The condition
+says which, and names the page's WebGL renderer: where it is drawn in software, the difference is
+what the 3D view's rendering takes from the charts.
 """
 
 from __future__ import annotations
@@ -198,7 +200,7 @@ def _figure(figure: str, value: float, unit: str, condition: str, anchor: str, a
 class _Stack:
     """Simulated EPOS, controller and backend (`genu serve` with its 3D view) on loopback ports."""
 
-    def __init__(self, workdir: Path, *, view_3d: bool = True) -> None:
+    def __init__(self, workdir: Path) -> None:
         calibration = workdir / "calibration"
         subprocess.run(
             genu_argv("characterize", "--quiet", "--spring", "3", "spring",
@@ -243,7 +245,7 @@ class _Stack:
                         "--db",
                         str(db),
                         "--viser-port",
-                        str(self.viser_port if view_3d else 0),
+                        str(self.viser_port),
                     ),
                     env=env,
                     stdout=self._logs[1],
@@ -251,7 +253,7 @@ class _Stack:
                 )
             )
             deadline = time.monotonic() + 60.0
-            while not (port_open(self.port) and (port_open(self.viser_port) or not view_3d)):
+            while not (port_open(self.port) and port_open(self.viser_port)):
                 if time.monotonic() > deadline or any(p.poll() is not None for p in self.procs):
                     raise RuntimeError(f"the stack did not start; logs in {workdir}")
                 time.sleep(0.2)
@@ -357,6 +359,15 @@ def _clock_offset_ms(page: Any, reads: int = CLOCK_READS) -> tuple[float, float]
     return best
 
 
+#: The page's WebGL renderer, as WEBGL_debug_renderer_info names it: SwiftShader, Mesa llvmpipe or a GPU.
+WEBGL_RENDERER_JS = """() => {
+  const gl = document.createElement('canvas').getContext('webgl2');
+  if (!gl) return 'no WebGL';
+  const info = gl.getExtension('WEBGL_debug_renderer_info');
+  return String(gl.getParameter(info ? info.UNMASKED_RENDERER_WEBGL : gl.RENDERER));
+}"""
+
+
 def _view_isolated(browser: Any, view_url: str) -> bool:
     """Whether chromium runs the 3D view's frame in a renderer process of its own: an out-of-process
     iframe is a target of its own in the DevTools protocol (an in-process one is not)."""
@@ -374,8 +385,9 @@ def _percentile(values: list[float], q: float) -> float:
 
 @dataclass(frozen=True)
 class _Window:
-    """What the page and the 3D view's frame noted during the measured window."""
+    """What the page and the 3D view's frame noted during one measured window."""
 
+    view_3d: bool
     t0_unix_s: float
     t1_unix_s: float
     bench: dict[str, Any]
@@ -383,13 +395,39 @@ class _Window:
     wire_poses: list[tuple[int, float, float]]
     clock_before_ms: tuple[float, float]
     clock_after_ms: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class _Watched:
+    with_view: _Window
+    without_view: _Window
     view_isolated: bool
+    webgl_renderer: str
 
 
-def _watch(stack: _Stack, session_id: int, seconds: float, view_3d: bool, wire: _ViewWire | None) -> _Window:
-    """Sign in, open the live session screen in headless chromium and note `seconds` of it."""
+def _measure(page: Any, frame: Any | None, seconds: float, wire: _ViewWire | None) -> _Window:
+    """`seconds` of the live screen as it is, between two page clock measurements."""
+    clock_before = _clock_offset_ms(page)
+    page.evaluate("Object.assign(window.__bench, {drawn: [], arrived: [], messages: [], draws: 0})")
+    if frame is not None:
+        frame.evaluate("window.__view.shown = []")
+    t0 = time.time()
+    wire_start = len(wire.poses) if wire is not None else 0
+    page.wait_for_timeout(seconds * 1000)
+    t1 = time.time()
+    wire_poses = list(wire.poses[wire_start:]) if wire is not None else []
+    bench: dict[str, Any] = page.evaluate("window.__bench")
+    shown: list[list[float]] = [] if frame is None else frame.evaluate("window.__view.shown")
+    clock_after = _clock_offset_ms(page)
+    return _Window(frame is not None, t0, t1, bench, shown, wire_poses, clock_before, clock_after)
+
+
+def _watch(stack: _Stack, session_id: int, seconds: float, wire: _ViewWire) -> _Watched:
+    """Sign in, open the live session screen in headless chromium and note `seconds` of it with the
+    3D view, then `seconds` with the view hidden by the screen's button."""
     from playwright.sync_api import sync_playwright
 
+    warm_up_ms = min(WARM_UP_S, seconds) * 1000
     with sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=UNTHROTTLED_ARGS)
         try:
@@ -403,53 +441,47 @@ def _watch(stack: _Stack, session_id: int, seconds: float, view_3d: bool, wire: 
             page.get_by_role("button", name="Sign in").click()
             page.get_by_role("heading", name="Patients", exact=True).wait_for()
             page.goto(f"/#/sessions/{session_id}/live")
-            frame = None
-            isolated = False
-            if view_3d:
-                view = page.get_by_test_id("knee-view")
-                view.wait_for()
-                frame = view.element_handle().content_frame()
-                assert frame is not None
-            else:
-                page.get_by_test_id("chart-angle").wait_for()
-            page.wait_for_timeout(min(WARM_UP_S, seconds) * 1000)
-            if frame is not None:
-                isolated = _view_isolated(browser, frame.url)
-            clock_before = _clock_offset_ms(page)
-            page.evaluate("Object.assign(window.__bench, {drawn: [], arrived: [], messages: [], draws: 0})")
-            if frame is not None:
-                frame.evaluate("window.__view.shown = []")
-            t0 = time.time()
-            wire_start = len(wire.poses) if wire is not None else 0
-            page.wait_for_timeout(seconds * 1000)
-            t1 = time.time()
-            wire_poses = list(wire.poses[wire_start:]) if wire is not None else []
-            bench: dict[str, Any] = page.evaluate("window.__bench")
-            shown: list[list[float]] = [] if frame is None else frame.evaluate("window.__view.shown")
-            clock_after = _clock_offset_ms(page)
+            view = page.get_by_test_id("knee-view")
+            view.wait_for()
+            frame = view.element_handle().content_frame()
+            assert frame is not None
+            page.wait_for_timeout(warm_up_ms)
+            isolated = _view_isolated(browser, frame.url)
+            renderer = str(page.evaluate(WEBGL_RENDERER_JS))
+            with_view = _measure(page, frame, seconds, wire)
+
+            wire.close()  # the bench's own viser client: without the view, the server has none
+            toggle = page.get_by_test_id("knee-view-toggle")
+            if toggle.inner_text() != "Hide the 3D view":
+                raise RuntimeError(f"the live screen's 3D view button says {toggle.inner_text()!r}")
+            toggle.click()
+            page.get_by_test_id("knee-view-hidden").wait_for()
+            if view.count() != 0:
+                raise RuntimeError("the 3D view stayed on the page after 'Hide the 3D view'")
+            page.wait_for_timeout(warm_up_ms)
+            without_view = _measure(page, None, seconds, None)
         finally:
             browser.close()
-    return _Window(t0, t1, bench, shown, wire_poses, clock_before, clock_after, isolated)
+    return _Watched(with_view, without_view, isolated, renderer)
 
 
-def run(seconds: float = 20.0, view_3d: bool = True) -> list[Figure]:
-    """`view_3d=False` runs the backend without its 3D view (the console then says so): the
-    chart latency without the 3D view's cost, for comparison."""
+def run(seconds: float = 20.0) -> list[Figure]:
+    """The live screen with its 3D view, then with the view hidden: `seconds` each."""
     repo = Path(__file__).resolve().parents[1]
     if not (repo / "frontend" / "dist" / "index.html").exists():
         raise RuntimeError("build the console first: cd frontend && npm run build")
     with tempfile.TemporaryDirectory(prefix="genu-bench-live-") as tmp:
-        stack = _Stack(Path(tmp), view_3d=view_3d)
+        stack = _Stack(Path(tmp))
         ticks: _Ticks | None = None
         wire: _ViewWire | None = None
         try:
             ticks = _Ticks(stack.endpoints.telemetry)
-            wire = _ViewWire(stack.viser_port) if view_3d else None
+            wire = _ViewWire(stack.viser_port)
             session_id = _session(stack.base_url, stack.username, stack.password)
             # In a thread of its own: playwright's sync API refuses a thread that already runs one
             # (a test session's own browser, say).
             with ThreadPoolExecutor(1, thread_name_prefix="bench-live-browser") as pool:
-                window = pool.submit(_watch, stack, session_id, seconds, view_3d, wire).result()
+                watched = pool.submit(_watch, stack, session_id, seconds, wire).result()
             time.sleep(0.2)  # the last ticks' telemetry
             ticks.close()
             unix, link_arrived = ticks.unix_time_s, ticks.arrived_unix_s
@@ -460,8 +492,22 @@ def run(seconds: float = 20.0, view_3d: bool = True) -> list[Figure]:
             if ticks is not None:
                 ticks.close()
             stack.close()
+    return [
+        *_figures(watched.with_view, watched, unix, link_arrived, wire.error),
+        *_figures(watched.without_view, watched, unix, link_arrived, ""),
+    ]
+
+
+def _figures(
+    window: _Window,
+    watched: _Watched,
+    unix: dict[int, float],
+    link_arrived: dict[int, float],
+    wire_error: str,
+) -> list[Figure]:
+    """The figures of one window; latencies against the tick times the bench's subscriber saw."""
     window_s = window.t1_unix_s - window.t0_unix_s
-    bench, shown, wire_poses, isolated = window.bench, window.shown, window.wire_poses, window.view_isolated
+    bench, shown, wire_poses = window.bench, window.shown, window.wire_poses
     messages: list[list[float]] = bench["messages"]
     offset_ms, offset_err_ms = min(window.clock_before_ms, window.clock_after_ms, key=lambda c: c[1])
     clock_drift_ms = window.clock_after_ms[0] - window.clock_before_ms[0]
@@ -488,9 +534,9 @@ def run(seconds: float = 20.0, view_3d: bool = True) -> list[Figure]:
     chart_ms = page_ms(bench["drawn"], 1)
     chart_fps = bench["draws"] / window_s if window_s > 0 else math.nan
     condition = (
-        f"200 Hz loop, walking simulated patient, chromium headless (software WebGL),"
-        f" {'with' if view_3d else 'without'} the 3D view, {window_s:.0f} s; {len(chart_ms)} chart"
-        f" samples, {len(messages)} messages; load average {os.getloadavg()[0]:.1f}"
+        f"200 Hz loop, walking simulated patient, chromium headless (WebGL: {watched.webgl_renderer}),"
+        f" {'with the 3D view' if window.view_3d else 'the 3D view hidden'}, {window_s:.0f} s;"
+        f" {len(chart_ms)} chart samples, {len(messages)} messages; load average {os.getloadavg()[0]:.1f}"
     )
     per_message = condition + "; newest sample of each /api/live message"
 
@@ -510,15 +556,15 @@ def run(seconds: float = 20.0, view_3d: bool = True) -> list[Figure]:
         _figure("knee-angle chart draws per second", chart_fps, "fps", condition, "issue 8 target >=",
                 CHART_FPS_TARGET),
     ]  # fmt: skip
-    if view_3d:
-        process = "a renderer process of its own" if isolated else "the console renderer process"
+    if window.view_3d:
+        process = "a renderer process of its own" if watched.view_isolated else "the console renderer process"
         view_condition = (
             f"{condition}; {len(wire_poses)} poses on the wire, {len(shown)} shown in the browser"
             f" (software WebGL: the browser's rate is a floor set by this machine);"
             f" the view's frame in {process}"
         )
-        if wire is not None and wire.error:
-            view_condition += f"; the bench's viser client failed: {wire.error}"
+        if wire_error:
+            view_condition += f"; the bench's viser client failed: {wire_error}"
         figures += [
             _figure("3D poses the server sent per second (on the wire)",
                     len(wire_poses) / window_s if window_s > 0 else math.nan, "Hz", view_condition,
@@ -550,4 +596,4 @@ if __name__ == "__main__":
     from bench.cli import format_table
 
     seconds = float(sys.argv[1]) if len(sys.argv) > 1 else 20.0
-    print(format_table(run(seconds, view_3d="--no-3d" not in sys.argv)))
+    print(format_table(run(seconds)))

@@ -6,6 +6,10 @@ from __future__ import annotations
 from pathlib import Path
 
 CHROMIUM = Path("/usr/bin/chromium")
+#: Without a GPU, --disable-gpu leaves WebGL to SwiftShader. Mesa's llvmpipe instead
+#: (--use-gl=angle --use-angle=gl-egl) was slower on the 2-core test machine: in `genu bench live`
+#: 9 chart frames per second and a 3D view at 2-3 Hz, against 38 and 17 for SwiftShader in the same
+#: session.
 CHROMIUM_ARGS = [
     "--headless",
     "--no-sandbox",

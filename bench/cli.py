@@ -39,9 +39,9 @@ REGISTRY: dict[str, tuple[BenchSpec, ...]] = {
     "recorder": (BenchSpec("bench.bench_recorder", 20.0),),
     "export": (BenchSpec("bench.bench_export", 1800.0),),
     "soak": (BenchSpec("bench.bench_soak", 300.0),),
-    # With the 3D view (the console as a therapist sees it), then without it: on a machine that
-    # draws WebGL in software the two show what the 3D view's rendering costs the charts.
-    "live": (BenchSpec("bench.bench_live", 20.0), BenchSpec("bench.bench_live", 20.0, {"view_3d": False})),
+    # With the 3D view (the console as a therapist sees it), then with it hidden, in one run: on a
+    # machine that draws WebGL in software the two show what the 3D view's rendering costs the charts.
+    "live": (BenchSpec("bench.bench_live", 20.0),),
     "supervisor": (BenchSpec("bench.bench_supervisor", 5.0),),
     "commands": (
         BenchSpec("bench.bench_commands", 10.0, {"rate_hz": 200.0}),
