@@ -2,7 +2,7 @@
 
 The console embeds this server's page in an iframe (URL from GET /api/viser). Telemetry arrives far
 faster than a browser needs it, so `update` only keeps the newest sample and wakes a render thread,
-which applies it at once, at most `render_rate_hz` times a second (50 Hz by default: a margin over
+which, while a browser shows the scene, applies it at once, at most `render_rate_hz` times a second (50 Hz by default: a margin over
 the 30 Hz the console needs, at under 1 ms of CPU per pose), and flushes viser's outgoing window
 (viser otherwise holds a message up to 1/60 s after the previous one): the picture never lags
 behind a queue of old samples. viser itself keeps only the newest value of each property for a
@@ -183,7 +183,8 @@ class KneeScene:
     """A viser server showing the knee, posed from the newest telemetry sample.
 
     `update(sample)` is cheap and thread-safe (it stores the sample and wakes the render thread); the
-    render thread applies the newest one at once, at most `render_rate_hz` times a second.
+    render thread applies the newest one at once, at most `render_rate_hz` times a second, while a
+    browser is connected (`render_once` poses it regardless).
     `replay(samples)` shows a recorded session with a time slider.
     """
 
@@ -218,6 +219,9 @@ class KneeScene:
         self._renders = 0
         self._stop = threading.Event()
         self.server = viser.ViserServer(host=host, port=port, label=label, verbose=False)
+        # A browser that connects is shown the newest sample at once (the render thread poses only
+        # while one is connected).
+        self.server.on_client_connect(self._wake_for_client)
         self._build_scene()
         self._thread: threading.Thread | None = None
         if start_render_thread:
@@ -339,15 +343,23 @@ class KneeScene:
         self.close()
 
     # -- internals ----------------------------------------------------------------------------
+    def _wake_for_client(self, _client: viser.ClientHandle) -> None:
+        self._fresh.set()
+
     def _render_loop(self) -> None:
         next_t = self._clock()
         while not self._stop.is_set():
             if not self._fresh.wait(0.25):  # wakes now and then to notice close()
                 continue
+            self._fresh.clear()  # before the check: a browser connecting after it wakes the loop again
+            # Posing a scene nobody watches cost the backend about 60 ms of CPU a second at 50 Hz
+            # (the live screen with its 3D view hidden, or no console open): the newest sample waits
+            # for the next browser instead.
+            if not self.server.get_clients():
+                continue
             delay = next_t - self._clock()
             if delay > 0 and self._stop.wait(delay):  # at most render_rate_hz; samples meanwhile coalesce
                 break
-            self._fresh.clear()
             if self.render_once():
                 self.server.flush()  # send now, not at the end of viser's 1/60 s window
             # the next pose a period after this one, or at once after a stall (no catching up)

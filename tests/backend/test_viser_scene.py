@@ -34,6 +34,7 @@ from backend.viser_scene import (
 from controller.errors import ConfigurationError
 from controller.link.messages import TelemetrySample
 from controller.modes import GaitPhase
+from tests.backend.viser_client import ViserClient, wait_for_clients
 
 
 @dataclass(frozen=True)
@@ -91,7 +92,8 @@ def test_only_the_newest_sample_is_rendered(scene: KneeScene) -> None:
 
 
 def test_render_thread_applies_samples_by_itself() -> None:
-    with KneeScene(free_port(), render_rate_hz=60.0) as knee:
+    with KneeScene(free_port(), render_rate_hz=60.0) as knee, ViserClient(knee.port):
+        wait_for_clients(knee.server)
         knee.update(Sample(1.0, 0.3, 0.2, -4.0, GaitPhase.LOADING_RESPONSE.value))
         deadline = time.monotonic() + 3.0
         while knee.applied is None and time.monotonic() < deadline:
@@ -103,7 +105,8 @@ def test_render_thread_applies_samples_by_itself() -> None:
 def test_render_thread_shows_the_newest_sample_at_most_at_its_rate() -> None:
     """Samples faster than the rate coalesce: never more poses than the rate allows, and the last
     sample is the one left on show (with the time it was applied, for the latency figures)."""
-    with KneeScene(free_port(), render_rate_hz=20.0) as knee:
+    with KneeScene(free_port(), render_rate_hz=20.0) as knee, ViserClient(knee.port):
+        wait_for_clients(knee.server)
         start = time.monotonic()
         for i in range(100):  # 0.5 s at 200 Hz
             knee.update(Sample(i * 0.005, math.radians(i * 0.5), 0.0, 0.0, ""))
@@ -116,6 +119,33 @@ def test_render_thread_shows_the_newest_sample_at_most_at_its_rate() -> None:
         assert 1 <= knee.render_count <= 20.0 * elapsed_total + 1
         applied = float(knee._readout.content.split('data-applied-unix-s="')[1].split('"')[0])
         assert abs(applied - time.time()) < 60.0
+
+
+def test_render_thread_poses_only_while_a_browser_is_connected() -> None:
+    """Nobody connected: samples are kept, the scene is left alone. A browser connects: the newest
+    sample is posed at once, without waiting for another one. It leaves: posing stops again."""
+    with KneeScene(free_port(), render_rate_hz=50.0) as knee:
+        for i in range(20):
+            knee.update(Sample(i * 0.01, math.radians(i), 0.0, 0.0, ""))
+            time.sleep(0.01)
+        time.sleep(0.2)
+        assert knee.render_count == 0 and knee.applied is None
+
+        with ViserClient(knee.port):
+            wait_for_clients(knee.server)
+            deadline = time.monotonic() + 2.0
+            while knee.applied is None and time.monotonic() < deadline:
+                time.sleep(0.01)
+            assert knee.applied is not None and knee.applied.t_s == pytest.approx(19 * 0.01)
+
+        deadline = time.monotonic() + 3.0
+        while knee.server.get_clients() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert not knee.server.get_clients()
+        shown = knee.render_count
+        knee.update(Sample(5.0, 0.5, 0.0, 0.0, ""))
+        time.sleep(0.2)
+        assert knee.render_count == shown and knee.applied.t_s == pytest.approx(19 * 0.01)
 
 
 def test_torque_arc_span_is_proportional_and_saturates() -> None:
