@@ -364,7 +364,9 @@ WEBGL_RENDERER_JS = """() => {
   const gl = document.createElement('canvas').getContext('webgl2');
   if (!gl) return 'no WebGL';
   const info = gl.getExtension('WEBGL_debug_renderer_info');
-  return String(gl.getParameter(info ? info.UNMASKED_RENDERER_WEBGL : gl.RENDERER));
+  const name = String(gl.getParameter(info ? info.UNMASKED_RENDERER_WEBGL : gl.RENDERER));
+  gl.getExtension('WEBGL_lose_context')?.loseContext();  // a probe, not a context kept beside the charts
+  return name;
 }"""
 
 
