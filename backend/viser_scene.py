@@ -2,15 +2,16 @@
 
 The console embeds this server's page in an iframe (URL from GET /api/viser). Telemetry arrives far
 faster than a browser needs it, so `update` only keeps the newest sample and wakes a render thread,
-which, while a browser shows the scene, applies it at once, at most `render_rate_hz` times a second (50 Hz by default: a margin over
-the 30 Hz the console needs, at under 1 ms of CPU per pose), and flushes viser's outgoing window
-(viser otherwise holds a message up to 1/60 s after the previous one): the picture never lags
-behind a queue of old samples. viser itself keeps only the newest value of each property for a
-client that is slow to read, and its client applies whatever arrived at its next frame (and, once
-poses come more than 4 times a second, draws continuously at its frame rate). A read-out in the
-view's panel, updated in the same atomic batch as the pose, gives the knee angle and torque it
-shows, in words and as data attributes (seq, t_s, angle, and the host wall-clock time the pose was
-applied) that the browser tests and `genu bench live` compare with telemetry.
+which, while a browser shows the scene, applies it at once, at most `render_rate_hz` times a second
+(50 Hz by default: a margin over the 30 Hz the console needs, at under 1 ms of CPU per pose), and
+flushes viser's outgoing window (viser otherwise holds a message up to 1/60 s after the previous
+one): the picture never lags behind a queue of old samples. viser itself keeps only the newest
+value of each property for a client that is slow to read, and its client applies whatever arrived
+at its next frame (and, once poses come more than 4 times a second, draws continuously at its frame
+rate). A read-out in the view's panel, updated in the same atomic batch as the pose, gives the
+knee angle and torque it shows, in words and as data attributes (seq, t_s, angle, and the host
+wall-clock time the pose was applied) that the browser tests and `genu bench live` compare with
+telemetry.
 
 A second scene (`KneeViews.replay_scene`, started on first use) shows a recorded session at the time
 the review screen's slider picks, so a review never takes over the live view.
