@@ -33,7 +33,9 @@ view at >= 30 Hz from the newest sample. The live screen is measured twice in on
 view, as a therapist first sees it, then with it hidden by the screen's own "Hide the 3D view"
 button (its page unloaded; the backend's 3D server keeps running, with no client). The condition
 says which, and names the page's WebGL renderer: where it is drawn in software, the difference is
-what the 3D view's rendering takes from the charts.
+what the 3D view's rendering takes from the charts. Each window also reports the CPU per second of
+every process it involves (the simulated EPOS, controller, backend, this bench process, chromium's
+processes by type): on a 2-core machine 2000 ms/s is all there is.
 """
 
 from __future__ import annotations
@@ -385,6 +387,38 @@ def _percentile(values: list[float], q: float) -> float:
     return float(np.percentile(values, q)) if values else math.nan
 
 
+_CLOCK_TICKS_PER_S = os.sysconf("SC_CLK_TCK")
+
+
+def _cpu_s(pid: int) -> float:
+    """User plus system CPU time of a process so far (0 once it is gone)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / _CLOCK_TICKS_PER_S
+
+
+def _cpu_snapshot(stack_pids: dict[str, int]) -> dict[str, float]:
+    """CPU seconds so far of the stack's processes and of chromium's, by chromium process type."""
+    out = {name: _cpu_s(pid) for name, pid in stack_pids.items()}
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/cmdline", "rb") as f:
+                argv = f.read().replace(b"\0", b" ").split()
+        except OSError:
+            continue
+        if not argv or b"chrom" not in argv[0]:
+            continue
+        kind = next((a[7:].decode() for a in argv if a.startswith(b"--type=")), "browser")
+        key = f"chromium {kind}"
+        out[key] = out.get(key, 0.0) + _cpu_s(int(entry))
+    return out
+
+
 @dataclass(frozen=True)
 class _Window:
     """What the page and the 3D view's frame noted during one measured window."""
@@ -397,6 +431,8 @@ class _Window:
     wire_poses: list[tuple[int, float, float]]
     clock_before_ms: tuple[float, float]
     clock_after_ms: tuple[float, float]
+    #: CPU per second of wall time during the window, by process (ms/s)
+    cpu_ms_per_s: dict[str, float]
 
 
 @dataclass(frozen=True)
@@ -407,21 +443,26 @@ class _Watched:
     webgl_renderer: str
 
 
-def _measure(page: Any, frame: Any | None, seconds: float, wire: _ViewWire | None) -> _Window:
+def _measure(
+    page: Any, frame: Any | None, seconds: float, wire: _ViewWire | None, stack_pids: dict[str, int]
+) -> _Window:
     """`seconds` of the live screen as it is, between two page clock measurements."""
     clock_before = _clock_offset_ms(page)
     page.evaluate("Object.assign(window.__bench, {drawn: [], arrived: [], messages: [], draws: 0})")
     if frame is not None:
         frame.evaluate("window.__view.shown = []")
+    cpu_before = _cpu_snapshot(stack_pids)
     t0 = time.time()
     wire_start = len(wire.poses) if wire is not None else 0
     page.wait_for_timeout(seconds * 1000)
     t1 = time.time()
+    cpu_after = _cpu_snapshot(stack_pids)
+    cpu = {k: 1000.0 * (v - cpu_before.get(k, 0.0)) / (t1 - t0) for k, v in cpu_after.items()}
     wire_poses = list(wire.poses[wire_start:]) if wire is not None else []
     bench: dict[str, Any] = page.evaluate("window.__bench")
     shown: list[list[float]] = [] if frame is None else frame.evaluate("window.__view.shown")
     clock_after = _clock_offset_ms(page)
-    return _Window(frame is not None, t0, t1, bench, shown, wire_poses, clock_before, clock_after)
+    return _Window(frame is not None, t0, t1, bench, shown, wire_poses, clock_before, clock_after, cpu)
 
 
 def _watch(stack: _Stack, session_id: int, seconds: float, wire: _ViewWire) -> _Watched:
@@ -450,7 +491,11 @@ def _watch(stack: _Stack, session_id: int, seconds: float, wire: _ViewWire) -> _
             page.wait_for_timeout(warm_up_ms)
             isolated = _view_isolated(browser, frame.url)
             renderer = str(page.evaluate(WEBGL_RENDERER_JS))
-            with_view = _measure(page, frame, seconds, wire)
+            names = ("simulated EPOS", "controller", "backend")  # the order _Stack starts them in
+            pids = {name: proc.pid for name, proc in zip(names, stack.procs, strict=True)}
+            # This process too: its viser client decodes every pose, and it drives the browser.
+            pids["bench process"] = os.getpid()
+            with_view = _measure(page, frame, seconds, wire, pids)
 
             wire.close()  # the bench's own viser client: without the view, the server has none
             toggle = page.get_by_test_id("knee-view-toggle")
@@ -461,7 +506,7 @@ def _watch(stack: _Stack, session_id: int, seconds: float, wire: _ViewWire) -> _
             if view.count() != 0:
                 raise RuntimeError("the 3D view stayed on the page after 'Hide the 3D view'")
             page.wait_for_timeout(warm_up_ms)
-            without_view = _measure(page, None, seconds, None)
+            without_view = _measure(page, None, seconds, None, pids)
         finally:
             browser.close()
     return _Watched(with_view, without_view, isolated, renderer)
@@ -580,6 +625,12 @@ def _figures(
                     view_condition, "none", math.nan),
             *pair("tick to 3D view read-out in the browser", page_ms(shown, 2), view_condition),
         ]  # fmt: skip
+    # Where the machine's CPU went during the window (two cores in all: 2000 ms/s).
+    figures += [
+        _figure(f"CPU of the {name}", value, "ms/s", condition, "none", math.nan)
+        for name, value in sorted(window.cpu_ms_per_s.items())
+        if value > 0.0
+    ]
     figures.append(
         _figure(
             "page clock minus host clock",
