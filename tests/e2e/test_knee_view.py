@@ -157,17 +157,22 @@ def test_live_view_renders_moves_and_shows_the_telemetry_angle(stack_console: An
                 assert low - 0.5 <= shown["angle"] <= high + 0.5, (shown, below, above)
                 page.wait_for_timeout(300)
 
-            # Two screenshots of the canvas differ while the knee moves.
+            # Two screenshots of the canvas differ while the knee moves. In mid-stance the knee
+            # hardly moves for a few tenths of a second, so the second shot is taken until one
+            # differs, within 3 s (more than two strides of the walker).
             _hide_readout(frame)
             page.wait_for_timeout(500)
             a = _view_shot(page, view)
-            page.wait_for_timeout(600)
-            b = _view_shot(page, view)
+            moved, b = 0.0, a
+            deadline = time.monotonic() + 3.0
+            while moved <= 0.002 and time.monotonic() < deadline:
+                page.wait_for_timeout(300)
+                b = _view_shot(page, view)
+                moved = _changed_fraction(a, b)
             ARTIFACTS.mkdir(parents=True, exist_ok=True)
             (ARTIFACTS / "21-knee-view-a.png").write_bytes(a)
             (ARTIFACTS / "21-knee-view-b.png").write_bytes(b)
-            moved = _changed_fraction(a, b)
-            assert moved > 0.002, f"only {moved:.4%} of the canvas changed in 0.6 s of walking"
+            assert moved > 0.002, f"only {moved:.4%} of the canvas changed in 3 s of walking"
 
             # The view is fed at its render rate, measured in the browser from the read-out's changes.
             rate_hz = frame.evaluate(
