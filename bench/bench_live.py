@@ -31,11 +31,11 @@ the server delivers.
 Targets (issue 8): tick to chart point p95 <= 50 ms; charts at >= 30 frames per second; the 3D
 view at >= 30 Hz from the newest sample. The live screen is measured twice in one run: with the 3D
 view, as a therapist first sees it, then with it hidden by the screen's own "Hide the 3D view"
-button (its page unloaded; the backend's 3D server keeps running, with no client). The condition
-says which, and names the page's WebGL renderer: where it is drawn in software, the difference is
-what the 3D view's rendering takes from the charts. Each window also reports the CPU per second of
-every process it involves (the simulated EPOS, controller, backend, this bench process, chromium's
-processes by type): on a 2-core machine 2000 ms/s is all there is.
+button (its page unloaded; the backend's 3D server keeps running and, with no client, poses
+nothing). The condition says which, and names the page's WebGL renderer: where it is drawn in
+software, the difference is what the 3D view's rendering takes from the charts. Each window also
+reports the CPU per second of every process it involves (the simulated EPOS, controller, backend,
+this bench process, chromium's processes by type): on a 2-core machine 2000 ms/s is all there is.
 """
 
 from __future__ import annotations

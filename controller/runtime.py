@@ -380,10 +380,8 @@ class ControllerRuntime:
             chain.enable()
         elif not run and enabled:
             chain.disable()
-        new_faults = safety.new_faults
-        if new_faults:  # the usual tick has none
-            for record in new_faults:
-                log.warning("fault %s: %s", record.code.value, record.message)
+        for record in safety.new_faults:
+            log.warning("fault %s: %s", record.code.value, record.message)
 
     def _publish(
         self, start: TickStart, out: TickOutput, safety: SafetyOutput, rpm: float, feedback: DriveFeedback
