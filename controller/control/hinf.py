@@ -44,6 +44,7 @@ from controller.control.published import (
     PUBLISHED_GAMMA,
     PUBLISHED_K,
     MixedSensitivityWeights,
+    WuConvention,
     actuator_model,
     fixed_load_plant,
 )
@@ -128,13 +129,14 @@ def synthesise(
     *,
     integrator_shift_rad_per_s: float = DEFAULT_INTEGRATOR_SHIFT_RAD_PER_S,
     fast_mode_limit_rad_per_s: float = DEFAULT_FAST_MODE_LIMIT_RAD_PER_S,
+    wu_convention: WuConvention = WuConvention.CEP,
 ) -> HinfDesign:
     """Mixed-sensitivity H-infinity controller for the eq. 14 plant (CEP 2015 sec. 4.3, Table 4)."""
     w = weights or MixedSensitivityWeights()
     num, den = shifted_plant(stiffness_nm_per_rad, integrator_shift_rad_per_s)
     g = ct.ss(ct.tf(num, den))
     we = ct.tf(*w.we())
-    wu = ct.tf(*w.wu())
+    wu = ct.tf(*w.wu(wu_convention))
     with warnings.catch_warnings():
         # python-control 0.10 warns about its own use of the deprecated connect() inside augw.
         warnings.simplefilter("ignore", FutureWarning)

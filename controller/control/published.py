@@ -9,6 +9,7 @@ eq. 14.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import StrEnum
 
 import numpy as np
 import numpy.typing as npt
@@ -106,11 +107,19 @@ def fixed_load_plant(stiffness_nm_per_rad: float) -> tuple[npt.NDArray[np.float6
     return ActuatorModel(stiffness_nm_per_rad=stiffness_nm_per_rad).fixed_load_plant()
 
 
+class WuConvention(StrEnum):
+    """How W_u is written from (M_u, w_u, e_u): the two papers differ by the factor 1/e_u."""
+
+    CEP = "cep"  # CEP 2015 sec. 4.3: W_u = (1/M_u)(s + w_u)/(s + w_u/e_u), gain 1/M_u at high frequency
+    ICAR = "icar"  # ICAR sec. IV: W_u = (s + w_bc)/(M_u (e_1 s + w_bc)), gain 1/M_u at low frequency
+
+
 @dataclass(frozen=True, slots=True)
 class MixedSensitivityWeights:
     """CEP 2015 Table 4 weights.
 
-    W_e = (1/M_s)(s + w_s)/(s + w_s e_s);  W_u = (1/M_u)(s + w_u)/(s + w_u/e_u).
+    W_e = (1/M_s)(s + w_s)/(s + w_s e_s);  W_u = (1/M_u)(s + w_u)/(s + w_u/e_u) (CEP 2015), or with
+    `WuConvention.ICAR` the same numbers in ICAR's form, 1/e_u times larger.
     """
 
     ms_db: float = 29.0
@@ -124,8 +133,10 @@ class MixedSensitivityWeights:
         ms = 10.0 ** (self.ms_db / 20.0)
         return [1.0 / ms, self.ws_rad_per_s / ms], [1.0, self.ws_rad_per_s * self.es]
 
-    def wu(self) -> tuple[list[float], list[float]]:
+    def wu(self, convention: WuConvention = WuConvention.CEP) -> tuple[list[float], list[float]]:
         mu = 10.0 ** (self.mu_db / 20.0)
+        if convention is WuConvention.ICAR:
+            mu *= self.eu  # (s + w)/(M (e s + w)) = (1/(M e)) (s + w)/(s + w/e)
         return [1.0 / mu, self.wu_rad_per_s / mu], [1.0, self.wu_rad_per_s / self.eu]
 
 

@@ -80,6 +80,10 @@ class ImpedanceTest(StrEnum):
     STIFFNESS = "stiffness"  # T_k = tau / theta, b_v = 0 (CEP 2015 sec. 4.4.2)
 
 
+# Velocity is small at low frequency for an angle chirp: the damping reference sits higher.
+_DEFAULT_REFERENCE_BAND_HZ = {ImpedanceTest.DAMPING: (0.5, 1.0), ImpedanceTest.STIFFNESS: (0.0, 0.3)}
+
+
 @dataclass(frozen=True, slots=True)
 class ImposedChirpSpec:
     """Imposed knee oscillation: a chirp of angle about `centre_rad`."""
@@ -116,11 +120,14 @@ def impedance_bandwidth(
     gain: float,
     spec: ImposedChirpSpec | None = None,
     *,
+    reference_band_hz: tuple[float, float] | None = None,
     progress: ProgressCallback = no_progress,
 ) -> FrfRun:
     """CEP 2015 Fig. 16 / 17, Table 5: rendered damping or stiffness against an imposed motion.
 
-    The bandwidth is where |T| leaves ± 3 dB of its low-frequency value.
+    The bandwidth is where |T| leaves ± 3 dB of its low-frequency value, read over
+    `reference_band_hz` (default 0.5-1 Hz for damping, up to 0.3 Hz for stiffness); the coherence is
+    checked from the bottom of that band up to the crossing.
     """
     spec = spec or ImposedChirpSpec()
     if not (math.isfinite(gain) and 0.0 < gain <= 200.0):
@@ -137,7 +144,6 @@ def impedance_bandwidth(
     lead = round(motion.approach_s * rate)
     n = lead + round(motion.duration_s * rate)
     angle = np.empty(n)
-    velocity = np.empty(n)
     torque = np.empty(n)
     t = np.empty(n)
     marks = set(_progress_every(progress, n, test.value))
@@ -148,9 +154,8 @@ def impedance_bandwidth(
         dut.apply(law if k >= lead else DesiredTorque(0.0))
         dut.step()
         s = dut.read()
-        angle[k], velocity[k], torque[k], t[k] = (
+        angle[k], torque[k], t[k] = (
             s.knee_angle_rad,
-            s.knee_velocity_rad_per_s,
             s.measured_torque_nm,
             s.t_s,
         )
@@ -158,7 +163,9 @@ def impedance_bandwidth(
             progress((k + 1) / n * 0.95, f"{test.value} FRF: {(k + 1) / rate:.0f} s")
     dut.apply(DesiredTorque(0.0))
     keep = slice(lead, n)
-    excitation = (velocity if test is ImpedanceTest.DAMPING else angle - centre)[keep]
+    # T_b is read against the derivative of the angle record (frf.against_derivative): the encoder's
+    # differentiated velocity carries one count per tick of noise, which the angle does not.
+    excitation = (angle - centre)[keep]
     response = torque[keep]
     frf, bw = measure_bandwidth(
         excitation,
@@ -166,9 +173,10 @@ def impedance_bandwidth(
         rate,
         repetitions=spec.chirp.repetitions,
         max_hz=spec.chirp.stop_hz,
-        # Velocity is small at low frequency for an angle chirp: the damping reference sits higher.
-        reference_band_hz=(0.5, 1.0) if test is ImpedanceTest.DAMPING else (0.0, 0.3),
+        reference_band_hz=reference_band_hz or _DEFAULT_REFERENCE_BAND_HZ[test],
         either_direction=True,
+        coherence_from_reference=True,
+        of_derivative=test is ImpedanceTest.DAMPING,
     )
     progress(
         1.0,

@@ -249,6 +249,7 @@ def bandwidth_3db(
     max_hz: float | None = None,
     coherence_threshold: float = DEFAULT_COHERENCE_THRESHOLD,
     either_direction: bool = False,
+    coherence_from_reference: bool = False,
 ) -> BandwidthEstimate:
     """First frequency where |H| falls 3 dB below its low-frequency gain.
 
@@ -257,7 +258,9 @@ def bandwidth_3db(
 
     The reference gain is the mean |H| over `reference_band_hz` (default: the three lowest bins above
     DC); the crossing is searched above that band up to `max_hz` (default: the top of the estimate).
-    Coherence is checked from the lowest bin up to the crossing; a low value is reported, not hidden.
+    Coherence is checked from the lowest bin (with `coherence_from_reference`, from the bottom of the
+    reference band: the band the figure is read from) up to the crossing; a low value is reported,
+    not hidden.
     """
     f = frf.frequency_hz
     gain = frf.gain(estimator)
@@ -292,7 +295,8 @@ def bandwidth_3db(
     high_bound = max(found) if len(found) == 2 else None
     lower = low_bound if low_bound is not None else float(f[start])
     upper = high_bound if high_bound is not None else top
-    check = check_coherence(frf, (float(f[0]), max(bw, float(f[0]))), coherence_threshold)
+    first = float(f[np.nonzero(ref)[0][0]]) if coherence_from_reference else float(f[0])
+    check = check_coherence(frf, (first, max(bw, first)), coherence_threshold)
     warnings: tuple[str, ...] = () if not check.low_bands_hz else (check.describe(),)
     return BandwidthEstimate(
         bandwidth_hz=bw,
@@ -303,6 +307,23 @@ def bandwidth_3db(
         coherence_ok=check.ok,
         low_coherence_bands_hz=check.low_bands_hz,
         warnings=warnings,
+    )
+
+
+def against_derivative(frf: FrequencyResponse) -> FrequencyResponse:
+    """The response to the excitation's derivative, H(jw) / (jw): the coherence is unchanged.
+
+    The rendered damping tau / dtheta is read this way from the angle record: the angle is what the
+    encoder gives, its differentiated velocity carries a count's quantisation per tick.
+    """
+    jw = 2j * math.pi * frf.frequency_hz
+    return FrequencyResponse(
+        frequency_hz=frf.frequency_hz,
+        h1=np.asarray(frf.h1 / jw, dtype=np.complex128),
+        h2=np.asarray(frf.h2 / jw, dtype=np.complex128),
+        coherence=frf.coherence,
+        averages=frf.averages,
+        sample_rate_hz=frf.sample_rate_hz,
     )
 
 
@@ -318,6 +339,8 @@ def measure_bandwidth(
     max_hz: float | None = None,
     coherence_threshold: float = DEFAULT_COHERENCE_THRESHOLD,
     either_direction: bool = False,
+    coherence_from_reference: bool = False,
+    of_derivative: bool = False,
 ) -> tuple[FrequencyResponse, BandwidthEstimate]:
     """FRF of the whole record and its bandwidth, plus the bandwidth of each repetition alone.
 
@@ -325,6 +348,7 @@ def measure_bandwidth(
     frequency once (a whole sweep visits it twice, and the two visits interfere in alternate bins).
     Each repetition alone is one rectangular-window segment of one whole sweep: the repeated chirp is
     periodic in it, so its DFT has no leakage (with one average, H1 = Y / X bin by bin).
+    With `of_derivative`, the response is to the excitation's derivative (`against_derivative`).
     """
     x = _as_signal("excitation", excitation)
     y = _as_signal("response", response)
@@ -333,6 +357,8 @@ def measure_bandwidth(
     if segment_s is None:
         segment_s = x.size / repetitions / sample_rate_hz / 2.0
     frf = estimate_frf(x, y, sample_rate_hz, segment_s=segment_s)
+    if of_derivative:
+        frf = against_derivative(frf)
     whole = bandwidth_3db(
         frf,
         estimator=estimator,
@@ -340,6 +366,7 @@ def measure_bandwidth(
         max_hz=max_hz,
         coherence_threshold=coherence_threshold,
         either_direction=either_direction,
+        coherence_from_reference=coherence_from_reference,
     )
     if repetitions == 1:
         return frf, whole
@@ -357,6 +384,8 @@ def measure_bandwidth(
                 overlap=0.0,
                 window="boxcar",
             )
+            if of_derivative:
+                rep_frf = against_derivative(rep_frf)
             per_rep.append(
                 bandwidth_3db(
                     rep_frf,

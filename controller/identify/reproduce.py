@@ -1,9 +1,11 @@
 """`genu reproduce`: the papers' experiments on the simulator, through the one lockstep path (the
 controller's ControlChain on controller.sim.chain_rig).
 
-One table (experiment, paper figure, Genu figure, ratio), printed and written as markdown and CSV
-with the Bode, coherence and time plots (PNG) to the output folder. The experiments run in a pool
-of two worker processes (the figures do not depend on the split).
+One table (experiment, paper figure, Genu figure, ratio, the coherence verdict of the sweep behind
+it), printed and written as markdown and CSV with the Bode, coherence and time plots (PNG) to the
+output folder, and a count of the paper figures met within 15 %. A figure whose sweep fails its
+coherence check is printed, marked, and makes the command exit with status 1. The experiments run
+in a pool of two worker processes (the figures do not depend on the split).
 """
 
 from __future__ import annotations
@@ -15,16 +17,23 @@ import re
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from controller.control.torque import HinfSource
 from controller.identify.design_report import design_report, write_design_plots
-from controller.identify.frequency_response import ImpedanceTest, impedance_bandwidth
 from controller.identify.lockstep_dut import LockstepDut, LockstepOptions
 from controller.identify.motor_impedance import motor_impedance_test
+from controller.identify.reproduce_design import design_job
+from controller.identify.reproduce_impedance import (
+    DAMPING_GAINS_NM_S_PER_RAD,
+    STIFFNESS_GAINS_NM_PER_RAD,
+    damping_job,
+    stiffness_job,
+)
+from controller.identify.reproduce_rows import JobResult, Row
 from controller.modes import TorqueControllerKind
 from controller.sim.experiments import chirp_bandwidth, sine_tracking
 
@@ -36,39 +45,11 @@ PAPER_TORQUE_BANDWIDTH_HZ = {1: 6.8, 2: 8.5, 3: 9.6}
 #: CEP 2015 Fig. 19: rms torque error of the 6 N m, 0.1 Hz sine, leg held / leg moving (N m).
 PAPER_RMS_HELD_NM = 0.1
 PAPER_RMS_MOVING_NM = 1.06
-#: CEP 2015 sec. 4.3: attenuation level with the Table 4 weights.
-PAPER_GAMMA = 0.137
-#: CEP 2015 sec. 4.4.1: damping control bandwidth, about 3 Hz whatever b_v.
-PAPER_DAMPING_BANDWIDTH_HZ = 3.0
-#: CEP 2015 Table 5, spring 3: stiffness control bandwidth for k_v = 10, 30, 60 N m/rad.
-PAPER_STIFFNESS_BANDWIDTH_HZ = {10.0: 0.4, 30.0: 1.3, 60.0: 2.5}
 #: Kong 2009 Table III: (a1, a2, a3) per control method; PI stands in for PD, DOB is PD+DOB+FF.
 PAPER_KONG = {
     TorqueControllerKind.PI: (-9.534e-2, 1.040e-1, 1.614e-2),
     TorqueControllerKind.DOB: (1.311e-2, 1.464e-3, -2.941e-4),
 }
-
-
-@dataclass(frozen=True, slots=True)
-class Row:
-    experiment: str
-    paper: str  # the paper's figure and where it is printed
-    paper_value: float | None
-    genu_value: float
-    unit: str
-    note: str = ""
-
-    @property
-    def ratio(self) -> float | None:
-        if self.paper_value is None or self.paper_value == 0.0:
-            return None
-        return self.genu_value / self.paper_value
-
-
-@dataclass(frozen=True, slots=True)
-class JobResult:
-    rows: tuple[Row, ...]
-    plots: dict[str, Any] = field(default_factory=dict)
 
 
 def _fmt(v: float | None) -> str:
@@ -88,8 +69,7 @@ def _job_torque_bandwidth(spring: int) -> JobResult:
     note = f"± {bw.uncertainty_hz:.2f} Hz (coherence bounds)"
     if bw.repetition_std_hz is not None:
         note += f", σ {bw.repetition_std_hz:.2f} Hz over {len(bw.repetition_bandwidths_hz)} sweeps"
-    if not bw.coherence_ok:
-        note += "; " + "; ".join(bw.warnings)
+    note += "; coherence ok" if bw.coherence_ok else "; COHERENCE TOO LOW: " + "; ".join(bw.warnings)
     row = Row(
         f"torque bandwidth, spring {spring} (H-inf, ICAR eq. 14)",
         "CEP 2015 Fig. 14 / sec. 4.3.1",
@@ -97,6 +77,7 @@ def _job_torque_bandwidth(spring: int) -> JobResult:
         bw.bandwidth_hz,
         "Hz",
         note,
+        bw.coherence_ok,
     )
     f = run.frf
     plots = {
@@ -111,17 +92,20 @@ def _job_torque_bandwidth(spring: int) -> JobResult:
     return JobResult((row,), plots)
 
 
-def _job_tracking(held: bool) -> JobResult:
-    run = sine_tracking(3, leg_held=held)
+def _job_tracking(held: bool, source: HinfSource = HinfSource.PUBLISHED) -> JobResult:
+    run = sine_tracking(3, leg_held=held, hinf_source=source)
     label = "held" if held else "moving"
+    which = "" if source is HinfSource.PUBLISHED else ", the controller's synthesised K"
     row = Row(
-        f"torque tracking rms error, leg {label} (6 N m, 0.1 Hz)",
+        f"torque tracking rms error, leg {label} (6 N m, 0.1 Hz){which}",
         "CEP 2015 Fig. 19" + ("a" if held else "b"),
         PAPER_RMS_HELD_NM if held else PAPER_RMS_MOVING_NM,
         run.rms_error_nm,
         "N m",
         "" if held else f"knee range {run.knee_range_rad:.2f} rad",
     )
+    if source is not HinfSource.PUBLISHED:
+        return JobResult((row,))
     plots = {
         f"tracking_{label}": {
             "t": run.t_s,
@@ -133,61 +117,16 @@ def _job_tracking(held: bool) -> JobResult:
     return JobResult((row,), plots)
 
 
-def _job_gamma() -> JobResult:
-    from controller.control.hinf import synthesise  # slycot import only in the worker that needs it
-
-    design = synthesise(105.0)
-    row = Row(
-        "H-infinity attenuation level gamma (spring 3, Table 4 weights)",
-        "CEP 2015 sec. 4.3",
-        PAPER_GAMMA,
-        design.gamma,
-        "",
-        "python-control mixsyn + slycot",
-    )
-    return JobResult((row,))
+def _job_design() -> JobResult:
+    return design_job()
 
 
-def _job_damping() -> JobResult:
-    run = impedance_bandwidth(LockstepDut(LockstepOptions(spring_number=3)), ImpedanceTest.DAMPING, 10.0)
-    bw = run.bandwidth
-    rows = (
-        Row(
-            "damping control bandwidth, b_v = 10 N m s/rad, spring 3",
-            "CEP 2015 Fig. 16 / sec. 4.4.1",
-            PAPER_DAMPING_BANDWIDTH_HZ,
-            bw.bandwidth_hz,
-            "Hz",
-            "" if bw.coherence_ok else "; ".join(bw.warnings),
-        ),
-        Row(
-            "rendered damping minus b_v (intrinsic damping), b_v = 10",
-            "CEP 2015 sec. 4.4.1",
-            3.0,
-            bw.reference_gain - 10.0,
-            "N m s/rad",
-            "gain of T_b over 0.5-1 Hz",
-        ),
-    )
-    f = run.frf
-    return JobResult(
-        rows, {"damping_frf": {"f": f.frequency_hz, "h1": f.h1, "h2": f.h2, "coherence": f.coherence}}
-    )
+def _job_stiffness(spring: int, kv: float, per_spring_k: bool = False) -> JobResult:
+    return stiffness_job(spring, kv, per_spring_k=per_spring_k)
 
 
-def _job_stiffness(kv: float) -> JobResult:
-    run = impedance_bandwidth(LockstepDut(LockstepOptions(spring_number=3)), ImpedanceTest.STIFFNESS, kv)
-    bw = run.bandwidth
-    row = Row(
-        f"stiffness control bandwidth, k_v = {kv:.0f} N m/rad, spring 3",
-        "CEP 2015 Table 5",
-        PAPER_STIFFNESS_BANDWIDTH_HZ[kv],
-        bw.bandwidth_hz,
-        "Hz",
-        f"low-frequency gain of T_k {bw.reference_gain:.1f} N m/rad"
-        + ("" if bw.coherence_ok else "; " + "; ".join(bw.warnings)),
-    )
-    return JobResult((row,))
+def _job_damping(bv: float) -> JobResult:
+    return damping_job(bv)
 
 
 def _kong_note(kind: TorqueControllerKind) -> str:
@@ -224,16 +163,17 @@ def _job_kong(kind: TorqueControllerKind) -> JobResult:
 
 
 JOBS: tuple[tuple[str, tuple[Any, ...]], ...] = (
-    ("_job_gamma", ()),
+    ("_job_design", ()),
     ("_job_torque_bandwidth", (1,)),
     ("_job_torque_bandwidth", (2,)),
     ("_job_torque_bandwidth", (3,)),
     ("_job_tracking", (True,)),
     ("_job_tracking", (False,)),
-    ("_job_damping", ()),
-    ("_job_stiffness", (10.0,)),
-    ("_job_stiffness", (30.0,)),
-    ("_job_stiffness", (60.0,)),
+    ("_job_tracking", (True, HinfSource.SYNTHESISED)),
+    *(("_job_damping", (bv,)) for bv in DAMPING_GAINS_NM_S_PER_RAD),
+    *(("_job_stiffness", (spring, kv)) for spring in (1, 2, 3) for kv in STIFFNESS_GAINS_NM_PER_RAD),
+    # One controller per spring (docs/plant-calibration.md): springs 1 and 2; spring 3's is K itself.
+    *(("_job_stiffness", (spring, kv, True)) for spring in (1, 2) for kv in STIFFNESS_GAINS_NM_PER_RAD),
     ("_job_kong", (TorqueControllerKind.HINF,)),
     ("_job_kong", (TorqueControllerKind.PI,)),
     ("_job_kong", (TorqueControllerKind.DOB,)),
@@ -260,24 +200,30 @@ def run_all(workers: int = 2) -> list[JobResult]:
 
 def markdown_table(rows: Sequence[Row]) -> str:
     lines = [
-        "| experiment | paper | paper figure | Genu figure | ratio | note |",
-        "|---|---|---|---|---|---|",
+        "| experiment | paper | paper figure | Genu figure | ratio | coherence | note |",
+        "|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         unit = f" {r.unit}" if r.unit else ""
         paper = f"{_fmt(r.paper_value)}{unit}" if r.paper_value is not None else "—"
         note = r.note.replace("|", "/")
         genu = f"{_fmt(r.genu_value)}{unit}"
-        lines.append(f"| {r.experiment} | {r.paper} | {paper} | {genu} | {_fmt(r.ratio)} | {note} |")
+        coh = {None: "—", True: "ok", False: "**too low**"}[r.coherence_ok]
+        name = f"{r.experiment} *(hypothesis)*" if r.hypothesis else r.experiment
+        lines.append(f"| {name} | {r.paper} | {paper} | {genu} | {_fmt(r.ratio)} | {coh} | {note} |")
     return "\n".join(lines) + "\n"
 
 
 def write_csv(rows: Sequence[Row], path: Path) -> None:
     with path.open("w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh)
-        w.writerow(["experiment", "paper", "paper_value", "genu_value", "unit", "ratio", "note"])
+        w.writerow(
+            ["experiment", "paper", "paper_value", "genu_value", "unit", "ratio", "coherence_ok", "note"]
+        )
         for r in rows:
-            w.writerow([r.experiment, r.paper, r.paper_value, r.genu_value, r.unit, r.ratio, r.note])
+            w.writerow(
+                [r.experiment, r.paper, r.paper_value, r.genu_value, r.unit, r.ratio, r.coherence_ok, r.note]
+            )
 
 
 def write_plots(plots: dict[str, Any], out: Path) -> list[Path]:
@@ -365,5 +311,27 @@ def main(argv: Sequence[str]) -> int:
     if args.update_readme:
         update_readme(args.readme, table)
     sys.stdout.write(table)
-    sys.stdout.write(f"\n{len(rows)} figures in {time.monotonic() - started:.0f} s; written to {args.out}/\n")
+    sys.stdout.write(f"\n{summary(rows)}\n")
+    sys.stdout.write(f"{len(rows)} rows in {time.monotonic() - started:.0f} s; written to {args.out}/\n")
+    failed = low_coherence(rows)
+    if failed:
+        sys.stderr.write(
+            f"genu reproduce: {len(failed)} figure(s) without a trustworthy sweep (coherence too low):\n"
+            + "".join(f"  {r.experiment}: {r.note}\n" for r in failed)
+        )
+        return 1
     return 0
+
+
+def low_coherence(rows: Sequence[Row]) -> list[Row]:
+    """The rows whose sweep failed its coherence check: their figure is not trustworthy."""
+    return [r for r in rows if r.coherence_ok is False]
+
+
+def summary(rows: Sequence[Row]) -> str:
+    """How many of the paper's figures the parameter set meets within 15 % (rows with a paper value,
+    hypothesis rows left out)."""
+    judged = [r for r in rows if r.within_15_percent is not None and not r.hypothesis]
+    met = [r for r in judged if r.within_15_percent]
+    share = 100.0 * len(met) / len(judged) if judged else 0.0
+    return f"{len(met)} of {len(judged)} paper figures within 15 % ({share:.0f} %)"

@@ -23,7 +23,7 @@ import numpy.typing as npt
 
 from controller.control.published import PUBLISHED_LOOP_RATE_HZ
 from controller.control.sensing import SpringCalibration
-from controller.control.torque import HinfTorqueController, VelocityCommandScaling
+from controller.control.torque import HinfSource, HinfTorqueController, VelocityCommandScaling
 from controller.control.torque_signals import ChirpTorque, SineTorque, TorqueSignal
 from controller.errors import ConfigurationError
 from controller.identify.dut import DutSample, HeldKnee, TrackedSignal, run_for
@@ -54,8 +54,11 @@ def _dut(
     rate_hz: float,
     scaling: VelocityCommandScaling,
     calibration: SpringCalibration | None = None,
+    source: HinfSource = HinfSource.PUBLISHED,
 ) -> LockstepDut:
-    controller = HinfTorqueController(1.0 / rate_hz, spring_number=spring_number, scaling=scaling)
+    controller = HinfTorqueController(
+        1.0 / rate_hz, source=source, spring_number=spring_number, scaling=scaling
+    )
     return LockstepDut(
         LockstepOptions(spring_number=spring_number, loop_rate_hz=rate_hz),
         torque_controller=controller,
@@ -161,13 +164,15 @@ def sine_tracking(
     scaling: VelocityCommandScaling = VelocityCommandScaling.NUMERIC_RPM,
     patient: Patient | None = None,
     calibration: SpringCalibration | None = None,
+    hinf_source: HinfSource = HinfSource.PUBLISHED,
 ) -> TrackingResult:
     """CEP 2015 Fig. 19 on the simulator: 6 N m, 0.1 Hz sine; rms of desired - measured torque.
 
     Held: the knee cannot move (Fig. 19a). Moving: the subject sits, thigh horizontal, relaxed,
     and the torque swings the shank about its hanging position (Fig. 19b). `calibration` is the
     controller's spring calibration (default: CEP 2015 Table 2 with the paper's backlash
-    compensation), given only to take the error apart (docs/plant-calibration.md).
+    compensation), given only to take the error apart (docs/plant-calibration.md). `hinf_source`
+    chooses the published K or the controller's synthesised one (hinf_design.json).
     """
     if cycles < 1:
         raise ConfigurationError(f"cycles={cycles}: must be >= 1")
@@ -181,7 +186,7 @@ def sine_tracking(
             knee_angle_rad=THIGH_SEATED_RAD,
             thigh_angle_rad=THIGH_SEATED_RAD,
         )
-    dut = _dut(spring_number, orthosis, rate_hz, scaling, calibration)
+    dut = _dut(spring_number, orthosis, rate_hz, scaling, calibration, hinf_source)
     duration = settle_s + cycles / SINE_FREQUENCY_HZ
     dut.apply(TrackedSignal(SineTorque(SINE_AMPLITUDE_NM, SINE_FREQUENCY_HZ)))
     # identify.dut.run_for, with the unfiltered estimate and the true torque of each tick beside it.

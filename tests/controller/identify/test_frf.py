@@ -9,6 +9,7 @@ from scipy import optimize, signal
 from controller.errors import CalibrationError, ConfigurationError
 from controller.identify.frf import (
     FrfEstimator,
+    against_derivative,
     bandwidth_3db,
     check_coherence,
     estimate_frf,
@@ -112,3 +113,31 @@ def test_estimate_refuses_bad_records() -> None:
         estimate_frf(x, x, FS, segment_s=100.0)
     with pytest.raises(CalibrationError, match="constant"):
         estimate_frf(x, x, FS, segment_s=1.0)
+
+
+def test_response_to_the_derivative_is_h_over_jw_with_the_same_coherence() -> None:
+    # y = k * dx/dt (a damper), estimated from x itself: H / (jw) must give k at every bin.
+    x = ChirpSpec(amplitude=0.05, start_hz=0.2, stop_hz=8.0, sweep_s=20.0, repetitions=2).samples(FS)
+    y = 7.0 * np.gradient(x, 1.0 / FS)
+    frf = estimate_frf(x, y, FS, segment_s=10.0)
+    damper = against_derivative(frf)
+    band = (frf.frequency_hz > 2.0) & (frf.frequency_hz < 5.0)
+    # np.gradient is a central difference: |H| = 7 sin(wT)/(wT), within 0.5 % up to 5 Hz at 200 Hz;
+    # the Welch estimate of a swept sine adds about 1 % near 2 Hz.
+    assert np.abs(damper.h1[band]) == pytest.approx(7.0, rel=2e-2)
+    assert np.all(np.abs(np.angle(damper.h1[band])) < 0.02)
+    assert damper.coherence is frf.coherence
+
+
+def test_coherence_can_be_checked_from_the_reference_band_only() -> None:
+    # A sweep that starts at 0.5 Hz leaves the bins below it unexcited (coherence near 0): the
+    # check from the lowest bin fails; from the reference band (0.5-1 Hz) it passes.
+    x = ChirpSpec(amplitude=1.0, start_hz=1.0, stop_hz=10.0, sweep_s=20.0, repetitions=4).samples(FS)
+    rng = np.random.default_rng(3)
+    y = _run(_second_order(4.0, 0.7), x) + rng.normal(0.0, 0.1, x.size)
+    kw = {"repetitions": 4, "reference_band_hz": (1.2, 1.6)}
+    _, whole = measure_bandwidth(x, y, FS, **kw)  # type: ignore[arg-type]
+    _, from_ref = measure_bandwidth(x, y, FS, coherence_from_reference=True, **kw)  # type: ignore[arg-type]
+    assert not whole.coherence_ok
+    assert from_ref.coherence_ok, from_ref.warnings
+    assert from_ref.bandwidth_hz == whole.bandwidth_hz

@@ -1,0 +1,177 @@
+"""The impedance experiments of CEP 2015 sec. 4.4 for `genu reproduce`: stiffness control (Table 5,
+every spring and k_v) and damping control (Fig. 16, b_v 5 / 10 / 15), on the lockstep path.
+
+The paper's operator moved the output shaft by hand; here the simulated drive imposes an up-down
+chirp of knee angle. Each sweep is sized to its band: it starts low enough, and lasts long enough,
+that the bins the figure is read from pass the coherence check (a stiffness reference at 0.05-0.15
+Hz, where |k_v + b j w| is within 0.3 dB of k_v for k_v >= 10 and b <= 4 N m s/rad), and stops a few
+times above the paper's bandwidth.
+
+`per_spring_k` tests the reading of Table 5 in docs/plant-calibration.md: one controller per spring,
+K_i(s) = K(s) k_s,3 / k_s,i (the published K for spring 3), which is what the Table 4 synthesis gives
+to within its shape (G(s) of eq. 14 is proportional to k_s).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import control as ct
+import numpy as np
+
+from controller.control.hinf_store import StoredHinfController
+from controller.control.published import PUBLISHED_K, PUBLISHED_LOOP_RATE_HZ
+from controller.control.published import spring as spring_data
+from controller.control.torque import HinfSource, HinfTorqueController, TorqueController
+from controller.identify.frequency_response import ImpedanceTest, ImposedChirpSpec, impedance_bandwidth
+from controller.identify.lockstep_dut import LockstepDut, LockstepOptions
+from controller.identify.reproduce_rows import JobResult, Row
+from controller.identify.signals import ChirpSpec
+from controller.plant.parameters import PlantParameters
+
+#: CEP 2015 Table 5: stiffness-control bandwidth (Hz) per spring and k_v (N m/rad).
+PAPER_STIFFNESS_BANDWIDTH_HZ: dict[int, dict[float, float]] = {
+    1: {10.0: 0.6, 30.0: 1.5, 60.0: 3.8},
+    2: {10.0: 0.5, 30.0: 1.4, 60.0: 2.9},
+    3: {10.0: 0.4, 30.0: 1.3, 60.0: 2.5},
+}
+#: CEP 2015 sec. 4.4.1: damping-control bandwidth about 3 Hz whatever b_v, and the rendered damping
+#: about 3 N m s/rad above b_v (spring 3, Fig. 16).
+PAPER_DAMPING_BANDWIDTH_HZ = 3.0
+PAPER_INTRINSIC_DAMPING_NM_S_PER_RAD = 3.0
+DAMPING_GAINS_NM_S_PER_RAD = (5.0, 10.0, 15.0)
+STIFFNESS_GAINS_NM_PER_RAD = (10.0, 30.0, 60.0)
+
+
+@dataclass(frozen=True, slots=True)
+class SweepProtocol:
+    """Imposed angle chirp and the band the low-frequency gain is read over."""
+
+    start_hz: float
+    stop_hz: float
+    sweep_s: float
+    repetitions: int
+    amplitude_rad: float
+    reference_band_hz: tuple[float, float]
+
+    def spec(self) -> ImposedChirpSpec:
+        chirp = ChirpSpec(
+            amplitude=1.0,
+            start_hz=self.start_hz,
+            stop_hz=self.stop_hz,
+            sweep_s=self.sweep_s,
+            repetitions=self.repetitions,
+        )
+        return ImposedChirpSpec(amplitude_rad=self.amplitude_rad, chirp=chirp)
+
+
+#: Stiffness: an 80 s up-down sweep, twice; top 2 / 5 / 10 Hz for k_v 10 / 30 / 60.
+STIFFNESS_PROTOCOL = {
+    kv: SweepProtocol(0.02, top, 80.0, 2, 0.05, (0.05, 0.15))
+    for kv, top in zip(STIFFNESS_GAINS_NM_PER_RAD, (2.0, 5.0, 10.0), strict=True)
+}
+#: Damping: the velocity of an angle chirp is small at low frequency, so the gain is read over
+#: 0.5-1 Hz; 0.2 -> 8 Hz.
+DAMPING_PROTOCOL = SweepProtocol(0.2, 8.0, 80.0, 2, 0.05, (0.5, 1.0))
+
+
+def per_spring_published_k(spring_number: int) -> StoredHinfController:
+    """K(s) of ICAR eq. 14 scaled by k_s,3 / k_s,i (model stiffnesses of CEP 2015 Table 2)."""
+    scale = spring_data(3).stiffness_model_nm_per_rad / spring_data(spring_number).stiffness_model_nm_per_rad
+    ss = ct.tf2ss(ct.tf(np.array(PUBLISHED_K.num) * scale, PUBLISHED_K.den))
+    a, b, c, d = (np.asarray(m, dtype=np.float64) for m in (ss.A, ss.B, ss.C, ss.D))
+    return StoredHinfController(
+        stiffness_nm_per_rad=spring_data(spring_number).stiffness_model_nm_per_rad,
+        gamma=float("nan"),
+        integrator_shift_rad_per_s=0.0,
+        A=tuple(tuple(float(v) for v in row) for row in a),
+        B=tuple(float(v) for v in b[:, 0]),
+        C=tuple(float(v) for v in c[0, :]),
+        D=float(d[0, 0]),
+    )
+
+
+def _dut(spring_number: int, params: PlantParameters | None, per_spring_k: bool) -> LockstepDut:
+    controller: TorqueController | None = None
+    if per_spring_k:
+        controller = HinfTorqueController(
+            1.0 / PUBLISHED_LOOP_RATE_HZ,
+            source=HinfSource.SYNTHESISED,
+            spring_number=spring_number,
+            stored=per_spring_published_k(spring_number),
+        )
+    plant = params.with_spring(spring_number) if params is not None else None
+    return LockstepDut(
+        LockstepOptions(spring_number=spring_number), params=plant, torque_controller=controller
+    )
+
+
+def _coherence_note(ok: bool, warnings: tuple[str, ...]) -> str:
+    return "coherence ok" if ok else "COHERENCE TOO LOW: " + "; ".join(warnings)
+
+
+def stiffness_job(
+    spring_number: int, kv: float, params: PlantParameters | None = None, per_spring_k: bool = False
+) -> JobResult:
+    """Table 5, one spring and one k_v."""
+    protocol = STIFFNESS_PROTOCOL[kv]
+    run = impedance_bandwidth(
+        _dut(spring_number, params, per_spring_k),
+        ImpedanceTest.STIFFNESS,
+        kv,
+        protocol.spec(),
+        reference_band_hz=protocol.reference_band_hz,
+    )
+    bw = run.bandwidth
+    k_note = ", K_i = K k_s3/k_si" if per_spring_k else ""
+    row = Row(
+        f"stiffness control bandwidth, spring {spring_number}, k_v = {kv:.0f} N m/rad{k_note}",
+        "CEP 2015 Table 5",
+        PAPER_STIFFNESS_BANDWIDTH_HZ[spring_number][kv],
+        bw.bandwidth_hz,
+        "Hz",
+        f"|T_k| at {protocol.reference_band_hz[0]:g}-{protocol.reference_band_hz[1]:g} Hz "
+        f"{bw.reference_gain:.1f} N m/rad; " + _coherence_note(bw.coherence_ok, bw.warnings),
+        bw.coherence_ok,
+        hypothesis=per_spring_k,
+    )
+    return JobResult((row,))
+
+
+def damping_job(bv: float, params: PlantParameters | None = None) -> JobResult:
+    """Fig. 16, spring 3, one b_v: the bandwidth and the rendered damping above b_v."""
+    protocol = DAMPING_PROTOCOL
+    run = impedance_bandwidth(
+        _dut(3, params, False),
+        ImpedanceTest.DAMPING,
+        bv,
+        protocol.spec(),
+        reference_band_hz=protocol.reference_band_hz,
+    )
+    bw = run.bandwidth
+    coherence = _coherence_note(bw.coherence_ok, bw.warnings)
+    rows = (
+        Row(
+            f"damping control bandwidth, spring 3, b_v = {bv:.0f} N m s/rad",
+            "CEP 2015 Fig. 16 / sec. 4.4.1",
+            PAPER_DAMPING_BANDWIDTH_HZ,
+            bw.bandwidth_hz,
+            "Hz",
+            coherence,
+            bw.coherence_ok,
+        ),
+        Row(
+            f"rendered damping minus b_v (intrinsic damping), spring 3, b_v = {bv:.0f}",
+            "CEP 2015 sec. 4.4.1",
+            PAPER_INTRINSIC_DAMPING_NM_S_PER_RAD,
+            bw.reference_gain - bv,
+            "N m s/rad",
+            f"|T_b| over {protocol.reference_band_hz[0]:g}-{protocol.reference_band_hz[1]:g} Hz; {coherence}",
+            bw.coherence_ok,
+        ),
+    )
+    f = run.frf
+    return JobResult(
+        rows,
+        {f"damping_frf_bv{bv:.0f}": {"f": f.frequency_hz, "h1": f.h1, "h2": f.h2, "coherence": f.coherence}},
+    )

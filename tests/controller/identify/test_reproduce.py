@@ -1,0 +1,95 @@
+"""`genu reproduce`: every figure of the issue's list is a job, a sweep whose coherence is too low
+fails the command, and short checks of the stored parameter set on a few of its figures."""
+
+from __future__ import annotations
+
+import pytest
+
+from controller.control.hinf import compare_with_published
+from controller.control.hinf_store import load_design
+from controller.identify import reproduce
+from controller.identify.reproduce_design import (
+    FEM_STIFFNESS_SPRING_1,
+    K_COMPARISON_HZ,
+    W_E_CORNER_RAD_PER_S,
+    gamma_rows,
+    k_rows,
+)
+from controller.identify.reproduce_impedance import (
+    DAMPING_GAINS_NM_S_PER_RAD,
+    PAPER_STIFFNESS_BANDWIDTH_HZ,
+    STIFFNESS_GAINS_NM_PER_RAD,
+    damping_job,
+    stiffness_job,
+)
+from controller.identify.reproduce_rows import JobResult, Row
+
+
+def test_every_table_5_and_fig_16_setting_is_a_job() -> None:
+    jobs = set(reproduce.JOBS)
+    for spring in (1, 2, 3):
+        for kv in STIFFNESS_GAINS_NM_PER_RAD:
+            assert ("_job_stiffness", (spring, kv)) in jobs
+            assert kv in PAPER_STIFFNESS_BANDWIDTH_HZ[spring]
+    for bv in DAMPING_GAINS_NM_S_PER_RAD:
+        assert ("_job_damping", (bv,)) in jobs
+    assert ("_job_design", ()) in jobs
+
+
+def test_a_sweep_with_too_low_coherence_fails_the_command(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: object, capsys: pytest.CaptureFixture[str]
+) -> None:
+    good = Row("a", "p", 1.0, 1.1, "Hz", "coherence ok", True)
+    bad = Row("b", "p", 1.0, 3.0, "Hz", "COHERENCE TOO LOW: 0.5-0.6 Hz", False)
+    plain = Row("c", "p", 2.0, 2.0, "")
+    monkeypatch.setattr(reproduce, "run_all", lambda workers: [JobResult((good, bad, plain))])
+    code = reproduce.main(["--no-plots", "--out", str(tmp_path)])
+    out, err = capsys.readouterr()
+    assert code == 1
+    assert "b: COHERENCE TOO LOW" in err and "| **too low** |" in out
+    assert "2 of 3 paper figures within 15 %" in out
+    monkeypatch.setattr(reproduce, "run_all", lambda workers: [JobResult((good, plain))])
+    assert reproduce.main(["--no-plots", "--out", str(tmp_path)]) == 0
+
+
+def test_gamma_under_both_wu_conventions() -> None:
+    gammas = gamma_rows()
+    assert [round(r.genu_value, 3) for r in gammas] == [0.069, 0.455]  # paper 0.137: between the two
+    assert "CEP" in gammas[0].experiment and "ICAR" in gammas[1].experiment
+
+
+def test_k_compared_from_0_01_hz() -> None:
+    # The controller's design (hinf_design.json: integrator at -0.01 rad/s) is 19 dB low at 0.01 Hz;
+    # with the integrator at the W_e corner and k_s = 150 the synthesis gives the published K
+    # within 0.7 dB from 0.01 Hz up.
+    ours = compare_with_published(load_design(3), K_COMPARISON_HZ)
+    assert ours.magnitude_difference_db[0] == pytest.approx(-19.3, abs=0.3)
+    corner = k_rows("corner", FEM_STIFFNESS_SPRING_1, W_E_CORNER_RAD_PER_S)
+    assert [r.experiment.split(" at ")[1].split(" Hz")[0] for r in corner] == ["0.01", "0.1", "1", "10"]
+    assert all(r.ratio is not None and abs(r.ratio - 1.0) < 0.08 for r in corner)
+
+
+def test_stored_set_on_spring_3_stiffness_at_low_gain() -> None:
+    # Table 5, spring 3, k_v 10 and 30 (0.4 / 1.3 Hz): within 15 %, and the sweep passes coherence.
+    for kv in (10.0, 30.0):
+        (row,) = stiffness_job(3, kv).rows
+        assert row.coherence_ok, row.note
+        assert row.within_15_percent, (kv, row.genu_value)
+        assert "|T_k|" in row.note
+
+
+def test_stored_set_on_damping_misses_fig_16_and_says_so() -> None:
+    # docs/plant-calibration.md: b_v = 10 gives about 4.6 Hz (paper 3) and about 4 N m s/rad of
+    # intrinsic damping (paper 3), and its sweep fails the coherence check at 0.55-0.6 Hz.
+    bandwidth, intrinsic = damping_job(10.0).rows
+    assert bandwidth.ratio is not None and bandwidth.ratio > 1.3
+    assert intrinsic.ratio is not None and intrinsic.ratio > 1.2
+    assert bandwidth.coherence_ok is False and "COHERENCE TOO LOW" in bandwidth.note
+
+
+def test_hypothesis_rows_are_shown_but_not_counted() -> None:
+    met = Row("a", "p", 1.0, 1.0, "")
+    other_k = Row("b", "p", 1.0, 1.0, "", hypothesis=True)
+    missed = Row("c", "p", 1.0, 2.0, "")
+    assert reproduce.summary([met, other_k, missed]) == "1 of 2 paper figures within 15 % (50 %)"
+    assert "b *(hypothesis)*" in reproduce.markdown_table([other_k])
