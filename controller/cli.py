@@ -21,6 +21,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "admin": ("backend.admin_cli:main", "manage accounts and verify the audit log"),
     "characterize": ("controller.identify.cli:main", "run a characterization procedure"),
     "reproduce": ("controller.identify.reproduce:main", "reproduce the papers' experiments on the simulator"),
+    "fit-plant": ("controller.identify.plant_fit:main", "fit the drive's parameters to the papers' figures"),
     "bench": ("bench.cli:main", "run benchmarks and print figures beside their anchors"),
 }
 

@@ -26,7 +26,7 @@ from controller.control.torque import HinfSource
 from controller.identify.design_report import design_report, write_design_plots
 from controller.identify.lockstep_dut import LockstepDut, LockstepOptions
 from controller.identify.motor_impedance import motor_impedance_test
-from controller.identify.reproduce_design import design_job
+from controller.identify.reproduce_design import design_job, per_spring_design
 from controller.identify.reproduce_impedance import (
     DAMPING_GAINS_NM_S_PER_RAD,
     STIFFNESS_GAINS_NM_PER_RAD,
@@ -63,22 +63,26 @@ def _fmt(v: float | None) -> str:
 # -- jobs (module-level so the pool can pickle them) ---------------------------------------------
 
 
-def _job_torque_bandwidth(spring: int) -> JobResult:
-    run = chirp_bandwidth(spring)
+def _job_torque_bandwidth(spring: int, per_spring_k: bool = False) -> JobResult:
+    run = chirp_bandwidth(spring, stored_controller=per_spring_design(spring) if per_spring_k else None)
     bw = run.estimate
     note = f"± {bw.uncertainty_hz:.2f} Hz (coherence bounds)"
     if bw.repetition_std_hz is not None:
         note += f", σ {bw.repetition_std_hz:.2f} Hz over {len(bw.repetition_bandwidths_hz)} sweeps"
     note += "; coherence ok" if bw.coherence_ok else "; COHERENCE TOO LOW: " + "; ".join(bw.warnings)
+    which = f"K_{spring} synthesised per spring" if per_spring_k else "H-inf, ICAR eq. 14"
     row = Row(
-        f"torque bandwidth, spring {spring} (H-inf, ICAR eq. 14)",
+        f"torque bandwidth, spring {spring} ({which})",
         "CEP 2015 Fig. 14 / sec. 4.3.1",
         PAPER_TORQUE_BANDWIDTH_HZ[spring],
         bw.bandwidth_hz,
         "Hz",
         note,
         bw.coherence_ok,
+        hypothesis=per_spring_k,
     )
+    if per_spring_k:
+        return JobResult((row,))
     f = run.frf
     plots = {
         f"torque_frf_spring{spring}": {
@@ -92,10 +96,15 @@ def _job_torque_bandwidth(spring: int) -> JobResult:
     return JobResult((row,), plots)
 
 
-def _job_tracking(held: bool, source: HinfSource = HinfSource.PUBLISHED) -> JobResult:
-    run = sine_tracking(3, leg_held=held, hinf_source=source)
+def _job_tracking(
+    held: bool, source: HinfSource = HinfSource.PUBLISHED, per_spring_k: bool = False
+) -> JobResult:
+    stored = per_spring_design(3) if per_spring_k else None
+    run = sine_tracking(3, leg_held=held, hinf_source=source, stored_controller=stored)
     label = "held" if held else "moving"
-    which = "" if source is HinfSource.PUBLISHED else ", the controller's synthesised K"
+    which = ", K_3 synthesised for k_s 105" if per_spring_k else ""
+    if source is not HinfSource.PUBLISHED:
+        which = ", the controller's synthesised K (hinf_design.json)"
     row = Row(
         f"torque tracking rms error, leg {label} (6 N m, 0.1 Hz){which}",
         "CEP 2015 Fig. 19" + ("a" if held else "b"),
@@ -103,8 +112,9 @@ def _job_tracking(held: bool, source: HinfSource = HinfSource.PUBLISHED) -> JobR
         run.rms_error_nm,
         "N m",
         "" if held else f"knee range {run.knee_range_rad:.2f} rad",
+        hypothesis=per_spring_k,
     )
-    if source is not HinfSource.PUBLISHED:
+    if source is not HinfSource.PUBLISHED or per_spring_k:
         return JobResult((row,))
     plots = {
         f"tracking_{label}": {
@@ -125,8 +135,8 @@ def _job_stiffness(spring: int, kv: float, per_spring_k: bool = False) -> JobRes
     return stiffness_job(spring, kv, per_spring_k=per_spring_k)
 
 
-def _job_damping(bv: float) -> JobResult:
-    return damping_job(bv)
+def _job_damping(bv: float, per_spring_k: bool = False) -> JobResult:
+    return damping_job(bv, per_spring_k=per_spring_k)
 
 
 def _kong_note(kind: TorqueControllerKind) -> str:
@@ -172,8 +182,12 @@ JOBS: tuple[tuple[str, tuple[Any, ...]], ...] = (
     ("_job_tracking", (True, HinfSource.SYNTHESISED)),
     *(("_job_damping", (bv,)) for bv in DAMPING_GAINS_NM_S_PER_RAD),
     *(("_job_stiffness", (spring, kv)) for spring in (1, 2, 3) for kv in STIFFNESS_GAINS_NM_PER_RAD),
-    # One controller per spring (docs/plant-calibration.md): springs 1 and 2; spring 3's is K itself.
-    *(("_job_stiffness", (spring, kv, True)) for spring in (1, 2) for kv in STIFFNESS_GAINS_NM_PER_RAD),
+    # One controller per spring, synthesised for its measured stiffness (docs/plant-calibration.md).
+    *(("_job_torque_bandwidth", (spring, True)) for spring in (1, 2, 3)),
+    ("_job_tracking", (True, HinfSource.PUBLISHED, True)),
+    ("_job_tracking", (False, HinfSource.PUBLISHED, True)),
+    *(("_job_damping", (bv, True)) for bv in DAMPING_GAINS_NM_S_PER_RAD),
+    *(("_job_stiffness", (spring, kv, True)) for spring in (1, 2, 3) for kv in STIFFNESS_GAINS_NM_PER_RAD),
     ("_job_kong", (TorqueControllerKind.HINF,)),
     ("_job_kong", (TorqueControllerKind.PI,)),
     ("_job_kong", (TorqueControllerKind.DOB,)),
@@ -331,7 +345,13 @@ def low_coherence(rows: Sequence[Row]) -> list[Row]:
 def summary(rows: Sequence[Row]) -> str:
     """How many of the paper's figures the parameter set meets within 15 % (rows with a paper value,
     hypothesis rows left out)."""
-    judged = [r for r in rows if r.within_15_percent is not None and not r.hypothesis]
-    met = [r for r in judged if r.within_15_percent]
-    share = 100.0 * len(met) / len(judged) if judged else 0.0
-    return f"{len(met)} of {len(judged)} paper figures within 15 % ({share:.0f} %)"
+
+    def count(selected: list[Row]) -> str:
+        met = [r for r in selected if r.within_15_percent]
+        share = 100.0 * len(met) / len(selected) if selected else 0.0
+        return f"{len(met)} of {len(selected)} paper figures within 15 % ({share:.0f} %)"
+
+    judged = [r for r in rows if r.within_15_percent is not None]
+    text = count([r for r in judged if not r.hypothesis])
+    hypotheses = [r for r in judged if r.hypothesis]
+    return text + (f"; hypothesis rows: {count(hypotheses)}" if hypotheses else "")

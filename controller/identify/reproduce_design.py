@@ -10,7 +10,10 @@ zero at -0.01, and that is the whole low-frequency difference (docs/plant-calibr
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 from controller.control.hinf import compare_with_published, synthesise
+from controller.control.hinf_store import StoredHinfController
 from controller.control.published import PUBLISHED_GAMMA, MixedSensitivityWeights, WuConvention
 from controller.control.published import spring as spring_data
 from controller.identify.reproduce_rows import JobResult, Row
@@ -21,6 +24,15 @@ K_COMPARISON_HZ = (0.01, 0.1, 1.0, 10.0)
 _W = MixedSensitivityWeights()
 W_E_CORNER_RAD_PER_S = _W.ws_rad_per_s * _W.es
 FEM_STIFFNESS_SPRING_1 = spring_data(1).stiffness_fem_nm_per_rad
+
+
+@lru_cache(maxsize=3)
+def per_spring_design(spring_number: int) -> StoredHinfController:
+    """K_i(s): Table 4 synthesis for spring i's model stiffness (CEP 2015 Table 2: 84 / 94 / 105),
+    the integrator shifted to the W_e corner: the reading "one controller per spring" of
+    docs/plant-calibration.md. For spring 3 it is 1.7-2.6 dB above ICAR eq. 14 from 0.01 to 10 Hz."""
+    ks = spring_data(spring_number).stiffness_model_nm_per_rad
+    return synthesise(ks, integrator_shift_rad_per_s=W_E_CORNER_RAD_PER_S).controller
 
 
 def gamma_rows() -> tuple[Row, ...]:

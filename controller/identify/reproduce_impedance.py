@@ -8,23 +8,18 @@ Hz, where |k_v + b j w| is within 0.3 dB of k_v for k_v >= 10 and b <= 4 N m s/r
 times above the paper's bandwidth.
 
 `per_spring_k` tests the reading of Table 5 in docs/plant-calibration.md: one controller per spring,
-K_i(s) = K(s) k_s,3 / k_s,i (the published K for spring 3), which is what the Table 4 synthesis gives
-to within its shape (G(s) of eq. 14 is proportional to k_s).
+synthesised for its measured stiffness (reproduce_design.per_spring_design).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-import control as ct
-import numpy as np
-
-from controller.control.hinf_store import StoredHinfController
-from controller.control.published import PUBLISHED_K, PUBLISHED_LOOP_RATE_HZ
-from controller.control.published import spring as spring_data
+from controller.control.published import PUBLISHED_LOOP_RATE_HZ
 from controller.control.torque import HinfSource, HinfTorqueController, TorqueController
 from controller.identify.frequency_response import ImpedanceTest, ImposedChirpSpec, impedance_bandwidth
 from controller.identify.lockstep_dut import LockstepDut, LockstepOptions
+from controller.identify.reproduce_design import per_spring_design
 from controller.identify.reproduce_rows import JobResult, Row
 from controller.identify.signals import ChirpSpec
 from controller.plant.parameters import PlantParameters
@@ -75,22 +70,6 @@ STIFFNESS_PROTOCOL = {
 DAMPING_PROTOCOL = SweepProtocol(0.2, 8.0, 80.0, 2, 0.05, (0.5, 1.0))
 
 
-def per_spring_published_k(spring_number: int) -> StoredHinfController:
-    """K(s) of ICAR eq. 14 scaled by k_s,3 / k_s,i (model stiffnesses of CEP 2015 Table 2)."""
-    scale = spring_data(3).stiffness_model_nm_per_rad / spring_data(spring_number).stiffness_model_nm_per_rad
-    ss = ct.tf2ss(ct.tf(np.array(PUBLISHED_K.num) * scale, PUBLISHED_K.den))
-    a, b, c, d = (np.asarray(m, dtype=np.float64) for m in (ss.A, ss.B, ss.C, ss.D))
-    return StoredHinfController(
-        stiffness_nm_per_rad=spring_data(spring_number).stiffness_model_nm_per_rad,
-        gamma=float("nan"),
-        integrator_shift_rad_per_s=0.0,
-        A=tuple(tuple(float(v) for v in row) for row in a),
-        B=tuple(float(v) for v in b[:, 0]),
-        C=tuple(float(v) for v in c[0, :]),
-        D=float(d[0, 0]),
-    )
-
-
 def _dut(spring_number: int, params: PlantParameters | None, per_spring_k: bool) -> LockstepDut:
     controller: TorqueController | None = None
     if per_spring_k:
@@ -98,7 +77,7 @@ def _dut(spring_number: int, params: PlantParameters | None, per_spring_k: bool)
             1.0 / PUBLISHED_LOOP_RATE_HZ,
             source=HinfSource.SYNTHESISED,
             spring_number=spring_number,
-            stored=per_spring_published_k(spring_number),
+            stored=per_spring_design(spring_number),
         )
     plant = params.with_spring(spring_number) if params is not None else None
     return LockstepDut(
@@ -123,7 +102,7 @@ def stiffness_job(
         reference_band_hz=protocol.reference_band_hz,
     )
     bw = run.bandwidth
-    k_note = ", K_i = K k_s3/k_si" if per_spring_k else ""
+    k_note = ", K_i per spring" if per_spring_k else ""
     row = Row(
         f"stiffness control bandwidth, spring {spring_number}, k_v = {kv:.0f} N m/rad{k_note}",
         "CEP 2015 Table 5",
@@ -138,11 +117,12 @@ def stiffness_job(
     return JobResult((row,))
 
 
-def damping_job(bv: float, params: PlantParameters | None = None) -> JobResult:
+def damping_job(bv: float, params: PlantParameters | None = None, per_spring_k: bool = False) -> JobResult:
     """Fig. 16, spring 3, one b_v: the bandwidth and the rendered damping above b_v."""
     protocol = DAMPING_PROTOCOL
+    k_note = ", K_3 synthesised for k_s 105" if per_spring_k else ""
     run = impedance_bandwidth(
-        _dut(3, params, False),
+        _dut(3, params, per_spring_k),
         ImpedanceTest.DAMPING,
         bv,
         protocol.spec(),
@@ -152,26 +132,35 @@ def damping_job(bv: float, params: PlantParameters | None = None) -> JobResult:
     coherence = _coherence_note(bw.coherence_ok, bw.warnings)
     rows = (
         Row(
-            f"damping control bandwidth, spring 3, b_v = {bv:.0f} N m s/rad",
+            f"damping control bandwidth, spring 3, b_v = {bv:.0f} N m s/rad{k_note}",
             "CEP 2015 Fig. 16 / sec. 4.4.1",
             PAPER_DAMPING_BANDWIDTH_HZ,
             bw.bandwidth_hz,
             "Hz",
             coherence,
             bw.coherence_ok,
+            hypothesis=per_spring_k,
         ),
         Row(
-            f"rendered damping minus b_v (intrinsic damping), spring 3, b_v = {bv:.0f}",
+            f"rendered damping minus b_v (intrinsic damping), spring 3, b_v = {bv:.0f}{k_note}",
             "CEP 2015 sec. 4.4.1",
             PAPER_INTRINSIC_DAMPING_NM_S_PER_RAD,
             bw.reference_gain - bv,
             "N m s/rad",
             f"|T_b| over {protocol.reference_band_hz[0]:g}-{protocol.reference_band_hz[1]:g} Hz; {coherence}",
             bw.coherence_ok,
+            hypothesis=per_spring_k,
         ),
     )
     f = run.frf
     return JobResult(
         rows,
-        {f"damping_frf_bv{bv:.0f}": {"f": f.frequency_hz, "h1": f.h1, "h2": f.h2, "coherence": f.coherence}},
+        {
+            f"damping_frf_bv{bv:.0f}{'_per_spring_k' if per_spring_k else ''}": {
+                "f": f.frequency_hz,
+                "h1": f.h1,
+                "h2": f.h2,
+                "coherence": f.coherence,
+            }
+        },
     )

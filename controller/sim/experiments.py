@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from controller.control.hinf_store import StoredHinfController
 from controller.control.published import PUBLISHED_LOOP_RATE_HZ
 from controller.control.sensing import SpringCalibration
 from controller.control.torque import HinfSource, HinfTorqueController, VelocityCommandScaling
@@ -55,9 +56,10 @@ def _dut(
     scaling: VelocityCommandScaling,
     calibration: SpringCalibration | None = None,
     source: HinfSource = HinfSource.PUBLISHED,
+    stored: StoredHinfController | None = None,
 ) -> LockstepDut:
     controller = HinfTorqueController(
-        1.0 / rate_hz, source=source, spring_number=spring_number, scaling=scaling
+        1.0 / rate_hz, source=source, spring_number=spring_number, scaling=scaling, stored=stored
     )
     return LockstepDut(
         LockstepOptions(spring_number=spring_number, loop_rate_hz=rate_hz),
@@ -101,12 +103,18 @@ def chirp_bandwidth(
     rate_hz: float = PUBLISHED_LOOP_RATE_HZ,
     scaling: VelocityCommandScaling = VelocityCommandScaling.NUMERIC_RPM,
     use_true_torque: bool = False,
+    stored_controller: StoredHinfController | None = None,
 ) -> BandwidthResult:
-    """CEP 2015 Fig. 14 on the simulator: leg held still, chirp on the desired torque, H1, -3 dB."""
+    """CEP 2015 Fig. 14 on the simulator: leg held still, chirp on the desired torque, H1, -3 dB.
+
+    `stored_controller`: a synthesised K(s) to run instead of the published one.
+    """
     if repeats < 1:
         raise ConfigurationError(f"repeats={repeats}: must be >= 1")
     plant = _plant(params, spring_number)
-    dut = _dut(spring_number, SimulatedOrthosis(plant, HeldPatient(), knee_angle_rad=0.0), rate_hz, scaling)
+    source = HinfSource.PUBLISHED if stored_controller is None else HinfSource.SYNTHESISED
+    orthosis = SimulatedOrthosis(plant, HeldPatient(), knee_angle_rad=0.0)
+    dut = _dut(spring_number, orthosis, rate_hz, scaling, source=source, stored=stored_controller)
     dut.set_fixture(HeldKnee())
     chirp = ChirpTorque(amplitude_nm, 0.0, CHIRP_MAX_HZ, sweep_s, repeats)
     duration = repeats * sweep_s
@@ -165,6 +173,7 @@ def sine_tracking(
     patient: Patient | None = None,
     calibration: SpringCalibration | None = None,
     hinf_source: HinfSource = HinfSource.PUBLISHED,
+    stored_controller: StoredHinfController | None = None,
 ) -> TrackingResult:
     """CEP 2015 Fig. 19 on the simulator: 6 N m, 0.1 Hz sine; rms of desired - measured torque.
 
@@ -172,7 +181,8 @@ def sine_tracking(
     and the torque swings the shank about its hanging position (Fig. 19b). `calibration` is the
     controller's spring calibration (default: CEP 2015 Table 2 with the paper's backlash
     compensation), given only to take the error apart (docs/plant-calibration.md). `hinf_source`
-    chooses the published K or the controller's synthesised one (hinf_design.json).
+    chooses the published K or the controller's synthesised one (hinf_design.json), or
+    `stored_controller` if given.
     """
     if cycles < 1:
         raise ConfigurationError(f"cycles={cycles}: must be >= 1")
@@ -186,7 +196,9 @@ def sine_tracking(
             knee_angle_rad=THIGH_SEATED_RAD,
             thigh_angle_rad=THIGH_SEATED_RAD,
         )
-    dut = _dut(spring_number, orthosis, rate_hz, scaling, calibration, hinf_source)
+    if stored_controller is not None:
+        hinf_source = HinfSource.SYNTHESISED
+    dut = _dut(spring_number, orthosis, rate_hz, scaling, calibration, hinf_source, stored_controller)
     duration = settle_s + cycles / SINE_FREQUENCY_HZ
     dut.apply(TrackedSignal(SineTorque(SINE_AMPLITUDE_NM, SINE_FREQUENCY_HZ)))
     # identify.dut.run_for, with the unfiltered estimate and the true torque of each tick beside it.

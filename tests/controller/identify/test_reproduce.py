@@ -3,17 +3,21 @@ fails the command, and short checks of the stored parameter set on a few of its 
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
-from controller.control.hinf import compare_with_published
+from controller.control.hinf import compare_with_published, published_response
 from controller.control.hinf_store import load_design
 from controller.identify import reproduce
+from controller.identify.plant_fit import with_drive
 from controller.identify.reproduce_design import (
     FEM_STIFFNESS_SPRING_1,
     K_COMPARISON_HZ,
     W_E_CORNER_RAD_PER_S,
     gamma_rows,
     k_rows,
+    per_spring_design,
 )
 from controller.identify.reproduce_impedance import (
     DAMPING_GAINS_NM_S_PER_RAD,
@@ -23,6 +27,7 @@ from controller.identify.reproduce_impedance import (
     stiffness_job,
 )
 from controller.identify.reproduce_rows import JobResult, Row
+from controller.sim.experiments import sine_tracking
 
 
 def test_every_table_5_and_fig_16_setting_is_a_job() -> None:
@@ -91,5 +96,29 @@ def test_hypothesis_rows_are_shown_but_not_counted() -> None:
     met = Row("a", "p", 1.0, 1.0, "")
     other_k = Row("b", "p", 1.0, 1.0, "", hypothesis=True)
     missed = Row("c", "p", 1.0, 2.0, "")
-    assert reproduce.summary([met, other_k, missed]) == "1 of 2 paper figures within 15 % (50 %)"
+    assert reproduce.summary([met, other_k, missed]) == (
+        "1 of 2 paper figures within 15 % (50 %); hypothesis rows: 1 of 1 paper figures within 15 % (100 %)"
+    )
     assert "b *(hypothesis)*" in reproduce.markdown_table([other_k])
+
+
+def test_intrinsic_damping_is_set_by_k_not_by_the_drive() -> None:
+    # docs/plant-calibration.md: where the velocity loop follows, the device's own damping is
+    # N (60/2 pi) / |K(jw)|, 4.3 N m s/rad over 0.5-3 Hz with ICAR eq. 14, whatever the drive: a
+    # soft and a stiff EPOS loop give the same, and neither the paper's 3.
+    expected = 150.0 * 60.0 / (2.0 * math.pi) / abs(complex(published_response([0.75])[0]))
+    stiff = with_drive({"velocity_kp_a_per_rad_s": 0.1, "velocity_ki_a_per_rad": 20.0})
+    soft_b = damping_job(10.0).rows[1].genu_value
+    stiff_b = damping_job(10.0, stiff).rows[1].genu_value
+    assert expected == pytest.approx(4.32, abs=0.01)
+    assert soft_b == pytest.approx(stiff_b, rel=0.05)
+    assert soft_b == pytest.approx(expected, rel=0.1) and min(soft_b, stiff_b) > 3.6
+
+
+def test_one_k_per_spring_meets_the_intrinsic_damping_and_the_held_leg() -> None:
+    # K_3 synthesised for spring 3's measured 105 N m/rad (integrator at the W_e corner) is about
+    # 1.3x the printed K: the device's damping comes to the paper's 3 and Fig. 19a to its 0.1.
+    (_, intrinsic) = damping_job(10.0, per_spring_k=True).rows
+    assert intrinsic.hypothesis and intrinsic.ratio == pytest.approx(1.0, abs=0.1)
+    held = sine_tracking(3, leg_held=True, stored_controller=per_spring_design(3)).rms_error_nm
+    assert held == pytest.approx(0.1, rel=0.1)
