@@ -23,7 +23,12 @@ Comparison with the published K (ICAR eq. 14), `python -m controller.control.hin
 model stiffness of spring 3 (105 N m/rad) the synthesised K is 2.5-2.8 dB above the published one
 from 1 to 50 Hz; designing for k_s = 150 N m/rad (spring 1's finite-element value, CEP 2015 Table 2)
 brings it within 0.4 dB (`--stiffness 150`), which suggests the published K was designed before the
-springs were measured. gamma comes out at 0.069-0.074, not the paper's 0.137.
+springs were measured. Below 1 Hz the difference is the integrator shift: the published K has a
+pole at -0.70 and a zero at -0.84 rad/s, and with the shift at the W_e corner w_s e_s = 0.72 rad/s
+and k_s = 150 the synthesis matches it within 0.6 dB from 0.01 Hz up, where the default shift leaves
+it 19 dB low at 0.01 Hz (controller.identify.reproduce_design; the controller keeps the default).
+gamma comes out at 0.069-0.074 with CEP 2015's form of W_u and 0.455 with ICAR's (`WuConvention`),
+not the paper's 0.137.
 """
 
 from __future__ import annotations

@@ -220,10 +220,10 @@ def markdown_table(rows: Sequence[Row]) -> str:
     for r in rows:
         unit = f" {r.unit}" if r.unit else ""
         paper = f"{_fmt(r.paper_value)}{unit}" if r.paper_value is not None else "—"
-        note = r.note.replace("|", "/")
+        note = r.note.replace("|", "/")  # a pipe would end the cell
         genu = f"{_fmt(r.genu_value)}{unit}"
         coh = {None: "—", True: "ok", False: "**too low**"}[r.coherence_ok]
-        name = f"{r.experiment} *(hypothesis)*" if r.hypothesis else r.experiment
+        name = r.experiment.replace("|", "/") + (" *(hypothesis)*" if r.hypothesis else "")
         lines.append(f"| {name} | {r.paper} | {paper} | {genu} | {_fmt(r.ratio)} | {coh} | {note} |")
     return "\n".join(lines) + "\n"
 

@@ -63,7 +63,7 @@ def k_rows(
     cmp = compare_with_published(design.controller, K_COMPARISON_HZ)
     return tuple(
         Row(
-            f"|K_synth / K_published| at {f:g} Hz, {label}",
+            f"gain of K_synth / K_published at {f:g} Hz, {label}",
             "ICAR eq. 14",
             1.0,
             float(10.0 ** (db / 20.0)),
