@@ -264,6 +264,7 @@ def _run(
         priority = RealtimeSession(
             RealtimeOptions(
                 manage_gc=False,
+                freeze_heap=True,  # a full collection of the whole heap stalled the drive 18-29 ms
                 fifo_priority=SIM_CONTROL_FIFO_PRIORITY,
                 companion_fifo_priority=SIM_FIFO_PRIORITY,
             ),

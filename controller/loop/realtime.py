@@ -54,6 +54,11 @@ class RealtimeOptions:
     gc_min_slack_fraction: float = 0.3
     #: Every this many ticks, collect generation 1 instead of 0 (still only in slack).
     full_every_ticks: int = 1000
+    #: Without `manage_gc` (a process with no loop to collect in its slack, e.g. `genu sim`): collect
+    #: once and freeze the heap, leaving the automatic collector on. Its full collections then scan
+    #: only what was allocated since: in `genu sim` one scanned all 50 000 objects and held the GIL
+    #: 18-29 ms (every thread of the simulated drive stopped, its TPDOs late), after it 0.07 ms.
+    freeze_heap: bool = False
 
     @classmethod
     def for_controller(cls) -> RealtimeOptions:
@@ -125,6 +130,7 @@ class RealtimeSession:
         self._old_affinity: set[int] | None = None
         self._gc_was_enabled = gc.isenabled()
         self._gc_managed = False
+        self._heap_frozen = False
         self._old_switch_interval: float | None = None
         self._old_timer_slack_ns: int | None = None
 
@@ -148,6 +154,10 @@ class RealtimeSession:
             gc.freeze()
             gc.disable()
             self._gc_managed = True
+        elif opts.freeze_heap:
+            gc.collect()
+            gc.freeze()
+            self._heap_frozen = True
 
     def exit(self) -> None:
         for native_id, policy, priority in self._old_companion_policies:
@@ -161,6 +171,9 @@ class RealtimeSession:
         if self._old_switch_interval is not None:
             sys.setswitchinterval(self._old_switch_interval)
             self._old_switch_interval = None
+        if self._heap_frozen:
+            gc.unfreeze()
+            self._heap_frozen = False
         if self._gc_managed:
             gc.unfreeze()
             if self._gc_was_enabled:

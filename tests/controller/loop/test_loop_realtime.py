@@ -144,3 +144,21 @@ def test_loop_thread_runs_fifo_and_threads_it_starts_inherit_it() -> None:
     loop.run(tick, max_ticks=1)
     assert seen == [(os.SCHED_FIFO, 7), (os.SCHED_FIFO, 7)]
     assert (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority) == before
+
+
+def test_a_frozen_heap_leaves_the_collector_on_and_a_full_collection_little_to_scan() -> None:
+    """`genu sim` freezes its heap once it is set up: its automatic full collections then scan what
+    was allocated since, not every module's objects (docs/safety.md, why stale feedback tripped)."""
+    import gc
+
+    before = len(gc.get_objects())
+    session = RealtimeSession(RealtimeOptions(manage_gc=False, freeze_heap=True))
+    session.enter()
+    try:
+        assert gc.isenabled()
+        assert gc.get_freeze_count() >= before // 2
+        assert len(gc.get_objects()) < before // 10  # what a full collection still scans
+    finally:
+        session.exit()
+    assert gc.get_freeze_count() == 0
+    assert len(gc.get_objects()) >= before // 2
