@@ -159,8 +159,25 @@ OVER_CURRENT_TRIP_S = 0.01
 OVER_CURRENT_FACTOR = 1.5
 #: Velocity below which a ramp counts as finished, rpm.
 STANDSTILL_RPM = 1.0
+#: How often `run_realtime` advances between SYNCs (timers: heartbeat producer and consumer), s.
+REALTIME_PERIOD_S = 0.002
 #: Time constant of the "averaged" objects 0x2027 / 0x2028, s.
 AVERAGING_TIME_CONSTANT_S = 0.01
+
+
+#: The objects `_publish_objects` writes from the drive's state.
+_MEASURED_OBJECTS = frozenset(
+    (
+        obj.STATUSWORD,
+        obj.POSITION_ACTUAL,
+        obj.VELOCITY_ACTUAL,
+        obj.VELOCITY_DEMAND,
+        obj.CURRENT_ACTUAL,
+        obj.OUTPUT_ENCODER_OBJECT,
+        obj.CURRENT_ACTUAL_AVERAGED,
+        obj.VELOCITY_ACTUAL_AVERAGED,
+    )
+)
 
 
 @dataclass(frozen=True, slots=True)
@@ -221,6 +238,11 @@ class SimulatedEpos:
         self.network.unsubscribe(0, self._node.nmt.on_command)
         self._node._write_callbacks.remove(self._node.nmt.on_write)
         self._node.add_write_callback(self._on_write)
+        # The measured objects are written when read (SDO, `value()`) and at each SYNC before the
+        # TPDOs sample them, not after every 1 ms drive step: that write was two thirds of a step.
+        self._node.add_read_callback(self._on_read)
+        self._sampling_tpdos = False
+        self._realtime_last_s: float | None = None  # while run_realtime runs: the last advance's time
         self.network.subscribe(0, self._on_nmt)
         self._sync_cob_id = 0x80
         self.network.subscribe(self._sync_cob_id, self._on_sync)
@@ -298,23 +320,41 @@ class SimulatedEpos:
                 self._step_drive(step)
                 remaining -= step
             self._timers()
-            self._publish_objects()
         self.network.release_due()
 
-    def run_realtime(self, stop: threading.Event, period_s: float = 0.001) -> None:
-        """Advance against the injected clock (wall time in the simulator process) until `stop` is set."""
-        last = self._clock()
-        next_tick = last
-        while not stop.is_set():
-            next_tick += period_s
-            delay = next_tick - self._clock()
-            if delay > 0.0:
-                stop.wait(delay)
+    def run_realtime(self, stop: threading.Event, period_s: float = REALTIME_PERIOD_S) -> None:
+        """Advance against the injected clock (wall time in the simulator process) until `stop` is
+        set: at each SYNC, before the drive answers it, and every `period_s` for the timers between.
+
+        The physics still steps at the drive rate inside `advance`; only the thread wakes less often
+        than once per step (each wake-up cost more CPU than the step itself).
+        """
+        with self._lock:
+            self._realtime_last_s = self._clock()
+        next_tick = self._clock()
+        try:
+            while not stop.is_set():
+                next_tick += period_s
+                delay = next_tick - self._clock()
+                if delay > 0.0:
+                    stop.wait(delay)
+                if self._clock() - next_tick > 0.1:  # the process was starved: no catching up in a burst
+                    next_tick = self._clock()
+                self._advance_realtime()
+        finally:
+            with self._lock:
+                self._realtime_last_s = None
+
+    def _advance_realtime(self) -> None:
+        """Advance to the clock's present (the time since the last advance, in drive steps)."""
+        with self._lock:
+            last = self._realtime_last_s
+            if last is None:
+                return
             now = self._clock()
-            if now - next_tick > 0.1:  # the process was starved: do not try to catch up in a burst
-                next_tick = now
-            self.advance(max(0.0, now - last))
-            last = now
+            if now > last:
+                self.advance(now - last)
+                self._realtime_last_s = now
 
     # ------------------------------------------------------------------ trainee and test actions
 
@@ -525,12 +565,19 @@ class SimulatedEpos:
                 self._leave_operational()
                 self._boot(reset_application=False)
 
+    def _on_read(self, index: int, subindex: int, od: objectdictionary.ODVariable) -> None:
+        """Before a measured object is read, write the present values (then the store answers)."""
+        if (index, subindex) in _MEASURED_OBJECTS and not self._sampling_tpdos:
+            with self._lock:
+                self._publish_objects()
+
     def _on_rpdo(self, pdo_map: Any) -> None:
         with self._lock:
             self._rpdo_pending.add(id(pdo_map))
 
     def _on_sync(self, can_id: int, data: bytearray, timestamp: float) -> None:
         with self._lock:
+            self._advance_realtime()  # in real time: the state answering this SYNC is the present one
             if self.nmt_state is not NmtState.OPERATIONAL:
                 return
             if self._pdo_dirty:
@@ -543,12 +590,17 @@ class SimulatedEpos:
                     self._apply_rpdo(rpdo)
             self._rpdo_pending.clear()
             self._publish_objects()
-            for tpdo in self._node.tpdo.map.values():
-                ttype = tpdo.trans_type
-                if tpdo.enabled and ttype is not None and 1 <= ttype <= 240 and self._sync_count % ttype == 0:
-                    for var in tpdo.map:
-                        var.set_data(self._node.get_data(var.index, var.subindex))
-                    tpdo.transmit()
+            self._sampling_tpdos = True  # published just now: the read callback need not again
+            try:
+                for tpdo in self._node.tpdo.map.values():
+                    ttype = tpdo.trans_type
+                    due = ttype is not None and 1 <= ttype <= 240 and self._sync_count % ttype == 0
+                    if tpdo.enabled and due:
+                        for var in tpdo.map:
+                            var.set_data(self._node.get_data(var.index, var.subindex))
+                        tpdo.transmit()
+            finally:
+                self._sampling_tpdos = False
             if self._torque_sensor is not None:
                 self._torque_sensor.on_sync()
 
