@@ -36,6 +36,9 @@ nothing). The condition says which, and names the page's WebGL renderer: where i
 software, the difference is what the 3D view's rendering takes from the charts. Each window also
 reports the CPU per second of every process it involves (the simulated EPOS, controller, backend,
 this bench process, chromium's processes by type): on a 2-core machine 2000 ms/s is all there is.
+A window lasts at least the seconds asked, and on until the charts and the 3D view's read-out drew
+once each (at most `MAX_WINDOW_EXTENSION_S` more; a screen that draws nothing is an error), so that
+a short run on a loaded machine still has a sample for every figure.
 """
 
 from __future__ import annotations
@@ -72,6 +75,8 @@ CHART_FPS_TARGET = 30.0
 #: Time on the live screen before the window; a shorter run (a smoke test) warms up as long as it
 #: measures.
 WARM_UP_S = 3.0
+#: How much longer than asked a window may last until its charts and 3D read-out drew once.
+MAX_WINDOW_EXTENSION_S = 30.0
 #: Page clock reads for the clock offset, before and after the measured window.
 CLOCK_READS = 40
 
@@ -202,7 +207,7 @@ def _figure(figure: str, value: float, unit: str, condition: str, anchor: str, a
 class _Stack:
     """Simulated EPOS, controller and backend (`genu serve` with its 3D view) on loopback ports."""
 
-    def __init__(self, workdir: Path) -> None:
+    def __init__(self, workdir: Path, extra_env: dict[str, str] | None = None) -> None:
         calibration = workdir / "calibration"
         subprocess.run(
             genu_argv("characterize", "--quiet", "--spring", "3", "spring",
@@ -222,6 +227,7 @@ class _Stack:
             "GENU_CONTROLLER_COMMAND_ENDPOINT": self.endpoints.command,
             "GENU_CONTROLLER_TELEMETRY_ENDPOINT": self.endpoints.telemetry,
             "GENU_CONTROLLER_ESTOP_ENDPOINT": self.endpoints.estop,
+            **(extra_env or {}),
         }
         self.procs: list[subprocess.Popen[bytes]] = []
         self._logs = [(workdir / f"{name}.log").open("wb") for name in ("controller", "backend")]
@@ -455,6 +461,16 @@ def _measure(
     t0 = time.time()
     wire_start = len(wire.poses) if wire is not None else 0
     page.wait_for_timeout(seconds * 1000)
+    # A short window (a smoke run) on a loaded machine may end before the charts or the 3D view's
+    # read-out drew anything: it goes on until each did once, so that every figure has a sample.
+    until = time.monotonic() + MAX_WINDOW_EXTENSION_S
+    while not _drew_once(page, frame):
+        if time.monotonic() > until:
+            raise RuntimeError(
+                f"the live screen drew {'no chart point or no 3D read-out' if frame else 'no chart point'}"
+                f" within {seconds + MAX_WINDOW_EXTENSION_S:.0f} s"
+            )
+        page.wait_for_timeout(100)
     t1 = time.time()
     cpu_after = _cpu_snapshot(stack_pids)
     cpu = {k: 1000.0 * (v - cpu_before.get(k, 0.0)) / (t1 - t0) for k, v in cpu_after.items()}
@@ -463,6 +479,13 @@ def _measure(
     shown: list[list[float]] = [] if frame is None else frame.evaluate("window.__view.shown")
     clock_after = _clock_offset_ms(page)
     return _Window(frame is not None, t0, t1, bench, shown, wire_poses, clock_before, clock_after, cpu)
+
+
+def _drew_once(page: Any, frame: Any | None) -> bool:
+    """Whether the window has a chart draw with samples and, with the view, a 3D read-out."""
+    if not page.evaluate("window.__bench.drawn.length > 0"):
+        return False
+    return frame is None or bool(frame.evaluate("window.__view.shown.length > 0"))
 
 
 def _watch(stack: _Stack, session_id: int, seconds: float, wire: _ViewWire) -> _Watched:

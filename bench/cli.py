@@ -39,6 +39,11 @@ REGISTRY: dict[str, tuple[BenchSpec, ...]] = {
     "recorder": (BenchSpec("bench.bench_recorder", 20.0),),
     "export": (BenchSpec("bench.bench_export", 1800.0),),
     "soak": (BenchSpec("bench.bench_soak", 300.0),),
+    # The trip counts of a trainee session: 30 min at 200 Hz with the browser, 10 min at 1 kHz without.
+    "trainee": (
+        BenchSpec("bench.bench_trainee", 1800.0, {"rate_hz": 200.0, "browser": True}),
+        BenchSpec("bench.bench_trainee", 600.0, {"rate_hz": 1000.0, "browser": False}),
+    ),
     # With the 3D view (the console as a therapist sees it), then with it hidden, in one run: on a
     # machine that draws WebGL in software the two show what the 3D view's rendering costs the charts.
     "live": (BenchSpec("bench.bench_live", 20.0),),

@@ -5,8 +5,10 @@ Figures are not asserted against targets here: benchmarks report, tests do not t
 
 from __future__ import annotations
 
+import importlib
 import json
 import math
+from typing import Any
 
 import pytest
 
@@ -23,9 +25,24 @@ SMOKE_SECONDS = {
 }
 
 
+#: Benchmarks whose registered runs repeat one module under heavier conditions: the smoke test runs
+#: the module once, in its lightest condition (the trainee session's browser is the live bench's).
+SMOKE_RUNS: dict[str, tuple[str, float, dict[str, Any]]] = {
+    "trainee": ("bench.bench_trainee", 2.0, {"rate_hz": 1000.0, "browser": False}),
+}
+
+
+def _smoke(name: str) -> list[dict[str, Any]]:
+    if name not in SMOKE_RUNS:
+        return run_bench(name, SMOKE_SECONDS.get(name, 1.0))
+    module, seconds, options = SMOKE_RUNS[name]
+    figures: list[dict[str, Any]] = importlib.import_module(module).run(seconds, **options)
+    return figures
+
+
 @pytest.mark.parametrize("name", sorted(REGISTRY))
 def test_benchmark_runs_briefly(name: str) -> None:
-    figures = run_bench(name, SMOKE_SECONDS.get(name, 1.0))
+    figures = _smoke(name)
     assert figures, f"{name} returned no figure"
     for fig in figures:
         assert set(REQUIRED_KEYS) <= set(fig)
