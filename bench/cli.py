@@ -31,6 +31,8 @@ REGISTRY: dict[str, tuple[BenchSpec, ...]] = {
     "sim": (
         BenchSpec("bench.bench_sim_lockstep", 10.0),
         BenchSpec("bench.bench_sim_can", 10.0),
+        BenchSpec("bench.bench_sim_cpu", 10.0, {"rate_hz": 200.0}),
+        BenchSpec("bench.bench_sim_cpu", 10.0, {"rate_hz": 1000.0}),
     ),
     "loop": (
         BenchSpec("bench.bench_loop", 60.0, {"rate_hz": 200.0}),
