@@ -471,43 +471,21 @@ def _check_exports(files: dict[str, Path], shown: dict[str, str], walked_s: floa
         assert archive.read(inner) == files["CSV"].read_bytes()
 
 
-#: Faults of the controller that an overloaded machine can cause, owned by the real-time and control
-#: code, not by the console: the simulated drive missing the controller's heartbeat (60 ms window,
-#: EMCY 0x8130), the console's heartbeat stalling past 1 s, and the measured torque passing the trip
-#: level while the simulated walker walks in variable impedance.
-KNOWN_TRIPS = ("0x8130", "fault console_lost", "fault torque_limit")
-
-#: Above this one-minute load average per core the machine is overloaded (other suites or builds on
-#: it); only then is one of the known trips an expected failure. At a normal load any trip fails.
-OVERLOAD_PER_CORE = 2.0
-
-
-def _known_trips(stack: Any) -> list[str]:
-    """The controller's log lines for the known trips, oldest first."""
+def _controller_faults(stack: Any) -> list[str]:
+    """The controller's log lines naming a fault, oldest first (named with a failure)."""
     log = stack.db_path.parent / "controller.log"
-    return [line for line in log.read_text().splitlines() if any(t in line for t in KNOWN_TRIPS)]
-
-
-def _overloaded() -> str:
-    """The load average if the machine is overloaded, else ''."""
-    load = os.getloadavg()
-    if load[0] <= OVERLOAD_PER_CORE * (os.cpu_count() or 1):
-        return ""
-    return ", ".join(f"{x:.1f}" for x in load)
+    return [line for line in log.read_text().splitlines() if "fault" in line.lower()]
 
 
 def test_a_whole_therapy_session(stack_console: Any, tmp_path: Path) -> None:
     console = stack_console
-    known = len(_known_trips(console.backend))
+    known = len(_controller_faults(console.backend))
     try:
         _therapy(console, tmp_path)
     except (AssertionError, PlaywrightError) as exc:
-        # Only a failure that comes with one of the known trips on an overloaded machine is
-        # expected; it is named with the load it happened under. Any other failure fails.
-        trips = _known_trips(console.backend)[known:]
-        load = _overloaded()
-        if trips and load:
-            pytest.xfail(f"known trip under load average {load}: {trips}; then {str(exc)[:600]}")
+        # Every failure fails, on a loaded machine too; it names the load and the controller's faults.
+        load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+        exc.add_note(f"load average {load}; controller faults: {_controller_faults(console.backend)[known:]}")
         raise
     finally:
         # Leave the simulated patient as found for the next test on this stack.
@@ -528,10 +506,5 @@ def _therapy(console: Any, tmp_path: Path) -> None:
     shown = _review(console, session_id, watched)
     _check_exports(_download_all(console, tmp_path), shown, watched.walked_s)
     if watched.cut_short:
-        # Everything after the walk was checked; a walk cut short by a trip fails, unless the
-        # machine was overloaded (then it is the known failure, named with the load).
-        load = _overloaded()
-        message = f"the {WALK_S:.0f} s walk was cut short {watched.cut_short}; {unconfirmed}"
-        if load:
-            pytest.xfail(f"under load average {load}: {message}")
-        pytest.fail(message)
+        # Everything after the walk was checked (what a clinician sees after a trip); the trip fails.
+        pytest.fail(f"the {WALK_S:.0f} s walk was cut short {watched.cut_short}; {unconfirmed}")
