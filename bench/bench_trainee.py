@@ -10,9 +10,10 @@ and the drive enabled again, so one trip never hides the next.
 Figures: trips by kind (feedback_stale, the drive's heartbeat consumer (EMCY 0x8130 in the
 controller's log), every other fault), loop overruns (telemetry samples flagged), and samples lost
 (sequence gaps after REPLAY). The targets are 0 each (issue 17: 30 minutes at 200 Hz with the
-browser, 10 minutes at 1 kHz without). For the long runs:
+browser, 10 minutes at 1 kHz without). `genu bench trainee` runs both, one after the other
+(`--minutes M` makes each M minutes); one of them alone:
 
-    genu bench trainee --minutes 30                      (200 Hz, with the browser)
+    python -m bench.bench_trainee --minutes 30                       (200 Hz, with the browser)
     python -m bench.bench_trainee --minutes 10 --rate-hz 1000 --no-browser
 
 Run `genu bench live` beside it for the load of the issue's session.
