@@ -195,6 +195,9 @@ class SimStatus:
     current_a: float
     heartbeat_consumer_ok: bool
     sim_time_s: float
+    #: The simulator's wall clock (time.time()) when it read this status: an observer in another
+    #: process times the drive by it, not by when the reply reached it (late on a loaded machine).
+    unix_time_s: float = 0.0
 
     def as_dict(self) -> dict[str, Any]:
         return {name: getattr(self, name) for name in self.__slots__}
@@ -456,6 +459,7 @@ class SimulatedEpos:
                 current_a=self._current_a(),
                 heartbeat_consumer_ok=not self._consumer_tripped,
                 sim_time_s=self._sim_time_s,
+                unix_time_s=time.time(),
             )
 
     def value(self, address: obj.ObjectAddress) -> Any:

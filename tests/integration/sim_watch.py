@@ -17,7 +17,9 @@ import zmq
 
 @dataclass(frozen=True)
 class SimReading:
-    t_s: float  # time.time() when the reply arrived: an upper bound on when the state was seen
+    #: the simulator's time.time() when it read the state (SimStatus.unix_time_s): the drive's own
+    #: time, which a loaded machine does not delay as it delays this process's receipt of the reply
+    t_s: float
     power_stage_on: bool
     current_a: float
     drive_state: str
@@ -35,10 +37,9 @@ class SimWatch:
     def read(self) -> SimReading:
         self._sock.send(msgpack.packb({"op": "status"}))
         reply = msgpack.unpackb(self._sock.recv(), raw=False)
-        t_s = time.time()
         status = reply["status"]
         return SimReading(
-            t_s,
+            float(status["unix_time_s"]),
             bool(status["power_stage_on"]),
             float(status["current_a"]),
             str(status["drive_state"]),
