@@ -19,6 +19,7 @@ from backend.context import (
 )
 from backend.export.c3d_export import part_count
 from backend.export.csv_export import stream_csv
+from backend.export.filenames import content_disposition
 from backend.export.parquet_export import stream_parquet
 from backend.export.source import ExportSource, pseudonym, pseudonym_key
 
@@ -116,15 +117,20 @@ def export_session(
         raise HTTPException(
             status_code=409, detail=f"session {session_id} has no samples: nothing to put in C3D"
         )
-    svc.audit_now(
-        user, f"export.{fmt.value}{'.pseudonymised' if pseudonymised else ''}", "session", session_id
-    )
+    action = f"export.{fmt.value}{'.pseudonymised' if pseudonymised else ''}"
     name = f"{source.file_stem()}.{fmt.value}"
     media_type = MEDIA_TYPES[fmt]
     if fmt is ExportFormat.C3D and part_count(int(source.session["sample_count"])) > 1:
         name, media_type = f"{source.file_stem()}.c3d.zip", MEDIA_TYPES[ExportFormat.ZIP]
     return StreamingResponse(
-        writers()[fmt](source),
+        _audited(writers()[fmt](source), lambda: svc.audit_now(user, action, "session", session_id)),
         media_type=media_type,
-        headers={"Content-Disposition": f'attachment; filename="{name}"'},
+        headers={"Content-Disposition": content_disposition(name)},
     )
+
+
+def _audited(chunks: Iterator[bytes], record: Callable[[], None]) -> Iterator[bytes]:
+    """The export's bytes, then its audit record: written once the whole file went out, so a failed
+    or abandoned export (the client went away: the generator is closed) leaves no record of success."""
+    yield from chunks
+    record()

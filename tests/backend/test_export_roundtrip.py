@@ -160,7 +160,7 @@ def test_long_session_c3d_is_split_into_parts_that_join_back(recorded, tmp_path,
     client, sid, made = recorded
     response = client.get(f"/api/sessions/{sid}/export/c3d")
     assert response.headers["content-type"] == "application/zip"
-    assert response.headers["content-disposition"].endswith('.c3d.zip"')
+    assert response.headers["content-disposition"].endswith(f"''genu-session-{sid}-MRN-77.c3d.zip")
     parts = zipfile.ZipFile(io.BytesIO(response.content))
     names = sorted(parts.namelist())
     assert [n[-10:] for n in names] == ["part01.c3d", "part02.c3d", "part03.c3d"]
@@ -176,3 +176,54 @@ def test_long_session_c3d_is_split_into_parts_that_join_back(recorded, tmp_path,
     np.testing.assert_allclose(knee, [s.knee_angle_rad for s in made], rtol=1e-6, atol=1e-7)
     bundle = zipfile.ZipFile(io.BytesIO(client.get(f"/api/sessions/{sid}/export/zip").content))
     assert sum(n.endswith(".c3d") for n in bundle.namelist()) == 3
+
+
+@pytest.mark.parametrize("record_number", ["患者-1", "Łódź-2", "Иванов-3"])
+def test_exports_in_any_script_are_named_by_rfc_6266_and_audited_once_sent(env, record_number) -> None:
+    from email.message import Message
+    from email.utils import collapse_rfc2231_value
+
+    client = env.client(Role.CLINICIAN)
+    patient = env.create_patient(client, record_number=record_number)
+    sid = client.post(
+        "/api/sessions", json={"patient_id": patient["id"], "mode": "transparent", "device": "simulated"}
+    ).json()["id"]
+    client.post(f"/api/sessions/{sid}/start")
+    env.controller.produce(40)
+    env.pump()
+    client.post(f"/api/sessions/{sid}/stop")
+    for fmt in ("csv", "parquet", "c3d", "json", "pdf", "zip"):
+        response = client.get(f"/api/sessions/{sid}/export/{fmt}")
+        assert response.status_code == 200, (fmt, response.text[:200])
+        header = response.headers["content-disposition"]
+        header.encode("ascii")  # an HTTP header in plain ASCII
+        parsed = Message()  # the standard library's RFC 2231/5987 parser, not ours
+        parsed["content-disposition"] = header
+        params = parsed.get_params(header="content-disposition")
+        extended = [value for name, value in params if name == "filename" and isinstance(value, tuple)]
+        plain = [value for name, value in params if name == "filename" and isinstance(value, str)]
+        assert [collapse_rfc2231_value(v) for v in extended] == [f"genu-session-{sid}-{record_number}.{fmt}"]
+        assert len(plain) == 1 and plain[0].isascii() and plain[0].endswith(f".{fmt}")
+    actions = [r["action"] for r in env.svc.store.query_all("SELECT action FROM audit_log")]
+    assert [a for a in actions if a.startswith("export.")] == [
+        f"export.{fmt}" for fmt in ("csv", "parquet", "c3d", "json", "pdf", "zip")
+    ]
+
+
+def test_a_failed_export_leaves_no_audit_record(env, recorded, monkeypatch) -> None:
+    import backend.export.csv_export as csv_export
+
+    client, sid, _ = recorded
+
+    def broken(source):  # type: ignore[no-untyped-def]
+        yield b"seq\n"
+        raise OSError("disk gone")
+
+    monkeypatch.setattr(csv_export, "stream_csv", broken)
+    import backend.export.router as router
+
+    monkeypatch.setattr(router, "stream_csv", broken)
+    with pytest.raises(OSError):
+        client.get(f"/api/sessions/{sid}/export/csv")
+    actions = [r["action"] for r in env.svc.store.query_all("SELECT action FROM audit_log")]
+    assert "export.csv" not in actions
