@@ -6,10 +6,10 @@ from typing import Any
 
 import sqlite_utils
 from fastapi import APIRouter, HTTPException
-from pydantic import BaseModel, Field, field_validator
+from pydantic import BaseModel, Field, model_validator
 
 from backend.context import AdminUser, Role, RowId, Svc
-from backend.passwords import check_password_policy, hash_password
+from backend.passwords import MIN_PASSWORD_LENGTH, check_password_policy, hash_password
 
 router = APIRouter(prefix="/api/accounts", tags=["accounts"])
 
@@ -22,33 +22,26 @@ class AccountOut(BaseModel):
     display_name: str
     role: Role
     active: bool
+    must_change_password: bool
 
 
 class AccountCreate(BaseModel):
     username: str = Field(pattern=USERNAME_PATTERN)
     display_name: str = Field(min_length=1, max_length=120)
     role: Role
-    password: str = Field(max_length=256)
+    password: str = Field(min_length=MIN_PASSWORD_LENGTH, max_length=256)
 
-    @field_validator("password")
-    @classmethod
-    def _policy(cls, value: str) -> str:
-        check_password_policy(value)
-        return value
+    @model_validator(mode="after")
+    def _policy(self) -> AccountCreate:
+        check_password_policy(self.password, (self.username, self.display_name, "genu"))
+        return self
 
 
 class AccountPatch(BaseModel):
     display_name: str | None = Field(default=None, min_length=1, max_length=120)
     role: Role | None = None
     active: bool | None = None
-    password: str | None = Field(default=None, max_length=256)
-
-    @field_validator("password")
-    @classmethod
-    def _policy(cls, value: str | None) -> str | None:
-        if value is not None:
-            check_password_policy(value)
-        return value
+    password: str | None = Field(default=None, min_length=MIN_PASSWORD_LENGTH, max_length=256)
 
 
 def _out(row: dict[str, Any]) -> AccountOut:
@@ -58,20 +51,30 @@ def _out(row: dict[str, Any]) -> AccountOut:
         display_name=row["display_name"],
         role=Role(row["role"]),
         active=bool(row["active"]),
+        must_change_password=bool(row["must_change_password"]),
     )
 
 
 def create_account(
-    db: sqlite_utils.Database, *, username: str, display_name: str, role: Role, password: str, now: float
+    db: sqlite_utils.Database,
+    *,
+    username: str,
+    display_name: str,
+    role: Role,
+    password: str,
+    now: float,
+    one_time: bool = False,
 ) -> int:
-    """Insert an account (inside the caller's transaction); the password is hashed with Argon2id."""
-    check_password_policy(password)
+    """Insert an account (inside the caller's transaction); the password is hashed with Argon2id.
+
+    `one_time`: someone else chose the password; the account must replace it at first sign-in."""
+    check_password_policy(password, (username, display_name, "genu"))
     if list(db.query("SELECT 1 FROM accounts WHERE username = ?", [username])):
         raise ValueError(f"username {username!r} is taken")
     cursor = db.execute(
-        "INSERT INTO accounts (username, display_name, role, password_hash, active, created_at_unix_s)"
-        " VALUES (?, ?, ?, ?, 1, ?)",
-        [username, display_name, role.value, hash_password(password), now],
+        "INSERT INTO accounts (username, display_name, role, password_hash, active, created_at_unix_s,"
+        " must_change_password) VALUES (?, ?, ?, ?, 1, ?, ?)",
+        [username, display_name, role.value, hash_password(password), now, int(one_time)],
     )
     account_id = cursor.lastrowid
     assert account_id is not None
@@ -96,6 +99,7 @@ def create(body: AccountCreate, user: AdminUser, svc: Svc) -> AccountOut:
                 role=body.role,
                 password=body.password,
                 now=svc.clock(),
+                one_time=True,
             )
         except ValueError as exc:
             raise HTTPException(status_code=409, detail=str(exc)) from exc
@@ -120,7 +124,16 @@ def patch(account_id: RowId, body: AccountPatch, user: AdminUser, svc: Svc) -> A
         if body.active is not None:
             changes["active"] = int(body.active)
         if body.password is not None:
+            try:
+                check_password_policy(body.password, (rows[0]["username"], rows[0]["display_name"], "genu"))
+            except ValueError as exc:
+                raise HTTPException(
+                    status_code=422,
+                    detail=[{"loc": ["body", "password"], "msg": str(exc), "type": "password_policy"}],
+                ) from exc
             changes["password_hash"] = hash_password(body.password)
+            # Set by an admin for someone else: a one-time password.
+            changes["must_change_password"] = int(account_id != user.id)
         if changes:
             sets = ", ".join(f"{k} = ?" for k in changes)
             db.execute(f"UPDATE accounts SET {sets} WHERE id = ?", [*changes.values(), account_id])

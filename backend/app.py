@@ -46,7 +46,7 @@ def build_services(
     recover_interrupted(store, clock())
     recorder = Recorder(store, link, clock)
     hub = TelemetryHub(link, recorder) if link is not None else None
-    throttle = LoginThrottle(settings.login_max_failures, settings.login_lockout_s, clock)
+    throttle = LoginThrottle(settings.login_free_failures, settings.login_max_delay_s, clock)
     svc = Services(
         settings=settings,
         store=store,

@@ -32,6 +32,8 @@ if TYPE_CHECKING:
 SESSION_COOKIE = "genu_session"
 CSRF_HEADER = "X-Genu-CSRF"
 _SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
+#: What an account with a one-time password may do before it chose its own.
+PASSWORD_CHANGE_PATHS = frozenset({"/api/auth/me", "/api/auth/password", "/api/auth/logout"})
 #: Refresh a login's last-seen time at most this often (saves a write per request).
 _TOUCH_INTERVAL_S = 5.0
 
@@ -52,6 +54,7 @@ class User:
     display_name: str
     csrf_token: str
     token_sha256: str
+    must_change_password: bool = False
 
     def public(self) -> dict[str, Any]:
         return {
@@ -129,7 +132,8 @@ def _user_from_token(svc: Services, token: str | None) -> User:
         raise HTTPException(status_code=401, detail="not logged in")
     digest = token_sha256(token)
     row = svc.store.query_one(
-        "SELECT a.id, a.username, a.role, a.display_name, a.active, s.csrf_token, s.last_seen_unix_s"
+        "SELECT a.id, a.username, a.role, a.display_name, a.active, a.must_change_password,"
+        " s.csrf_token, s.created_at_unix_s, s.last_seen_unix_s"
         " FROM auth_sessions s JOIN accounts a ON a.id = s.account_id WHERE s.token_sha256 = ?",
         (digest,),
     )
@@ -137,26 +141,45 @@ def _user_from_token(svc: Services, token: str | None) -> User:
         raise HTTPException(status_code=401, detail="not logged in")
     now = svc.clock()
     idle_s = now - row["last_seen_unix_s"]
+    expired = ""
     if idle_s > svc.settings.session_idle_timeout_s:
+        expired = f"session expired after {svc.settings.session_idle_timeout_s:g} s idle"
+    elif now - row["created_at_unix_s"] > svc.settings.session_max_lifetime_s:
+        expired = f"session expired {svc.settings.session_max_lifetime_s:g} s after sign-in; sign in again"
+    if expired:
         with svc.store.write() as db:
             db.execute("DELETE FROM auth_sessions WHERE token_sha256 = ?", [digest])
-        raise HTTPException(
-            status_code=401,
-            detail=f"session expired after {svc.settings.session_idle_timeout_s:g} s idle",
-        )
+        raise HTTPException(status_code=401, detail=expired)
     if idle_s > _TOUCH_INTERVAL_S:
         svc.store.write_grouped(
             lambda db: db.execute(
                 "UPDATE auth_sessions SET last_seen_unix_s = ? WHERE token_sha256 = ?", [now, digest]
             )
         )
-    return User(row["id"], row["username"], Role(row["role"]), row["display_name"], row["csrf_token"], digest)
+    return User(
+        row["id"],
+        row["username"],
+        Role(row["role"]),
+        row["display_name"],
+        row["csrf_token"],
+        digest,
+        bool(row["must_change_password"]),
+    )
+
+
+def _refuse_until_password_changed(user: User, path: str) -> None:
+    if user.must_change_password and path not in PASSWORD_CHANGE_PATHS:
+        raise HTTPException(
+            status_code=403,
+            detail="password change required: replace this one-time password first (POST /api/auth/password)",
+        )
 
 
 def current_user(request: Request) -> User:
     """The logged-in account; state-changing requests must also pass the CSRF checks."""
     svc = services(request)
     user = _user_from_token(svc, request.cookies.get(SESSION_COOKIE))
+    _refuse_until_password_changed(user, request.url.path)
     if request.method not in _SAFE_METHODS:
         check_origin(request.headers, request.headers.get("host"))
         sent = request.headers.get(CSRF_HEADER, "")
@@ -169,7 +192,9 @@ def websocket_user(websocket: WebSocket) -> User:
     """Cookie login for the live channel; the Origin must be this site (no CSRF header on WebSockets)."""
     svc: Services = websocket.app.state.services
     check_origin(websocket.headers, websocket.headers.get("host"))
-    return _user_from_token(svc, websocket.cookies.get(SESSION_COOKIE))
+    user = _user_from_token(svc, websocket.cookies.get(SESSION_COOKIE))
+    _refuse_until_password_changed(user, websocket.url.path)
+    return user
 
 
 def require_roles(*roles: Role) -> Callable[[Request], User]:

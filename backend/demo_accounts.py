@@ -27,7 +27,8 @@ def create_demo_accounts(store: Store, now_unix_s: float) -> dict[str, str]:
             if found:
                 account_id = int(found[0]["id"])
                 db.execute(
-                    "UPDATE accounts SET password_hash = ?, role = ?, active = 1 WHERE id = ?",
+                    "UPDATE accounts SET password_hash = ?, role = ?, active = 1, must_change_password = 0"
+                    " WHERE id = ?",
                     [hash_password(password), role.value, account_id],
                 )
                 db.execute("DELETE FROM auth_sessions WHERE account_id = ?", [account_id])
@@ -50,3 +51,10 @@ def create_demo_accounts(store: Store, now_unix_s: float) -> dict[str, str]:
             )
             passwords[username] = password
     return passwords
+
+
+def require_password_change(store: Store, usernames: list[str]) -> None:
+    """Mark these accounts' passwords one-time: each must be replaced at first sign-in."""
+    with store.write() as db:
+        for username in usernames:
+            db.execute("UPDATE accounts SET must_change_password = 1 WHERE username = ?", [username])

@@ -10,8 +10,9 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from typing import TypedDict
 
-from backend.settings import BackendSettings
+from backend.settings import BackendSettings, trusted_proxy_list
 from controller.settings import load
 
 
@@ -55,9 +56,34 @@ def main(argv: Sequence[str]) -> int:
     hooks: tuple[StartupHook, ...] = (knee_scene_hook(settings.viser_port),) if settings.viser_port else ()
     app = create_app(settings, link, startup_hooks=hooks)
     try:
-        uvicorn.run(app, host=settings.host, port=settings.port, log_level="info")
+        uvicorn.run(
+            app, host=settings.host, port=settings.port, log_level="info", **uvicorn_options(settings)
+        )
     finally:
         views = app.state.services.extras.get("knee_views")
         if isinstance(views, KneeViews):
             views.close()
     return 0
+
+
+class UvicornOptions(TypedDict, total=False):
+    proxy_headers: bool
+    forwarded_allow_ips: list[str]
+    server_header: bool
+    ssl_certfile: str
+    ssl_keyfile: str
+
+
+def uvicorn_options(settings: BackendSettings) -> UvicornOptions:
+    """uvicorn's options for these settings: proxy headers only from GENU_TRUSTED_PROXIES (uvicorn
+    itself would believe X-Forwarded-For from 127.0.0.1, so every local client could pick its address)."""
+    trusted = trusted_proxy_list(settings.trusted_proxies)
+    options: UvicornOptions = {
+        "proxy_headers": bool(trusted),
+        "forwarded_allow_ips": trusted or [],
+        "server_header": False,
+    }
+    if settings.tls_enabled:
+        options["ssl_certfile"] = str(settings.tls_cert_path)
+        options["ssl_keyfile"] = str(settings.tls_key_path)
+    return options

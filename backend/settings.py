@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ipaddress
 from pathlib import Path
 
 from pydantic import Field, field_validator
@@ -21,9 +22,15 @@ class BackendSettings(_GenuSettings):
     frontend_dist: Path = _REPO_ROOT / "frontend" / "dist"
     migrations_dir: Path = _REPO_ROOT / "migrations"
     session_idle_timeout_s: float = Field(default=900.0, gt=0.0, le=86_400.0)
-    #: Failed logins per username (or per client address) before the login is throttled.
-    login_max_failures: int = Field(default=5, ge=1, le=100)
-    login_lockout_s: float = Field(default=300.0, gt=0.0, le=86_400.0)
+    #: A login ends this long after sign-in however active it is (one clinic shift).
+    session_max_lifetime_s: float = Field(default=43_200.0, gt=0.0, le=604_800.0)
+    #: Failed logins per account and address (4x per address) before each further one waits a
+    #: delay that doubles, up to `login_max_delay_s` (backend/throttle.py): slowed, never locked out.
+    login_free_failures: int = Field(default=3, ge=1, le=100)
+    login_max_delay_s: float = Field(default=60.0, gt=0.0, le=3600.0)
+    #: Addresses (or networks, CIDR) of reverse proxies whose X-Forwarded-For / -Proto are believed;
+    #: comma-separated (GENU_TRUSTED_PROXIES). Empty: the socket's peer is the client, always.
+    trusted_proxies: str = ""
     controller_command_endpoint: str = "tcp://127.0.0.1:5560"
     controller_telemetry_endpoint: str = "tcp://127.0.0.1:5561"
     controller_estop_endpoint: str = "tcp://127.0.0.1:5562"
@@ -36,8 +43,16 @@ class BackendSettings(_GenuSettings):
     viser_port: int = Field(default=8010, ge=0, le=65535)
     #: Control endpoint of a running `genu sim` (trainee behaviours and faults); empty: no simulator.
     sim_control_endpoint: str = ""
-    #: Cookie `Secure` flag: on behind TLS, off on plain loopback HTTP.
+    #: Cookie `Secure` flag: on behind TLS, off on plain loopback HTTP (on by itself under TLS).
     cookie_secure: bool = False
+    #: TLS of `genu serve` (PEM files); both or neither. Serving beyond loopback needs them, or a
+    #: TLS proxy in front named in `trusted_proxies` (see docs/security.md).
+    tls_cert_path: Path | None = None
+    tls_key_path: Path | None = None
+
+    @property
+    def tls_enabled(self) -> bool:
+        return self.tls_cert_path is not None and self.tls_key_path is not None
 
     @field_validator("host")
     @classmethod
@@ -46,9 +61,27 @@ class BackendSettings(_GenuSettings):
             raise ValueError("host must not be empty")
         return value
 
+    @field_validator("trusted_proxies")
+    @classmethod
+    def _proxy_networks(cls, value: str) -> str:
+        for entry in trusted_proxy_list(value):
+            try:
+                ipaddress.ip_network(entry, strict=False)
+            except ValueError as exc:
+                raise ValueError(
+                    f"trusted_proxies: {entry!r} is not an IP address or network (name each proxy;"
+                    " '*' would let any client choose its own address)"
+                ) from exc
+        return value
+
     @field_validator("sim_control_endpoint")
     @classmethod
     def _sim_on_loopback(cls, value: str) -> str:
         if value and not value.startswith(_LOOPBACK_ENDPOINTS):
             raise ValueError(f"sim_control_endpoint={value!r}: the simulator listens on loopback only")
         return value
+
+
+def trusted_proxy_list(value: str) -> list[str]:
+    """The entries of GENU_TRUSTED_PROXIES."""
+    return [entry.strip() for entry in value.split(",") if entry.strip()]

@@ -64,6 +64,19 @@ def _demo_accounts(db_path: Path) -> dict[str, tuple[str, str]]:
     return {username: (roles[username], password) for username, password in passwords.items()}
 
 
+def _one_time(db_path: Path, usernames: list[str]) -> None:
+    """The printed passwords are one-time: each demo user chooses their own at first sign-in."""
+    from backend.db import Store
+    from backend.demo_accounts import require_password_change
+    from backend.settings import BackendSettings
+
+    store = Store(db_path, BackendSettings.model_fields["migrations_dir"].default)
+    try:
+        require_password_change(store, usernames)
+    finally:
+        store.close()
+
+
 DEMO_PATIENTS = (
     {
         "record_number": "DEMO-001", "first_name": "Ana", "last_name": "Treadmill",
@@ -169,10 +182,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
         clinician = next(u for u, (role, _) in logins.items() if role == "clinician")
         _demo_patients(f"http://127.0.0.1:{args.port}", clinician, logins[clinician][1])
+        _one_time(db_path, list(logins))
         print()
         print(f"Genu is running on the simulated orthosis:  http://127.0.0.1:{args.port}/")
         print(f"3D knee view (also embedded in the live session): http://127.0.0.1:{viser_port}/")
-        print("One-time logins (new passwords at every start):")
+        print("One-time logins (new passwords at every start; each asks for a password of your own):")
         for username, (role, password) in logins.items():
             print(f"  {role:<10} user {username:<10} password {password}")
         print(f"Logs in {data / 'logs'}. Press Ctrl-C to stop.", flush=True)

@@ -12,7 +12,7 @@ import { PatientPage } from "./screens/PatientPage";
 import { PatientsScreen } from "./screens/PatientsScreen";
 import { ScheduleScreen } from "./screens/ScheduleScreen";
 import { SessionReview } from "./screens/SessionReview";
-import { SignIn } from "./screens/SignIn";
+import { ChangePassword, SignIn } from "./screens/SignIn";
 import { TraineeScreen } from "./screens/TraineeScreen";
 import { match, navigate, usePath } from "./util/router";
 
@@ -28,6 +28,7 @@ function Gate() {
   const { user, checking } = useAuth();
   if (checking) return <p className="muted center">Loading…</p>;
   if (!user) return <SignIn />;
+  if (user.must_change_password) return <ChangePassword />;
   return (
     <LiveProvider>
       <Shell />

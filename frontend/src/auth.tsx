@@ -9,6 +9,7 @@ interface AuthState {
   checking: boolean;
   signIn: (username: string, password: string) => Promise<void>;
   signOut: () => Promise<void>;
+  changePassword: (currentPassword: string, newPassword: string) => Promise<void>;
 }
 
 const AuthContext = createContext<AuthState | null>(null);
@@ -40,6 +41,13 @@ export function AuthProvider(props: { children: ReactNode }) {
     setUser(data.user);
   }, []);
 
+  const changePassword = useCallback(async (currentPassword: string, newPassword: string) => {
+    const data = await call(
+      api.POST("/api/auth/password", { body: { current_password: currentPassword, new_password: newPassword } }),
+    );
+    setUser(data.user);
+  }, []);
+
   const signOut = useCallback(async () => {
     try {
       await api.POST("/api/auth/logout");
@@ -49,7 +57,7 @@ export function AuthProvider(props: { children: ReactNode }) {
     }
   }, []);
 
-  return <AuthContext.Provider value={{ user, checking, signIn, signOut }}>{props.children}</AuthContext.Provider>;
+  return <AuthContext.Provider value={{ user, checking, signIn, signOut, changePassword }}>{props.children}</AuthContext.Provider>;
 }
 
 export function useAuth(): AuthState {
