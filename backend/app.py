@@ -23,12 +23,13 @@ from backend import (
     sessions,
 )
 from backend.compaction import Compactor
-from backend.context import Services, now_clock
+from backend.context import CareUser, Services, now_clock
 from backend.db import Store
 from backend.device_link import DeviceLink
 from backend.errors_out import ERROR_RESPONSES
 from backend.export import router as export_router
 from backend.faults import FaultRecorder
+from backend.http_guard import HttpGuard
 from backend.recorder import Recorder, recover_interrupted
 from backend.replies import HealthOut, ViserOut
 from backend.settings import BackendSettings
@@ -95,6 +96,16 @@ def create_app(
         version="0.1.0",
         lifespan=lifespan,
         description="Clinician therapy console for an active knee orthosis (rotary SEA).",
+        docs_url="/docs" if settings.api_docs else None,
+        redoc_url="/redoc" if settings.api_docs else None,
+    )
+    app.add_middleware(
+        HttpGuard,
+        openapi=lambda: app.openapi(),
+        # The 3D views (viser) are loopback servers of their own, framed by the live and review screens.
+        frame_origins=("http://127.0.0.1:*", "http://localhost:*"),
+        tls=settings.tls_enabled,
+        max_body_bytes=settings.max_request_body_bytes,
     )
     app.state.services = svc
 
@@ -119,8 +130,8 @@ def create_app(
     ):
         app.include_router(router, responses=ERROR_RESPONSES)
 
-    @app.get("/api/viser", tags=["device"], responses={503: ERROR_RESPONSES[503]})
-    def viser_url() -> ViserOut:
+    @app.get("/api/viser", tags=["device"], responses=ERROR_RESPONSES)
+    def viser_url(user: CareUser) -> ViserOut:
         if not settings.viser_url and "viser_url" not in svc.extras:
             raise HTTPException(status_code=503, detail="3D view not running")
         return ViserOut(url=str(svc.extras.get("viser_url", settings.viser_url)))

@@ -47,6 +47,11 @@ class BackendSettings(_GenuSettings):
     cookie_secure: bool = False
     #: TLS of `genu serve` (PEM files); both or neither. Serving beyond loopback needs them, or a
     #: TLS proxy in front named in `trusted_proxies` (see docs/security.md).
+    #: Largest request body accepted (413 beyond): the biggest request, a 16-phase schedule, is ~4 kB.
+    max_request_body_bytes: int = Field(default=262_144, ge=1024, le=16 * 1024 * 1024)
+    #: Serve the interactive API pages (/docs, /redoc). They load their scripts from the internet,
+    #: which the console's Content-Security-Policy would refuse, so they are off unless asked for.
+    api_docs: bool = False
     tls_cert_path: Path | None = None
     tls_key_path: Path | None = None
 

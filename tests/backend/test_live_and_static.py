@@ -86,5 +86,6 @@ def test_built_console_is_served_with_client_side_routes(tmp_path: Path) -> None
     assert client.get("/assets/app.js").text == "console.log(1)"
     assert client.get("/api/nothing").status_code == 404
     assert client.get("/../../etc/passwd").text == "<html>console</html>"
-    assert client.get("/docs").status_code == 200 and client.get("/openapi.json").status_code == 200
+    assert "swagger" not in client.get("/docs").text.lower()
+    assert client.get("/openapi.json").status_code == 200
     app.state.services.store.close()

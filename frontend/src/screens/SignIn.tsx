@@ -65,7 +65,9 @@ export function ChangePassword() {
     try {
       await changePassword(current, next);
     } catch (err) {
-      setError(err instanceof ApiError && err.status === 401 ? "The current password is wrong." : messageOf(err));
+      if (err instanceof ApiError && err.status === 401) setError("The current password is wrong.");
+      else if (err instanceof ApiError && Object.keys(err.fieldErrors).length) setError(Object.values(err.fieldErrors).join(" "));
+      else setError(messageOf(err));
     } finally {
       setBusy(false);
     }
