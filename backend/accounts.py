@@ -6,10 +6,11 @@ from typing import Any
 
 import sqlite_utils
 from fastapi import APIRouter, HTTPException
-from pydantic import BaseModel, Field, model_validator
+from pydantic import BaseModel, Field, StrictBool, model_validator
 
 from backend.context import AdminUser, Role, RowId, Svc
 from backend.passwords import MIN_PASSWORD_LENGTH, check_password_policy, hash_password
+from backend.text_fields import OneLine
 
 router = APIRouter(prefix="/api/accounts", tags=["accounts"])
 
@@ -27,7 +28,7 @@ class AccountOut(BaseModel):
 
 class AccountCreate(BaseModel):
     username: str = Field(pattern=USERNAME_PATTERN)
-    display_name: str = Field(min_length=1, max_length=120)
+    display_name: OneLine = Field(min_length=1, max_length=120)
     role: Role
     password: str = Field(min_length=MIN_PASSWORD_LENGTH, max_length=256)
 
@@ -38,9 +39,9 @@ class AccountCreate(BaseModel):
 
 
 class AccountPatch(BaseModel):
-    display_name: str | None = Field(default=None, min_length=1, max_length=120)
+    display_name: OneLine | None = Field(default=None, min_length=1, max_length=120)
     role: Role | None = None
-    active: bool | None = None
+    active: StrictBool | None = None
     password: str | None = Field(default=None, min_length=MIN_PASSWORD_LENGTH, max_length=256)
 
 

@@ -12,7 +12,7 @@ from collections.abc import Mapping
 from typing import Any, Literal
 
 from fastapi import APIRouter, HTTPException
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, StrictFloat, StrictInt, ValidationError
 
 from backend.context import CareUser, Svc
 from backend.device import _device_kind, _may_drive, _sim_call, _simulator
@@ -48,12 +48,12 @@ class TestIn(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     test: CharacterizationTest
-    amplitude_nm: float | None = Field(default=None, ge=0.1, le=15.0)  # torque chirp amplitude
-    stop_hz: float | None = Field(default=None, ge=0.5, le=200.0)  # top of the sweep
-    sweep_s: float | None = Field(default=None, ge=1.0, le=120.0)  # one up-and-down sweep
-    repetitions: int | None = Field(default=None, ge=1, le=10)
-    gain: float | None = Field(default=None, gt=0.0, le=200.0)  # damping or stiffness under test
-    amplitude_rad: float | None = Field(default=None, ge=0.01, le=0.3)  # imposed oscillation
+    amplitude_nm: StrictFloat | None = Field(default=None, ge=0.1, le=15.0)  # torque chirp amplitude
+    stop_hz: StrictFloat | None = Field(default=None, ge=0.5, le=200.0)  # top of the sweep
+    sweep_s: StrictFloat | None = Field(default=None, ge=1.0, le=120.0)  # one up-and-down sweep
+    repetitions: StrictInt | None = Field(default=None, ge=1, le=10)
+    gain: StrictFloat | None = Field(default=None, gt=0.0, le=200.0)  # damping or stiffness under test
+    amplitude_rad: StrictFloat | None = Field(default=None, ge=0.01, le=0.3)  # imposed oscillation
 
 
 class CharacterizationStatus(BaseModel):

@@ -9,7 +9,7 @@ from enum import StrEnum
 from typing import Any, Literal, TypeVar
 
 from fastapi import APIRouter, HTTPException
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, StrictBool, StrictFloat
 
 from backend.context import (
     AnyUser,
@@ -77,16 +77,16 @@ class BehaviourIn(BaseModel):
 
     behaviour: PatientBehaviour
     #: The simulator's patients take no parameters yet; anything sent here is refused, not ignored.
-    params: dict[str, float] = Field(default_factory=dict, max_length=0)
+    params: dict[str, StrictFloat] = Field(default_factory=dict, max_length=0)
 
 
 class SimFaultIn(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     fault: SimFault
-    active: bool
+    active: StrictBool
     #: As SimFault documents (drop probability, delay in s, jump in counts); the simulator checks it.
-    value: float | None = Field(default=None, ge=0.0, le=1e6)
+    value: StrictFloat | None = Field(default=None, ge=0.0, le=1e6)
 
 
 class DesignCheckOut(BaseModel):

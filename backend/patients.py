@@ -12,9 +12,19 @@ from enum import StrEnum
 from typing import Any
 
 from fastapi import APIRouter, HTTPException, Query
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    StrictBool,
+    StrictFloat,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from backend.context import (
+    AdminUser,
     CareUser,
     Role,
     RowId,
@@ -22,6 +32,7 @@ from backend.context import (
     User,
     visible_patient,
 )
+from backend.text_fields import FreeText, OneLine
 from controller.settings import DEVICE_KNEE_MAX_RAD, DEVICE_KNEE_MIN_RAD, DEVICE_TORQUE_LIMIT_NM
 
 router = APIRouter(prefix="/api/patients", tags=["patients"])
@@ -45,20 +56,21 @@ class TreatedSide(StrEnum):
 class PatientIn(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
-    record_number: str = Field(min_length=1, max_length=40)
-    first_name: str = Field(min_length=1, max_length=100)
-    last_name: str = Field(min_length=1, max_length=100)
+    record_number: OneLine = Field(min_length=1, max_length=40)
+    first_name: OneLine = Field(min_length=1, max_length=100)
+    last_name: OneLine = Field(min_length=1, max_length=100)
     birth_date: dt.date
     sex: Sex
-    body_mass_kg: float = Field(ge=20.0, le=250.0)
-    height_m: float = Field(ge=0.5, le=2.5)
+    body_mass_kg: StrictFloat = Field(ge=20.0, le=250.0)
+    height_m: StrictFloat = Field(ge=0.5, le=2.5)
     treated_side: TreatedSide
-    diagnosis: str = Field(default="", max_length=2000)
-    notes: str = Field(default="", max_length=10000)
-    knee_min_deg: float = Field(default=0.0, ge=KNEE_MIN_LIMIT_DEG, le=KNEE_MAX_LIMIT_DEG)
-    knee_max_deg: float = Field(default=70.0, ge=KNEE_MIN_LIMIT_DEG, le=KNEE_MAX_LIMIT_DEG)
-    torque_limit_nm: float = Field(default=10.0, gt=0.0, le=DEVICE_TORQUE_LIMIT_NM)
-    is_demo: bool = False
+    diagnosis: FreeText = Field(default="", max_length=2000)
+    notes: FreeText = Field(default="", max_length=10000)
+    knee_min_deg: StrictFloat = Field(default=0.0, ge=KNEE_MIN_LIMIT_DEG, le=KNEE_MAX_LIMIT_DEG)
+    knee_max_deg: StrictFloat = Field(default=70.0, ge=KNEE_MIN_LIMIT_DEG, le=KNEE_MAX_LIMIT_DEG)
+    torque_limit_nm: StrictFloat = Field(default=10.0, gt=0.0, le=DEVICE_TORQUE_LIMIT_NM)
+    #: A demo patient is shown to trainees. Set at creation; changed later by an admin only.
+    is_demo: StrictBool = False
 
     @field_validator("birth_date")
     @classmethod
@@ -79,20 +91,23 @@ class PatientIn(BaseModel):
 class PatientPatch(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
-    record_number: str | None = None
-    first_name: str | None = None
-    last_name: str | None = None
+    """Only the fields sent change; a field sent as null is left as it is. `is_demo` may be sent
+    only unchanged (an admin changes it: PUT /api/patients/{id}/demo)."""
+
+    record_number: OneLine | None = Field(default=None, min_length=1, max_length=40)
+    first_name: OneLine | None = Field(default=None, min_length=1, max_length=100)
+    last_name: OneLine | None = Field(default=None, min_length=1, max_length=100)
     birth_date: dt.date | None = None
     sex: Sex | None = None
-    body_mass_kg: float | None = None
-    height_m: float | None = None
+    body_mass_kg: StrictFloat | None = Field(default=None, ge=20.0, le=250.0)
+    height_m: StrictFloat | None = Field(default=None, ge=0.5, le=2.5)
     treated_side: TreatedSide | None = None
-    diagnosis: str | None = None
-    notes: str | None = None
-    knee_min_deg: float | None = None
-    knee_max_deg: float | None = None
-    torque_limit_nm: float | None = None
-    is_demo: bool | None = None
+    diagnosis: FreeText | None = Field(default=None, max_length=2000)
+    notes: FreeText | None = Field(default=None, max_length=10000)
+    knee_min_deg: StrictFloat | None = Field(default=None, ge=KNEE_MIN_LIMIT_DEG, le=KNEE_MAX_LIMIT_DEG)
+    knee_max_deg: StrictFloat | None = Field(default=None, ge=KNEE_MIN_LIMIT_DEG, le=KNEE_MAX_LIMIT_DEG)
+    torque_limit_nm: StrictFloat | None = Field(default=None, gt=0.0, le=DEVICE_TORQUE_LIMIT_NM)
+    is_demo: StrictBool | None = None
 
 
 class PatientOut(PatientIn):
@@ -191,7 +206,12 @@ def get_patient(patient_id: RowId, user: CareUser, svc: Svc) -> PatientOut:
 @router.patch("/{patient_id}")
 def patch_patient(patient_id: RowId, body: PatientPatch, user: CareUser, svc: Svc) -> PatientOut:
     row = visible_patient(svc, user, patient_id)
-    merged = {c: row[c] for c in _COLUMNS} | body.model_dump(exclude_unset=True)
+    if body.is_demo is not None and body.is_demo != bool(row["is_demo"]):
+        raise HTTPException(
+            status_code=403,
+            detail=f"is_demo: only an admin may change it (PUT /api/patients/{patient_id}/demo)",
+        )
+    merged = {c: row[c] for c in _COLUMNS} | body.model_dump(exclude_unset=True, exclude_none=True)
     merged["is_demo"] = bool(merged["is_demo"])
     try:
         checked = PatientIn.model_validate(merged)
@@ -233,3 +253,29 @@ def delete_patient(patient_id: RowId, user: CareUser, svc: Svc) -> PatientOut:
         svc.audit(db, user, "patient.delete", "patient", patient_id)
         out = next(iter(db.query("SELECT * FROM patients WHERE id = ?", [patient_id])))
     return patient_out(out)
+
+
+class DemoFlagIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    is_demo: StrictBool
+
+
+class DemoFlagOut(BaseModel):
+    id: int
+    is_demo: bool
+
+
+@router.put("/{patient_id}/demo")
+def set_demo_flag(patient_id: RowId, body: DemoFlagIn, user: AdminUser, svc: Svc) -> DemoFlagOut:
+    """Whether trainees see this patient: an admin's decision (the admin sees no patient data)."""
+    with svc.store.write() as db:
+        found = list(db.query("SELECT id FROM patients WHERE id = ? AND deleted = 0", [patient_id]))
+        if not found:
+            raise HTTPException(status_code=404, detail=f"patient {patient_id} not found")
+        db.execute(
+            "UPDATE patients SET is_demo = ?, updated_at_unix_s = ? WHERE id = ?",
+            [int(body.is_demo), svc.clock(), patient_id],
+        )
+        svc.audit(db, user, "patient.demo_flag", "patient", patient_id)
+    return DemoFlagOut(id=patient_id, is_demo=body.is_demo)

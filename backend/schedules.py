@@ -17,7 +17,7 @@ from enum import StrEnum
 from typing import Any
 
 from fastapi import APIRouter, HTTPException
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, StrictFloat, field_validator, model_validator
 
 from backend.context import (
     CareUser,
@@ -28,6 +28,7 @@ from backend.context import (
     visible_patient,
 )
 from backend.patients import KNEE_MAX_LIMIT_DEG, KNEE_MIN_LIMIT_DEG
+from backend.text_fields import OneLine
 
 router = APIRouter(tags=["schedules"])
 
@@ -49,13 +50,15 @@ class Reference(StrEnum):
 class Phase(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
-    start_percent: float = Field(ge=0.0, le=100.0)
-    end_percent: float = Field(ge=0.0, le=100.0)
-    stiffness_nm_per_rad: float = Field(ge=0.0, le=STIFFNESS_MAX_NM_PER_RAD)
-    damping_nm_s_per_rad: float = Field(ge=0.0, le=DAMPING_MAX_NM_S_PER_RAD)
+    start_percent: StrictFloat = Field(ge=0.0, le=100.0)
+    end_percent: StrictFloat = Field(ge=0.0, le=100.0)
+    stiffness_nm_per_rad: StrictFloat = Field(ge=0.0, le=STIFFNESS_MAX_NM_PER_RAD)
+    damping_nm_s_per_rad: StrictFloat = Field(ge=0.0, le=DAMPING_MAX_NM_S_PER_RAD)
     reference: Reference = Reference.TRAJECTORY
-    equilibrium_angle_deg: float | None = Field(default=None, ge=KNEE_MIN_LIMIT_DEG, le=KNEE_MAX_LIMIT_DEG)
-    transition_s: float = Field(default=0.05, ge=TRANSITION_MIN_S, le=TRANSITION_MAX_S)
+    equilibrium_angle_deg: StrictFloat | None = Field(
+        default=None, ge=KNEE_MIN_LIMIT_DEG, le=KNEE_MAX_LIMIT_DEG
+    )
+    transition_s: StrictFloat = Field(default=0.05, ge=TRANSITION_MIN_S, le=TRANSITION_MAX_S)
 
     @model_validator(mode="after")
     def _consistent(self) -> Phase:
@@ -94,6 +97,14 @@ class PhasesIn(BaseModel):
 
     phases: list[Phase] = Field(min_length=1, max_length=MAX_PHASES)
 
+    @field_validator("phases", mode="before")
+    @classmethod
+    def _counted_first(cls, phases: Any) -> Any:
+        # Counted before any phase is validated: 10^5 phases would otherwise cost seconds of CPU.
+        if isinstance(phases, list) and len(phases) > MAX_PHASES:
+            raise ValueError(f"at most {MAX_PHASES} phases (got {len(phases)})")
+        return phases
+
     @field_validator("phases")
     @classmethod
     def _contiguous(cls, phases: list[Phase]) -> list[Phase]:
@@ -101,7 +112,7 @@ class PhasesIn(BaseModel):
 
 
 class ScheduleCreate(PhasesIn):
-    name: str = Field(min_length=1, max_length=80)
+    name: OneLine = Field(min_length=1, max_length=80)
 
 
 class VersionOut(BaseModel):

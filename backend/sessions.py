@@ -10,7 +10,7 @@ from enum import StrEnum
 from typing import Any
 
 from fastapi import APIRouter, HTTPException, Query
-from pydantic import BaseModel, ConfigDict, Field, TypeAdapter
+from pydantic import BaseModel, ConfigDict, Field, StrictFloat, StrictInt, TypeAdapter
 
 from backend.chart_samples import SamplesOut, chart_samples
 from backend.context import (
@@ -33,6 +33,7 @@ from backend.schedules import (
     controller_schedule,
     load_version,
 )
+from backend.text_fields import FreeText, OneLine
 from backend.torque_signal import TorqueSignalIn, controller_args
 from controller.control.chain import GaitTiming
 from controller.link.messages import CommandKind
@@ -65,12 +66,12 @@ class EventKind(StrEnum):
 class SessionCreate(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    patient_id: int = Field(ge=1, le=INT64_MAX)
-    schedule_version_id: int | None = Field(default=None, ge=1, le=INT64_MAX)
+    patient_id: StrictInt = Field(ge=1, le=INT64_MAX)
+    schedule_version_id: StrictInt | None = Field(default=None, ge=1, le=INT64_MAX)
     mode: ControlMode
     torque_controller: TorqueControllerKind = TorqueControllerKind.HINF
     device: DeviceKind
-    device_serial: str = Field(default="", max_length=64)
+    device_serial: OneLine = Field(default="", max_length=64)
     #: Required for mode torque_tracking, refused for every other mode.
     signal: TorqueSignalIn | None = None
     #: Variable impedance: the gait progress from the reference's clock (the orthosis leads, CEP 2015
@@ -112,20 +113,20 @@ def _unprocessable(field: str, kind: str, msg: str) -> HTTPException:
 class ImpedanceChange(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
-    stiffness_nm_per_rad: float = Field(ge=0.0, le=STIFFNESS_MAX_NM_PER_RAD)
-    damping_nm_s_per_rad: float = Field(ge=0.0, le=DAMPING_MAX_NM_S_PER_RAD)
+    stiffness_nm_per_rad: StrictFloat = Field(ge=0.0, le=STIFFNESS_MAX_NM_PER_RAD)
+    damping_nm_s_per_rad: StrictFloat = Field(ge=0.0, le=DAMPING_MAX_NM_S_PER_RAD)
 
 
 class NoteIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    text: str = Field(min_length=1, max_length=4000)
+    text: FreeText = Field(min_length=1, max_length=4000)
 
 
 class EstopIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    reason: str = Field(default="emergency stop from the console", max_length=200)
+    reason: OneLine = Field(default="emergency stop from the console", max_length=200)
 
 
 class EventOut(BaseModel):

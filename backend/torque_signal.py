@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, StrictFloat, StrictInt, model_validator
 
 from controller.control.torque_signals import MAX_SIGNAL_FREQUENCY_HZ
 from controller.settings import DEVICE_TORQUE_LIMIT_NM
@@ -22,9 +22,9 @@ class SineSignal(BaseModel):
     model_config = _CONFIG
 
     kind: Literal["sine"]
-    amplitude_nm: float = Field(gt=0.0, le=DEVICE_TORQUE_LIMIT_NM)
-    frequency_hz: float = Field(gt=0.0, le=MAX_SIGNAL_FREQUENCY_HZ)
-    offset_nm: float = Field(default=0.0, ge=-DEVICE_TORQUE_LIMIT_NM, le=DEVICE_TORQUE_LIMIT_NM)
+    amplitude_nm: StrictFloat = Field(gt=0.0, le=DEVICE_TORQUE_LIMIT_NM)
+    frequency_hz: StrictFloat = Field(gt=0.0, le=MAX_SIGNAL_FREQUENCY_HZ)
+    offset_nm: StrictFloat = Field(default=0.0, ge=-DEVICE_TORQUE_LIMIT_NM, le=DEVICE_TORQUE_LIMIT_NM)
 
     @model_validator(mode="after")
     def _peak_within_device(self) -> SineSignal:
@@ -43,11 +43,11 @@ class ChirpSignal(BaseModel):
     model_config = _CONFIG
 
     kind: Literal["chirp"]
-    amplitude_nm: float = Field(default=5.0, gt=0.0, le=DEVICE_TORQUE_LIMIT_NM)
-    start_frequency_hz: float = Field(default=0.0, ge=0.0, le=MAX_SIGNAL_FREQUENCY_HZ)
-    peak_frequency_hz: float = Field(default=20.0, gt=0.0, le=MAX_SIGNAL_FREQUENCY_HZ)
-    sweep_s: float = Field(default=20.0, ge=0.1, le=600.0)
-    repeats: int = Field(default=4, ge=1, le=100)
+    amplitude_nm: StrictFloat = Field(default=5.0, gt=0.0, le=DEVICE_TORQUE_LIMIT_NM)
+    start_frequency_hz: StrictFloat = Field(default=0.0, ge=0.0, le=MAX_SIGNAL_FREQUENCY_HZ)
+    peak_frequency_hz: StrictFloat = Field(default=20.0, gt=0.0, le=MAX_SIGNAL_FREQUENCY_HZ)
+    sweep_s: StrictFloat = Field(default=20.0, ge=0.1, le=600.0)
+    repeats: StrictInt = Field(default=4, ge=1, le=100)
 
     def peak_nm(self) -> float:
         return self.amplitude_nm
@@ -57,8 +57,8 @@ class StepSignal(BaseModel):
     model_config = _CONFIG
 
     kind: Literal["step"]
-    amplitude_nm: float = Field(ge=-DEVICE_TORQUE_LIMIT_NM, le=DEVICE_TORQUE_LIMIT_NM)
-    start_s: float = Field(default=0.0, ge=0.0, le=600.0)
+    amplitude_nm: StrictFloat = Field(ge=-DEVICE_TORQUE_LIMIT_NM, le=DEVICE_TORQUE_LIMIT_NM)
+    start_s: StrictFloat = Field(default=0.0, ge=0.0, le=600.0)
 
     def peak_nm(self) -> float:
         return abs(self.amplitude_nm)
