@@ -9,6 +9,7 @@ import time
 from collections.abc import Sequence
 
 from backend.accounts import USERNAME_PATTERN, create_account
+from backend.audit_anchor import attach_anchor
 from backend.audit_chain import append, verify_chain
 from backend.context import Role
 from backend.db import Store
@@ -38,6 +39,7 @@ def main(argv: Sequence[str]) -> int:
     args = parser.parse_args(list(argv))
     settings = load(BackendSettings, **({"db_path": args.db} if args.db else {}))
     store = Store(settings.db_path, settings.migrations_dir)
+    anchor = attach_anchor(store, settings)
     try:
         if args.command == "create":
             import re
@@ -70,7 +72,7 @@ def main(argv: Sequence[str]) -> int:
             print(f"created account {account_id} ({args.username}, {args.role})")
             return 0
         with store.read() as db:
-            verdict = verify_chain(db)
+            verdict = verify_chain(db, anchor)
         if verdict.ok:
             print(f"audit log intact: {verdict.records} records")
             return 0

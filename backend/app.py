@@ -22,6 +22,7 @@ from backend import (
     schedules,
     sessions,
 )
+from backend.audit_anchor import attach_anchor
 from backend.compaction import Compactor
 from backend.context import CareUser, Services, now_clock
 from backend.db import Store
@@ -44,6 +45,7 @@ def build_services(
     settings: BackendSettings, link: DeviceLink | None, clock: Callable[[], float] = now_clock
 ) -> Services:
     store = Store(settings.db_path, settings.migrations_dir)
+    anchor = attach_anchor(store, settings)
     recover_interrupted(store, clock())
     recorder = Recorder(store, link, clock)
     hub = TelemetryHub(link, recorder) if link is not None else None
@@ -57,6 +59,7 @@ def build_services(
         recorder=recorder,
         hub=hub,
         compactor=Compactor(store),
+        anchor=anchor,
     )
     if hub is not None:
         hub.add_listener(FaultRecorder(svc))

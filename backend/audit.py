@@ -16,6 +16,8 @@ class AuditVerifyOut(BaseModel):
     ok: bool
     first_bad_id: int | None
     problem: str
+    #: Newest records not yet in the anchor outside the database (0 unless a crash came between).
+    unanchored: int
 
 
 class AuditRecordOut(BaseModel):
@@ -34,9 +36,13 @@ class AuditRecordOut(BaseModel):
 @router.get("/verify")
 def verify(user: AdminUser, svc: Svc) -> AuditVerifyOut:
     with svc.store.read() as db:
-        verdict = verify_chain(db)
+        verdict = verify_chain(db, svc.anchor)
     return AuditVerifyOut(
-        records=verdict.records, ok=verdict.ok, first_bad_id=verdict.first_bad_id, problem=verdict.problem
+        records=verdict.records,
+        ok=verdict.ok,
+        first_bad_id=verdict.first_bad_id,
+        problem=verdict.problem,
+        unanchored=verdict.unanchored,
     )
 
 

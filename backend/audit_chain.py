@@ -3,7 +3,8 @@
 Each record holds ids and an action only (never health data). Its hash is
 SHA-256(previous hash + canonical JSON of the record), so changing, inserting or deleting any record
 breaks the chain from there on; `verify_chain` finds the first broken link. Triggers in the schema
-refuse UPDATE and DELETE through SQL; the chain catches edits made around them.
+refuse UPDATE and DELETE through SQL; the chain catches edits made around them, and the anchor
+outside the database (backend/audit_anchor.py) a cut-off end or a chain rewritten from some record on.
 """
 
 from __future__ import annotations
@@ -11,9 +12,14 @@ from __future__ import annotations
 import hashlib
 import json
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import sqlite_utils
+
+from controller.errors import ConfigurationError
+
+if TYPE_CHECKING:
+    from backend.audit_anchor import AuditAnchor
 
 GENESIS_SHA256 = "0" * 64
 
@@ -63,9 +69,40 @@ class AuditVerdict:
     ok: bool
     first_bad_id: int | None
     problem: str
+    #: Newest records not yet anchored (a crash between a commit and the anchor's write).
+    unanchored: int = 0
 
 
-def verify_chain(db: sqlite_utils.Database) -> AuditVerdict:
+def verify_chain(db: sqlite_utils.Database, anchor: AuditAnchor | None = None) -> AuditVerdict:
+    """The chain checked link by link, then against the anchor kept outside the database (when one
+    is given): the anchored record must still be there with the anchored hash."""
+    verdict = _verify_links(db)
+    if not verdict.ok or anchor is None:
+        return verdict
+    try:
+        head = anchor.read()
+    except ConfigurationError as exc:
+        return AuditVerdict(verdict.records, False, None, str(exc))
+    if head is None:
+        return AuditVerdict(verdict.records, False, None, f"the audit anchor {anchor.head_path} is missing")
+    if head.id > verdict.records:
+        return AuditVerdict(
+            verdict.records,
+            False,
+            verdict.records + 1,
+            f"records {verdict.records + 1}..{head.id} are missing (the log was cut after record"
+            f" {verdict.records}; the anchor names record {head.id})",
+        )
+    if head.id:
+        row = next(iter(db.query("SELECT sha256 FROM audit_log WHERE id = ?", [head.id])))
+        if row["sha256"] != head.sha256:
+            return AuditVerdict(
+                verdict.records, False, head.id, "the chain was rewritten: its hash differs from the anchor's"
+            )
+    return AuditVerdict(verdict.records, True, None, "", unanchored=verdict.records - head.id)
+
+
+def _verify_links(db: sqlite_utils.Database) -> AuditVerdict:
     prev = GENESIS_SHA256
     count = 0
     expected_id = 1

@@ -24,6 +24,7 @@ from backend.settings import BackendSettings
 from backend.throttle import LoginThrottle
 
 if TYPE_CHECKING:
+    from backend.audit_anchor import AuditAnchor
     from backend.compaction import Compactor
     from backend.device_link import DeviceLink
     from backend.recorder import Recorder
@@ -75,6 +76,7 @@ class Services:
     recorder: Recorder | None = None
     hub: TelemetryHub | None = None
     compactor: Compactor | None = None
+    anchor: AuditAnchor | None = None
     extras: dict[str, Any] = field(default_factory=dict)
 
     def audit(

@@ -8,6 +8,7 @@ one transaction with its record in `_sqlite_migrations`.
 
 from __future__ import annotations
 
+import os
 import re
 import sqlite3
 import threading
@@ -78,6 +79,10 @@ def build_migrations(migrations_dir: Path, *, up_to: int | None = None) -> Migra
 def connect(db_path: Path) -> sqlite_utils.Database:
     """Open the file with the durability settings every backend connection uses."""
     db_path.parent.mkdir(parents=True, exist_ok=True)
+    # Patients' records, password hashes and the pseudonym key: readable by the backend's user only
+    # (SQLite gives the -wal and -shm files the database's mode).
+    os.close(os.open(db_path, os.O_RDWR | os.O_CREAT, 0o600))
+    os.chmod(db_path, 0o600)
     # isolation_level=None: no implicit transactions; every write runs inside `Store.write()`.
     conn = sqlite3.connect(str(db_path), check_same_thread=False, isolation_level=None, timeout=10.0)
     db = sqlite_utils.Database(conn)
@@ -123,6 +128,7 @@ class Store:
         self.path = db_path
         self.db = connect(db_path)
         self.version = migrate(self.db, migrations_dir)
+        self.after_commit: Callable[[sqlite_utils.Database], None] | None = None
         self._lock = threading.RLock()
         self._local = threading.local()
         self._readers: list[sqlite3.Connection] = []
@@ -135,14 +141,18 @@ class Store:
 
     @contextmanager
     def write(self) -> Iterator[sqlite_utils.Database]:
-        """One transaction; committed (and durable) when the block ends without error."""
-        with self._lock, self.db.atomic():
+        """One transaction; committed (and durable) when the block ends without error. After the
+        outermost one commits, `after_commit` runs (the audit anchor), still holding the lock."""
+        with self._lock:
             depth = getattr(self._local, "writing", 0)
-            self._local.writing = depth + 1
-            try:
-                yield self.db
-            finally:
-                self._local.writing = depth
+            with self.db.atomic():
+                self._local.writing = depth + 1
+                try:
+                    yield self.db
+                finally:
+                    self._local.writing = depth
+            if depth == 0 and self.after_commit is not None:
+                self.after_commit(self.db)
 
     def write_grouped(self, job: Callable[[sqlite_utils.Database], T]) -> T:
         """Run `job` in the committer's next transaction; return its result once committed (durable).

@@ -17,6 +17,8 @@ class BackendSettings(_GenuSettings):
     """The backend: API, console, recorder. It listens on loopback unless told otherwise."""
 
     db_path: Path = Path("var/genu.sqlite")
+    #: Folder of the audit anchor and its key (backend/audit_anchor.py); empty: beside the database.
+    audit_anchor_dir: Path | None = None
     host: str = "127.0.0.1"
     port: int = Field(default=8000, ge=1, le=65535)
     frontend_dist: Path = _REPO_ROOT / "frontend" / "dist"

@@ -164,3 +164,90 @@ def test_demo_accounts_get_fresh_random_passwords(env) -> None:
     )
     env.login(client, "demo.trainee", second["demo.trainee"])
     assert client.get("/api/auth/me").json()["user"]["role"] == "trainee"
+
+
+def _long_log(env, reads: int = 25) -> None:
+    clinician = env.client(Role.CLINICIAN)
+    patient = env.create_patient(clinician)
+    for _ in range(reads):
+        clinician.get(f"/api/patients/{patient['id']}")
+
+
+def _verdict(env, capsys) -> tuple[dict, int, str]:  # type: ignore[type-arg]
+    verdict = env.client(Role.ADMIN).get("/api/audit/verify").json()
+    code = admin_cli.main(["--db", str(env.svc.store.path), "verify-audit"])
+    return verdict, code, capsys.readouterr().err
+
+
+def test_cutting_off_the_newest_records_is_detected(env, capsys) -> None:
+    _long_log(env)
+    newest = env.svc.store.query_one("SELECT max(id) AS n FROM audit_log")["n"]
+    _tamper(env, f"DELETE FROM audit_log WHERE id > {newest - 20}")
+    with env.svc.store.read() as db:
+        assert verify_chain(db).ok  # the chain alone cannot see it ...
+    verdict, code, err = _verdict(env, capsys)
+    assert verdict["ok"] is False and "missing" in verdict["problem"]  # ... the anchor does
+    # the admin's own sign-in for the check chained on after the cut; the anchor still names `newest`
+    assert verdict["first_bad_id"] == verdict["records"] + 1 and verdict["records"] < newest
+    assert code == 1 and "TAMPERED" in err
+
+
+def test_an_edit_with_every_later_hash_recomputed_is_detected(env, capsys) -> None:
+    from backend.audit_chain import record_sha256
+
+    _long_log(env, reads=5)
+    conn = sqlite3.connect(env.svc.store.path)
+    conn.row_factory = sqlite3.Row
+    conn.execute("DROP TRIGGER audit_log_no_update")
+    rows = [dict(r) for r in conn.execute("SELECT * FROM audit_log ORDER BY id")]
+    rows[2]["account_id"] = 99  # the forged edit
+    prev = rows[0]["prev_sha256"]
+    for row in rows:  # an attacker who knows the scheme re-chains everything after it
+        record = {k: row[k] for k in ("id", "at_unix_s", "account_id", "action", "target_type", "target_id")}
+        digest = record_sha256(prev, record)
+        conn.execute(
+            "UPDATE audit_log SET account_id = ?, prev_sha256 = ?, sha256 = ? WHERE id = ?",
+            [row["account_id"], prev, digest, row["id"]],
+        )
+        prev = digest
+    conn.commit()
+    conn.close()
+    with env.svc.store.read() as db:
+        assert verify_chain(db).ok
+    verdict, code, _ = _verdict(env, capsys)
+    assert verdict["ok"] is False and "rewritten" in verdict["problem"] and code == 1
+
+
+def test_a_removed_or_forged_anchor_is_reported(env, capsys) -> None:
+    import json
+
+    _long_log(env, reads=3)
+    anchor = env.svc.anchor
+    assert anchor is not None and oct(anchor.head_path.stat().st_mode & 0o777) == "0o600"
+    assert oct(anchor.key_path.stat().st_mode & 0o777) == "0o600"
+    saved = anchor.head_path.read_text()
+    forged = json.loads(saved)
+    forged["id"] = 2
+    anchor.head_path.write_text(json.dumps(forged))
+    verdict, code, _ = _verdict(env, capsys)
+    assert verdict["ok"] is False and "MAC" in verdict["problem"] and code == 1
+    anchor.head_path.unlink()
+    verdict, code, _ = _verdict(env, capsys)
+    assert verdict["ok"] is False and "missing" in verdict["problem"] and code == 1
+
+
+def test_records_written_without_the_anchor_are_counted_not_alarmed(env) -> None:
+    """A crash between a commit and the anchor's write leaves the newest records unanchored."""
+    _long_log(env, reads=2)
+    env.svc.store.after_commit = None  # as if the process died before writing the anchor
+    env.client(Role.CLINICIAN).get("/api/auth/me")
+    with env.svc.store.write() as db:
+        from backend.audit_chain import append
+
+        append(db, at_unix_s=0.0, account_id=None, action="x", target_type="t", target_id=None)
+    verdict = env.client(Role.ADMIN).get("/api/audit/verify").json()
+    assert verdict["ok"] is True and verdict["unanchored"] >= 1
+
+
+def test_the_database_file_is_private(env) -> None:
+    assert oct(env.svc.store.path.stat().st_mode & 0o777) == "0o600"
