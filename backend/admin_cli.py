@@ -1,19 +1,23 @@
-"""`genu admin`: create accounts on a real installation and verify the audit log."""
+"""`genu admin`: create accounts on a real installation, verify the audit log, back up and restore."""
 
 from __future__ import annotations
 
 import argparse
 import getpass
+import sqlite3
 import sys
 import time
 from collections.abc import Sequence
+from pathlib import Path
 
 from backend.accounts import USERNAME_PATTERN, create_account
 from backend.audit_anchor import attach_anchor
 from backend.audit_chain import append, verify_chain
+from backend.backup import backup, restore
 from backend.context import Role
 from backend.db import Store
 from backend.settings import BackendSettings
+from controller.errors import ConfigurationError
 from controller.settings import load
 
 
@@ -26,6 +30,23 @@ def _read_password(stdin_password: bool) -> str:
     return first
 
 
+def _backup_or_restore(args: argparse.Namespace, settings: BackendSettings) -> int:
+    try:
+        if args.command == "backup":
+            result = backup(settings.db_path, args.dest, settings.audit_anchor_dir)
+            verb = "backed up"
+        else:
+            result = restore(args.src, settings.db_path, settings.audit_anchor_dir)
+            verb = "restored"
+    except (ConfigurationError, OSError, sqlite3.Error) as exc:
+        print(f"genu admin {args.command}: {exc}", file=sys.stderr)
+        return 2
+    print(
+        f"{verb} {result.path}: {result.sessions} sessions, audit log intact ({result.audit_records} records)"
+    )
+    return 0
+
+
 def main(argv: Sequence[str]) -> int:
     parser = argparse.ArgumentParser(prog="genu admin", description="manage Genu accounts and the audit log")
     parser.add_argument("--db", help="SQLite database file (default from settings)")
@@ -36,8 +57,14 @@ def main(argv: Sequence[str]) -> int:
     create.add_argument("--display-name")
     create.add_argument("--password-stdin", action="store_true", help="read the password from stdin")
     sub.add_parser("verify-audit", help="check the audit log's hash chain; exit 1 when tampered with")
+    take = sub.add_parser("backup", help="a consistent copy of the database (also while it records)")
+    take.add_argument("dest", type=Path, help="a new or empty folder for the copy")
+    back = sub.add_parser("restore", help="replace the database by a backup (stop genu serve first)")
+    back.add_argument("src", type=Path, help="a folder written by `genu admin backup`")
     args = parser.parse_args(list(argv))
     settings = load(BackendSettings, **({"db_path": args.db} if args.db else {}))
+    if args.command in ("backup", "restore"):
+        return _backup_or_restore(args, settings)
     store = Store(settings.db_path, settings.migrations_dir)
     anchor = attach_anchor(store, settings)
     try:

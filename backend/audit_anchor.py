@@ -107,6 +107,12 @@ class AuditAnchor:
                 return  # the key exists but its head was removed: leave the evidence
             self._write(newest)
 
+    def anchor_newest(self, db: sqlite_utils.Database) -> None:
+        """Anchor the newest record whatever the old head says (a backup's copy, checked after)."""
+        rows = list(db.query("SELECT id, sha256 FROM audit_log ORDER BY id DESC LIMIT 1"))
+        with self._lock:
+            self._write(Head(int(rows[0]["id"]), str(rows[0]["sha256"])) if rows else Head(0, GENESIS_SHA256))
+
     def _write(self, head: Head) -> None:
         payload = {"id": head.id, "sha256": head.sha256, "mac": self._mac(head)}
         _write_private(self.head_path, json.dumps(payload).encode("utf-8"))
