@@ -107,7 +107,7 @@ def create_app(
         openapi=lambda: app.openapi(),
         # The 3D views (viser) are loopback servers of their own, framed by the live and review screens.
         frame_origins=("http://127.0.0.1:*", "http://localhost:*"),
-        tls=settings.tls_enabled,
+        tls=settings.tls_enabled or settings.cookie_secure,
         max_body_bytes=settings.max_request_body_bytes,
     )
     app.state.services = svc

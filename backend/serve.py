@@ -13,6 +13,7 @@ from collections.abc import Sequence
 from typing import TypedDict
 
 from backend.settings import BackendSettings, trusted_proxy_list
+from controller.errors import ConfigurationError
 from controller.settings import load
 
 
@@ -22,6 +23,13 @@ def main(argv: Sequence[str]) -> int:
     parser.add_argument("--port", type=int, help="listen port (default 8000)")
     parser.add_argument("--db", help="SQLite database file")
     parser.add_argument("--viser-port", type=int, help="3D knee view port on 127.0.0.1 (8010; 0: none)")
+    parser.add_argument("--tls-cert", help="TLS certificate (PEM); with --tls-key serves HTTPS")
+    parser.add_argument("--tls-key", help="TLS private key (PEM)")
+    parser.add_argument(
+        "--self-signed",
+        action="store_true",
+        help="serve HTTPS with a self-signed certificate made beside the database (demos only)",
+    )
     parser.add_argument(
         "--no-controller",
         action="store_true",
@@ -37,7 +45,24 @@ def main(argv: Sequence[str]) -> int:
         overrides["db_path"] = args.db
     if args.viser_port is not None:
         overrides["viser_port"] = args.viser_port
+    if args.tls_cert:
+        overrides["tls_cert_path"] = args.tls_cert
+    if args.tls_key:
+        overrides["tls_key_path"] = args.tls_key
     settings = load(BackendSettings, **overrides)
+    from backend.tls import check_exposure, make_self_signed
+
+    if args.self_signed and not settings.tls_enabled:
+        cert, key = make_self_signed(settings.db_path.parent / "tls", settings.host)
+        settings = settings.model_copy(update={"tls_cert_path": cert, "tls_key_path": key})
+        print(
+            f"genu serve: self-signed certificate {cert} (browsers will warn: a demo only)", file=sys.stderr
+        )
+    try:
+        check_exposure(settings)
+    except ConfigurationError as exc:
+        print(f"genu serve: {exc}", file=sys.stderr)
+        return 2
 
     import uvicorn
 

@@ -45,7 +45,8 @@ class BackendSettings(_GenuSettings):
     viser_port: int = Field(default=8010, ge=0, le=65535)
     #: Control endpoint of a running `genu sim` (trainee behaviours and faults); empty: no simulator.
     sim_control_endpoint: str = ""
-    #: Cookie `Secure` flag: on behind TLS, off on plain loopback HTTP (on by itself under TLS).
+    #: Served over TLS by a reverse proxy in front: Secure cookies and HSTS (both on by themselves
+    #: when `genu serve` has the certificate).
     cookie_secure: bool = False
     #: TLS of `genu serve` (PEM files); both or neither. Serving beyond loopback needs them, or a
     #: TLS proxy in front named in `trusted_proxies` (see docs/security.md).
