@@ -12,11 +12,12 @@ from collections.abc import Mapping
 from typing import Any, Literal
 
 from fastapi import APIRouter, HTTPException
-from pydantic import BaseModel, ConfigDict, Field, StrictFloat, StrictInt, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, StrictFloat, ValidationError
 
 from backend.context import CareUser, Svc
 from backend.device import _device_kind, _may_drive, _sim_call, _simulator
 from backend.sessions import command
+from backend.text_fields import JsonInt
 from controller.errors import ConfigurationError
 from controller.identify.controller_characterization import CharacterizationTest, TestState
 from controller.identify.controller_dut import fixture_behaviour
@@ -51,7 +52,7 @@ class TestIn(BaseModel):
     amplitude_nm: StrictFloat | None = Field(default=None, ge=0.1, le=15.0)  # torque chirp amplitude
     stop_hz: StrictFloat | None = Field(default=None, ge=0.5, le=200.0)  # top of the sweep
     sweep_s: StrictFloat | None = Field(default=None, ge=1.0, le=120.0)  # one up-and-down sweep
-    repetitions: StrictInt | None = Field(default=None, ge=1, le=10)
+    repetitions: JsonInt | None = Field(default=None, ge=1, le=10)
     gain: StrictFloat | None = Field(default=None, gt=0.0, le=200.0)  # damping or stiffness under test
     amplitude_rad: StrictFloat | None = Field(default=None, ge=0.01, le=0.3)  # imposed oscillation
 

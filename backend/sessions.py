@@ -10,7 +10,7 @@ from enum import StrEnum
 from typing import Any
 
 from fastapi import APIRouter, HTTPException, Query
-from pydantic import BaseModel, ConfigDict, Field, StrictFloat, StrictInt, TypeAdapter
+from pydantic import BaseModel, ConfigDict, Field, StrictFloat, TypeAdapter
 
 from backend.chart_samples import SamplesOut, chart_samples
 from backend.context import (
@@ -33,7 +33,7 @@ from backend.schedules import (
     controller_schedule,
     load_version,
 )
-from backend.text_fields import FreeText, OneLine
+from backend.text_fields import FreeText, JsonInt, OneLine
 from backend.torque_signal import TorqueSignalIn, controller_args
 from controller.control.chain import GaitTiming
 from controller.link.messages import CommandKind
@@ -66,8 +66,8 @@ class EventKind(StrEnum):
 class SessionCreate(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    patient_id: StrictInt = Field(ge=1, le=INT64_MAX)
-    schedule_version_id: StrictInt | None = Field(default=None, ge=1, le=INT64_MAX)
+    patient_id: JsonInt = Field(ge=1, le=INT64_MAX)
+    schedule_version_id: JsonInt | None = Field(default=None, ge=1, le=INT64_MAX)
     mode: ControlMode
     torque_controller: TorqueControllerKind = TorqueControllerKind.HINF
     device: DeviceKind

@@ -10,8 +10,9 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, StrictFloat, StrictInt, model_validator
+from pydantic import BaseModel, ConfigDict, Field, StrictFloat, model_validator
 
+from backend.text_fields import JsonInt
 from controller.control.torque_signals import MAX_SIGNAL_FREQUENCY_HZ
 from controller.settings import DEVICE_TORQUE_LIMIT_NM
 
@@ -47,7 +48,7 @@ class ChirpSignal(BaseModel):
     start_frequency_hz: StrictFloat = Field(default=0.0, ge=0.0, le=MAX_SIGNAL_FREQUENCY_HZ)
     peak_frequency_hz: StrictFloat = Field(default=20.0, gt=0.0, le=MAX_SIGNAL_FREQUENCY_HZ)
     sweep_s: StrictFloat = Field(default=20.0, ge=0.1, le=600.0)
-    repeats: StrictInt = Field(default=4, ge=1, le=100)
+    repeats: JsonInt = Field(default=4, ge=1, le=100)
 
     def peak_nm(self) -> float:
         return self.amplitude_nm

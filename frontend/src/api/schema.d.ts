@@ -181,6 +181,26 @@ export interface paths {
         patch: operations["patch_patient_api_patients__patient_id__patch"];
         trace?: never;
     };
+    "/api/patients/{patient_id}/demo": {
+        parameters: {
+            query?: never;
+            header?: never;
+            path?: never;
+            cookie?: never;
+        };
+        get?: never;
+        /**
+         * Set Demo Flag
+         * @description Whether trainees see this patient: an admin's decision (the admin sees no patient data).
+         */
+        put: operations["set_demo_flag_api_patients__patient_id__demo_put"];
+        post?: never;
+        delete?: never;
+        options?: never;
+        head?: never;
+        patch?: never;
+        trace?: never;
+    };
     "/api/schedule-templates": {
         parameters: {
             query?: never;
@@ -937,6 +957,8 @@ export interface components {
             first_bad_id: number | null;
             /** Problem */
             problem: string;
+            /** Unanchored */
+            unanchored: number;
         };
         /** BehaviourIn */
         BehaviourIn: {
@@ -1179,6 +1201,18 @@ export interface components {
          * @enum {string}
          */
         ControlMode: "transparent" | "torque_tracking" | "fixed_impedance" | "variable_impedance" | "position_hold";
+        /** DemoFlagIn */
+        DemoFlagIn: {
+            /** Is Demo */
+            is_demo: boolean;
+        };
+        /** DemoFlagOut */
+        DemoFlagOut: {
+            /** Id */
+            id: number;
+            /** Is Demo */
+            is_demo: boolean;
+        };
         /**
          * DesignCheckOut
          * @description The controller's design check of its torque loop (controller/safety/design_gate.py): ENABLE
@@ -1950,6 +1984,15 @@ export interface operations {
                     "application/json": components["schemas"]["LoginOut"];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -1977,8 +2020,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2037,6 +2098,15 @@ export interface operations {
                     "application/json": components["schemas"]["LoginOut"];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -2064,8 +2134,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2120,6 +2208,15 @@ export interface operations {
                     "application/json": components["schemas"]["OkOut"];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -2147,8 +2244,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2203,6 +2318,15 @@ export interface operations {
                     "application/json": components["schemas"]["LoginOut"];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -2230,8 +2354,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2286,6 +2428,15 @@ export interface operations {
                     "application/json": components["schemas"]["AccountOut"][];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -2313,8 +2464,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2373,6 +2542,15 @@ export interface operations {
                     "application/json": components["schemas"]["AccountOut"];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -2400,8 +2578,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2462,6 +2658,15 @@ export interface operations {
                     "application/json": components["schemas"]["AccountOut"];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -2489,8 +2694,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2545,6 +2768,15 @@ export interface operations {
                     "application/json": components["schemas"]["AuditVerifyOut"];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -2572,8 +2804,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2630,6 +2880,15 @@ export interface operations {
                     "application/json": components["schemas"]["AuditRecordOut"][];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -2657,8 +2916,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2716,6 +2993,15 @@ export interface operations {
                     "application/json": components["schemas"]["PatientOut"][];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -2743,8 +3029,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2803,6 +3107,15 @@ export interface operations {
                     "application/json": components["schemas"]["PatientOut"];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -2830,8 +3143,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2888,6 +3219,15 @@ export interface operations {
                     "application/json": components["schemas"]["PatientOut"];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -2915,8 +3255,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -2973,6 +3331,15 @@ export interface operations {
                     "application/json": components["schemas"]["PatientOut"];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -3000,8 +3367,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -3062,6 +3447,15 @@ export interface operations {
                     "application/json": components["schemas"]["PatientOut"];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -3089,8 +3483,142 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description bad input: each refused field with its limit */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description too many failed logins; try again later */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the controller or the simulator does not answer */
+            503: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+        };
+    };
+    set_demo_flag_api_patients__patient_id__demo_put: {
+        parameters: {
+            query?: never;
+            header?: never;
+            path: {
+                patient_id: number;
+            };
+            cookie?: never;
+        };
+        requestBody: {
+            content: {
+                "application/json": components["schemas"]["DemoFlagIn"];
+            };
+        };
+        responses: {
+            /** @description Successful Response */
+            200: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["DemoFlagOut"];
+                };
+            };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description not logged in, or the login expired */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description this role may not do this, or the CSRF or origin check failed */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description no such record, or not visible to this user */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description refused in the current state (by the console or the controller) */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -3145,6 +3673,15 @@ export interface operations {
                     "application/json": components["schemas"]["Template"][];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -3172,8 +3709,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -3230,6 +3785,15 @@ export interface operations {
                     "application/json": components["schemas"]["ScheduleOut"][];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -3257,8 +3821,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -3319,6 +3901,15 @@ export interface operations {
                     "application/json": components["schemas"]["ScheduleOut"];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -3346,8 +3937,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -3404,6 +4013,15 @@ export interface operations {
                     "application/json": components["schemas"]["ScheduleOut"];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -3431,8 +4049,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -3493,6 +4129,15 @@ export interface operations {
                     "application/json": components["schemas"]["VersionOut"];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -3520,8 +4165,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -3578,6 +4241,15 @@ export interface operations {
                     "application/json": components["schemas"]["VersionOut"];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -3605,8 +4277,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -3665,6 +4355,15 @@ export interface operations {
                     "application/json": components["schemas"]["SessionOut"];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -3692,8 +4391,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -3750,6 +4467,15 @@ export interface operations {
                     "application/json": components["schemas"]["SessionOut"];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -3777,8 +4503,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -3835,6 +4579,15 @@ export interface operations {
                     "application/json": components["schemas"]["SessionOut"][];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -3862,8 +4615,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -3920,6 +4691,15 @@ export interface operations {
                     "application/json": components["schemas"]["SessionOut"];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -3947,8 +4727,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -4005,6 +4803,15 @@ export interface operations {
                     "application/json": components["schemas"]["SessionOut"];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -4032,8 +4839,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -4090,6 +4915,15 @@ export interface operations {
                     "application/json": components["schemas"]["SessionOut"];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -4117,8 +4951,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -4179,6 +5031,15 @@ export interface operations {
                     "application/json": components["schemas"]["SessionOut"];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -4206,8 +5067,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -4268,6 +5147,15 @@ export interface operations {
                     "application/json": components["schemas"]["SessionOut"];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -4295,8 +5183,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -4353,6 +5259,15 @@ export interface operations {
                     "application/json": components["schemas"]["EventOut"][];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -4380,8 +5295,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -4442,6 +5375,15 @@ export interface operations {
                     "application/json": components["schemas"]["EventOut"][];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -4469,8 +5411,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -4527,6 +5487,15 @@ export interface operations {
                     "application/json": components["schemas"]["SessionMetrics"];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -4554,8 +5523,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -4616,6 +5603,15 @@ export interface operations {
                     "application/json": components["schemas"]["SamplesOut"];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -4643,8 +5639,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -4701,6 +5715,15 @@ export interface operations {
                     "application/json": components["schemas"]["ProgressOut"];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -4728,8 +5751,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -4794,6 +5835,15 @@ export interface operations {
                     "application/zip": string;
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -4821,8 +5871,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -4877,6 +5945,15 @@ export interface operations {
                     "application/json": components["schemas"]["DeviceStatus"];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -4904,8 +5981,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -4964,6 +6059,15 @@ export interface operations {
                     "application/json": components["schemas"]["DeviceStatus"];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -4991,8 +6095,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -5047,6 +6169,15 @@ export interface operations {
                     "application/json": components["schemas"]["CommandOut"];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -5074,8 +6205,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -5130,6 +6279,15 @@ export interface operations {
                     "application/json": components["schemas"]["CommandOut"];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -5157,8 +6315,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -5213,6 +6389,15 @@ export interface operations {
                     "application/json": components["schemas"]["CommandOut"];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -5240,8 +6425,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -5300,6 +6503,15 @@ export interface operations {
                     "application/json": components["schemas"]["OkOut"];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -5327,8 +6539,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -5387,6 +6617,15 @@ export interface operations {
                     "application/json": components["schemas"]["CommandOut"];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -5414,8 +6653,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -5470,6 +6727,15 @@ export interface operations {
                     "application/json": components["schemas"]["CalibrationOut"];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -5497,8 +6763,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -5553,6 +6837,15 @@ export interface operations {
                     "application/json": components["schemas"]["CalibrationConfirmOut"];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -5580,8 +6873,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -5636,6 +6947,15 @@ export interface operations {
                     "application/json": string[];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -5663,8 +6983,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -5719,6 +7057,15 @@ export interface operations {
                     "application/json": string[];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -5746,8 +7093,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -5806,6 +7171,15 @@ export interface operations {
                     "application/json": components["schemas"]["SimFaultsOut"];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -5833,8 +7207,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -5889,6 +7281,15 @@ export interface operations {
                     "application/json": components["schemas"]["SimStatusOut"];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -5916,8 +7317,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -5976,6 +7395,15 @@ export interface operations {
                     "application/json": components["schemas"]["BehaviourOut"];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -6003,8 +7431,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -6063,6 +7509,15 @@ export interface operations {
                     "application/json": components["schemas"]["CharacterizationReply"];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -6090,8 +7545,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -6146,6 +7619,15 @@ export interface operations {
                     "application/json": components["schemas"]["CharacterizationStatus"];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -6173,8 +7655,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -6229,6 +7729,15 @@ export interface operations {
                     "application/json": components["schemas"]["CharacterizationReply"];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -6256,8 +7765,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -6314,6 +7841,15 @@ export interface operations {
                     "application/json": components["schemas"]["CharacterizationResult"];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -6341,8 +7877,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -6399,6 +7953,15 @@ export interface operations {
                     "application/json": components["schemas"]["ReplayOut"];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -6426,8 +7989,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -6488,6 +8069,15 @@ export interface operations {
                     "application/json": components["schemas"]["PoseOut"];
                 };
             };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description not logged in, or the login expired */
             401: {
                 headers: {
@@ -6515,8 +8105,26 @@ export interface operations {
                     "application/json": components["schemas"]["ErrorOut"];
                 };
             };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
             /** @description refused in the current state (by the console or the controller) */
             409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
                 headers: {
                     [name: string]: unknown;
                 };
@@ -6569,6 +8177,87 @@ export interface operations {
                 };
                 content: {
                     "application/json": components["schemas"]["ViserOut"];
+                };
+            };
+            /** @description the body is not JSON (or not of the declared content type) */
+            400: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description not logged in, or the login expired */
+            401: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description this role may not do this, or the CSRF or origin check failed */
+            403: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description no such record, or not visible to this user */
+            404: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description this path does not take this method (the Allow header names those it takes) */
+            405: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description refused in the current state (by the console or the controller) */
+            409: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description the request body is over the limit (max_request_body_bytes) */
+            413: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description bad input: each refused field with its limit */
+            422: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
+                };
+            };
+            /** @description too many failed logins; try again later */
+            429: {
+                headers: {
+                    [name: string]: unknown;
+                };
+                content: {
+                    "application/json": components["schemas"]["ErrorOut"];
                 };
             };
             /** @description the controller or the simulator does not answer */
