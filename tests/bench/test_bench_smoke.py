@@ -20,6 +20,7 @@ SMOKE_SECONDS = {
     "soak": 5.0,
     "live": 1.5,
     "supervisor": 0.5,
+    "login": 0.5,
 }
 
 
