@@ -33,7 +33,7 @@ def run(seconds: float, **_: Any) -> list[dict[str, Any]]:
         times: dict[str, list[float]] = {"clinician": [], "nobody.here": []}
         deadline = time.monotonic() + seconds
         n = 0
-        while time.monotonic() < deadline or n < 4:
+        while time.monotonic() < deadline or n < 2:  # at least one try of each
             for username, taken in times.items():
                 n += 1
                 client = TestClient(app, client=(f"10.{n // 65536 % 256}.{n // 256 % 256}.{n % 256}", 5000))
