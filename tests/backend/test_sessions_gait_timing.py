@@ -9,7 +9,7 @@ from typing import Any
 import pytest
 
 from backend.context import Role
-from backend.db import connect, migrate
+from backend.db import connect, migrate, migration_files
 from controller import commands
 from controller.control.chain import GaitTiming
 from controller.link.messages import CommandKind
@@ -78,7 +78,7 @@ def test_sessions_before_version_6_followed_the_reference(tmp_path: Any) -> None
         " created_by, created_at_unix_s) VALUES (1, 'variable_impedance', 'hinf', 'simulated', '',"
         " 'stopped', 1, 0)"
     )
-    assert migrate(db, MIGRATIONS) == 6
+    assert migrate(db, MIGRATIONS) == len(migration_files(MIGRATIONS))
     assert db.execute("SELECT gait_timing FROM sessions").fetchone()[0] == "trajectory"
     with pytest.raises(sqlite3.IntegrityError, match="CHECK"):
         db.execute("UPDATE sessions SET gait_timing = 'patient'")

@@ -16,8 +16,10 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
+from backend.accounts import create_account
 from backend.app import build_services, create_app
 from backend.context import Role
+from backend.db import Store
 from backend.device_link import DeviceLink
 from backend.settings import BackendSettings
 from backend.telemetry_hub import TelemetryHub
@@ -34,6 +36,7 @@ from backend.viser_scene import (
 from controller.errors import ConfigurationError
 from controller.link.messages import TelemetrySample
 from controller.modes import GaitPhase
+from tests.backend.conftest import PASSWORD, login
 from tests.backend.viser_client import ViserClient, wait_for_clients
 
 
@@ -227,8 +230,13 @@ def test_startup_hook_publishes_the_url_and_follows_the_hub(tmp_path: Path) -> N
     port = free_port()
     app = create_app(settings, startup_hooks=(knee_scene_hook(port),))
     scene: KneeScene = app.state.services.extras["knee_scene"]
+    with app.state.services.store.write() as db:
+        create_account(db, username="clinician", display_name="C", role=Role.CLINICIAN,
+                       password=PASSWORD, now=0.0)  # fmt: skip
     try:
         with TestClient(app) as client:
+            assert client.get("/api/viser").status_code == 401  # the address needs a login
+            login(client, "clinician")
             assert client.get("/api/viser").json() == {"url": f"http://127.0.0.1:{port}/"}
     finally:
         scene.close()
@@ -371,6 +379,11 @@ def test_genu_serve_runs_the_knee_view_on_its_port(tmp_path: Path) -> None:
     from controller.processes import genu_argv
 
     port, viser_port = free_port(), free_port()
+    store = Store(tmp_path / "genu.sqlite", BackendSettings.model_fields["migrations_dir"].default)
+    with store.write() as db:
+        create_account(db, username="clinician", display_name="C", role=Role.CLINICIAN,
+                       password=PASSWORD, now=0.0)  # fmt: skip
+    store.close()
     argv = genu_argv(
         "serve", "--no-controller", "--port", str(port), "--viser-port", str(viser_port),
         "--db", str(tmp_path / "genu.sqlite"),
@@ -381,12 +394,15 @@ def test_genu_serve_runs_the_knee_view_on_its_port(tmp_path: Path) -> None:
         deadline = time.monotonic() + 120.0  # a loaded machine starts it slowly
         while True:
             try:
-                answer = httpx.get(f"http://127.0.0.1:{port}/api/viser", timeout=2)
+                httpx.get(f"http://127.0.0.1:{port}/api/health", timeout=2)
                 break
             except httpx.HTTPError:
                 assert proc.poll() is None, (tmp_path / "serve.log").read_text()
                 assert time.monotonic() < deadline, "genu serve did not answer within 120 s"
                 time.sleep(0.2)
+        with httpx.Client(base_url=f"http://127.0.0.1:{port}") as client:
+            client.post("/api/auth/login", json={"username": "clinician", "password": PASSWORD})
+            answer = client.get("/api/viser")
         assert answer.json() == {"url": f"http://127.0.0.1:{viser_port}/"}
         with urllib.request.urlopen(answer.json()["url"], timeout=5) as page:
             assert page.status == 200
