@@ -33,8 +33,11 @@ if TYPE_CHECKING:
 SESSION_COOKIE = "genu_session"
 CSRF_HEADER = "X-Genu-CSRF"
 _SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
-#: What an account with a one-time password may do before it chose its own.
-PASSWORD_CHANGE_PATHS = frozenset({"/api/auth/me", "/api/auth/password", "/api/auth/logout"})
+#: What an account with a one-time password may do before it chose its own (stopping the device is
+#: never refused to a signed-in user).
+PASSWORD_CHANGE_PATHS = frozenset(
+    {"/api/auth/me", "/api/auth/password", "/api/auth/logout", "/api/device/estop"}
+)
 #: Refresh a login's last-seen time at most this often (saves a write per request).
 _TOUCH_INTERVAL_S = 5.0
 

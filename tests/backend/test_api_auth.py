@@ -187,6 +187,7 @@ def test_a_one_time_password_must_be_changed_before_anything_else(env) -> None:
     refused = client.get("/api/patients")
     assert refused.status_code == 403 and "password change required" in refused.json()["detail"]
     assert client.get("/api/auth/me").status_code == 200
+    assert client.post("/api/device/estop", json={}).status_code == 200  # the stop is never refused
     change = {"current_password": "plum-orbit-candle-7", "new_password": "aaaaaaaaaa"}
     weak = client.post("/api/auth/password", json=change)
     assert weak.status_code == 422 and weak.json()["detail"][0]["loc"] == ["body", "new_password"]

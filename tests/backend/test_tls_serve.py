@@ -52,6 +52,7 @@ def test_https_with_a_self_signed_certificate(tmp_path: Path) -> None:
             response = client.get(f"https://localhost:{port}/api/health")
         assert response.status_code == 200
         assert response.headers["strict-transport-security"].startswith("max-age=")
+        assert "server" not in response.headers  # no version banner
         with pytest.raises(httpx.HTTPError):  # and no plain HTTP on the same port
             httpx.get(f"http://127.0.0.1:{port}/api/health", timeout=5)
     finally:
