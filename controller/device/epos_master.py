@@ -38,6 +38,13 @@ from controller.device.cia402 import Command, DriveState, command_towards, decod
 from controller.device.drive_io import DriveCommand, DriveFeedback, DriveIO
 from controller.device.epos_objects import EposErrorCode, OperationMode
 from controller.device.frame_burst import Frame, FrameBurst, frame_burst
+from controller.device.optional_objects import (
+    OptionalOutcome,
+    OptionalParameter,
+    comm_cycle_parameter,
+    optional_parameters,
+    write_optional,
+)
 from controller.errors import (
     CommandRejected,
     ConfigurationError,
@@ -130,7 +137,6 @@ class DriveConfiguration:
         return (
             (obj.MODES_OF_OPERATION, int(OperationMode.VELOCITY), "modes of operation"),
             (obj.VELOCITY_MODE_SETTING, 0, "velocity mode setting value"),
-            (obj.COMM_CYCLE_PERIOD, round(self.loop_period_s * 1e6), "communication cycle period"),
             (obj.PRODUCER_HEARTBEAT, self.drive_heartbeat_ms, "producer heartbeat time"),
             (
                 obj.CONSUMER_HEARTBEAT_1,
@@ -142,9 +148,14 @@ class DriveConfiguration:
             (obj.OUTPUT_CURRENT_LIMIT, self.output_current_limit_ma, "output current limit"),
             (obj.MAX_FOLLOWING_ERROR, self.max_following_error_counts, "max following error"),
             (obj.QUICK_STOP_DECELERATION, self.quick_stop_deceleration_rpm_per_s, "quick stop deceleration"),
-            (obj.QUICK_STOP_OPTION_CODE, 2, "quick stop option code"),
-            (obj.ABORT_CONNECTION_OPTION_CODE, 1, "abort connection option code"),
+            # The knee encoder is counted 1:1 (the EPOS scales its digital position input).
+            (obj.DIGITAL_POSITION_SCALING_NUMERATOR, 1, "digital position input scaling numerator"),
+            (obj.DIGITAL_POSITION_SCALING_DENOMINATOR, 1, "digital position input scaling denominator"),
         )
+
+    def optional(self) -> tuple[OptionalParameter, ...]:
+        """Written after `parameters()`, only where the drive has them (optional_objects.py)."""
+        return (comm_cycle_parameter(self.loop_period_s), *optional_parameters())
 
 
 @dataclass(frozen=True, slots=True)
@@ -206,6 +217,8 @@ class EposMaster:
         self._drive_heartbeat_s: float | None = None
         self._drive_nmt_state: int | None = None
         self._bootup = threading.Event()
+        #: Optional boot writes the drive lacked at the last boot (optional_objects.py).
+        self.skipped_parameters: tuple[str, ...] = ()
         # canopen's own annotations are partial; both are used through their documented API only.
         self.network: Any = canopen.Network(bus)
         self.network.NOTIFIER_CYCLE = 0.1  # a short receive timeout: shutdown in 0.1 s, not 1 s
@@ -266,6 +279,12 @@ class EposMaster:
             self._sdo_write(obj.CONTROLWORD, int(Command.DISABLE_VOLTAGE), "controlword")
             for address, value, name in self._config.parameters():
                 self._write_verified(address, value, name)
+            skipped: list[str] = []
+            for parameter in self._config.optional():
+                if write_optional(self.node.sdo, parameter) is OptionalOutcome.ABSENT:
+                    logger.warning("drive %d has no %s: not written", self.node.id, parameter.label())
+                    skipped.append(parameter.label())
+            self.skipped_parameters = tuple(skipped)
             self._configure_pdos()
         except DriveConfigurationMismatch:
             self._leave_disabled()

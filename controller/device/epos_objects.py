@@ -35,8 +35,25 @@ MAX_SPEED_CURRENT_MODE: ObjectAddress = (0x6410, 4)
 VELOCITY_MODE_SETTING: ObjectAddress = (0x206B, 0)
 CURRENT_ACTUAL_AVERAGED: ObjectAddress = (0x2027, 0)
 VELOCITY_ACTUAL_AVERAGED: ObjectAddress = (0x2028, 0)
-#: The output (joint) encoder, HEDS 5540. See the header of epos24.eds before changing it.
-OUTPUT_ENCODER_OBJECT: ObjectAddress = (0x2020, 0)
+#: The knee (output) encoder, HEDS 5540, counted by the EPOS on its digital position input
+#: ("Digital Position Input", digital position setting value). docs/epos24.md says what is unverified.
+OUTPUT_ENCODER_OBJECT: ObjectAddress = (0x2300, 1)
+DIGITAL_POSITION_SCALING_NUMERATOR: ObjectAddress = (0x2300, 2)
+DIGITAL_POSITION_SCALING_DENOMINATOR: ObjectAddress = (0x2300, 3)
+#: The motor encoder's own counter on the EPOS ("Incremental Encoder 1 Counter"): not the knee encoder.
+INCREMENTAL_ENCODER_1_COUNTER: ObjectAddress = (0x2020, 0)
+SOFTWARE_VERSION: ObjectAddress = (0x2003, 1)
+HARDWARE_VERSION: ObjectAddress = (0x2003, 2)
+MISCELLANEOUS_CONFIGURATION: ObjectAddress = (0x2008, 0)
+#: 0x2008 bit 3: the velocity of the main sensor is measured exactly from the encoder pulse time;
+#: clear, 0x606C comes from the count difference per ms (1 qc/ms steps).
+MISC_MEASURE_MAIN_SPEED_EXACTLY = 0x0008
+ENCODER_PULSES_PER_REV: ObjectAddress = (0x2210, 1)
+POSITION_SENSOR_TYPE: ObjectAddress = (0x2210, 2)
+IDENTITY_VENDOR: ObjectAddress = (0x1018, 1)
+IDENTITY_PRODUCT: ObjectAddress = (0x1018, 2)
+IDENTITY_REVISION: ObjectAddress = (0x1018, 3)
+IDENTITY_SERIAL: ObjectAddress = (0x1018, 4)
 ERROR_REGISTER: ObjectAddress = (0x1001, 0)
 ERROR_HISTORY_COUNT: ObjectAddress = (0x1003, 0)
 SYNC_COB_ID: ObjectAddress = (0x1005, 0)
@@ -54,6 +71,18 @@ PDO_COUNT = 4
 PDO_DISABLED_BIT = 1 << 31
 #: Transmission type 1: sent (TPDO) or applied (RPDO) on every SYNC.
 TRANSMISSION_EVERY_SYNC = 1
+#: Transmission types 254/255: event-driven (manufacturer / device profile); an RPDO acts on receipt.
+TRANSMISSION_EVENT_MANUFACTURER = 254
+TRANSMISSION_EVENT_PROFILE = 255
+#: The EPOS's velocity sampling without 0x2008 bit 3: counts per millisecond.
+VELOCITY_SAMPLE_S = 0.001
+
+
+def velocity_step_rpm(counts_per_rev: int) -> float:
+    """The step of 0x606C when the drive derives velocity from counts per ms (1 qc/ms in rpm)."""
+    if counts_per_rev <= 0:
+        raise ValueError(f"counts_per_rev={counts_per_rev} must be positive")
+    return 60.0 / (counts_per_rev * VELOCITY_SAMPLE_S)
 
 #: Motor encoder: 1024-line magneto-resistive encoder read in quadrature (CEP 2015 Table 1).
 MOTOR_COUNTS_PER_REV = 4096
@@ -64,7 +93,7 @@ GEAR_RATIO = 150
 
 
 class OperationMode(IntEnum):
-    """Values of 0x6060 the EPOS knows (EPOS Firmware Specification)."""
+    """Values of 0x6060 the EPOS accepts (EPOS Firmware Specification; docs/epos24.md)."""
 
     PROFILE_POSITION = 1
     PROFILE_VELOCITY = 3

@@ -153,6 +153,9 @@ _DETECTED: dict[SimFault, EposErrorCode] = {
     SimFault.OVER_CURRENT: EposErrorCode.OVER_CURRENT,
 }
 
+#: Every value of 0x6060 the EPOS accepts (EPOS Firmware Specification, modes of operation).
+_MODE_VALUES = frozenset(int(mode) for mode in OperationMode)
+
 #: Peak current above the output current limit for this long trips over-current (the EPOS power stage).
 OVER_CURRENT_TRIP_S = 0.01
 #: Hardware over-current trips this far above the configured output current limit.
@@ -221,6 +224,9 @@ class SimulatedEpos:
         self.network.unsubscribe(0, self._node.nmt.on_command)
         self._node._write_callbacks.remove(self._node.nmt.on_write)
         self._node.add_write_callback(self._on_write)
+        # CiA 301: a node in STOPPED answers no SDO (only NMT and heartbeat): the server is gated.
+        self.network.unsubscribe(self._node.sdo.rx_cobid, self._node.sdo.on_request)
+        self.network.subscribe(self._node.sdo.rx_cobid, self._on_sdo_request)
         self.network.subscribe(0, self._on_nmt)
         self._sync_cob_id = 0x80
         self.network.subscribe(self._sync_cob_id, self._on_sync)
@@ -239,6 +245,7 @@ class SimulatedEpos:
                 self.network, torque_sensor_node_id, lambda: truth.true_spring_torque_nm
             )
         self._rpdo_pending: set[int] = set()
+        self._tpdo_last: dict[int, bytes] = {}  # event-driven TPDOs: the data each sent last
         self._pdo_dirty = True
         self._sync_count = 0
 
@@ -299,6 +306,7 @@ class SimulatedEpos:
                 remaining -= step
             self._timers()
             self._publish_objects()
+            self._send_event_tpdos()
         self.network.release_due()
 
     def run_realtime(self, stop: threading.Event, period_s: float = 0.001) -> None:
@@ -444,6 +452,11 @@ class SimulatedEpos:
 
     # ------------------------------------------------------------------ bus callbacks (notifier thread)
 
+    def _on_sdo_request(self, can_id: int, data: bytearray, timestamp: float) -> None:
+        if self.nmt_state is NmtState.STOPPED:
+            return  # silence, as the drive: the client times out
+        self._node.sdo.on_request(can_id, data, timestamp)
+
     def _on_write(self, index: int, subindex: int, od: objectdictionary.ODVariable, data: bytes) -> None:
         with self._lock:
             value: Any = od.decode_raw(data)
@@ -452,14 +465,13 @@ class SimulatedEpos:
                     raise SdoAbortedError(ABORT_VALUE_TOO_HIGH)
                 if od.min is not None and value < od.min:
                     raise SdoAbortedError(ABORT_VALUE_TOO_LOW)
-            if self.nmt_state is NmtState.STOPPED:
-                raise SdoAbortedError(ABORT_DEVICE_STATE)
+            self._check_against_other_objects(index, subindex, value)
             if index == 0x6040:
                 new_state = apply_command(self.drive_state, value, self._controlword)
                 self._controlword = value
                 self._enter(new_state)
             elif index == 0x6060:
-                if value not in (OperationMode.VELOCITY, OperationMode.PROFILE_VELOCITY):
+                if value not in _MODE_VALUES:
                     raise SdoAbortedError(ABORT_VALUE_RANGE)
                 self._store(obj.MODES_OF_OPERATION_DISPLAY, value)
             elif index == 0x1016 and subindex == 1:
@@ -481,6 +493,23 @@ class SimulatedEpos:
             ):
                 self._check_pdo_write(index, subindex, value)
                 self._pdo_dirty = True
+
+    def _check_against_other_objects(self, index: int, subindex: int, value: int) -> None:
+        """Limits the EPOS checks at write against other objects (docs/epos24.md)."""
+        if index in (0x206B, 0x60FF) and abs(value) > int(self._read(obj.MAX_PROFILE_VELOCITY)):
+            raise SdoAbortedError(ABORT_VALUE_TOO_HIGH)
+        if (index, subindex) == obj.OUTPUT_CURRENT_LIMIT and value > 2 * int(
+            self._read(obj.CONTINUOUS_CURRENT_LIMIT)
+        ):
+            raise SdoAbortedError(ABORT_VALUE_TOO_HIGH)
+
+    def _read_optional(self, address: obj.ObjectAddress, default: int) -> int:
+        """An object this dictionary may lack (epos24.eds has no 0x605A / 0x6007): the drive's fixed
+        behaviour then."""
+        try:
+            return int(self._read(address))
+        except KeyError:
+            return default
 
     def _check_pdo_write(self, index: int, subindex: int, value: int) -> None:
         """CiA 301: the mapping may change only while the PDO is disabled; entries must be mappable."""
@@ -511,7 +540,10 @@ class SimulatedEpos:
             return
         with self._lock:
             if command == 0x01:
+                if self.nmt_state is NmtState.OPERATIONAL:
+                    return  # CiA 301: start while operational changes nothing (no PDO reload)
                 self._reload_pdos()
+                self._tpdo_last.clear()
                 self._set_nmt(NmtState.OPERATIONAL)
             elif command == 0x02:
                 self._leave_operational()
@@ -527,7 +559,13 @@ class SimulatedEpos:
 
     def _on_rpdo(self, pdo_map: Any) -> None:
         with self._lock:
-            self._rpdo_pending.add(id(pdo_map))
+            if self.nmt_state is not NmtState.OPERATIONAL or not pdo_map.enabled:
+                return  # CiA 301: PDOs only in OPERATIONAL
+            ttype = pdo_map.trans_type
+            if ttype is not None and ttype >= obj.TRANSMISSION_EVENT_MANUFACTURER:
+                self._apply_rpdo(pdo_map)  # asynchronous: acts on receipt
+            else:
+                self._rpdo_pending.add(id(pdo_map))
 
     def _on_sync(self, can_id: int, data: bytearray, timestamp: float) -> None:
         with self._lock:
@@ -552,6 +590,23 @@ class SimulatedEpos:
             if self._torque_sensor is not None:
                 self._torque_sensor.on_sync()
 
+    def _send_event_tpdos(self) -> None:
+        """Transmission type 254/255: a TPDO goes out when its mapped data change (CiA 301 7.2.2)."""
+        if self.nmt_state is not NmtState.OPERATIONAL:
+            return
+        if self._pdo_dirty:
+            self._reload_pdos()
+        for tpdo in self._node.tpdo.map.values():
+            ttype = tpdo.trans_type
+            if not tpdo.enabled or ttype is None or ttype < obj.TRANSMISSION_EVENT_MANUFACTURER:
+                continue
+            for var in tpdo.map:
+                var.set_data(self._node.get_data(var.index, var.subindex))
+            data = bytes(tpdo.data)
+            if self._tpdo_last.get(id(tpdo)) != data:
+                self._tpdo_last[id(tpdo)] = data
+                tpdo.transmit()
+
     def _reload_pdos(self) -> None:
         """Read the PDO configuration from the dictionary (after SDO changes) and subscribe RPDOs."""
         self._node.tpdo.read()
@@ -560,7 +615,8 @@ class SimulatedEpos:
 
     def _apply_rpdo(self, rpdo: Any) -> None:
         expected = (rpdo.length + 7) // 8
-        if len(rpdo.data) < expected:
+        if len(rpdo.data) != expected:
+            # Shorter or longer than its mapping: the PDO is not applied (EPOS "CAN PDO length error").
             self._raise_error(EposErrorCode.CAN_PDO_LENGTH)
             return
         for var in rpdo.map:
@@ -595,6 +651,7 @@ class SimulatedEpos:
         self._pdo_dirty = True
         self._sync_count = 0
         self._rpdo_pending.clear()
+        self._tpdo_last.clear()
         self.nmt_state = NmtState.INITIALISING
         self.network.send_message(0x700 + self.node_id, bytes([0]))
         self.nmt_state = NmtState.PRE_OPERATIONAL
@@ -633,7 +690,7 @@ class SimulatedEpos:
         # 0x6007 abort connection option code: what the drive does when its master goes away.
         if self.drive_state is not DriveState.OPERATION_ENABLED:
             return
-        option = int(self._read(obj.ABORT_CONNECTION_OPTION_CODE))
+        option = self._read_optional(obj.ABORT_CONNECTION_OPTION_CODE, 1)
         if option == 1:
             self._raise_error(EposErrorCode.CAN_LIFE_GUARD)
         elif option == 2:
@@ -722,7 +779,9 @@ class SimulatedEpos:
         self._limited = False
         if state is DriveState.OPERATION_ENABLED:
             mode = int(self._read(obj.MODES_OF_OPERATION_DISPLAY))
-            if mode == OperationMode.PROFILE_VELOCITY:
+            if mode not in (OperationMode.PROFILE_VELOCITY, OperationMode.VELOCITY):
+                demand = 0.0  # accepted like the EPOS, but not simulated: the motor is held at rest
+            elif mode == OperationMode.PROFILE_VELOCITY:
                 target = float(self._read(obj.TARGET_VELOCITY))
                 rising = abs(target) > abs(self._demand_rpm)
                 rate = float(self._read(obj.PROFILE_ACCELERATION if rising else obj.PROFILE_DECELERATION))
@@ -740,7 +799,7 @@ class SimulatedEpos:
             if self._demand_rpm == 0.0:
                 if state is DriveState.FAULT_REACTION_ACTIVE:
                     self._enter(DriveState.FAULT)
-                elif int(self._read(obj.QUICK_STOP_OPTION_CODE)) in (1, 2, 3, 4):
+                elif self._read_optional(obj.QUICK_STOP_OPTION_CODE, 2) in (1, 2, 3, 4):
                     self._enter(DriveState.SWITCH_ON_DISABLED)
         if self._power_on:
             self._physics.set_target_velocity_rpm(self._demand_rpm)
@@ -796,12 +855,20 @@ class SimulatedEpos:
         self._store(obj.POSITION_ACTUAL, clamp(self._motor_counts(), 32))
         # A frozen motor encoder also freezes the velocity the drive derives from it.
         velocity = 0.0 if self._frozen_motor is not None else self._physics.motor_velocity_rpm
-        self._store(obj.VELOCITY_ACTUAL, clamp(velocity, 32))
+        self._store(obj.VELOCITY_ACTUAL, clamp(self._as_measured_rpm(velocity), 32))
         self._store(obj.VELOCITY_DEMAND, clamp(self._demand_rpm, 32))
         self._store(obj.CURRENT_ACTUAL, clamp(self._current_a() * 1000.0, 16))
         self._store(obj.OUTPUT_ENCODER_OBJECT, clamp(self._output_counts(), 32))
         self._store(obj.CURRENT_ACTUAL_AVERAGED, clamp(self._current_avg_a * 1000.0, 16))
         self._store(obj.VELOCITY_ACTUAL_AVERAGED, clamp(self._velocity_avg_rpm, 32))
+
+    def _as_measured_rpm(self, velocity_rpm: float) -> float:
+        """0x606C as the EPOS measures it: without 0x2008 bit 3, from the count difference per ms
+        (steps of 1 qc/ms, 14.6 rpm at 4096 qc/rev); with it, from the pulse time (1 rpm steps)."""
+        if int(self._read(obj.MISCELLANEOUS_CONFIGURATION)) & obj.MISC_MEASURE_MAIN_SPEED_EXACTLY:
+            return velocity_rpm
+        step = obj.velocity_step_rpm(4 * int(self._read(obj.ENCODER_PULSES_PER_REV)))
+        return round(velocity_rpm / step) * step
 
     def _apply_link_faults(self) -> None:
         faults = LinkFaults()

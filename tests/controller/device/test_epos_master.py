@@ -9,6 +9,8 @@ from typing import Any
 
 import can
 import pytest
+from canopen import objectdictionary
+from canopen.sdo.exceptions import SdoAbortedError
 
 from controller.device import epos_objects as obj
 from controller.device.cia402 import DriveState, decode_statusword
@@ -318,3 +320,40 @@ def test_a_quick_stop_is_never_followed_by_an_older_command(
         assert _tick_frames(listener) == [quick_stop, (0x080, b"")]
     finally:
         listener.shutdown()
+
+
+def test_optional_objects_the_drive_lacks_are_skipped_and_the_others_written(
+    master: EposMaster, sim: SimulatedEpos
+) -> None:
+    master.boot()  # the simulated EPOS 24/5 has no 0x1006, 0x605A, 0x6007
+    assert master.skipped_parameters == (
+        "0x1006:00 communication cycle period",
+        "0x605A:00 quick stop option code",
+        "0x6007:00 abort connection option code",
+    )
+    assert sim.value(obj.MISCELLANEOUS_CONFIGURATION) & obj.MISC_MEASURE_MAIN_SPEED_EXACTLY
+
+
+def test_an_optional_object_the_drive_has_is_written_and_read_back(
+    master: EposMaster, sim: SimulatedEpos
+) -> None:
+    var = objectdictionary.ODVariable("Quick stop option code", 0x605A, 0)
+    var.data_type = objectdictionary.INTEGER16
+    var.access_type = "rw"
+    var.default = 0
+    sim.node.object_dictionary.add_object(var)
+    master.boot()
+    assert sim.value(obj.QUICK_STOP_OPTION_CODE) == 2
+    assert "0x605A:00 quick stop option code" not in master.skipped_parameters
+
+
+def test_an_optional_object_refused_otherwise_fails_the_boot(master: EposMaster, sim: SimulatedEpos) -> None:
+    def refusing_read(index: int, subindex: int, od: Any) -> int | None:
+        if index == 0x2008:
+            raise SdoAbortedError(0x08000020)  # "cannot be transferred": not an absent object
+        return None
+
+    sim.node.add_read_callback(refusing_read)
+    with pytest.raises(DriveConfigurationMismatch, match=r"0x2008:00 .*SDO abort 0x08000020"):
+        master.boot()
+    assert sim.drive_state is DriveState.SWITCH_ON_DISABLED

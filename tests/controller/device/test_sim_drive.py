@@ -47,14 +47,15 @@ def test_profile_velocity_mode_ramps_with_profile_acceleration(
     assert sim.value(obj.VELOCITY_DEMAND) == pytest.approx(500, abs=2)
     _step(sim, clock, 0.200)
     assert sim.value(obj.VELOCITY_DEMAND) == 2000
-    assert sim.value(obj.VELOCITY_ACTUAL) == pytest.approx(2000, abs=5)
+    # 0x2008 bit 3 is clear after power-on: 0x606C comes in 1 qc/ms steps (14.6 rpm).
+    assert sim.value(obj.VELOCITY_ACTUAL) == pytest.approx(2000, abs=obj.velocity_step_rpm(4096))
 
 
 def test_velocity_mode_limited_by_max_profile_velocity(
     remote: canopen.RemoteNode, sim: SimulatedEpos, clock: Any
 ) -> None:
-    remote.sdo[0x607F].raw = 3000
     remote.sdo[0x206B].raw = 5000
+    remote.sdo[0x607F].raw = 3000  # lowered below the set-point already written
     _enable_by_sdo(remote)
     _step(sim, clock, 0.050)
     assert sim.value(obj.VELOCITY_DEMAND) == 3000
@@ -173,3 +174,19 @@ def test_a_walking_patient_stands_up(channel: str) -> None:
             assert orthosis.patient.behaviour is walking
     finally:
         sim.close()
+
+
+def test_velocity_actual_is_quantised_unless_measured_exactly(
+    remote: canopen.RemoteNode, sim: SimulatedEpos, clock: Any, motor: Any
+) -> None:
+    step = obj.velocity_step_rpm(4 * remote.sdo[0x2210][1].raw)
+    assert step == pytest.approx(14.6484, abs=1e-4)  # 1 qc/ms at 4096 qc/rev
+    remote.sdo[0x206B].raw = 1000
+    _enable_by_sdo(remote)
+    _step(sim, clock, 0.100)
+    seen = remote.sdo[0x606C].raw
+    assert seen % step == pytest.approx(0.0, abs=0.5) or seen % step == pytest.approx(step, abs=0.5)
+    assert abs(seen - motor.velocity_rpm) <= step / 2 + 0.5
+    remote.sdo[0x2008].raw = obj.MISC_MEASURE_MAIN_SPEED_EXACTLY
+    _step(sim, clock, 0.010)
+    assert remote.sdo[0x606C].raw == round(motor.velocity_rpm)

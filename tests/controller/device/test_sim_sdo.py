@@ -45,7 +45,16 @@ def test_abort_codes(remote: canopen.RemoteNode) -> None:
     assert _abort(lambda: write(0x607F, None, 0)) == 0x06090032  # below LowLimit
     assert _abort(lambda: write(0x6410, 1, 5001)) == 0x06090031  # EPOS 24/5: 5 A continuous
     assert _abort(lambda: write(0x206B, None, -25_001)) == 0x06090032
-    assert _abort(lambda: write(0x6060, None, 1)) == 0x06090030  # profile position: not simulated
+    assert _abort(lambda: write(0x6060, None, 2)) == 0x06090030  # CiA 402 vl mode: not an EPOS mode
+    assert _abort(lambda: write(0x6060, None, -7)) == 0x06090032  # below the lowest EPOS mode
+    # Checked at write against other objects, as the EPOS does.
+    write(0x607F, None, 3000)
+    assert _abort(lambda: write(0x206B, None, 3001)) == 0x06090031  # above max profile velocity
+    assert _abort(lambda: write(0x60FF, None, -3001)) == 0x06090031
+    write(0x6410, 1, 2000)
+    assert _abort(lambda: write(0x6410, 2, 4001)) == 0x06090031  # output > 2 x continuous
+    write(0x6410, 2, 4000)
+    write(0x607F, None, 25_000)
     assert _abort(lambda: write(0x1003, 0, 3)) == 0x06090030  # only 0 clears the history
     # A valid PDO's mapping may not change (CiA 301): TPDO1 is valid by default.
     assert _abort(lambda: write(0x1A00, 0, 0)) == 0x06040043
@@ -62,7 +71,10 @@ def test_pdo_mapping_checks(remote: canopen.RemoteNode) -> None:
     with pytest.raises(SdoAbortedError) as info:
         remote.sdo[0x1A00][1].raw = 0x60650020  # max following error is not mappable
     assert info.value.code == 0x06040041
-    for sub, entry in enumerate((0x60640020, 0x606C0020, 0x20200020), start=1):
+    with pytest.raises(SdoAbortedError) as info:
+        remote.sdo[0x1A00][1].raw = 0x20200020  # the motor encoder's counter: not mappable
+    assert info.value.code == 0x06040041
+    for sub, entry in enumerate((0x60640020, 0x606C0020, 0x23000120), start=1):
         remote.sdo[0x1A00][sub].raw = entry
     with pytest.raises(SdoAbortedError) as info:
         remote.sdo[0x1A00][0].raw = 3  # 96 bits > 64
