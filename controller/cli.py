@@ -17,6 +17,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("controller.demo:main", "run the whole system on the simulated device"),
     "controller": ("controller.app:main", "run the controller process for one orthosis"),
     "sim": ("controller.device.sim_process:main", "run the simulated EPOS node on a loopback CAN bus"),
+    "doctor": ("controller.device.doctor:main", "probe a drive read-only before its first enable"),
     "serve": ("backend.serve:main", "run the backend (API, console, recorder, 3D view)"),
     "admin": ("backend.admin_cli:main", "manage accounts and verify the audit log"),
     "characterize": ("controller.identify.cli:main", "run a characterization procedure"),

@@ -1,0 +1,78 @@
+"""`genu doctor` against the simulated EPOS: every object read and compared, nothing written."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import canopen
+import pytest
+
+from controller.device import doctor
+from controller.device.epos_master import DriveConfiguration, EposMaster
+from controller.device.epos_objects import eds_path
+from controller.device.sim_node import NmtState, SimulatedEpos
+
+
+def _count_writes(sim: SimulatedEpos) -> list[tuple[int, int]]:
+    writes: list[tuple[int, int]] = []
+    sim.node.add_write_callback(lambda index, subindex, od, data: writes.append((index, subindex)))
+    return writes
+
+
+def test_doctor_reads_everything_writes_nothing_and_gives_a_verdict(
+    sim: SimulatedEpos, channel: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    writes = _count_writes(sim)
+    code = doctor.main(["--interface", "virtual", "--channel", channel, "--rate-hz", "200"])
+    out = capsys.readouterr().out
+    assert writes == []
+    assert sim.nmt_state is NmtState.PRE_OPERATIONAL  # no NMT command either
+    assert code == 0, out
+    assert "verdict: ready" in out
+    assert "0x1018:01 vendor id" in out and "0x2003:01 software version" in out
+    assert "0x2300:01 knee encoder" in out
+    assert "0x605A:00 quick stop option code" in out and "absent (optional" in out
+    # A fresh drive holds its defaults: the boot will write the protections.
+    assert "0x607F:00 max profile velocity" in out and "will write" in out
+    assert "quantised to 14.65 rpm" in out
+    assert "bus load at the chosen rate" in out
+
+
+def test_after_a_boot_every_value_matches(sim: SimulatedEpos, master: EposMaster, channel: str) -> None:
+    master.boot()
+    report = _probe(channel, sim)
+    states = {check.label: check.state for check in report.checks}
+    for address, _, name in DriveConfiguration().parameters():
+        label = f"0x{address[0]:04X}:{address[1]:02X} {name}"
+        assert states[label] is doctor.CheckState.MATCH, label
+    assert report.verdict is doctor.Verdict.READY
+
+
+def test_mismatches_are_named(sim: SimulatedEpos, channel: str) -> None:
+    sim.node.data_store.setdefault(0x2210, {})[1] = (500).to_bytes(2, "little")  # a 500-line encoder
+    del sim.node.object_dictionary[0x2300]  # no digital position input: no knee encoder
+    report = _probe(channel, sim)
+    assert report.verdict is doctor.Verdict.NOT_READY
+    text = "\n".join(report.mismatches)
+    assert "0x2210:01 motor encoder pulses: 500 x 4 = 2000 qc/rev, the orthosis has 4096" in text
+    assert "0x2300:01 knee encoder (digital position input): missing (SDO abort 0x06020000)" in text
+
+
+def test_bus_load_is_the_frames_genu_sends_and_receives() -> None:
+    assert doctor.frame_bits(8) == 135 and doctor.frame_bits(0) == 55  # Davis et al. 2007
+    load = doctor.bus_load(DriveConfiguration(loop_period_s=0.001), 1_000_000)
+    per_tick = doctor.frame_bits(6) + doctor.frame_bits(0) + 2 * doctor.frame_bits(8)
+    assert load.bits_per_second == pytest.approx(per_tick * 1000 + doctor.frame_bits(1) * 150)
+    assert 0.4 < load.fraction < 0.5  # 1 kHz on 1 Mbit/s: within the limit, not by much
+
+
+def _probe(channel: str, sim: SimulatedEpos) -> Any:
+    network: Any = canopen.Network()
+    node: Any = canopen.RemoteNode(sim.node_id, str(eds_path()))
+    node.sdo.RESPONSE_TIMEOUT = 0.5
+    network.add_node(node)
+    network.connect(interface="virtual", channel=channel)
+    try:
+        return doctor.probe(node.sdo, node.object_dictionary, DriveConfiguration(), 1_000_000)
+    finally:
+        network.disconnect()
