@@ -20,6 +20,8 @@ from types import FrameType
 from controller.control.chain import ControlChain
 from controller.control.sensing import SpringCalibration, TorqueSensing
 from controller.control.torque import make_torque_controller
+from controller.device.bus_log import BusLog, BusLogFormat, bus_log_path
+from controller.device.drive_profile import drive_profile
 from controller.device.epos_master import DriveConfiguration, EposMaster
 from controller.device.torque_sensor import TorqueSensorReader
 from controller.errors import CalibrationError, DeviceError, GenuError
@@ -31,7 +33,7 @@ from controller.runtime import ControllerRuntime
 from controller.safety.drive_protection import drive_protection_parameters
 from controller.safety.limits import SafetyLimits
 from controller.safety.supervisor import SafetySupervisor
-from controller.settings import CanSettings, ControllerSettings, load
+from controller.settings import CanSettings, ControllerSettings, DriveSettings, load
 
 log = logging.getLogger("genu.controller")
 
@@ -71,6 +73,16 @@ def drive_configuration(settings: ControllerSettings, limits: SafetyLimits) -> D
         controller_heartbeat_ms=10,
         consumer_heartbeat_ms=protection.heartbeat_consumer_ms,
     )
+
+
+def start_bus_log(settings: ControllerSettings, can_settings: CanSettings) -> BusLog | None:
+    """The run's CAN log (GENU_BUS_LOG_DIR), started before the boot so that it holds the boot's SDO."""
+    if settings.bus_log_dir is None:
+        return None
+    fmt = BusLogFormat(settings.bus_log_format)
+    bus_log = BusLog(can_settings, bus_log_path(settings.bus_log_dir, time.time(), fmt))
+    bus_log.start()
+    return bus_log
 
 
 def build_runtime(
@@ -164,14 +176,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     calibration = load_spring_calibration(settings)
     log.info(calibration.message)
 
-    master = EposMaster(can_settings, drive_configuration(settings, limits))
+    profile = drive_profile(load(DriveSettings).drive)
+    master = EposMaster(can_settings, drive_configuration(settings, limits), profile=profile)
+    bus_log = start_bus_log(settings, can_settings)
     try:
         connect_and_boot(master, args.boot_attempts, 1.0)
     except DeviceError as exc:
         log.error("drive could not be configured, it stays disabled: %s", exc)
         master.close()
+        if bus_log is not None:
+            bus_log.stop()
         return 1
-    log.info("drive configured and verified on %s %s", can_settings.interface, can_settings.channel)
+    where = f"{can_settings.interface} {can_settings.channel}"
+    log.info("drive (%s) configured and verified on %s", profile.kind.value, where)
 
     link = LinkServer.from_settings(settings)
     runtime = build_runtime(
@@ -198,6 +215,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         runtime.shutdown()
         link.close()
         master.close()
+        if bus_log is not None:
+            bus_log.stop()
     stats = loop.stats()
     log.info("loop ended: %d ticks, %d overruns", stats.ticks, stats.overruns)
     return 0

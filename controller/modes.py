@@ -23,6 +23,13 @@ class TorqueControllerKind(StrEnum):
     DOB = "dob"  # Kong 2009: PD + feedforward + disturbance observer
 
 
+class DriveKind(StrEnum):
+    """Which drive is on the bus (GENU_DRIVE): controller/device/drive_profile.py."""
+
+    EPOS24 = "epos24"  # maxon EPOS 24/5 (first generation), velocity mode -2
+    CIA402 = "cia402"  # any CiA 402 drive: cyclic synchronous velocity, standard objects
+
+
 class DeviceKind(StrEnum):
     SIMULATED = "simulated"
     REAL = "real"

@@ -19,7 +19,7 @@ from pydantic_settings import (
 )
 
 from controller.errors import ConfigurationError
-from controller.modes import TorqueControllerKind
+from controller.modes import DriveKind, TorqueControllerKind
 
 #: Assistance torque the orthosis is built for (CEP 2015: 60 % of the knee peak of a 70 kg adult).
 DEVICE_TORQUE_LIMIT_NM = 15.0
@@ -67,6 +67,12 @@ class CanSettings(_GenuSettings):
     node_id: int = Field(default=1, ge=1, le=127)
 
 
+class DriveSettings(_GenuSettings):
+    """Which drive profile the master and the simulator use (GENU_DRIVE)."""
+
+    drive: DriveKind = DriveKind.EPOS24
+
+
 class ControllerSettings(_GenuSettings):
     """One controller process, one orthosis."""
 
@@ -87,6 +93,9 @@ class ControllerSettings(_GenuSettings):
     torque_sensor_node_id: int = Field(default=0, ge=0, le=127)
     #: N m per unit the sensor reports (negative for a sensor mounted the other way).
     torque_sensor_scale_nm: float = Field(default=1.0, ge=-1000.0, le=1000.0, allow_inf_nan=False)
+    #: Where the CAN bus log of each run goes (controller/device/bus_log.py); unset = no log.
+    bus_log_dir: Path | None = None
+    bus_log_format: str = Field(default="blf", pattern="^(blf|asc)$")
 
     @field_validator("torque_limit_nm")
     @classmethod

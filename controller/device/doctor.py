@@ -22,10 +22,12 @@ import canopen
 from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 
 from controller.device import epos_objects as obj
+from controller.device.drive_profile import EPOS24, DriveProfile, drive_profile
 from controller.device.epos_master import DriveConfiguration
 from controller.device.optional_objects import ABORT_OBJECT_DOES_NOT_EXIST, ABORT_SUBINDEX_DOES_NOT_EXIST
 from controller.errors import ConfigurationError
-from controller.settings import CanSettings
+from controller.modes import DriveKind
+from controller.settings import CanSettings, DriveSettings, load
 
 #: maxon motor ag (CiA vendor id), 0x1018:01.
 MAXON_VENDOR_ID = 0x000000FB
@@ -136,7 +138,9 @@ def _format_of(od: Any, address: obj.ObjectAddress) -> str:
     return "<" + fmt.lstrip("<>=!@")
 
 
-def probe(sdo: Any, od: Any, config: DriveConfiguration, bitrate: int) -> DoctorReport:
+def probe(
+    sdo: Any, od: Any, config: DriveConfiguration, bitrate: int, profile: DriveProfile = EPOS24
+) -> DoctorReport:
     """Read and compare; never writes. `od` gives the data types of the objects in Genu's EDS."""
     checks: list[ObjectCheck] = []
     mismatches: list[str] = []
@@ -170,10 +174,50 @@ def probe(sdo: Any, od: Any, config: DriveConfiguration, bitrate: int) -> Doctor
         (obj.IDENTITY_SERIAL, "serial number"),
     ):
         value = read(address, name, "<I", expected=None, required=True)
-        if address == obj.IDENTITY_VENDOR and value is not None and value != MAXON_VENDOR_ID:
+        maxon = profile.kind is DriveKind.EPOS24
+        if maxon and address == obj.IDENTITY_VENDOR and value is not None and value != MAXON_VENDOR_ID:
             mismatches.append(
                 f"{_label(address, name)}: 0x{value:08X} is not maxon (0x{MAXON_VENDOR_ID:08X})"
             )
+    if profile.kind is DriveKind.EPOS24:
+        _maxon_objects(read, mismatches)
+    else:
+        knee = "knee encoder (additional position actual value)"
+        read(profile.knee_encoder, knee, "<i", expected=None, required=True)
+
+    for address, value, name in config.parameters(profile):
+        read(address, name, _format_of(od, address), expected=value, required=True)
+    for parameter in config.optional(profile):
+        current = read(
+            parameter.address, parameter.name, parameter.struct_format, expected=None, required=False
+        )
+        if current is not None:
+            # Replace the INFO line with the comparison against what the boot would make of it.
+            wanted = parameter.wanted(current)
+            state = CheckState.MATCH if current == wanted else CheckState.WILL_WRITE
+            checks[-1] = ObjectCheck(parameter.label(), state, current, wanted)
+    velocity_exact = next(
+        (c.actual for c in checks if c.label.startswith("0x2008:00") and c.actual is not None), None
+    )
+    quantised = velocity_exact is None or not velocity_exact & obj.MISC_MEASURE_MAIN_SPEED_EXACTLY
+    if profile.velocity_quantised_per_ms and quantised:
+        step = obj.velocity_step_rpm(obj.MOTOR_COUNTS_PER_REV)
+        checks.append(
+            ObjectCheck(
+                f"0x606C velocity actual: quantised to {step:.2f} rpm until 0x2008 bit 3 is set",
+                CheckState.INFO,
+                None,
+                None,
+            )
+        )
+    load = bus_load(config, bitrate)
+    if load.fraction > BUS_LOAD_LIMIT:
+        mismatches.append(f"bus load {100 * load.fraction:.1f} % exceeds {100 * BUS_LOAD_LIMIT:.0f} %")
+    return DoctorReport(tuple(checks), load, tuple(mismatches))
+
+
+def _maxon_objects(read: Any, mismatches: list[str]) -> None:
+    """The EPOS's versions, encoder configuration and digital position input (docs/epos24.md)."""
     read(obj.SOFTWARE_VERSION, "software version", "<H", expected=None, required=False)
     read(obj.HARDWARE_VERSION, "hardware version", "<H", expected=None, required=False)
     pulses = read(
@@ -197,35 +241,6 @@ def probe(sdo: Any, od: Any, config: DriveConfiguration, bitrate: int) -> Doctor
             required=False,
         )
 
-    for address, value, name in config.parameters():
-        read(address, name, _format_of(od, address), expected=value, required=True)
-    for parameter in config.optional():
-        current = read(
-            parameter.address, parameter.name, parameter.struct_format, expected=None, required=False
-        )
-        if current is not None:
-            # Replace the INFO line with the comparison against what the boot would make of it.
-            wanted = parameter.wanted(current)
-            state = CheckState.MATCH if current == wanted else CheckState.WILL_WRITE
-            checks[-1] = ObjectCheck(parameter.label(), state, current, wanted)
-    velocity_exact = next(
-        (c.actual for c in checks if c.label.startswith("0x2008:00") and c.actual is not None), None
-    )
-    if velocity_exact is None or not velocity_exact & obj.MISC_MEASURE_MAIN_SPEED_EXACTLY:
-        step = obj.velocity_step_rpm(obj.MOTOR_COUNTS_PER_REV)
-        checks.append(
-            ObjectCheck(
-                f"0x606C velocity actual: quantised to {step:.2f} rpm until 0x2008 bit 3 is set",
-                CheckState.INFO,
-                None,
-                None,
-            )
-        )
-    load = bus_load(config, bitrate)
-    if load.fraction > BUS_LOAD_LIMIT:
-        mismatches.append(f"bus load {100 * load.fraction:.1f} % exceeds {100 * BUS_LOAD_LIMIT:.0f} %")
-    return DoctorReport(tuple(checks), load, tuple(mismatches))
-
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="genu doctor", description=__doc__.splitlines()[0])
@@ -234,6 +249,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--channel", help="python-can channel (default GENU_CAN_CHANNEL)")
     parser.add_argument("--node-id", type=int, help="the drive's node id (default GENU_CAN_NODE_ID)")
     parser.add_argument("--timeout-s", type=float, default=0.5, help="SDO answer timeout")
+    kinds = [kind.value for kind in DriveKind]
+    parser.add_argument("--drive", choices=kinds, help="drive profile (default GENU_DRIVE)")
     args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
     overrides = {
         k: v
@@ -244,15 +261,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not (math.isfinite(args.rate_hz) and 100.0 <= args.rate_hz <= 1000.0):
         raise ConfigurationError(f"--rate-hz={args.rate_hz} must lie in [100, 1000] Hz")
     config = DriveConfiguration(loop_period_s=1.0 / args.rate_hz)
+    profile = drive_profile(DriveKind(args.drive) if args.drive else load(DriveSettings).drive)
     network: Any = canopen.Network()
-    node: Any = canopen.RemoteNode(can_settings.node_id, str(obj.eds_path()))
+    node: Any = canopen.RemoteNode(can_settings.node_id, str(profile.eds_path()))
     node.sdo.RESPONSE_TIMEOUT = args.timeout_s
     network.add_node(node)
     network.connect(
         interface=can_settings.interface, channel=can_settings.channel, bitrate=can_settings.bitrate
     )
     try:
-        report = probe(node.sdo, node.object_dictionary, config, can_settings.bitrate)
+        report = probe(node.sdo, node.object_dictionary, config, can_settings.bitrate, profile)
     except SdoCommunicationError as exc:
         print(
             f"genu doctor: drive {can_settings.node_id} does not answer SDO ({exc}): "
@@ -263,6 +281,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         network.disconnect()
     where = f"{can_settings.interface} {can_settings.channel}"
-    print(f"drive {can_settings.node_id} on {where}, {args.rate_hz:g} Hz")
+    print(f"drive {can_settings.node_id} ({profile.kind.value}) on {where}, {args.rate_hz:g} Hz")
     print(report.text())
     return 0 if report.verdict is Verdict.READY else 1

@@ -36,7 +36,8 @@ from controller.control.records import builder
 from controller.device import epos_objects as obj
 from controller.device.cia402 import Command, DriveState, command_towards, decode_statusword
 from controller.device.drive_io import DriveCommand, DriveFeedback, DriveIO
-from controller.device.epos_objects import EposErrorCode, OperationMode
+from controller.device.drive_profile import EPOS24, MAX_CURRENT, MOTOR_RATED_CURRENT, DriveProfile
+from controller.device.epos_objects import EposErrorCode
 from controller.device.frame_burst import Frame, FrameBurst, frame_burst
 from controller.device.optional_objects import (
     OptionalOutcome,
@@ -58,10 +59,11 @@ logger = logging.getLogger(__name__)
 
 Clock = Callable[[], float]
 
-#: TPDO1 and TPDO2 contents (each at most 64 bits), RPDO1 contents.
-TPDO1_OBJECTS: tuple[obj.ObjectAddress, ...] = (obj.STATUSWORD, obj.POSITION_ACTUAL, obj.CURRENT_ACTUAL)
-TPDO2_OBJECTS: tuple[obj.ObjectAddress, ...] = (obj.VELOCITY_ACTUAL, obj.OUTPUT_ENCODER_OBJECT)
-RPDO1_OBJECTS: tuple[obj.ObjectAddress, ...] = (obj.CONTROLWORD, obj.VELOCITY_MODE_SETTING)
+#: TPDO1 and TPDO2 contents (each at most 64 bits), RPDO1 contents, of the EPOS 24/5; another drive's
+#: come from its DriveProfile (drive_profile.py).
+TPDO1_OBJECTS: tuple[obj.ObjectAddress, ...] = EPOS24.tpdo1_objects()
+TPDO2_OBJECTS: tuple[obj.ObjectAddress, ...] = EPOS24.tpdo2_objects()
+RPDO1_OBJECTS: tuple[obj.ObjectAddress, ...] = EPOS24.rpdo1_objects()
 
 #: DriveFeedback without its frozen dataclass's per-field setattr: one per TPDO set (records.builder).
 _make_feedback = builder(DriveFeedback)
@@ -132,11 +134,29 @@ class DriveConfiguration:
                 f"controller_heartbeat_ms={self.controller_heartbeat_ms}"
             )
 
-    def parameters(self) -> tuple[tuple[obj.ObjectAddress, int, str], ...]:
+    def parameters(self, profile: DriveProfile = EPOS24) -> tuple[tuple[obj.ObjectAddress, int, str], ...]:
         """(object, value, name) written and read back at boot, in order."""
+        if profile.current_in_per_mille:
+            # CiA 402: the rated current (mA) and the maximum in per mille of it.
+            per_mille = round(1000 * self.output_current_limit_ma / max(1, self.continuous_current_limit_ma))
+            currents: tuple[tuple[obj.ObjectAddress, int, str], ...] = (
+                (MOTOR_RATED_CURRENT, self.continuous_current_limit_ma, "motor rated current"),
+                (MAX_CURRENT, per_mille, "max current"),
+            )
+            knee: tuple[tuple[obj.ObjectAddress, int, str], ...] = ()
+        else:
+            currents = (
+                (obj.CONTINUOUS_CURRENT_LIMIT, self.continuous_current_limit_ma, "continuous current limit"),
+                (obj.OUTPUT_CURRENT_LIMIT, self.output_current_limit_ma, "output current limit"),
+            )
+            # The knee encoder is counted 1:1 (the EPOS scales its digital position input).
+            knee = (
+                (obj.DIGITAL_POSITION_SCALING_NUMERATOR, 1, "digital position input scaling numerator"),
+                (obj.DIGITAL_POSITION_SCALING_DENOMINATOR, 1, "digital position input scaling denominator"),
+            )
         return (
-            (obj.MODES_OF_OPERATION, int(OperationMode.VELOCITY), "modes of operation"),
-            (obj.VELOCITY_MODE_SETTING, 0, "velocity mode setting value"),
+            (obj.MODES_OF_OPERATION, profile.velocity_mode, "modes of operation"),
+            (profile.velocity_setpoint, 0, "velocity set-point"),
             (obj.PRODUCER_HEARTBEAT, self.drive_heartbeat_ms, "producer heartbeat time"),
             (
                 obj.CONSUMER_HEARTBEAT_1,
@@ -144,18 +164,16 @@ class DriveConfiguration:
                 "consumer heartbeat time",
             ),
             (obj.MAX_PROFILE_VELOCITY, self.max_velocity_rpm, "max profile velocity"),
-            (obj.CONTINUOUS_CURRENT_LIMIT, self.continuous_current_limit_ma, "continuous current limit"),
-            (obj.OUTPUT_CURRENT_LIMIT, self.output_current_limit_ma, "output current limit"),
+            *currents,
             (obj.MAX_FOLLOWING_ERROR, self.max_following_error_counts, "max following error"),
             (obj.QUICK_STOP_DECELERATION, self.quick_stop_deceleration_rpm_per_s, "quick stop deceleration"),
-            # The knee encoder is counted 1:1 (the EPOS scales its digital position input).
-            (obj.DIGITAL_POSITION_SCALING_NUMERATOR, 1, "digital position input scaling numerator"),
-            (obj.DIGITAL_POSITION_SCALING_DENOMINATOR, 1, "digital position input scaling denominator"),
+            *knee,
         )
 
-    def optional(self) -> tuple[OptionalParameter, ...]:
+    def optional(self, profile: DriveProfile = EPOS24) -> tuple[OptionalParameter, ...]:
         """Written after `parameters()`, only where the drive has them (optional_objects.py)."""
-        return (comm_cycle_parameter(self.loop_period_s), *optional_parameters())
+        quantised = profile.velocity_quantised_per_ms
+        return (comm_cycle_parameter(self.loop_period_s), *optional_parameters(quantised))
 
 
 @dataclass(frozen=True, slots=True)
@@ -200,8 +218,12 @@ class EposMaster:
         clock: Clock = time.monotonic,
         bus: can.BusABC | None = None,
         sdo_timeout_s: float = 0.3,
+        profile: DriveProfile = EPOS24,
     ) -> None:
         self._settings = can_settings
+        self.profile = profile
+        # 0x6078 per unit: 1 mA (EPOS), or the rated current / 1000 (CiA 402, set at boot).
+        self._ma_per_current_unit = 1.0
         self._config = config or DriveConfiguration()
         self._clock = clock
         self._lock = threading.Lock()
@@ -222,7 +244,7 @@ class EposMaster:
         # canopen's own annotations are partial; both are used through their documented API only.
         self.network: Any = canopen.Network(bus)
         self.network.NOTIFIER_CYCLE = 0.1  # a short receive timeout: shutdown in 0.1 s, not 1 s
-        self.node: Any = canopen.RemoteNode(can_settings.node_id, str(obj.eds_path()))
+        self.node: Any = canopen.RemoteNode(can_settings.node_id, str(profile.eds_path()))
         self.node.sdo.RESPONSE_TIMEOUT = sdo_timeout_s
         self.network.add_node(self.node)
         self.node.nmt.add_heartbeat_callback(self._on_drive_heartbeat)
@@ -277,10 +299,12 @@ class EposMaster:
             raise DriveTimeout(f"drive {self.node.id} sent no boot-up within {timeout_s} s")
         try:
             self._sdo_write(obj.CONTROLWORD, int(Command.DISABLE_VOLTAGE), "controlword")
-            for address, value, name in self._config.parameters():
+            for address, value, name in self._config.parameters(self.profile):
                 self._write_verified(address, value, name)
+            if self.profile.current_in_per_mille:
+                self._ma_per_current_unit = self._config.continuous_current_limit_ma / 1000.0
             skipped: list[str] = []
-            for parameter in self._config.optional():
+            for parameter in self._config.optional(self.profile):
                 if write_optional(self.node.sdo, parameter) is OptionalOutcome.ABSENT:
                     logger.warning("drive %d has no %s: not written", self.node.id, parameter.label())
                     skipped.append(parameter.label())
@@ -350,10 +374,11 @@ class EposMaster:
 
     def _configure_pdos(self) -> None:
         """Map TPDO1/2 and RPDO1 (transmission type 1: every SYNC), disable the others, read back."""
+        profile = self.profile
         layout = {
-            ("tpdo", 1): TPDO1_OBJECTS,
-            ("tpdo", 2): TPDO2_OBJECTS,
-            ("rpdo", 1): RPDO1_OBJECTS,
+            ("tpdo", 1): profile.tpdo1_objects(),
+            ("tpdo", 2): profile.tpdo2_objects(),
+            ("rpdo", 1): profile.rpdo1_objects(),
         }
         for kind, pdo_set, comm_base, map_base in (
             ("tpdo", self.node.tpdo, obj.TPDO_COMM_BASE, obj.TPDO_MAP_BASE),
@@ -622,6 +647,8 @@ class EposMaster:
             return  # before boot, or a frame of the wrong length: not a feedback set
         # TPDO1_OBJECTS order: statusword, position actual, current actual.
         statusword, position, current = layout.unpack_from(pdo.data)
+        if self._ma_per_current_unit != 1.0:
+            current = round(current * self._ma_per_current_unit)
         state = decode_statusword(statusword)
         with self._arrived:
             latest = self._latest

@@ -53,9 +53,12 @@ class OptionalParameter:
         return f"0x{index:04X}:{subindex:02X} {self.name}"
 
 
-def optional_parameters() -> tuple[OptionalParameter, ...]:
-    """What the master writes when the drive has it (values of CiA 402 sec. 10.3 and the EPOS2 spec)."""
-    return (
+def optional_parameters(velocity_quantised_per_ms: bool = True) -> tuple[OptionalParameter, ...]:
+    """What the master writes when the drive has it (values of CiA 402 sec. 10.3 and the EPOS2 spec).
+
+    0x2008 is maxon's: only for a drive that measures velocity per ms without its bit 3.
+    """
+    options = (
         # 2: slow down on the quick stop ramp, then switch on disabled.
         OptionalParameter(obj.QUICK_STOP_OPTION_CODE, 2, "quick stop option code", "<h"),
         # 1: a lost master (heartbeat, NMT) is a malfunction: fault reaction.
@@ -68,6 +71,7 @@ def optional_parameters() -> tuple[OptionalParameter, ...]:
             set_bits=obj.MISC_MEASURE_MAIN_SPEED_EXACTLY,
         ),
     )
+    return options if velocity_quantised_per_ms else options[:2]
 
 
 def comm_cycle_parameter(loop_period_s: float) -> OptionalParameter:

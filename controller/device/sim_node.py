@@ -32,6 +32,7 @@ from canopen.sdo.exceptions import SdoAbortedError
 
 from controller.device import epos_objects as obj
 from controller.device.cia402 import POWERED_STATES, DriveState, StatusBit, apply_command, statusword_bits
+from controller.device.drive_profile import EPOS24, MAX_CURRENT, MOTOR_RATED_CURRENT, DriveProfile
 from controller.device.epos_objects import EposErrorCode, OperationMode
 from controller.device.sim_bus import FaultyNetwork, LinkFaults
 from controller.device.torque_sensor import SimulatedTorqueSensor
@@ -153,9 +154,6 @@ _DETECTED: dict[SimFault, EposErrorCode] = {
     SimFault.OVER_CURRENT: EposErrorCode.OVER_CURRENT,
 }
 
-#: Every value of 0x6060 the EPOS accepts (EPOS Firmware Specification, modes of operation).
-_MODE_VALUES = frozenset(int(mode) for mode in OperationMode)
-
 #: Peak current above the output current limit for this long trips over-current (the EPOS power stage).
 OVER_CURRENT_TRIP_S = 0.01
 #: Hardware over-current trips this far above the configured output current limit.
@@ -203,6 +201,7 @@ class SimulatedEpos:
         drive_rate_hz: float = 1000.0,
         seed: int = 0,
         torque_sensor_node_id: int = 0,
+        profile: DriveProfile = EPOS24,
     ) -> None:
         if not 1 <= node_id <= 127:
             raise ConfigurationError(f"node_id={node_id} must lie in 1..127")
@@ -218,7 +217,8 @@ class SimulatedEpos:
         self.network = FaultyNetwork(bus, clock, seed)
         self.network.NOTIFIER_CYCLE = 0.1  # a short receive timeout: shutdown in 0.1 s, not 1 s
         # canopen's own annotations are partial; the node is used through its documented API only.
-        self._node: Any = cast(Any, canopen.LocalNode(node_id, str(obj.eds_path())))
+        self.profile = profile
+        self._node: Any = cast(Any, canopen.LocalNode(node_id, str(profile.eds_path())))
         self.network.add_node(self._node)
         # NMT and heartbeat run on the simulated clock here, not on canopen's wall-clock threads.
         self.network.unsubscribe(0, self._node.nmt.on_command)
@@ -471,7 +471,7 @@ class SimulatedEpos:
                 self._controlword = value
                 self._enter(new_state)
             elif index == 0x6060:
-                if value not in _MODE_VALUES:
+                if value not in self.profile.mode_values:
                     raise SdoAbortedError(ABORT_VALUE_RANGE)
                 self._store(obj.MODES_OF_OPERATION_DISPLAY, value)
             elif index == 0x1016 and subindex == 1:
@@ -642,7 +642,7 @@ class SimulatedEpos:
             self._active_errors.clear()
             self._controlword = 0
             self.drive_state = DriveState.SWITCH_ON_DISABLED
-            self._store(obj.MODES_OF_OPERATION_DISPLAY, int(OperationMode.VELOCITY))
+            self._store(obj.MODES_OF_OPERATION_DISPLAY, self.profile.velocity_mode)
         self.network.unsubscribe(self._sync_cob_id, self._on_sync)
         self._sync_cob_id = 0x80
         self.network.subscribe(self._sync_cob_id, self._on_sync)
@@ -755,10 +755,7 @@ class SimulatedEpos:
             self._physics.set_power_stage(on)
             if on and isinstance(self._physics, CurrentLimitedPhysics):
                 # Like the EPOS current controller: continuous limit 0x6410.1, output limit 0x6410.2.
-                self._physics.set_current_limit_a(
-                    self._read(obj.CONTINUOUS_CURRENT_LIMIT) / 1000.0,
-                    self._read(obj.OUTPUT_CURRENT_LIMIT) / 1000.0,
-                )
+                self._physics.set_current_limit_a(self._continuous_limit_a(), self._output_limit_a())
 
     def _statusword(self) -> int:
         word = statusword_bits(self.drive_state) | StatusBit.REMOTE
@@ -779,8 +776,8 @@ class SimulatedEpos:
         self._limited = False
         if state is DriveState.OPERATION_ENABLED:
             mode = int(self._read(obj.MODES_OF_OPERATION_DISPLAY))
-            if mode not in (OperationMode.PROFILE_VELOCITY, OperationMode.VELOCITY):
-                demand = 0.0  # accepted like the EPOS, but not simulated: the motor is held at rest
+            if mode == self.profile.velocity_mode:
+                demand = float(self._read(self.profile.velocity_setpoint))
             elif mode == OperationMode.PROFILE_VELOCITY:
                 target = float(self._read(obj.TARGET_VELOCITY))
                 rising = abs(target) > abs(self._demand_rpm)
@@ -789,7 +786,7 @@ class SimulatedEpos:
                     target = 0.0
                 demand = self._ramp(target, rate, dt_s)
             else:
-                demand = float(self._read(obj.VELOCITY_MODE_SETTING))
+                demand = 0.0  # accepted like the drive, but not simulated: the motor is held at rest
             if abs(demand) > limit_rpm:
                 self._limited = True
                 demand = limit_rpm if demand > 0 else -limit_rpm
@@ -813,7 +810,7 @@ class SimulatedEpos:
     def _supervise_current(self, dt_s: float) -> None:
         # The current controller holds the current at the output limit; the over-current error is
         # the hardware protection beyond it (a short, or a current controller that lost control).
-        peak_a = OVER_CURRENT_FACTOR * self._read(obj.OUTPUT_CURRENT_LIMIT) / 1000.0
+        peak_a = OVER_CURRENT_FACTOR * self._output_limit_a()
         if self._power_on and abs(self._physics.current_a) > peak_a:
             self._over_current_s += dt_s
             if self._over_current_s >= OVER_CURRENT_TRIP_S:
@@ -823,7 +820,7 @@ class SimulatedEpos:
 
     def _current_a(self) -> float:
         if SimFault.OVER_CURRENT in self._faults and self._power_on:
-            return 2.0 * OVER_CURRENT_FACTOR * float(self._read(obj.OUTPUT_CURRENT_LIMIT)) / 1000.0
+            return 2.0 * OVER_CURRENT_FACTOR * self._output_limit_a()
         return float(self._physics.current_a) if self._power_on else 0.0
 
     def _motor_counts(self) -> int:
@@ -857,14 +854,31 @@ class SimulatedEpos:
         velocity = 0.0 if self._frozen_motor is not None else self._physics.motor_velocity_rpm
         self._store(obj.VELOCITY_ACTUAL, clamp(self._as_measured_rpm(velocity), 32))
         self._store(obj.VELOCITY_DEMAND, clamp(self._demand_rpm, 32))
-        self._store(obj.CURRENT_ACTUAL, clamp(self._current_a() * 1000.0, 16))
-        self._store(obj.OUTPUT_ENCODER_OBJECT, clamp(self._output_counts(), 32))
-        self._store(obj.CURRENT_ACTUAL_AVERAGED, clamp(self._current_avg_a * 1000.0, 16))
-        self._store(obj.VELOCITY_ACTUAL_AVERAGED, clamp(self._velocity_avg_rpm, 32))
+        profile = self.profile
+        per_mille = profile.current_in_per_mille
+        current_scale = 1e6 / float(self._read(MOTOR_RATED_CURRENT)) if per_mille else 1000.0
+        self._store(obj.CURRENT_ACTUAL, clamp(self._current_a() * current_scale, 16))
+        self._store(profile.knee_encoder, clamp(self._output_counts(), 32))
+        if not profile.current_in_per_mille:  # maxon's averaged objects
+            self._store(obj.CURRENT_ACTUAL_AVERAGED, clamp(self._current_avg_a * 1000.0, 16))
+            self._store(obj.VELOCITY_ACTUAL_AVERAGED, clamp(self._velocity_avg_rpm, 32))
+
+    def _continuous_limit_a(self) -> float:
+        if self.profile.current_in_per_mille:
+            return float(self._read(MOTOR_RATED_CURRENT)) / 1000.0
+        return float(self._read(obj.CONTINUOUS_CURRENT_LIMIT)) / 1000.0
+
+    def _output_limit_a(self) -> float:
+        """The current controller's limit: 0x6410:02 (EPOS) or 0x6073 per mille of 0x6075 (CiA 402)."""
+        if self.profile.current_in_per_mille:
+            return float(self._read(MAX_CURRENT)) * float(self._read(MOTOR_RATED_CURRENT)) / 1e6
+        return float(self._read(obj.OUTPUT_CURRENT_LIMIT)) / 1000.0
 
     def _as_measured_rpm(self, velocity_rpm: float) -> float:
         """0x606C as the EPOS measures it: without 0x2008 bit 3, from the count difference per ms
         (steps of 1 qc/ms, 14.6 rpm at 4096 qc/rev); with it, from the pulse time (1 rpm steps)."""
+        if not self.profile.velocity_quantised_per_ms:
+            return velocity_rpm
         if int(self._read(obj.MISCELLANEOUS_CONFIGURATION)) & obj.MISC_MEASURE_MAIN_SPEED_EXACTLY:
             return velocity_rpm
         step = obj.velocity_step_rpm(4 * int(self._read(obj.ENCODER_PULSES_PER_REV)))

@@ -1,4 +1,4 @@
-"""`genu sim`: the simulated EPOS 24/5 on a loopback CAN bus, in real time.
+"""`genu sim`: the simulated drive (GENU_DRIVE: EPOS 24/5 or CiA 402) on a loopback CAN bus, in real time.
 
 One process holds a python-can-remote server (websocket on loopback) bridging to a python-can
 `virtual` channel (given as `interface=`, not the deprecated `bustype=`), the SimulatedEpos on that
@@ -33,13 +33,14 @@ import msgpack
 import zmq
 from can_remote.server import RemoteServer
 
+from controller.device.drive_profile import drive_profile
 from controller.device.sim_node import SimFault, SimulatedEpos
 from controller.errors import CommandRejected, ConfigurationError
 from controller.loop.realtime import RealtimeOptions, RealtimeSession, notifier_threads
 from controller.modes import PatientBehaviour
 from controller.plant.interface import DrivePhysics
 from controller.plant.patient import ImposedMotion, imposed_motion_patient, motion_from_wire
-from controller.settings import SimulatorSettings, load
+from controller.settings import DriveSettings, SimulatorSettings, load
 
 E = TypeVar("E", SimFault, PatientBehaviour)
 
@@ -244,6 +245,7 @@ def _run(
             node_id=settings.node_id,
             seed=seed,
             torque_sensor_node_id=settings.torque_sensor_node_id,
+            profile=drive_profile(load(DriveSettings).drive),  # GENU_DRIVE
         )
         if behaviour is not None:
             try:

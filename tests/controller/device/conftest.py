@@ -14,6 +14,7 @@ import can
 import canopen
 import pytest
 
+from controller.device.drive_profile import CIA402, EPOS24, DriveProfile
 from controller.device.epos_master import EposMaster
 from controller.device.epos_objects import eds_path
 from controller.device.sim_node import SimulatedEpos
@@ -90,6 +91,31 @@ def remote(channel: str, sim: SimulatedEpos) -> Iterator[canopen.RemoteNode]:
 @pytest.fixture
 def master(channel: str, sim: SimulatedEpos, clock: FakeClock) -> Iterator[EposMaster]:
     epos = EposMaster(CanSettings(interface="virtual", channel=channel), clock=clock)
+    epos.open()
+    yield epos
+    epos.close()
+
+
+@pytest.fixture(params=[EPOS24, CIA402], ids=["epos24", "cia402"])
+def profile(request: pytest.FixtureRequest) -> DriveProfile:
+    """Each drive Genu can run (GENU_DRIVE), for the tests that hold for any of them."""
+    value: DriveProfile = request.param
+    return value
+
+
+@pytest.fixture
+def any_sim(channel: str, clock: FakeClock, motor: Any, profile: DriveProfile) -> Iterator[SimulatedEpos]:
+    drive = SimulatedEpos(can.Bus(interface="virtual", channel=channel), motor, clock=clock, profile=profile)
+    drive.start()
+    yield drive
+    drive.close()
+
+
+@pytest.fixture
+def any_master(
+    channel: str, any_sim: SimulatedEpos, clock: FakeClock, profile: DriveProfile
+) -> Iterator[EposMaster]:
+    epos = EposMaster(CanSettings(interface="virtual", channel=channel), clock=clock, profile=profile)
     epos.open()
     yield epos
     epos.close()

@@ -4,10 +4,12 @@ from __future__ import annotations
 
 from typing import Any
 
+import can
 import canopen
 import pytest
 
 from controller.device import doctor
+from controller.device.drive_profile import CIA402
 from controller.device.epos_master import DriveConfiguration, EposMaster
 from controller.device.epos_objects import eds_path
 from controller.device.sim_node import NmtState, SimulatedEpos
@@ -17,6 +19,26 @@ def _count_writes(sim: SimulatedEpos) -> list[tuple[int, int]]:
     writes: list[tuple[int, int]] = []
     sim.node.add_write_callback(lambda index, subindex, od, data: writes.append((index, subindex)))
     return writes
+
+
+def test_doctor_on_the_generic_cia402_drive(
+    channel: str, clock: object, motor: object, capsys: pytest.CaptureFixture[str]
+) -> None:
+    drive = SimulatedEpos(can.Bus(interface="virtual", channel=channel), motor, profile=CIA402)  # type: ignore[arg-type]
+    drive.start()
+    try:
+        writes = _count_writes(drive)
+        code = doctor.main(["--interface", "virtual", "--channel", channel, "--drive", "cia402"])
+        out = capsys.readouterr().out
+    finally:
+        drive.close()
+    assert writes == []
+    assert code == 0, out
+    assert "verdict: ready" in out
+    assert "0x60E4:01 knee encoder (additional position actual value)" in out
+    assert "0x6075:00 motor rated current" in out and "0x6073:00 max current" in out
+    assert "0x605A:00 quick stop option code" in out and "absent" not in out
+    assert "quantised" not in out
 
 
 def test_doctor_reads_everything_writes_nothing_and_gives_a_verdict(

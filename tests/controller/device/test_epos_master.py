@@ -36,10 +36,11 @@ def tick(master: EposMaster, sim: SimulatedEpos, clock: Any, target: DriveState,
     return feedback
 
 
-def test_boot_writes_and_verifies_the_configuration(master: EposMaster, sim: SimulatedEpos) -> None:
+def test_boot_writes_and_verifies_the_configuration(any_master: EposMaster, any_sim: SimulatedEpos) -> None:
+    master, sim = any_master, any_sim
     config = DriveConfiguration()
     master.boot()
-    for address, value, _ in config.parameters():
+    for address, value, _ in config.parameters(master.profile):
         assert sim.value(address) == value
     assert sim.value(obj.CONSUMER_HEARTBEAT_1) == (127 << 16) | 50
     master.sync()
@@ -79,7 +80,10 @@ def test_configuration_is_validated() -> None:
         DriveConfiguration(consumer_heartbeat_ms=10, controller_heartbeat_ms=10)
 
 
-def test_enable_run_and_quick_stop(master: EposMaster, sim: SimulatedEpos, clock: Any, motor: Any) -> None:
+def test_enable_run_and_quick_stop(
+    any_master: EposMaster, any_sim: SimulatedEpos, clock: Any, motor: Any
+) -> None:
+    master, sim = any_master, any_sim  # the EPOS 24/5 and the generic CiA 402 drive
     master.boot()
     assert master.drive_to(DriveState.OPERATION_ENABLED) is DriveState.OPERATION_ENABLED
     for _ in range(40):
@@ -87,6 +91,7 @@ def test_enable_run_and_quick_stop(master: EposMaster, sim: SimulatedEpos, clock
     assert feedback.fresh
     assert feedback.motor_velocity_rpm == pytest.approx(1500, abs=5)
     assert feedback.current_ma > 0
+    assert feedback.current_ma == pytest.approx(motor.current * 1000, abs=6)  # in mA on both drives
     assert feedback.motor_position_counts > 0
     gear_counts = feedback.motor_position_counts * 2000 / 4096 / 150  # rigid gear in the test physics
     assert feedback.output_position_counts == pytest.approx(gear_counts, abs=2)
@@ -159,8 +164,9 @@ def test_fault_reset_while_the_cause_persists_faults_again(
 
 @pytest.mark.parametrize("rpm", [3000, 8200])  # 8200 rpm: the longest quick-stop ramp, 82 ms
 def test_controller_heartbeat_loss_stops_the_drive_within_150_ms(
-    master: EposMaster, sim: SimulatedEpos, clock: Any, motor: Any, rpm: int
+    any_master: EposMaster, any_sim: SimulatedEpos, clock: Any, motor: Any, rpm: int
 ) -> None:
+    master, sim = any_master, any_sim
     master.boot()
     master.drive_to(DriveState.OPERATION_ENABLED)
     for _ in range(60):

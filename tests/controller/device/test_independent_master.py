@@ -1,4 +1,4 @@
-"""canopen's own CiA 402 master (BaseNode402) drives the simulated EPOS, with the drive's default PDOs.
+"""canopen's own CiA 402 master (BaseNode402) drives each simulated drive, with its default PDOs.
 
 An independent check of the simulated node: BaseNode402 was not written against it. It reads the
 power-on PDO configuration by SDO, steps the state machine through its asynchronous RPDO1
@@ -21,15 +21,16 @@ import pytest
 from canopen.profiles.p402 import BaseNode402
 
 from controller.device import epos_objects as obj
-from controller.device.epos_objects import EposErrorCode, eds_path
+from controller.device.drive_profile import DriveProfile
+from controller.device.epos_objects import EposErrorCode
 from controller.device.sim_node import SimulatedEpos
 
 MASTER_NODE_ID = 127
 
 
 @pytest.fixture
-def realtime_sim(channel: str, motor: Any) -> Iterator[SimulatedEpos]:
-    drive = SimulatedEpos(can.Bus(interface="virtual", channel=channel), motor)
+def realtime_sim(channel: str, motor: Any, profile: DriveProfile) -> Iterator[SimulatedEpos]:
+    drive = SimulatedEpos(can.Bus(interface="virtual", channel=channel), motor, profile=profile)
     drive.start()
     stop = threading.Event()
     thread = threading.Thread(target=drive.run_realtime, args=(stop,), daemon=True)
@@ -41,10 +42,10 @@ def realtime_sim(channel: str, motor: Any) -> Iterator[SimulatedEpos]:
 
 
 @pytest.fixture
-def node402(channel: str, realtime_sim: SimulatedEpos) -> Iterator[Any]:
+def node402(channel: str, realtime_sim: SimulatedEpos, profile: DriveProfile) -> Iterator[Any]:
     network = canopen.Network()
     network.NOTIFIER_CYCLE = 0.1
-    node: Any = BaseNode402(realtime_sim.node_id, str(eds_path()))
+    node: Any = BaseNode402(realtime_sim.node_id, str(profile.eds_path()))
     node.sdo.RESPONSE_TIMEOUT = 1.0
     for name in ("TIMEOUT_SWITCH_STATE_SINGLE", "TIMEOUT_SWITCH_STATE_FINAL", "TIMEOUT_SWITCH_OP_MODE"):
         setattr(node, name, 3.0)
@@ -66,7 +67,7 @@ def _wait_for(condition: Any, timeout_s: float = 3.0) -> bool:
 
 
 def test_base_node_402_enables_runs_loses_heartbeat_and_resets(
-    node402: Any, realtime_sim: SimulatedEpos
+    node402: Any, realtime_sim: SimulatedEpos, profile: DriveProfile
 ) -> None:
     node = node402
     node.nmt.state = "PRE-OPERATIONAL"
@@ -100,7 +101,8 @@ def test_base_node_402_enables_runs_loses_heartbeat_and_resets(
     node.state = "OPERATION ENABLED"
     assert realtime_sim.status().drive_state == "operation_enabled"
 
-    step = obj.velocity_step_rpm(4096)  # 0x2008 bit 3 clear: 1 qc/ms steps
+    # The EPOS with 0x2008 bit 3 clear reports 1 qc/ms steps; the CiA 402 drive 1 rpm.
+    step = obj.velocity_step_rpm(4096) if profile.velocity_quantised_per_ms else 1.0
     assert _wait_for(lambda: abs(node.tpdo_values.get(0x606C, 0) - 1000) <= step)
     assert node.tpdo[2].wait_for_reception(1.0) is not None  # answers SYNC
     assert node.tpdo[2].is_periodic
