@@ -61,9 +61,16 @@ class LoopPlant:
 
     model: ActuatorModel
     inner_loop_bandwidth_hz: float | None = None
+    #: The drive's velocity loop feeds back the velocity as the drive measures it: averaged over this
+    #: window (the EPOS without 0x2008 bit 3: counts per 1 ms, controller.device.epos_objects), taken
+    #: as a half-window delay (first-order Pade). 0: the exact velocity of eq. 14.
+    velocity_average_s: float = 0.0
 
     def transfer_function(self) -> tuple[FloatArray, FloatArray]:
         rad_per_s_per_rpm = 1.0 / RPM_PER_RAD_PER_S
+        if self.inner_loop_bandwidth_hz is None and self.velocity_average_s > 0.0:
+            num, den = _averaged_velocity_plant(self)
+            return num * rad_per_s_per_rpm, den
         if self.inner_loop_bandwidth_hz is None:
             num, den = self.model.fixed_load_plant()
             return num * rad_per_s_per_rpm, den
@@ -73,6 +80,27 @@ class LoopPlant:
         wv = 2.0 * math.pi * fv
         k = self.model.stiffness_nm_per_rad / self.model.gear_ratio * rad_per_s_per_rpm
         return np.array([k * wv]), np.array([1.0, wv, 0.0])
+
+
+def _averaged_velocity_plant(plant: LoopPlant) -> tuple[FloatArray, FloatArray]:
+    """Eq. 14 with the velocity PI fed back M(s) omega_m, M = (1 - s tau)/(1 + s tau), tau = T/4.
+
+    tau_l / omega_d = N k_t k_s (k_p s + k_i)(1 + s tau) /
+                      (s [(J s^2 + B s + k_s)(1 + s tau) + N^2 k_t (k_p s + k_i)(1 - s tau)])
+    (rad/s in, N m out). With tau = 0 it is eq. 14 exactly.
+    """
+    m = plant.model
+    window = plant.velocity_average_s
+    if not (math.isfinite(window) and 0.0 < window <= 0.01):
+        raise ControlDesignError(f"velocity_average_s={window}: must lie in (0, 0.01] s")
+    tau = window / 4.0
+    n, ks, kt = m.gear_ratio, m.stiffness_nm_per_rad, m.torque_constant
+    pi = np.array([m.velocity_kp, m.velocity_ki])
+    lead, lag = np.array([tau, 1.0]), np.array([-tau, 1.0])
+    mech = np.array([m.inertia_kg_m2, m.damping_nm_s_per_rad, ks])
+    num = n * kt * ks * np.polymul(pi, lead)
+    den = np.polymul(np.polyadd(np.polymul(mech, lead), n * n * kt * np.polymul(pi, lag)), [1.0, 0.0])
+    return np.asarray(num / den[0], dtype=np.float64), np.asarray(den / den[0], dtype=np.float64)
 
 
 def _series(first: _Ss, second: _Ss) -> _Ss:

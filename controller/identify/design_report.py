@@ -9,8 +9,10 @@ Butterworth on the measured torque); its margins are checked against the design 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import control as ct
 import numpy as np
@@ -34,6 +36,8 @@ from controller.control.published import (
 )
 from controller.control.statespace import DiscreteStateSpace
 from controller.control.torque import HinfSource, HinfTorqueController
+from controller.control.velocity_quantisation import torque_ripple_rms_nm
+from controller.device.epos_objects import MOTOR_COUNTS_PER_REV, VELOCITY_SAMPLE_S, velocity_step_rpm
 
 FloatArray = npt.NDArray[np.float64]
 ComplexArray = npt.NDArray[np.complex128]
@@ -89,6 +93,23 @@ class DesignReport:
     k_synthesised: ComplexArray = field(default_factory=lambda: np.zeros(0, complex), repr=False)
     k_published: ComplexArray = field(default_factory=lambda: np.zeros(0, complex), repr=False)
     loops: tuple[DiscreteLoop, ...] = ()  # synthesised, published
+    #: The synthesised K with the EPOS's velocity as it measures it without 0x2008 bit 3 (averaged
+    #: over 1 ms, quantised to 1 qc/ms), and the spring torque ripple the quantisation causes.
+    synthesised_averaged_velocity: DesignCheck | None = None
+    velocity_step_rpm: float = math.nan
+    quantisation_ripple_rms_nm: float = math.nan
+
+    def _velocity_lines(self, margins: Any) -> list[str]:
+        averaged = self.synthesised_averaged_velocity
+        if averaged is None:
+            return []
+        return [
+            "with the drive's velocity as the EPOS measures it without 0x2008 bit 3 (1 ms count difference):",
+            margins("synthesised K, velocity averaged over 1 ms", averaged)
+            + ("" if averaged.stable else f" ({averaged.reason})"),
+            f"  quantisation {self.velocity_step_rpm:.2f} rpm: spring torque ripple "
+            f"{self.quantisation_ripple_rms_nm:.4f} N m rms (torque loop open)",
+        ]
 
     def text(self) -> str:
         def margins(name: str, c: DesignCheck) -> str:
@@ -107,6 +128,7 @@ class DesignReport:
                 f"discrete loop at {self.loop_rate_hz:.0f} Hz, one sample of delay, 50 Hz Butterworth:",
                 margins("synthesised K", self.synthesised),
                 margins("published K", self.published),
+                *self._velocity_lines(margins),
             ]
         )
 
@@ -140,7 +162,16 @@ def design_report(spring_number: int, loop_rate_hz: float = PUBLISHED_LOOP_RATE_
         )
         for src in (HinfSource.SYNTHESISED, HinfSource.PUBLISHED)
     )
+    averaged_plant = LoopPlant(model, velocity_average_s=VELOCITY_SAMPLE_S)
+    averaged = check_loop(
+        HinfTorqueController(dt, source=HinfSource.SYNTHESISED, spring_number=spring_number).feedback_model(),
+        averaged_plant,
+    )
+    step = velocity_step_rpm(MOTOR_COUNTS_PER_REV)
     return DesignReport(
+        synthesised_averaged_velocity=averaged,
+        velocity_step_rpm=step,
+        quantisation_ripple_rms_nm=torque_ripple_rms_nm(model, step, VELOCITY_SAMPLE_S),
         spring_number=spring_number,
         gamma=design.gamma,
         published_gamma=PUBLISHED_GAMMA,
