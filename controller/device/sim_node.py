@@ -246,6 +246,10 @@ class SimulatedEpos:
             )
         self._rpdo_pending: set[int] = set()
         self._tpdo_last: dict[int, bytes] = {}  # event-driven TPDOs: the data each sent last
+        self._event_tpdos: list[Any] = []  # enabled TPDOs of type 254/255, found at each PDO reload
+        # 0x606C's step in rpm (0: as measured), kept current by writes to 0x2008 / 0x2210.
+        self._velocity_step_rpm = 0.0
+        self._velocity_step_dirty = True
         self._pdo_dirty = True
         self._sync_count = 0
 
@@ -466,6 +470,10 @@ class SimulatedEpos:
                 if od.min is not None and value < od.min:
                     raise SdoAbortedError(ABORT_VALUE_TOO_LOW)
             self._check_against_other_objects(index, subindex, value)
+            if index == 0x2008:
+                self._update_velocity_step(misc=value)  # the callback runs before the value is stored
+            elif (index, subindex) == obj.ENCODER_PULSES_PER_REV:
+                self._update_velocity_step(pulses=value)
             if index == 0x6040:
                 new_state = apply_command(self.drive_state, value, self._controlword)
                 self._controlword = value
@@ -596,10 +604,7 @@ class SimulatedEpos:
             return
         if self._pdo_dirty:
             self._reload_pdos()
-        for tpdo in self._node.tpdo.map.values():
-            ttype = tpdo.trans_type
-            if not tpdo.enabled or ttype is None or ttype < obj.TRANSMISSION_EVENT_MANUFACTURER:
-                continue
+        for tpdo in self._event_tpdos:
             for var in tpdo.map:
                 var.set_data(self._node.get_data(var.index, var.subindex))
             data = bytes(tpdo.data)
@@ -612,6 +617,11 @@ class SimulatedEpos:
         self._node.tpdo.read()
         self._node.rpdo.read()
         self._pdo_dirty = False
+        self._event_tpdos = [
+            tpdo
+            for tpdo in self._node.tpdo.map.values()
+            if tpdo.enabled and (tpdo.trans_type or 0) >= obj.TRANSMISSION_EVENT_MANUFACTURER
+        ]
 
     def _apply_rpdo(self, rpdo: Any) -> None:
         expected = (rpdo.length + 7) // 8
@@ -637,6 +647,7 @@ class SimulatedEpos:
         for index in list(store):
             if (reset_application or 0x1000 <= index < 0x2000) and index not in (0x1001, 0x1003):
                 del store[index]
+        self._velocity_step_dirty = True  # back to the dictionary's defaults
         if reset_application:
             self._set_power(False)
             self._active_errors.clear()
@@ -848,6 +859,9 @@ class SimulatedEpos:
             top = (1 << (bits - 1)) - 1
             return max(-top - 1, min(top, round(value)))
 
+        if self._velocity_step_dirty:
+            self._velocity_step_dirty = False
+            self._update_velocity_step()
         self._store(obj.STATUSWORD, self._statusword())
         self._store(obj.POSITION_ACTUAL, clamp(self._motor_counts(), 32))
         # A frozen motor encoder also freezes the velocity the drive derives from it.
@@ -877,12 +891,17 @@ class SimulatedEpos:
     def _as_measured_rpm(self, velocity_rpm: float) -> float:
         """0x606C as the EPOS measures it: without 0x2008 bit 3, from the count difference per ms
         (steps of 1 qc/ms, 14.6 rpm at 4096 qc/rev); with it, from the pulse time (1 rpm steps)."""
-        if not self.profile.velocity_quantised_per_ms:
-            return velocity_rpm
-        if int(self._read(obj.MISCELLANEOUS_CONFIGURATION)) & obj.MISC_MEASURE_MAIN_SPEED_EXACTLY:
-            return velocity_rpm
-        step = obj.velocity_step_rpm(4 * int(self._read(obj.ENCODER_PULSES_PER_REV)))
-        return round(velocity_rpm / step) * step
+        step = self._velocity_step_rpm
+        return round(velocity_rpm / step) * step if step else velocity_rpm
+
+    def _update_velocity_step(self, *, misc: int | None = None, pulses: int | None = None) -> None:
+        step = 0.0
+        if self.profile.velocity_quantised_per_ms:
+            misc = int(self._read(obj.MISCELLANEOUS_CONFIGURATION)) if misc is None else misc
+            pulses = int(self._read(obj.ENCODER_PULSES_PER_REV)) if pulses is None else pulses
+            if not misc & obj.MISC_MEASURE_MAIN_SPEED_EXACTLY:
+                step = obj.velocity_step_rpm(4 * pulses)
+        self._velocity_step_rpm = step
 
     def _apply_link_faults(self) -> None:
         faults = LinkFaults()
