@@ -6,6 +6,7 @@ import canopen
 import pytest
 from canopen.sdo.exceptions import SdoAbortedError
 
+from controller.device import epos_objects as obj
 from controller.device.sim_node import SimulatedEpos
 
 
@@ -81,3 +82,15 @@ def test_pdo_mapping_checks(remote: canopen.RemoteNode) -> None:
     assert info.value.code == 0x06040042
     remote.sdo[0x1A00][0].raw = 2
     assert remote.sdo[0x1A00][0].raw == 2
+
+
+def test_every_epos_mode_value_is_accepted(remote: canopen.RemoteNode) -> None:
+    for mode in obj.OperationMode:  # as the EPOS accepts them, simulated or not
+        remote.sdo[0x6060].raw = int(mode)
+        assert remote.sdo[0x6061].raw == int(mode)
+
+    def write_mode(value: int) -> None:
+        remote.sdo[0x6060].raw = value
+
+    for value in (0, 2, 4, 5):  # CiA 402 values the EPOS 24/5 does not have (8, 9, 10 lie beyond 7)
+        assert _abort(lambda v=value: write_mode(v)) == 0x06090030
