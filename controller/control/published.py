@@ -14,12 +14,13 @@ import numpy as np
 import numpy.typing as npt
 
 from controller.errors import ConfigurationError
+from controller.orthosis import ORTHOSIS
 
 #: Worm gear ratio (CEP 2015 Table 3).
-GEAR_RATIO = 150.0
-#: Encoders after quadrature decoding (CEP 2015 sec. 3).
-MOTOR_ENCODER_COUNTS_PER_REV = 4096
-OUTPUT_ENCODER_COUNTS_PER_REV = 2000
+GEAR_RATIO = ORTHOSIS.gear_ratio
+#: Encoders after quadrature decoding (CEP 2015 sec. 3; controller/orthosis.py).
+MOTOR_ENCODER_COUNTS_PER_REV = ORTHOSIS.motor_counts_per_rev
+OUTPUT_ENCODER_COUNTS_PER_REV = ORTHOSIS.knee_counts_per_rev
 #: Worm-gear backlash half-width (CEP 2015 sec. 3.1: "± 0.0044 rad").
 BACKLASH_RAD = 0.0044
 #: Deflection at which the backlash-compensation lines meet the regression lines (CEP 2015 sec. 3.1).

@@ -10,6 +10,8 @@ from enum import IntEnum
 from importlib import resources
 from pathlib import Path
 
+from controller.orthosis import ORTHOSIS
+
 #: (index, subindex) of an object in the dictionary.
 ObjectAddress = tuple[int, int]
 
@@ -84,12 +86,10 @@ def velocity_step_rpm(counts_per_rev: int) -> float:
         raise ValueError(f"counts_per_rev={counts_per_rev} must be positive")
     return 60.0 / (counts_per_rev * VELOCITY_SAMPLE_S)
 
-#: Motor encoder: 1024-line magneto-resistive encoder read in quadrature (CEP 2015 Table 1).
-MOTOR_COUNTS_PER_REV = 4096
-#: Output encoder HEDS 5540: 500 lines, 2000 counts/rev in quadrature (CEP 2015).
-OUTPUT_COUNTS_PER_REV = 2000
-#: Worm gear ratio (CEP 2015).
-GEAR_RATIO = 150
+#: The orthosis's encoders and gear (controller/orthosis.py).
+MOTOR_COUNTS_PER_REV = ORTHOSIS.motor_counts_per_rev
+OUTPUT_COUNTS_PER_REV = ORTHOSIS.knee_counts_per_rev
+GEAR_RATIO = round(ORTHOSIS.gear_ratio)
 
 
 class OperationMode(IntEnum):

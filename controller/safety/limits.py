@@ -10,6 +10,7 @@ import math
 from dataclasses import dataclass, fields
 
 from controller.errors import CommandRejected
+from controller.orthosis import ORTHOSIS
 from controller.settings import (
     DEVICE_KNEE_MAX_RAD,
     DEVICE_KNEE_MIN_RAD,
@@ -19,9 +20,9 @@ from controller.settings import (
 )
 
 #: Worm gear ratio N (CEP 2015 sec. 3).
-GEAR_RATIO = 150.0
-MOTOR_COUNTS_PER_REV = 4096  # quadrature (CEP 2015 sec. 3)
-OUTPUT_COUNTS_PER_REV = 2000  # HEDS 5540, quadrature (CEP 2015 sec. 3)
+GEAR_RATIO = ORTHOSIS.gear_ratio  # controller/orthosis.py
+MOTOR_COUNTS_PER_REV = ORTHOSIS.motor_counts_per_rev
+OUTPUT_COUNTS_PER_REV = ORTHOSIS.knee_counts_per_rev
 #: Maxon RE 40 maximum speed (CEP 2015 sec. 3).
 MOTOR_MAX_SPEED_RPM = 8200.0
 #: Worm-gear backlash amplitude, rad (CEP 2015 sec. 3.1, Fig. 7d).
