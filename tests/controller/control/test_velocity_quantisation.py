@@ -35,9 +35,13 @@ def test_a_short_average_is_eq_14_and_leaves_the_margins() -> None:
 def test_table_3_velocity_loop_cannot_take_the_1_ms_count_difference() -> None:
     # Eq. 14's velocity PI (Table 3) closes the drive's loop near 2.7 kHz; half a millisecond of
     # measurement delay makes it unstable, so the published inner loop assumes the exact velocity.
+    def unstable(window_s: float, spring: int = 3) -> bool:
+        _, den = LoopPlant(actuator_model(spring), velocity_average_s=window_s).transfer_function()
+        return bool(max(np.roots(den).real) > 0.0)
+
+    assert all(unstable(0.00024, n) and not unstable(0.00023, n) for n in (1, 2, 3))  # docs/epos24.md
     plant = LoopPlant(actuator_model(3), velocity_average_s=0.001)
-    _, den = plant.transfer_function()
-    assert max(np.roots(den).real) > 0.0
+    assert unstable(0.001)
     controller = make_torque_controller(TorqueControllerKind.HINF, 1 / 200, spring_number=3)
     check = check_torque_controller(controller, plant)
     assert not check.stable
