@@ -32,6 +32,7 @@ from canopen.sdo.exceptions import SdoAbortedError
 
 from controller.device import epos_objects as obj
 from controller.device.cia402 import POWERED_STATES, DriveState, StatusBit, apply_command, statusword_bits
+from controller.device.drive_profile import EPOS24, MAX_CURRENT, MOTOR_RATED_CURRENT, DriveProfile
 from controller.device.epos_objects import EposErrorCode, OperationMode
 from controller.device.sim_bus import FaultyNetwork, LinkFaults
 from controller.device.torque_sensor import SimulatedTorqueSensor
@@ -220,6 +221,7 @@ class SimulatedEpos:
         drive_rate_hz: float = 1000.0,
         seed: int = 0,
         torque_sensor_node_id: int = 0,
+        profile: DriveProfile = EPOS24,
     ) -> None:
         if not 1 <= node_id <= 127:
             raise ConfigurationError(f"node_id={node_id} must lie in 1..127")
@@ -235,7 +237,8 @@ class SimulatedEpos:
         self.network = FaultyNetwork(bus, clock, seed)
         self.network.NOTIFIER_CYCLE = 0.1  # a short receive timeout: shutdown in 0.1 s, not 1 s
         # canopen's own annotations are partial; the node is used through its documented API only.
-        self._node: Any = cast(Any, canopen.LocalNode(node_id, str(obj.eds_path())))
+        self.profile = profile
+        self._node: Any = cast(Any, canopen.LocalNode(node_id, str(profile.eds_path())))
         self.network.add_node(self._node)
         # NMT and heartbeat run on the simulated clock here, not on canopen's wall-clock threads.
         self.network.unsubscribe(0, self._node.nmt.on_command)
@@ -246,6 +249,9 @@ class SimulatedEpos:
         self._node.add_read_callback(self._on_read)
         self._sampling_tpdos = False
         self._realtime_last_s: float | None = None  # while run_realtime runs: the last advance's time
+        # CiA 301: a node in STOPPED answers no SDO (only NMT and heartbeat): the server is gated.
+        self.network.unsubscribe(self._node.sdo.rx_cobid, self._node.sdo.on_request)
+        self.network.subscribe(self._node.sdo.rx_cobid, self._on_sdo_request)
         self.network.subscribe(0, self._on_nmt)
         self._sync_cob_id = 0x80
         self.network.subscribe(self._sync_cob_id, self._on_sync)
@@ -264,6 +270,11 @@ class SimulatedEpos:
                 self.network, torque_sensor_node_id, lambda: truth.true_spring_torque_nm
             )
         self._rpdo_pending: set[int] = set()
+        self._tpdo_last: dict[int, bytes] = {}  # event-driven TPDOs: the data each sent last
+        self._event_tpdos: list[Any] = []  # enabled TPDOs of type 254/255, found at each PDO reload
+        # 0x606C's step in rpm (0: as measured), kept current by writes to 0x2008 / 0x2210.
+        self._velocity_step_rpm = 0.0
+        self._velocity_step_dirty = True
         self._pdo_dirty = True
         self._sync_count = 0
 
@@ -323,6 +334,8 @@ class SimulatedEpos:
                 self._step_drive(step)
                 remaining -= step
             self._timers()
+            if self._event_tpdos or self._pdo_dirty:  # SYNC-only mappings skip this
+                self._send_event_tpdos()
         self.network.release_due()
 
     def run_realtime(self, stop: threading.Event, period_s: float = REALTIME_PERIOD_S) -> None:
@@ -488,6 +501,11 @@ class SimulatedEpos:
 
     # ------------------------------------------------------------------ bus callbacks (notifier thread)
 
+    def _on_sdo_request(self, can_id: int, data: bytearray, timestamp: float) -> None:
+        if self.nmt_state is NmtState.STOPPED:
+            return  # silence, as the drive: the client times out
+        self._node.sdo.on_request(can_id, data, timestamp)
+
     def _on_write(self, index: int, subindex: int, od: objectdictionary.ODVariable, data: bytes) -> None:
         with self._lock:
             value: Any = od.decode_raw(data)
@@ -496,14 +514,17 @@ class SimulatedEpos:
                     raise SdoAbortedError(ABORT_VALUE_TOO_HIGH)
                 if od.min is not None and value < od.min:
                     raise SdoAbortedError(ABORT_VALUE_TOO_LOW)
-            if self.nmt_state is NmtState.STOPPED:
-                raise SdoAbortedError(ABORT_DEVICE_STATE)
+            self._check_against_other_objects(index, subindex, value)
+            if index == 0x2008:
+                self._update_velocity_step(misc=value)  # the callback runs before the value is stored
+            elif (index, subindex) == obj.ENCODER_PULSES_PER_REV:
+                self._update_velocity_step(pulses=value)
             if index == 0x6040:
                 new_state = apply_command(self.drive_state, value, self._controlword)
                 self._controlword = value
                 self._enter(new_state)
             elif index == 0x6060:
-                if value not in (OperationMode.VELOCITY, OperationMode.PROFILE_VELOCITY):
+                if value not in self.profile.mode_values:
                     raise SdoAbortedError(ABORT_VALUE_RANGE)
                 self._store(obj.MODES_OF_OPERATION_DISPLAY, value)
             elif index == 0x1016 and subindex == 1:
@@ -525,6 +546,23 @@ class SimulatedEpos:
             ):
                 self._check_pdo_write(index, subindex, value)
                 self._pdo_dirty = True
+
+    def _check_against_other_objects(self, index: int, subindex: int, value: int) -> None:
+        """Limits the EPOS checks at write against other objects (docs/epos24.md)."""
+        if index in (0x206B, 0x60FF) and abs(value) > int(self._read(obj.MAX_PROFILE_VELOCITY)):
+            raise SdoAbortedError(ABORT_VALUE_TOO_HIGH)
+        if (index, subindex) == obj.OUTPUT_CURRENT_LIMIT and value > 2 * int(
+            self._read(obj.CONTINUOUS_CURRENT_LIMIT)
+        ):
+            raise SdoAbortedError(ABORT_VALUE_TOO_HIGH)
+
+    def _read_optional(self, address: obj.ObjectAddress, default: int) -> int:
+        """An object this dictionary may lack (epos24.eds has no 0x605A / 0x6007): the drive's fixed
+        behaviour then."""
+        try:
+            return int(self._read(address))
+        except KeyError:
+            return default
 
     def _check_pdo_write(self, index: int, subindex: int, value: int) -> None:
         """CiA 301: the mapping may change only while the PDO is disabled; entries must be mappable."""
@@ -555,7 +593,10 @@ class SimulatedEpos:
             return
         with self._lock:
             if command == 0x01:
+                if self.nmt_state is NmtState.OPERATIONAL:
+                    return  # CiA 301: start while operational changes nothing (no PDO reload)
                 self._reload_pdos()
+                self._tpdo_last.clear()
                 self._set_nmt(NmtState.OPERATIONAL)
             elif command == 0x02:
                 self._leave_operational()
@@ -577,7 +618,13 @@ class SimulatedEpos:
 
     def _on_rpdo(self, pdo_map: Any) -> None:
         with self._lock:
-            self._rpdo_pending.add(id(pdo_map))
+            if self.nmt_state is not NmtState.OPERATIONAL or not pdo_map.enabled:
+                return  # CiA 301: PDOs only in OPERATIONAL
+            ttype = pdo_map.trans_type
+            if ttype is not None and ttype >= obj.TRANSMISSION_EVENT_MANUFACTURER:
+                self._apply_rpdo(pdo_map)  # asynchronous: acts on receipt
+            else:
+                self._rpdo_pending.add(id(pdo_map))
 
     def _on_sync(self, can_id: int, data: bytearray, timestamp: float) -> None:
         with self._lock:
@@ -608,15 +655,42 @@ class SimulatedEpos:
             if self._torque_sensor is not None:
                 self._torque_sensor.on_sync()
 
+    def _send_event_tpdos(self) -> None:
+        """Transmission type 254/255: a TPDO goes out when its mapped data change (CiA 301 7.2.2)."""
+        if self.nmt_state is not NmtState.OPERATIONAL:
+            return
+        if self._pdo_dirty:
+            self._reload_pdos()
+        if not self._event_tpdos:
+            return
+        self._publish_objects()  # the comparison is with the present values
+        self._sampling_tpdos = True
+        try:
+            for tpdo in self._event_tpdos:
+                for var in tpdo.map:
+                    var.set_data(self._node.get_data(var.index, var.subindex))
+                data = bytes(tpdo.data)
+                if self._tpdo_last.get(id(tpdo)) != data:
+                    self._tpdo_last[id(tpdo)] = data
+                    tpdo.transmit()
+        finally:
+            self._sampling_tpdos = False
+
     def _reload_pdos(self) -> None:
         """Read the PDO configuration from the dictionary (after SDO changes) and subscribe RPDOs."""
         self._node.tpdo.read()
         self._node.rpdo.read()
         self._pdo_dirty = False
+        self._event_tpdos = [
+            tpdo
+            for tpdo in self._node.tpdo.map.values()
+            if tpdo.enabled and (tpdo.trans_type or 0) >= obj.TRANSMISSION_EVENT_MANUFACTURER
+        ]
 
     def _apply_rpdo(self, rpdo: Any) -> None:
         expected = (rpdo.length + 7) // 8
-        if len(rpdo.data) < expected:
+        if len(rpdo.data) != expected:
+            # Shorter or longer than its mapping: the PDO is not applied (EPOS "CAN PDO length error").
             self._raise_error(EposErrorCode.CAN_PDO_LENGTH)
             return
         for var in rpdo.map:
@@ -637,12 +711,13 @@ class SimulatedEpos:
         for index in list(store):
             if (reset_application or 0x1000 <= index < 0x2000) and index not in (0x1001, 0x1003):
                 del store[index]
+        self._velocity_step_dirty = True  # back to the dictionary's defaults
         if reset_application:
             self._set_power(False)
             self._active_errors.clear()
             self._controlword = 0
             self.drive_state = DriveState.SWITCH_ON_DISABLED
-            self._store(obj.MODES_OF_OPERATION_DISPLAY, int(OperationMode.VELOCITY))
+            self._store(obj.MODES_OF_OPERATION_DISPLAY, self.profile.velocity_mode)
         self.network.unsubscribe(self._sync_cob_id, self._on_sync)
         self._sync_cob_id = 0x80
         self.network.subscribe(self._sync_cob_id, self._on_sync)
@@ -651,6 +726,7 @@ class SimulatedEpos:
         self._pdo_dirty = True
         self._sync_count = 0
         self._rpdo_pending.clear()
+        self._tpdo_last.clear()
         self.nmt_state = NmtState.INITIALISING
         self.network.send_message(0x700 + self.node_id, bytes([0]))
         self.nmt_state = NmtState.PRE_OPERATIONAL
@@ -689,7 +765,7 @@ class SimulatedEpos:
         # 0x6007 abort connection option code: what the drive does when its master goes away.
         if self.drive_state is not DriveState.OPERATION_ENABLED:
             return
-        option = int(self._read(obj.ABORT_CONNECTION_OPTION_CODE))
+        option = self._read_optional(obj.ABORT_CONNECTION_OPTION_CODE, 1)
         if option == 1:
             self._raise_error(EposErrorCode.CAN_LIFE_GUARD)
         elif option == 2:
@@ -754,10 +830,7 @@ class SimulatedEpos:
             self._physics.set_power_stage(on)
             if on and isinstance(self._physics, CurrentLimitedPhysics):
                 # Like the EPOS current controller: continuous limit 0x6410.1, output limit 0x6410.2.
-                self._physics.set_current_limit_a(
-                    self._read(obj.CONTINUOUS_CURRENT_LIMIT) / 1000.0,
-                    self._read(obj.OUTPUT_CURRENT_LIMIT) / 1000.0,
-                )
+                self._physics.set_current_limit_a(self._continuous_limit_a(), self._output_limit_a())
 
     def _statusword(self) -> int:
         word = statusword_bits(self.drive_state) | StatusBit.REMOTE
@@ -778,7 +851,9 @@ class SimulatedEpos:
         self._limited = False
         if state is DriveState.OPERATION_ENABLED:
             mode = int(self._read(obj.MODES_OF_OPERATION_DISPLAY))
-            if mode == OperationMode.PROFILE_VELOCITY:
+            if mode == self.profile.velocity_mode:
+                demand = float(self._read(self.profile.velocity_setpoint))
+            elif mode == OperationMode.PROFILE_VELOCITY:
                 target = float(self._read(obj.TARGET_VELOCITY))
                 rising = abs(target) > abs(self._demand_rpm)
                 rate = float(self._read(obj.PROFILE_ACCELERATION if rising else obj.PROFILE_DECELERATION))
@@ -786,7 +861,7 @@ class SimulatedEpos:
                     target = 0.0
                 demand = self._ramp(target, rate, dt_s)
             else:
-                demand = float(self._read(obj.VELOCITY_MODE_SETTING))
+                demand = 0.0  # accepted like the drive, but not simulated: the motor is held at rest
             if abs(demand) > limit_rpm:
                 self._limited = True
                 demand = limit_rpm if demand > 0 else -limit_rpm
@@ -796,7 +871,7 @@ class SimulatedEpos:
             if self._demand_rpm == 0.0:
                 if state is DriveState.FAULT_REACTION_ACTIVE:
                     self._enter(DriveState.FAULT)
-                elif int(self._read(obj.QUICK_STOP_OPTION_CODE)) in (1, 2, 3, 4):
+                elif self._read_optional(obj.QUICK_STOP_OPTION_CODE, 2) in (1, 2, 3, 4):
                     self._enter(DriveState.SWITCH_ON_DISABLED)
         if self._power_on:
             self._physics.set_target_velocity_rpm(self._demand_rpm)
@@ -810,7 +885,7 @@ class SimulatedEpos:
     def _supervise_current(self, dt_s: float) -> None:
         # The current controller holds the current at the output limit; the over-current error is
         # the hardware protection beyond it (a short, or a current controller that lost control).
-        peak_a = OVER_CURRENT_FACTOR * self._read(obj.OUTPUT_CURRENT_LIMIT) / 1000.0
+        peak_a = OVER_CURRENT_FACTOR * self._output_limit_a()
         if self._power_on and abs(self._physics.current_a) > peak_a:
             self._over_current_s += dt_s
             if self._over_current_s >= OVER_CURRENT_TRIP_S:
@@ -820,7 +895,7 @@ class SimulatedEpos:
 
     def _current_a(self) -> float:
         if SimFault.OVER_CURRENT in self._faults and self._power_on:
-            return 2.0 * OVER_CURRENT_FACTOR * float(self._read(obj.OUTPUT_CURRENT_LIMIT)) / 1000.0
+            return 2.0 * OVER_CURRENT_FACTOR * self._output_limit_a()
         return float(self._physics.current_a) if self._power_on else 0.0
 
     def _motor_counts(self) -> int:
@@ -848,16 +923,49 @@ class SimulatedEpos:
             top = (1 << (bits - 1)) - 1
             return max(-top - 1, min(top, round(value)))
 
+        if self._velocity_step_dirty:
+            self._velocity_step_dirty = False
+            self._update_velocity_step()
         self._store(obj.STATUSWORD, self._statusword())
         self._store(obj.POSITION_ACTUAL, clamp(self._motor_counts(), 32))
         # A frozen motor encoder also freezes the velocity the drive derives from it.
         velocity = 0.0 if self._frozen_motor is not None else self._physics.motor_velocity_rpm
-        self._store(obj.VELOCITY_ACTUAL, clamp(velocity, 32))
+        self._store(obj.VELOCITY_ACTUAL, clamp(self._as_measured_rpm(velocity), 32))
         self._store(obj.VELOCITY_DEMAND, clamp(self._demand_rpm, 32))
-        self._store(obj.CURRENT_ACTUAL, clamp(self._current_a() * 1000.0, 16))
-        self._store(obj.OUTPUT_ENCODER_OBJECT, clamp(self._output_counts(), 32))
-        self._store(obj.CURRENT_ACTUAL_AVERAGED, clamp(self._current_avg_a * 1000.0, 16))
-        self._store(obj.VELOCITY_ACTUAL_AVERAGED, clamp(self._velocity_avg_rpm, 32))
+        profile = self.profile
+        per_mille = profile.current_in_per_mille
+        current_scale = 1e6 / float(self._read(MOTOR_RATED_CURRENT)) if per_mille else 1000.0
+        self._store(obj.CURRENT_ACTUAL, clamp(self._current_a() * current_scale, 16))
+        self._store(profile.knee_encoder, clamp(self._output_counts(), 32))
+        if not profile.current_in_per_mille:  # maxon's averaged objects
+            self._store(obj.CURRENT_ACTUAL_AVERAGED, clamp(self._current_avg_a * 1000.0, 16))
+            self._store(obj.VELOCITY_ACTUAL_AVERAGED, clamp(self._velocity_avg_rpm, 32))
+
+    def _continuous_limit_a(self) -> float:
+        if self.profile.current_in_per_mille:
+            return float(self._read(MOTOR_RATED_CURRENT)) / 1000.0
+        return float(self._read(obj.CONTINUOUS_CURRENT_LIMIT)) / 1000.0
+
+    def _output_limit_a(self) -> float:
+        """The current controller's limit: 0x6410:02 (EPOS) or 0x6073 per mille of 0x6075 (CiA 402)."""
+        if self.profile.current_in_per_mille:
+            return float(self._read(MAX_CURRENT)) * float(self._read(MOTOR_RATED_CURRENT)) / 1e6
+        return float(self._read(obj.OUTPUT_CURRENT_LIMIT)) / 1000.0
+
+    def _as_measured_rpm(self, velocity_rpm: float) -> float:
+        """0x606C as the EPOS measures it: without 0x2008 bit 3, from the count difference per ms
+        (steps of 1 qc/ms, 14.6 rpm at 4096 qc/rev); with it, from the pulse time (1 rpm steps)."""
+        step = self._velocity_step_rpm
+        return round(velocity_rpm / step) * step if step else velocity_rpm
+
+    def _update_velocity_step(self, *, misc: int | None = None, pulses: int | None = None) -> None:
+        step = 0.0
+        if self.profile.velocity_quantised_per_ms:
+            misc = int(self._read(obj.MISCELLANEOUS_CONFIGURATION)) if misc is None else misc
+            pulses = int(self._read(obj.ENCODER_PULSES_PER_REV)) if pulses is None else pulses
+            if not misc & obj.MISC_MEASURE_MAIN_SPEED_EXACTLY:
+                step = obj.velocity_step_rpm(4 * pulses)
+        self._velocity_step_rpm = step
 
     def _apply_link_faults(self) -> None:
         faults = LinkFaults()

@@ -9,6 +9,8 @@ from typing import Any
 
 import can
 import pytest
+from canopen import objectdictionary
+from canopen.sdo.exceptions import SdoAbortedError
 
 from controller.device import epos_objects as obj
 from controller.device.cia402 import DriveState, decode_statusword
@@ -34,10 +36,11 @@ def tick(master: EposMaster, sim: SimulatedEpos, clock: Any, target: DriveState,
     return feedback
 
 
-def test_boot_writes_and_verifies_the_configuration(master: EposMaster, sim: SimulatedEpos) -> None:
+def test_boot_writes_and_verifies_the_configuration(any_master: EposMaster, any_sim: SimulatedEpos) -> None:
+    master, sim = any_master, any_sim
     config = DriveConfiguration()
     master.boot()
-    for address, value, _ in config.parameters():
+    for address, value, _ in config.parameters(master.profile):
         assert sim.value(address) == value
     assert sim.value(obj.CONSUMER_HEARTBEAT_1) == (127 << 16) | 50
     master.sync()
@@ -77,7 +80,10 @@ def test_configuration_is_validated() -> None:
         DriveConfiguration(consumer_heartbeat_ms=10, controller_heartbeat_ms=10)
 
 
-def test_enable_run_and_quick_stop(master: EposMaster, sim: SimulatedEpos, clock: Any, motor: Any) -> None:
+def test_enable_run_and_quick_stop(
+    any_master: EposMaster, any_sim: SimulatedEpos, clock: Any, motor: Any
+) -> None:
+    master, sim = any_master, any_sim  # the EPOS 24/5 and the generic CiA 402 drive
     master.boot()
     assert master.drive_to(DriveState.OPERATION_ENABLED) is DriveState.OPERATION_ENABLED
     for _ in range(40):
@@ -85,6 +91,7 @@ def test_enable_run_and_quick_stop(master: EposMaster, sim: SimulatedEpos, clock
     assert feedback.fresh
     assert feedback.motor_velocity_rpm == pytest.approx(1500, abs=5)
     assert feedback.current_ma > 0
+    assert feedback.current_ma == pytest.approx(motor.current * 1000, abs=6)  # in mA on both drives
     assert feedback.motor_position_counts > 0
     gear_counts = feedback.motor_position_counts * 2000 / 4096 / 150  # rigid gear in the test physics
     assert feedback.output_position_counts == pytest.approx(gear_counts, abs=2)
@@ -157,8 +164,9 @@ def test_fault_reset_while_the_cause_persists_faults_again(
 
 @pytest.mark.parametrize("rpm", [3000, 8200])  # 8200 rpm: the longest quick-stop ramp, 82 ms
 def test_controller_heartbeat_loss_stops_the_drive_within_150_ms(
-    master: EposMaster, sim: SimulatedEpos, clock: Any, motor: Any, rpm: int
+    any_master: EposMaster, any_sim: SimulatedEpos, clock: Any, motor: Any, rpm: int
 ) -> None:
+    master, sim = any_master, any_sim
     master.boot()
     master.drive_to(DriveState.OPERATION_ENABLED)
     for _ in range(60):
@@ -318,3 +326,40 @@ def test_a_quick_stop_is_never_followed_by_an_older_command(
         assert _tick_frames(listener) == [quick_stop, (0x080, b"")]
     finally:
         listener.shutdown()
+
+
+def test_optional_objects_the_drive_lacks_are_skipped_and_the_others_written(
+    master: EposMaster, sim: SimulatedEpos
+) -> None:
+    master.boot()  # the simulated EPOS 24/5 has no 0x1006, 0x605A, 0x6007
+    assert master.skipped_parameters == (
+        "0x1006:00 communication cycle period",
+        "0x605A:00 quick stop option code",
+        "0x6007:00 abort connection option code",
+    )
+    assert sim.value(obj.MISCELLANEOUS_CONFIGURATION) & obj.MISC_MEASURE_MAIN_SPEED_EXACTLY
+
+
+def test_an_optional_object_the_drive_has_is_written_and_read_back(
+    master: EposMaster, sim: SimulatedEpos
+) -> None:
+    var = objectdictionary.ODVariable("Quick stop option code", 0x605A, 0)
+    var.data_type = objectdictionary.INTEGER16
+    var.access_type = "rw"
+    var.default = 0
+    sim.node.object_dictionary.add_object(var)
+    master.boot()
+    assert sim.value(obj.QUICK_STOP_OPTION_CODE) == 2
+    assert "0x605A:00 quick stop option code" not in master.skipped_parameters
+
+
+def test_an_optional_object_refused_otherwise_fails_the_boot(master: EposMaster, sim: SimulatedEpos) -> None:
+    def refusing_read(index: int, subindex: int, od: Any) -> int | None:
+        if index == 0x2008:
+            raise SdoAbortedError(0x08000020)  # "cannot be transferred": not an absent object
+        return None
+
+    sim.node.add_read_callback(refusing_read)
+    with pytest.raises(DriveConfigurationMismatch, match=r"0x2008:00 .*SDO abort 0x08000020"):
+        master.boot()
+    assert sim.drive_state is DriveState.SWITCH_ON_DISABLED
