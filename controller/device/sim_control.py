@@ -13,17 +13,21 @@ import zmq
 
 from controller.device.sim_node import SimFault
 from controller.errors import CommandRejected, ConfigurationError, DriveTimeout
+from controller.link.keys import LinkKeys, load_keys
 from controller.modes import PatientBehaviour
 from controller.plant.patient import ImposedMotion, motion_to_wire
 
 
 class SimControlClient:
-    def __init__(self, endpoint: str, *, timeout_s: float = 1.0) -> None:
+    """A client of the simulator's control endpoint, with Genu's link keys (controller/link/keys.py)."""
+
+    def __init__(self, endpoint: str, *, timeout_s: float = 1.0, keys: LinkKeys | None = None) -> None:
         if not endpoint.startswith(("tcp://127.", "tcp://localhost:", "ipc://", "inproc://")):
             raise ConfigurationError(f"endpoint={endpoint!r}: the simulator listens on loopback only")
         if not 0.0 < timeout_s <= 10.0:
             raise ConfigurationError(f"timeout_s={timeout_s} must lie in (0, 10] s")
         self.endpoint = endpoint
+        self._keys = keys if keys is not None else load_keys()
         self._timeout_ms = round(timeout_s * 1000.0)
 
     def status(self) -> dict[str, Any]:
@@ -61,6 +65,7 @@ class SimControlClient:
         sock.setsockopt(zmq.LINGER, 0)
         sock.setsockopt(zmq.RCVTIMEO, self._timeout_ms)
         sock.setsockopt(zmq.SNDTIMEO, self._timeout_ms)
+        self._keys.connect(sock)
         try:
             sock.connect(self.endpoint)
             sock.send(msgpack.packb(request))

@@ -32,9 +32,11 @@ import can
 import msgpack
 import zmq
 from can_remote.server import RemoteServer
+from zmq.auth.thread import ThreadAuthenticator
 
 from controller.device.sim_node import SimFault, SimulatedEpos
 from controller.errors import CommandRejected, ConfigurationError
+from controller.link.keys import load_keys
 from controller.loop.realtime import RealtimeOptions, RealtimeSession, notifier_threads
 from controller.modes import PatientBehaviour
 from controller.plant.interface import DrivePhysics
@@ -130,6 +132,26 @@ def _enum(kind: type[E], value: Any, field: str) -> E:
     except ValueError as exc:
         allowed = ", ".join(member.value for member in kind)
         raise CommandRejected(f"{field}={value!r} is not one of {allowed}", field=field) from exc
+
+
+def control_socket(
+    context: zmq.Context[zmq.Socket[bytes]], endpoint: str
+) -> tuple[zmq.Socket[bytes], ThreadAuthenticator]:
+    """The trainee endpoint, bound: a CURVE server like the controller's link, so that only Genu's
+    clients (controller/link/keys.py) select patients or inject faults. Stop the authenticator
+    after closing the socket."""
+    keys = load_keys()
+    auth = keys.authenticator(context)
+    socket = context.socket(zmq.REP)
+    socket.setsockopt(zmq.LINGER, 0)
+    keys.serve(socket)
+    try:
+        socket.bind(endpoint)
+    except zmq.ZMQError as exc:
+        socket.close()
+        auth.stop()
+        raise ConfigurationError(f"--control-endpoint={endpoint!r}: cannot bind ({exc})") from exc
+    return socket, auth
 
 
 def _serve_control(sim: SimulatedEpos, socket: zmq.Socket[bytes], stop: threading.Event) -> None:
@@ -229,15 +251,10 @@ def _run(
     server_thread = threading.Thread(target=serve_when_raised, name="can-remote", daemon=True)
     server_thread.start()
     context = zmq.Context()
-    socket = context.socket(zmq.REP)
-    socket.setsockopt(zmq.LINGER, 0)
+    socket, auth = control_socket(context, endpoint)
     sim: SimulatedEpos | None = None
     drive_thread: threading.Thread | None = None
     try:
-        try:
-            socket.bind(endpoint)
-        except zmq.ZMQError as exc:
-            raise ConfigurationError(f"--control-endpoint={endpoint!r}: cannot bind ({exc})") from exc
         sim = SimulatedEpos(
             can.Bus(interface="virtual", channel=settings.channel),
             physics,
@@ -267,7 +284,8 @@ def _run(
                 fifo_priority=SIM_CONTROL_FIFO_PRIORITY,
                 companion_fifo_priority=SIM_FIFO_PRIORITY,
             ),
-            [drive_thread, server_thread, *notifier_threads(sim.network.notifier)],
+            [drive_thread, server_thread, *notifier_threads(sim.network.notifier)]
+            + ([auth.thread] if auth.thread is not None else []),
         )
         priority.enter()
         serve.set()
@@ -283,6 +301,7 @@ def _run(
         if drive_thread is not None:
             drive_thread.join(timeout=2.0)
         socket.close()
+        auth.stop()
         context.term()
         server.shutdown()
         server.server_close()

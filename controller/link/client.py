@@ -22,6 +22,7 @@ import zmq
 from controller.errors import CommandRejected
 from controller.link import codec
 from controller.link.endpoints import LinkEndpoints
+from controller.link.keys import LinkKeys, load_keys
 from controller.link.messages import CommandKind, Reply
 from controller.settings import ControllerSettings
 
@@ -37,9 +38,10 @@ def _check_timeout(timeout_s: float) -> int:
 class _LazyPirate:
     """One REQ socket that is thrown away and replaced after every timeout."""
 
-    def __init__(self, ctx: zmq.Context[zmq.Socket[bytes]], endpoint: str) -> None:
+    def __init__(self, ctx: zmq.Context[zmq.Socket[bytes]], endpoint: str, keys: LinkKeys) -> None:
         self._ctx = ctx
         self.endpoint = endpoint
+        self._keys = keys
         self._socket: zmq.Socket[bytes] | None = None
         self.lock = threading.Lock()
         self.resets = 0
@@ -48,6 +50,7 @@ class _LazyPirate:
         if self._socket is None:
             sock = self._ctx.socket(zmq.REQ)
             sock.setsockopt(zmq.LINGER, 0)
+            self._keys.connect(sock)
             sock.connect(self.endpoint)
             self._socket = sock
         return self._socket
@@ -75,15 +78,20 @@ class LinkClient:
     """The backend's end of the command and estop sockets (connect side)."""
 
     def __init__(
-        self, endpoints: LinkEndpoints, *, context: zmq.Context[zmq.Socket[bytes]] | None = None
+        self,
+        endpoints: LinkEndpoints,
+        *,
+        context: zmq.Context[zmq.Socket[bytes]] | None = None,
+        keys: LinkKeys | None = None,
     ) -> None:
         self.endpoints = endpoints
+        self.keys = keys if keys is not None else load_keys()
         # The process-wide context by default, never terminated here: a private context that became
         # garbage with a socket still open would block the collector (and so a tick) in term().
         self._own_context = False
         self._ctx: zmq.Context[zmq.Socket[bytes]] = context if context is not None else zmq.Context.instance()
-        self._commands = _LazyPirate(self._ctx, endpoints.command)
-        self._estop = _LazyPirate(self._ctx, endpoints.estop)
+        self._commands = _LazyPirate(self._ctx, endpoints.command, self.keys)
+        self._estop = _LazyPirate(self._ctx, endpoints.estop, self.keys)
         self._ids = itertools.count(1)
         self._closed = False
 

@@ -42,6 +42,7 @@ import zmq
 from controller.errors import CommandRejected, ConfigurationError, GenuError
 from controller.link import codec
 from controller.link.endpoints import SETTING_OF, LinkEndpoints
+from controller.link.keys import LinkKeys, load_keys
 from controller.link.messages import CommandKind, Reply, TelemetrySample
 from controller.link.ring import DEFAULT_CAPACITY, TelemetryRing
 from controller.settings import ControllerSettings
@@ -191,6 +192,7 @@ class LinkServer:
         max_commands_per_poll: int = 4,
         telemetry_hwm_messages: int = 2000,
         context: zmq.Context[zmq.Socket[bytes]] | None = None,
+        keys: LinkKeys | None = None,
     ) -> None:
         if not 1 <= batch_samples <= 100:
             raise ValueError(f"batch_samples={batch_samples} must lie in [1, 100]")
@@ -231,11 +233,17 @@ class LinkServer:
         self._estop_queue: collections.deque[tuple[str, bool]] = collections.deque(maxlen=64)
         self.dropped_messages = 0
         self._closed = False
+        # Every socket is a CURVE server; the ZAP handler admits only Genu's client keys
+        # (controller/link/keys.py). Nobody else gets a command, a stop or a sample through.
+        self.keys = keys if keys is not None else load_keys()
+        self._auth = self.keys.authenticator(self._ctx)
 
         self._command = self._ctx.socket(zmq.ROUTER)
         self._telemetry = self._ctx.socket(zmq.PUB)
         estop = self._ctx.socket(zmq.ROUTER)
         try:
+            for sock in (self._command, self._telemetry, estop):
+                self.keys.serve(sock)
             for sock in (self._command, estop):
                 sock.setsockopt(zmq.LINGER, 0)
                 sock.setsockopt(zmq.MAXMSGSIZE, codec.MAX_MESSAGE_BYTES)
@@ -256,6 +264,7 @@ class LinkServer:
         except (zmq.ZMQError, ConfigurationError):
             for sock in (self._command, self._telemetry, estop):
                 sock.close(linger=0)
+            self._auth.stop()
             if self._own_context:
                 self._ctx.term()
             os.close(self._wake_read)
@@ -268,8 +277,10 @@ class LinkServer:
 
     @property
     def threads(self) -> tuple[threading.Thread, ...]:
-        """The server's own Python threads (estop listener, link thread), to run at real-time priority."""
-        return (self._listener, self._worker)
+        """The server's own Python threads (estop listener, link thread, ZAP handler), to run at
+        real-time priority."""
+        zap = self._auth.thread
+        return (self._listener, self._worker) if zap is None else (self._listener, self._worker, zap)
 
     @classmethod
     def from_settings(cls, settings: ControllerSettings, **options: Any) -> LinkServer:
@@ -558,6 +569,7 @@ class LinkServer:
         self._listener.join(timeout=2.0)
         self._command.close(linger=0)
         self._telemetry.close(linger=0)
+        self._auth.stop()
         if self._own_context:
             self._ctx.term()
         os.close(self._wake_read)

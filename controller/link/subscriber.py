@@ -21,6 +21,7 @@ import zmq
 
 from controller.link import codec
 from controller.link.client import LinkClient
+from controller.link.keys import LinkKeys, load_keys
 from controller.link.messages import CommandKind, TelemetrySample
 
 log = logging.getLogger(__name__)
@@ -41,6 +42,7 @@ class TelemetrySubscriber:
         receive_hwm_messages: int = 20_000,
         max_messages_per_receive: int = 2000,
         context: zmq.Context[zmq.Socket[bytes]] | None = None,
+        keys: LinkKeys | None = None,
     ) -> None:
         if expect_seq is not None and expect_seq < 0:
             raise ValueError(f"expect_seq={expect_seq} must not be negative")
@@ -52,6 +54,7 @@ class TelemetrySubscriber:
         self._socket.setsockopt(zmq.LINGER, 0)
         self._socket.setsockopt(zmq.RCVHWM, receive_hwm_messages)
         self._socket.setsockopt(zmq.SUBSCRIBE, b"")
+        (keys if keys is not None else load_keys()).connect(self._socket)
         self._socket.connect(endpoint)
         self.max_messages_per_receive = max_messages_per_receive
         self._expected: int | None = expect_seq

@@ -15,7 +15,7 @@ import zmq
 from backend.app import create_app
 from backend.context import Role, Services
 from controller.device.sim_node import SimulatedEpos
-from controller.device.sim_process import _serve_control, default_physics
+from controller.device.sim_process import _serve_control, control_socket, default_physics
 from controller.settings import SimulatorSettings
 from tests.backend.conftest import Env, FakeClock, FakeController, settings_for
 
@@ -37,9 +37,7 @@ def sim_endpoint() -> Iterator[tuple[str, SimulatedEpos]]:
     )
     endpoint = f"tcp://127.0.0.1:{_free_port()}"
     context = zmq.Context()
-    sock = context.socket(zmq.REP)
-    sock.setsockopt(zmq.LINGER, 0)
-    sock.bind(endpoint)
+    sock, auth = control_socket(context, endpoint)
     stop = threading.Event()
     thread = threading.Thread(target=_serve_control, args=(sim, sock, stop), daemon=True)
     thread.start()
@@ -49,6 +47,7 @@ def sim_endpoint() -> Iterator[tuple[str, SimulatedEpos]]:
         stop.set()
         thread.join(timeout=2.0)
         sock.close()
+        auth.stop()
         context.term()
         sim.close()
 

@@ -14,6 +14,8 @@ from typing import Any
 import msgpack
 import zmq
 
+from controller.link.keys import load_keys
+
 
 @dataclass(frozen=True)
 class SimReading:
@@ -28,6 +30,7 @@ class SimWatch:
     def __init__(self, endpoint: str, timeout_s: float = 1.0) -> None:
         self._ctx: Any = zmq.Context()
         self._sock: Any = self._ctx.socket(zmq.REQ)
+        load_keys().connect(self._sock)
         self._sock.setsockopt(zmq.LINGER, 0)
         self._sock.setsockopt(zmq.RCVTIMEO, round(timeout_s * 1000))
         self._sock.connect(endpoint)

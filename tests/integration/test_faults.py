@@ -26,6 +26,7 @@ import zmq
 from controller.device.cia402 import POWERED_STATES, Command, DriveState, decode_statusword
 from controller.device.sim_node import SimFault
 from controller.link import codec
+from controller.link.keys import load_keys
 from controller.link.messages import CommandKind, Reply, TelemetrySample
 from controller.link.subscriber import TelemetrySubscriber
 from controller.modes import PatientBehaviour
@@ -362,6 +363,7 @@ def test_ten_thousand_bad_commands_are_refused_with_reasons_and_never_reach_the_
             _assist(o, {"kind": "sine", "amplitude_nm": 6.0, "frequency_hz": 0.5}, 2.0)
             ctx: Any = zmq.Context()
             dealer: Any = ctx.socket(zmq.DEALER)
+            load_keys().connect(dealer)
             dealer.setsockopt(zmq.LINGER, 0)
             dealer.connect(o.endpoints.command)
             t0 = time.monotonic()
@@ -385,6 +387,7 @@ def test_ten_thousand_bad_commands_are_refused_with_reasons_and_never_reach_the_
                 alive_after_commands = o.ok(CommandKind.STATUS).data
                 # Garbled bytes on the emergency-stop socket: any message there is a stop request.
                 estop: Any = ctx.socket(zmq.DEALER)
+                load_keys().connect(estop)
                 estop.setsockopt(zmq.LINGER, 0)
                 estop.connect(o.endpoints.estop)
                 for _ in range(200):

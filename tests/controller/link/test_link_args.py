@@ -11,6 +11,7 @@ import zmq
 
 from controller.errors import CommandRejected
 from controller.link import LinkServer, Reply, args
+from controller.link.keys import load_keys
 from controller.modes import ControlMode
 
 
@@ -51,6 +52,7 @@ def test_every_message_on_the_estop_socket_is_acknowledged(server: LinkServer) -
     server.on_estop = stops.append
     rng = random.Random(11)
     dealer = zmq.Context.instance().socket(zmq.DEALER)
+    load_keys().connect(dealer)
     dealer.setsockopt(zmq.LINGER, 0)
     dealer.connect(server.endpoints.estop)
     n = 300

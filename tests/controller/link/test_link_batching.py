@@ -13,6 +13,7 @@ import pytest
 import zmq
 
 from controller.link import LinkEndpoints, LinkServer, TelemetrySample, codec
+from controller.link.keys import load_keys
 from tests.controller.link.conftest import make_sample
 
 
@@ -28,6 +29,7 @@ class _Wire:
     def __init__(self, server: LinkServer) -> None:
         self._server = server
         self._sock = zmq.Context.instance().socket(zmq.SUB)
+        load_keys().connect(self._sock)
         self._sock.setsockopt(zmq.LINGER, 0)
         self._sock.setsockopt(zmq.SUBSCRIBE, b"")
         self._sock.connect(server.endpoints.telemetry)

@@ -15,6 +15,7 @@ import zmq
 
 from controller.errors import CommandRejected, ConfigurationError
 from controller.link import CommandKind, LinkClient, LinkEndpoints, LinkServer, Reply
+from controller.link.keys import load_keys
 from controller.settings import ControllerSettings
 
 Loop = Callable[..., Any]
@@ -75,6 +76,7 @@ def test_non_finite_values_are_refused_on_both_sides(
         local = client.request(CommandKind.SET_IMPEDANCE, {"k": [1.0, value]}, timeout_s=2.0)
         ctx = zmq.Context.instance()
         raw = ctx.socket(zmq.REQ)
+        load_keys().connect(raw)
         raw.setsockopt(zmq.LINGER, 0)
         raw.connect(server.endpoints.command)
         raw.send(msgpack.packb({"id": 7, "kind": "set_impedance", "args": {"k": [1.0, value]}}))
@@ -122,6 +124,7 @@ def test_bad_client_arguments_are_refused_before_sending(server: LinkServer) -> 
 def test_at_most_a_few_commands_per_poll(server: LinkServer, handler: Any) -> None:
     ctx = zmq.Context.instance()
     dealer = ctx.socket(zmq.DEALER)
+    load_keys().connect(dealer)
     dealer.setsockopt(zmq.LINGER, 0)
     dealer.connect(server.endpoints.command)
     for i in range(10):

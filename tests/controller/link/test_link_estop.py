@@ -11,6 +11,7 @@ import msgpack
 import zmq
 
 from controller.link import CommandKind, LinkClient, LinkEndpoints, LinkServer, Reply
+from controller.link.keys import load_keys
 
 Loop = Callable[..., Any]
 
@@ -51,6 +52,7 @@ def test_estop_works_while_the_tick_handler_is_blocked(
 def test_estop_is_handled_before_queued_commands(server: LinkServer, handler: Any) -> None:
     ctx = zmq.Context.instance()
     dealer = ctx.socket(zmq.DEALER)
+    load_keys().connect(dealer)
     dealer.setsockopt(zmq.LINGER, 0)
     dealer.connect(server.endpoints.command)
     for i in range(3):
@@ -71,6 +73,7 @@ def test_unreadable_message_on_the_estop_socket_still_stops(server: LinkServer) 
     server.on_estop = stops.append
     ctx = zmq.Context.instance()
     req = ctx.socket(zmq.REQ)
+    load_keys().connect(req)
     req.setsockopt(zmq.LINGER, 0)
     req.connect(server.endpoints.estop)
     req.send(b"\xc1\xff garbage")
@@ -119,7 +122,7 @@ def test_the_link_threads_are_offered_for_real_time_priority(server: LinkServer)
     from controller.loop import RealtimeOptions, RealtimeSession
 
     threads = server.threads
-    assert [t.name for t in threads] == ["genu-estop", "genu-link"]
+    assert [t.name for t in threads] == ["genu-estop", "genu-link", "genu-zap"]
     assert all(t.is_alive() for t in threads)
     tids = [t.native_id for t in threads]
     assert None not in tids

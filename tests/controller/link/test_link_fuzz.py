@@ -11,6 +11,7 @@ import msgpack
 import zmq
 
 from controller.link import CommandKind, LinkServer, Reply
+from controller.link.keys import load_keys
 
 N_RANDOM = 3000
 
@@ -50,6 +51,7 @@ def _exchange_all(
 ) -> list[list[bytes]]:
     """Send every payload from one DEALER (as a REQ would frame it) and collect every reply."""
     dealer = zmq.Context.instance().socket(zmq.DEALER)
+    load_keys().connect(dealer)
     dealer.setsockopt(zmq.LINGER, 0)
     dealer.setsockopt(zmq.SNDHWM, 0)
     dealer.setsockopt(zmq.RCVHWM, 0)

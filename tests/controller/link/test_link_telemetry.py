@@ -9,6 +9,7 @@ from typing import Any
 import pytest
 
 from controller.link import LinkClient, LinkEndpoints, LinkServer, TelemetryRing, TelemetrySubscriber
+from controller.link.keys import load_keys
 from controller.link.messages import TelemetrySample
 
 Loop = Callable[..., Any]
@@ -167,6 +168,7 @@ def test_malformed_telemetry_is_counted_not_raised(sample: Sample) -> None:
     import zmq
 
     pub = zmq.Context.instance().socket(zmq.PUB)
+    load_keys().serve(pub)
     pub.setsockopt(zmq.LINGER, 0)
     port = pub.bind_to_random_port("tcp://127.0.0.1")
     sub = TelemetrySubscriber(f"tcp://127.0.0.1:{port}")
