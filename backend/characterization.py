@@ -15,7 +15,7 @@ from fastapi import APIRouter, HTTPException
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from backend.context import CareUser, Svc
-from backend.device import _device_kind, _may_drive, _sim_call, _simulator
+from backend.device import _device_kind, _sim_call, _simulator, _take_device
 from backend.sessions import command
 from controller.errors import ConfigurationError
 from controller.identify.controller_characterization import CharacterizationTest, TestState
@@ -128,9 +128,9 @@ def _status(svc: Svc) -> CharacterizationStatus:
 
 @router.post("/api/characterization/tests")
 def start_test(body: TestIn, user: CareUser, svc: Svc) -> CharacterizationReply:
-    _may_drive(svc, user)
+    _take_device(svc, user)
     args = body.model_dump(exclude_none=True, mode="json")
-    reply = command(svc, CommandKind.START_TEST, args)
+    reply = command(svc, CommandKind.START_TEST, args, user=user)
     svc.audit_now(user, f"device.test.{body.test.value}", "device", None)
     return CharacterizationReply(ok=True, characterization=_characterization(reply.data))
 
@@ -145,7 +145,7 @@ def test_status(user: CareUser, svc: Svc) -> CharacterizationStatus:
 def confirm_fixture(user: CareUser, svc: Svc) -> CharacterizationReply:
     """The knee is held, free or moved as the running test asks; on the simulator Genu sets the
     simulated patient first (for an imposed motion, a stiff drive along the test's profile)."""
-    _may_drive(svc, user)
+    _take_device(svc, user)
     status = _status(svc)
     pending = status.fixture
     if not pending:
@@ -158,7 +158,7 @@ def confirm_fixture(user: CareUser, svc: Svc) -> CharacterizationReply:
         else:  # an imposed motion: the simulated patient drives the knee along the test's profile
             motion = _imposed_motion(status.fixture_motion, pending)
             _sim_call(lambda: sim.impose_motion(motion))
-    reply = command(svc, CommandKind.START_TEST, {"confirm": True})
+    reply = command(svc, CommandKind.START_TEST, {"confirm": True}, user=user)
     svc.audit_now(user, f"device.test.fixture.{pending}", "device", None)
     return CharacterizationReply(ok=True, characterization=_characterization(reply.data))
 

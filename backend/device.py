@@ -1,6 +1,8 @@
 """The device screen: status, connect, enable, disable, emergency stop, fault reset, calibration,
 and the simulator's patient behaviours and faults (through the `genu sim` control endpoint named by
-GENU_SIM_CONTROL_ENDPOINT). Trainees may drive the simulated device only."""
+GENU_SIM_CONTROL_ENDPOINT). Which device it is, simulated or real, is what the controller reports
+from the drive's identity (controller/device/identity.py), never what a client says. Trainees may
+drive the simulated device only, and never during another user's session."""
 
 from __future__ import annotations
 
@@ -18,6 +20,12 @@ from backend.context import (
     Services,
     Svc,
     User,
+)
+from backend.controller_session import (
+    DEVICE_SESSION,
+    close_on_controller,
+    device_screen_session,
+    open_therapy_session,
 )
 from backend.replies import CommandOut, OkOut
 from backend.sessions import EstopIn, command, emergency_stop
@@ -166,30 +174,23 @@ class SimFaultsOut(BaseModel):
     faults_injected: list[str]
 
 
-def _known_device_kind(svc: Services) -> str | None:
-    """The device named by the connect call, else by the open session (the controller does not say)."""
-    kind = svc.extras.get("device_kind")
-    if kind:
-        return str(kind)
-    row = svc.store.query_one(
-        "SELECT device_kind FROM sessions WHERE state IN ('running', 'paused') ORDER BY id DESC LIMIT 1"
-    )
-    return None if row is None else str(row["device_kind"])
-
-
 def device_status(svc: Services) -> dict[str, Any]:
-    """STATUS from the controller (drive and safety state, fault, calibration, loop rate, limits)."""
+    """STATUS from the controller (drive and safety state, fault, calibration, loop rate, limits, and
+    the device kind it reads from the drive's identity)."""
     status = dict(STATUS_FIELDS)
-    status["device_kind"] = _known_device_kind(svc)
+    lost = svc.extras.get("controller_lost")
+    if lost:
+        status["fault_reason"] = str(lost)
     if svc.link is None:
         return status
     reply = svc.link.request(CommandKind.STATUS, None, timeout_s=svc.settings.controller_timeout_s)
     if not reply.ok:
         return status | {"fault_reason": reply.reason}
     status |= {k: reply.data[k] for k in STATUS_FIELDS if k in reply.data and k not in _OWN_FIELDS}
-    # A controller that names its device wins over what the console was told.
-    if reply.data.get("device_kind"):
-        status["device_kind"] = str(reply.data["device_kind"])
+    status["device_kind"] = reply.data.get("device_kind")
+    if lost and not status["fault"]:
+        status["fault"] = "controller_lost"  # until the clinician resets it
+        status["fault_reason"] = str(lost)
     status["connected"] = True
     status["controller_alive"] = True
     if status["device_kind"] not in {k.value for k in DeviceKind}:
@@ -203,8 +204,26 @@ def _device_kind(svc: Services) -> DeviceKind | None:
 
 
 def _may_drive(svc: Services, user: User) -> None:
-    if user.role is Role.TRAINEE and _device_kind(svc) is not DeviceKind.SIMULATED:
+    if user.role is not Role.TRAINEE:
+        return
+    if _device_kind(svc) is not DeviceKind.SIMULATED:
         raise HTTPException(status_code=403, detail="trainees may only drive the simulated device")
+    running = open_therapy_session(svc)
+    if running is not None:
+        owner = svc.store.query_one("SELECT created_by FROM sessions WHERE id = ?", (running,))
+        if owner is not None and owner["created_by"] != user.id:
+            raise HTTPException(status_code=403, detail=f"session {running} of another user is open")
+
+
+def _take_device(svc: Services, user: User) -> None:
+    """May this user act on the device, and in which controller session (the therapy session's, else
+    the device screen's)."""
+    _may_drive(svc, user)
+    if svc.link is None:
+        raise HTTPException(status_code=503, detail="controller not connected")
+    opened = device_screen_session(svc, user)
+    if not opened.ok:
+        raise HTTPException(status_code=409, detail=f"controller refused open_session: {opened.reason}")
 
 
 @router.get("/api/device/status")
@@ -214,24 +233,30 @@ def get_status(user: AnyUser, svc: Svc) -> DeviceStatus:
 
 @router.post("/api/device/connect")
 def connect(body: ConnectIn, user: CareUser, svc: Svc) -> DeviceStatus:
+    """Check that the controller drives the device the console expects; nothing is claimed."""
     if user.role is Role.TRAINEE and body.device is not DeviceKind.SIMULATED:
         raise HTTPException(status_code=403, detail="trainees may only use the simulated device")
     status = device_status(svc)
     if not status["connected"]:
         raise HTTPException(status_code=503, detail="controller not connected")
-    if status["device_kind"] not in (None, body.device.value):
-        raise HTTPException(
-            status_code=409, detail=f"the controller drives the {status['device_kind']} device"
-        )
-    svc.extras["device_kind"] = body.device.value
+    if status["device_kind"] != body.device.value:
+        said = status["device_kind"] or "an unidentified"
+        raise HTTPException(status_code=409, detail=f"the controller drives the {said} device")
     svc.audit_now(user, f"device.connect.{body.device.value}", "device", None)
-    return DeviceStatus.model_validate(status | {"device_kind": body.device.value})
+    return DeviceStatus.model_validate(status)
 
 
 def _simple(kind: CommandKind, action: str, args: dict[str, Any] | None = None):  # type: ignore[no-untyped-def]
     def endpoint(user: CareUser, svc: Svc) -> CommandOut:
-        _may_drive(svc, user)
-        reply = command(svc, kind, args)
+        if kind is CommandKind.DISABLE:
+            _may_drive(svc, user)  # a stop needs no controller session
+        else:
+            _take_device(svc, user)
+        reply = command(svc, kind, args, user=user)
+        if kind is CommandKind.DISABLE and open_therapy_session(svc) is None:
+            close_on_controller(svc, user, DEVICE_SESSION)  # ignored when none is open
+        if kind is CommandKind.RESET_FAULT:
+            svc.extras.pop("controller_lost", None)  # the clinician has seen and reset the loss
         svc.audit_now(user, action, "device", None)
         return CommandOut(ok=True, data=dict(reply.data))
 
@@ -258,8 +283,8 @@ def estop(user: AnyUser, svc: Svc, body: EstopIn | None = None) -> OkOut:
 
 @router.post("/api/device/calibrate")
 def calibrate(body: CalibrateIn, user: CareUser, svc: Svc) -> CommandOut:
-    _may_drive(svc, user)
-    reply = command(svc, CommandKind.CALIBRATE, {"procedure": body.procedure.value})
+    _take_device(svc, user)
+    reply = command(svc, CommandKind.CALIBRATE, {"procedure": body.procedure.value}, user=user)
     svc.audit_now(user, f"device.calibrate.{body.procedure.value}", "device", None)
     return CommandOut(ok=True, data=dict(reply.data))
 
@@ -278,7 +303,7 @@ def calibration(user: CareUser, svc: Svc) -> CalibrationOut:
 def confirm_calibration_fixture(user: CareUser, svc: Svc) -> CalibrationConfirmOut:
     """The knee is free (or clamped) as the running calibration asks; on the simulator the simulated
     patient provides that fixture first, as for the characterization tests (backend/characterization.py)."""
-    _may_drive(svc, user)
+    _take_device(svc, user)
     found = command(svc, CommandKind.STATUS).data.get("calibration", {})
     pending = str(found.get("fixture", "")) if isinstance(found, dict) else ""
     if not pending:
@@ -297,7 +322,7 @@ def confirm_calibration_fixture(user: CareUser, svc: Svc) -> CalibrationConfirmO
             knee_rad = latest.knee_angle_rad
             _sim_call(lambda: sim.set_thigh_angle(knee_rad))
         _sim_call(lambda: sim.set_behaviour(behaviour))
-    reply = command(svc, CommandKind.CALIBRATE, {"confirm": True})
+    reply = command(svc, CommandKind.CALIBRATE, {"confirm": True}, user=user)
     svc.audit_now(user, f"device.calibrate.fixture.{pending}", "device", None)
     confirmed = reply.data.get("calibration", {})
     return CalibrationConfirmOut(ok=True, calibration=dict(confirmed) if isinstance(confirmed, dict) else {})

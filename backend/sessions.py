@@ -24,6 +24,13 @@ from backend.context import (
     User,
     visible_patient,
 )
+from backend.controller_session import (
+    close_on_controller,
+    open_on_controller,
+    record_command,
+    reported_device,
+    therapy_session_name,
+)
 from backend.device_link import LinkReply
 from backend.metrics import SessionMetrics, compute_metrics
 from backend.sample_store import compact, summarise_overview
@@ -60,6 +67,7 @@ class EventKind(StrEnum):
     FAULT = "fault"
     SCHEDULE_CHANGE = "schedule_change"
     NOTE = "note"
+    COMMAND = "command"  # a command sent to the controller: arguments and answer
 
 
 class SessionCreate(BaseModel):
@@ -186,11 +194,20 @@ def add_event(
     )
 
 
-def command(svc: Services, kind: CommandKind, args: dict[str, Any] | None = None) -> LinkReply:
-    """Send a command to the controller; 503 without a controller, 409 with its reason when refused."""
+def command(
+    svc: Services,
+    kind: CommandKind,
+    args: dict[str, Any] | None = None,
+    *,
+    user: User | None = None,
+    session_id: int | None = None,
+) -> LinkReply:
+    """Send a command to the controller; 503 without a controller, 409 with its reason when refused.
+    Accepted or refused, it is recorded (backend/controller_session.py)."""
     if svc.link is None:
         raise HTTPException(status_code=503, detail="controller not connected")
     reply = svc.link.request(kind, args, timeout_s=svc.settings.controller_timeout_s)
+    record_command(svc, user, kind, args, reply, session_id)
     if not reply.ok:
         raise HTTPException(status_code=409, detail=f"controller refused {kind.value}: {reply.reason}")
     return reply
@@ -355,6 +372,32 @@ def list_sessions(patient_id: RowId, user: CareUser, svc: Svc) -> list[SessionOu
     return [session_out(r) for r in rows]
 
 
+def _require_device(svc: Services, user: User, row: dict[str, Any]) -> None:
+    """The controller says which device it drives; the session's label and the role must fit it."""
+    lost = svc.extras.get("controller_lost")
+    if lost:
+        raise HTTPException(
+            status_code=409, detail=f"{lost}; reset the fault on the device screen before a new start"
+        )
+    reported = reported_device(svc)
+    if reported is None:
+        raise HTTPException(
+            status_code=503, detail="the controller is not connected or does not say what it drives"
+        )
+    if user.role is Role.TRAINEE and reported is not DeviceKind.SIMULATED:
+        raise HTTPException(
+            status_code=403,
+            detail="trainees may only drive the simulated device; the controller drives the"
+            f" {reported.value} one",
+        )
+    if reported.value != row["device_kind"]:
+        raise HTTPException(
+            status_code=409,
+            detail=f"session {row['id']} is for the {row['device_kind']} device; the controller drives the"
+            f" {reported.value} one",
+        )
+
+
 @router.post("/api/sessions/{session_id}/start")
 def start_session(session_id: RowId, user: CareUser, svc: Svc) -> SessionOut:
     row = visible_session(svc, user, session_id)
@@ -366,6 +409,10 @@ def start_session(session_id: RowId, user: CareUser, svc: Svc) -> SessionOut:
     )
     if busy is not None:
         raise HTTPException(status_code=409, detail=f"session {busy['id']} is still open; stop it first")
+    _require_device(svc, user, row)
+    opened = open_on_controller(svc, user, therapy_session_name(session_id), session_id)
+    if not opened.ok:
+        raise HTTPException(status_code=409, detail=f"controller refused open_session: {opened.reason}")
     if state is SessionState.CREATED:
         patient = visible_patient(svc, user, row["patient_id"])
         command(
@@ -376,12 +423,16 @@ def start_session(session_id: RowId, user: CareUser, svc: Svc) -> SessionOut:
                 "knee_min_rad": math.radians(patient["knee_min_deg"]),
                 "knee_max_rad": math.radians(patient["knee_max_deg"]),
             },
+            user=user,
+            session_id=session_id,
         )
-        command(svc, CommandKind.SET_TORQUE_CONTROLLER, {"kind": row["torque_controller"]})
+        controller_kind = {"kind": row["torque_controller"]}
+        command(svc, CommandKind.SET_TORQUE_CONTROLLER, controller_kind, user=user, session_id=session_id)
         mode_args: dict[str, Any] = {"mode": row["mode"]}
         if row["schedule_version_id"] is not None:
             version = load_version(svc, user, row["schedule_version_id"])
-            command(svc, CommandKind.LOAD_SCHEDULE, {"schedule": controller_schedule(version.phases)})
+            schedule = {"schedule": controller_schedule(version.phases)}
+            command(svc, CommandKind.LOAD_SCHEDULE, schedule, user=user, session_id=session_id)
             if row["mode"] == ControlMode.FIXED_IMPEDANCE.value:
                 # Fixed impedance runs the schedule's first phase for the whole session.
                 first = version.phases[0]
@@ -395,12 +446,12 @@ def start_session(session_id: RowId, user: CareUser, svc: Svc) -> SessionOut:
             mode_args["gait_timing"] = row["gait_timing"]
         if row["torque_signal_json"]:
             mode_args["signal"] = controller_args(_SIGNAL.validate_json(row["torque_signal_json"]))
-        command(svc, CommandKind.SET_MODE, mode_args)
+        command(svc, CommandKind.SET_MODE, mode_args, user=user, session_id=session_id)
     # Record from before the enable so that the first moving sample is in the record.
     if svc.recorder is not None:
         svc.recorder.begin(session_id)
     try:
-        command(svc, CommandKind.ENABLE)
+        command(svc, CommandKind.ENABLE, user=user, session_id=session_id)
     except HTTPException:
         if svc.recorder is not None and state is SessionState.CREATED:
             svc.recorder.abandon()
@@ -420,7 +471,7 @@ def pause_session(session_id: RowId, user: CareUser, svc: Svc) -> SessionOut:
     row = visible_session(svc, user, session_id)
     if row["state"] != SessionState.RUNNING.value:
         raise HTTPException(status_code=409, detail=f"session {session_id} is {row['state']}; cannot pause")
-    command(svc, CommandKind.STOP)
+    command(svc, CommandKind.STOP, user=user, session_id=session_id)
     with svc.store.write() as db:
         db.execute("UPDATE sessions SET state = 'paused' WHERE id = ?", [session_id])
         add_event(svc, db, session_id, EventKind.PAUSE, {}, user)
@@ -433,8 +484,9 @@ def stop_session(session_id: RowId, user: CareUser, svc: Svc) -> SessionOut:
     row = visible_session(svc, user, session_id)
     if row["state"] not in (SessionState.RUNNING.value, SessionState.PAUSED.value):
         raise HTTPException(status_code=409, detail=f"session {session_id} is {row['state']}; cannot stop")
-    command(svc, CommandKind.STOP)
-    command(svc, CommandKind.DISABLE)
+    command(svc, CommandKind.STOP, user=user, session_id=session_id)
+    command(svc, CommandKind.DISABLE, user=user, session_id=session_id)
+    close_on_controller(svc, user, therapy_session_name(session_id), session_id)
     _set_state(svc, session_id, SessionState.STOPPED, stopped_at_unix_s=svc.clock())
     _finish_recording(svc, session_id)
     with svc.store.write() as db:
@@ -453,6 +505,8 @@ def emergency_stop(svc: Services, user: User | None, reason: str) -> LinkReply:
         with svc.store.write() as db:
             add_event(svc, db, session_id, EventKind.ESTOP, {"reason": reason, "device_ok": reply.ok}, user)
         _finish_recording(svc, session_id)
+        # The aborted session ends on the controller too: nothing moves until a new one opens.
+        close_on_controller(svc, user, therapy_session_name(session_id), session_id)
     with svc.store.write() as db:
         svc.audit(
             db, user, "estop", "session" if open_row else "device", int(open_row["id"]) if open_row else None
@@ -476,7 +530,7 @@ def change_impedance(session_id: RowId, body: ImpedanceChange, user: CareUser, s
     row = visible_session(svc, user, session_id)
     if row["state"] not in (SessionState.RUNNING.value, SessionState.PAUSED.value):
         raise HTTPException(status_code=409, detail=f"session {session_id} is {row['state']}; not live")
-    command(svc, CommandKind.SET_IMPEDANCE, body.model_dump())
+    command(svc, CommandKind.SET_IMPEDANCE, body.model_dump(), user=user, session_id=session_id)
     with svc.store.write() as db:
         add_event(svc, db, session_id, EventKind.SCHEDULE_CHANGE, body.model_dump(), user)
         svc.audit(db, user, "schedule.live_change", "session", session_id)

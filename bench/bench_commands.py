@@ -148,6 +148,8 @@ def run(seconds: float, rate_hz: float = 200.0, **_: Any) -> list[Figure]:
             )
             rounds = 0
             try:
+                session = {"session": "bench", "account": "bench"}
+                client.request(CommandKind.OPEN_SESSION, session, timeout_s=5.0)
                 end = time.monotonic() + seconds
                 while time.monotonic() < end or rounds < 2:
                     for label, kind, args in _round():

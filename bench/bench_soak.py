@@ -105,6 +105,9 @@ class _Session:
             while not self.link.request(CommandKind.STATUS, None, timeout_s=0.5).ok:
                 if self.procs[1].poll() is not None or time.monotonic() > deadline:
                     raise RuntimeError("the controller did not answer")
+            # Motion commands need a session on the controller, as the backend opens one.
+            session = {"session": "soak", "account": "bench"}
+            self.link.request(CommandKind.OPEN_SESSION, session, timeout_s=2.0)
         except BaseException:
             self._stop_processes()  # a failed start leaves no simulator or controller behind
             raise

@@ -41,6 +41,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     client = LinkClient(LinkEndpoints(*args))
     enables = 0
     try:
+        # Motion commands need a session on the controller (controller/session_gate.py).
+        client.request(CommandKind.OPEN_SESSION, {"session": "bench-live", "account": "bench"}, timeout_s=2.0)
         while not halt.is_set():
             client.request(CommandKind.HEARTBEAT, None, timeout_s=0.5)
             status = client.request(CommandKind.STATUS, None, timeout_s=0.5)

@@ -21,6 +21,7 @@ from controller.control.chain import ControlChain
 from controller.control.sensing import SpringCalibration, TorqueSensing
 from controller.control.torque import make_torque_controller
 from controller.device.epos_master import DriveConfiguration, EposMaster
+from controller.device.identity import read_identity
 from controller.device.torque_sensor import TorqueSensorReader
 from controller.errors import CalibrationError, DeviceError, GenuError
 from controller.identify.calibration_store import load_calibration
@@ -172,11 +173,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         master.close()
         return 1
     log.info("drive configured and verified on %s %s", can_settings.interface, can_settings.channel)
+    try:
+        identity = read_identity(master.node)
+    except DeviceError as exc:
+        log.error("drive identity could not be read, it stays disabled: %s", exc)
+        master.close()
+        return 1
+    log.info("drive identity: %s (%s)", identity, identity.kind.value)
 
     link = LinkServer.from_settings(settings)
     runtime = build_runtime(
         settings, master, link, calibration, reference_torque=open_torque_sensor(settings, master)
     )
+    runtime.identity = identity.as_status()
     link.on_estop = runtime.emergency_stop
     loop = DeadlineLoop(
         settings.loop_rate_hz,

@@ -51,6 +51,7 @@ from controller.safety.design_gate import DesignGate, LoopModel
 from controller.safety.limits import SafetyLimits
 from controller.safety.states import MOVING_STATES, DriveAction
 from controller.safety.supervisor import SafetyInputs, SafetyOutput, SafetySupervisor
+from controller.session_gate import SessionGate
 from controller.settings import ControllerSettings
 
 log = logging.getLogger(__name__)
@@ -153,6 +154,10 @@ class ControllerRuntime:
         #: Time the last tick spent after its SYNC went out (procedures' bookkeeping, telemetry), s.
         self.last_after_sync_s = 0.0
         self._lock = threading.Lock()
+        #: Motion commands only inside a session the backend opened (controller/session_gate.py).
+        self.sessions = SessionGate()
+        #: What the controller drives, read from the drive at boot (controller/device/identity.py).
+        self.identity: dict[str, Any] = {}
         # Stops emergency_stop() recorded that the link is still to hand to the handler (bounded: a
         # link without an estop callback never consumes what a direct caller recorded).
         self.last_sample: TelemetrySample | None = None
@@ -440,13 +445,28 @@ class ControllerRuntime:
         now = self._clock()
         self._last_backend_s = now
         try:
+            self.sessions.require(kind, args)
             return self._dispatch(kind, args, now)
         except CommandRejected as exc:
+            if exc.field == "session":
+                log.warning("%s refused: %s", kind.value, exc.reason)
             return Reply.refuse(exc.reason, field=exc.field)
         except GenuError as exc:
             return Reply.refuse(str(exc))
 
     def _dispatch(self, kind: CommandKind, args: dict[str, Any], now: float) -> Reply:
+        if kind is CommandKind.OPEN_SESSION:
+            opened = self.sessions.open(args, self._wall())
+            log.info("session %s opened by %s", opened.session_id, opened.account)
+            return Reply.accept(**self.status())
+        if kind is CommandKind.CLOSE_SESSION:
+            closed = self.sessions.close(args)
+            # Nothing moves outside a session: closing it stops like the clinician's stop.
+            self.supervisor.disable()
+            self.calibration.abort(f"session {closed.session_id} closed")
+            self.characterization.abort(f"session {closed.session_id} closed")
+            log.info("session %s closed", closed.session_id)
+            return Reply.accept(**self.status())
         if kind is CommandKind.HEARTBEAT:
             if args.get("source", "console") == "console":
                 self._last_console_s = now
@@ -561,6 +581,8 @@ class ControllerRuntime:
             "seq": self._seq,
             "torque_limit_nm": self.supervisor.limits.torque_limit_nm,
             "design_check": _design_status(self.design_gate, self.chain),
+            **self.sessions.status(),
+            **self.identity,
         }
 
 

@@ -33,6 +33,7 @@ from canopen.sdo.exceptions import SdoAbortedError
 from controller.device import epos_objects as obj
 from controller.device.cia402 import POWERED_STATES, DriveState, StatusBit, apply_command, statusword_bits
 from controller.device.epos_objects import EposErrorCode, OperationMode
+from controller.device.identity import mark_simulated
 from controller.device.sim_bus import FaultyNetwork, LinkFaults
 from controller.device.torque_sensor import SimulatedTorqueSensor
 from controller.errors import CommandRejected, ConfigurationError
@@ -216,6 +217,7 @@ class SimulatedEpos:
         self.network.NOTIFIER_CYCLE = 0.1  # a short receive timeout: shutdown in 0.1 s, not 1 s
         # canopen's own annotations are partial; the node is used through its documented API only.
         self._node: Any = cast(Any, canopen.LocalNode(node_id, str(obj.eds_path())))
+        mark_simulated(self._node)  # says on the bus that it is the simulator (identity.py)
         self.network.add_node(self._node)
         # NMT and heartbeat run on the simulated clock here, not on canopen's wall-clock threads.
         self.network.unsubscribe(0, self._node.nmt.on_command)

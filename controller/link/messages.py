@@ -28,6 +28,8 @@ class CommandKind(StrEnum):
     STATUS = "status"
     REPLAY = "replay"  # resend telemetry from the ring buffer, from a sequence number
     HEARTBEAT = "heartbeat"  # the clinician console is alive
+    OPEN_SESSION = "open_session"  # the backend opens the session motion commands need
+    CLOSE_SESSION = "close_session"  # ends it: motion stops, motion commands are refused again
 
 
 @dataclass(frozen=True, slots=True)

@@ -42,7 +42,12 @@ def stored(env, session_id: int) -> list[int]:
 def test_session_lifecycle_records_every_sample_and_events(env) -> None:
     client = env.client(Role.CLINICIAN)
     patient, sid = start_session(env, client)
-    kinds = env.controller.kinds()
+    sent = env.controller.commands
+    # Which device the controller drives (STATUS), then the session opened on it, then its settings.
+    kinds = [k for k in env.controller.kinds() if k is not CommandKind.STATUS]
+    assert kinds[0] is CommandKind.OPEN_SESSION
+    assert sent[1][1] == {"session": f"session-{sid}", "account": "clinician"}
+    kinds = kinds[1:]
     assert (
         kinds[:4]
         == [
@@ -53,11 +58,11 @@ def test_session_lifecycle_records_every_sample_and_events(env) -> None:
         ]
         and kinds[-1] is CommandKind.ENABLE
     )
-    limits = env.controller.commands[0][1]
+    limits = next(args for kind, args in sent if kind is CommandKind.SET_LIMITS)
     assert abs(limits["torque_limit_nm"] - 8.0) < 1e-12 and limits["knee_max_rad"] > 1.1
-    loaded = env.controller.commands[2][1]
+    loaded = next(args for kind, args in sent if kind is CommandKind.LOAD_SCHEDULE)
     assert [p["stiffness_nm_per_rad"] for p in loaded["schedule"]["phases"]] == [100, 25]
-    assert env.controller.commands[1][1] == {"kind": "hinf"}
+    assert next(args for kind, args in sent if kind is CommandKind.SET_TORQUE_CONTROLLER) == {"kind": "hinf"}
 
     env.controller.produce(450)
     env.pump()
@@ -81,7 +86,10 @@ def test_session_lifecycle_records_every_sample_and_events(env) -> None:
     assert stopped["sample_count"] == 1000 and (stopped["first_seq"], stopped["last_seq"]) == (0, 999)
     assert stored(env, sid) == list(range(1000))
     events = [e["kind"] for e in client.get(f"/api/sessions/{sid}/events").json()]
-    assert events == ["start", "pause", "resume", "schedule_change", "note", "stop"]
+    # The commands sent to the controller are in the record too (backend/controller_session.py).
+    therapy = [e for e in events if e != "command"]
+    assert therapy == ["start", "pause", "resume", "schedule_change", "note", "stop"]
+    assert events.count("command") >= 10
 
     metrics = client.get(f"/api/sessions/{sid}/metrics").json()
     assert abs(metrics["duration_s"] - 999 / 200) < 1e-9

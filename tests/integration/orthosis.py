@@ -71,6 +71,7 @@ class Orthosis:
         while not self.link.request(CommandKind.STATUS, None, timeout_s=0.5).ok:
             assert self.controller_proc.poll() is None, (self.log_dir / "controller.log").read_text()
             assert time.monotonic() < deadline, "controller did not answer"
+        open_session(self.link)
 
     def command(self, kind: CommandKind, args: dict[str, object] | None = None) -> Reply:
         reply = self.link.request(kind, dict(args) if args else None, timeout_s=2.0)
@@ -121,6 +122,16 @@ class Orthosis:
 
 def rms(values: list[float]) -> float:
     return math.sqrt(sum(v * v for v in values) / len(values)) if values else math.nan
+
+
+#: The session these tests open on the controller, standing in for the backend's.
+TEST_SESSION = {"session": "integration-test", "account": "tests"}
+
+
+def open_session(link: LinkClient) -> None:
+    """Open the session motion commands need (controller/session_gate.py), as the backend does."""
+    reply = link.request(CommandKind.OPEN_SESSION, TEST_SESSION, timeout_s=2.0)
+    assert reply.ok, reply.reason
 
 
 def calibrate(directory: Path, spring: int = 3) -> Path:
@@ -182,6 +193,7 @@ def running_orthosis(
             assert time.monotonic() < deadline, "controller did not answer"
             if link.request(CommandKind.STATUS, None, timeout_s=0.5).ok:
                 break
+        open_session(link)
         orthosis = Orthosis(
             link, telemetry, SimControlClient(control), sim_proc, controller_proc, endpoints, tmp,
             can_channel=env["GENU_CAN_CHANNEL"], env=env,

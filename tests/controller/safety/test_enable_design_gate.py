@@ -130,6 +130,8 @@ def rig(
         while r.command(CommandKind.STATUS).data["safety_state"] == "inhibited":
             assert time.monotonic() < end, "the supervisor never left inhibited"
             time.sleep(0.02)
+        # Motion commands need a session the backend opened (controller/session_gate.py).
+        assert r.command(CommandKind.OPEN_SESSION, {"session": "rig", "account": "tests"}).ok
         yield r
         print(f"faults latched with nothing injected: {r.spurious}")
     finally:

@@ -1,0 +1,64 @@
+"""Motion commands only inside a session the backend opened, on a running controller against the
+simulated EPOS in-process (the rig of the design-gate tests, whose session this test closes)."""
+
+from __future__ import annotations
+
+import time
+
+from controller.link.messages import CommandKind
+from tests.controller.safety.test_enable_design_gate import rig
+
+MOTION = [
+    (CommandKind.SET_LIMITS, {"knee_min_rad": -0.1, "knee_max_rad": 2.0}),
+    (CommandKind.SET_MODE, {"mode": "transparent"}),
+    (CommandKind.LOAD_SCHEDULE, {"schedule": {}}),
+    (CommandKind.ENABLE, {}),
+    (CommandKind.START_TEST, {"test": "motor_impedance"}),
+    (CommandKind.CALIBRATE, {"procedure": "backlash"}),
+    (CommandKind.RESET_FAULT, {}),
+    (CommandKind.SET_IMPEDANCE, {"stiffness_nm_per_rad": 10.0, "damping_nm_s_per_rad": 0.1}),
+]
+
+
+def test_motion_commands_outside_a_session_are_refused_with_the_reason_and_stops_are_not() -> None:
+    with rig(200.0) as r:
+        before = r.command(CommandKind.STATUS).data
+        assert before["session"] == "rig" and before["session_account"] == "tests"
+        assert r.command(CommandKind.CLOSE_SESSION, {"session": "rig"}).ok
+        for kind, args in MOTION:
+            reply = r.command(kind, args)
+            assert not reply.ok and reply.data["field"] == "session", (kind, reply)
+            assert "no session is open" in reply.reason
+        limits_before = before["torque_limit_nm"]
+        assert r.command(CommandKind.STATUS).data["torque_limit_nm"] == limits_before
+        for kind in (CommandKind.STATUS, CommandKind.HEARTBEAT, CommandKind.STOP, CommandKind.DISABLE):
+            assert r.command(kind).ok, kind
+        assert r.command(CommandKind.ESTOP, {"reason": "test"}).ok
+        after = r.command(CommandKind.STATUS).data
+        assert after["safety_state"] == "quick_stop" and after["session"] == ""
+        # Resetting the stop needs a session too; inside one it works.
+        assert not r.command(CommandKind.RESET_FAULT).ok
+        assert r.command(CommandKind.OPEN_SESSION, {"session": "session-7", "account": "clin"}).ok
+        assert r.command(CommandKind.RESET_FAULT).ok
+        assert r.command(CommandKind.SET_LIMITS, {"torque_limit_nm": 5.0}).ok
+        assert r.command(CommandKind.STATUS).data["torque_limit_nm"] == 5.0
+
+
+def test_one_session_at_a_time_and_closing_it_stops_the_motion() -> None:
+    with rig(200.0) as r:
+        other = r.command(CommandKind.OPEN_SESSION, {"session": "session-8", "account": "clin"})
+        assert not other.ok and "session rig is open" in other.reason
+        assert r.command(CommandKind.OPEN_SESSION, {"session": "rig", "account": "tests"}).ok  # again
+        bad = r.command(CommandKind.OPEN_SESSION, {"session": "a b", "account": "x"})
+        assert not bad.ok and bad.data["field"] == "session"
+        assert not r.command(CommandKind.CLOSE_SESSION, {"session": "session-8"}).ok
+        reply = r.enable()
+        assert reply.ok, reply.reason
+        assert r.command(CommandKind.STATUS).data["enabled"]
+        closed = r.command(CommandKind.CLOSE_SESSION, {"session": "rig"})
+        assert closed.ok and closed.data["session"] == ""
+        end = time.monotonic() + 3.0  # the clinician's stop: the torque ramps down, then READY
+        while r.command(CommandKind.STATUS).data["enabled"]:
+            assert time.monotonic() < end, "closing the session did not stop the motion"
+            time.sleep(0.05)
+        assert not r.command(CommandKind.ENABLE).ok

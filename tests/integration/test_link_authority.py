@@ -1,0 +1,93 @@
+"""One authority over the orthosis, across processes: `genu sim` and `genu controller` as their own
+processes, a stranger's script as a third. Only Genu's keys command, stop or read the device, motion
+commands need a session the backend opened, and the console's stop still goes through at once."""
+
+from __future__ import annotations
+
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import pytest
+
+from controller.link.keys import KEYS_DIR_ENV, load_keys
+from controller.link.messages import CommandKind
+from tests.integration.orthosis import TEST_SESSION, calibrate, running_orthosis
+
+TICK_S = 1.0 / 200.0
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def calibration_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return calibrate(tmp_path_factory.mktemp("calibration"))
+
+
+def _attack(o: object, with_keys: bool) -> dict[str, object]:
+    e = o.endpoints  # type: ignore[attr-defined]
+    argv = [sys.executable, "-m", "tests.integration.attacker", e.command, e.telemetry, e.estop,
+            o.env["GENU_SIM_CONTROL_ENDPOINT"]]  # type: ignore[attr-defined]  # fmt: skip
+    if with_keys:  # the worst case: the controller's public key leaked; the stranger has its own pair
+        argv.append(load_keys().server_public.decode())
+    # The stranger's environment names no key directory of Genu's (it could not read it anyway).
+    env = {k: v for k, v in os.environ.items() if k != KEYS_DIR_ENV}
+    env[KEYS_DIR_ENV] = os.path.join(tempfile.mkdtemp(prefix="stranger-"), "keys")
+    env["PYTHONPATH"] = str(ROOT)
+    out = subprocess.run(argv, env=env, capture_output=True, timeout=30, check=True)
+    result: dict[str, object] = json.loads(out.stdout)
+    return result
+
+
+@pytest.mark.parametrize("with_keys", [False, True], ids=["no keys", "own keys"])
+def test_a_stranger_gets_no_command_and_no_stop_through_and_the_console_stop_still_works(
+    tmp_path: Path, calibration_dir: Path, with_keys: bool
+) -> None:
+    with running_orthosis(tmp_path, calibration_dir) as o:
+        o.start_console_heartbeat()
+        before = o.ok(CommandKind.STATUS).data
+        seen = _attack(o, with_keys)
+        after = o.ok(CommandKind.STATUS).data
+        sim = o.sim.status()
+        samples = o.collect(0.3)
+        # The console's stop, on Genu's own client: acknowledged by the estop thread, not the tick.
+        times_ms = []
+        for _ in range(10):
+            t0 = time.perf_counter()
+            assert o.link.estop("console stop", timeout_s=1.0).ok
+            times_ms.append((time.perf_counter() - t0) * 1e3)
+        stopped = o.ok(CommandKind.STATUS).data
+    print(
+        f"stranger ({'own keys' if with_keys else 'no keys'}): {len(seen['answers'])} answers, "  # type: ignore[arg-type]
+        f"{seen['telemetry_messages']} telemetry messages; console estop acknowledged in p50 "
+        f"{statistics.median(times_ms):.2f} ms, max {max(times_ms):.2f} ms (tick {TICK_S * 1e3:.0f} ms)"
+    )
+    assert seen == {"answers": [], "telemetry_messages": 0}
+    assert not after["enabled"] and after["safety_state"] == before["safety_state"]
+    assert after["torque_limit_nm"] == before["torque_limit_nm"] and after["mode"] == before["mode"]
+    assert after["session"] == TEST_SESSION["session"] and not after["fault"]  # no stop got through
+    assert sim["faults_injected"] == []
+    assert all(abs(s.desired_torque_nm) < 1e-9 for s in samples)
+    assert stopped["safety_state"] == "quick_stop" and stopped["fault"] == "emergency_stop"
+
+
+def test_set_limits_outside_a_session_is_refused_with_the_reason(
+    tmp_path: Path, calibration_dir: Path
+) -> None:
+    with running_orthosis(tmp_path, calibration_dir) as o:
+        before = o.ok(CommandKind.STATUS).data
+        o.ok(CommandKind.CLOSE_SESSION, {"session": TEST_SESSION["session"]})
+        reply = o.command(CommandKind.SET_LIMITS, {"torque_limit_nm": 15.0, "knee_max_rad": 2.1})
+        enable = o.command(CommandKind.ENABLE)
+        after = o.ok(CommandKind.STATUS).data
+    # The controller says what it drives, as the drive said on the bus at boot (0x1018, 0x1008).
+    assert before["device_kind"] == "simulated"
+    identity = before["drive_identity"]
+    assert identity["vendor_id"] == 0xFB and "simulated" in identity["device_name"]
+    assert not reply.ok and reply.data["field"] == "session" and "no session is open" in reply.reason
+    assert not enable.ok and enable.data["field"] == "session"
+    assert after["torque_limit_nm"] == before["torque_limit_nm"] and not after["enabled"]
