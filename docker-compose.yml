@@ -2,7 +2,8 @@
 # Simulated orthosis (trainees, demos):
 #   GENU_CAN_INTERFACE=remote GENU_CAN_CHANNEL=ws://127.0.0.1:54701/ docker compose --profile sim up
 # Every service uses the host network: the controller must reach SocketCAN (can0), and the link
-# between backend and controller stays on loopback.
+# between backend and controller stays on loopback. The link's CURVE keys live in one volume that
+# every service mounts (docs/safety.md, "The link"): made by whichever starts first, mode 0700.
 services:
   backend:
     build:
@@ -12,8 +13,10 @@ services:
     network_mode: host
     environment:
       GENU_DB_PATH: /data/genu.sqlite
+      GENU_LINK_KEYS_DIR: /keys/link-keys
     volumes:
       - genu-data:/data
+      - genu-keys:/keys
     restart: unless-stopped
 
   controller:
@@ -27,8 +30,10 @@ services:
       GENU_CAN_CHANNEL: ${GENU_CAN_CHANNEL:-can0}
       GENU_CAN_BITRATE: ${GENU_CAN_BITRATE:-1000000}
       GENU_CAN_NODE_ID: ${GENU_CAN_NODE_ID:-1}
+      GENU_LINK_KEYS_DIR: /keys/link-keys
     volumes:
       - genu-calibration:/app/var/calibration
+      - genu-keys:/keys
     restart: unless-stopped
 
   sim:
@@ -38,8 +43,13 @@ services:
       dockerfile: docker/controller.Dockerfile
     command: ["genu", "sim", "--port", "54701"]
     network_mode: host
+    environment:
+      GENU_LINK_KEYS_DIR: /keys/link-keys
+    volumes:
+      - genu-keys:/keys
     restart: unless-stopped
 
 volumes:
   genu-data:
   genu-calibration:
+  genu-keys:

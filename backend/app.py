@@ -24,6 +24,8 @@ from backend import (
 )
 from backend.compaction import Compactor
 from backend.context import Services, now_clock
+from backend.controller_session import resumable_session
+from backend.controller_watch import ControllerWatch
 from backend.db import Store
 from backend.device_link import DeviceLink
 from backend.errors_out import ERROR_RESPONSES
@@ -43,8 +45,11 @@ def build_services(
     settings: BackendSettings, link: DeviceLink | None, clock: Callable[[], float] = now_clock
 ) -> Services:
     store = Store(settings.db_path, settings.migrations_dir)
-    recover_interrupted(store, clock())
+    resume = resumable_session(store, link, settings.controller_timeout_s)
+    recover_interrupted(store, clock(), resume)
     recorder = Recorder(store, link, clock)
+    if resume is not None:
+        recorder.begin(resume)  # the gap since the last commit comes back from the controller's ring
     hub = TelemetryHub(link, recorder) if link is not None else None
     throttle = LoginThrottle(settings.login_max_failures, settings.login_lockout_s, clock)
     svc = Services(
@@ -72,16 +77,19 @@ def create_app(
 ) -> FastAPI:
     """The FastAPI app. `pump=False` leaves the telemetry pump to the caller (tests step it)."""
     svc = build_services(settings, link, clock)
+    watch = ControllerWatch(svc)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         if pump and svc.hub is not None:
             svc.hub.start()
+            watch.start()
         if svc.compactor is not None:
             svc.compactor.requeue_unmerged()  # merges a crash or a stop interrupted
         try:
             yield
         finally:
+            watch.stop()
             if svc.hub is not None:
                 svc.hub.stop()
             if svc.recorder is not None and svc.recorder.session_id is not None:

@@ -16,7 +16,8 @@ from collections.abc import Mapping
 from typing import Any
 
 from backend.context import Services, User
-from backend.device_link import LinkReply
+from backend.db import Store
+from backend.device_link import DeviceLink, LinkReply
 from controller.link.messages import CommandKind
 from controller.modes import DeviceKind
 
@@ -112,3 +113,16 @@ def reported_device(svc: Services) -> DeviceKind | None:
     reply = svc.link.request(CommandKind.STATUS, None, timeout_s=svc.settings.controller_timeout_s)
     kind = reply.data.get("device_kind") if reply.ok else None
     return DeviceKind(kind) if kind in {k.value for k in DeviceKind} else None
+
+
+def resumable_session(store: Store, link: DeviceLink | None, timeout_s: float) -> int | None:
+    """At start: the open session the controller still has open too (same controller run: a
+    restarted controller has none), which a restarted backend resumes; None otherwise."""
+    if link is None:
+        return None
+    row = store.query_one("SELECT id FROM sessions WHERE state IN ('running', 'paused') ORDER BY id DESC")
+    if row is None:
+        return None
+    reply = link.request(CommandKind.STATUS, None, timeout_s=timeout_s)
+    session_id = int(row["id"])
+    return session_id if reply.ok and reply.data.get("session") == therapy_session_name(session_id) else None

@@ -179,18 +179,17 @@ def device_status(svc: Services) -> dict[str, Any]:
     the device kind it reads from the drive's identity)."""
     status = dict(STATUS_FIELDS)
     lost = svc.extras.get("controller_lost")
-    if lost:
-        status["fault_reason"] = str(lost)
+    if lost:  # on every screen until the clinician resets it (backend/controller_watch.py)
+        status |= {"fault": "controller_lost", "fault_reason": str(lost)}
     if svc.link is None:
         return status
     reply = svc.link.request(CommandKind.STATUS, None, timeout_s=svc.settings.controller_timeout_s)
     if not reply.ok:
-        return status | {"fault_reason": reply.reason}
+        return status if lost else status | {"fault_reason": reply.reason}
     status |= {k: reply.data[k] for k in STATUS_FIELDS if k in reply.data and k not in _OWN_FIELDS}
     status["device_kind"] = reply.data.get("device_kind")
     if lost and not status["fault"]:
-        status["fault"] = "controller_lost"  # until the clinician resets it
-        status["fault_reason"] = str(lost)
+        status |= {"fault": "controller_lost", "fault_reason": str(lost)}
     status["connected"] = True
     status["controller_alive"] = True
     if status["device_kind"] not in {k.value for k in DeviceKind}:

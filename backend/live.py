@@ -113,6 +113,7 @@ async def live(websocket: WebSocket) -> None:
     position: int | None = None
     last_fault = ""
     last_drive_state = ""
+    last_lost = ""
     next_status_s = 0.0
     next_send_s = 0.0
     min_interval_s = 1.0 / svc.settings.live_rate_hz
@@ -149,6 +150,12 @@ async def live(websocket: WebSocket) -> None:
                         if last_fault:
                             reason = f"drive state {newest.drive_state}"
                             await websocket.send_json({"type": "fault", "code": last_fault, "reason": reason})
+            lost = str(svc.extras.get("controller_lost", ""))
+            if lost != last_lost:  # the controller died (backend/controller_watch.py): say so at once
+                last_lost = lost
+                if lost:
+                    await websocket.send_json({"type": "fault", "code": "controller_lost", "reason": lost})
+                next_status_s = 0.0
             now = loop.time()
             if now >= next_status_s:
                 status = await run_in_threadpool(device_status, svc)

@@ -11,6 +11,7 @@ A record that cannot be completed is marked incomplete with its last sample and 
 
 from __future__ import annotations
 
+import json
 import threading
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
@@ -246,13 +247,28 @@ class Recorder:
             return result
 
 
-def recover_interrupted(store: Store, now_unix_s: float) -> list[int]:
+def recover_interrupted(store: Store, now_unix_s: float, resume: int | None = None) -> list[int]:
     """At start: sessions left running by a crash are closed as incomplete at their last stored sample,
-    and sessions recorded before schema version 5 get their chart overview (`backfill_overview`)."""
+    and sessions recorded before schema version 5 get their chart overview (`backfill_overview`).
+
+    `resume` is the session the controller still has open (its ring buffer holds what this backend
+    missed): it stays open, with an event saying from where it resumes, and the recorder takes it up
+    again (`Recorder.begin`), replaying the gap from the last committed sample."""
     backfill_overview(store)
     with store.write() as db:
-        rows = list(db.query("SELECT id FROM sessions WHERE state IN ('running', 'paused')"))
+        rows = list(db.query("SELECT id, last_seq FROM sessions WHERE state IN ('running', 'paused')"))
         for row in rows:
+            if row["id"] == resume:
+                db.execute(
+                    "INSERT INTO session_events (session_id, at_unix_s, kind, detail_json, account_id)"
+                    " VALUES (?, ?, 'fault', ?, NULL)",
+                    [
+                        row["id"],
+                        now_unix_s,
+                        json.dumps({"code": "backend_restarted", "resumed_after_seq": row["last_seq"]}),
+                    ],
+                )
+                continue
             lo, hi, n = stats(db.conn, row["id"])
             db.execute(
                 "UPDATE sessions SET state = 'aborted', stopped_at_unix_s = ?, recording_complete = 0,"
@@ -271,4 +287,4 @@ def recover_interrupted(store: Store, now_unix_s: float) -> list[int]:
                 " VALUES (?, ?, 'fault', ?, NULL)",
                 [row["id"], now_unix_s, '{"code": "recording_interrupted"}'],
             )
-    return [int(r["id"]) for r in rows]
+    return [int(r["id"]) for r in rows if r["id"] != resume]

@@ -50,10 +50,14 @@ class TelemetryHub:
         self._next_waker = 0
         self.errors = 0
         self.last_error = ""
+        #: Host wall-clock time the newest sample arrived (0 before the first): the controller watch
+        #: (backend/controller_watch.py) tells a silent controller from a busy one by it.
+        self.last_arrival_unix_s = 0.0
 
     def publish(self, samples: Sequence[TelemetrySample]) -> None:
         if samples:
             received = self._wall()
+            self.last_arrival_unix_s = received
             with self._ring_lock:
                 self._ring.extend(samples)
                 self._arrivals.extend([received] * len(samples))
@@ -66,6 +70,13 @@ class TelemetryHub:
         if self._recorder is not None:
             self._recorder.ingest(samples)
             self._recorder.poll()
+
+    def wake_all(self) -> None:
+        """Wake every live socket without new samples (e.g. the controller was lost)."""
+        with self._ring_lock:
+            wakers = list(self._wakers.values())
+        for wake in wakers:
+            wake()
 
     def add_listener(self, listener: Callable[[Sequence[TelemetrySample]], None]) -> None:
         """Also hand every non-empty batch to `listener` (e.g. the 3D scene), on the pump thread."""

@@ -11,7 +11,9 @@ time (injection request to the first telemetry sample carrying the fault: an upp
 that latched with nothing injected (e.g. feedback_stale on a loaded machine), unsafe events (a
 telemetry sample with the desired torque beyond the limit or a motor velocity command beyond the
 knee speed limit, or an injected fault that was never detected; must be 0) and samples lost (must
-be 0). The machine may be shared: reaction times are noisy.
+be 0), and beside them the peak knee torque during and after every kind of stop that latched (the
+controller's torque estimate, from the fault's first sample for `STOP_WINDOW_S`), against the
+15 N m design torque. The machine may be shared: reaction times are noisy.
 
 A broken spring is not injected: its check (motor-side torque against spring torque, docs/safety.md)
 acts only while the spring carries at least 3 N m, which a slow small sine here may not reach within
@@ -46,6 +48,10 @@ Figure = dict[str, Any]
 
 TORQUE_LIMIT_NM = 10.0
 KNEE_SPEED_LIMIT_RAD_PER_S = 4.0
+#: The device's design torque (CEP 2015 sec. 2): no stop may leave more on the knee.
+DESIGN_TORQUE_NM = 15.0
+#: How long after a fault latched the knee torque is watched: the 0.5 s stop ramp and after it.
+STOP_WINDOW_S = 0.8
 #: An injected fault must latch within this time (the slowest check, stale PDOs, needs 30 ms).
 DETECT_BOUND_S = 1.0
 #: (fault, value) pairs injected at random; None is the clinician's emergency stop over the link.
@@ -136,6 +142,13 @@ class _Session:
                 self.unsafe_samples += 1
         return samples
 
+    def collect(self, seconds: float) -> list[TelemetrySample]:
+        out: list[TelemetrySample] = []
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            out += self.receive(0.02)
+        return out
+
     def wait_for(self, predicate: Any, timeout_s: float) -> TelemetrySample | None:
         end = time.monotonic() + timeout_s
         while time.monotonic() < end:
@@ -206,6 +219,7 @@ def run(seconds: float = 60.0, seed: int = 5) -> list[Figure]:
     injected = detected = 0
     spurious: list[str] = []
     reactions_s: list[float] = []
+    peaks_nm: dict[str, float] = {}
     with tempfile.TemporaryDirectory(prefix="genu-soak-") as tmp:
         session = _Session(Path(tmp))
         try:
@@ -239,7 +253,13 @@ def run(seconds: float = 60.0, seed: int = 5) -> list[Figure]:
                 if sample is not None:
                     detected += 1
                     reactions_s.append(sample.unix_time_s - t_inject)
-                session.wait_for(lambda s: False, 0.1)
+                    # The knee torque while the stop acts and after it (the torque estimate of the
+                    # controller; during an encoder fault it is what the controller believed).
+                    during = [sample, *session.collect(STOP_WINDOW_S)]
+                    peak = max(abs(s.measured_torque_nm) for s in during)
+                    peaks_nm[sample.fault] = max(peaks_nm.get(sample.fault, 0.0), peak)
+                else:
+                    session.wait_for(lambda s: False, 0.1)
                 session.reset()
             lost = session.lost()
             unsafe = session.unsafe_samples + (injected - detected)
@@ -267,6 +287,17 @@ def run(seconds: float = 60.0, seed: int = 5) -> list[Figure]:
         ),
         _figure("unsafe events", unsafe, "count", condition, "issue 5: must be", 0),
         _figure("samples lost", lost, "count", condition, "issue 5: must be", 0),
+        *(
+            _figure(
+                f"peak knee torque, stop on {code}",
+                peak,
+                "N m",
+                f"{condition}; |measured torque| from the fault's first sample for {STOP_WINDOW_S:g} s",
+                "design torque",
+                DESIGN_TORQUE_NM,
+            )
+            for code, peak in sorted(peaks_nm.items())
+        ),
     ]
 
 
@@ -279,5 +310,5 @@ if __name__ == "__main__":
     options = parser.parse_args()
     for row in run(options.minutes * 60.0, options.seed):
         anchor = f"{row['anchor']} {row['anchor_value']}"
-        print(f"{row['figure']:>20}: {row['value']:10.1f} {row['unit']:6} ({anchor}) {row['condition']}")
+        print(f"{row['figure']:>36}: {row['value']:10.1f} {row['unit']:6} ({anchor}) {row['condition']}")
     sys.exit(0)

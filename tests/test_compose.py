@@ -64,3 +64,16 @@ def test_dockerfiles_exist_for_every_build() -> None:
         dockerfile = ROOT / service["build"]["dockerfile"]
         assert dockerfile.is_file(), f"{name}: {dockerfile} is missing"
         assert "pip install" in dockerfile.read_text()
+
+
+def test_every_service_shares_the_link_keys() -> None:
+    """The link admits only clients holding Genu's keys (controller/link/keys.py): the backend, the
+    controller and the simulator must see the same key directory."""
+    from controller.link.keys import KEYS_DIR_ENV
+
+    services = _config("sim")["services"]
+    dirs = {name: svc["environment"][KEYS_DIR_ENV] for name, svc in services.items()}
+    assert len(set(dirs.values())) == 1, dirs
+    for name, svc in services.items():
+        mounts = [v["target"] if isinstance(v, dict) else str(v).split(":")[1] for v in svc["volumes"]]
+        assert any(dirs[name].startswith(m + "/") for m in mounts), f"{name}: keys not on a shared volume"
