@@ -495,7 +495,10 @@ export interface paths {
         };
         get?: never;
         put?: never;
-        /** Connect */
+        /**
+         * Connect
+         * @description Check that the controller drives the device the console expects; nothing is claimed.
+         */
         post: operations["connect_api_device_connect_post"];
         delete?: never;
         options?: never;
@@ -1250,7 +1253,7 @@ export interface components {
          * EventKind
          * @enum {string}
          */
-        EventKind: "start" | "pause" | "resume" | "stop" | "estop" | "fault" | "schedule_change" | "note";
+        EventKind: "start" | "pause" | "resume" | "stop" | "estop" | "fault" | "schedule_change" | "note" | "command";
         /** EventOut */
         EventOut: {
             /** Id */

@@ -28,6 +28,7 @@ const EVENT_LABELS: Record<string, string> = {
   fault: "Fault",
   schedule_change: "Impedance changed",
   note: "Note",
+  command: "Controller command",
 };
 
 const ANGLE: SeriesSpec[] = [
