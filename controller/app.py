@@ -23,6 +23,7 @@ from controller.control.torque import make_torque_controller
 from controller.device.bus_log import BusLog, BusLogFormat, bus_log_path
 from controller.device.drive_profile import drive_profile
 from controller.device.epos_master import DriveConfiguration, EposMaster
+from controller.device.identity import read_identity
 from controller.device.torque_sensor import TorqueSensorReader
 from controller.errors import CalibrationError, DeviceError, GenuError
 from controller.identify.calibration_store import load_calibration
@@ -189,11 +190,21 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     where = f"{can_settings.interface} {can_settings.channel}"
     log.info("drive (%s) configured and verified on %s", profile.kind.value, where)
+    try:
+        identity = read_identity(master.node)
+    except DeviceError as exc:
+        log.error("drive identity could not be read, it stays disabled: %s", exc)
+        master.close()
+        if bus_log is not None:
+            bus_log.stop()
+        return 1
+    log.info("drive identity: %s (%s)", identity, identity.kind.value)
 
     link = LinkServer.from_settings(settings)
     runtime = build_runtime(
         settings, master, link, calibration, reference_torque=open_torque_sensor(settings, master)
     )
+    runtime.identity = identity.as_status()
     link.on_estop = runtime.emergency_stop
     loop = DeadlineLoop(
         settings.loop_rate_hz,

@@ -34,6 +34,7 @@ from controller.device import epos_objects as obj
 from controller.device.cia402 import POWERED_STATES, DriveState, StatusBit, apply_command, statusword_bits
 from controller.device.drive_profile import EPOS24, MAX_CURRENT, MOTOR_RATED_CURRENT, DriveProfile
 from controller.device.epos_objects import EposErrorCode, OperationMode
+from controller.device.identity import mark_simulated
 from controller.device.sim_bus import FaultyNetwork, LinkFaults
 from controller.device.torque_sensor import SimulatedTorqueSensor
 from controller.errors import CommandRejected, ConfigurationError
@@ -239,6 +240,7 @@ class SimulatedEpos:
         # canopen's own annotations are partial; the node is used through its documented API only.
         self.profile = profile
         self._node: Any = cast(Any, canopen.LocalNode(node_id, str(profile.eds_path())))
+        mark_simulated(self._node)  # says on the bus that it is the simulator (identity.py)
         self.network.add_node(self._node)
         # NMT and heartbeat run on the simulated clock here, not on canopen's wall-clock threads.
         self.network.unsubscribe(0, self._node.nmt.on_command)
