@@ -154,6 +154,8 @@ class SimStatusOut(BaseModel):
     current_a: float
     heartbeat_consumer_ok: bool
     sim_time_s: float
+    #: The simulated patient's behaviour (controller.modes.PatientBehaviour); "" for an imposed motion.
+    patient_behaviour: str = ""
 
 
 class BehaviourOut(BaseModel):

@@ -22,6 +22,7 @@ from backend.context import (
     User,
     visible_patient,
 )
+from backend.limits import limits_from_controller
 from controller.settings import DEVICE_KNEE_MAX_RAD, DEVICE_KNEE_MIN_RAD, DEVICE_TORQUE_LIMIT_NM
 
 router = APIRouter(prefix="/api/patients", tags=["patients"])
@@ -124,6 +125,32 @@ def _row_values(body: PatientIn) -> list[Any]:
     return [data[c] for c in _COLUMNS]
 
 
+def _check_controller_limits(svc: Svc, body: PatientIn) -> None:
+    """A patient whose limits the controller would refuse at session start is refused now, at the field."""
+    limits = limits_from_controller(svc)
+    if limits is None:
+        return
+    refused = []
+    if body.torque_limit_nm > limits.torque_limit_max_nm:
+        refused.append(
+            (
+                "torque_limit_nm",
+                f"at most {limits.torque_limit_max_nm:g} N·m, the orthosis's configured limit",
+            )
+        )
+    if body.knee_min_deg < limits.knee_min_deg:
+        refused.append(
+            ("knee_min_deg", f"at least {limits.knee_min_deg:g}°, the orthosis's configured range")
+        )
+    if body.knee_max_deg > limits.knee_max_deg:
+        refused.append(("knee_max_deg", f"at most {limits.knee_max_deg:g}°, the orthosis's configured range"))
+    if refused:
+        raise HTTPException(
+            status_code=422,
+            detail=[{"loc": ["body", name], "type": "limit", "msg": msg} for name, msg in refused],
+        )
+
+
 def _check_trainee_demo(user: User, is_demo: bool) -> None:
     if user.role is Role.TRAINEE and not is_demo:
         raise HTTPException(
@@ -162,6 +189,7 @@ def list_patients(
 @router.post("", status_code=201)
 def create_patient(body: PatientIn, user: CareUser, svc: Svc) -> PatientOut:
     _check_trainee_demo(user, body.is_demo)
+    _check_controller_limits(svc, body)
     now = svc.clock()
     with svc.store.write() as db:
         if list(
@@ -204,6 +232,7 @@ def patch_patient(patient_id: RowId, body: PatientPatch, user: CareUser, svc: Sv
             ],
         ) from exc
     _check_trainee_demo(user, checked.is_demo)
+    _check_controller_limits(svc, checked)
     with svc.store.write() as db:
         clash = db.query(
             "SELECT 1 FROM patients WHERE record_number = ? AND deleted = 0 AND id != ?",

@@ -16,6 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from types import FrameType
 
+from controller.modes import PatientBehaviour
 from controller.processes import (
     ChildSpec,
     ProcessGroup,
@@ -64,36 +65,46 @@ def _demo_accounts(db_path: Path) -> dict[str, tuple[str, str]]:
     return {username: (roles[username], password) for username, password in passwords.items()}
 
 
+DEMO_BEHAVIOUR = PatientBehaviour.WALKER
+
 DEMO_PATIENTS = (
     {
         "record_number": "DEMO-001", "first_name": "Ana", "last_name": "Treadmill",
         "birth_date": "1961-04-12", "sex": "female", "body_mass_kg": 68.0, "height_m": 1.64,
         "treated_side": "right", "diagnosis": "Stroke, right hemiparesis (simulated patient)",
         "notes": "Simulated walker for trainees.", "knee_min_deg": 0.0, "knee_max_deg": 70.0,
-        "torque_limit_nm": 12.0, "is_demo": True,
+        "is_demo": True,
     },
     {
         "record_number": "DEMO-002", "first_name": "Bruno", "last_name": "Resisting",
         "birth_date": "1975-09-30", "sex": "male", "body_mass_kg": 82.0, "height_m": 1.79,
         "treated_side": "left", "diagnosis": "Incomplete spinal cord injury (simulated patient)",
         "notes": "Simulated resisting and spastic behaviours.", "knee_min_deg": 0.0,
-        "knee_max_deg": 90.0, "torque_limit_nm": 10.0, "is_demo": True,
+        "knee_max_deg": 90.0, "is_demo": True,
     },
 )  # fmt: skip
 
 
 def _demo_patients(base_url: str, username: str, password: str) -> None:
-    """Demo patients, created through the API like a clinician would (once per database)."""
+    """Demo patients, created through the API like a clinician would (once per database), with the
+    torque limit the controller is configured for, so that a session starts with every default; a
+    demo patient kept from an earlier start with more than that is brought down to it."""
     import httpx
 
     with httpx.Client(base_url=base_url, headers={"Origin": base_url}, timeout=10.0) as client:
         login = client.post("/api/auth/login", json={"username": username, "password": password})
         login.raise_for_status()
         client.headers["X-Genu-CSRF"] = login.json()["csrf_token"]
-        existing = {p["record_number"] for p in client.get("/api/patients").json()}
+        limit_nm = client.get("/api/limits").json()["torque_limit_max_nm"]
+        existing = {p["record_number"]: p for p in client.get("/api/patients").json()}
         for patient in DEMO_PATIENTS:
-            if patient["record_number"] not in existing:
-                client.post("/api/patients", json=patient).raise_for_status()
+            kept = existing.get(str(patient["record_number"]))
+            if kept is None:
+                client.post("/api/patients", json={**patient, "torque_limit_nm": limit_nm}).raise_for_status()
+            elif kept["is_demo"] and kept["torque_limit_nm"] > limit_nm:
+                client.patch(
+                    f"/api/patients/{kept['id']}", json={"torque_limit_nm": limit_nm}
+                ).raise_for_status()
         client.post("/api/auth/logout")
 
 
@@ -136,7 +147,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         group.start(
             ChildSpec(
                 "simulated EPOS",
-                genu_argv("sim", "--port", str(sim_port)),
+                # The demo's simulated patient walks, as on a treadmill (the trainee screen changes it).
+                genu_argv("sim", "--port", str(sim_port), "--behaviour", DEMO_BEHAVIOUR.value),
                 common,
                 ready_port=sim_port,
                 log_path=data / "logs" / "sim.log",

@@ -560,6 +560,12 @@ class ControllerRuntime:
             "loop_rate_hz": self.settings.loop_rate_hz,
             "seq": self._seq,
             "torque_limit_nm": self.supervisor.limits.torque_limit_nm,
+            # What a patient's limits may narrow but never widen (SET_LIMITS refuses more).
+            "configured_limits": {
+                "torque_limit_nm": self.settings.torque_limit_nm,
+                "knee_min_rad": self.settings.knee_min_rad,
+                "knee_max_rad": self.settings.knee_max_rad,
+            },
             "design_check": _design_status(self.design_gate, self.chain),
         }
 

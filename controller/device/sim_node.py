@@ -178,6 +178,8 @@ class SimStatus:
     current_a: float
     heartbeat_consumer_ok: bool
     sim_time_s: float
+    #: The simulated patient's behaviour; "" for another model (an imposed test motion) or none.
+    patient_behaviour: str
 
     def as_dict(self) -> dict[str, Any]:
         return {name: getattr(self, name) for name in self.__slots__}
@@ -207,6 +209,7 @@ class SimulatedEpos:
             raise ConfigurationError(f"drive_rate_hz={drive_rate_hz} must lie in [100, 20000] Hz")
         self._clock = clock
         self._physics = physics
+        self._patient: object = getattr(physics, "patient", None)  # whose behaviour STATUS names
         # The drive updates set-point and supervision at this rate (the EPOS velocity loop runs at
         # 1 kHz); the physics may sub-step further inside `step`.
         self._physics_dt_s = 1.0 / drive_rate_hz
@@ -386,6 +389,7 @@ class SimulatedEpos:
             raise CommandRejected("this physics has no simulated patient", field="behaviour")
         with self._lock:
             self._physics.set_patient(patient)
+            self._patient = patient
 
     def set_thigh_angle(self, thigh_angle_rad: float) -> None:
         """The patient's posture: thigh from vertical, rad (0 standing, pi/2 seated)."""
@@ -416,7 +420,12 @@ class SimulatedEpos:
                 current_a=self._current_a(),
                 heartbeat_consumer_ok=not self._consumer_tripped,
                 sim_time_s=self._sim_time_s,
+                patient_behaviour=self._patient_behaviour(),
             )
+
+    def _patient_behaviour(self) -> str:
+        behaviour = getattr(self._patient, "behaviour", None)
+        return behaviour.value if isinstance(behaviour, PatientBehaviour) else ""
 
     def value(self, address: obj.ObjectAddress) -> Any:
         """An object's current value, decoded (for tests and the status endpoint)."""

@@ -122,6 +122,7 @@ def test_master_over_remote_boots_enables_and_exchanges_pdos(sim_process: SimPro
 def test_control_endpoint(sim_process: SimProcess) -> None:
     client = sim_process.client
     assert client.status()["nmt_state"] == "PRE_OPERATIONAL"
+    assert client.status()["patient_behaviour"] == "compliant"  # as `--behaviour` chose at start
     with pytest.raises(CommandRejected) as info:
         client._call({"op": "inject", "fault": "gremlins"})
     assert info.value.field == "fault" and "bus_silence" in info.value.reason
@@ -135,6 +136,7 @@ def test_control_endpoint(sim_process: SimProcess) -> None:
         client._call({"op": "frobnicate"})
     assert info.value.field == "op"
     client.set_behaviour(PatientBehaviour.WALKER)
+    assert client.status()["patient_behaviour"] == "walker"
     client.inject(SimFault.OVER_CURRENT)
     status = client.status()
     assert status["drive_state"] == "fault" and status["error_name"] == "OVER_CURRENT"
