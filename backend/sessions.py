@@ -59,6 +59,7 @@ class EventKind(StrEnum):
     ESTOP = "estop"
     FAULT = "fault"
     SCHEDULE_CHANGE = "schedule_change"
+    MODE_CHANGE = "mode_change"
     NOTE = "note"
 
 
@@ -355,6 +356,25 @@ def list_sessions(patient_id: RowId, user: CareUser, svc: Svc) -> list[SessionOu
     return [session_out(r) for r in rows]
 
 
+def session_mode_args(svc: Services, user: User, row: dict[str, Any]) -> dict[str, Any]:
+    """SET_MODE's arguments for the session's own mode (at its start, and back from a live switch)."""
+    mode_args: dict[str, Any] = {"mode": row["mode"]}
+    if row["schedule_version_id"] is not None and row["mode"] == ControlMode.FIXED_IMPEDANCE.value:
+        # Fixed impedance runs the schedule's first phase for the whole session.
+        first = load_version(svc, user, row["schedule_version_id"]).phases[0]
+        mode_args |= {
+            "stiffness_nm_per_rad": first.stiffness_nm_per_rad,
+            "damping_nm_s_per_rad": first.damping_nm_s_per_rad,
+        }
+        if first.equilibrium_angle_deg is not None:
+            mode_args["equilibrium_angle_rad"] = math.radians(first.equilibrium_angle_deg)
+    if row["mode"] == ControlMode.VARIABLE_IMPEDANCE.value:
+        mode_args["gait_timing"] = row["gait_timing"]
+    if row["torque_signal_json"]:
+        mode_args["signal"] = controller_args(_SIGNAL.validate_json(row["torque_signal_json"]))
+    return mode_args
+
+
 @router.post("/api/sessions/{session_id}/start")
 def start_session(session_id: RowId, user: CareUser, svc: Svc) -> SessionOut:
     row = visible_session(svc, user, session_id)
@@ -378,24 +398,10 @@ def start_session(session_id: RowId, user: CareUser, svc: Svc) -> SessionOut:
             },
         )
         command(svc, CommandKind.SET_TORQUE_CONTROLLER, {"kind": row["torque_controller"]})
-        mode_args: dict[str, Any] = {"mode": row["mode"]}
         if row["schedule_version_id"] is not None:
             version = load_version(svc, user, row["schedule_version_id"])
             command(svc, CommandKind.LOAD_SCHEDULE, {"schedule": controller_schedule(version.phases)})
-            if row["mode"] == ControlMode.FIXED_IMPEDANCE.value:
-                # Fixed impedance runs the schedule's first phase for the whole session.
-                first = version.phases[0]
-                mode_args |= {
-                    "stiffness_nm_per_rad": first.stiffness_nm_per_rad,
-                    "damping_nm_s_per_rad": first.damping_nm_s_per_rad,
-                }
-                if first.equilibrium_angle_deg is not None:
-                    mode_args["equilibrium_angle_rad"] = math.radians(first.equilibrium_angle_deg)
-        if row["mode"] == ControlMode.VARIABLE_IMPEDANCE.value:
-            mode_args["gait_timing"] = row["gait_timing"]
-        if row["torque_signal_json"]:
-            mode_args["signal"] = controller_args(_SIGNAL.validate_json(row["torque_signal_json"]))
-        command(svc, CommandKind.SET_MODE, mode_args)
+        command(svc, CommandKind.SET_MODE, session_mode_args(svc, user, row))
     # Record from before the enable so that the first moving sample is in the record.
     if svc.recorder is not None:
         svc.recorder.begin(session_id)

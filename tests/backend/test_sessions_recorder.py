@@ -42,7 +42,8 @@ def stored(env, session_id: int) -> list[int]:
 def test_session_lifecycle_records_every_sample_and_events(env) -> None:
     client = env.client(Role.CLINICIAN)
     patient, sid = start_session(env, client)
-    kinds = env.controller.kinds()
+    # STATUS asked for the configured limits when the patient was saved (backend/limits.py).
+    kinds = [k for k in env.controller.kinds() if k is not CommandKind.STATUS]
     assert (
         kinds[:4]
         == [
@@ -53,11 +54,14 @@ def test_session_lifecycle_records_every_sample_and_events(env) -> None:
         ]
         and kinds[-1] is CommandKind.ENABLE
     )
-    limits = env.controller.commands[0][1]
+    sent = [a for k, a in env.controller.commands if k is not CommandKind.STATUS]
+    limits = sent[0]
+    assert limits is not None
     assert abs(limits["torque_limit_nm"] - 8.0) < 1e-12 and limits["knee_max_rad"] > 1.1
-    loaded = env.controller.commands[2][1]
+    loaded = sent[2]
+    assert loaded is not None
     assert [p["stiffness_nm_per_rad"] for p in loaded["schedule"]["phases"]] == [100, 25]
-    assert env.controller.commands[1][1] == {"kind": "hinf"}
+    assert sent[1] == {"kind": "hinf"}
 
     env.controller.produce(450)
     env.pump()
