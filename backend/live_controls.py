@@ -52,6 +52,21 @@ class StiffnessScaleIn(BaseModel):
     percent: float = Field(ge=SCALE_MIN_PERCENT, le=SCALE_MAX_PERCENT)
 
 
+@router.get("/api/sessions-open")
+def open_sessions(user: CareUser, svc: Svc) -> list[SessionOut]:
+    """Sessions running or paused that this user may see: the console's way back to them."""
+    rows = svc.store.query_all(
+        "SELECT id FROM sessions WHERE state IN ('running', 'paused') ORDER BY id DESC"
+    )
+    found = []
+    for row in rows:
+        try:
+            found.append(session_out(visible_session(svc, user, int(row["id"]))))
+        except HTTPException:
+            continue  # another clinician's patient this user may not see (trainees: demo only)
+    return found
+
+
 def _live_row(svc: Svc, user: CareUser, session_id: int) -> dict[str, Any]:
     row = visible_session(svc, user, session_id)
     if row["state"] not in (SessionState.RUNNING.value, SessionState.PAUSED.value):

@@ -72,3 +72,10 @@ def test_no_live_control_outside_a_live_session_or_its_mode(env: Env) -> None:
     assert client.post(f"/api/sessions/{sid}/stop").status_code == 200
     ended = client.post(f"/api/sessions/{sid}/live-mode", json={"mode": "transparent"})
     assert ended.status_code == 409
+
+
+def test_the_open_session_is_found_again(env: Env) -> None:
+    client, sid, _ = _running(env)
+    assert [s["id"] for s in client.get("/api/sessions-open").json()] == [sid]
+    assert client.post(f"/api/sessions/{sid}/stop").status_code == 200
+    assert client.get("/api/sessions-open").json() == []

@@ -10,6 +10,8 @@ from typing import Any
 import pytest
 from playwright.sync_api import expect
 
+from tests.e2e.plain_words import assert_plain
+
 pytestmark = pytest.mark.e2e
 
 
@@ -73,6 +75,11 @@ def test_patient_field_errors_are_shown_at_the_field(console: Any) -> None:
     page = console.page
     console.sign_in("clinician")
     page.goto("/#/patients/new")
+    # The defaults and the maximum are the orthosis's configured limits (GET /api/limits; no
+    # controller answers here, so the configuration's defaults: 10 N·m).
+    torque = page.get_by_label("Torque limit")
+    expect(torque).to_have_value("10")
+    expect(torque).to_have_attribute("max", "10")
     page.get_by_label("First name").fill("Erik")
     page.get_by_label("Last name").fill("Example")
     page.get_by_label("Birth date").fill("1975-01-01")
@@ -80,8 +87,9 @@ def test_patient_field_errors_are_shown_at_the_field(console: Any) -> None:
     # The record number was left empty: the server's 422 is shown beside that field.
     field = page.locator(".field.has-error", has=page.get_by_label("Record number"))
     expect(field).to_be_visible()
-    expect(field.locator(".field-error")).not_to_be_empty()
+    expect(field.locator(".field-error")).to_have_text("Please fill this in.")
     expect(page.get_by_text("Traceback")).to_have_count(0)
+    assert_plain(page, "new patient")
     console.shot("04-patient-field-error")
     page.get_by_label("Record number").fill("E2E-042")
     page.get_by_role("button", name="Save patient").click()
@@ -163,7 +171,8 @@ def test_session_is_prepared_and_reviewed_with_friendly_errors(console: Any, see
     page.get_by_label("Mode").select_option("transparent")
     page.get_by_role("button", name="Prepare session").click()
     expect(page.get_by_role("heading", name=re.compile("Live session"))).to_be_visible()
-    expect(page.get_by_test_id("session-state")).to_have_text("created")
+    expect(page.get_by_test_id("session-state")).to_have_attribute("data-state", "created")
+    expect(page.get_by_test_id("session-state")).to_have_text("Prepared")
     for chart in ("chart-angle", "chart-torque", "chart-phase"):
         expect(page.get_by_test_id(chart)).to_be_visible()
     expect(page.locator("iframe.viser")).to_be_visible()  # the real viser server behind GET /api/viser
@@ -174,7 +183,17 @@ def test_session_is_prepared_and_reviewed_with_friendly_errors(console: Any, see
     expect(alert).to_be_visible()
     expect(alert).not_to_contain_text("Traceback")
     expect(alert).not_to_contain_text("{")
-    expect(page.get_by_test_id("session-state")).to_have_text("created")
+    expect(page.get_by_test_id("session-state")).to_have_attribute("data-state", "created")
+    # STOP works over an open dialog: Finish asks first, and the header's STOP is not behind it.
+    page.get_by_role("button", name="Finish").click()
+    dialog = page.get_by_role("dialog", name="Finish the session?")
+    expect(dialog).to_be_visible()
+    with page.expect_request(lambda r: r.url.endswith("/api/device/estop") and r.method == "POST"):
+        page.get_by_test_id("estop").click(timeout=3_000)
+    expect(dialog).to_be_visible()  # nothing else happened behind it
+    dialog.get_by_role("button", name="Cancel").click()
+    expect(dialog).to_be_hidden()
+    expect(page.get_by_test_id("session-state")).to_have_attribute("data-state", "created")
     page.get_by_label("Session note").fill("Patient arrived tired")
     page.get_by_role("button", name="Add note").click()
     expect(page.get_by_label("Session note")).to_have_value("")

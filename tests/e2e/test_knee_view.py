@@ -277,7 +277,8 @@ def test_review_replays_the_recorded_session_under_the_slider(stack_console: Any
                     lo + fraction * (hi - lo),
                 )
             )
-            shown_t = _wait_for_pose_near(page, pose_line, target, tolerance_s=0.05)
+            _wait_for_pose_near(page, pose_line, target, tolerance_s=0.05)
+            shown_t = float(pose_line.get_attribute("data-t-s") or "nan")  # the controller's clock
             # The 3D view shows the sought sample: its read-out names the same time and angle ...
             expect(replay_readout).to_have_attribute("data-t-s", f"{shown_t:.4f}", timeout=15_000)
             shown = _readout(frame)
@@ -294,12 +295,12 @@ def test_review_replays_the_recorded_session_under_the_slider(stack_console: Any
 
 
 def _wait_for_pose_near(page: Any, pose_line: Any, target_s: float, *, tolerance_s: float) -> float:
-    """The time of the pose the review screen reports, once it is the sought one (the last kept
-    sample at or before the slider's time: within one replay sample, 20 ms at 50 per s)."""
+    """The session time of the pose the review screen reports, once it is the sought one (the last
+    kept sample at or before the slider's time: within one replay sample, 20 ms at 50 per s)."""
     deadline = time.monotonic() + 15.0
     shown = float("nan")
     while time.monotonic() < deadline:
-        shown = float(pose_line.get_attribute("data-t-s") or "nan")
+        shown = float(pose_line.get_attribute("data-session-t-s") or "nan")
         if target_s - tolerance_s <= shown <= target_s + 1e-6:
             return shown
         page.wait_for_timeout(100)

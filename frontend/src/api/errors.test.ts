@@ -1,6 +1,23 @@
 import { describe, expect, it } from "vitest";
 import { messageOf, toApiError } from "./errors";
 
+describe("plainMessage", () => {
+  it("puts the validator's wording in a clinician's words, never showing it", () => {
+    const cases: [string, string][] = [
+      ["String should have at least 1 character", "Please fill this in."],
+      ["Input should be a valid date or datetime, input is too short", "Enter a date (day, month and year)."],
+      ["Input should be less than or equal to 15", "Must be at most 15."],
+      ["Input should be greater than 0", "Must be more than 0."],
+      ["Input should be 'female', 'male' or 'other'", "Choose one of the offered values."],
+    ];
+    for (const [msg, plain] of cases) {
+      const e = toApiError(422, { detail: [{ loc: ["body", "x"], msg, type: "t" }] });
+      expect(e.fieldErrors.x).toBe(plain);
+      expect(e.fieldErrors.x).not.toMatch(/should|Input/);
+    }
+  });
+});
+
 describe("toApiError", () => {
   it("maps FastAPI 422 details to fields", () => {
     const e = toApiError(422, {
@@ -11,7 +28,7 @@ describe("toApiError", () => {
     });
     expect(e.fieldErrors).toEqual({
       "phases.1.stiffness_nm_per_rad": "Stiffness nm per rad must be ≤ 200 N·m/rad.",
-      first_name: "Field required.",
+      first_name: "Please fill this in.",
     });
     expect(e.message).toBe("Some fields need attention.");
   });

@@ -15,6 +15,33 @@ export class ApiError extends Error {
 interface ValidationItem {
   loc?: unknown[];
   msg?: unknown;
+  type?: unknown;
+}
+
+/** The validator's messages in a clinician's words (pydantic's wording is for programmers). */
+const PLAIN: [RegExp, (m: RegExpMatchArray) => string][] = [
+  [/^Field required/, () => "Please fill this in."],
+  [/^String should have at least 1 character/, () => "Please fill this in."],
+  [/^String should have at least (\d+) characters/, (m) => `Use at least ${m[1]} characters.`],
+  [/^String should have at most (\d+) characters?/, (m) => `Use at most ${m[1]} characters.`],
+  [/^Input should be a valid date/, () => "Enter a date (day, month and year)."],
+  [/^Input should be a valid (number|integer|decimal)/, () => "Enter a number."],
+  [/^Input should be a finite number/, () => "Enter a number."],
+  [/^Input should be greater than or equal to (\S+)/, (m) => `Must be at least ${m[1]}.`],
+  [/^Input should be less than or equal to (\S+)/, (m) => `Must be at most ${m[1]}.`],
+  [/^Input should be greater than (\S+)/, (m) => `Must be more than ${m[1]}.`],
+  [/^Input should be less than (\S+)/, (m) => `Must be less than ${m[1]}.`],
+  [/^Input should be /, () => "Choose one of the offered values."],
+  [/^Extra inputs are not permitted/, () => "This value is not expected here."],
+];
+
+export function plainMessage(msg: string): string {
+  const cleaned = cleanMessage(msg);
+  for (const [re, words] of PLAIN) {
+    const m = cleaned.match(re);
+    if (m) return words(m);
+  }
+  return sentence(humanize(cleaned));
 }
 
 const FRIENDLY: Record<number, string> = {
@@ -59,7 +86,7 @@ export function toApiError(status: number, body: unknown): ApiError {
     const fields: Record<string, string> = {};
     for (const item of detail as ValidationItem[]) {
       const key = Array.isArray(item.loc) ? fieldKey(item.loc) : "";
-      const msg = typeof item.msg === "string" ? sentence(humanize(cleanMessage(item.msg))) : "Invalid value.";
+      const msg = typeof item.msg === "string" ? plainMessage(item.msg) : "Check this value.";
       if (!(key in fields)) fields[key] = msg;
     }
     const general = fields[""];

@@ -1,7 +1,7 @@
 // The emergency stop: in the app shell on every screen, and bound to the Escape key anywhere in
 // the console (even while typing in a field). It sends the stop over HTTP and over the live socket,
 // whichever arrives first wins; the drive then needs an explicit fault reset on the device panel.
-import { useCallback, useEffect, useState } from "react";
+import { useCallback, useEffect, useRef, useState } from "react";
 import { api } from "../api/client";
 import { useLive } from "../live/LiveContext";
 
@@ -10,7 +10,7 @@ export const ESTOP_KEY = "Escape";
 export const ESTOP_EVENT = "genu:estop";
 
 export function EmergencyStop() {
-  const { conn, refreshStatus } = useLive();
+  const { conn, refreshStatus, status } = useLive();
   // "confirmed" only when the server says the controller took the stop; the socket path alone
   // cannot confirm anything, so the console never claims more than it knows.
   const [state, setState] = useState<"idle" | "sending" | "confirmed" | "unconfirmed">("idle");
@@ -29,6 +29,17 @@ export function EmergencyStop() {
     window.dispatchEvent(new Event(ESTOP_EVENT));
     void refreshStatus();
   }, [conn, refreshStatus]);
+
+  // "Stopped" stays until the fault it latched is reset (or the device moves again).
+  const faulted = Boolean(status.fault);
+  const wasFaulted = useRef(false);
+  useEffect(() => {
+    if (wasFaulted.current && !faulted) setState("idle");
+    wasFaulted.current = faulted;
+  }, [faulted]);
+  useEffect(() => {
+    if (status.enabled) setState("idle");
+  }, [status.enabled]);
 
   useEffect(() => {
     const onKey = (e: KeyboardEvent) => {

@@ -6,6 +6,7 @@ import { api, call } from "../api/client";
 import { messageOf } from "../api/errors";
 import type { components } from "../api/schema";
 import { phaseLabel } from "../live/phases";
+import { mmss } from "../live/LiveChart";
 import { fmt } from "../util/format";
 import { Notice } from "./ui";
 
@@ -163,12 +164,12 @@ export function LiveKneeView() {
   );
 }
 
-function PoseLine(props: { pose: Pose | null }) {
+function PoseLine(props: { pose: Pose | null; originS: number }) {
   const p = props.pose;
   if (!p) return null;
   return (
-    <p className="small" data-testid="replay-pose" data-knee-angle-deg={p.knee_angle_deg} data-t-s={p.t_s}>
-      At {fmt(p.t_s, "s", 2)}: knee {fmt(p.knee_angle_deg, "°")}, reference {fmt(p.reference_angle_deg, "°")}, torque {fmt(p.torque_nm, "N·m", 1)}
+    <p className="small" data-testid="replay-pose" data-knee-angle-deg={p.knee_angle_deg} data-t-s={p.t_s} data-session-t-s={p.t_s - props.originS}>
+      At {mmss(p.t_s - props.originS)}: knee {fmt(p.knee_angle_deg, "°")}, reference {fmt(p.reference_angle_deg, "°")}, torque {fmt(p.torque_nm, "N·m", 1)}
       {p.gait_phase ? `, ${phaseLabel(p.gait_phase)}` : ""}
     </p>
   );
@@ -195,7 +196,7 @@ export function ReplayKneeView(props: { sessionId: number }) {
     try {
       const r = await call(api.POST("/api/sessions/{session_id}/replay", { params: { path: { session_id: id } } }));
       setInfo(r);
-      setT(r.t_start_s);
+      setT(0);
       setPose(r.pose);
     } catch (e) {
       setError(messageOf(e));
@@ -222,9 +223,12 @@ export function ReplayKneeView(props: { sessionId: number }) {
     }
   }
 
+  /** `value`: session time on the slider; sent as the controller time the backend takes, kept
+   * inside the recording's span (start + span can land a rounding step beyond its end). */
   function seek(value: number) {
+    if (!info) return;
     setT(value);
-    wanted.current = value;
+    wanted.current = Math.min(info.t_end_s, Math.max(info.t_start_s, info.t_start_s + value));
     void pump();
   }
 
@@ -251,17 +255,20 @@ export function ReplayKneeView(props: { sessionId: number }) {
           id="replay-time"
           type="range"
           aria-label="Replay time"
-          min={info.t_start_s}
-          max={info.t_end_s}
+          min={0}
+          max={span > 0 ? span : 0}
           step={span > 0 ? Math.max(span / 2000, 0.005) : 1}
           value={t}
+          aria-valuetext={`${mmss(t)} of ${mmss(span)}`}
           onChange={(e) => seek(Number(e.target.value))}
         />
-        <output htmlFor="replay-time">{fmt(t, "s", 2)}</output>
+        <output htmlFor="replay-time" data-testid="replay-time-shown">
+          {mmss(t)} / {mmss(span)}
+        </output>
       </div>
-      <PoseLine pose={pose} />
+      <PoseLine pose={pose} originS={info.t_start_s} />
       <p className="small muted">
-        {info.samples} poses from {fmt(info.t_start_s, "s", 1)} to {fmt(info.t_end_s, "s", 1)}, one per {info.stride} recorded samples.
+        {info.samples} poses over {mmss(span)} of session time, one per {info.stride} recorded samples.
       </p>
     </>
   );

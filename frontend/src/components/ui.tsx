@@ -36,6 +36,11 @@ export function Notice(props: { kind?: "error" | "info" | "ok" | "warn"; childre
   );
 }
 
+/**
+ * A confirmation dialog that never covers the STOP button: it is opened non-modal (a modal
+ * <dialog> puts everything outside it, the shell's STOP included, out of reach) over a backdrop
+ * that lies below the shell's header. Escape stays the emergency stop (EmergencyStop).
+ */
 export function ConfirmDialog(props: {
   open: boolean;
   title: string;
@@ -45,30 +50,35 @@ export function ConfirmDialog(props: {
   onCancel: () => void;
 }) {
   const ref = useRef<HTMLDialogElement>(null);
+  const titleId = useId();
   useEffect(() => {
     const d = ref.current;
     if (!d) return;
     if (props.open && !d.open) {
-      if (typeof d.showModal === "function") d.showModal();
+      if (typeof d.show === "function") d.show();
       else d.setAttribute("open", "");
+      d.querySelector<HTMLButtonElement>("button")?.focus();
     } else if (!props.open && d.open) {
       if (typeof d.close === "function") d.close();
       else d.removeAttribute("open");
     }
   }, [props.open]);
   return (
-    <dialog ref={ref} className="dialog" onCancel={props.onCancel} aria-labelledby="dialog-title">
-      <h2 id="dialog-title">{props.title}</h2>
-      <div className="dialog-body">{props.children}</div>
-      <div className="actions">
-        <button type="button" className="btn" onClick={props.onCancel}>
-          Cancel
-        </button>
-        <button type="button" className="btn btn-primary" onClick={props.onConfirm}>
-          {props.confirmLabel}
-        </button>
-      </div>
-    </dialog>
+    <>
+      {props.open ? <div className="dialog-backdrop" aria-hidden="true" onClick={props.onCancel} /> : null}
+      <dialog ref={ref} className="dialog" aria-labelledby={titleId} aria-modal="false">
+        <h2 id={titleId}>{props.title}</h2>
+        <div className="dialog-body">{props.children}</div>
+        <div className="actions">
+          <button type="button" className="btn" onClick={props.onCancel}>
+            Cancel
+          </button>
+          <button type="button" className="btn btn-primary" onClick={props.onConfirm}>
+            {props.confirmLabel}
+          </button>
+        </div>
+      </dialog>
+    </>
   );
 }
 

@@ -25,9 +25,25 @@ export interface LiveAxis {
   values?: (v: number) => string;
 }
 
-export function LiveChart(props: { ring: TelemetryRing; title: string; series: LiveSeries[]; axes: LiveAxis[]; windowS?: number; height?: number; testId?: string }) {
+/** Session time as the clock on the wall reads it: 0:07, 12:45. */
+export function mmss(seconds: number): string {
+  if (!Number.isFinite(seconds)) return "";
+  const sign = seconds < 0 ? "−" : "";
+  const s = Math.floor(Math.abs(seconds));
+  return `${sign}${Math.floor(s / 60)}:${String(s % 60).padStart(2, "0")}`;
+}
+
+/**
+ * `frozen`: the chart keeps what it shows (after a stop) while the ring goes on filling.
+ * `originS`: the controller time of the session's start, so that the time axis reads session time.
+ */
+export function LiveChart(props: { ring: TelemetryRing; title: string; series: LiveSeries[]; axes: LiveAxis[]; windowS?: number; height?: number; testId?: string; frozen?: boolean; originS?: number | null }) {
   const box = useRef<HTMLDivElement>(null);
   const fpsRef = useRef<HTMLSpanElement>(null);
+  const frozen = useRef(false);
+  frozen.current = props.frozen ?? false;
+  const origin = useRef<number | null>(null);
+  origin.current = props.originS ?? null;
   const { ring, series, axes, windowS = 10, height = 200 } = props;
 
   useEffect(() => {
@@ -60,7 +76,12 @@ export function LiveChart(props: { ring: TelemetryRing; title: string; series: L
         })),
       ],
       axes: [
-        { label: "Time (s)", stroke: "#334155", grid: { stroke: "#e2e8f0" } },
+        {
+          label: "Session time (min:s)",
+          stroke: "#334155",
+          grid: { stroke: "#e2e8f0" },
+          values: (_u: uPlot, vals: number[]) => vals.map((v) => (origin.current === null ? mmss(v) : mmss(v - origin.current))),
+        },
         ...axes.map((a) => ({
           scale: a.scale,
           label: a.label,
@@ -88,7 +109,7 @@ export function LiveChart(props: { ring: TelemetryRing; title: string; series: L
         frames = 0;
         fpsT0 = now;
       }
-      if (ring.version === lastVersion) return;
+      if (ring.version === lastVersion || frozen.current) return;
       lastVersion = ring.version;
       // Only the visible window (plus one sample at its left edge) goes to uPlot.
       const want = Math.min(ring.length, ring.countSince(ring.latest("t_s") - windowS) + 1);
@@ -112,7 +133,7 @@ export function LiveChart(props: { ring: TelemetryRing; title: string; series: L
   return (
     <figure className="chart live-chart" data-testid={props.testId}>
       <figcaption>
-        {props.title} <span className="fps muted small" ref={fpsRef} aria-hidden="true" />
+        {props.title} {props.frozen ? <span className="muted small">(held at the stop)</span> : null} <span className="fps muted small" ref={fpsRef} aria-hidden="true" />
       </figcaption>
       <div ref={box} />
     </figure>

@@ -1,8 +1,13 @@
-// The console's WebSocket to /api/live: telemetry into a ring buffer, status and faults to
-// listeners, and a heartbeat every 250 ms (the controller stops a session when it is lost).
+// The console's live link to /api/live: telemetry into a ring buffer, status and faults to
+// listeners. A Web Worker owns the WebSocket and the heartbeat every 250 ms (the controller stops a
+// session when it is lost), so that a busy main thread delays neither (liveSocketCore.ts).
 import type { ChartSample, DeviceStatus } from "../api/types";
+import type { FromWorker, LinkState, ServerMessage, ToWorker } from "./liveSocketCore";
 import { phaseIndex } from "./phases";
 import { TelemetryRing } from "./ring";
+
+export { HEARTBEAT_PERIOD_MS } from "./liveSocketCore";
+export type { LinkState } from "./liveSocketCore";
 
 /** A live sample is the same record as a chart sample from GET .../samples. */
 export type LiveSample = ChartSample;
@@ -12,9 +17,6 @@ export interface FaultMessage {
   reason: string;
 }
 
-export type LinkState = "connecting" | "open" | "closed";
-
-export const HEARTBEAT_PERIOD_MS = 250;
 /** 20 s of samples at up to 200 Hz. */
 export const RING_CAPACITY = 4096;
 
@@ -25,10 +27,7 @@ export class LiveConnection {
   latest: LiveSample | null = null;
   status: Partial<DeviceStatus> = {};
   state: LinkState = "closed";
-  private ws: WebSocket | null = null;
-  private heartbeat: number | undefined;
-  private retry: number | undefined;
-  private stopped = true;
+  private worker: Worker | null = null;
   private readonly statusListeners = new Set<Listener<Partial<DeviceStatus>>>();
   private readonly faultListeners = new Set<Listener<FaultMessage>>();
   private readonly stateListeners = new Set<Listener<LinkState>>();
@@ -41,26 +40,25 @@ export class LiveConnection {
   }
 
   start(): void {
-    this.stopped = false;
-    this.open();
+    if (this.worker) return;
+    const worker = new Worker(new URL("./liveSocket.worker.ts", import.meta.url), { type: "module" });
+    worker.onmessage = (ev: MessageEvent<FromWorker>) => this.fromWorker(ev.data);
+    this.worker = worker;
+    this.post({ type: "start", url: this.url });
   }
 
   stop(): void {
-    this.stopped = true;
-    window.clearInterval(this.heartbeat);
-    window.clearTimeout(this.retry);
-    this.ws?.close();
-    this.ws = null;
+    this.post({ type: "stop" });
+    this.worker?.terminate();
+    this.worker = null;
     this.setState("closed");
   }
 
   /** Ask the server for an emergency stop over the socket (the HTTP stop is sent as well). */
   sendEstop(): boolean {
-    if (this.ws?.readyState === WebSocket.OPEN) {
-      this.ws.send(JSON.stringify({ type: "estop" }));
-      return true;
-    }
-    return false;
+    if (this.state !== "open") return false;
+    this.post({ type: "estop" });
+    return true;
   }
 
   onStatus(l: Listener<Partial<DeviceStatus>>): () => void {
@@ -76,14 +74,26 @@ export class LiveConnection {
     return () => this.stateListeners.delete(l);
   }
 
-  /** Handle one server message (public so tests can feed messages without a socket). */
-  handle(raw: string): void {
-    let msg: { type?: string; [k: string]: unknown };
-    try {
-      msg = JSON.parse(raw) as typeof msg;
-    } catch {
-      return; // not JSON: ignore rather than break the stream
-    }
+  private post(msg: ToWorker): void {
+    this.worker?.postMessage(msg);
+  }
+
+  private fromWorker(msg: FromWorker): void {
+    if (msg.type === "ping") this.post({ type: "pong", n: msg.n });
+    else if (msg.type === "state") this.setState(msg.state);
+    else if (msg.type === "messages") for (const m of msg.messages) this.handle(m);
+  }
+
+  /** Handle one server message, parsed (by the worker) or as text (public so tests can feed it). */
+  handle(raw: string | ServerMessage): void {
+    let msg: ServerMessage;
+    if (typeof raw === "string") {
+      try {
+        msg = JSON.parse(raw) as ServerMessage;
+      } catch {
+        return; // not JSON: ignore rather than break the stream
+      }
+    } else msg = raw;
     if (msg.type === "telemetry" && Array.isArray(msg.samples)) {
       for (const s of msg.samples as LiveSample[]) this.pushSample(s);
     } else if (msg.type === "status") {
@@ -109,28 +119,6 @@ export class LiveConnection {
       damping_nm_s_per_rad: s.damping_nm_s_per_rad,
     });
     this.latest = s;
-  }
-
-  private open(): void {
-    this.setState("connecting");
-    const ws = new WebSocket(this.url);
-    this.ws = ws;
-    ws.onopen = () => {
-      this.setState("open");
-      window.clearInterval(this.heartbeat);
-      this.heartbeat = window.setInterval(() => {
-        if (ws.readyState === WebSocket.OPEN) ws.send(JSON.stringify({ type: "heartbeat" }));
-      }, HEARTBEAT_PERIOD_MS);
-    };
-    ws.onmessage = (ev: MessageEvent) => {
-      if (typeof ev.data === "string") this.handle(ev.data);
-    };
-    ws.onclose = () => {
-      window.clearInterval(this.heartbeat);
-      if (this.ws === ws) this.ws = null;
-      this.setState("closed");
-      if (!this.stopped) this.retry = window.setTimeout(() => this.open(), 1000);
-    };
   }
 
   private setState(s: LinkState): void {

@@ -2,7 +2,8 @@
 // (from the socket, and polled as a fallback so the shell never shows stale state silently).
 import { createContext, useContext, useEffect, useMemo, useState, type ReactNode } from "react";
 import { api } from "../api/client";
-import type { DeviceStatus } from "../api/types";
+import type { DeviceStatus, PatientBehaviour } from "../api/types";
+import { useAuth } from "../auth";
 import { LiveConnection, type FaultMessage, type LinkState } from "./LiveConnection";
 
 interface LiveState {
@@ -12,6 +13,9 @@ interface LiveState {
   lastFault: FaultMessage | null;
   refreshStatus: () => Promise<void>;
   setStatus: (s: Partial<DeviceStatus>) => void;
+  /** The simulated patient's behaviour, as the simulator reports it (null: no simulator answers). */
+  simPatient: PatientBehaviour | null;
+  setSimPatient: (b: PatientBehaviour | null) => void;
 }
 
 const LiveContext = createContext<LiveState | null>(null);
@@ -21,6 +25,9 @@ export function LiveProvider(props: { children: ReactNode }) {
   const [status, setStatusState] = useState<Partial<DeviceStatus>>({});
   const [link, setLink] = useState<LinkState>("closed");
   const [lastFault, setLastFault] = useState<FaultMessage | null>(null);
+  const [simPatient, setSimPatient] = useState<PatientBehaviour | null>(null);
+  const { user } = useAuth();
+  const care = user?.role === "clinician" || user?.role === "trainee";
 
   const refreshStatus = useMemo(
     () => async () => {
@@ -59,6 +66,20 @@ export function LiveProvider(props: { children: ReactNode }) {
     };
   }, [conn, refreshStatus]);
 
+  // Which simulated patient is on the simulated orthosis, for the header (care roles only).
+  useEffect(() => {
+    if (!care) return;
+    const load = () => {
+      api
+        .GET("/api/sim/status")
+        .then(({ data, response }) => setSimPatient(response.ok && data?.patient_behaviour ? (data.patient_behaviour as PatientBehaviour) : null))
+        .catch(() => setSimPatient(null));
+    };
+    load();
+    const t = window.setInterval(load, 5000);
+    return () => window.clearInterval(t);
+  }, [care]);
+
   const value: LiveState = {
     conn,
     status,
@@ -66,6 +87,8 @@ export function LiveProvider(props: { children: ReactNode }) {
     lastFault,
     refreshStatus,
     setStatus: (s) => setStatusState((old) => ({ ...old, ...s })),
+    simPatient,
+    setSimPatient,
   };
   return <LiveContext.Provider value={value}>{props.children}</LiveContext.Provider>;
 }

@@ -3,7 +3,8 @@ import { api, call, callAs } from "../api/client";
 import { messageOf, sentence } from "../api/errors";
 import type { CalibrationOut, DeviceKind, DeviceStatus } from "../api/types";
 import { useAuth } from "../auth";
-import { ConfirmDialog, Notice } from "../components/ui";
+import { FaultDetail, FaultSentence, ResetFaultButton } from "../components/FaultPanel";
+import { Notice } from "../components/ui";
 import { useLive } from "../live/LiveContext";
 import { fmt } from "../util/format";
 import { usePoll } from "../util/usePoll";
@@ -13,7 +14,6 @@ export function DeviceScreen() {
   const { status, setStatus, refreshStatus, lastFault, link } = useLive();
   const [error, setError] = useState("");
   const [busy, setBusy] = useState(false);
-  const [confirmReset, setConfirmReset] = useState(false);
   const [calibration, setCalibration] = useState<CalibrationOut | null>(null);
   // Set from the click until the controller reports the procedure (the POST returns at once).
   const [starting, setStarting] = useState(false);
@@ -65,7 +65,7 @@ export function DeviceScreen() {
 
   const trainee = user?.role === "trainee";
   const fault = status.fault || lastFault?.code || "";
-  const reason = sentence(status.fault_reason || lastFault?.reason || "");
+  const reason = status.fault_reason || lastFault?.reason || "";
   return (
     <section aria-labelledby="dev-title">
       <div className="page-head">
@@ -73,13 +73,14 @@ export function DeviceScreen() {
       </div>
       {error ? <Notice>{error}</Notice> : null}
       {fault ? (
-        <div className="card card-fault" role="alert" data-testid="fault-card">
-          <h2>Fault: {fault}</h2>
-          <p>{reason || "No reason was reported."}</p>
+        <div className="card card-fault stop-banner" role="alert" data-testid="fault-card">
+          <h2>The orthosis has stopped</h2>
+          <p>
+            <FaultSentence code={fault} />
+          </p>
           <p className="small">Check the patient and the orthosis before resetting. The reset is recorded with your name.</p>
-          <button type="button" className="btn btn-primary" onClick={() => setConfirmReset(true)} disabled={busy}>
-            Reset fault…
-          </button>
+          <ResetFaultButton code={fault} reason={reason} onError={setError} />
+          <FaultDetail code={fault} reason={reason} />
         </div>
       ) : null}
       <div className="grid-2">
@@ -161,21 +162,6 @@ export function DeviceScreen() {
           </p>
         </div>
       </div>
-      <ConfirmDialog
-        open={confirmReset}
-        title="Reset the fault?"
-        confirmLabel="Reset fault"
-        onCancel={() => setConfirmReset(false)}
-        onConfirm={() => {
-          setConfirmReset(false);
-          void act(() => call(api.POST("/api/device/reset-fault")));
-        }}
-      >
-        <p>
-          Fault <strong>{fault}</strong>: {reason || "No reason reported."}
-        </p>
-        <p>Only reset when the patient is safe and the cause is understood. The drive stays disabled until you enable it again.</p>
-      </ConfirmDialog>
     </section>
   );
 }

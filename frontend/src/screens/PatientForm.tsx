@@ -18,12 +18,13 @@ const EMPTY: PatientIn = {
   diagnosis: "",
   notes: "",
   knee_min_deg: 0,
-  knee_max_deg: 90,
-  torque_limit_nm: 15,
+  knee_max_deg: 70,
+  torque_limit_nm: 10,
   is_demo: false,
 };
 
 type NumKey = "body_mass_kg" | "height_m" | "knee_min_deg" | "knee_max_deg" | "torque_limit_nm";
+type Limits = { torque_limit_max_nm: number; knee_min_deg: number; knee_max_deg: number };
 
 export function PatientForm(props: { patientId?: number }) {
   const { user } = useAuth();
@@ -32,6 +33,18 @@ export function PatientForm(props: { patientId?: number }) {
   const [errors, setErrors] = useState<Record<string, string>>({});
   const [error, setError] = useState("");
   const [busy, setBusy] = useState(false);
+  // The orthosis's configured limits (GET /api/limits): the form's maxima, and a new patient's
+  // defaults, so that a patient saved with the defaults can start a session.
+  const [limits, setLimits] = useState<Limits | null>(null);
+  useEffect(() => {
+    call(api.GET("/api/limits"))
+      .then((l) => {
+        setLimits(l);
+        if (props.patientId === undefined)
+          setForm((f) => ({ ...f, torque_limit_nm: l.torque_limit_max_nm, knee_min_deg: Math.max(f.knee_min_deg ?? 0, l.knee_min_deg), knee_max_deg: Math.min(f.knee_max_deg ?? 70, l.knee_max_deg) }));
+      })
+      .catch(() => setLimits(null));
+  }, [props.patientId]);
 
   useEffect(() => {
     if (props.patientId === undefined) return;
@@ -45,8 +58,8 @@ export function PatientForm(props: { patientId?: number }) {
   }, [props.patientId]);
 
   const set = <K extends keyof PatientIn>(k: K, v: PatientIn[K]) => setForm((f) => ({ ...f, [k]: v }));
-  const num = (k: NumKey, label: string, unit: string, step: string) => (
-    <Field label={label} unit={unit} error={errors[k]}>
+  const num = (k: NumKey, label: string, unit: string, step: string, range?: { min?: number; max?: number; hint?: string }) => (
+    <Field label={label} unit={unit} error={errors[k]} {...(range?.hint ? { hint: range.hint } : {})}>
       {(id, d) => (
         <input
           id={id}
@@ -54,6 +67,8 @@ export function PatientForm(props: { patientId?: number }) {
           type="number"
           inputMode="decimal"
           step={step}
+          min={range?.min}
+          max={range?.max}
           aria-describedby={d}
           aria-invalid={errors[k] ? true : undefined}
           value={Number.isFinite(form[k]) ? String(form[k]) : ""}
@@ -135,9 +150,9 @@ export function PatientForm(props: { patientId?: number }) {
         </fieldset>
         <fieldset>
           <legend>Safety limits</legend>
-          {num("knee_min_deg", "Knee angle minimum", "°", "1")}
-          {num("knee_max_deg", "Knee angle maximum", "°", "1")}
-          {num("torque_limit_nm", "Torque limit", "N·m", "0.5")}
+          {num("knee_min_deg", "Knee angle minimum", "°", "1", limits ? { min: limits.knee_min_deg, hint: `At least ${limits.knee_min_deg}°.` } : undefined)}
+          {num("knee_max_deg", "Knee angle maximum", "°", "1", limits ? { max: limits.knee_max_deg, hint: `At most ${limits.knee_max_deg}°.` } : undefined)}
+          {num("torque_limit_nm", "Torque limit", "N·m", "0.5", limits ? { min: 0.5, max: limits.torque_limit_max_nm, hint: `At most ${limits.torque_limit_max_nm} N·m, the orthosis's configured limit.` } : undefined)}
           {user?.role === "admin" ? (
             <label className="check">
               <input type="checkbox" checked={form.is_demo ?? false} onChange={(e) => set("is_demo", e.target.checked)} /> Demonstration patient (visible to trainees)

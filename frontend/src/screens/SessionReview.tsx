@@ -92,9 +92,16 @@ export function SessionReview(props: { sessionId: number }) {
         <h1 id="rev-title">
           Session review <span className="muted">#{s.id} · {fmtDate(s.started_at_unix_s ?? s.created_at_unix_s)}</span>
         </h1>
-        <a className="btn" href={`#/patients/${s.patient_id}`}>
-          Back to patient
-        </a>
+        <div className="actions">
+          {s.state === "running" || s.state === "paused" || s.state === "created" ? (
+            <a className="btn btn-primary" href={`#/sessions/${s.id}/live`}>
+              Back to the live session
+            </a>
+          ) : null}
+          <a className="btn" href={`#/patients/${s.patient_id}`}>
+            Back to patient
+          </a>
+        </div>
       </div>
       {error ? <Notice>{error}</Notice> : null}
       {s.recording_complete === false ? <Notice kind="warn">The recording is incomplete: {s.incomplete_reason || "reason not recorded"}.</Notice> : null}

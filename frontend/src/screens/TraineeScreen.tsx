@@ -32,9 +32,17 @@ const FAULTS: Record<SimFault, { label: string; hint: string }> = {
 };
 
 export function TraineeScreen() {
-  const { status } = useLive();
+  const { status, simPatient, setSimPatient } = useLive();
   const behaviours = useAsync(() => call(api.GET("/api/sim/behaviours")), []);
-  const [behaviour, setBehaviour] = useState<PatientBehaviour>("walker");
+  const [behaviour, setBehaviour] = useState<PatientBehaviour>(simPatient ?? "walker");
+  // The active simulated patient is the one selected, once the simulator has said which it is.
+  const [synced, setSynced] = useState(simPatient !== null);
+  useEffect(() => {
+    if (!synced && simPatient !== null) {
+      setBehaviour(simPatient);
+      setSynced(true);
+    }
+  }, [simPatient, synced]);
   const [active, setActive] = useState<Set<string>>(new Set());
 
   // What the simulator has injected already (another console may have done it).
@@ -52,6 +60,7 @@ export function TraineeScreen() {
     setMsg("");
     try {
       await call(api.POST("/api/sim/behaviour", { body: { behaviour, params: {} } }));
+      setSimPatient(behaviour);
       setMsg(`The simulated patient is now “${behaviour}”.`);
     } catch (e) {
       setError(messageOf(e));

@@ -38,3 +38,13 @@ export const GAIT_TIMING_LABELS: Record<string, { short: string; detail: string 
 };
 
 export const DEG_PER_RAD = 180 / Math.PI;
+
+/** The simulated patient in a word or two, for the header (controller/modes.py PatientBehaviour). */
+export const SIM_PATIENT_LABELS: Record<string, string> = {
+  held: "leg held",
+  compliant: "relaxed leg",
+  resisting: "resisting",
+  walker: "walking",
+  spastic: "spastic",
+  fatiguing: "tiring walker",
+};
