@@ -21,6 +21,7 @@ from backend import (
     live,
     live_controls,
     patients,
+    schedule_torque,
     schedules,
     sessions,
 )
@@ -113,6 +114,7 @@ def create_app(
         patients.router,
         limits.router,
         schedules.router,
+        schedule_torque.router,
         sessions.router,
         live_controls.router,
         export_router.router,

@@ -4,7 +4,7 @@ import { ApiError, messageOf } from "../api/errors";
 import type { ControlMode, DeviceKind, GaitTiming, TorqueController } from "../api/types";
 import { useAuth } from "../auth";
 import { Field, FormErrors, Notice } from "../components/ui";
-import { CONTROLLER_LABELS, GAIT_TIMING_LABELS, MODE_LABELS } from "../util/format";
+import { CONTROLLER_LABELS, fmt, GAIT_TIMING_LABELS, MODE_LABELS } from "../util/format";
 import { navigate } from "../util/router";
 import { useAsync } from "../util/useAsync";
 import { LiveSession } from "./LiveSession";
@@ -46,6 +46,11 @@ function SessionSetup() {
     setVersionId(schedules.data?.[0]?.latest.id ?? null);
   }, [schedules.data]);
 
+  // Whether the patient's torque limit can hold the chosen schedule (backend/schedule_torque.py).
+  const torqueCheck = useAsync(
+    () => (versionId === null ? Promise.resolve(null) : call(api.GET("/api/schedule-versions/{version_id}/torque-check", { params: { path: { version_id: versionId } } }))),
+    [versionId],
+  );
   // Impedance modes take their stiffness and damping from a schedule version.
   const usesSchedule = mode === "variable_impedance" || mode === "fixed_impedance";
   // Only variable impedance follows the gait phase by schedule; the others keep the paper's timing.
@@ -121,6 +126,13 @@ function SessionSetup() {
                 </select>
               )}
             </Field>
+          ) : null}
+          {usesSchedule && torqueCheck.data && !torqueCheck.data.holds ? (
+            <Notice kind="warn">
+              <span data-testid="schedule-torque-warning">
+                This schedule can ask for up to {fmt(torqueCheck.data.expected_peak_nm, "N·m", 0)} (phase {torqueCheck.data.phase_number}: {fmt(torqueCheck.data.stiffness_nm_per_rad, "N·m/rad", 0)} over {fmt(torqueCheck.data.deviation_deg, "°", 0)} of walking), more than this patient&apos;s {fmt(torqueCheck.data.torque_limit_nm, "N·m", 0)} limit: the orthosis would stop during walking. Lower the stiffness or choose another schedule.
+              </span>
+            </Notice>
           ) : null}
           {choosesPace ? (
             <div className={`field${errors.gait_timing ? " has-error" : ""}`}>

@@ -1,4 +1,4 @@
-import { useMemo, useState } from "react";
+import { useMemo, useState, type ReactNode } from "react";
 import type uPlot from "uplot";
 import { api, call, callAs } from "../api/client";
 import type { Metrics, SamplesOut } from "../api/types";
@@ -6,6 +6,7 @@ import { messageOf } from "../api/errors";
 import { Chart, type AxisSpec, type SeriesSpec } from "../components/Chart";
 import { ReplayKneeView } from "../components/KneeView";
 import { Loading, Notice } from "../components/ui";
+import { faultWords } from "../live/faultWords";
 import { phaseIndex } from "../live/phases";
 import { CONTROLLER_LABELS, fmt, fmtDate, fmtDuration, GAIT_TIMING_LABELS, MODE_LABELS } from "../util/format";
 import { useAsync } from "../util/useAsync";
@@ -27,6 +28,7 @@ const EVENT_LABELS: Record<string, string> = {
   estop: "Emergency stop",
   fault: "Fault",
   schedule_change: "Impedance changed",
+  mode_change: "Mode changed",
   note: "Note",
 };
 
@@ -63,7 +65,9 @@ export function SessionReview(props: { sessionId: number }) {
   const data = useMemo(() => {
     const s = samples.data?.samples ?? [];
     if (s.length === 0) return null;
-    const t = s.map((x) => x.t_s);
+    // Session time: seconds from the recording's first sample, not the controller's clock.
+    const t0 = s[0]!.t_s;
+    const t = s.map((x) => x.t_s - t0);
     return {
       angle: [t, s.map((x) => x.knee_angle_deg), s.map((x) => x.reference_angle_deg)] as uPlot.AlignedData,
       torque: [t, s.map((x) => x.desired_torque_nm), s.map((x) => x.measured_torque_nm)] as uPlot.AlignedData,
@@ -165,9 +169,9 @@ export function SessionReview(props: { sessionId: number }) {
         {samples.error ? <Notice>{samples.error}</Notice> : null}
         {data ? (
           <>
-            <Chart title="Knee angle and reference" data={data.angle} series={ANGLE} axes={AX_ANGLE} xLabel="Time (s)" testId="review-angle" />
-            <Chart title="Desired and measured torque" data={data.torque} series={TORQUE} axes={AX_TORQUE} xLabel="Time (s)" />
-            <Chart title="Stiffness and gait phase" data={data.phase} series={PHASE} axes={AX_PHASE} xLabel="Time (s)" />
+            <Chart title="Knee angle and reference" data={data.angle} series={ANGLE} axes={AX_ANGLE} xLabel="Session time (s)" testId="review-angle" />
+            <Chart title="Desired and measured torque" data={data.torque} series={TORQUE} axes={AX_TORQUE} xLabel="Session time (s)" />
+            <Chart title="Stiffness and gait phase" data={data.phase} series={PHASE} axes={AX_PHASE} xLabel="Session time (s)" />
           </>
         ) : (
           <p className="muted">No samples recorded.</p>
@@ -185,7 +189,7 @@ export function SessionReview(props: { sessionId: number }) {
           <ul className="events">
             {events.data?.map((e) => (
               <li key={e.id}>
-                <span className="muted small">{fmtDate(e.at_unix_s)}</span> <strong>{EVENT_LABELS[e.kind] ?? e.kind}</strong> {describe(e.detail)}
+                <span className="muted small">{fmtDate(e.at_unix_s)}</span> <strong>{EVENT_LABELS[e.kind] ?? e.kind}</strong> {describe(e.kind, e.detail)}
               </li>
             ))}
           </ul>
@@ -212,11 +216,23 @@ export function SessionReview(props: { sessionId: number }) {
   );
 }
 
-function describe(detail: Record<string, unknown>): string {
+/** An event's detail in words; a fault's code stays for the engineer in a detail line. */
+function describe(kind: string, detail: Record<string, unknown>): ReactNode {
   if (typeof detail.text === "string") return detail.text;
+  if (kind === "fault" && typeof detail.code === "string") {
+    return (
+      <>
+        {faultWords(detail.code).cause}.<span className="detail">Detail for the engineer: {detail.code}</span>
+      </>
+    );
+  }
+  if (kind === "mode_change" && typeof detail.mode === "string") return MODE_LABELS[detail.mode] ?? detail.mode;
+  if (typeof detail.stiffness_scale_percent === "number") return `Stiffness ${detail.stiffness_scale_percent} % of the schedule`;
+  if (typeof detail.stiffness_nm_per_rad === "number") {
+    return `Stiffness ${fmt(detail.stiffness_nm_per_rad, "N·m/rad", 0)}, damping ${fmt(Number(detail.damping_nm_s_per_rad ?? 0), "N·m·s/rad", 1)}`;
+  }
   if (typeof detail.reason === "string") return detail.reason;
-  const parts = Object.entries(detail).map(([k, v]) => `${k.replace(/_/g, " ")}: ${String(v)}`);
-  return parts.join(", ");
+  return "";
 }
 
 function paceLabel(timing: string): string {
