@@ -55,3 +55,11 @@ def test_the_issue_s_schedule_is_flagged_and_a_gentle_one_holds(env: Env) -> Non
     ).json()
     check = client.get(f"/api/schedule-versions/{gentle['latest']['id']}/torque-check").json()
     assert check["holds"] is True and check["expected_peak_nm"] <= 10.0
+
+
+def test_the_figures_docs_safety_quotes() -> None:
+    cep = [Phase.model_validate(p) for p in _phases(100.0, 25.0)]
+    gentle = [Phase.model_validate(p) for p in _phases(8.0, 3.0)]
+    assert expected_peak(cep)[0] == pytest.approx(98.0, abs=0.5)
+    assert expected_peak(gentle)[0] == pytest.approx(7.8, abs=0.05)
+    assert math.degrees(expected_peak(gentle)[2]) == pytest.approx(56.0, abs=0.5)
