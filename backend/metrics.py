@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 from pydantic import BaseModel
+from scipy.signal import find_peaks
 
 from backend.sample_store import iter_batches
 
@@ -34,7 +35,6 @@ class SessionMetrics(BaseModel):
 
 _COLUMNS = (
     "t_s",
-    "gait_progress",
     "knee_angle_rad",
     "knee_velocity_rad_per_s",
     "stiffness_nm_per_rad",
@@ -44,8 +44,23 @@ _COLUMNS = (
     "period_us",
     "overrun",
 )
-#: A gait cycle ends when gait progress wraps from above this to below 1 - this.
-_WRAP_HIGH = 0.8
+#: A gait cycle is one swing of the measured knee: a flexion peak standing out this far (normal
+#: walking flexes about 60° in swing against 5-20° in stance; a hemiparetic swing often 30°) ...
+SWING_PROMINENCE_DEG = 15.0
+#: ... at most one per this (a stride of 0.7 s is a run, not a walk).
+MIN_STRIDE_S = 0.7
+
+
+def count_gait_cycles(t_s: np.ndarray, knee_deg: np.ndarray) -> int:
+    """Gait cycles from the knee's measured motion, not the reference's clock: a knee that does not
+    move has walked no cycle, whatever the gait phase estimate said (scipy.signal.find_peaks)."""
+    if len(t_s) < 3:
+        return 0
+    rate_hz = (len(t_s) - 1) / max(float(t_s[-1] - t_s[0]), 1e-9)
+    peaks, _ = find_peaks(
+        knee_deg, prominence=SWING_PROMINENCE_DEG, distance=max(1, int(MIN_STRIDE_S * rate_hz))
+    )
+    return len(peaks)
 
 
 def compute_metrics(conn: sqlite3.Connection, session_id: int) -> dict[str, Any]:
@@ -75,9 +90,8 @@ def compute_metrics(conn: sqlite3.Connection, session_id: int) -> dict[str, Any]
     col = {name: np.concatenate(parts[name]) for name in _COLUMNS}
     t = col["t_s"]
     duration_s = float(t[-1] - t[0]) if n > 1 else 0.0
-    progress = col["gait_progress"]
-    wraps = int(np.count_nonzero((progress[:-1] > _WRAP_HIGH) & (progress[1:] < 1.0 - _WRAP_HIGH)))
     knee_deg = np.degrees(col["knee_angle_rad"])
+    wraps = count_gait_cycles(t, knee_deg)
     error = col["desired_torque_nm"] - col["measured_torque_nm"]
     # Work done by the orthosis on the knee: integral of torque times knee velocity.
     power_w = col["measured_torque_nm"] * col["knee_velocity_rad_per_s"]
