@@ -10,7 +10,7 @@ from typing import Any
 import pytest
 from playwright.sync_api import expect
 
-from tests.e2e.plain_words import assert_plain
+from tests.e2e.plain_words import assert_plain, check_layout
 
 pytestmark = pytest.mark.e2e
 
@@ -168,6 +168,8 @@ def test_session_is_prepared_and_reviewed_with_friendly_errors(console: Any, see
     field = page.locator(".field.has-error", has=page.get_by_label("Stiffness schedule"))
     expect(field.locator(".field-error")).to_contain_text(re.compile("schedule", re.IGNORECASE))
     console.shot("08-session-needs-schedule")
+    # The form holds together at the clinic's screen sizes (names of patients and schedules whole).
+    check_layout(page, "new-session")
     page.get_by_label("Mode").select_option("transparent")
     page.get_by_role("button", name="Prepare session").click()
     expect(page.get_by_role("heading", name=re.compile("Live session"))).to_be_visible()

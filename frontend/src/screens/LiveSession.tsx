@@ -163,7 +163,7 @@ function LiveControls(props: { session: Session; onError: (msg: string) => void 
           </button>
         </>
       ) : null}
-      {own !== "torque_tracking" ? (
+      {own !== "torque_tracking" && live ? (
         <div className="actions mode-switch" role="group" aria-label="Switch the mode">
           {now !== "transparent" ? (
             <button type="button" className="btn" disabled={!live} onClick={() => void switchTo("transparent", "Now transparent: the orthosis follows the leg.")}>
