@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+import threading
 from enum import StrEnum
 from typing import Any
 
@@ -449,16 +450,23 @@ def stop_session(session_id: RowId, user: CareUser, svc: Svc) -> SessionOut:
     return _reload(svc, session_id)
 
 
+_ESTOP_BOOKKEEPING = threading.Lock()
+
+
 def emergency_stop(svc: Services, user: User | None, reason: str) -> LinkReply:
     """Quick stop of the device first, bookkeeping after; an open session ends as aborted."""
     reply = svc.link.estop(reason) if svc.link is not None else LinkReply(False, "controller not connected")
-    open_row = svc.store.query_one("SELECT id FROM sessions WHERE state IN ('running', 'paused')")
-    if open_row is not None:
-        session_id = int(open_row["id"])
-        _set_state(svc, session_id, SessionState.ABORTED, stopped_at_unix_s=svc.clock())
-        with svc.store.write() as db:
-            add_event(svc, db, session_id, EventKind.ESTOP, {"reason": reason, "device_ok": reply.ok}, user)
-        _finish_recording(svc, session_id)
+    # The console sends its stop over the live socket and over HTTP at once: only the first to
+    # find the session open ends it and its recording (the second found "not recording": a 500).
+    with _ESTOP_BOOKKEEPING:
+        open_row = svc.store.query_one("SELECT id FROM sessions WHERE state IN ('running', 'paused')")
+        if open_row is not None:
+            session_id = int(open_row["id"])
+            _set_state(svc, session_id, SessionState.ABORTED, stopped_at_unix_s=svc.clock())
+            with svc.store.write() as db:
+                detail = {"reason": reason, "device_ok": reply.ok}
+                add_event(svc, db, session_id, EventKind.ESTOP, detail, user)
+            _finish_recording(svc, session_id)
     with svc.store.write() as db:
         svc.audit(
             db, user, "estop", "session" if open_row else "device", int(open_row["id"]) if open_row else None
