@@ -1,8 +1,11 @@
-"""A whole therapy session in a real browser, as a therapist runs it on the simulated orthosis:
-sign in, create the patient, write the stiffness schedule, connect, centre the backlash, run
-variable impedance with a walking patient for 30 s, stop with the emergency stop, reset the fault,
-finish, review and export. Asserts on what the screen shows and on the exported files; the
-screenshots go to test-artifacts/e2e/, the live one also to docs/img/ for the README."""
+"""A whole therapy session in a real browser, as a therapist runs it on the simulated orthosis with
+the console's defaults: sign in, create the patient with the form's defaults, write the stiffness
+schedule, connect, centre the backlash, run variable impedance with a walking patient for 60 s with
+the 3D view shown, change the stiffness live, switch to transparent, press STOP over an open
+dialog, reset the fault, continue in a new session, finish, review to the replay slider's end and
+export. Asserts on what the screen shows (never developer language, tests/e2e/plain_words.py) and
+on the exported files; the screenshots go to test-artifacts/e2e/, the live, stop and review
+screens at the three screen sizes to docs/img/."""
 
 from __future__ import annotations
 
@@ -26,6 +29,8 @@ import pytest
 from playwright.sync_api import Error as PlaywrightError
 from playwright.sync_api import expect
 
+from tests.e2e.plain_words import assert_plain, check_layout
+
 pytestmark = [pytest.mark.e2e, pytest.mark.slow]
 
 #: CEP 2015 sec. 5.2 varies stiffness between stance (100) and swing (25 N·m/rad); this patient gets
@@ -35,9 +40,12 @@ SWING_K_NM_PER_RAD = 3.0
 SCHEDULE_NAME = "Stance 8 / swing 3"
 #: The simulated treadmill walker's gait cycle (CEP 2015 Fig. 18: 3 s), not the reference's 2.2 s.
 WALKER_CYCLE_S = 3.0
-#: The walking time the issue asks for.
-WALK_S = 30.0
-#: The controller's configured torque limit (10 N·m), which it enforces; it trips at 1.2 times that.
+#: The walking time of a first session.
+WALK_S = 60.0
+#: The live stiffness change, percent of the schedule, made this long into the walk.
+SCALE_PERCENT = 50
+SCALE_AT_S = 40.0
+#: The controller's configured torque limit (10 N·m), the patient form's default; it trips at 1.2 times that.
 PATIENT_TORQUE_LIMIT_NM = 10.0
 TRIP_NM = 1.2 * PATIENT_TORQUE_LIMIT_NM
 #: The README's picture of a live session, replaced by every run of this test.
@@ -67,6 +75,8 @@ class Watched:
     torque_nm: list[float] = field(default_factory=list)
     phases: set[str] = field(default_factory=set)
     stiffness: set[float] = field(default_factory=set)
+    #: Stiffness read-outs after the live change to SCALE_PERCENT of the schedule.
+    scaled_stiffness: set[float] = field(default_factory=set)
     walked_s: float = 0.0
     #: The fault that ended the walk before WALK_S, as the screen showed it ("" when none did).
     cut_short: str = ""
@@ -95,7 +105,8 @@ def _create_patient(console: Any, record: str) -> int:
     page.get_by_label("Body mass").fill("72")
     page.get_by_label("Height").fill("1.74")
     page.get_by_label("Diagnosis").fill("Incomplete spinal cord injury")
-    page.get_by_label("Torque limit").fill(f"{PATIENT_TORQUE_LIMIT_NM:g}")
+    # The safety limits stay as the form offers them: the orthosis's configured torque limit.
+    expect(page.get_by_label("Torque limit")).to_have_value(f"{PATIENT_TORQUE_LIMIT_NM:g}")
     page.get_by_role("button", name="Save patient").click()
     expect(page.get_by_role("heading", name=re.compile("Walker, Wanda"))).to_be_visible()
     expect(page.locator("main")).to_contain_text(f"{PATIENT_TORQUE_LIMIT_NM:.1f} N·m")
@@ -130,7 +141,7 @@ def _write_schedule(console: Any) -> None:
         create.click()
     assert sent.value.status == 422, sent.value.text()
     name_field = page.locator(".field.has-error", has=page.get_by_label("Name"))
-    expect(name_field.locator(".field-error")).to_contain_text(re.compile(r"at least 1 character"))
+    expect(name_field.locator(".field-error")).to_have_text("Please fill this in.")
     console.shot("21-therapy-schedule-server-error")
     page.get_by_label("Name").fill(SCHEDULE_NAME)
     create.click()
@@ -180,14 +191,6 @@ def _connect_and_calibrate(console: Any) -> None:
     console.shot("24-therapy-calibrated")
 
 
-def _patient_does(page: Any, behaviour: str) -> None:
-    """The simulated patient's behaviour, picked on the trainee screen (walker, compliant, held)."""
-    page.get_by_role("link", name="Trainee", exact=True).click()
-    page.get_by_role("radio", name=re.compile(behaviour)).check()
-    page.get_by_role("button", name="Apply behaviour").click()
-    expect(page.locator(".notice-ok")).to_contain_text(behaviour)
-
-
 def _set_behaviour(console: Any, behaviour: str) -> None:
     """The simulated patient's behaviour through the backend API (POST /api/sim/behaviour)."""
     base = console.backend.base_url
@@ -220,15 +223,15 @@ def _prepare_and_start(console: Any, patient_id: int, *, patient_leads: bool = F
     page.get_by_role("button", name="Prepare session").click()
     expect(page.get_by_role("heading", name=re.compile("Variable impedance"))).to_be_visible()
     state = page.get_by_test_id("session-state")
-    expect(state).to_have_text("created")
+    expect(state).to_have_attribute("data-state", "created")
     page.get_by_role("button", name="Start").click()
     page.wait_for_function(
-        "() => document.querySelector('[data-testid=session-state]').textContent === 'running'"
+        "() => document.querySelector('[data-testid=session-state]').dataset.state === 'running'"
         " || document.querySelector('.live .notice-error') !== null",
         timeout=20_000,
     )
     errors = page.locator(".live .notice-error").all_inner_texts()
-    assert (state.text_content() or "") == "running", f"the session did not start: {errors}"
+    assert state.get_attribute("data-state") == "running", f"the session did not start: {errors}"
     return int(page.url.split("/sessions/")[1].split("/")[0])
 
 
@@ -243,11 +246,14 @@ def _walk(console: Any, session_id: int) -> Watched:
     seen = Watched()
     knee = page.locator(".stat", has_text="Knee angle").locator(".stat-value")
     expect(knee).to_have_text(re.compile(r"^-?\d+\.\d°$"), timeout=20_000)
+    expect(page.locator("iframe.viser")).to_be_visible()  # the 3D view stays shown the whole walk
+    # The header names the simulated patient.
+    expect(page.get_by_test_id("sim-patient")).to_contain_text("walking", timeout=10_000)
     started = time.monotonic()
-    shot_taken = False
+    shot_taken = scaled = False
     while (elapsed := time.monotonic() - started) < WALK_S:
-        state = page.get_by_test_id("session-state").text_content()
-        faults = page.locator(".live .notice-error").all_inner_texts()
+        state = page.get_by_test_id("session-state").get_attribute("data-state")
+        faults = page.locator(".live .stop-banner, .live .notice-error").all_inner_texts()
         seen.walked_s = elapsed
         if state != "running" or faults:
             seen.cut_short = f"after {elapsed:.1f} s of walking: session {state}, {faults}"
@@ -255,10 +261,14 @@ def _walk(console: Any, session_id: int) -> Watched:
         seen.knee_deg.append(_number(_stat(page, "Knee angle"), "°"))
         seen.torque_nm.append(_number(_stat(page, "Measured torque"), "N·m"))
         seen.phases.add(_stat(page, "Gait phase"))
-        seen.stiffness.add(_number(_stat(page, "Stiffness"), "N·m/rad"))
+        k = _number(_stat(page, "Stiffness"), "N·m/rad")
+        (seen.scaled_stiffness if scaled else seen.stiffness).add(k)
         if not shot_taken and elapsed > 8:  # a few gait cycles on the charts
             shot_taken = True
             shutil.copyfile(console.shot("25-therapy-walking"), README_SHOT)
+        if not scaled and elapsed > SCALE_AT_S:
+            _scale_stiffness(page)
+            scaled = True
         page.wait_for_timeout(1000)  # the sampling interval of this read-out, not a wait for a state
     # Every chart drew frames the whole time.
     frames = page.evaluate(
@@ -266,7 +276,29 @@ def _walk(console: Any, session_id: int) -> Watched:
         ".map(e => Number(e.dataset.frames || 0))"
     )
     assert frames and min(frames) > 5 * seen.walked_s, frames  # 5 frames/s at the very least
+    if not seen.cut_short:
+        assert_plain(page, "live session")
+        check_layout(page, "live")
+        _switch_to_transparent(page)
     return seen
+
+
+def _scale_stiffness(page: Any) -> None:
+    """The live stiffness change of a variable-impedance session: a percentage of the schedule."""
+    controls = page.get_by_test_id("live-controls")
+    controls.get_by_label("Stiffness, percent of the schedule").fill(str(SCALE_PERCENT))
+    controls.get_by_role("button", name="Apply stiffness").click()
+    expect(controls.get_by_test_id("live-controls-message")).to_have_text(
+        f"Stiffness now {SCALE_PERCENT} % of the schedule."
+    )
+
+
+def _switch_to_transparent(page: Any) -> None:
+    """The mode changes during the session: transparent, then the way back is offered."""
+    controls = page.get_by_test_id("live-controls")
+    controls.get_by_role("button", name="Switch to transparent").click()
+    expect(controls.get_by_test_id("live-controls-message")).to_contain_text("Now transparent")
+    expect(controls.get_by_role("button", name=re.compile("^Back to Variable impedance"))).to_be_visible()
 
 
 def _check_walking(seen: Watched) -> None:
@@ -279,6 +311,9 @@ def _check_walking(seen: Watched) -> None:
     assert len(seen.phases - {"Not walking"}) >= 3, seen.phases
     assert {STANCE_K_NM_PER_RAD, SWING_K_NM_PER_RAD} <= seen.stiffness, seen.stiffness
     assert all(SWING_K_NM_PER_RAD <= k <= STANCE_K_NM_PER_RAD for k in seen.stiffness), seen.stiffness
+    if seen.walked_s > SCALE_AT_S + 8:  # the change has had a few gait cycles to show
+        scaled = SCALE_PERCENT / 100 * STANCE_K_NM_PER_RAD
+        assert any(k <= scaled + 1e-9 for k in seen.scaled_stiffness), seen.scaled_stiffness
 
 
 #: The console sends the stop over HTTP and over the live socket; whichever arrives first gives the
@@ -287,74 +322,90 @@ CONSOLE_STOP = re.compile(r"[Ee]mergency stop (pressed on|from) the console")
 
 
 def _emergency_stop_and_reset(console: Any, earlier_fault: bool) -> str:
-    """Esc stops; the fault and its reason show on the live screen and the device panel; the reset
-    asks first. With `earlier_fault` (the walk ended in a fault) that fault is the one latched, and
-    a stop the controller did not confirm is returned (the console must then say so) rather than
-    failed on here."""
+    """STOP, clicked while the Finish dialog is open, stops; one banner says what happened in plain
+    words, the charts hold, the reset asks first from that banner; after it "Stopped" clears.
+    With `earlier_fault` (the walk ended in a fault) that fault is the one latched, and a stop the
+    controller did not confirm is returned (the console must then say so) rather than failed on."""
     page = console.page
     code = re.compile(r"\w+") if earlier_fault else re.compile("emergency_stop")
+    page.get_by_role("button", name="Finish").click()
+    finish = page.get_by_role("dialog", name="Finish the session?")
+    expect(finish).to_be_visible()
     with page.expect_response(lambda r: r.url.endswith("/api/device/estop")) as stopped:
-        page.keyboard.press("Escape")
+        page.get_by_test_id("estop").click()  # over the open dialog
     unconfirmed = "" if stopped.value.ok else f"stop not confirmed ({stopped.value.text()})"
     assert not unconfirmed or earlier_fault, unconfirmed
+    finish.get_by_role("button", name="Cancel").click()
     shown_state = "Stop NOT confirmed — use the hardware stop" if unconfirmed else "Stopped"
     expect(page.locator(".estop-state")).to_have_text(shown_state)
-    expect(page.get_by_test_id("session-state")).to_have_text("aborted")
-    notice = page.locator(".live .notice-error", has_text="Fault")
-    expect(notice).to_contain_text(code)
+    expect(page.get_by_test_id("session-state")).to_have_attribute("data-state", "aborted")
+    banner = page.locator(".live .stop-banner")
+    expect(banner).to_have_count(1)  # one banner, never a stack of them
+    expect(banner.get_by_test_id("fault-detail")).to_contain_text(code)
     if not earlier_fault:
-        expect(notice).to_contain_text(CONSOLE_STOP)
-    expect(page.get_by_test_id("session-ended")).to_contain_text("ended by the emergency stop")
+        expect(banner.get_by_test_id("fault-cause")).to_have_text("STOP was pressed")
+        expect(banner).to_contain_text("when the patient is safe, Reset")
+        expect(banner.get_by_test_id("fault-detail")).to_contain_text(CONSOLE_STOP)
+    for chart in page.locator(".live-chart figcaption").all():
+        expect(chart).to_contain_text("held at the stop")
     for name in ("Start", "Pause", "Finish"):
         expect(page.get_by_role("button", name=name, exact=True)).to_be_disabled()
+    assert_plain(page, "stop")
     console.shot("26-therapy-emergency-stop")
+    check_layout(page, "stop")
     # The patient stops walking and relaxes before the therapist resets the drive.
-    _patient_does(page, "compliant")
-    page.get_by_role("link", name="Device", exact=True).click()
-    card = page.get_by_test_id("fault-card")
-    expect(card.get_by_role("heading")).to_have_text(re.compile(f"^Fault: {code.pattern}$"))
-    expect(card.locator("p").first).to_have_text(re.compile(r"^[A-Z].{10,}\.$"))  # a reason, as a sentence
-    if not earlier_fault:
-        expect(card).to_contain_text(CONSOLE_STOP)
-    expect(page.get_by_test_id("drive-state")).not_to_have_text("operation_enabled")
+    _set_behaviour(console, "compliant")
     # The reset asks first; cancelling sends nothing and keeps the fault.
-    card.get_by_role("button", name="Reset fault…").click()
+    banner.get_by_role("button", name="Reset fault…").click()
     dialog = page.get_by_role("dialog", name="Reset the fault?")
-    expect(dialog).to_contain_text(code)
+    expect(dialog).to_be_visible()
+    expect(dialog.get_by_test_id("fault-detail")).to_contain_text(code)
+    assert_plain(page, "reset confirmation")
     console.shot("27-therapy-reset-confirmation")
     sent: list[str] = []
     page.on("request", lambda r: sent.append(r.url) if r.url.endswith("/reset-fault") else None)
     dialog.get_by_role("button", name="Cancel").click()
     expect(dialog).to_be_hidden()
-    expect(card).to_be_visible()
+    expect(banner.get_by_test_id("fault-cause")).to_be_visible()
     assert not sent, sent
-    card.get_by_role("button", name="Reset fault…").click()
-    with page.expect_response(lambda r: r.url.endswith("/api/device/reset-fault")) as reset:
-        dialog.get_by_role("button", name="Reset fault").click()
-    assert reset.value.status == 200, reset.value.text()
-    if earlier_fault:
-        try:
-            expect(card).to_have_count(0, timeout=5_000)
-        except AssertionError:  # the stop latched after the earlier fault: reset that one too
-            card.get_by_role("button", name="Reset fault…").click()
+    for _ in range(3 if earlier_fault else 1):  # the stop may have latched after the earlier fault
+        banner.get_by_role("button", name="Reset fault…").click()
+        with page.expect_response(lambda r: r.url.endswith("/api/device/reset-fault")) as reset:
             dialog.get_by_role("button", name="Reset fault").click()
-    expect(card).to_have_count(0)
-    expect(page.get_by_role("button", name="Enable")).to_be_enabled()
+        assert reset.value.status == 200, reset.value.text()
+        try:
+            expect(banner.get_by_test_id("fault-cause")).to_have_count(0, timeout=5_000)
+            break
+        except AssertionError:
+            continue
+    expect(banner.get_by_test_id("fault-cause")).to_have_count(0)
+    expect(page.locator(".estop-state")).to_have_text("")  # "Stopped" clears with the reset
+    expect(banner).to_contain_text("STOP ended this session")
     console.shot("28-therapy-reset")
     return unconfirmed
 
 
-def _continue_and_finish(console: Any, patient_id: int) -> None:
-    """After the reset the therapy goes on in a new session, which the therapist finishes."""
+def _continue_and_finish(console: Any) -> int:
+    """After the reset the therapy goes on in a new session with one click; the therapist finishes
+    it, confirming first. Returns the new session's id."""
     page = console.page
-    _prepare_and_start(console, patient_id)
+    _set_behaviour(console, "walker")
+    before = page.url
+    page.locator(".live .stop-banner").get_by_role("button", name="Continue in a new session").click()
+    page.wait_for_url(lambda url: url != before and url.endswith("/live"))
+    state = page.get_by_test_id("session-state")
+    expect(state).to_have_attribute("data-state", "running", timeout=20_000)
+    expect(page.locator(".live .stop-banner")).to_have_count(0)
     knee = page.locator(".stat", has_text="Knee angle").locator(".stat-value")
     expect(knee).to_have_text(re.compile(r"^-?\d+\.\d°$"))
     page.get_by_role("button", name="Finish").click()
-    expect(page.get_by_test_id("session-state")).to_have_text("stopped")
+    confirm = page.get_by_role("dialog", name="Finish the session?")
+    confirm.get_by_role("button", name="Finish session").click()
+    expect(state).to_have_attribute("data-state", "stopped")
     expect(page.get_by_test_id("session-ended")).to_contain_text("finished")
     expect(page.get_by_role("button", name="Start")).to_be_disabled()
     console.shot("29-therapy-finished")
+    return int(page.url.split("/sessions/")[1].split("/")[0])
 
 
 def _review(console: Any, session_id: int, watched: Watched) -> dict[str, str]:
@@ -374,7 +425,12 @@ def _review(console: Any, session_id: int, watched: Watched) -> dict[str, str]:
     expect(events).to_contain_text("Started")
     expect(events).to_contain_text("Emergency stop")
     expect(page.get_by_test_id("review-angle")).to_be_visible()
+    expect(events).to_contain_text("Mode changed")
+    expect(events).to_contain_text(f"Stiffness {SCALE_PERCENT} % of the schedule")
+    _replay_to_the_end(page)
+    assert_plain(page, "review")
     console.shot("30-therapy-review")
+    check_layout(page, "review")
     m = re.fullmatch(r"(?:(\d+) min )?(\d+) s", shown["Duration"])
     assert m, shown
     seconds = 60 * int(m.group(1) or 0) + int(m.group(2))
@@ -389,10 +445,35 @@ def _review(console: Any, session_id: int, watched: Watched) -> dict[str, str]:
         watched.walked_s,
     )
     mean_k = _number(shown["Mean stiffness"], "N·m/rad")
-    assert SWING_K_NM_PER_RAD < mean_k < STANCE_K_NM_PER_RAD, shown
+    # Between the schedule's swing stiffness at the live scale and its stance stiffness.
+    assert SCALE_PERCENT / 100 * SWING_K_NM_PER_RAD < mean_k < STANCE_K_NM_PER_RAD, shown
     rom = _number(shown["Knee range of motion"].split(" (")[0], "°")
     assert rom >= max(watched.knee_deg) - min(watched.knee_deg) - 0.5, (shown, watched.knee_deg)
     return shown
+
+
+def _replay_to_the_end(page: Any) -> None:
+    """The 3D replay, its slider moved to its very end: the pose there, and no error."""
+    page.get_by_role("button", name="Replay in 3D").click()
+    expect(page.get_by_test_id("replay-view")).to_be_visible(timeout=30_000)
+    slider = page.get_by_label("Replay time")
+    end = slider.evaluate(
+        """(el) => {
+             const set = Object.getOwnPropertyDescriptor(HTMLInputElement.prototype, 'value').set;
+             set.call(el, el.max);
+             el.dispatchEvent(new Event('input', { bubbles: true }));
+             return Number(el.value);
+           }"""
+    )
+    pose = page.get_by_test_id("replay-pose")
+    expect(pose).to_have_attribute("data-session-t-s", re.compile(r"^\d"))
+    page.wait_for_function(
+        "(end) => Number(document.querySelector('[data-testid=replay-pose]').dataset.sessionTS) > end - 1",
+        arg=end,
+        timeout=15_000,
+    )
+    expect(page.locator(".notice-error")).to_have_count(0)
+    expect(page.get_by_test_id("replay-view")).to_be_visible()
 
 
 def _download_all(console: Any, directory: Path) -> dict[str, Path]:
@@ -428,7 +509,8 @@ def _check_exports(files: dict[str, Path], shown: dict[str, str], walked_s: floa
     # Range of motion as on the screen, from the raw angle (rad to degrees).
     rom_deg = (max(knee) - min(knee)) * 180 / 3.141592653589793
     assert rom_deg == pytest.approx(_number(shown["Knee range of motion"].split(" (")[0], "°"), abs=0.1)
-    assert all(SWING_K_NM_PER_RAD - 1e-9 <= k <= STANCE_K_NM_PER_RAD + 1e-9 for k in stiffness if k > 0)
+    low = SCALE_PERCENT / 100 * SWING_K_NM_PER_RAD  # after the live change
+    assert all(low - 1e-9 <= k <= STANCE_K_NM_PER_RAD + 1e-9 for k in stiffness if k > 0)
     mean_k = sum(stiffness) / len(stiffness)
     assert mean_k == pytest.approx(_number(shown["Mean stiffness"], "N·m/rad"), abs=1.0)
     # Within the trip level until that first fault.
@@ -499,6 +581,8 @@ def _overloaded() -> str:
 def test_a_whole_therapy_session(stack_console: Any, tmp_path: Path) -> None:
     console = stack_console
     known = len(_known_trips(console.backend))
+    # What the screen must come to show, it may take a loaded machine longer than the default 5 s.
+    expect.set_options(timeout=15_000)
     try:
         _therapy(console, tmp_path)
     except (AssertionError, PlaywrightError) as exc:
@@ -510,6 +594,7 @@ def test_a_whole_therapy_session(stack_console: Any, tmp_path: Path) -> None:
             pytest.xfail(f"known trip under load average {load}: {trips}; then {str(exc)[:600]}")
         raise
     finally:
+        expect.set_options(timeout=5_000)
         # Leave the simulated patient as found for the next test on this stack.
         _set_behaviour(console, "held")
 
@@ -524,7 +609,7 @@ def _therapy(console: Any, tmp_path: Path) -> None:
     watched = _walk(console, session_id)
     _check_walking(watched)
     unconfirmed = _emergency_stop_and_reset(console, earlier_fault=bool(watched.cut_short))
-    _continue_and_finish(console, patient_id)
+    _continue_and_finish(console)
     shown = _review(console, session_id, watched)
     _check_exports(_download_all(console, tmp_path), shown, watched.walked_s)
     if watched.cut_short:

@@ -79,9 +79,11 @@ export function ResetFaultButton(props: { code: string; reason: string; onDone?:
           </p>
         ) : null}
         <p>Only reset when the patient is safe and the cause is understood. The orthosis stays off until the session is resumed or the device enabled again.</p>
-        <p>
-          <FaultDetail code={props.code} reason={props.reason} />
-        </p>
+        {open ? (
+          <p>
+            <FaultDetail code={props.code} reason={props.reason} />
+          </p>
+        ) : null}
       </ConfirmDialog>
     </>
   );
