@@ -6,8 +6,7 @@ import { api, call } from "../api/client";
 import { messageOf } from "../api/errors";
 import type { components } from "../api/schema";
 import { phaseLabel } from "../live/phases";
-import { mmss } from "../live/LiveChart";
-import { fmt } from "../util/format";
+import { fmt, mmss } from "../util/format";
 import { Notice } from "./ui";
 
 type ReplayInfo = components["schemas"]["ReplayOut"];

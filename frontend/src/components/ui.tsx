@@ -68,7 +68,8 @@ export function ConfirmDialog(props: {
       {props.open ? <div className="dialog-backdrop" aria-hidden="true" onClick={props.onCancel} /> : null}
       <dialog ref={ref} className="dialog" aria-labelledby={titleId} aria-modal="false">
         <h2 id={titleId}>{props.title}</h2>
-        <div className="dialog-body">{props.children}</div>
+        {/* Only while open: a closed dialog's text would be read twice beside the screen's own. */}
+        <div className="dialog-body">{props.open ? props.children : null}</div>
         <div className="actions">
           <button type="button" className="btn" onClick={props.onCancel}>
             Cancel

@@ -3,7 +3,10 @@
 // fall behind the data (old samples are simply overwritten), and a slow frame skips, never queues.
 import { useEffect, useRef } from "react";
 import uPlot from "uplot";
+import { mmss } from "../util/format";
 import type { Channel, TelemetryRing } from "./ring";
+
+export { mmss } from "../util/format";
 
 /** Series line width (CSS px; uPlot scales it by the device pixel ratio). */
 export const LINE_WIDTH_PX = 1;
@@ -23,14 +26,6 @@ export interface LiveAxis {
   side?: 1 | 3;
   range?: [number, number];
   values?: (v: number) => string;
-}
-
-/** Session time as the clock on the wall reads it: 0:07, 12:45. */
-export function mmss(seconds: number): string {
-  if (!Number.isFinite(seconds)) return "";
-  const sign = seconds < 0 ? "−" : "";
-  const s = Math.floor(Math.abs(seconds));
-  return `${sign}${Math.floor(s / 60)}:${String(s % 60).padStart(2, "0")}`;
 }
 
 /**

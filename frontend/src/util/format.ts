@@ -48,3 +48,11 @@ export const SIM_PATIENT_LABELS: Record<string, string> = {
   spastic: "spastic",
   fatiguing: "tiring walker",
 };
+
+/** Session time as the clock on the wall reads it: 0:07, 12:45. */
+export function mmss(seconds: number): string {
+  if (!Number.isFinite(seconds)) return "";
+  const sign = seconds < 0 ? "−" : "";
+  const s = Math.floor(Math.abs(seconds));
+  return `${sign}${Math.floor(s / 60)}:${String(s % 60).padStart(2, "0")}`;
+}
