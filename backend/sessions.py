@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+import threading
 from enum import StrEnum
 from typing import Any
 
@@ -67,6 +68,7 @@ class EventKind(StrEnum):
     ESTOP = "estop"
     FAULT = "fault"
     SCHEDULE_CHANGE = "schedule_change"
+    MODE_CHANGE = "mode_change"
     NOTE = "note"
     COMMAND = "command"  # a command sent to the controller: arguments and answer
 
@@ -399,6 +401,25 @@ def _require_device(svc: Services, user: User, row: dict[str, Any]) -> None:
         )
 
 
+def session_mode_args(svc: Services, user: User, row: dict[str, Any]) -> dict[str, Any]:
+    """SET_MODE's arguments for the session's own mode (at its start, and back from a live switch)."""
+    mode_args: dict[str, Any] = {"mode": row["mode"]}
+    if row["schedule_version_id"] is not None and row["mode"] == ControlMode.FIXED_IMPEDANCE.value:
+        # Fixed impedance runs the schedule's first phase for the whole session.
+        first = load_version(svc, user, row["schedule_version_id"]).phases[0]
+        mode_args |= {
+            "stiffness_nm_per_rad": first.stiffness_nm_per_rad,
+            "damping_nm_s_per_rad": first.damping_nm_s_per_rad,
+        }
+        if first.equilibrium_angle_deg is not None:
+            mode_args["equilibrium_angle_rad"] = math.radians(first.equilibrium_angle_deg)
+    if row["mode"] == ControlMode.VARIABLE_IMPEDANCE.value:
+        mode_args["gait_timing"] = row["gait_timing"]
+    if row["torque_signal_json"]:
+        mode_args["signal"] = controller_args(_SIGNAL.validate_json(row["torque_signal_json"]))
+    return mode_args
+
+
 @router.post("/api/sessions/{session_id}/start")
 def start_session(session_id: RowId, user: CareUser, svc: Svc) -> SessionOut:
     row = visible_session(svc, user, session_id)
@@ -429,24 +450,11 @@ def start_session(session_id: RowId, user: CareUser, svc: Svc) -> SessionOut:
         )
         controller_kind = {"kind": row["torque_controller"]}
         command(svc, CommandKind.SET_TORQUE_CONTROLLER, controller_kind, user=user, session_id=session_id)
-        mode_args: dict[str, Any] = {"mode": row["mode"]}
         if row["schedule_version_id"] is not None:
             version = load_version(svc, user, row["schedule_version_id"])
             schedule = {"schedule": controller_schedule(version.phases)}
             command(svc, CommandKind.LOAD_SCHEDULE, schedule, user=user, session_id=session_id)
-            if row["mode"] == ControlMode.FIXED_IMPEDANCE.value:
-                # Fixed impedance runs the schedule's first phase for the whole session.
-                first = version.phases[0]
-                mode_args |= {
-                    "stiffness_nm_per_rad": first.stiffness_nm_per_rad,
-                    "damping_nm_s_per_rad": first.damping_nm_s_per_rad,
-                }
-                if first.equilibrium_angle_deg is not None:
-                    mode_args["equilibrium_angle_rad"] = math.radians(first.equilibrium_angle_deg)
-        if row["mode"] == ControlMode.VARIABLE_IMPEDANCE.value:
-            mode_args["gait_timing"] = row["gait_timing"]
-        if row["torque_signal_json"]:
-            mode_args["signal"] = controller_args(_SIGNAL.validate_json(row["torque_signal_json"]))
+        mode_args = session_mode_args(svc, user, row)
         command(svc, CommandKind.SET_MODE, mode_args, user=user, session_id=session_id)
     # Record from before the enable so that the first moving sample is in the record.
     if svc.recorder is not None:
@@ -496,18 +504,25 @@ def stop_session(session_id: RowId, user: CareUser, svc: Svc) -> SessionOut:
     return _reload(svc, session_id)
 
 
+_ESTOP_BOOKKEEPING = threading.Lock()
+
+
 def emergency_stop(svc: Services, user: User | None, reason: str) -> LinkReply:
     """Quick stop of the device first, bookkeeping after; an open session ends as aborted."""
     reply = svc.link.estop(reason) if svc.link is not None else LinkReply(False, "controller not connected")
-    open_row = svc.store.query_one("SELECT id FROM sessions WHERE state IN ('running', 'paused')")
-    if open_row is not None:
-        session_id = int(open_row["id"])
-        _set_state(svc, session_id, SessionState.ABORTED, stopped_at_unix_s=svc.clock())
-        with svc.store.write() as db:
-            add_event(svc, db, session_id, EventKind.ESTOP, {"reason": reason, "device_ok": reply.ok}, user)
-        _finish_recording(svc, session_id)
-        # The aborted session ends on the controller too: nothing moves until a new one opens.
-        close_on_controller(svc, user, therapy_session_name(session_id), session_id)
+    # The console sends its stop over the live socket and over HTTP at once: only the first to
+    # find the session open ends it and its recording (the second found "not recording": a 500).
+    with _ESTOP_BOOKKEEPING:
+        open_row = svc.store.query_one("SELECT id FROM sessions WHERE state IN ('running', 'paused')")
+        if open_row is not None:
+            session_id = int(open_row["id"])
+            _set_state(svc, session_id, SessionState.ABORTED, stopped_at_unix_s=svc.clock())
+            with svc.store.write() as db:
+                detail = {"reason": reason, "device_ok": reply.ok}
+                add_event(svc, db, session_id, EventKind.ESTOP, detail, user)
+            _finish_recording(svc, session_id)
+            # The aborted session ends on the controller too: nothing moves until a new one opens.
+            close_on_controller(svc, user, therapy_session_name(session_id), session_id)
     with svc.store.write() as db:
         svc.audit(
             db, user, "estop", "session" if open_row else "device", int(open_row["id"]) if open_row else None

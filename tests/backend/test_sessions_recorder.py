@@ -42,11 +42,12 @@ def stored(env, session_id: int) -> list[int]:
 def test_session_lifecycle_records_every_sample_and_events(env) -> None:
     client = env.client(Role.CLINICIAN)
     patient, sid = start_session(env, client)
-    sent = env.controller.commands
-    # Which device the controller drives (STATUS), then the session opened on it, then its settings.
-    kinds = [k for k in env.controller.kinds() if k is not CommandKind.STATUS]
+    # STATUS: which device the controller drives and its configured limits (asked when the patient
+    # was saved); then the session opened on the controller, then its settings.
+    sent = [(k, a) for k, a in env.controller.commands if k is not CommandKind.STATUS]
+    kinds = [k for k, _ in sent]
     assert kinds[0] is CommandKind.OPEN_SESSION
-    assert sent[1][1] == {"session": f"session-{sid}", "account": "clinician"}
+    assert sent[0][1] == {"session": f"session-{sid}", "account": "clinician"}
     kinds = kinds[1:]
     assert (
         kinds[:4]
@@ -59,8 +60,10 @@ def test_session_lifecycle_records_every_sample_and_events(env) -> None:
         and kinds[-1] is CommandKind.ENABLE
     )
     limits = next(args for kind, args in sent if kind is CommandKind.SET_LIMITS)
+    assert limits is not None
     assert abs(limits["torque_limit_nm"] - 8.0) < 1e-12 and limits["knee_max_rad"] > 1.1
     loaded = next(args for kind, args in sent if kind is CommandKind.LOAD_SCHEDULE)
+    assert loaded is not None
     assert [p["stiffness_nm_per_rad"] for p in loaded["schedule"]["phases"]] == [100, 25]
     assert next(args for kind, args in sent if kind is CommandKind.SET_TORQUE_CONTROLLER) == {"kind": "hinf"}
 

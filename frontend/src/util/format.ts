@@ -38,3 +38,21 @@ export const GAIT_TIMING_LABELS: Record<string, { short: string; detail: string 
 };
 
 export const DEG_PER_RAD = 180 / Math.PI;
+
+/** The simulated patient in a word or two, for the header (controller/modes.py PatientBehaviour). */
+export const SIM_PATIENT_LABELS: Record<string, string> = {
+  held: "leg held",
+  compliant: "relaxed leg",
+  resisting: "resisting",
+  walker: "walking",
+  spastic: "spastic",
+  fatiguing: "tiring walker",
+};
+
+/** Session time as the clock on the wall reads it: 0:07, 12:45. */
+export function mmss(seconds: number): string {
+  if (!Number.isFinite(seconds)) return "";
+  const sign = seconds < 0 ? "−" : "";
+  const s = Math.floor(Math.abs(seconds));
+  return `${sign}${Math.floor(s / 60)}:${String(s % 60).padStart(2, "0")}`;
+}
