@@ -89,19 +89,22 @@ PAGE_JS = """
   if (window.top === window) {
     const bench = { pending: [], drawn: [], arrived: [], messages: [], draws: 0 };
     window.__bench = bench;
-    const Real = window.WebSocket;
-    window.WebSocket = class extends Real {
-      constructor(url, protocols) {
-        super(url, protocols);
-        if (!String(url).endsWith('/api/live')) return;
+    // The console's live socket lives in a Web Worker: a sample arrives in the page when the
+    // worker's batch holding it reaches the page's main thread.
+    const Real = window.Worker;
+    window.Worker = class extends Real {
+      constructor(url, options) {
+        super(url, options);
         this.addEventListener('message', (ev) => {
+          const batch = ev.data;
+          if (!batch || batch.type !== 'messages') return;
           const t = now();
-          let m;
-          try { m = JSON.parse(ev.data); } catch { return; }
-          if (m.type !== 'telemetry' || !m.samples.length) return;
-          for (const s of m.samples) { bench.pending.push(s.seq); bench.arrived.push([s.seq, t]); }
-          const newest = m.samples[m.samples.length - 1].seq;
-          bench.messages.push([newest, m.received_unix_s ?? NaN, m.sent_unix_s ?? NaN, t]);
+          for (const m of batch.messages) {
+            if (m.type !== 'telemetry' || !m.samples.length) continue;
+            for (const s of m.samples) { bench.pending.push(s.seq); bench.arrived.push([s.seq, t]); }
+            const newest = m.samples[m.samples.length - 1].seq;
+            bench.messages.push([newest, m.received_unix_s ?? NaN, m.sent_unix_s ?? NaN, t]);
+          }
         });
       }
     };

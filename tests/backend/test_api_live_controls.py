@@ -56,7 +56,10 @@ def test_switching_to_transparent_or_hold_and_back_to_the_schedule(env: Env) -> 
     parsed = [commands.enum_value(a, "mode", ControlMode) for a in sent]
     assert parsed == [ControlMode.TRANSPARENT, ControlMode.POSITION_HOLD, ControlMode.VARIABLE_IMPEDANCE]
     assert sent[-1]["gait_timing"] == "trajectory"  # the session's own pace again
-    kinds = [(e["kind"], e["detail"].get("mode")) for e in client.get(f"/api/sessions/{sid}/events").json()]
+    events = client.get(f"/api/sessions/{sid}/events").json()
+    # Each switch is recorded as a mode change, beside the controller command it sent.
+    assert sum(e["kind"] == "command" for e in events) >= 3
+    kinds = [(e["kind"], e["detail"].get("mode")) for e in events if e["kind"] == "mode_change"]
     assert kinds[-3:] == [
         ("mode_change", "transparent"),
         ("mode_change", "position_hold"),

@@ -24,18 +24,20 @@ pytestmark = [pytest.mark.e2e, pytest.mark.slow]
 RECORD_LIVE_JS = """
 (() => {
   if (window.top !== window) return;  // the console only, not the 3D view's frame
-  const Real = window.WebSocket;
+  // The console's live socket lives in a Web Worker, which hands the page its parsed messages.
+  const Real = window.Worker;
   const live = { angle: new Map() };
   window.__live = live;
-  window.WebSocket = class extends Real {
-    constructor(url, protocols) {
-      super(url, protocols);
-      if (!String(url).endsWith('/api/live')) return;
+  window.Worker = class extends Real {
+    constructor(url, options) {
+      super(url, options);
       this.addEventListener('message', (ev) => {
-        let m;
-        try { m = JSON.parse(ev.data); } catch { return; }
-        if (m.type !== 'telemetry') return;
-        for (const s of m.samples) live.angle.set(s.seq, s.knee_angle_deg);
+        const batch = ev.data;
+        if (!batch || batch.type !== 'messages') return;
+        for (const m of batch.messages) {
+          if (m.type !== 'telemetry') continue;
+          for (const s of m.samples) live.angle.set(s.seq, s.knee_angle_deg);
+        }
         if (live.angle.size > 20000) {
           for (const k of [...live.angle.keys()].slice(0, 10000)) live.angle.delete(k);
         }

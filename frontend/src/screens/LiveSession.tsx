@@ -286,7 +286,9 @@ export function LiveSession(props: { sessionId: number }) {
   const running = session?.state === "running";
   const ended = session?.state === "stopped" || session?.state === "aborted";
   const waitingResume = running && sawStop && !fault.code && !status.enabled;
-  const stopped = Boolean(fault.code) || ended || waitingResume;
+  // The charts hold what they showed when a running session stopped; before Start they stay live
+  // (the knee is watched while the session is prepared), whatever fault waits for its reset.
+  const stopped = (Boolean(fault.code) && open) || ended || waitingResume;
   // Session time: the controller time of the session's first sample, from its sequence number.
   const latestSeq = conn.latest?.seq;
   const origin = useMemo(() => {
