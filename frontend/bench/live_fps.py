@@ -1,6 +1,6 @@
 """Bench: frame rate of the live-session charts in headless chromium against the real backend.
 
-No controller runs here, so the page's /api/live socket is replaced (init script) by an in-page
+No controller runs here, so the page's live-socket worker is replaced (init script) by an in-page
 source of a synthetic normal-gait stream (Winter/Kirtley knee key points from
 controller.control.gait_reference, gait cycle 2.2 s as in CEP 2015 sec. 5.2, 200 samples/s in 100
 messages/s, the live socket's own batching). What is measured is the console's rendering path (ring
@@ -45,7 +45,7 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-#: Replaces WebSocket for /api/live only: telemetry batches from a timer, like the server's.
+#: Replaces the live-socket Web Worker: telemetry batches from a timer, like the server's.
 FEED_JS = """
 (() => {
   const KEYS = %(keys)s;
@@ -59,16 +59,27 @@ FEED_JS = """
     }
     return KEYS[0][1];
   };
-  const Real = window.WebSocket;
+  // The console's live socket lives in a Web Worker: the feed stands in for that worker and hands
+  // the page its batches of parsed messages, as the worker does.
   window.__feed = { sent: 0, sockets: 0 };
-  class FeedSocket extends EventTarget {
-    constructor(url) {
+  class FeedWorker extends EventTarget {
+    constructor() {
       super();
-      if (!String(url).endsWith('/api/live')) return new Real(url);
-      this.readyState = 0; this.url = url; this.onopen = null; this.onmessage = null; this.onclose = null;
+      this.onmessage = null; this.timer = null;
+    }
+    emit(data) {
+      const ev = new MessageEvent('message', { data });
+      this.onmessage && this.onmessage(ev);
+      this.dispatchEvent(ev);
+    }
+    postMessage(msg) {
+      if (msg.type === 'start' && this.timer === null) this.start();
+      else if (msg.type === 'stop') this.terminate();
+    }
+    start() {
       let seq = 0;
       window.__feed.sockets += 1;
-      setTimeout(() => { this.readyState = 1; this.onopen && this.onopen({}); }, 10);
+      setTimeout(() => this.emit({ type: 'state', state: 'open' }), 10);
       this.timer = setInterval(() => {
         const samples = [];
         for (let i = 0; i < %(per_msg)d; i++, seq++) {
@@ -81,14 +92,12 @@ FEED_JS = """
             stiffness_nm_per_rad: k, damping_nm_s_per_rad: 0, drive_state: 'OPERATION_ENABLED', fault: '' });
         }
         window.__feed.sent += samples.length;
-        this.onmessage && this.onmessage({ data: JSON.stringify({ type: 'telemetry', samples }) });
+        this.emit({ type: 'messages', messages: [{ type: 'telemetry', samples }] });
       }, %(period_ms)f);
     }
-    send() {}
-    close() { clearInterval(this.timer); this.readyState = 3; this.onclose && this.onclose({}); }
+    terminate() { clearInterval(this.timer); this.timer = null; }
   }
-  FeedSocket.OPEN = 1; FeedSocket.CONNECTING = 0; FeedSocket.CLOSED = 3;
-  window.WebSocket = FeedSocket;
+  window.Worker = FeedWorker;
 })();
 """
 
@@ -237,7 +246,7 @@ def main(argv: list[str]) -> int:
         f"feed delivered {sent / window_s:.0f} samples/s (asked {SAMPLE_RATE_HZ:.0f}/s in"
         f" {MESSAGES_PER_S:.0f} messages/s) to {charts} charts; knee readout at end: {shown_t}"
     )
-    print(f"live sockets opened by the page: {sockets}; page visibility: {visibility}")
+    print(f"live feeds opened by the page: {sockets}; page visibility: {visibility}")
     print(f"screenshot: {out / 'live-session.png'}")
     return 0
 
