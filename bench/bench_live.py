@@ -47,7 +47,6 @@ import asyncio
 import math
 import os
 import re
-import signal
 import subprocess
 import sys
 import tempfile
@@ -65,7 +64,7 @@ import numpy as np
 from bench.browser import CHROMIUM, UNTHROTTLED_ARGS
 from controller.link.endpoints import LinkEndpoints
 from controller.link.subscriber import TelemetrySubscriber
-from controller.processes import free_ports, genu_argv, port_open, start_sim
+from controller.processes import free_ports, genu_argv, port_open, start_sim, stop_in_reverse
 
 Figure = dict[str, Any]
 
@@ -274,14 +273,7 @@ class _Stack:
         self.base_url = f"http://127.0.0.1:{self.port}"
 
     def close(self) -> None:
-        for proc in reversed(self.procs):  # backend, controller, then the simulated drive
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-                try:
-                    proc.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    proc.wait()
+        stop_in_reverse(self.procs)  # backend, controller, then the simulated drive
         for log in self._logs:
             log.close()
 

@@ -26,7 +26,6 @@ import argparse
 import math
 import os
 import random
-import signal
 import subprocess
 import sys
 import tempfile
@@ -41,7 +40,7 @@ from controller.link.client import LinkClient
 from controller.link.endpoints import LinkEndpoints
 from controller.link.messages import CommandKind, TelemetrySample
 from controller.link.subscriber import TelemetrySubscriber
-from controller.processes import free_ports, genu_argv, start_sim
+from controller.processes import free_ports, genu_argv, start_sim, stop_in_reverse
 from controller.safety.limits import knee_speed_to_motor_rpm
 
 Figure = dict[str, Any]
@@ -190,14 +189,7 @@ class _Session:
         self._stop_processes()
 
     def _stop_processes(self) -> None:
-        for proc in reversed(self.procs):
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-                try:
-                    proc.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    proc.wait()
+        stop_in_reverse(self.procs)
         for log in self._logs:
             log.close()
 

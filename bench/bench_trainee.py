@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -40,7 +39,7 @@ from controller.link.client import LinkClient
 from controller.link.endpoints import LinkEndpoints
 from controller.link.messages import CommandKind
 from controller.link.subscriber import TelemetrySubscriber
-from controller.processes import free_ports, genu_argv, start_sim
+from controller.processes import free_ports, genu_argv, start_sim, stop_in_reverse
 
 Figure = dict[str, Any]
 
@@ -106,14 +105,7 @@ class _Pair:
             raise
 
     def close(self) -> None:
-        for proc in reversed(self.procs):
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-                try:
-                    proc.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    proc.wait()
+        stop_in_reverse(self.procs)
         self._log.close()
 
 

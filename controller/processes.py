@@ -68,6 +68,19 @@ def port_open(port: int, host: str = "127.0.0.1") -> bool:
         return s.connect_ex((host, port)) == 0
 
 
+def stop_in_reverse(procs: Sequence[subprocess.Popen[bytes] | None], timeout_s: float = 10.0) -> None:
+    """SIGINT each running child, the last started first (a controller before its drive), and kill
+    one that has not exited within `timeout_s`."""
+    for proc in reversed(procs):
+        if proc is not None and proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
 class ProcessGroup:
     """Children started in order and stopped in reverse order."""
 
@@ -95,14 +108,7 @@ class ProcessGroup:
         return [(s.name, p.returncode) for s, p in self._children if p.poll() is not None]
 
     def stop(self, timeout_s: float = 8.0) -> None:
-        for _spec, proc in reversed(self._children):
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-                try:
-                    proc.wait(timeout=timeout_s)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    proc.wait()
+        stop_in_reverse([proc for _spec, proc in self._children], timeout_s)
         self._children.clear()
 
     def __enter__(self) -> ProcessGroup:

@@ -21,7 +21,7 @@ IDENTITY_INDEX = 0x1018
 DEVICE_NAME_INDEX = 0x1008
 SOFTWARE_VERSION_INDEX = 0x100A
 #: 0x1008 and 0x1018:04 of the simulated node.
-SIMULATED_DEVICE_NAME = "EPOS 24/5 simulated by Genu"
+SIMULATED_DEVICE_NAME = "Drive simulated by Genu"  # the EPOS 24/5 and the generic CiA 402 drive
 SIMULATED_SERIAL = 0x47454E55  # "GENU"
 
 

@@ -25,7 +25,7 @@ from controller.link.endpoints import LinkEndpoints
 from controller.link.messages import CommandKind, Reply, TelemetrySample
 from controller.link.subscriber import TelemetrySubscriber
 from controller.modes import PatientBehaviour
-from controller.processes import free_ports, genu_argv, start_sim
+from controller.processes import free_ports, genu_argv, start_sim, stop_in_reverse
 
 
 @dataclass
@@ -207,12 +207,5 @@ def running_orthosis(
                 client.close()
         if controller_proc is not None and orthosis_ref:
             controller_proc = orthosis_ref[0].controller_proc  # the newest, after restarts
-        for proc in (controller_proc, sim_proc):
-            if proc is not None and proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-                try:
-                    proc.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    proc.wait()
+        stop_in_reverse([sim_proc, controller_proc])  # the controller first
         ctl_log.close()
