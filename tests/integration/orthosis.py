@@ -24,8 +24,13 @@ from controller.link.client import LinkClient
 from controller.link.endpoints import LinkEndpoints
 from controller.link.messages import CommandKind, Reply, TelemetrySample
 from controller.link.subscriber import TelemetrySubscriber
-from controller.modes import PatientBehaviour
+from controller.modes import DriveKind, PatientBehaviour
 from controller.processes import free_ports, genu_argv, start_sim, stop_in_reverse
+from controller.settings import DriveSettings, load
+
+#: The drive GENU_DRIVE names (the EPOS 24/5 unless set), then every other one (see conftest.py).
+DEFAULT_DRIVE = load(DriveSettings).drive
+EVERY_DRIVE = (DEFAULT_DRIVE, *(kind for kind in DriveKind if kind is not DEFAULT_DRIVE))
 
 
 @dataclass
@@ -155,7 +160,9 @@ def running_orthosis(
     rate_hz: float = 200.0,
     behaviour: PatientBehaviour = PatientBehaviour.HELD,
     extra_env: dict[str, str] | None = None,
+    drive: DriveKind | None = None,
 ) -> Iterator[Orthosis]:
+    """`genu sim` and `genu controller` on `drive` (None: whatever GENU_DRIVE names)."""
     sim_port, control_port, *link_ports = free_ports(5)
     control = f"tcp://127.0.0.1:{control_port}"
     endpoints = LinkEndpoints(*(f"tcp://127.0.0.1:{p}" for p in link_ports))
@@ -170,6 +177,7 @@ def running_orthosis(
         "GENU_LINK_TELEMETRY_ENDPOINT": endpoints.telemetry,
         "GENU_LINK_ESTOP_ENDPOINT": endpoints.estop,
         **(extra_env or {}),
+        **({"GENU_DRIVE": drive.value} if drive is not None else {}),
     }
     tmp.mkdir(parents=True, exist_ok=True)
     sim_proc = start_sim(
@@ -193,6 +201,8 @@ def running_orthosis(
             assert time.monotonic() < deadline, "controller did not answer"
             if link.request(CommandKind.STATUS, None, timeout_s=0.5).ok:
                 break
+        if drive is not None:  # the controller names the profile it configured the drive with
+            assert f"drive ({drive.value}) configured" in (tmp / "controller.log").read_text()
         open_session(link)
         orthosis = Orthosis(
             link, telemetry, SimControlClient(control), sim_proc, controller_proc, endpoints, tmp,

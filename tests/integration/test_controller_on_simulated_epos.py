@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from controller.link.messages import CommandKind, TelemetrySample
-from controller.modes import PatientBehaviour
+from controller.modes import DriveKind, PatientBehaviour
 from tests.integration.orthosis import Orthosis, calibrate, rms, running_orthosis
 
 pytestmark = pytest.mark.integration
@@ -26,13 +26,21 @@ SETTLE_S = 2.5  # behaviour fade-in (1.5 s) and mode blend (0.2 s), with margin
 
 
 @pytest.fixture(scope="module")
-def orthosis(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Orthosis]:
-    calibration = calibrate(tmp_path_factory.mktemp("calibration"))
+def calibration(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """One spring calibration for every drive's orthosis (it does not depend on the drive)."""
+    return calibrate(tmp_path_factory.mktemp("calibration"))
+
+
+@pytest.fixture(scope="module")
+def orthosis(
+    tmp_path_factory: pytest.TempPathFactory, calibration: Path, drive: DriveKind
+) -> Iterator[Orthosis]:
     with running_orthosis(
         tmp_path_factory.mktemp("orthosis"),
         calibration,
         behaviour=PatientBehaviour.HELD,
         extra_env={"GENU_TORQUE_LIMIT_NM": "15"},
+        drive=drive,
     ) as o:
         o.start_console_heartbeat()
         yield o
@@ -61,9 +69,9 @@ def _run(o: Orthosis, seconds: float) -> list[TelemetrySample]:
     return settled
 
 
-def test_nothing_moves_until_enabled(tmp_path: Path) -> None:
-    calibration = calibrate(tmp_path / "calibration")
-    with running_orthosis(tmp_path / "o", calibration, behaviour=PatientBehaviour.HELD) as o:
+@pytest.mark.every_drive
+def test_nothing_moves_until_enabled(tmp_path: Path, calibration: Path, drive: DriveKind) -> None:
+    with running_orthosis(tmp_path / "o", calibration, behaviour=PatientBehaviour.HELD, drive=drive) as o:
         o.start_console_heartbeat()
         o.ok(CommandKind.SET_MODE, {"mode": "torque_tracking", "signal": SINE})
         idle = o.collect(1.0)
@@ -72,6 +80,7 @@ def test_nothing_moves_until_enabled(tmp_path: Path) -> None:
         assert all(s.desired_torque_nm == 0.0 for s in idle)
 
 
+@pytest.mark.every_drive
 def test_sine_torque_tracking_leg_held(orthosis: Orthosis) -> None:
     _enabled(orthosis)
     orthosis.ok(CommandKind.SET_MODE, {"mode": "torque_tracking", "signal": SINE})
@@ -82,6 +91,7 @@ def test_sine_torque_tracking_leg_held(orthosis: Orthosis) -> None:
     assert error < 0.2  # paper 0.1 N m; the lockstep twin gives 0.12 (docs/plant-calibration.md)
 
 
+@pytest.mark.every_drive
 def test_zero_torque_walking_acts_as_a_damper(orthosis: Orthosis) -> None:
     _enabled(orthosis)
     orthosis.sim.set_behaviour(PatientBehaviour.WALKER)  # treadmill, 3 s gait cycle (CEP 2015 Fig. 18)

@@ -29,11 +29,11 @@ from controller.link import codec
 from controller.link.keys import load_keys
 from controller.link.messages import CommandKind, Reply, TelemetrySample
 from controller.link.subscriber import TelemetrySubscriber
-from controller.modes import PatientBehaviour
+from controller.modes import DriveKind, PatientBehaviour
 from controller.safety.faults import FaultCode
 from controller.safety.limits import knee_speed_to_motor_rpm
 from tests.integration.can_monitor import CanMonitor, gaps, percentile
-from tests.integration.orthosis import Orthosis, calibrate, running_orthosis
+from tests.integration.orthosis import DEFAULT_DRIVE, Orthosis, calibrate, running_orthosis
 from tests.integration.sim_watch import SimWatch
 
 pytestmark = pytest.mark.integration
@@ -133,13 +133,17 @@ def _first_fault(o: Orthosis, timeout_s: float) -> TelemetrySample:
 # ---------------------------------------------------------------------------------------- kill -9
 
 
+@pytest.mark.every_drive
 def test_kill_9_of_the_controller_at_15_nm_zeroes_the_drive_current_within_150_ms(
-    tmp_path: Path, calibration_dir: Path
+    tmp_path: Path, calibration_dir: Path, drive: DriveKind
 ) -> None:
     # Twelve kills per run (about 3.5 s each) keep the suite within its time; every run adds its own.
-    trials = 12
+    # The other drive's heartbeat consumer is the same code: four kills there check its wiring.
+    trials = 12 if drive is DEFAULT_DRIVE else 4
     env = {"GENU_TORQUE_LIMIT_NM": "15"}
-    with running_orthosis(tmp_path, calibration_dir, behaviour=PatientBehaviour.HELD, extra_env=env) as o:
+    with running_orthosis(
+        tmp_path, calibration_dir, behaviour=PatientBehaviour.HELD, extra_env=env, drive=drive
+    ) as o:
         o.start_console_heartbeat()
         watch = SimWatch(o.sim.endpoint)
         monitor = CanMonitor(o.can_channel)
@@ -181,7 +185,7 @@ def test_kill_9_of_the_controller_at_15_nm_zeroes_the_drive_current_within_150_m
             monitor.close()
             watch.close()
     print(
-        f"kill -9 at 15 N m limit: {len(to_zero_ms)}/{trials} trials, kill -> zero current "
+        f"kill -9 at 15 N m limit ({drive.value}): {len(to_zero_ms)}/{trials} trials, kill -> zero current "
         f"median {percentile(to_zero_ms, 50):.1f} ms, max {max(to_zero_ms):.1f} ms (limit 150 ms); "
         f"kill -> consumer trip (drive leaves operation enabled) median {percentile(to_trip_ms, 50):.1f} "
         f"max {max(to_trip_ms):.1f} ms; "
