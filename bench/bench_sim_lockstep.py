@@ -92,7 +92,7 @@ def _stage_costs_us(ticks: int = 2000) -> dict[str, float]:
     for _ in range(400):  # into the sweep
         rig.step()
     io, chain, orthosis, dt = rig.io, rig.chain, rig.orthosis, rig.dt_s
-    feedback = io.read_feedback()
+    feedback = chain.sensing.units.measurement(io.read_feedback())
     t0 = rig.clock.now_s()
 
     def cost(stage: Callable[[int], object]) -> float:

@@ -131,6 +131,7 @@ class ControllerRuntime:
         self.settings = settings
         self.drive = drive
         self.chain = chain
+        self._units = chain.sensing.units  # the drive's counts, rpm and mA to SI for the chain
         self.supervisor = supervisor
         self.link = link
         self.calibration_loaded = calibration_loaded
@@ -204,7 +205,7 @@ class ControllerRuntime:
         calibration_rpm = self.calibration.before_tick(self.chain)  # None unless a procedure sets it
         if calibration_rpm is None:
             calibration_rpm = self.characterization.before_tick(self.chain)
-        out = self.chain.tick(feedback, start.t_s)
+        out = self.chain.tick(self._units.measurement(feedback), start.t_s)
         safety = self._safety
         assert safety is not None  # set by the limiter hook inside chain.tick
         requested = out.motor_velocity_command_rpm if calibration_rpm is None else calibration_rpm
@@ -265,7 +266,7 @@ class ControllerRuntime:
             calibration_loaded=self.calibration_loaded or self.calibration.active,
             emcy_codes=new_emcy,
             motor_current_a=sensed.current_a,
-            motor_velocity_rpm=sensed.motor_velocity_rpm,
+            motor_velocity_rpm=float(feedback.motor_velocity_rpm),  # the drive's rpm, as sent
             feedback_wait_s=self._tick_feedback_wait_s,
         )
         safety = supervisor.check(inputs)

@@ -1,8 +1,9 @@
-"""One control tick, from drive feedback to the motor velocity set-point.
+"""One control tick, from the drive's measurement to the motor velocity set-point.
 
 Per-tick data flow (CEP 2015 sec. 4, Fig. 9-11):
 
-    DriveFeedback (motor counts, output counts, velocity, current, statusword)
+    DriveMeasurement (SI, controller/device/drive_units.py: motor and knee angle [rad], motor
+      │  velocity [rad/s], current [A], statusword)
       │  sensing.TorqueSensing: theta_m, theta_ww = theta_m/N, theta_l, deflection with backlash
       │  compensation, tau_l = k_s(theta_ww - theta_l) by direction, 50 Hz Butterworth, knee velocity
       ▼
@@ -48,7 +49,7 @@ from controller.control.schedule import ScheduleFollower, StiffnessSchedule
 from controller.control.sensing import SensedState, TorqueSensing
 from controller.control.torque import TorqueController
 from controller.control.torque_signals import TorqueSignal
-from controller.device.drive_io import DriveFeedback
+from controller.device.drive_units import DriveMeasurement
 from controller.errors import CommandRejected, ConfigurationError
 from controller.modes import ControlMode, GaitPhase, TorqueControllerKind
 
@@ -93,7 +94,7 @@ class TickOutput:
     measured_torque_nm: float
     deflection_rad: float
     motor_velocity_command_rpm: float
-    motor_velocity_rpm: float
+    motor_velocity_rad_per_s: float  # motor shaft, as the drive measured it
     current_a: float
     signal_finished: bool  # torque-tracking test generator has run out
     sensed: SensedState
@@ -316,7 +317,7 @@ class ControlChain:
 
     # -- the tick -------------------------------------------------------------------------------------
 
-    def tick(self, feedback: DriveFeedback, t_s: float) -> TickOutput:
+    def tick(self, feedback: DriveMeasurement, t_s: float) -> TickOutput:
         # The hot path of every loop: modes are compared by identity with module constants, the
         # per-tick records are built with the fast constructors of controller.control.records, and
         # the gait estimators advance without building their GaitEstimate records.
@@ -445,7 +446,7 @@ class ControlChain:
             measured,
             sensed.deflection_rad,
             command,
-            sensed.motor_velocity_rpm,
+            sensed.motor_velocity_rad_per_s,
             sensed.current_a,
             finished,
             sensed,

@@ -1,7 +1,10 @@
-"""Per-tick torque and knee-state estimate from the drive's encoder counts (CEP 2015 sec. 3.1, 4.1).
+"""Per-tick torque and knee-state estimate from the drive's encoders (CEP 2015 sec. 3.1, 4.1).
 
-theta_m = 2 pi (motor counts - offset) / 4096, theta_ww = theta_m / N + 2 pi output offset / 2000,
-theta_l = 2 pi output counts / 2000; deflection = theta_ww - theta_l (the calibration's pair of
+The drive layer hands over the encoder angles in rad (controller/device/drive_units.py, with the
+resolutions of controller/orthosis.py); the calibration's offsets are encoder counts (as the
+calibration found them) and are turned into angles by the same conversion.
+theta_m = motor angle - motor offset, theta_ww = theta_m / N + output offset angle,
+theta_l = knee encoder angle; deflection = theta_ww - theta_l (the calibration's pair of
 offsets only says where the spring is unloaded: the knee angle keeps the output encoder's own zero,
 the knee at power-up, wherever the knee was when the backlash was centred); the worm-gear backlash
 (± 0.0044 rad) is compensated by two lines from the origin to the regression lines at ± 0.01 rad
@@ -23,16 +26,12 @@ from controller.control.published import (
     BACKLASH_BLEND_DEFLECTION_RAD,
     BACKLASH_RAD,
     GEAR_RATIO,
-    MOTOR_ENCODER_COUNTS_PER_REV,
-    OUTPUT_ENCODER_COUNTS_PER_REV,
     TORQUE_FILTER_CUTOFF_HZ,
     spring,
 )
 from controller.control.records import builder
-from controller.device.drive_io import DriveFeedback
+from controller.device.drive_units import UNITS, DriveMeasurement, DriveUnits
 from controller.errors import CalibrationError, ConfigurationError
-
-_TWO_PI = 2.0 * math.pi
 
 
 @dataclass(frozen=True, slots=True)
@@ -112,7 +111,7 @@ class SensedState:
     compensated_deflection_rad: float
     torque_raw_nm: float  # before the Butterworth filter
     torque_nm: float  # filtered; the torque loop's measurement
-    motor_velocity_rpm: float
+    motor_velocity_rad_per_s: float  # motor shaft, as the drive measured it
     current_a: float
     statusword: int
 
@@ -121,7 +120,7 @@ _make_sensed_state = builder(SensedState)
 
 
 class TorqueSensing:
-    """Turns each DriveFeedback into a SensedState; holds the filter states."""
+    """Turns each DriveMeasurement into a SensedState; holds the filter states."""
 
     __slots__ = (
         "_cal_terms",
@@ -131,6 +130,7 @@ class TorqueSensing:
         "_previous_knee_rad",
         "_ticks_since_fresh",
         "_torque_filter",
+        "_units",
         "_velocity_filter",
         "dt_s",
     )
@@ -143,11 +143,13 @@ class TorqueSensing:
         torque_cutoff_hz: float = TORQUE_FILTER_CUTOFF_HZ,
         velocity_cutoff_hz: float = 20.0,
         gear_ratio: float = GEAR_RATIO,
+        units: DriveUnits = UNITS,
     ) -> None:
         if not (math.isfinite(sample_rate_hz) and sample_rate_hz > 0.0):
             raise ConfigurationError(f"sample_rate_hz={sample_rate_hz}: must be finite and > 0")
         if not (math.isfinite(gear_ratio) and gear_ratio > 0.0):
             raise ConfigurationError(f"gear_ratio={gear_ratio}: must be finite and > 0")
+        self._units = units
         self.calibration = calibration
         self.dt_s = 1.0 / sample_rate_hz
         self._gear = gear_ratio
@@ -160,6 +162,11 @@ class TorqueSensing:
         self._last_raw_velocity = 0.0
 
     @property
+    def units(self) -> DriveUnits:
+        """The drive layer's conversion the measurements come through (the orthosis's encoders)."""
+        return self._units
+
+    @property
     def calibration(self) -> SpringCalibration:
         return self._calibration
 
@@ -169,9 +176,9 @@ class TorqueSensing:
         self._calibration = calibration
         # The tick reads these as plain attributes rather than through the calibration object.
         self._cal_terms = (
-            calibration.motor_offset_counts,
+            self._units.motor_angle_rad(calibration.motor_offset_counts),
             # The worm wheel's angle in the knee's frame at the motor offset.
-            _TWO_PI * calibration.output_offset_counts / OUTPUT_ENCODER_COUNTS_PER_REV,
+            self._units.knee_angle_rad(calibration.output_offset_counts),
             calibration.blend_deflection_rad,
             -calibration.blend_deflection_rad,
             calibration.backlash_rad,
@@ -184,15 +191,15 @@ class TorqueSensing:
         """Forget the filter history; the next sample initialises the filters without a transient."""
         self._previous_knee_rad = None
 
-    def update(self, feedback: DriveFeedback) -> SensedState:
-        (motor_offset, ww_offset_rad, blend, neg_blend, backlash, blend_minus_backlash, k_comp, k_ext) = (
+    def update(self, feedback: DriveMeasurement) -> SensedState:
+        (motor_offset_rad, ww_offset_rad, blend, neg_blend, backlash, blend_minus_backlash, k_comp, k_ext) = (
             self._cal_terms
         )
-        theta_m = _TWO_PI * (feedback.motor_position_counts - motor_offset) / MOTOR_ENCODER_COUNTS_PER_REV
+        theta_m = feedback.motor_angle_rad - motor_offset_rad
         theta_ww = theta_m / self._gear + ww_offset_rad
         # The knee angle is not shifted by the calibration: a backlash centred with the knee flexed
         # once made the flexed knee read as 0 rad, and the range limits then guarded the wrong angles.
-        theta_l = _TWO_PI * feedback.output_position_counts / OUTPUT_ENCODER_COUNTS_PER_REV
+        theta_l = feedback.knee_angle_rad
         deflection = theta_ww - theta_l
         # SpringCalibration.compensated_deflection_rad and .torque_nm, inlined (same arithmetic).
         if deflection >= blend:
@@ -239,7 +246,7 @@ class TorqueSensing:
             compensated,
             torque_raw,
             torque,
-            float(feedback.motor_velocity_rpm),
-            feedback.current_ma / 1000.0,
+            feedback.motor_velocity_rad_per_s,
+            feedback.current_a,
             feedback.statusword,
         )

@@ -23,6 +23,7 @@ from controller.control.records import builder
 from controller.control.sensing import SensedState, SpringCalibration, TorqueSensing
 from controller.control.torque import TorqueController, make_torque_controller
 from controller.device.drive_io import DriveFeedback
+from controller.device.drive_units import DriveMeasurement
 from controller.errors import ConfigurationError
 from controller.identify.chain_route import route_command
 from controller.identify.dut import (
@@ -68,7 +69,7 @@ class NoisyTorqueSensing(TorqueSensing):
         self._noise_nm = noise_nm
         self._rng = np.random.default_rng(seed)
 
-    def update(self, feedback: DriveFeedback) -> SensedState:
+    def update(self, feedback: DriveMeasurement) -> SensedState:
         sensed = super().update(feedback)
         noise = float(self._rng.normal(0.0, self._noise_nm))
         return dataclasses.replace(sensed, torque_nm=sensed.torque_nm + noise)
@@ -111,12 +112,12 @@ class LockstepDut:
         self.io = self.rig.io
         self._command: DutCommand = Idle()
         self.io.sync()
-        first = self.chain.sensing.update(self.io.read_feedback())
+        first = self.chain.sensing.update(self.chain.sensing.units.measurement(self.io.read_feedback()))
         self._sample = DutSample(
             t_s=first.timestamp_s,
             motor_position_counts=self.io.read_feedback().motor_position_counts,
             output_position_counts=self.io.read_feedback().output_position_counts,
-            motor_velocity_rpm=first.motor_velocity_rpm,
+            motor_velocity_rpm=float(self.io.read_feedback().motor_velocity_rpm),
             knee_angle_rad=first.knee_angle_rad,
             knee_velocity_rad_per_s=first.knee_velocity_rad_per_s,
             desired_torque_nm=0.0,
@@ -182,7 +183,7 @@ def sample_of(
         t_s=out.t_s,
         motor_position_counts=feedback.motor_position_counts,
         output_position_counts=feedback.output_position_counts,
-        motor_velocity_rpm=out.motor_velocity_rpm,
+        motor_velocity_rpm=float(feedback.motor_velocity_rpm),
         knee_angle_rad=out.knee_angle_rad,
         knee_velocity_rad_per_s=out.knee_velocity_rad_per_s,
         desired_torque_nm=out.desired_torque_nm,

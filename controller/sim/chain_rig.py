@@ -45,6 +45,7 @@ class LockstepRig:
 
     __slots__ = (
         "_drive",
+        "_measure",
         "_sent_rpm",
         "_velocity_rpm",
         "chain",
@@ -62,6 +63,7 @@ class LockstepRig:
         self.chain = chain
         self.clock = clock if clock is not None else SimulatedClock(orthosis.time_s)
         self.io = LockstepDriveIO(orthosis, self.clock)
+        self._measure = chain.sensing.units.measurement  # counts, rpm and mA to SI, as on the bus
         self.dt_s = chain.dt_s
         self._drive = RigDrive.OFF
         self._velocity_rpm = 0.0
@@ -104,7 +106,7 @@ class LockstepRig:
         io.sync()
         # LockstepDriveIO.read_feedback() and SimulatedClock.now_s() / .advance() read directly:
         # the rig's period is the chain's, checked finite and > 0 when the chain was built.
-        out = self.chain.tick(io._feedback, clock._t)
+        out = self.chain.tick(self._measure(io._feedback), clock._t)
         drive = self._drive
         if drive is _CHAIN:
             rpm = out.motor_velocity_command_rpm

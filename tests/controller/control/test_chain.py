@@ -59,9 +59,8 @@ def test_tick_output_covers_the_telemetry_channels() -> None:
         "measured_torque_nm",
         "deflection_rad",
         "motor_velocity_command_rpm",
-        "motor_velocity_rpm",
         "current_a",
-    }
+    }  # motor_velocity_rpm: the runtime publishes the drive's own figure (its TPDO, in rpm)
     assert chain_channels <= telemetry
     assert chain_channels <= ours
 

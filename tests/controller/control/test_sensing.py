@@ -5,18 +5,22 @@ import pytest
 
 from controller.control.sensing import SpringCalibration, TorqueSensing
 from controller.device.drive_io import DriveFeedback
+from controller.device.drive_units import UNITS, DriveMeasurement
 from controller.errors import CalibrationError, ConfigurationError
 
 
-def fb(motor: int, output: int, t: float = 0.0, fresh: bool = True) -> DriveFeedback:
-    return DriveFeedback(
-        fresh=fresh,
-        statusword=0x0637,
-        motor_position_counts=motor,
-        motor_velocity_rpm=0,
-        output_position_counts=output,
-        current_ma=250,
-        timestamp_s=t,
+def fb(motor: int, output: int, t: float = 0.0, fresh: bool = True) -> DriveMeasurement:
+    """A TPDO set in counts, as the drive layer hands it to the sensing (SI)."""
+    return UNITS.measurement(
+        DriveFeedback(
+            fresh=fresh,
+            statusword=0x0637,
+            motor_position_counts=motor,
+            motor_velocity_rpm=0,
+            output_position_counts=output,
+            current_ma=250,
+            timestamp_s=t,
+        )
     )
 
 

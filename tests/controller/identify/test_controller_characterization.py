@@ -105,7 +105,7 @@ class Loop:
         if self.moving != self.chain.enabled:  # as the runtime follows the supervisor
             (self.chain.enable if self.moving else self.chain.disable)()
         override = self.characterization.before_tick(self.chain)
-        out = self.chain.tick(feedback, self.t_s)
+        out = self.chain.tick(self.chain.sensing.units.measurement(feedback), self.t_s)
         self.t_s += 1.0 / RATE_HZ
         rpm = out.motor_velocity_command_rpm if override is None else override
         self.rpm = rpm if self.moving else 0.0

@@ -106,7 +106,8 @@ def _append(ch: Channels, out: TickOutput, rig: LockstepRig) -> None:
         "measured_torque_nm": out.measured_torque_nm,
         "deflection_rad": out.deflection_rad,
         "motor_velocity_command_rpm": out.motor_velocity_command_rpm,
-        "motor_velocity_rpm": out.motor_velocity_rpm,
+        # The drive's velocity as it reports it; the chain sees it in rad/s (drive_units.py).
+        "motor_velocity_rpm": float(fb.motor_velocity_rpm),
         "current_a": out.current_a,
         "signal_finished": float(out.signal_finished),
         "sensed_motor_angle_rad": s.motor_angle_rad,
