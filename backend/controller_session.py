@@ -52,6 +52,9 @@ def record_command(
         session_id = open_therapy_session(svc)
     answer = "accepted" if reply.ok else "refused"
     detail = {"command": kind.value, "args": dict(args or {}), "ok": reply.ok, "reason": reply.reason}
+    if kind is CommandKind.OPEN_SESSION and reply.ok and reply.data.get("session_bus_log"):
+        # Where the controller writes this session's CAN frames (GENU_BUS_LOG_DIR, BLF or ASC).
+        detail["bus_log"] = str(reply.data["session_bus_log"])
     with svc.store.write() as db:
         if session_id is not None:
             db.execute(

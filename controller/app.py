@@ -20,7 +20,7 @@ from types import FrameType
 from controller.control.chain import ControlChain
 from controller.control.sensing import SpringCalibration, TorqueSensing
 from controller.control.torque import make_torque_controller
-from controller.device.bus_log import BusLog, BusLogFormat, bus_log_path
+from controller.device.bus_log import BusLog, BusLogFormat, SessionBusLog, bus_log_path
 from controller.device.drive_profile import drive_profile
 from controller.device.epos_master import DriveConfiguration, EposMaster
 from controller.device.identity import read_identity
@@ -77,11 +77,16 @@ def drive_configuration(settings: ControllerSettings, limits: SafetyLimits) -> D
 
 
 def start_bus_log(settings: ControllerSettings, can_settings: CanSettings) -> BusLog | None:
-    """The run's CAN log (GENU_BUS_LOG_DIR), started before the boot so that it holds the boot's SDO."""
+    """The run's CAN log (GENU_BUS_LOG_DIR), started before the boot so that it holds the boot's SDO;
+    its `sessions` writes each session's frames to a file of their own beside it."""
     if settings.bus_log_dir is None:
         return None
     fmt = BusLogFormat(settings.bus_log_format)
-    bus_log = BusLog(can_settings, bus_log_path(settings.bus_log_dir, time.time(), fmt))
+    bus_log = BusLog(
+        can_settings,
+        bus_log_path(settings.bus_log_dir, time.time(), fmt),
+        sessions=SessionBusLog(settings.bus_log_dir, fmt),
+    )
     bus_log.start()
     return bus_log
 
@@ -205,6 +210,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         settings, master, link, calibration, reference_torque=open_torque_sensor(settings, master)
     )
     runtime.identity = identity.as_status()
+    runtime.session_bus_log = bus_log.sessions if bus_log is not None else None
     link.on_estop = runtime.emergency_stop
     loop = DeadlineLoop(
         settings.loop_rate_hz,

@@ -31,6 +31,7 @@ from controller.control.chain import ControlChain, GaitTiming, TickOutput
 from controller.control.records import builder
 from controller.control.schedule import StiffnessSchedule
 from controller.control.torque import TorqueController, make_torque_controller
+from controller.device.bus_log import SessionBusLog
 from controller.device.cia402 import DriveState
 from controller.device.drive_io import DriveCommand, DriveFeedback
 from controller.errors import CommandRejected, GenuError
@@ -157,6 +158,8 @@ class ControllerRuntime:
         self._lock = threading.Lock()
         #: Motion commands only inside a session the backend opened (controller/session_gate.py).
         self.sessions = SessionGate()
+        #: The CAN log of each session (GENU_BUS_LOG_DIR; set by controller/app.py), or None.
+        self.session_bus_log: SessionBusLog | None = None
         #: What the controller drives, read from the drive at boot (controller/device/identity.py).
         self.identity: dict[str, Any] = {}
         # Stops emergency_stop() recorded that the link is still to hand to the handler (bounded: a
@@ -457,8 +460,11 @@ class ControllerRuntime:
 
     def _dispatch(self, kind: CommandKind, args: dict[str, Any], now: float) -> Reply:
         if kind is CommandKind.OPEN_SESSION:
+            was_open = self.sessions.current
             opened = self.sessions.open(args, self._wall())
             log.info("session %s opened by %s", opened.session_id, opened.account)
+            if self.session_bus_log is not None and opened is not was_open:  # not a backend's reopen
+                self.session_bus_log.open(opened.session_id, opened.opened_at_unix_s)
             return Reply.accept(**self.status())
         if kind is CommandKind.CLOSE_SESSION:
             closed = self.sessions.close(args)
@@ -466,6 +472,8 @@ class ControllerRuntime:
             self.supervisor.disable()
             self.calibration.abort(f"session {closed.session_id} closed")
             self.characterization.abort(f"session {closed.session_id} closed")
+            if self.session_bus_log is not None:
+                self.session_bus_log.close()
             log.info("session %s closed", closed.session_id)
             return Reply.accept(**self.status())
         if kind is CommandKind.HEARTBEAT:
@@ -589,6 +597,7 @@ class ControllerRuntime:
             },
             "design_check": _design_status(self.design_gate, self.chain),
             **self.sessions.status(),
+            "session_bus_log": self.session_bus_log.path if self.session_bus_log is not None else "",
             **self.identity,
         }
 

@@ -9,13 +9,19 @@ tools for BLF) for incident review and replay.
 BLF is written in compressed containers; the container is kept small (16 KiB) so that a killed
 process loses only the open container and the file's buffer: about 1000 frames, a second of Genu's
 traffic at 200 Hz (tests/controller/device/test_bus_log.py kills a writer). One file per controller
-run; a session's frames are found by its start and end times.
+run, and one per session (`SessionBusLog`): the run log's listening bus also hands every frame to
+the session's own writer, which opens on OPEN_SESSION and closes on CLOSE_SESSION, named for the
+session (`session_bus_log_path`); a worker thread opens and closes the files, never the loop.
 """
 
 from __future__ import annotations
 
 import logging
+import queue
+import re
+import threading
 import time
+from collections.abc import Callable
 from enum import StrEnum
 from pathlib import Path
 from typing import Any
@@ -44,10 +50,126 @@ def bus_log_path(
     return directory / f"can-{label}-{stamp}.{fmt.value}"
 
 
+def session_bus_log_path(directory: Path, session_id: str, opened_unix_s: float, fmt: BusLogFormat) -> Path:
+    """<dir>/can-session-<session id>-<UTC open>.<fmt>: a session reopened by a restarted controller
+    (the backend resumes it) gets a second file beside the first."""
+    if not re.fullmatch(r"[A-Za-z0-9_.:-]{1,64}", session_id):
+        raise ConfigurationError(f"session={session_id!r}: not a session id (1 to 64 of A-Z a-z 0-9 _.:-)")
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime(opened_unix_s))
+    return directory / f"can-session-{session_id.replace(':', '_')}-{stamp}.{fmt.value}"
+
+
+def _writer(path: Path, fmt: BusLogFormat) -> Any:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if fmt is BusLogFormat.BLF:
+        return can.BLFWriter(str(path), max_container_size=BLF_CONTAINER_BYTES)
+    return can.ASCWriter(str(path))
+
+
+class SessionBusLog(can.Listener):
+    """The frames of the session open on the controller, in a file of its own.
+
+    A listener of the run log's `Notifier`: `open()` and `close()` are called on the loop thread
+    (OPEN_SESSION, CLOSE_SESSION). `close()` only detaches the writer (one reference store, so no
+    frame after it goes in) and both leave the file work to the thread "genu-session-log", so a file
+    system that stalls never stalls the tick. Frames are written from the moment the session's file
+    is open (a few ms after OPEN_SESSION) until CLOSE_SESSION.
+    """
+
+    def __init__(self, directory: Path, fmt: BusLogFormat) -> None:
+        self.directory = directory
+        self.format = fmt
+        #: The open session's file, "" between sessions (STATUS names it: `session_bus_log`).
+        self.path = ""
+        self._lock = threading.Lock()  # held while a frame is written and while a writer changes
+        self._writer: Any = None
+        self._writer_path = ""
+        #: Work for the thread, in order; None ends it.
+        self._jobs: queue.SimpleQueue[Callable[[], None] | None] = queue.SimpleQueue()
+        self._stopped = False
+        self._thread = threading.Thread(target=self._work, name="genu-session-log", daemon=True)
+        self._thread.start()
+
+    def open(self, session_id: str, opened_unix_s: float) -> Path:
+        """Start the session's file (after closing any other); returns its path."""
+        path = session_bus_log_path(self.directory, session_id, opened_unix_s, self.format)
+        self.close()
+        self.path = str(path)
+        self._jobs.put(lambda: self._open_file(path))
+        return path
+
+    def close(self) -> None:
+        """Close the session's file: no frame after this call goes in."""
+        self.path = ""
+        old, self._writer = self._writer, None
+        if old is not None:
+            self._jobs.put(lambda: self._close_file(old))
+        # A file the thread was opening meanwhile (it read the path before this call) closes too.
+        self._jobs.put(self._close_stale)
+
+    def wait_idle(self, timeout_s: float = 5.0) -> None:
+        """Until the queued opens and closes are done (tests)."""
+        done = threading.Event()
+        self._jobs.put(done.set)
+        done.wait(timeout_s)
+
+    def on_message_received(self, msg: can.Message) -> None:
+        with self._lock:
+            writer = self._writer
+            if writer is not None:
+                writer.on_message_received(msg)
+
+    def stop(self) -> None:
+        """Close any open file and end the thread (the Notifier calls it when the run log stops)."""
+        if self._stopped:
+            return
+        self._stopped = True
+        self.close()
+        self._jobs.put(None)
+        self._thread.join(5.0)
+
+    def _open_file(self, path: Path) -> None:
+        try:
+            writer = _writer(path, self.format)
+        except OSError as exc:
+            logger.error("session CAN log %s could not be opened: %s", path, exc)
+            return
+        with self._lock:
+            if self.path != str(path):  # closed (or another opened) while the file was created
+                writer.stop()
+                return
+            self._writer = writer
+            self._writer_path = str(path)
+        logger.info("session CAN log: %s", path)
+
+    def _close_stale(self) -> None:
+        with self._lock:
+            writer = self._writer
+            if writer is None or self._writer_path == self.path:
+                return
+            self._writer = None
+        self._close_file(writer)
+
+    def _close_file(self, writer: Any) -> None:
+        with self._lock:  # a frame being written to it finishes first
+            writer.stop()  # flushes and closes the file
+
+    def _work(self) -> None:
+        while (job := self._jobs.get()) is not None:
+            job()
+
+
 class BusLog:
     """Open with `start()`; `stop()` flushes and closes the file (also after a fault)."""
 
-    def __init__(self, can_settings: CanSettings, path: Path, *, bus: can.BusABC | None = None) -> None:
+    def __init__(
+        self,
+        can_settings: CanSettings,
+        path: Path,
+        *,
+        bus: can.BusABC | None = None,
+        sessions: SessionBusLog | None = None,
+    ) -> None:
         suffix = path.suffix.lstrip(".").lower()
         try:
             self.format = BusLogFormat(suffix)
@@ -59,6 +181,7 @@ class BusLog:
         self._own_bus = bus is None
         self._writer: Any = None
         self._notifier: can.Notifier | None = None
+        self.sessions = sessions
 
     def start(self) -> None:
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -73,11 +196,11 @@ class BusLog:
                 raise DeviceError(
                     f"bus log: cannot open {self._settings.interface} {self._settings.channel}: {exc}"
                 ) from exc
-        if self.format is BusLogFormat.BLF:
-            self._writer = can.BLFWriter(str(self.path), max_container_size=BLF_CONTAINER_BYTES)
-        else:
-            self._writer = can.ASCWriter(str(self.path))
-        self._notifier = can.Notifier(self._bus, [self._writer], timeout=0.1)
+        self._writer = _writer(self.path, self.format)
+        listeners: list[can.Listener] = [self._writer]
+        if self.sessions is not None:
+            listeners.append(self.sessions)
+        self._notifier = can.Notifier(self._bus, listeners, timeout=0.1)
         logger.info("CAN bus log: %s", self.path)
 
     def stop(self) -> None:

@@ -134,6 +134,8 @@ class FakeController:
                 if args and "result" in args:
                     return LinkReply(False, f"result={args['result']}: no result of this test yet")
                 return LinkReply(True, "", {"characterization": dict(self.status["characterization"])})
+            if kind is CommandKind.OPEN_SESSION:  # as the runtime: accepted with its STATUS
+                return LinkReply(True, "", dict(self.status))
             if kind is CommandKind.ENABLE:
                 self.status["enabled"] = True
             if kind in (CommandKind.DISABLE, CommandKind.STOP):

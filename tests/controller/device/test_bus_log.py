@@ -12,7 +12,13 @@ import can
 import pytest
 
 from controller.app import start_bus_log
-from controller.device.bus_log import BLF_CONTAINER_BYTES, BusLog, BusLogFormat, bus_log_path
+from controller.device.bus_log import (
+    BLF_CONTAINER_BYTES,
+    BusLog,
+    BusLogFormat,
+    bus_log_path,
+    session_bus_log_path,
+)
 from controller.device.cia402 import DriveState
 from controller.device.drive_io import DriveCommand
 from controller.device.epos_master import EposMaster
@@ -63,9 +69,17 @@ def test_the_controller_logs_only_when_a_directory_is_set(tmp_path: Path, channe
     can_settings = CanSettings(interface="virtual", channel=channel)
     assert start_bus_log(ControllerSettings(), can_settings) is None
     bus_log = start_bus_log(ControllerSettings(bus_log_dir=tmp_path, bus_log_format="asc"), can_settings)
-    assert bus_log is not None
+    assert bus_log is not None and bus_log.sessions is not None  # and one file per session beside it
+    assert bus_log.sessions.directory == tmp_path and bus_log.sessions.format is BusLogFormat.ASC
     bus_log.stop()
     assert bus_log.path.parent == tmp_path and bus_log.path.suffix == ".asc" and bus_log.path.exists()
+
+
+def test_session_log_names_carry_the_session_and_refuse_other_text(tmp_path: Path) -> None:
+    path = session_bus_log_path(tmp_path, "session-7", 1_700_000_000.0, BusLogFormat.ASC)
+    assert path == tmp_path / "can-session-session-7-20231114T221320Z.asc"
+    with pytest.raises(ConfigurationError, match="session"):
+        session_bus_log_path(tmp_path, "../../etc/x", 1_700_000_000.0, BusLogFormat.BLF)
 
 
 def test_a_killed_writer_loses_only_its_last_container(tmp_path: Path) -> None:
