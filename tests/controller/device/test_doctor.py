@@ -9,9 +9,8 @@ import canopen
 import pytest
 
 from controller.device import doctor
-from controller.device.drive_profile import CIA402
+from controller.device.drive_profile import CIA402, EPOS24, DriveProfile
 from controller.device.epos_master import DriveConfiguration, EposMaster
-from controller.device.epos_objects import eds_path
 from controller.device.sim_node import NmtState, SimulatedEpos
 
 
@@ -60,14 +59,27 @@ def test_doctor_reads_everything_writes_nothing_and_gives_a_verdict(
     assert "bus load at the chosen rate" in out
 
 
-def test_after_a_boot_every_value_matches(sim: SimulatedEpos, master: EposMaster, channel: str) -> None:
-    master.boot()
-    report = _probe(channel, sim)
+def test_after_a_boot_every_value_matches(
+    any_sim: SimulatedEpos, any_master: EposMaster, channel: str, profile: DriveProfile
+) -> None:
+    any_master.boot()  # the EPOS 24/5 and the generic CiA 402 drive
+    report = _probe(channel, any_sim, profile)
     states = {check.label: check.state for check in report.checks}
-    for address, _, name in DriveConfiguration().parameters():
+    for address, _, name in DriveConfiguration().parameters(profile):
         label = f"0x{address[0]:04X}:{address[1]:02X} {name}"
         assert states[label] is doctor.CheckState.MATCH, label
     assert report.verdict is doctor.Verdict.READY
+
+
+def test_the_other_drives_profile_is_not_ready_with_the_reason(
+    any_sim: SimulatedEpos, channel: str, profile: DriveProfile
+) -> None:
+    # GENU_DRIVE naming the wrong drive: the doctor says so before anything is written.
+    wrong = CIA402 if profile is EPOS24 else EPOS24
+    report = _probe(channel, any_sim, wrong)
+    assert report.verdict is doctor.Verdict.NOT_READY
+    knee = f"0x{wrong.knee_encoder[0]:04X}:{wrong.knee_encoder[1]:02X}"
+    assert any(line.startswith(knee) and "missing" in line for line in report.mismatches), report.mismatches
 
 
 def test_mismatches_are_named(sim: SimulatedEpos, channel: str) -> None:
@@ -88,13 +100,13 @@ def test_bus_load_is_the_frames_genu_sends_and_receives() -> None:
     assert 0.4 < load.fraction < 0.5  # 1 kHz on 1 Mbit/s: within the limit, not by much
 
 
-def _probe(channel: str, sim: SimulatedEpos) -> Any:
+def _probe(channel: str, sim: SimulatedEpos, profile: DriveProfile = EPOS24) -> Any:
     network: Any = canopen.Network()
-    node: Any = canopen.RemoteNode(sim.node_id, str(eds_path()))
+    node: Any = canopen.RemoteNode(sim.node_id, str(profile.eds_path()))
     node.sdo.RESPONSE_TIMEOUT = 0.5
     network.add_node(node)
     network.connect(interface="virtual", channel=channel)
     try:
-        return doctor.probe(node.sdo, node.object_dictionary, DriveConfiguration(), 1_000_000)
+        return doctor.probe(node.sdo, node.object_dictionary, DriveConfiguration(), 1_000_000, profile)
     finally:
         network.disconnect()
