@@ -153,6 +153,10 @@ def test_kill_9_of_the_controller_at_15_nm_zeroes_the_drive_current_within_150_m
         spurious: list[str] = []
         warm: subprocess.Popen[bytes] | None = None
         to_trip_ms: list[float] = []
+        # Heartbeats the controller sent before it died but the simulated bus carried only after the
+        # kill (a starved simulator process), and the drive's trip after the last one it got.
+        late_beat_ms: list[float] = []
+        trip_after_beat_ms: list[float] = []
         try:
             for trial in range(trials):
                 if warm is not None:
@@ -175,6 +179,9 @@ def test_kill_9_of_the_controller_at_15_nm_zeroes_the_drive_current_within_150_m
                 zero, after = watch.until(lambda r: not r.power_stage_on and r.current_a == 0.0, 2.0)
                 tripped = next(r for r in after if r.drive_state != "operation_enabled")
                 to_trip_ms.append((tripped.t_s - t_kill) * 1e3)
+                last_beat = max(monitor.controller_heartbeat_t_s, default=math.nan)
+                late_beat_ms.append(max(0.0, (last_beat - t_kill) * 1e3))
+                trip_after_beat_ms.append((tripped.t_s - last_beat) * 1e3)
                 hb = [t for t in monitor.controller_heartbeat_t_s if t <= t_kill]
                 to_zero_ms.append((zero.t_s - t_kill) * 1e3)
                 since_heartbeat_ms.append((zero.t_s - hb[-1]) * 1e3 if hb else math.nan)
@@ -190,7 +197,10 @@ def test_kill_9_of_the_controller_at_15_nm_zeroes_the_drive_current_within_150_m
         f"kill -> consumer trip (drive leaves operation enabled) median {percentile(to_trip_ms, 50):.1f} "
         f"max {max(to_trip_ms):.1f} ms; "
         f"last controller heartbeat -> zero max {max(since_heartbeat_ms):.1f} ms "
-        f"(consumer window 99 ms); current before the kill >= {min(currents_a):.2f} A; "
+        f"(consumer window 99 ms); controller heartbeats on the bus after the kill up to "
+        f"{max(late_beat_ms):.1f} ms (a loaded simulator), drive trip after the last heartbeat it got "
+        f"max {max(trip_after_beat_ms):.1f} ms (its 0x1016 window plus its wake-up); "
+        f"current before the kill >= {min(currents_a):.2f} A; "
         f"faults latched with nothing injected: {spurious}"
     )
     assert len(to_zero_ms) == trials

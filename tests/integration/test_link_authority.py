@@ -13,10 +13,13 @@ import tempfile
 import time
 from pathlib import Path
 
+import canopen
 import pytest
 
+from controller.device.drive_profile import drive_profile
 from controller.link.keys import KEYS_DIR_ENV, load_keys
 from controller.link.messages import CommandKind
+from controller.modes import DriveKind
 from tests.integration.orthosis import TEST_SESSION, calibrate, running_orthosis
 
 TICK_S = 1.0 / 200.0
@@ -75,10 +78,15 @@ def test_a_stranger_gets_no_command_and_no_stop_through_and_the_console_stop_sti
     assert stopped["safety_state"] == "quick_stop" and stopped["fault"] == "emergency_stop"
 
 
+def _vendor_id(drive: DriveKind) -> int:
+    od = canopen.objectdictionary.import_od(str(drive_profile(drive).eds_path()))
+    return int(od[0x1018][1].default)
+
+
 def test_set_limits_outside_a_session_is_refused_with_the_reason(
-    tmp_path: Path, calibration_dir: Path
+    tmp_path: Path, calibration_dir: Path, drive: DriveKind
 ) -> None:
-    with running_orthosis(tmp_path, calibration_dir) as o:
+    with running_orthosis(tmp_path, calibration_dir, drive=drive) as o:
         before = o.ok(CommandKind.STATUS).data
         o.ok(CommandKind.CLOSE_SESSION, {"session": TEST_SESSION["session"]})
         reply = o.command(CommandKind.SET_LIMITS, {"torque_limit_nm": 15.0, "knee_max_rad": 2.1})
@@ -87,7 +95,8 @@ def test_set_limits_outside_a_session_is_refused_with_the_reason(
     # The controller says what it drives, as the drive said on the bus at boot (0x1018, 0x1008).
     assert before["device_kind"] == "simulated"
     identity = before["drive_identity"]
-    assert identity["vendor_id"] == 0xFB and "simulated" in identity["device_name"]
+    # 0x1018:01 as the simulated drive serves it: maxon's 0xFB on the EPOS, its EDS's on CiA 402.
+    assert identity["vendor_id"] == _vendor_id(drive) and "simulated" in identity["device_name"]
     assert not reply.ok and reply.data["field"] == "session" and "no session is open" in reply.reason
     assert not enable.ok and enable.data["field"] == "session"
     assert after["torque_limit_nm"] == before["torque_limit_nm"] and not after["enabled"]
