@@ -153,8 +153,9 @@ def test_kill_9_of_the_controller_at_15_nm_zeroes_the_drive_current_within_150_m
         spurious: list[str] = []
         warm: subprocess.Popen[bytes] | None = None
         to_trip_ms: list[float] = []
-        # Heartbeats the controller sent before it died but the simulated bus carried only after the
-        # kill (a starved simulator process), and the drive's trip after the last one it got.
+        # Where a late stop comes from: a heartbeat put on the bus after the kill (sent late), or a trip
+        # long after the last heartbeat on the bus (the simulated drive read it late: sim.log names the
+        # delay it saw, its 0x1016 window after the heartbeat it last processed).
         late_beat_ms: list[float] = []
         trip_after_beat_ms: list[float] = []
         try:
@@ -198,8 +199,8 @@ def test_kill_9_of_the_controller_at_15_nm_zeroes_the_drive_current_within_150_m
         f"max {max(to_trip_ms):.1f} ms; "
         f"last controller heartbeat -> zero max {max(since_heartbeat_ms):.1f} ms "
         f"(consumer window 99 ms); controller heartbeats on the bus after the kill up to "
-        f"{max(late_beat_ms):.1f} ms (a loaded simulator), drive trip after the last heartbeat it got "
-        f"max {max(trip_after_beat_ms):.1f} ms (its 0x1016 window plus its wake-up); "
+        f"{max(late_beat_ms):.1f} ms, drive trip after the last heartbeat on the bus "
+        f"max {max(trip_after_beat_ms):.1f} ms; "
         f"current before the kill >= {min(currents_a):.2f} A; "
         f"faults latched with nothing injected: {spurious}"
     )
