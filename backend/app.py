@@ -24,6 +24,7 @@ from backend import (
     schedule_torque,
     schedules,
     sessions,
+    viser_proxy,
 )
 from backend.audit_anchor import attach_anchor
 from backend.compaction import Compactor
@@ -116,8 +117,8 @@ def create_app(
     app.add_middleware(
         HttpGuard,
         openapi=lambda: app.openapi(),
-        # The 3D views (viser) are loopback servers of their own, framed by the live and review screens.
-        frame_origins=("http://127.0.0.1:*", "http://localhost:*"),
+        # The 3D views (viser) come through this origin (backend/viser_proxy.py).
+        frame_origins=(),
         tls=settings.tls_enabled or settings.cookie_secure,
         max_body_bytes=settings.max_request_body_bytes,
     )
@@ -144,14 +145,15 @@ def create_app(
         characterization.router,
         live.router,
         knee_view.router,
+        viser_proxy.router,
     ):
         app.include_router(router, responses=ERROR_RESPONSES)
 
     @app.get("/api/viser", tags=["device"], responses=ERROR_RESPONSES)
     def viser_url(user: CareUser) -> ViserOut:
-        if not settings.viser_url and "viser_url" not in svc.extras:
+        if "knee_views" not in svc.extras:
             raise HTTPException(status_code=503, detail="3D view not running")
-        return ViserOut(url=str(svc.extras.get("viser_url", settings.viser_url)))
+        return ViserOut(url=viser_proxy.LIVE_VIEW_PATH)
 
     @app.get("/api/health", tags=["device"])
     def health() -> HealthOut:

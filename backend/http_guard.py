@@ -1,8 +1,9 @@
 """What every HTTP answer of the backend carries, and what every request must respect.
 
 - Security headers on every response: a Content-Security-Policy that the console and the embedded
-  3D view pass (scripts, styles and connections from this origin only, frames from this origin and
-  the 3D view's loopback origin, framed only by this origin), nosniff, no referrer to other sites,
+  3D view pass (scripts, styles, connections and frames from this origin only, framed only by this
+  origin; the 3D view's own pages, proxied from viser, carry their own policy, backend/viser_proxy.py),
+  nosniff, no referrer to other sites,
   and HSTS when served over TLS.
 - A request body limit (`max_request_body_bytes`): a larger body is refused with 413 before any
   handler parses it, whether its length is announced or not.

@@ -1,10 +1,11 @@
 """The 3D knee view's replay: a recorded session loaded into the replay scene, and seeking in it.
 
 POST /api/sessions/{id}/replay loads the session's samples (decimated to `REPLAY_RATE_HZ`, at most
-`REPLAY_MAX_SAMPLES`) into the replay scene and answers its URL and time span; POST
-/api/sessions/{id}/replay/seek shows the sample at a time and answers the pose shown. The live view
-is a separate scene, so a review never hides what the orthosis does now. Roles as for the samples
-themselves: clinicians and trainees, a trainee only for demo patients' simulated sessions.
+`REPLAY_MAX_SAMPLES`) into the replay scene and answers its page (on this origin,
+backend/viser_proxy.py) and time span; POST /api/sessions/{id}/replay/seek shows the sample at a
+time and answers the pose shown. The live view is a separate scene, so a review never hides what
+the orthosis does now. Roles as for the samples themselves: clinicians and trainees, a trainee only
+for demo patients' simulated sessions.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from pydantic import BaseModel, Field
 from backend.context import CareUser, RowId, Services, Svc
 from backend.sample_store import iter_batches
 from backend.sessions import visible_session
+from backend.viser_proxy import REPLAY_VIEW_PATH
 from backend.viser_scene import KneeViews, ReplaySample, ScenePose
 
 router = APIRouter(tags=["sessions"])
@@ -45,7 +47,7 @@ class PoseOut(BaseModel):
 
 class ReplayOut(BaseModel):
     session_id: int
-    url: str = Field(description="page of the replay scene, for the review screen's iframe")
+    url: str = Field(description="page of the replay scene on this origin, for the review screen's iframe")
     t_start_s: float
     t_end_s: float
     samples: int = Field(description="samples loaded into the scene after decimation")
@@ -116,7 +118,7 @@ def start_replay(session_id: RowId, user: CareUser, svc: Svc) -> ReplayOut:
     svc.audit_now(user, "session.replay", "session", session_id)
     return ReplayOut(
         session_id=session_id,
-        url=scene.url,
+        url=REPLAY_VIEW_PATH,
         t_start_s=samples[0].t_s,
         t_end_s=samples[-1].t_s,
         samples=len(samples),

@@ -28,6 +28,6 @@ class HealthOut(BaseModel):
 
 
 class ViserOut(BaseModel):
-    """Where the console finds the 3D knee view (an iframe on loopback)."""
+    """Where the console finds the live 3D knee view: a page on this origin (backend/viser_proxy.py)."""
 
     url: str

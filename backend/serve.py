@@ -2,7 +2,8 @@
 
 The knee view (backend/viser_scene.py) is a viser server on loopback, port `viser_port` of the
 settings (`GENU_VISER_PORT`, `--viser-port`; 0 runs none); it follows the controller's telemetry
-(newest sample only) and the console embeds it (GET /api/viser).
+(newest sample only) and the console embeds it through the backend, under its login (GET /api/viser
+names /viser/live/, backend/viser_proxy.py).
 """
 
 from __future__ import annotations

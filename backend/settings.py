@@ -40,8 +40,8 @@ class BackendSettings(_GenuSettings):
     #: Most telemetry messages per second to each live console (samples are pushed as they arrive,
     #: coalesced; at 200 Hz they arrive about 100 times a second). At least 50 for smooth plots.
     live_rate_hz: float = Field(default=200.0, ge=50.0, le=500.0)
-    viser_url: str = ""
-    #: Loopback port of the 3D knee view that `genu serve` runs (viser); 0: no 3D view.
+    #: Loopback port of the 3D knee view that `genu serve` runs (viser); 0: no 3D view. Browsers reach
+    #: it through the backend only (/viser/live/, backend/viser_proxy.py).
     viser_port: int = Field(default=8010, ge=0, le=65535)
     #: Control endpoint of a running `genu sim` (trainee behaviours and faults); empty: no simulator.
     sim_control_endpoint: str = ""

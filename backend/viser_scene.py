@@ -1,6 +1,7 @@
 """The 3D knee view: thigh, shank and the orthosis at the knee, drawn by a viser server on loopback.
 
-The console embeds this server's page in an iframe (URL from GET /api/viser). Telemetry arrives far
+The console embeds this server's page in an iframe, through the backend under its login
+(backend/viser_proxy.py; the server itself answers on loopback only). Telemetry arrives far
 faster than a browser needs it, so `update` only keeps the newest sample and wakes a render thread,
 which, while a browser shows the scene, applies it at once, at most `render_rate_hz` times a second
 (50 Hz by default: a margin over the 30 Hz the console needs, at under 1 ms of CPU per pose), and
@@ -56,6 +57,8 @@ ARC_RADIUS_M = 0.11
 ARC_SEGMENTS = 32
 #: Poses per second at most; the console needs >= 30 Hz (issue 8).
 DEFAULT_RENDER_RATE_HZ = 50.0
+#: The only addresses a scene listens on: it has no login of its own (backend/viser_proxy.py has).
+LOOPBACK_HOSTS = ("127.0.0.1", "localhost")
 #: Actuator housing sits on the lateral side of the knee.
 LATERAL_OFFSET_M = 0.085
 
@@ -202,6 +205,11 @@ class KneeScene:
     ) -> None:
         if not (1 <= port <= 65535):
             raise ConfigurationError(f"port must be within 1..65535, got {port}")
+        if host not in LOOPBACK_HOSTS:
+            raise ConfigurationError(
+                f"host must be loopback ({', '.join(LOOPBACK_HOSTS)}), got {host!r}: browsers reach the"
+                " 3D view through the backend's login (/viser/live/)"
+            )
         if not (math.isfinite(render_rate_hz) and 1.0 <= render_rate_hz <= 240.0):
             raise ConfigurationError(f"render_rate_hz must be within 1..240 Hz, got {render_rate_hz}")
         self._clock = clock
@@ -547,15 +555,14 @@ def knee_scene_hook(
     port: int, *, host: str = "127.0.0.1", render_rate_hz: float = DEFAULT_RENDER_RATE_HZ
 ) -> Callable[[FastAPI, Services], None]:
     """A `create_app(startup_hooks=...)` hook: start the live KneeScene, feed it from the telemetry hub
-    (newest sample only) and publish it for GET /api/viser (services.extras["viser_url"]) and the
-    replay endpoints (services.extras["knee_views"])."""
+    (newest sample only) and publish it for the proxy (backend/viser_proxy.py) and the replay
+    endpoints (services.extras["knee_views"])."""
 
     def hook(_app: FastAPI, svc: Services) -> None:
         scene = KneeScene(port, host=host, render_rate_hz=render_rate_hz)
         views = KneeViews(scene, host=host, render_rate_hz=render_rate_hz)
         svc.extras["knee_scene"] = scene
         svc.extras["knee_views"] = views
-        svc.extras["viser_url"] = scene.url
         if svc.hub is not None:
             svc.hub.add_listener(views.follow)
 

@@ -235,9 +235,10 @@ def test_startup_hook_publishes_the_url_and_follows_the_hub(tmp_path: Path) -> N
                        password=PASSWORD, now=0.0)  # fmt: skip
     try:
         with TestClient(app) as client:
-            assert client.get("/api/viser").status_code == 401  # the address needs a login
+            assert client.get("/api/viser").status_code == 401  # the path needs a login
             login(client, "clinician")
-            assert client.get("/api/viser").json() == {"url": f"http://127.0.0.1:{port}/"}
+            assert client.get("/api/viser").json() == {"url": "/viser/live/"}  # on this origin
+            assert scene.port == port and scene.host == "127.0.0.1"
     finally:
         scene.close()
 
@@ -297,10 +298,9 @@ def test_replay_loads_a_decimated_session_and_seeks(views_env) -> None:
     # 1000 samples of the 200 Hz stand-in, kept at 50 samples/s: every 4th.
     assert body["stride"] == 4 and body["samples"] == 250
     assert body["t_start_s"] == pytest.approx(0.0) and body["t_end_s"] == pytest.approx(996 / 200)
-    live_url = env.svc.extras["viser_url"]
-    assert body["url"].startswith("http://127.0.0.1:") and body["url"] != live_url
-    with urllib.request.urlopen(body["url"], timeout=5) as page:
-        assert page.status == 200
+    assert body["url"] == "/viser/replay/"  # on this origin, through the login (test_viser_proxy.py)
+    page = clinician.get(body["url"])
+    assert page.status_code == 200 and "<title>Viser</title>" in page.text
     views = env.svc.extras["knee_views"]
     replay = views.current_replay()
     assert replay is not None and replay.replaying and not views.live.replaying
@@ -374,6 +374,18 @@ def test_replay_needs_samples_and_a_running_view(env) -> None:
         env.svc.extras["knee_views"].close()
 
 
+def test_the_replay_view_is_shown_only_to_who_may_see_its_session(views_env) -> None:
+    env = views_env
+    clinician, trainee = env.client(Role.CLINICIAN), env.client(Role.TRAINEE)
+    real = _recorded_session(env, clinician, is_demo=False)
+    assert clinician.post(f"/api/sessions/{real}/replay").status_code == 200
+    assert clinician.get("/viser/replay/").status_code == 200
+    assert trainee.get("/viser/replay/").status_code == 404  # a real patient's session: not for trainees
+    demo = _recorded_session(env, clinician, is_demo=True)
+    assert trainee.post(f"/api/sessions/{demo}/replay").status_code == 200
+    assert trainee.get("/viser/replay/").status_code == 200
+
+
 def test_genu_serve_runs_the_knee_view_on_its_port(tmp_path: Path) -> None:
     """`genu serve` itself (a process, as `genu demo` starts it) publishes its 3D view."""
     from controller.processes import genu_argv
@@ -403,9 +415,10 @@ def test_genu_serve_runs_the_knee_view_on_its_port(tmp_path: Path) -> None:
         with httpx.Client(base_url=f"http://127.0.0.1:{port}") as client:
             client.post("/api/auth/login", json={"username": "clinician", "password": PASSWORD})
             answer = client.get("/api/viser")
-        assert answer.json() == {"url": f"http://127.0.0.1:{viser_port}/"}
-        with urllib.request.urlopen(answer.json()["url"], timeout=5) as page:
-            assert page.status == 200
+            assert answer.json() == {"url": "/viser/live/"}
+            assert client.get(answer.json()["url"]).status_code == 200  # through the backend
+        with urllib.request.urlopen(f"http://127.0.0.1:{viser_port}/", timeout=5) as page:
+            assert page.status == 200  # the viser server on its loopback port
     finally:
         proc.terminate()
         proc.wait(timeout=20)

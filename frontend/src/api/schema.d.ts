@@ -1729,7 +1729,7 @@ export interface components {
             session_id: number;
             /**
              * Url
-             * @description page of the replay scene, for the review screen's iframe
+             * @description page of the replay scene on this origin, for the review screen's iframe
              */
             url: string;
             /** T Start S */
@@ -2093,7 +2093,7 @@ export interface components {
         };
         /**
          * ViserOut
-         * @description Where the console finds the 3D knee view (an iframe on loopback).
+         * @description Where the console finds the live 3D knee view: a page on this origin (backend/viser_proxy.py).
          */
         ViserOut: {
             /** Url */

@@ -1,6 +1,6 @@
-// The Viser 3D knee view, run by the backend (backend/viser_scene.py) and embedded here: the live
-// view on the live-session screen, and the replay of a recorded session, moved by a time slider, on
-// the session review.
+// The Viser 3D knee view, run by the backend (backend/viser_scene.py) and embedded here through the
+// backend's login on this origin (backend/viser_proxy.py): the live view on the live-session screen,
+// and the replay of a recorded session, moved by a time slider, on the session review.
 import { useEffect, useRef, useState } from "react";
 import { api, call } from "../api/client";
 import { messageOf } from "../api/errors";
@@ -11,28 +11,6 @@ import { Notice } from "./ui";
 
 type ReplayInfo = components["schemas"]["ReplayOut"];
 type Pose = components["schemas"]["PoseOut"];
-
-/**
- * The 3D view is a WebGL page; on the console's own site the browser runs it in the console's
- * renderer process, where a busy (or software-rendered) 3D frame delays the live charts. Naming the
- * same loopback server by its other name (127.0.0.1 <-> localhost) makes it another site, which the
- * browser isolates in its own process (`genu bench live` checks that it does: the frame is then a
- * DevTools target of its own). The same holds on a clinic tablet's browser that isolates sites: the
- * 3D view's JavaScript and WebGL calls run on another process's main thread, so a long 3D frame can
- * never hold back a chart frame, a live sample or the emergency stop's click; the two share only
- * the CPU.
- */
-export function isolatedViewUrl(url: string, consoleHost: string = window.location.hostname): string {
-  try {
-    const u = new URL(url);
-    if (u.hostname !== consoleHost) return url;
-    if (u.hostname === "127.0.0.1") u.hostname = "localhost";
-    else if (u.hostname === "localhost") u.hostname = "127.0.0.1";
-    return u.toString();
-  } catch {
-    return url;
-  }
-}
 
 /** WebGL renderers that draw on the CPU (Chrome's SwiftShader, Mesa's llvmpipe and softpipe). */
 const SOFTWARE_RENDERER = /swiftshader|llvmpipe|softpipe|software/i;
@@ -63,15 +41,11 @@ export function rendersWebGlInSoftware(): boolean {
  * at its 30 Hz and leaves the CPU to the live charts; with a GPU the view keeps full resolution.
  */
 export function embeddedViewUrl(url: string, software: boolean = rendersWebGlInSoftware()): string {
-  const isolated = isolatedViewUrl(url);
-  if (!software) return isolated;
-  try {
-    const u = new URL(isolated);
-    u.searchParams.set("fixedDpr", "0.5");
-    return u.toString();
-  } catch {
-    return isolated;
-  }
+  if (!software) return url;
+  const u = new URL(url, "http://console.invalid");
+  u.searchParams.set("fixedDpr", "0.5");
+  // The backend names the view by its path on this origin (the login's cookie goes with it).
+  return url.startsWith("/") ? `${u.pathname}${u.search}` : u.toString();
 }
 
 function ViewFrame(props: { url: string; title: string; testId: string }) {

@@ -9,8 +9,6 @@ import { navigate } from "../util/router";
 import { useAsync } from "../util/useAsync";
 import { LiveSession } from "./LiveSession";
 
-export { isolatedViewUrl } from "../components/KneeView";
-
 function query(name: string): string | null {
   const q = window.location.hash.split("?")[1] ?? "";
   return new URLSearchParams(q).get(name);
