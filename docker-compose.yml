@@ -2,7 +2,9 @@
 # Simulated orthosis (trainees, demos):
 #   GENU_CAN_INTERFACE=remote GENU_CAN_CHANNEL=ws://127.0.0.1:54701/ docker compose --profile sim up
 # Every service uses the host network: the controller must reach SocketCAN (can0), and the link
-# between backend and controller stays on loopback. The link's CURVE keys live in one volume that
+# between backend and controller stays on loopback. The backend listens on 127.0.0.1 only; the
+# clinic network reaches it through `proxy` (Caddy, HTTPS on 443 with the clinic's certificate from
+# GENU_TLS_DIR, default docker/tls; docs/security.md, "Behind Caddy"). The link's CURVE keys live in one volume that
 # every service mounts (docs/safety.md, "The link"): made by whichever starts first, mode 0700.
 services:
   backend:
@@ -14,9 +16,26 @@ services:
     environment:
       GENU_DB_PATH: /data/genu.sqlite
       GENU_LINK_KEYS_DIR: /keys/link-keys
+      # Behind `proxy`: its X-Forwarded-For / -Proto are believed from loopback only, and the
+      # cookie is Secure with HSTS, as the browser sees HTTPS.
+      GENU_TRUSTED_PROXIES: 127.0.0.1
+      GENU_COOKIE_SECURE: "true"
     volumes:
       - genu-data:/data
       - genu-keys:/keys
+    restart: unless-stopped
+
+  proxy:
+    image: caddy:2.10
+    network_mode: host
+    environment:
+      GENU_SITE_ADDRESS: ${GENU_SITE_ADDRESS:-localhost}
+    volumes:
+      - ./docker/Caddyfile:/etc/caddy/Caddyfile:ro
+      - ${GENU_TLS_DIR:-./docker/tls}:/etc/genu-tls:ro
+      - genu-caddy:/data
+    depends_on:
+      - backend
     restart: unless-stopped
 
   controller:
@@ -53,3 +72,4 @@ volumes:
   genu-data:
   genu-calibration:
   genu-keys:
+  genu-caddy:
