@@ -105,13 +105,10 @@ def test_the_clinic_network_reaches_the_backend_only_through_the_tls_proxy() -> 
     assert backend["environment"]["GENU_TRUSTED_PROXIES"] == "127.0.0.1"
     assert BackendSettings(cookie_secure=backend["environment"]["GENU_COOKIE_SECURE"]).cookie_secure
     assert proxy["image"].startswith("caddy:2.") and proxy["network_mode"] == "host"
-    mounts = {v["target"]: v for v in proxy["volumes"]} if isinstance(proxy["volumes"][0], dict) else {
-        str(v).split(":")[1]: {"source": str(v).split(":")[0], "read_only": str(v).endswith(":ro")}
-        for v in proxy["volumes"]
-    }
-    caddyfile = mounts["/etc/caddy/Caddyfile"]
-    assert Path(caddyfile["source"]).resolve() == (ROOT / "docker" / "Caddyfile").resolve()
-    assert mounts["/etc/genu-tls"]["read_only"] and mounts["/etc/caddy/Caddyfile"]["read_only"]
+    # docker-compose 1.29 writes each mount as "source:target:mode".
+    mounts = {target: (source, mode) for source, target, mode in (v.split(":") for v in proxy["volumes"])}
+    assert mounts["/etc/caddy/Caddyfile"] == (str(ROOT / "docker" / "Caddyfile"), "ro")
+    assert mounts["/etc/genu-tls"] == (str(ROOT / "docker" / "tls"), "ro")
 
     directives = _caddy_directives()
     backend_port = command[command.index("--port") + 1]
