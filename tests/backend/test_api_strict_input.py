@@ -34,6 +34,26 @@ def test_a_number_sent_as_a_string_or_a_boolean_is_refused(env) -> None:
     assert fault.status_code == 422 and _fields(fault) == ["value"]
 
 
+def test_every_write_path_refuses_a_number_sent_as_a_string_and_keeps_what_was_stored(env) -> None:
+    client = env.client(Role.CLINICIAN)
+    patient = env.create_patient(client)
+    schedule = client.post(
+        f"/api/patients/{patient['id']}/schedules", json={"name": "s", "phases": env.phases()}
+    ).json()
+    phases = env.phases()
+    phases[1]["damping_nm_s_per_rad"] = "0.5"
+    version = client.post(f"/api/schedules/{schedule['id']}/versions", json={"phases": phases})
+    assert version.status_code == 422 and _fields(version) == ["phases.1.damping_nm_s_per_rad"]
+    assert _count(env, "schedule_versions") == 1
+    changed = client.patch(f"/api/patients/{patient['id']}", json={"body_mass_kg": "80", "first_name": "Bia"})
+    assert changed.status_code == 422 and _fields(changed) == ["body_mass_kg"]
+    stored = client.get(f"/api/patients/{patient['id']}").json()
+    assert stored["body_mass_kg"] == patient["body_mass_kg"] and stored["first_name"] == patient["first_name"]
+    renamed = client.patch(f"/api/patients/{patient['id']}", json={"last_name": "Souza\x00"})
+    assert renamed.status_code == 422 and _fields(renamed) == ["last_name"]
+    assert client.get(f"/api/patients/{patient['id']}").json()["last_name"] == patient["last_name"]
+
+
 @pytest.mark.parametrize("bad", ["Ana\x00", "Ana\x1b[31m", "Ana\nSouza", "\x7f"])
 def test_names_with_control_characters_are_refused(env, bad: str) -> None:
     client = env.client(Role.CLINICIAN)

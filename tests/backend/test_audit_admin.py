@@ -250,4 +250,7 @@ def test_records_written_without_the_anchor_are_counted_not_alarmed(env) -> None
 
 
 def test_the_database_file_is_private(env) -> None:
-    assert oct(env.svc.store.path.stat().st_mode & 0o777) == "0o600"
+    env.create_patient(env.client(Role.CLINICIAN))  # a write: the -wal and -shm files exist
+    path = env.svc.store.path
+    for file in (path, path.with_name(path.name + "-wal"), path.with_name(path.name + "-shm")):
+        assert oct(file.stat().st_mode & 0o777) == "0o600", file
