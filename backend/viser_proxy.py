@@ -5,7 +5,8 @@ The viser servers listen on 127.0.0.1 only, so a browser on another machine of t
 views through this proxy alone, on the console's origin and TLS: the page (GET) needs a clinician's or
 trainee's session cookie, and so does the WebSocket upgrade, which must also come from this site
 (Origin). Without a login the page answers 401 and the upgrade 403, before anything is forwarded.
-The replay view also needs the right to see the session it holds (a trainee: demo patients only).
+The replay view also needs the right to see the session it holds (a trainee: demo patients only);
+an open replay socket is closed once another user loads a session its user may not see.
 
 viser's page unpacks its code in inline scripts and WebAssembly and styles itself inline, which the
 console's policy forbids; its responses carry a policy of their own (`VIEW_CSP`), still closed to
@@ -16,8 +17,9 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-from collections.abc import Awaitable, Callable
+from collections.abc import Awaitable, Callable, Coroutine
 from enum import StrEnum
+from typing import Any
 
 import httpx
 import websockets
@@ -46,6 +48,8 @@ VIEW_CSP = (
 )
 #: Headers of viser's answer passed on to the browser (the rest is hop-by-hop or the backend's own).
 _PASSED_HEADERS = ("content-type", "content-encoding")
+#: How often an open replay socket checks that its user may still see the session the scene holds.
+REPLAY_WATCH_PERIOD_S = 0.5
 #: viser sends whole scenes (meshes) in one message; its own server accepts up to 50 MB.
 _MAX_MESSAGE_BYTES = 50 * 1024 * 1024
 
@@ -114,11 +118,31 @@ async def view_socket(websocket: WebSocket, view: ViewName, path: str = "") -> N
         return
     async with upstream:
         await websocket.accept(subprotocol=upstream.subprotocol)
-        await _pump_both(websocket, upstream)
+        watch = _while_replay_visible(svc, user) if view is ViewName.REPLAY else None
+        await _pump_both(websocket, upstream, watch)
 
 
-async def _pump_both(browser: WebSocket, upstream: ClientConnection) -> None:
-    """Forward messages both ways until either side closes; then close the other."""
+async def _while_replay_visible(svc: Services, user: User) -> None:
+    """Returns once the replay scene holds a session this user may not see (another user loaded
+    it): the socket opened for the previous one is then closed."""
+    views = svc.extras["knee_views"]
+    held = views.replay_session_id
+    while True:
+        await asyncio.sleep(REPLAY_WATCH_PERIOD_S)
+        now = views.replay_session_id
+        if now == held:
+            continue
+        try:
+            visible_session(svc, user, now)
+        except HTTPException:
+            return
+        held = now
+
+
+async def _pump_both(
+    browser: WebSocket, upstream: ClientConnection, watch: Coroutine[Any, Any, None] | None = None
+) -> None:
+    """Forward messages both ways until either side closes (or `watch` returns); then close both."""
 
     async def to_upstream() -> None:
         while True:
@@ -136,6 +160,8 @@ async def _pump_both(browser: WebSocket, upstream: ClientConnection) -> None:
                 await browser.send_text(data)
 
     tasks = [asyncio.create_task(_quietly(to_upstream)), asyncio.create_task(_quietly(to_browser))]
+    if watch is not None:
+        tasks.append(asyncio.create_task(watch))
     _, pending = await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
     for task in pending:
         task.cancel()

@@ -14,7 +14,9 @@ from typing import cast
 import httpx
 import numpy as np
 import pytest
+import viser
 from fastapi.testclient import TestClient
+from starlette.websockets import WebSocketDisconnect
 
 from backend.accounts import create_account
 from backend.app import build_services, create_app
@@ -384,6 +386,16 @@ def test_the_replay_view_is_shown_only_to_who_may_see_its_session(views_env) -> 
     demo = _recorded_session(env, clinician, is_demo=True)
     assert trainee.post(f"/api/sessions/{demo}/replay").status_code == 200
     assert trainee.get("/viser/replay/").status_code == 200
+    # The trainee's open replay socket ends once a clinician loads a real patient's session into it.
+    protocol = f"viser-v{viser.__version__}"
+    with trainee.websocket_connect("/viser/replay", subprotocols=[protocol]) as socket_:
+        assert socket_.accepted_subprotocol == protocol
+        socket_.receive_bytes()  # the scene, forwarded from viser
+        assert clinician.post(f"/api/sessions/{real}/replay").status_code == 200
+        deadline = time.monotonic() + 10.0
+        with pytest.raises(WebSocketDisconnect):
+            while time.monotonic() < deadline:
+                socket_.receive_bytes()
 
 
 def test_genu_serve_runs_the_knee_view_on_its_port(tmp_path: Path) -> None:
