@@ -31,8 +31,7 @@ from controller.processes import free_ports
 from tests.backend.conftest import PASSWORD, PHASES, patient_body
 
 #: Examples per operation and generation mode; fewer as a trainee (most answers are 403 or 404).
-#: About 25 s for both roles over HTTP on an idle 2-core machine (bench-free: the figure is the
-#: run's own, `pytest --durations`).
+#: The module's run time is `pytest --durations` (its figures and load are in the commit message).
 EXAMPLES_PER_OPERATION = {Role.CLINICIAN: 3, Role.TRAINEE: 2}
 STATEFUL_EXAMPLES = 3
 #: Operations that answer 503 (declared) when no 3D knee view runs, as in these tests.
