@@ -40,6 +40,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from enum import StrEnum
 
+from mypy_extensions import mypyc_attr
+
 from controller.control.gait_phase import OnlineGaitPhase, TimedGaitPhase
 from controller.control.gait_reference import GaitReference, phase_at
 from controller.control.impedance import ImpedanceParameters, impedance_torque_nm
@@ -72,6 +74,8 @@ _FIXED_IMPEDANCE = ControlMode.FIXED_IMPEDANCE
 _isfinite = math.isfinite
 
 
+# A Python class even when compiled: built every tick by records.builder (faster than a native one).
+@mypyc_attr(native_class=False)
 @dataclass(frozen=True, slots=True)
 class TickOutput:
     """Everything one tick produced."""

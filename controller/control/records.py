@@ -10,6 +10,9 @@ an ordinary, frozen instance of `cls`: equal to, and hashing like, one built by 
 
 Only for records without `__post_init__` (nothing to validate; `builder` refuses the others).
 Every field must be given: defaults are not applied.
+
+A class compiled by mypyc (controller/compiled.py) is returned as it is: its constructor is native
+code already, and its instances have no slots to re-label.
 """
 
 from __future__ import annotations
@@ -25,6 +28,8 @@ def builder(cls: type[T]) -> Callable[..., T]:
     """A fast constructor for the frozen slots dataclass `cls` (see the module docstring)."""
     if not (dataclasses.is_dataclass(cls) and cls.__dataclass_params__.frozen):  # type: ignore[attr-defined]
         raise TypeError(f"{cls.__name__}: not a frozen dataclass")
+    if "__mypyc_attrs__" in cls.__dict__:
+        return cls
     slots = cls.__dict__.get("__slots__")
     if slots is None:
         raise TypeError(f"{cls.__name__}: must be a slots dataclass")

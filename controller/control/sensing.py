@@ -18,6 +18,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from mypy_extensions import mypyc_attr
+
 from controller.control.filters import Biquad
 from controller.control.published import (
     BACKLASH_BLEND_DEFLECTION_RAD,
@@ -98,6 +100,8 @@ class SpringCalibration:
         return k * e
 
 
+# A Python class even when compiled: built every tick by records.builder (faster than a native one).
+@mypyc_attr(native_class=False)
 @dataclass(frozen=True, slots=True)
 class SensedState:
     """The estimate of one tick."""
@@ -120,6 +124,8 @@ class SensedState:
 _make_sensed_state = builder(SensedState)
 
 
+# Compiled (controller/compiled.py), yet open to pure subclasses: the lockstep DUT's noisy sensing.
+@mypyc_attr(allow_interpreted_subclasses=True)
 class TorqueSensing:
     """Turns each DriveFeedback into a SensedState; holds the filter states."""
 

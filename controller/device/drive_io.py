@@ -10,7 +10,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Protocol
 
+from mypy_extensions import mypyc_attr
 
+
+# A Python class even when compiled: built every tick by records.builder (faster than a native one).
+@mypyc_attr(native_class=False)
 @dataclass(frozen=True, slots=True)
 class DriveFeedback:
     """One TPDO set, as the EPOS reports it (raw drive units)."""
@@ -24,6 +28,8 @@ class DriveFeedback:
     fresh: bool = True  # False when the set did not arrive since the previous tick
 
 
+# A Python class even when compiled: built every tick by records.builder (faster than a native one).
+@mypyc_attr(native_class=False)
 @dataclass(frozen=True, slots=True)
 class DriveCommand:
     """One RPDO set sent to the EPOS."""
