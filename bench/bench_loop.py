@@ -60,6 +60,7 @@ from typing import Any
 
 import numpy as np
 
+from controller import compiled
 from controller.app import (
     LoadedCalibration,
     build_runtime,
@@ -435,7 +436,7 @@ def _as_figures(
         f"{rate_hz:g} Hz, real controller tick over python-can-remote to genu sim (held leg, transparent, "
         f"H-infinity), {seconds:g} s in turns of {min(TURN_S, seconds):g} s, ours for_controller() "
         f"({priority}), margin {DEFAULT_SPIN_MARGIN_S * 1e6:.0f} us; theirs normal priority; "
-        f"load avg {load1:.1f} on {os.cpu_count()} cores"
+        f"load avg {load1:.1f} on {os.cpu_count()} cores; hot path {compiled.description()} (GENU_COMPILED)"
     )
     units = {
         "ticks": "ticks", "overruns": "ticks", "cpu_load_percent": "%", "missed_ticks_percent": "%",

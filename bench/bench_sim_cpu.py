@@ -19,6 +19,7 @@ import time
 import uuid
 from typing import Any
 
+from controller import compiled
 from controller.app import controller_threads
 from controller.device.cia402 import DriveState
 from controller.device.drive_io import DriveCommand
@@ -67,6 +68,8 @@ def run(seconds: float = 10.0, rate_hz: float = 200.0) -> list[Figure]:
             next_tick += period_s
             time.sleep(max(0.0, next_tick - time.monotonic()))
 
+    # The simulator imports as this process does (same GENU_COMPILED, same build).
+    sim_path = "compiled" if compiled.active() else "pure Python"
     try:
         idle = _cpu_ms_per_s(sim.proc.pid, lambda: time.sleep(min(3.0, seconds)))
         master.open()
@@ -89,7 +92,7 @@ def run(seconds: float = 10.0, rate_hz: float = 200.0) -> list[Figure]:
         f"genu sim (orthosis physics) with an EposMaster over python-can-remote on loopback at "
         f"{rate_hz:.0f} Hz ({achieved_hz:.0f} Hz achieved), {ticks} ticks ({stale} without the set "
         "answering the previous SYNC); "
-        f"load average {os.getloadavg()[0]:.1f}"
+        f"load average {os.getloadavg()[0]:.1f}; simulator's hot path {sim_path}"
     )
     return [
         {

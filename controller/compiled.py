@@ -217,7 +217,8 @@ def build(build_dir: Path = BUILD_DIR, root: Path = ROOT) -> bool:
     script = (
         "from setuptools import setup\n"
         "from mypyc.build import mypycify\n"
-        f"setup(name='genu-hot', ext_modules=mypycify({paths!r}, opt_level='3', group_name={GROUP!r}),\n"
+        f"modules = mypycify({paths!r}, opt_level='3', multi_file=True, group_name={GROUP!r})\n"
+        "setup(name='genu-hot', ext_modules=modules,\n"
         f"      script_args=['build_ext', '--inplace', '--parallel', '{jobs}'])\n"
     )
     result = subprocess.run(

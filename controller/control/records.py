@@ -28,13 +28,13 @@ def builder(cls: type[T]) -> Callable[..., T]:
     """A fast constructor for the frozen slots dataclass `cls` (see the module docstring)."""
     if not (dataclasses.is_dataclass(cls) and cls.__dataclass_params__.frozen):  # type: ignore[attr-defined]
         raise TypeError(f"{cls.__name__}: not a frozen dataclass")
+    if hasattr(cls, "__post_init__"):
+        raise TypeError(f"{cls.__name__}: has __post_init__; its checks would be skipped")
     if "__mypyc_attrs__" in cls.__dict__:
         return cls
     slots = cls.__dict__.get("__slots__")
     if slots is None:
         raise TypeError(f"{cls.__name__}: must be a slots dataclass")
-    if hasattr(cls, "__post_init__"):
-        raise TypeError(f"{cls.__name__}: has __post_init__; its checks would be skipped")
     names = tuple(f.name for f in dataclasses.fields(cls))
     if tuple(slots) != names:
         raise TypeError(f"{cls.__name__}: slots {slots} differ from the fields {names}")

@@ -45,6 +45,9 @@ def _finite_in(value: object, field: str, lo: float, hi: float, unit: str) -> fl
     return v
 
 
+# A Python class even when compiled: built from a console's input, which __post_init__ refuses by
+# field; a native class would refuse a wrong type first, with a TypeError naming no field.
+@mypyc_attr(native_class=False)
 @dataclass(frozen=True, slots=True)
 class PhaseSpec:
     start_percent: float

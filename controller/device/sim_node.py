@@ -243,6 +243,7 @@ class SimulatedEpos:
         # canopen's own annotations are partial; the node is used through its documented API only.
         self.profile = profile
         self._node: Any = cast(Any, canopen.LocalNode(node_id, str(profile.eds_path())))
+        self._od_vars: dict[tuple[int, int], objectdictionary.ODVariable] = {}
         mark_simulated(self._node)  # says on the bus that it is the simulator (identity.py)
         self.network.add_node(self._node)
         # NMT and heartbeat run on the simulated clock here, not on canopen's wall-clock threads.
@@ -494,15 +495,31 @@ class SimulatedEpos:
     # ------------------------------------------------------------------ object dictionary helpers
 
     def _od_var(self, index: int, subindex: int) -> objectdictionary.ODVariable:
-        entry = self._node.object_dictionary[index]
-        var: objectdictionary.ODVariable = (
-            entry if isinstance(entry, objectdictionary.ODVariable) else entry[subindex]
-        )
+        key = (index, subindex)
+        var = self._od_vars.get(key)
+        if var is None:  # the dictionary does not change: each entry is looked up once
+            entry = self._node.object_dictionary[index]
+            var = entry if isinstance(entry, objectdictionary.ODVariable) else entry[subindex]
+            self._od_vars[key] = var
         return var
+
+    def _raw(self, index: int, subindex: int) -> bytes:
+        """An object's bytes as LocalNode.get_data gives them, without its read callbacks: the only
+        one is `_on_read`, which acts on the measured objects alone. The drive step reads several
+        settings every 1 ms, and the lookups through get_data were a large part of its CPU time."""
+        stored = self._node.data_store.get(index)
+        if stored is not None:
+            raw: bytes | None = stored.get(subindex)
+            if raw is not None:
+                return raw
+        data: bytes = self._node.get_data(index, subindex)  # the EDS value or default
+        return data
 
     def _read(self, address: obj.ObjectAddress) -> Any:
         index, subindex = address
-        return self._od_var(index, subindex).decode_raw(self._node.get_data(index, subindex))
+        if address in _MEASURED_OBJECTS:  # through get_data: its read callback publishes them first
+            return self._od_var(index, subindex).decode_raw(self._node.get_data(index, subindex))
+        return self._od_var(index, subindex).decode_raw(self._raw(index, subindex))
 
     def _store(self, address: obj.ObjectAddress, value: int) -> None:
         """Set a value from the drive side (no SDO checks: the drive may write read-only objects)."""
@@ -659,7 +676,7 @@ class SimulatedEpos:
                     due = ttype is not None and 1 <= ttype <= 240 and self._sync_count % ttype == 0
                     if tpdo.enabled and due:
                         for var in tpdo.map:
-                            var.set_data(self._node.get_data(var.index, var.subindex))
+                            var.set_data(self._raw(var.index, var.subindex))
                         tpdo.transmit()
             finally:
                 self._sampling_tpdos = False
@@ -679,7 +696,7 @@ class SimulatedEpos:
         try:
             for tpdo in self._event_tpdos:
                 for var in tpdo.map:
-                    var.set_data(self._node.get_data(var.index, var.subindex))
+                    var.set_data(self._raw(var.index, var.subindex))
                 data = bytes(tpdo.data)
                 if self._tpdo_last.get(id(tpdo)) != data:
                     self._tpdo_last[id(tpdo)] = data

@@ -407,7 +407,7 @@ _PARAMETER_CLASSES: dict[PatientBehaviour, type] = {
 _WALKER_GAIT_FIELDS = ("cycle_time_s", "range_of_motion_rad")
 
 
-def patient_parameters(behaviour: PatientBehaviour, values: Mapping[str, float]) -> PatientParameters:
+def patient_parameters(behaviour: PatientBehaviour, values: Mapping[str, object]) -> PatientParameters:
     """Parameters from plain numbers (the trainee console, tests); unknown names are refused."""
     params_cls = _PARAMETER_CLASSES[PatientBehaviour(behaviour)]
     names = {f.name for f in fields(params_cls)}

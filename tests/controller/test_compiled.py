@@ -104,7 +104,8 @@ def test_an_unknown_choice_is_refused(choice: str) -> None:
     code = "import controller"
     env = {**os.environ, compiled.ENV: choice}
     result = subprocess.run(
-        [sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True, timeout=60, check=False
-    )
+        [sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True, timeout=60,
+        check=False,
+    )  # fmt: skip
     assert result.returncode != 0
     assert CompiledBuildError.__name__ in result.stderr and f"{compiled.ENV}={choice!r}" in result.stderr

@@ -183,7 +183,8 @@ def test_online_gait_timing_is_selectable() -> None:
     assert chain.gait_timing is GaitTiming.ONLINE
     chain.set_mode(ControlMode.VARIABLE_IMPEDANCE, gait_timing=GaitTiming.TRAJECTORY)
     assert chain.gait_timing is GaitTiming.TRAJECTORY
-    with pytest.raises(CommandRejected, match="gait_timing"):
+    # Refused by the chain's own check, or, compiled (controller/compiled.py), at the call itself.
+    with pytest.raises((CommandRejected, TypeError), match=r"gait_timing|GaitTiming"):
         chain.set_mode(ControlMode.VARIABLE_IMPEDANCE, gait_timing="online")  # type: ignore[arg-type]
     assert chain.gait_timing is GaitTiming.TRAJECTORY and chain.mode is ControlMode.VARIABLE_IMPEDANCE
 

@@ -7,6 +7,7 @@ import threading
 
 import pytest
 
+from controller import compiled
 from controller.errors import CommandRejected
 from controller.modes import ControlMode
 from controller.safety import (
@@ -209,6 +210,11 @@ def test_emergency_stop_wins_from_any_state(bench):
     assert other.tick().state is SafetyState.QUICK_STOP
 
 
+@pytest.mark.skipif(
+    compiled.active(),
+    reason="the hook is a tuple subclass's __iter__, which compiled code does not call (it indexes the "
+    "tuple); the lock it checks is the same code on both paths (run with GENU_COMPILED=0)",
+)
 def test_emergency_stop_from_another_thread_during_a_check(bench):
     bench.enable_and_reach_active(desired_torque_nm=5.0)
     pressed = []
