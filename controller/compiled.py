@@ -37,7 +37,10 @@ from types import ModuleType
 log = logging.getLogger("genu.compiled")
 
 #: The modules compiled: the control chain and its parts, the supervisor, the drive records, and the
-#: simulator's physics (controller/plant/). Ones that build code at run time (records.builder) stay pure.
+#: simulator's physics (controller/plant/). Pure: records.builder (it builds code at run time) and the
+#: parsers of a console's input into typed records, schedule.py and torque_signals.py (compiled code
+#: trusts a record's annotations and would refuse a wrong type with a TypeError naming no field,
+#: before the record's own check names it).
 HOT_MODULES: tuple[str, ...] = (
     "controller.control.chain",
     "controller.control.sensing",
@@ -46,8 +49,6 @@ HOT_MODULES: tuple[str, ...] = (
     "controller.control.gait_phase",
     "controller.control.gait_reference",
     "controller.control.impedance",
-    "controller.control.schedule",
-    "controller.control.torque_signals",
     "controller.control.torque",
     "controller.safety.supervisor",
     "controller.safety.clamps",

@@ -17,8 +17,6 @@ from dataclasses import dataclass
 from enum import StrEnum
 from typing import Any
 
-from mypy_extensions import mypyc_attr
-
 from controller.control.gait_reference import GaitReference
 from controller.control.impedance import MAX_DAMPING_NM_S_PER_RAD, MAX_STIFFNESS_NM_PER_RAD
 from controller.control.records import builder
@@ -45,9 +43,6 @@ def _finite_in(value: object, field: str, lo: float, hi: float, unit: str) -> fl
     return v
 
 
-# A Python class even when compiled: built from a console's input, which __post_init__ refuses by
-# field; a native class would refuse a wrong type first, with a TypeError naming no field.
-@mypyc_attr(native_class=False)
 @dataclass(frozen=True, slots=True)
 class PhaseSpec:
     start_percent: float
@@ -230,8 +225,6 @@ def _phase_from_dict(item: object, i: int) -> PhaseSpec:
         raise CommandRejected(f"{where}.{exc.reason}", field=field) from None
 
 
-# A Python class even when compiled: built every tick by records.builder (faster than a native one).
-@mypyc_attr(native_class=False)
 @dataclass(frozen=True, slots=True)
 class ImpedanceTarget:
     """What the impedance law uses this tick."""

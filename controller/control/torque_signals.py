@@ -147,10 +147,7 @@ def signal_from_dict(data: Mapping[str, object]) -> TorqueSignal:
         expected_int = name == "repeats"
         if isinstance(value, bool) or not isinstance(value, int if expected_int else int | float):
             raise CommandRejected(f"signal.{name}={value!r}: must be a number", field=f"signal.{name}")
-        if expected_int:  # two statements: compiled, `int if c else float` would be typed float
-            kwargs[name] = value
-        else:
-            kwargs[name] = float(value)
+        kwargs[name] = value if expected_int else float(value)
     try:
         return cls(**kwargs)
     except TypeError as exc:  # a required field is missing
