@@ -7,8 +7,8 @@ the pure modules stay as they are) and writes a manifest of the sources it compi
 copies of exactly those modules, all or none (a compiled module calls its compiled neighbours
 directly, so a mixture would hold two versions of a class). Which path runs, by GENU_COMPILED:
 
-- unset: compiled when the build matches the sources, otherwise the pure modules and a warning (an
-  edited module never runs stale; `./scripts/setup` rebuilds);
+- unset: compiled when the build matches the sources, otherwise the pure modules, with a warning
+  when a build exists but is stale (an edited module never runs stale; `./scripts/setup` rebuilds);
 - `0`: the pure modules (a debugger, coverage or a profiler sees their Python frames);
 - `1`: compiled, and `CompiledBuildError` when the build is missing or stale.
 
@@ -180,7 +180,9 @@ def install() -> bool:
     if reason is not None:
         if choice == "1":
             raise CompiledBuildError(f"{ENV}=1: {reason}")
-        log.warning("running the pure-Python hot path: %s", reason)
+        # A stale build is worth a warning; none at all is how an installed package (Docker) runs.
+        level = logging.INFO if _read_manifest(BUILD_DIR) is None else logging.WARNING
+        log.log(level, "running the pure-Python hot path: %s", reason)
         _state = _State(False, reason)
         return False
     sys.meta_path.insert(0, _CompiledFinder(BUILD_DIR))
