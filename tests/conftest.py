@@ -1,12 +1,27 @@
 """Every test run has link keys of its own (controller/link/keys.py), made at first use in a private
-directory; the processes the tests start inherit it through the environment."""
+directory; the processes the tests start inherit it through the environment.
+
+The tests that run real processes or a browser against the wall clock are marked `serial`:
+scripts/test runs them one at a time after the others, which share the cores (pytest-xdist)."""
 
 from __future__ import annotations
 
 import os
 import tempfile
+from pathlib import Path
+
+import pytest
 
 from controller.link.keys import KEYS_DIR_ENV
 
 if not os.environ.get(KEYS_DIR_ENV):
     os.environ[KEYS_DIR_ENV] = os.path.join(tempfile.mkdtemp(prefix="genu-test-keys-"), "link-keys")
+
+#: `genu sim`, `genu controller` and `genu serve` as real processes on the wall clock.
+_PROCESS_TESTS = Path(__file__).with_name("integration")
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    for item in items:
+        if item.path.is_relative_to(_PROCESS_TESTS) or item.get_closest_marker("e2e"):
+            item.add_marker(pytest.mark.serial)

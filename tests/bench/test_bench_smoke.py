@@ -14,6 +14,9 @@ import pytest
 
 from bench.cli import REGISTRY, REQUIRED_KEYS, format_table, main, run_bench
 
+#: The benchmarks run the loop, the simulated drive and a browser on the wall clock.
+pytestmark = pytest.mark.serial
+
 SMOKE_SECONDS = {
     "sim": 1.0,
     "loop": 1.0,
