@@ -12,5 +12,11 @@ export default defineConfig({
     host: "127.0.0.1",
     proxy: { "/api": { target: "http://127.0.0.1:8000", ws: true } },
   },
-  test: { environment: "jsdom", include: ["src/**/*.test.ts", "src/**/*.test.tsx"] },
+  test: {
+    environment: "jsdom",
+    include: ["src/**/*.test.ts", "src/**/*.test.tsx"],
+    // A guard against a hang, not a time limit: a file's first render took over the default 5 s
+    // on a loaded two-core machine. Files without a DOM say `@vitest-environment node`.
+    testTimeout: 60_000,
+  },
 });

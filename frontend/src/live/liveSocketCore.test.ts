@@ -1,3 +1,4 @@
+// @vitest-environment node
 import { describe, expect, it } from "vitest";
 import { HEARTBEAT_PERIOD_MS, LiveSocketCore, MAIN_SILENCE_LIMIT_MS, type Env, type FromWorker, type SocketLike } from "./liveSocketCore";
 

@@ -1,3 +1,4 @@
+// @vitest-environment node
 import { describe, expect, it } from "vitest";
 import { LiveConnection } from "./LiveConnection";
 import { CHANNELS, TelemetryRing, type Channel } from "./ring";

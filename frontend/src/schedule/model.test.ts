@@ -1,3 +1,4 @@
+// @vitest-environment node
 import { describe, expect, it } from "vitest";
 import { LIMITS, moveBoundary, paperVariableImpedance, removePhase, setGain, splitPhase, validatePhases } from "./model";
 
