@@ -11,8 +11,11 @@ real processes on one SQLite file.
 
 from __future__ import annotations
 
+import os
+import signal
 import sqlite3
 import subprocess
+import sys
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -56,17 +59,32 @@ class Backend:
             "GENU_DB_PATH": str(self.db),
         }
         self.log = tmp / "backend.log"
-        self.proc: subprocess.Popen[bytes] | None = None
+        with self.log.open("ab") as log:  # the zygote and the backends it forks hold their own descriptor
+            self.zygote = subprocess.Popen(
+                [sys.executable, "-m", "tests.integration.warm_backend",
+                 "--port", str(self.port), "--db", str(self.db), "--viser-port", "0"],
+                env=self.env, cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=log,
+            )  # fmt: skip
+        self.pid = 0
         _create_clinician(self.db, self.env)
         self.start()
 
+    def _running(self) -> bool:
+        try:
+            os.kill(self.pid, 0)
+        except ProcessLookupError:
+            return False
+        return True
+
     def start(self) -> None:
-        argv = [*genu_argv("serve", "--port", str(self.port), "--db", str(self.db), "--viser-port", "0")]
-        with self.log.open("ab") as log:
-            self.proc = subprocess.Popen(argv, env=self.env, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT)
+        """A new `genu serve`, forked by the zygote (tests/integration/warm_backend.py)."""
+        assert self.zygote.stdin is not None and self.zygote.stdout is not None
+        self.zygote.stdin.write(b"go\n")
+        self.zygote.stdin.flush()
+        self.pid = int(self.zygote.stdout.readline())
         deadline = time.monotonic() + 120  # imports alone take tens of seconds on a loaded machine
         while True:
-            assert self.proc.poll() is None, self.log.read_text()[-3000:]
+            assert self._running(), self.log.read_text()[-3000:]
             assert time.monotonic() < deadline, "the backend did not answer /api/health"
             try:
                 if httpx.get(f"{self.url}/api/health", timeout=1).status_code == 200:
@@ -79,19 +97,23 @@ class Backend:
         self.client.headers["X-Genu-CSRF"] = csrf.json()["csrf_token"]
 
     def kill(self) -> None:
-        assert self.proc is not None
+        """SIGKILL, no orderly exit; returns once the process is gone."""
         self.client.close()
-        self.proc.kill()
-        self.proc.wait()
+        os.kill(self.pid, signal.SIGKILL)
+        while self._running():
+            time.sleep(0.005)
 
     def close(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
+        if self._running():
+            os.kill(self.pid, signal.SIGTERM)
+            end = time.monotonic() + 10
+            while self._running() and time.monotonic() < end:
+                time.sleep(0.02)
+            if self._running():
+                os.kill(self.pid, signal.SIGKILL)
+        assert self.zygote.stdin is not None
+        self.zygote.stdin.close()  # the zygote exits at the end of its input
+        self.zygote.wait(timeout=10)
 
     def post(self, path: str, body: object = None) -> dict[str, object]:
         reply = self.client.post(path, json=body)
