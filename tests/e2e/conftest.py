@@ -203,7 +203,7 @@ def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Backend]:
                     stderr=subprocess.STDOUT,
                 )
             )
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + 120  # imports alone take tens of seconds on a loaded machine
         while not port_open(sim_port):
             if time.monotonic() > deadline or children[0].poll() is not None:
                 raise RuntimeError(f"simulated EPOS did not start: {(tmp / 'sim.log').read_text()[-2000:]}")

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -134,16 +135,28 @@ def open_session(link: LinkClient) -> None:
     assert reply.ok, reply.reason
 
 
+#: The calibration file `calibrate` made first in this test run, per spring number.
+_CALIBRATED: dict[int, Path] = {}
+
+
 def calibrate(directory: Path, spring: int = 3) -> Path:
-    """Run the spring calibration procedure on the lockstep twin (as the demo does)."""
-    if not (directory / f"spring-{spring}.json").exists():
-        subprocess.run(
-            genu_argv(
-                "characterize", "--quiet", "--spring", str(spring), "spring",
-                "--calibration-dir", str(directory), "--dwell-s", "0.3",
-            ),
-            check=True, capture_output=True,
-        )  # fmt: skip
+    """Run the spring calibration procedure on the lockstep twin (as the demo does). The twin is
+    deterministic: the procedure runs once per test run and later directories get a copy of its file."""
+    target = directory / f"spring-{spring}.json"
+    if target.exists():
+        return directory
+    if spring in _CALIBRATED:
+        directory.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(_CALIBRATED[spring], target)
+        return directory
+    subprocess.run(
+        genu_argv(
+            "characterize", "--quiet", "--spring", str(spring), "spring",
+            "--calibration-dir", str(directory), "--dwell-s", "0.3",
+        ),
+        check=True, capture_output=True,
+    )  # fmt: skip
+    _CALIBRATED[spring] = target
     return directory
 
 
@@ -174,7 +187,7 @@ def running_orthosis(
     tmp.mkdir(parents=True, exist_ok=True)
     sim_proc = start_sim(
         log_path=tmp / "sim.log", port=sim_port, control_port=control_port,
-        args=("--behaviour", behaviour.value), env=env,
+        args=("--behaviour", behaviour.value), env=env, timeout_s=120.0,
     ).proc  # fmt: skip
     ctl_log = (tmp / "controller.log").open("wb")
     controller_proc: subprocess.Popen[bytes] | None = None
@@ -182,7 +195,7 @@ def running_orthosis(
     telemetry: TelemetrySubscriber | None = None
     orthosis_ref: list[Orthosis] = []
     try:
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + 120  # imports alone take tens of seconds on a loaded machine
         controller_proc = subprocess.Popen(
             genu_argv("controller"), env=env, stdout=ctl_log, stderr=subprocess.STDOUT
         )
