@@ -142,7 +142,8 @@ def test_proxy_headers_count_only_from_trusted_proxies(tmp_path: Path) -> None:
         return server, thread, f"http://127.0.0.1:{sock.getsockname()[1]}"
 
     def guesses(base_url: str) -> list[int]:
-        with httpx.Client(base_url=base_url) as client:
+        # A guard against a hang, not a time limit (httpx's 5 s default was hit on a loaded machine).
+        with httpx.Client(base_url=base_url, timeout=60) as client:
             return [
                 client.post(
                     "/api/auth/login",

@@ -171,13 +171,19 @@ def test_sigkill_at_random_moments_loses_no_acknowledged_sample(tmp_path: Path) 
             raise AssertionError(f"the recorder process said nothing for {timeout_s} s") from None
 
     try:
-        for _ in range(RUNS):
+        for run in range(RUNS):
             zygote.stdin.write("run\n")
             zygote.stdin.flush()
             first = next_line(60.0)
             word, pid_text, sid_text = first.split()
             assert word == "ready", first
             pid, session_id = int(pid_text), int(sid_text)
+            # Every other kill comes a random moment after the recorder's first commit, so that half
+            # land while it records however slowly a loaded machine starts it; the others any time.
+            if run % 2 == 0:
+                word, sid_text, ack_text = next_line(60.0).split()
+                assert word == "ack" and int(sid_text) == session_id, (word, sid_text)
+                acknowledged[session_id] = int(ack_text)
             time.sleep(rng.uniform(0.01, 0.2))
             os.kill(pid, signal.SIGKILL)
             while True:  # acks printed before the kill are acknowledged all the same

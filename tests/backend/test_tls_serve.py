@@ -48,7 +48,9 @@ def test_https_with_a_self_signed_certificate(tmp_path: Path) -> None:
             time.sleep(0.01)
         port = sock.getsockname()[1]
         context = ssl.create_default_context(cafile=str(cert))
-        with httpx.Client(verify=context) as client:
+        # A guard against a hang, not a time limit: the handshake and first request to the server
+        # thread took over httpx's default 5 s on a loaded two-core machine.
+        with httpx.Client(verify=context, timeout=60) as client:
             response = client.get(f"https://localhost:{port}/api/health")
         assert response.status_code == 200
         assert response.headers["strict-transport-security"].startswith("max-age=")

@@ -116,14 +116,31 @@ def test_duration_and_stop_from_another_thread() -> None:
     loop = DeadlineLoop(1000.0, clock=clock)
     assert loop.run(lambda s: None, duration_s=0.1).ticks == 100
 
+    # On the real clock, stopped from another thread once it has ticked (not after a fixed time:
+    # a loaded machine may run a 1 kHz loop only a few times in 50 ms).
     real = DeadlineLoop(1000.0)
-    timer = threading.Timer(0.05, real.stop)
-    timer.start()
-    t = time.perf_counter()
-    stats = real.run(lambda s: None)
-    timer.join()
-    assert time.perf_counter() - t < 1.0
+    ticked = threading.Event()
+    stopped_at: list[float] = []
+
+    def stop_once_ticked() -> None:
+        assert ticked.wait(60.0)
+        stopped_at.append(time.perf_counter())
+        real.stop()
+
+    stopper = threading.Thread(target=stop_once_ticked)
+    stopper.start()
+    calls: list[int] = []
+
+    def tick(s: object) -> None:
+        calls.append(1)
+        if len(calls) > 10:
+            ticked.set()
+
+    stats = real.run(tick)
+    returned_at = time.perf_counter()
+    stopper.join()
     assert stats.ticks > 10
+    assert returned_at - stopped_at[0] < 1.0  # the stop ends the loop within a tick or so
 
 
 def test_history_is_bounded() -> None:
