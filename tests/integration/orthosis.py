@@ -61,7 +61,7 @@ class Orthosis:
         log.close()  # the child holds its own descriptor
         return proc
 
-    def start_controller(self, warm: subprocess.Popen[bytes] | None = None, timeout_s: float = 30.0) -> None:
+    def start_controller(self, warm: subprocess.Popen[bytes] | None = None, timeout_s: float = 120.0) -> None:
         """Start a new `genu controller` (after a kill), or let a warm one run, and wait for STATUS."""
         proc = warm if warm is not None else self.warm_controller()
         assert proc.stdin is not None

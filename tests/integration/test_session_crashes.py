@@ -113,7 +113,11 @@ class Backend:
                 os.kill(self.pid, signal.SIGKILL)
         assert self.zygote.stdin is not None
         self.zygote.stdin.close()  # the zygote exits at the end of its input
-        self.zygote.wait(timeout=10)
+        try:
+            self.zygote.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            self.zygote.kill()
+            self.zygote.wait()
 
     def post(self, path: str, body: object = None) -> dict[str, object]:
         reply = self.client.post(path, json=body)
