@@ -17,7 +17,7 @@ from backend.backup import backup, restore
 from backend.context import Role
 from backend.db import Store
 from backend.settings import BackendSettings
-from controller.errors import ConfigurationError
+from controller.contract.errors import ConfigurationError
 from controller.settings import load
 
 

@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING, Any
 import sqlite_utils
 
 from backend.audit_chain import GENESIS_SHA256
-from controller.errors import ConfigurationError
+from controller.contract.errors import ConfigurationError
 
 if TYPE_CHECKING:
     from backend.db import Store

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any
 
 import sqlite_utils
 
-from controller.errors import ConfigurationError
+from controller.contract.errors import ConfigurationError
 
 if TYPE_CHECKING:
     from backend.audit_anchor import AuditAnchor

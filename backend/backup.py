@@ -19,7 +19,7 @@ from pathlib import Path
 from backend.audit_anchor import AuditAnchor
 from backend.audit_chain import verify_chain
 from backend.db import connect
-from controller.errors import ConfigurationError
+from controller.contract.errors import ConfigurationError
 
 BACKUP_DB = "genu.sqlite"
 #: Pages copied per step: the live database is locked only for the steps, never for the whole copy.

@@ -18,18 +18,14 @@ from backend.context import CareUser, Svc
 from backend.device import _device_kind, _sim_call, _simulator, _take_device
 from backend.sessions import command
 from backend.text_fields import JsonInt
-from controller.errors import ConfigurationError
-from controller.identify.controller_characterization import CharacterizationTest, TestState
-from controller.identify.controller_dut import fixture_behaviour
-from controller.identify.dut import FreeKnee, HeldKnee, KneeFixture
-from controller.link.messages import CommandKind
-from controller.modes import DeviceKind
-from controller.plant.patient import ImposedMotion, motion_from_wire
+from controller.contract.enums import CharacterizationTest, DeviceKind, TestState, fixture_patient
+from controller.contract.errors import ConfigurationError
+from controller.contract.limits import LIMITS
+from controller.contract.messages import CommandKind
+from controller.contract.motion import ImposedMotion, motion_from_wire
 
 router = APIRouter(tags=["characterization"])
 
-#: Fixtures the simulated patient provides as a behaviour; an imposed motion is sent as its profile.
-_SIM_FIXTURES: dict[str, KneeFixture] = {"held": HeldKnee(), "free": FreeKnee()}
 
 
 def _imposed_motion(wire: object, pending: str) -> ImposedMotion:
@@ -49,11 +45,13 @@ class TestIn(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     test: CharacterizationTest
-    amplitude_nm: StrictFloat | None = Field(default=None, ge=0.1, le=15.0)  # torque chirp amplitude
+    # torque chirp amplitude
+    amplitude_nm: StrictFloat | None = Field(default=None, ge=0.1, le=LIMITS.torque_amplitude_nm.high)
     stop_hz: StrictFloat | None = Field(default=None, ge=0.5, le=200.0)  # top of the sweep
     sweep_s: StrictFloat | None = Field(default=None, ge=1.0, le=120.0)  # one up-and-down sweep
     repetitions: JsonInt | None = Field(default=None, ge=1, le=10)
-    gain: StrictFloat | None = Field(default=None, gt=0.0, le=200.0)  # damping or stiffness under test
+    # damping or stiffness under test
+    gain: StrictFloat | None = Field(default=None, gt=0.0, le=LIMITS.characterization_gain.high)
     amplitude_rad: StrictFloat | None = Field(default=None, ge=0.01, le=0.3)  # imposed oscillation
 
 
@@ -153,9 +151,9 @@ def confirm_fixture(user: CareUser, svc: Svc) -> CharacterizationReply:
         raise HTTPException(status_code=409, detail="no test is waiting for a knee fixture")
     if _device_kind(svc) is DeviceKind.SIMULATED:
         sim = _simulator(svc, user)
-        fixture = _SIM_FIXTURES.get(pending)
-        if fixture is not None:
-            _sim_call(lambda: sim.set_behaviour(fixture_behaviour(fixture)))
+        behaviour = fixture_patient(pending)
+        if behaviour is not None:
+            _sim_call(lambda: sim.set_behaviour(behaviour))
         else:  # an imposed motion: the simulated patient drives the knee along the test's profile
             motion = _imposed_motion(status.fixture_motion, pending)
             _sim_call(lambda: sim.impose_motion(motion))

@@ -22,14 +22,16 @@ import pyarrow as pa
 from pydantic import BaseModel
 
 from backend.sample_store import OVERVIEW_CHANNELS, OVERVIEW_LEVEL1_SEQS, iter_batches
+from controller.contract.messages import channels
 
 #: Longest window read sample by sample (4 s at 1 kHz: about 40 live blocks, or one or two merged
 #: blocks, to decode; a live block costs about 0.1 ms to decode, a chart request should cost a few).
 RAW_SPAN_MAX = 4_000
 
-_TEXT = ("gait_phase", "drive_state", "fault")
-_NUMERIC = ("seq", "t_s", "knee_angle_rad", "reference_angle_rad", "desired_torque_nm", "measured_torque_nm",
-            "gait_progress", "stiffness_nm_per_rad", "damping_nm_s_per_rad")  # fmt: skip
+_TEXT = channels("gait_phase", "drive_state", "fault")
+_NUMERIC = channels("seq", "t_s", "knee_angle_rad", "reference_angle_rad", "desired_torque_nm",
+                    "measured_torque_nm", "gait_progress", "stiffness_nm_per_rad",
+                    "damping_nm_s_per_rad")  # fmt: skip
 
 
 class ChartSample(BaseModel):

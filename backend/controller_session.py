@@ -18,8 +18,8 @@ from typing import Any
 from backend.context import Services, User
 from backend.db import Store
 from backend.device_link import DeviceLink, LinkReply
-from controller.link.messages import CommandKind
-from controller.modes import DeviceKind
+from controller.contract.enums import DeviceKind
+from controller.contract.messages import CommandKind
 
 #: The controller session of the device screen's actions outside a therapy session.
 DEVICE_SESSION = "device"

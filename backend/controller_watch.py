@@ -18,7 +18,7 @@ import time
 from collections.abc import Callable
 
 from backend.context import Services
-from controller.link.messages import CommandKind
+from controller.contract.messages import CommandKind
 
 log = logging.getLogger(__name__)
 

@@ -21,7 +21,7 @@ from typing import Any, TypeVar
 import sqlite_utils
 from sqlite_utils.migrations import Migrations
 
-from controller.errors import ConfigurationError
+from controller.contract.errors import ConfigurationError
 
 T = TypeVar("T")
 

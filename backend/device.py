@@ -29,38 +29,17 @@ from backend.controller_session import (
 )
 from backend.replies import CommandOut, OkOut
 from backend.sessions import EstopIn, command, emergency_stop
+from controller.contract.enums import DeviceKind, PatientBehaviour, SimFault, fixture_patient
+from controller.contract.errors import CommandRejected, DriveTimeout
+from controller.contract.messages import CommandKind
 from controller.device.sim_control import SimControlClient
-from controller.device.sim_node import SimFault
-from controller.errors import CommandRejected, DriveTimeout
-from controller.identify.controller_dut import fixture_behaviour, fixture_name
-from controller.identify.dut import FreeKnee, HeldKnee
-from controller.link.messages import CommandKind
-from controller.modes import DeviceKind, PatientBehaviour
 
 T = TypeVar("T")
 
 router = APIRouter(tags=["device"])
 
-STATUS_FIELDS: dict[str, Any] = {
-    "connected": False,
-    "device_kind": None,
-    "drive_state": "",
-    "safety_state": "",
-    "mode": "",
-    "torque_controller": "",
-    "fault": "",
-    "fault_reason": "",
-    "enabled": False,
-    "calibrated": False,
-    "controller_alive": False,
-    "loop_rate_hz": 0.0,
-    "torque_limit_nm": None,
-    "design_check": None,
-}
 #: Fields the backend fills itself; the rest come from the controller's STATUS reply.
 _OWN_FIELDS = frozenset({"connected", "controller_alive", "device_kind"})
-#: The simulated patient that provides a calibration's knee fixture (controller_dut.fixture_behaviour).
-_SIM_FIXTURE_BEHAVIOURS = {fixture_name(f): fixture_behaviour(f) for f in (HeldKnee(), FreeKnee())}
 
 
 class CalibrationProcedure(StrEnum):
@@ -117,22 +96,29 @@ class DesignCheckOut(BaseModel):
 
 
 class DeviceStatus(BaseModel):
-    """GET /api/device/status, and the live socket's {"type": "status"} messages."""
+    """GET /api/device/status, and the live socket's {"type": "status"} messages; the defaults are
+    the status without an answering controller."""
 
-    connected: bool
-    device_kind: DeviceKind | None
-    drive_state: str
-    safety_state: str
-    mode: str
-    torque_controller: str
-    fault: str
-    fault_reason: str
-    enabled: bool
-    calibrated: bool
-    controller_alive: bool
-    loop_rate_hz: float
-    torque_limit_nm: float | None
+    # Every field is always sent: required in the response schema despite its default.
+    model_config = ConfigDict(json_schema_serialization_defaults_required=True)
+
+    connected: bool = False
+    device_kind: DeviceKind | None = None
+    drive_state: str = ""
+    safety_state: str = ""
+    mode: str = ""
+    torque_controller: str = ""
+    fault: str = ""
+    fault_reason: str = ""
+    enabled: bool = False
+    calibrated: bool = False
+    controller_alive: bool = False
+    loop_rate_hz: float = 0.0
+    torque_limit_nm: float | None = None
     design_check: DesignCheckOut | None = None
+
+
+STATUS_FIELDS: dict[str, Any] = {name: f.default for name, f in DeviceStatus.model_fields.items()}
 
 
 class CalibrationOut(BaseModel):
@@ -310,7 +296,7 @@ def confirm_calibration_fixture(user: CareUser, svc: Svc) -> CalibrationConfirmO
     if not pending:
         raise HTTPException(status_code=409, detail="no calibration is waiting for a knee fixture")
     if _device_kind(svc) is DeviceKind.SIMULATED:
-        behaviour = _SIM_FIXTURE_BEHAVIOURS.get(pending)
+        behaviour = fixture_patient(pending)
         if behaviour is None:
             raise HTTPException(
                 status_code=409, detail=f"fixture {pending}: the simulated patient cannot provide it"

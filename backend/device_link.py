@@ -7,19 +7,14 @@ in-process telemetry source that produces real `TelemetrySample` objects.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 from backend.settings import BackendSettings
+from controller.contract.messages import CommandKind, Reply, TelemetrySample
 from controller.link import LinkClient, LinkEndpoints, TelemetrySubscriber, codec
-from controller.link.messages import CommandKind, Reply, TelemetrySample
 
-
-@dataclass(frozen=True)
-class LinkReply:
-    ok: bool
-    reason: str = ""
-    data: Mapping[str, Any] = field(default_factory=dict)
+#: The controller's reply, as the contract defines it (the name kept for the backend's callers).
+LinkReply = Reply
 
 
 class DeviceLink(Protocol):

@@ -7,7 +7,7 @@ from collections.abc import Sequence
 
 from backend.audit_chain import append
 from backend.context import Services
-from controller.link.messages import TelemetrySample
+from controller.contract.messages import TelemetrySample
 
 
 class FaultRecorder:

@@ -15,7 +15,7 @@ from fastapi import APIRouter
 from pydantic import BaseModel
 
 from backend.context import AnyUser, Services, Svc
-from controller.link.messages import CommandKind
+from controller.contract.messages import CommandKind
 from controller.settings import ControllerSettings
 
 router = APIRouter(tags=["patients"])

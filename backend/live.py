@@ -25,7 +25,7 @@ from backend.chart_samples import live_sample
 from backend.context import Services, User, websocket_user
 from backend.device import device_status
 from backend.sessions import emergency_stop
-from controller.link.messages import CommandKind, TelemetrySample
+from controller.contract.messages import CommandKind, TelemetrySample
 
 router = APIRouter()
 

@@ -22,8 +22,8 @@ from backend.sessions import (
     session_out,
     visible_session,
 )
-from controller.link.messages import CommandKind
-from controller.modes import ControlMode
+from controller.contract.enums import ControlMode
+from controller.contract.messages import CommandKind
 
 router = APIRouter(tags=["sessions"])
 

@@ -11,6 +11,7 @@ from pydantic import BaseModel
 from scipy.signal import find_peaks
 
 from backend.sample_store import iter_batches
+from controller.contract.messages import channels
 
 
 class SessionMetrics(BaseModel):
@@ -33,7 +34,7 @@ class SessionMetrics(BaseModel):
     overruns: int
 
 
-_COLUMNS = (
+_COLUMNS = channels(
     "t_s",
     "knee_angle_rad",
     "knee_velocity_rad_per_s",

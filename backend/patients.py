@@ -34,7 +34,11 @@ from backend.context import (
 )
 from backend.limits import limits_from_controller
 from backend.text_fields import FreeText, OneLine
-from controller.settings import DEVICE_KNEE_MAX_RAD, DEVICE_KNEE_MIN_RAD, DEVICE_TORQUE_LIMIT_NM
+from controller.contract.limits import LIMITS
+
+DEVICE_KNEE_MIN_RAD = LIMITS.knee_angle_rad.low
+DEVICE_KNEE_MAX_RAD = LIMITS.knee_angle_rad.high
+DEVICE_TORQUE_LIMIT_NM = LIMITS.torque_limit_nm.high
 
 router = APIRouter(prefix="/api/patients", tags=["patients"])
 

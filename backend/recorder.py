@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from backend.db import Store
 from backend.device_link import DeviceLink, samples_from_reply
 from backend.sample_store import backfill_overview, insert_blocks, stats
-from controller.link.messages import CommandKind, TelemetrySample
+from controller.contract.messages import CommandKind, TelemetrySample
 
 
 @dataclass(frozen=True)

@@ -33,22 +33,14 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.compute as pc
 
-from controller.errors import ConfigurationError
-from controller.link.messages import TelemetrySample
+from controller.contract.errors import ConfigurationError
+from controller.contract.messages import TELEMETRY_UNITS, TelemetrySample
 
 SAMPLE_FIELDS = TelemetrySample.field_names()
 TEXT_FIELDS = ("drive_state", "mode", "torque_controller", "gait_phase", "fault")
 
-#: Unit of each channel (SI; EPOS velocities in rpm at the motor shaft).
-UNITS: dict[str, str] = {
-    "seq": "1", "t_s": "s", "unix_time_s": "s", "drive_state": "", "mode": "", "torque_controller": "",
-    "gait_phase": "", "gait_progress": "1", "knee_angle_rad": "rad", "knee_velocity_rad_per_s": "rad/s",
-    "reference_angle_rad": "rad", "reference_velocity_rad_per_s": "rad/s", "stiffness_nm_per_rad": "N m/rad",
-    "damping_nm_s_per_rad": "N m s/rad", "desired_torque_nm": "N m", "measured_torque_nm": "N m",
-    "deflection_rad": "rad", "motor_velocity_command_rpm": "rpm", "motor_velocity_rpm": "rpm",
-    "current_a": "A", "period_us": "us", "compute_us": "us", "overrun": "1", "limit_flags": "1", "fault": "",
-}  # fmt: skip
-assert tuple(UNITS) == SAMPLE_FIELDS
+#: Unit of each channel (the contract: controller/contract/messages.py).
+UNITS = TELEMETRY_UNITS
 
 _TYPES = {"seq": pa.int64(), "limit_flags": pa.int64(), "overrun": pa.bool_()}
 #: The sample's values in field order. `TelemetrySample.to_row` (dataclasses.astuple) deep-copies every

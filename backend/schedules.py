@@ -1,12 +1,8 @@
 """Stiffness schedules per gait phase: named, versioned per patient; a version never changes.
 
-Limits (validated here, independently of the controller's own checks):
-- stiffness 0..150 N m/rad. The SEA renders stiffness through its spring (k_s = 84, 94, 105 N m/rad,
-  CEP 2015 Table 2) in cascade with the torque loop; the paper runs 100 N m/rad in stance
-  (CEP 2015 sec. 5.2) and stiffness-control bandwidth already falls to 2.5-3.8 Hz at 60 N m/rad
-  (CEP 2015 Table 5), so rendering much above the spring is not credible: 150 N m/rad is the cap.
-- damping 0..15 N m s/rad: the range characterised in CEP 2015 Fig. 16 (5, 10, 15 N m s/rad).
-- phases contiguous over 0..100 % of the gait cycle, no gap and no overlap.
+Limits: stiffness, damping, transition and the number of phases are the contract's
+(controller/contract/limits.py, which says why each is what it is), checked here and again by the
+controller; the phases are contiguous over 0..100 % of the gait cycle, no gap and no overlap.
 """
 
 from __future__ import annotations
@@ -29,15 +25,16 @@ from backend.context import (
 )
 from backend.patients import KNEE_MAX_LIMIT_DEG, KNEE_MIN_LIMIT_DEG
 from backend.text_fields import OneLine
+from controller.contract.limits import LIMITS
 
 router = APIRouter(tags=["schedules"])
 
-STIFFNESS_MAX_NM_PER_RAD = 150.0
-DAMPING_MAX_NM_S_PER_RAD = 15.0
-#: Blend between phases; the controller needs at least one 50 Hz filter period (0.02 s).
-TRANSITION_MIN_S = 0.02
-TRANSITION_MAX_S = 1.0
-MAX_PHASES = 16
+# The contract's limits (controller/contract/limits.py), which the controller checks again.
+STIFFNESS_MAX_NM_PER_RAD = LIMITS.stiffness_nm_per_rad.high
+DAMPING_MAX_NM_S_PER_RAD = LIMITS.damping_nm_s_per_rad.high
+TRANSITION_MIN_S = LIMITS.transition_s.low
+TRANSITION_MAX_S = LIMITS.transition_s.high
+MAX_PHASES = LIMITS.schedule_phases_max
 #: Rounding tolerance when checking that phases meet (percent of the gait cycle).
 _CONTIGUITY_TOL_PERCENT = 1e-6
 

@@ -13,7 +13,7 @@ from collections.abc import Sequence
 from typing import TypedDict
 
 from backend.settings import BackendSettings, trusted_proxy_list
-from controller.errors import ConfigurationError
+from controller.contract.errors import ConfigurationError
 from controller.settings import load
 
 

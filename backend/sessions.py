@@ -43,9 +43,8 @@ from backend.schedules import (
 )
 from backend.text_fields import FreeText, JsonInt, OneLine
 from backend.torque_signal import TorqueSignalIn, controller_args
-from controller.control.chain import GaitTiming
-from controller.link.messages import CommandKind
-from controller.modes import ControlMode, DeviceKind, TorqueControllerKind
+from controller.contract.enums import ControlMode, DeviceKind, GaitTiming, TorqueControllerKind
+from controller.contract.messages import CommandKind
 
 router = APIRouter(tags=["sessions"])
 

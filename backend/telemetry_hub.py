@@ -17,7 +17,7 @@ from collections.abc import Callable, Sequence
 
 from backend.device_link import DeviceLink
 from backend.recorder import Recorder
-from controller.link.messages import TelemetrySample
+from controller.contract.messages import TelemetrySample
 
 #: Samples kept for the live view: 2 s at the fastest loop rate (1 kHz).
 _RING_SAMPLES = 2000

@@ -16,7 +16,7 @@ from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import NameOID
 
 from backend.settings import BackendSettings
-from controller.errors import ConfigurationError
+from controller.contract.errors import ConfigurationError
 
 #: A demo certificate's lifetime.
 SELF_SIGNED_DAYS = 30

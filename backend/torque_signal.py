@@ -13,8 +13,10 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, StrictFloat, model_validator
 
 from backend.text_fields import JsonInt
-from controller.control.torque_signals import MAX_SIGNAL_FREQUENCY_HZ
-from controller.settings import DEVICE_TORQUE_LIMIT_NM
+from controller.contract.limits import LIMITS
+
+MAX_SIGNAL_FREQUENCY_HZ = LIMITS.torque_signal_frequency_hz.high
+DEVICE_TORQUE_LIMIT_NM = LIMITS.torque_amplitude_nm.high
 
 _CONFIG = ConfigDict(extra="forbid", allow_inf_nan=False)
 

@@ -37,8 +37,8 @@ import numpy as np
 import numpy.typing as npt
 import viser
 
-from controller.errors import ConfigurationError
-from controller.modes import GaitPhase
+from controller.contract.enums import GaitPhase
+from controller.contract.errors import ConfigurationError
 
 if TYPE_CHECKING:
     from fastapi import FastAPI

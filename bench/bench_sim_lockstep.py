@@ -21,11 +21,11 @@ from typing import Any
 from controller.control.torque_signals import ChirpTorque
 from controller.device.drive_io import DriveCommand, DriveFeedback
 from controller.identify.dut import TrackedSignal
+from controller.identify.experiments import chirp_bandwidth, sine_tracking
 from controller.identify.lockstep_dut import LockstepDut
 from controller.plant.orthosis import SimulatedOrthosis
 from controller.plant.parameters import default_parameters
 from controller.plant.patient import HeldPatient
-from controller.sim.experiments import chirp_bandwidth, sine_tracking
 from controller.sim.lockstep import CW_ENABLE_OPERATION, SimulatedClock, run_lockstep
 
 Figure = dict[str, Any]

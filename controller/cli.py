@@ -14,7 +14,7 @@ from controller.errors import ConfigurationError
 
 #: subcommand -> ("module:function", one-line help). The function takes argv and returns an exit code.
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
-    "demo": ("controller.demo:main", "run the whole system on the simulated device"),
+    "demo": ("launcher.demo:main", "run the whole system on the simulated device"),
     "controller": ("controller.app:main", "run the controller process for one orthosis"),
     "sim": ("controller.device.sim_process:main", "run the simulated EPOS node on a loopback CAN bus"),
     "doctor": ("controller.device.doctor:main", "probe a drive read-only before its first enable"),

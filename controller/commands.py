@@ -12,6 +12,7 @@ from collections.abc import Mapping
 from enum import StrEnum
 from typing import Any, TypeVar
 
+from controller.contract.limits import LIMITS
 from controller.control.impedance import ImpedanceParameters
 from controller.control.torque_signals import ChirpTorque, SineTorque, StepTorque, TorqueSignal
 from controller.errors import CommandRejected
@@ -89,7 +90,9 @@ def impedance(args: Mapping[str, Any]) -> ImpedanceParameters:
 
 def patient_limits(args: Mapping[str, Any]) -> PatientLimits:
     return PatientLimits(
-        torque_limit_nm=optional_number(args, "torque_limit_nm", low=0.0, high=15.0, unit="N m"),
+        torque_limit_nm=optional_number(
+            args, "torque_limit_nm", low=0.0, high=LIMITS.torque_limit_nm.high, unit="N m"
+        ),
         knee_min_rad=optional_number(args, "knee_min_rad", low=-0.5, high=2.5, unit="rad"),
         knee_max_rad=optional_number(args, "knee_max_rad", low=-0.5, high=2.5, unit="rad"),
         knee_speed_limit_rad_per_s=optional_number(

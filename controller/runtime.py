@@ -27,8 +27,8 @@ from collections.abc import Callable
 from typing import Any, Protocol
 
 from controller import commands
-from controller.control.chain import ControlChain, GaitTiming, TickOutput
-from controller.control.records import builder
+from controller.contract.enums import CharacterizationTest, GaitTiming
+from controller.control.chain import ControlChain, TickOutput
 from controller.control.schedule import StiffnessSchedule
 from controller.control.torque import TorqueController, make_torque_controller
 from controller.device.cia402 import DriveState
@@ -37,7 +37,6 @@ from controller.errors import CommandRejected, GenuError
 from controller.identify.calibration_store import save_calibration
 from controller.identify.controller_calibration import CalibrationProcedure, ControllerCalibration
 from controller.identify.controller_characterization import (
-    CharacterizationTest,
     ControllerCharacterization,
     parse_request,
     store_result,
@@ -47,6 +46,7 @@ from controller.identify.spring_calibration import SpringCalibrationSpec
 from controller.link.messages import CommandKind, Reply, TelemetrySample
 from controller.loop.deadline import TickStart
 from controller.modes import ControlMode, TorqueControllerKind
+from controller.records import builder
 from controller.safety.design_gate import DesignGate, LoopModel
 from controller.safety.limits import SafetyLimits
 from controller.safety.states import MOVING_STATES, DriveAction

@@ -18,16 +18,15 @@ from pydantic_settings import (
     TomlConfigSettingsSource,
 )
 
-from controller.errors import ConfigurationError
-from controller.modes import DriveKind, TorqueControllerKind
+from controller.contract.enums import DriveKind, TorqueControllerKind
+from controller.contract.errors import ConfigurationError
+from controller.contract.orthosis import ORTHOSIS
 
-#: Assistance torque the orthosis is built for (CEP 2015: 60 % of the knee peak of a 70 kg adult).
-DEVICE_TORQUE_LIMIT_NM = 15.0
-#: Knee range of the orthosis mechanism, rad (full extension 0, flexion positive).
-DEVICE_KNEE_MIN_RAD = -0.09
-DEVICE_KNEE_MAX_RAD = 2.0
-#: Output speed of the worm gear at the motor's 8200 rpm: 8200 / 150 = 54.7 rpm = 5.72 rad/s.
-DEVICE_KNEE_SPEED_LIMIT_RAD_PER_S = 5.7
+# The device's limits are the orthosis description's (controller/contract/orthosis.py).
+DEVICE_TORQUE_LIMIT_NM = ORTHOSIS.design_torque_nm
+DEVICE_KNEE_MIN_RAD = ORTHOSIS.knee_min_rad
+DEVICE_KNEE_MAX_RAD = ORTHOSIS.knee_max_rad
+DEVICE_KNEE_SPEED_LIMIT_RAD_PER_S = ORTHOSIS.knee_speed_limit_rad_per_s
 
 
 def _config_file() -> Path | None:

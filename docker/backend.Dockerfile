@@ -12,6 +12,7 @@ COPY pyproject.toml README.md ./
 COPY controller/ controller/
 COPY backend/ backend/
 COPY bench/ bench/
+COPY launcher/ launcher/
 COPY migrations/ migrations/
 RUN pip install --no-cache-dir .
 COPY --from=console /src/frontend/dist frontend/dist

@@ -5,5 +5,6 @@ COPY pyproject.toml README.md ./
 COPY controller/ controller/
 COPY backend/ backend/
 COPY bench/ bench/
+COPY launcher/ launcher/
 RUN pip install --no-cache-dir .
 CMD ["genu", "controller"]

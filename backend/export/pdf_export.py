@@ -22,6 +22,7 @@ from reportlab.lib.units import cm
 from reportlab.platypus import Image, Paragraph, SimpleDocTemplate, Spacer, Table, TableStyle
 
 from backend.export.source import ExportSource
+from controller.contract.messages import channels
 
 #: Points per plot line; a long session is decimated for the figure only.
 _PLOT_POINTS = 4000
@@ -29,7 +30,7 @@ _READ_BYTES = 1 << 20
 
 
 def _plot_data(source: ExportSource) -> dict[str, np.ndarray]:
-    names = (
+    names = channels(
         "t_s",
         "knee_angle_rad",
         "reference_angle_rad",

@@ -38,29 +38,27 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from enum import StrEnum
+from typing import TYPE_CHECKING
 
+from controller.contract.enums import GaitTiming
 from controller.control.gait_phase import OnlineGaitPhase, TimedGaitPhase
 from controller.control.gait_reference import GaitReference, phase_at
 from controller.control.impedance import ImpedanceParameters, impedance_torque_nm
-from controller.control.records import builder
 from controller.control.schedule import ScheduleFollower, StiffnessSchedule
 from controller.control.sensing import SensedState, TorqueSensing
 from controller.control.torque import TorqueController
 from controller.control.torque_signals import TorqueSignal
-from controller.device.drive_io import DriveFeedback
 from controller.errors import CommandRejected, ConfigurationError
 from controller.modes import ControlMode, GaitPhase, TorqueControllerKind
+from controller.records import builder
+
+if TYPE_CHECKING:  # the per-tick record only types the chain: no import of device/ at run time
+    from controller.device.drive_io import DriveFeedback
 
 #: Position hold: the paper's stiffest stiffness-control trial (CEP 2015 Table 5, 60 N m/rad) with a
 #: little damping to settle.
 POSITION_HOLD_STIFFNESS_NM_PER_RAD = 60.0
 POSITION_HOLD_DAMPING_NM_S_PER_RAD = 1.0
-
-
-class GaitTiming(StrEnum):
-    TRAJECTORY = "trajectory"  # the patient follows the reference timing (CEP 2015 sec. 5.2)
-    ONLINE = "online"  # the patient sets the pace; progress estimated from the knee
 
 
 # Module constants for the tick's identity tests (cheaper than an enum attribute lookup per tick).
@@ -318,7 +316,7 @@ class ControlChain:
 
     def tick(self, feedback: DriveFeedback, t_s: float) -> TickOutput:
         # The hot path of every loop: modes are compared by identity with module constants, the
-        # per-tick records are built with the fast constructors of controller.control.records, and
+        # per-tick records are built with the fast constructors of controller.records, and
         # the gait estimators advance without building their GaitEstimate records.
         if not _isfinite(t_s):
             raise ConfigurationError(f"t_s={t_s}: must be finite")

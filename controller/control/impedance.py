@@ -9,13 +9,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from controller.contract.limits import LIMITS
 from controller.errors import CommandRejected
 
-#: Stiffness and damping a schedule or a live command may ask for. 200 N m/rad is twice the paper's
-#: stiffest trial (100 N m/rad, CEP 2015 sec. 5.2) and about the spring stiffness itself, above which
-#: the rendered impedance is limited by the spring; 20 N m s/rad exceeds the 15 of Fig. 16.
-MAX_STIFFNESS_NM_PER_RAD = 200.0
-MAX_DAMPING_NM_S_PER_RAD = 20.0
+#: Stiffness and damping a schedule or a live command may ask for (controller/contract/limits.py).
+MAX_STIFFNESS_NM_PER_RAD = LIMITS.stiffness_nm_per_rad.high
+MAX_DAMPING_NM_S_PER_RAD = LIMITS.damping_nm_s_per_rad.high
 
 
 @dataclass(frozen=True, slots=True)

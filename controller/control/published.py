@@ -14,12 +14,12 @@ from enum import StrEnum
 import numpy as np
 import numpy.typing as npt
 
+from controller.contract.orthosis import ORTHOSIS, SpringDescription
 from controller.errors import ConfigurationError
-from controller.orthosis import ORTHOSIS
 
 #: Worm gear ratio (CEP 2015 Table 3).
 GEAR_RATIO = ORTHOSIS.gear_ratio
-#: Encoders after quadrature decoding (CEP 2015 sec. 3; controller/orthosis.py).
+#: Encoders after quadrature decoding (CEP 2015 sec. 3; controller/contract/orthosis.py).
 MOTOR_ENCODER_COUNTS_PER_REV = ORTHOSIS.motor_counts_per_rev
 OUTPUT_ENCODER_COUNTS_PER_REV = ORTHOSIS.knee_counts_per_rev
 #: Worm-gear backlash half-width (CEP 2015 sec. 3.1: "± 0.0044 rad").
@@ -34,24 +34,10 @@ PUBLISHED_LOOP_RATE_HZ = 200.0
 RPM_PER_RAD_PER_S = 60.0 / (2.0 * np.pi)
 
 
-@dataclass(frozen=True, slots=True)
-class SpringData:
-    """One custom torsion spring (CEP 2015 Table 2); stiffnesses in N m/rad."""
+#: One custom torsion spring (CEP 2015 Table 2), as the orthosis description holds it.
+SpringData = SpringDescription
 
-    number: int
-    thickness_m: float
-    mass_kg: float
-    stiffness_fem_nm_per_rad: float
-    stiffness_extension_nm_per_rad: float  # negative deflection
-    stiffness_compression_nm_per_rad: float  # positive deflection (the stiffer side, CEP 2015 sec. 3.1)
-    stiffness_model_nm_per_rad: float  # value used in the model and the H-infinity design
-
-
-SPRINGS: dict[int, SpringData] = {
-    1: SpringData(1, 0.006, 0.292, 150.0, 82.0, 85.0, 84.0),
-    2: SpringData(2, 0.007, 0.338, 175.0, 92.0, 96.0, 94.0),
-    3: SpringData(3, 0.008, 0.384, 200.0, 103.0, 106.0, 105.0),
-}
+SPRINGS: dict[int, SpringData] = {s.number: s for s in ORTHOSIS.springs}
 
 
 def spring(number: int) -> SpringData:

@@ -17,15 +17,16 @@ from dataclasses import dataclass
 from enum import StrEnum
 from typing import Any
 
+from controller.contract.limits import LIMITS
 from controller.control.gait_reference import GaitReference
 from controller.control.impedance import MAX_DAMPING_NM_S_PER_RAD, MAX_STIFFNESS_NM_PER_RAD
-from controller.control.records import builder
 from controller.errors import CommandRejected
+from controller.records import builder
 from controller.settings import DEVICE_KNEE_MAX_RAD, DEVICE_KNEE_MIN_RAD
 
-MIN_TRANSITION_S = 0.02
-MAX_TRANSITION_S = 2.0
-MAX_PHASES = 20
+MIN_TRANSITION_S = LIMITS.transition_s.low
+MAX_TRANSITION_S = LIMITS.transition_s.high
+MAX_PHASES = LIMITS.schedule_phases_max
 _PERCENT_TOLERANCE = 1e-6
 
 

@@ -1,8 +1,9 @@
 """Per-tick torque and knee-state estimate from the drive's encoder counts (CEP 2015 sec. 3.1, 4.1).
 
-theta_m = 2 pi (motor counts - offset) / 4096, theta_ww = theta_m / N + 2 pi output offset / 2000,
-theta_l = 2 pi output counts / 2000; deflection = theta_ww - theta_l (the calibration's pair of
-offsets only says where the spring is unloaded: the knee angle keeps the output encoder's own zero,
+theta_m = 2 pi (motor counts - offset) / C_m, theta_ww = theta_m / N + 2 pi output offset / C_l,
+theta_l = 2 pi output counts / C_l (C_m, C_l: the encoders of controller/contract/orthosis.py);
+deflection = theta_ww - theta_l (the calibration's pair of offsets only says where the spring is
+unloaded: the knee angle keeps the output encoder's own zero,
 the knee at power-up, wherever the knee was when the backlash was centred); the worm-gear backlash
 (± 0.0044 rad) is compensated by two lines from the origin to the regression lines at ± 0.01 rad
 of deflection (CEP 2015 sec. 3.1, Fig. 7d);
@@ -17,6 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from controller.control.filters import Biquad
 from controller.control.published import (
@@ -28,9 +30,11 @@ from controller.control.published import (
     TORQUE_FILTER_CUTOFF_HZ,
     spring,
 )
-from controller.control.records import builder
-from controller.device.drive_io import DriveFeedback
 from controller.errors import CalibrationError, ConfigurationError
+from controller.records import builder
+
+if TYPE_CHECKING:  # the per-tick record only types the chain: no import of device/ at run time
+    from controller.device.drive_io import DriveFeedback
 
 _TWO_PI = 2.0 * math.pi
 

@@ -36,6 +36,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy import linalg
 
+from controller.contract.orthosis import ORTHOSIS
 from controller.control.hinf_store import StoredHinfController, load_design
 from controller.control.published import PUBLISHED_K, RPM_PER_RAD_PER_S
 from controller.control.statespace import DiscreteStateSpace
@@ -43,7 +44,7 @@ from controller.errors import CommandRejected, ConfigurationError, ControlDesign
 from controller.modes import TorqueControllerKind
 
 #: Maxon RE 40 maximum speed (CEP 2015 sec. 3).
-MOTOR_MAX_SPEED_RPM = 8200.0
+MOTOR_MAX_SPEED_RPM = ORTHOSIS.motor_max_speed_rpm
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -225,7 +226,7 @@ class PiGains:
 
     @classmethod
     def for_crossover(
-        cls, stiffness_nm_per_rad: float, crossover_hz: float = 5.0, gear_ratio: float = 150.0
+        cls, stiffness_nm_per_rad: float, crossover_hz: float = 5.0, gear_ratio: float = ORTHOSIS.gear_ratio
     ) -> PiGains:
         """Loop shaping on tau = k_s omega_m / (N s): |L| = 1 at `crossover_hz`, integral corner a
         quarter of a decade below it, so the PI adds little phase lag at crossover."""
@@ -259,7 +260,7 @@ class DobDesign:
     q_cutoff_hz: float = 20.0  # Kong 2009 sec. V: Q = 20 Hz low-pass
     lq_r: float = 1.0e-3  # LQ input weight, (N m)^2 per rpm^2; state weight diag(1, 0)
     derivative_filter_hz: float = 100.0
-    gear_ratio: float = 150.0
+    gear_ratio: float = ORTHOSIS.gear_ratio
 
     def __post_init__(self) -> None:
         checks = {

@@ -11,10 +11,11 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from controller.contract.limits import LIMITS
 from controller.errors import CommandRejected
 from controller.settings import DEVICE_TORQUE_LIMIT_NM
 
-MAX_SIGNAL_FREQUENCY_HZ = 50.0
+MAX_SIGNAL_FREQUENCY_HZ = LIMITS.torque_signal_frequency_hz.high
 
 
 def _check(value: float, field: str, lo: float, hi: float, unit: str) -> None:

@@ -8,7 +8,16 @@ it talks to.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import StrEnum
 from typing import Protocol
+
+
+class RigDrive(StrEnum):
+    """What drives the motor this tick (a procedure on the running controller or the lockstep rig)."""
+
+    OFF = "off"  # power stage off
+    CHAIN = "chain"  # the chain's torque controller sets the motor velocity
+    VELOCITY = "velocity"  # a direct motor velocity set-point
 
 
 @dataclass(frozen=True, slots=True)

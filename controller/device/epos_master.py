@@ -32,7 +32,7 @@ import canopen
 from canopen import objectdictionary
 from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 
-from controller.control.records import builder
+from controller.contract.orthosis import ORTHOSIS
 from controller.device import epos_objects as obj
 from controller.device.cia402 import Command, DriveState, command_towards, decode_statusword
 from controller.device.drive_io import DriveCommand, DriveFeedback, DriveIO
@@ -53,6 +53,7 @@ from controller.errors import (
     DriveConfigurationMismatch,
     DriveTimeout,
 )
+from controller.records import builder
 from controller.settings import CanSettings
 
 logger = logging.getLogger(__name__)
@@ -68,8 +69,8 @@ RPDO1_OBJECTS: tuple[obj.ObjectAddress, ...] = EPOS24.rpdo1_objects()
 #: DriveFeedback without its frozen dataclass's per-field setattr: one per TPDO set (records.builder).
 _make_feedback = builder(DriveFeedback)
 
-#: RE 40 maximum speed (CEP 2015 Table 1).
-MOTOR_MAX_SPEED_RPM = 8200
+#: RE 40 maximum speed (CEP 2015 Table 1), a whole rpm for 0x607F.
+MOTOR_MAX_SPEED_RPM = round(ORTHOSIS.motor_max_speed_rpm)
 
 
 def pdo_layout(pdo: Any) -> struct.Struct:

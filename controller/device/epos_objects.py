@@ -10,7 +10,7 @@ from enum import IntEnum
 from importlib import resources
 from pathlib import Path
 
-from controller.orthosis import ORTHOSIS
+from controller.contract.orthosis import ORTHOSIS
 
 #: (index, subindex) of an object in the dictionary.
 ObjectAddress = tuple[int, int]
@@ -86,7 +86,7 @@ def velocity_step_rpm(counts_per_rev: int) -> float:
         raise ValueError(f"counts_per_rev={counts_per_rev} must be positive")
     return 60.0 / (counts_per_rev * VELOCITY_SAMPLE_S)
 
-#: The orthosis's encoders and gear (controller/orthosis.py).
+#: The orthosis's encoders and gear (controller/contract/orthosis.py).
 MOTOR_COUNTS_PER_REV = ORTHOSIS.motor_counts_per_rev
 OUTPUT_COUNTS_PER_REV = ORTHOSIS.knee_counts_per_rev
 GEAR_RATIO = round(ORTHOSIS.gear_ratio)

@@ -11,11 +11,10 @@ from typing import Any
 import msgpack
 import zmq
 
-from controller.device.sim_node import SimFault
-from controller.errors import CommandRejected, ConfigurationError, DriveTimeout
+from controller.contract.enums import PatientBehaviour, SimFault
+from controller.contract.errors import CommandRejected, ConfigurationError, DriveTimeout
+from controller.contract.motion import ImposedMotion, motion_to_wire
 from controller.link.keys import LinkKeys, load_keys
-from controller.modes import PatientBehaviour
-from controller.plant.patient import ImposedMotion, motion_to_wire
 
 
 class SimControlClient:

@@ -22,7 +22,7 @@ import threading
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
-from enum import Enum, StrEnum
+from enum import Enum
 from typing import Any, Protocol, cast, runtime_checkable
 
 import can
@@ -30,6 +30,7 @@ import canopen
 from canopen import objectdictionary
 from canopen.sdo.exceptions import SdoAbortedError
 
+from controller.contract.enums import SimFault
 from controller.device import epos_objects as obj
 from controller.device.cia402 import POWERED_STATES, DriveState, StatusBit, apply_command, statusword_bits
 from controller.device.drive_profile import EPOS24, MAX_CURRENT, MOTOR_RATED_CURRENT, DriveProfile
@@ -66,22 +67,6 @@ class NmtState(int, Enum):
     STOPPED = 4
     OPERATIONAL = 5
     PRE_OPERATIONAL = 127
-
-
-class SimFault(StrEnum):
-    """Faults a test or a trainee can inject into the simulated drive."""
-
-    DROP_FRAMES = "drop_frames"  # value: probability each frame (both directions) is lost
-    DELAY_FRAMES = "delay_frames"  # value: delay of every frame the drive sends, s
-    BUS_SILENCE = "bus_silence"  # the drive neither sends nor receives
-    MOTOR_ENCODER_FROZEN = "motor_encoder_frozen"
-    MOTOR_ENCODER_JUMPING = "motor_encoder_jumping"  # value: largest jump, counts (random per reading)
-    OUTPUT_ENCODER_FROZEN = "output_encoder_frozen"
-    OUTPUT_ENCODER_JUMPING = "output_encoder_jumping"  # value: largest jump, counts (random per reading)
-    OVER_CURRENT = "over_current"
-    FOLLOWING_ERROR = "following_error"
-    SPRING_BREAK = "spring_break"
-    CAN_OVERRUN = "can_overrun"
 
 
 #: `value` of a fault injected without one.

@@ -34,14 +34,16 @@ import zmq
 from can_remote.server import RemoteServer
 from zmq.auth.thread import ThreadAuthenticator
 
+from controller.contract.enums import SimFault
+from controller.contract.motion import ImposedMotion, motion_from_wire
 from controller.device.drive_profile import drive_profile
-from controller.device.sim_node import SimFault, SimulatedEpos
+from controller.device.sim_node import SimulatedEpos
 from controller.errors import CommandRejected, ConfigurationError
 from controller.link.keys import load_keys
 from controller.loop.realtime import RealtimeOptions, RealtimeSession, notifier_threads
 from controller.modes import PatientBehaviour
 from controller.plant.interface import DrivePhysics
-from controller.plant.patient import ImposedMotion, imposed_motion_patient, motion_from_wire
+from controller.plant.patient import imposed_motion_patient
 from controller.settings import DriveSettings, SimulatorSettings, load
 
 E = TypeVar("E", SimFault, PatientBehaviour)

@@ -8,12 +8,13 @@ loop explicitly: the caller sends that set-point instead of the chain's and tell
 
 from __future__ import annotations
 
-from controller.control.chain import ControlChain
+from controller.control.chain import ControlChain, TickOutput
 from controller.control.impedance import ImpedanceParameters
 from controller.control.torque_signals import StepTorque
-from controller.identify.dut import DesiredTorque, DutCommand, Idle, MotorVelocity, TrackedSignal
+from controller.device.drive_io import DriveFeedback, RigDrive
+from controller.identify.dut import DesiredTorque, DutCommand, DutSample, Idle, MotorVelocity, TrackedSignal
 from controller.modes import ControlMode
-from controller.sim.chain_rig import RigDrive
+from controller.records import builder
 
 _TORQUE_MODES = (ControlMode.TORQUE_TRACKING, ControlMode.FIXED_IMPEDANCE)
 
@@ -40,3 +41,25 @@ def route_command(chain: ControlChain, command: DutCommand, previous: DutCommand
                 equilibrium_angle_rad=command.reference_angle_rad,
             )
     return RigDrive.CHAIN, 0.0
+
+
+# One sample per tick: built without the frozen dataclass's per-field setattr (records.builder).
+_make_sample = builder(DutSample)
+
+
+def sample_of(
+    out: TickOutput, feedback: DriveFeedback, sent_rpm: float, reference_torque_nm: float | None
+) -> DutSample:
+    """A procedure's view of one chain tick."""
+    return _make_sample(
+        t_s=out.t_s,
+        motor_position_counts=feedback.motor_position_counts,
+        output_position_counts=feedback.output_position_counts,
+        motor_velocity_rpm=out.motor_velocity_rpm,
+        knee_angle_rad=out.knee_angle_rad,
+        knee_velocity_rad_per_s=out.knee_velocity_rad_per_s,
+        desired_torque_nm=out.desired_torque_nm,
+        measured_torque_nm=out.measured_torque_nm,
+        motor_velocity_command_rpm=float(sent_rpm),
+        reference_torque_nm=reference_torque_nm,
+    )

@@ -27,9 +27,9 @@ from controller.control.sensing import SpringCalibration
 from controller.device.drive_io import DriveFeedback
 from controller.errors import CommandRejected, GenuError
 from controller.identify.backlash import centre_backlash
+from controller.identify.chain_route import sample_of
 from controller.identify.controller_dut import ControllerDut, FixtureConfirmation, fixture_name
 from controller.identify.dut import KneeFixture, MotorVelocity
-from controller.identify.lockstep_dut import sample_of
 from controller.identify.procedure_drive import ProcedureDrive, enable_when_allowed
 from controller.identify.procedure_worker import ProcedureJob, ProcedureWorker
 from controller.identify.progress import scaled

@@ -21,16 +21,19 @@ import threading
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from controller import commands
+from controller.contract.enums import CharacterizationTest, TestState
+from controller.contract.limits import LIMITS
+from controller.contract.motion import motion_to_wire
 from controller.control.chain import ControlChain, TickOutput
 from controller.device.drive_io import DriveFeedback
 from controller.errors import CommandRejected, ConfigurationError, GenuError
+from controller.identify.chain_route import sample_of
 from controller.identify.controller_dut import ControllerDut, FixtureConfirmation, fixture_name
 from controller.identify.dut import (
     DesiredTorque,
@@ -45,32 +48,14 @@ from controller.identify.frequency_response import (
     impedance_bandwidth,
     torque_bandwidth,
 )
-from controller.identify.lockstep_dut import sample_of
 from controller.identify.motor_impedance import ImpedanceTestResult, motor_impedance_test
 from controller.identify.procedure_drive import ProcedureDrive, enable_when_allowed
 from controller.identify.procedure_worker import ProcedureJob, ProcedureWorker
 from controller.identify.progress import ProgressCallback, scaled
 from controller.identify.signals import ChirpSpec
-from controller.plant.patient import motion_to_wire
 
 #: Points of the FRF kept in the result payload (log-spaced), enough for a Bode plot.
 RESULT_FRF_POINTS = 200
-
-
-class CharacterizationTest(StrEnum):
-    TORQUE_BANDWIDTH = "torque_bandwidth"  # CEP 2015 Fig. 14, knee clamped
-    DAMPING = "damping"  # CEP 2015 Fig. 16, T_b against an imposed oscillation
-    STIFFNESS = "stiffness"  # CEP 2015 Table 5, T_k against an imposed oscillation
-    MOTOR_IMPEDANCE = "motor_impedance"  # Kong 2009 Table III, tau_d = 0 against imposed velocities
-
-
-class TestState(StrEnum):
-    __test__ = False  # not a pytest class
-
-    IDLE = "idle"
-    RUNNING = "running"
-    SUCCEEDED = "succeeded"
-    FAILED = "failed"
 
 
 @dataclass(frozen=True, slots=True)
@@ -102,7 +87,7 @@ def parse_request(args: Mapping[str, Any], *, torque_limit_nm: float, loop_rate_
             return TestRequest(test, chirp=chirp)
         if test in (CharacterizationTest.DAMPING, CharacterizationTest.STIFFNESS):
             unit = "N m s/rad" if test is CharacterizationTest.DAMPING else "N m/rad"
-            gain = commands.number(args, "gain", low=0.1, high=200.0, unit=unit)
+            gain = commands.number(args, "gain", low=0.1, high=LIMITS.characterization_gain.high, unit=unit)
             base = ImposedChirpSpec()
             amplitude_rad = opt("amplitude_rad", base.amplitude_rad, 0.01, 0.3, "rad")
             imposed = ImposedChirpSpec(

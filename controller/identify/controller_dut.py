@@ -19,6 +19,7 @@ import math
 import threading
 from collections.abc import Callable
 
+from controller.contract.enums import FIXTURE_PATIENT, KneeFixtureName
 from controller.errors import CalibrationError, ConfigurationError
 from controller.identify.dut import (
     DutCommand,
@@ -35,20 +36,19 @@ from controller.modes import PatientBehaviour
 DEFAULT_TICK_TIMEOUT_S = 1.0
 
 
-def fixture_name(fixture: KneeFixture) -> str:
+def fixture_name(fixture: KneeFixture) -> KneeFixtureName:
     if isinstance(fixture, HeldKnee):
-        return "held"
+        return KneeFixtureName.HELD
     if isinstance(fixture, FreeKnee):
-        return "free"
-    return "imposed_motion"
+        return KneeFixtureName.FREE
+    return KneeFixtureName.IMPOSED_MOTION
 
 
 def fixture_behaviour(fixture: KneeFixture) -> PatientBehaviour:
-    """The simulated patient that provides a fixture: clamped = held, free = a relaxed leg."""
-    if isinstance(fixture, HeldKnee):
-        return PatientBehaviour.HELD
-    if isinstance(fixture, FreeKnee):
-        return PatientBehaviour.COMPLIANT
+    """The simulated patient that provides a fixture (controller/contract/enums.py FIXTURE_PATIENT)."""
+    behaviour = FIXTURE_PATIENT.get(fixture_name(fixture))
+    if behaviour is not None:
+        return behaviour
     raise ConfigurationError(
         f"fixture {fixture_name(fixture)}: not a patient behaviour; the simulator imposes the "
         "fixture's motion itself (SimControlClient.impose_motion)"

@@ -16,9 +16,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
+from controller.contract.motion import ImposedMotion
 from controller.control.torque_signals import TorqueSignal
 from controller.errors import ConfigurationError
-from controller.plant.patient import ImposedMotion
 
 
 def _finite(name: str, value: float) -> None:
@@ -116,7 +116,7 @@ class FreeKnee:
 class ImposedKneeMotion:
     """A stiff external motion of the output (a person, or a second motor as in Kong 2009 sec. V-B).
 
-    `motion` is a plain description (controller.plant.patient), so the lockstep twin and the
+    `motion` is a plain description (controller/contract/motion.py), so the lockstep twin and the
     simulator's control endpoint impose the same profile; on the real device a rig follows it.
     """
 

@@ -16,12 +16,13 @@ from enum import StrEnum
 import numpy as np
 import numpy.typing as npt
 
+from controller.contract.limits import LIMITS
+from controller.contract.motion import DEFAULT_APPROACH_S, AngleChirpMotion
 from controller.errors import ConfigurationError
 from controller.identify.dut import DesiredTorque, DeviceUnderTest, HeldKnee, Impedance, ImposedKneeMotion
 from controller.identify.frf import BandwidthEstimate, FrequencyResponse, measure_bandwidth
 from controller.identify.progress import ProgressCallback, no_progress
 from controller.identify.signals import ChirpSpec
-from controller.plant.patient import DEFAULT_APPROACH_S, AngleChirpMotion
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -130,8 +131,8 @@ def impedance_bandwidth(
     checked from the bottom of that band up to the crossing.
     """
     spec = spec or ImposedChirpSpec()
-    if not (math.isfinite(gain) and 0.0 < gain <= 200.0):
-        raise ConfigurationError(f"gain={gain}: must lie in (0, 200]")
+    if not LIMITS.characterization_gain.holds(gain):
+        raise ConfigurationError(f"gain={gain}: must lie in (0, {LIMITS.characterization_gain.high:g}]")
     rate = dut.loop_rate_hz
     spec.chirp.check_sampling(rate)
     motion = spec.motion()

@@ -17,14 +17,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controller.control.chain import ControlChain, TickOutput
+from controller.control.chain import ControlChain
 from controller.control.published import PUBLISHED_LOOP_RATE_HZ
-from controller.control.records import builder
 from controller.control.sensing import SensedState, SpringCalibration, TorqueSensing
 from controller.control.torque import TorqueController, make_torque_controller
-from controller.device.drive_io import DriveFeedback
+from controller.device.drive_io import DriveFeedback, RigDrive
 from controller.errors import ConfigurationError
-from controller.identify.chain_route import route_command
+from controller.identify.chain_route import route_command, sample_of
 from controller.identify.dut import (
     DutCommand,
     DutSample,
@@ -38,7 +37,7 @@ from controller.modes import TorqueControllerKind
 from controller.plant.orthosis import SimulatedOrthosis
 from controller.plant.parameters import PlantParameters, default_parameters
 from controller.plant.patient import CompliantPatient, HeldPatient, imposed_motion_patient
-from controller.sim.chain_rig import LockstepRig, RigDrive
+from controller.sim.chain_rig import LockstepRig
 
 
 @dataclass(frozen=True, slots=True)
@@ -170,23 +169,3 @@ class LockstepDut:
         return self._sample
 
 
-# One sample per tick: built without the frozen dataclass's per-field setattr (records.builder).
-_make_sample = builder(DutSample)
-
-
-def sample_of(
-    out: TickOutput, feedback: DriveFeedback, sent_rpm: float, reference_torque_nm: float | None
-) -> DutSample:
-    """A procedure's view of one chain tick."""
-    return _make_sample(
-        t_s=out.t_s,
-        motor_position_counts=feedback.motor_position_counts,
-        output_position_counts=feedback.output_position_counts,
-        motor_velocity_rpm=out.motor_velocity_rpm,
-        knee_angle_rad=out.knee_angle_rad,
-        knee_velocity_rad_per_s=out.knee_velocity_rad_per_s,
-        desired_torque_nm=out.desired_torque_nm,
-        measured_torque_nm=out.measured_torque_nm,
-        motor_velocity_command_rpm=float(sent_rpm),
-        reference_torque_nm=reference_torque_nm,
-    )

@@ -14,10 +14,10 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from controller.contract.motion import DEFAULT_APPROACH_S, VelocityStrokeMotion
 from controller.errors import CalibrationError, ConfigurationError
 from controller.identify.dut import DesiredTorque, DeviceUnderTest, ImposedKneeMotion
 from controller.identify.progress import ProgressCallback, no_progress
-from controller.plant.patient import DEFAULT_APPROACH_S, VelocityStrokeMotion
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 from scipy import optimize
 
+from controller.identify.experiments import chirp_bandwidth, sine_tracking
 from controller.identify.reproduce_impedance import (
     DAMPING_GAINS_NM_S_PER_RAD,
     STIFFNESS_GAINS_NM_PER_RAD,
@@ -42,7 +43,6 @@ from controller.identify.reproduce_impedance import (
 )
 from controller.identify.reproduce_rows import Row
 from controller.plant.parameters import DriveParameters, PlantParameters, default_parameters
-from controller.sim.experiments import chirp_bandwidth, sine_tracking
 
 #: CEP 2015 sec. 4.3.1 and Fig. 19 (the figures of `genu reproduce`, one home each there).
 _PAPER_TORQUE_BANDWIDTH_HZ = {1: 6.8, 2: 8.5, 3: 9.6}

@@ -7,11 +7,11 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from controller.control.chain import ControlChain
+from controller.device.drive_io import RigDrive
 from controller.errors import CommandRejected, GenuError
 from controller.identify.chain_route import route_command
 from controller.identify.controller_dut import ControllerDut
 from controller.identify.dut import DutCommand, MotorVelocity
-from controller.sim.chain_rig import RigDrive
 
 #: How long the worker keeps asking the supervisor to enable (it must first see the procedure run).
 ENABLE_WAIT_S = 2.0

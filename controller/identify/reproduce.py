@@ -24,6 +24,7 @@ import numpy as np
 
 from controller.control.torque import HinfSource
 from controller.identify.design_report import design_report, write_design_plots
+from controller.identify.experiments import chirp_bandwidth, sine_tracking
 from controller.identify.lockstep_dut import LockstepDut, LockstepOptions
 from controller.identify.motor_impedance import motor_impedance_test
 from controller.identify.reproduce_design import design_job, per_spring_design
@@ -35,7 +36,6 @@ from controller.identify.reproduce_impedance import (
 )
 from controller.identify.reproduce_rows import JobResult, Row
 from controller.modes import TorqueControllerKind
-from controller.sim.experiments import chirp_bandwidth, sine_tracking
 
 README_START = "<!-- reproduce-table:start -->"
 README_END = "<!-- reproduce-table:end -->"

@@ -16,9 +16,9 @@ Transport: ZeroMQ (pyzmq) with msgpack payloads.
   the typed values of a command (ints, floats, strings, maps) without a schema compiler.
 """
 
+from controller.contract.messages import CommandKind, Reply, TelemetrySample
 from controller.link.client import LinkClient
 from controller.link.endpoints import LinkEndpoints
-from controller.link.messages import CommandKind, Reply, TelemetrySample
 from controller.link.ring import TelemetryRing
 from controller.link.server import CommandHandler, EstopCallback, LinkServer
 from controller.link.subscriber import SeqRange, TelemetrySubscriber

@@ -10,7 +10,7 @@ import math
 from enum import Enum
 from typing import Any, TypeVar
 
-from controller.errors import CommandRejected
+from controller.contract.errors import CommandRejected
 
 E = TypeVar("E", bound=Enum)
 

@@ -19,11 +19,11 @@ from typing import Any
 
 import zmq
 
-from controller.errors import CommandRejected
+from controller.contract.errors import CommandRejected
+from controller.contract.messages import CommandKind, Reply
 from controller.link import codec
 from controller.link.endpoints import LinkEndpoints
 from controller.link.keys import LinkKeys, load_keys
-from controller.link.messages import CommandKind, Reply
 from controller.settings import ControllerSettings
 
 MAX_TIMEOUT_S = 60.0

@@ -20,8 +20,8 @@ from typing import Any
 
 import msgpack
 
-from controller.errors import CommandRejected
-from controller.link.messages import CommandKind, Reply, TelemetrySample
+from controller.contract.errors import CommandRejected
+from controller.contract.messages import CommandKind, Reply, TelemetrySample
 
 MAX_DEPTH = 8
 #: Largest command or estop message the server accepts (bigger ones drop the connection in ZeroMQ).

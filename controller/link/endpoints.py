@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields
 
-from controller.errors import ConfigurationError
+from controller.contract.errors import ConfigurationError
 from controller.settings import ControllerSettings
 
 #: Transports the link uses: tcp (loopback or between containers), ipc (Unix sockets), inproc (tests).

@@ -29,7 +29,7 @@ import zmq
 import zmq.auth
 from zmq.auth.thread import ThreadAuthenticator
 
-from controller.errors import ConfigurationError
+from controller.contract.errors import ConfigurationError
 
 #: Environment variable naming the keys directory (one home for every Genu process).
 KEYS_DIR_ENV = "GENU_LINK_KEYS_DIR"

@@ -39,11 +39,11 @@ from typing import Any
 
 import zmq
 
-from controller.errors import CommandRejected, ConfigurationError, GenuError
+from controller.contract.errors import CommandRejected, ConfigurationError, GenuError
+from controller.contract.messages import CommandKind, Reply, TelemetrySample
 from controller.link import codec
 from controller.link.endpoints import SETTING_OF, LinkEndpoints
 from controller.link.keys import LinkKeys, load_keys
-from controller.link.messages import CommandKind, Reply, TelemetrySample
 from controller.link.ring import DEFAULT_CAPACITY, TelemetryRing
 from controller.settings import ControllerSettings
 

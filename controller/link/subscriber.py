@@ -19,10 +19,10 @@ import math
 
 import zmq
 
+from controller.contract.messages import CommandKind, TelemetrySample
 from controller.link import codec
 from controller.link.client import LinkClient
 from controller.link.keys import LinkKeys, load_keys
-from controller.link.messages import CommandKind, TelemetrySample
 
 log = logging.getLogger(__name__)
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 
+from controller.contract.orthosis import ORTHOSIS
 from controller.errors import ConfigurationError
 from controller.settings import DEVICE_KNEE_MAX_RAD, DEVICE_KNEE_MIN_RAD
 
@@ -41,9 +42,8 @@ class SpringParameters:
 
 #: CEP 2015 Table 2, measured with an ATI Gamma SI-65-5 (extension / compression, N m/rad).
 SPRINGS: dict[int, SpringParameters] = {
-    1: SpringParameters(1, 82.0, 85.0),
-    2: SpringParameters(2, 92.0, 96.0),
-    3: SpringParameters(3, 103.0, 106.0),
+    s.number: SpringParameters(s.number, s.stiffness_extension_nm_per_rad, s.stiffness_compression_nm_per_rad)
+    for s in ORTHOSIS.springs
 }
 
 
@@ -59,7 +59,7 @@ def spring_parameters(number: int) -> SpringParameters:
 class DriveParameters:
     """Motor, worm gear, encoders and the EPOS 24/5 inner velocity loop."""
 
-    gear_ratio: float = 150.0  # CEP 2015 Table 3; HPC M1-150 worm gear
+    gear_ratio: float = ORTHOSIS.gear_ratio  # CEP 2015 Table 3; HPC M1-150 worm gear
     # CEP 2015 Table 3: J_eq = J_ww + J_s + (J_m + J_wg) N^2 = 0.47 kg m^2 at the worm wheel, i.e.
     # 2.09e-5 kg m^2 at the motor shaft: the RE 40 rotor (datasheet 142 g cm^2) plus ~0.67e-5 for
     # the worm. Physically consistent, so it is used as printed.
@@ -84,7 +84,7 @@ class DriveParameters:
     # continuous, Maxon's default for the motor data).
     continuous_current_a: float = 5.0
     peak_current_a: float = 10.0
-    max_motor_speed_rpm: float = 8200.0  # RE 40 datasheet / CEP 2015 sec. 3
+    max_motor_speed_rpm: float = ORTHOSIS.motor_max_speed_rpm  # RE 40 datasheet / CEP 2015 sec. 3
     # EPOS 24/5 velocity loop (CEP 2015 sec. 4.1: PI auto-tuned by the EPOS set-up). Table 3 prints
     # k_p = 11.9, k_i = 1.19 in the model's units; taken as SI (k_t k_p / J = 17000 rad/s) they give
     # a 2.7 kHz loop, beyond the EPOS 1 kHz velocity sampling, and a current demand of 12 A per
@@ -101,8 +101,8 @@ class DriveParameters:
     # loop acts on it (RPDO processing in the drive), on top of the one-period SYNC/PDO delay that
     # the bus itself gives. Calibrated (docs/plant-calibration.md).
     setpoint_delay_s: float = 0.0
-    motor_encoder_counts_per_rev: int = 4096  # CEP 2015 sec. 3: magneto-resistive, quadrature
-    output_encoder_counts_per_rev: int = 2000  # CEP 2015 sec. 3: HEDS 5540, quadrature
+    motor_encoder_counts_per_rev: int = ORTHOSIS.motor_counts_per_rev  # magneto-resistive, quadrature
+    output_encoder_counts_per_rev: int = ORTHOSIS.knee_counts_per_rev  # HEDS 5540, quadrature
 
     def __post_init__(self) -> None:
         positive = (

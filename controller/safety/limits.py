@@ -9,8 +9,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 
+from controller.contract.orthosis import ORTHOSIS
 from controller.errors import CommandRejected
-from controller.orthosis import ORTHOSIS
 from controller.settings import (
     DEVICE_KNEE_MAX_RAD,
     DEVICE_KNEE_MIN_RAD,
@@ -20,11 +20,11 @@ from controller.settings import (
 )
 
 #: Worm gear ratio N (CEP 2015 sec. 3).
-GEAR_RATIO = ORTHOSIS.gear_ratio  # controller/orthosis.py
+GEAR_RATIO = ORTHOSIS.gear_ratio  # controller/contract/orthosis.py
 MOTOR_COUNTS_PER_REV = ORTHOSIS.motor_counts_per_rev
 OUTPUT_COUNTS_PER_REV = ORTHOSIS.knee_counts_per_rev
 #: Maxon RE 40 maximum speed (CEP 2015 sec. 3).
-MOTOR_MAX_SPEED_RPM = 8200.0
+MOTOR_MAX_SPEED_RPM = ORTHOSIS.motor_max_speed_rpm
 #: Worm-gear backlash amplitude, rad (CEP 2015 sec. 3.1, Fig. 7d).
 BACKLASH_RAD = 0.0044
 #: Torque the springs are built to carry: the 15 N m requirement times the 1.8 stress safety
@@ -32,9 +32,7 @@ BACKLASH_RAD = 0.0044
 SPRING_TORQUE_CAPACITY_NM = DEVICE_TORQUE_LIMIT_NM * 1.8
 #: Measured stiffness per spring, N m/rad: (extension, compression) (CEP 2015 Table 2).
 SPRING_STIFFNESS_NM_PER_RAD: dict[int, tuple[float, float]] = {
-    1: (82.0, 85.0),
-    2: (92.0, 96.0),
-    3: (103.0, 106.0),
+    s.number: (s.stiffness_extension_nm_per_rad, s.stiffness_compression_nm_per_rad) for s in ORTHOSIS.springs
 }
 #: Fastest a human can move the knee, used only to size the output-encoder jump threshold
 #: (well above gait's peak knee speed of about 6 rad/s).

@@ -14,9 +14,9 @@ it is told the set-point in force (`ControlChain.applied_command`) so that it co
 from __future__ import annotations
 
 import math
-from enum import StrEnum
 
 from controller.control.chain import ControlChain, TickOutput
+from controller.device.drive_io import RigDrive
 from controller.errors import CommandRejected, ConfigurationError
 from controller.plant.orthosis import SimulatedOrthosis
 from controller.sim.lockstep import (
@@ -26,13 +26,6 @@ from controller.sim.lockstep import (
     LockstepDriveIO,
     SimulatedClock,
 )
-
-
-class RigDrive(StrEnum):
-    OFF = "off"  # power stage off
-    CHAIN = "chain"  # the chain's torque controller sets the motor velocity
-    VELOCITY = "velocity"  # a direct motor velocity set-point
-
 
 _CHAIN = RigDrive.CHAIN
 _VELOCITY = RigDrive.VELOCITY

@@ -13,10 +13,11 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from controller.control.records import builder
+from controller.contract.orthosis import ORTHOSIS
 from controller.device.drive_io import DriveCommand, DriveFeedback
 from controller.errors import ConfigurationError
 from controller.plant.orthosis import RAD_PER_S_PER_RPM, SimulatedOrthosis
+from controller.records import builder
 
 # CiA 402 controlword / statusword values the lockstep drive understands (EPOS 24/5 firmware spec).
 CW_SHUTDOWN = 0x0006
@@ -32,7 +33,7 @@ SW_QUICK_STOP_ACTIVE = 0x0017
 SW_FAULT = 0x0008
 
 #: The EPOS velocity set-point range (RE 40 maximum speed).
-MAX_TARGET_RPM = 8200
+MAX_TARGET_RPM = round(ORTHOSIS.motor_max_speed_rpm)
 
 # One feedback record per SYNC: built without the frozen dataclass's per-field setattr.
 _make_feedback = builder(DriveFeedback)

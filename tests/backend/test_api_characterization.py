@@ -12,11 +12,12 @@ import pytest
 
 from backend.context import Role
 from backend.device_link import LinkReply
+from controller.contract.motion import VelocityStrokeMotion, motion_to_wire
 from controller.device.sim_control import SimControlClient
 from controller.device.sim_node import SimulatedEpos
 from controller.errors import CommandRejected
 from controller.link.messages import CommandKind
-from controller.plant.patient import ImposedMotionPatient, VelocityStrokeMotion, motion_to_wire
+from controller.plant.patient import ImposedMotionPatient
 from tests.backend.conftest import Env, FakeController
 from tests.backend.test_api_sim import _env, sim_endpoint  # noqa: F401  (a fixture)
 

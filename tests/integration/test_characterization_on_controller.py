@@ -21,6 +21,7 @@ from typing import Any
 
 import pytest
 
+from controller.contract.motion import motion_from_wire
 from controller.control.sensing import SpringCalibration
 from controller.identify.calibration_store import save_calibration
 from controller.identify.controller_dut import fixture_behaviour
@@ -37,7 +38,6 @@ from controller.identify.signals import ChirpSpec
 from controller.link.messages import CommandKind
 from controller.modes import PatientBehaviour
 from controller.plant.parameters import default_parameters
-from controller.plant.patient import motion_from_wire
 from tests.integration.orthosis import Orthosis, running_orthosis
 from tests.integration.test_calibration_on_controller import play_backend_until_done
 

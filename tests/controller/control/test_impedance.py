@@ -15,7 +15,7 @@ def test_eq_17() -> None:
 
 def test_limits_name_the_field() -> None:
     ImpedanceParameters(100.0, 0.0)
-    with pytest.raises(CommandRejected, match=r"stiffness_nm_per_rad=250.0: must lie in \[0, 200.0\]") as e:
+    with pytest.raises(CommandRejected, match=r"stiffness_nm_per_rad=250.0: must lie in \[0, 150.0\]") as e:
         validate_impedance(250.0, 0.0)
     assert e.value.field == "stiffness_nm_per_rad"
     with pytest.raises(CommandRejected) as e2:

@@ -4,6 +4,7 @@ import math
 import numpy as np
 import pytest
 
+from controller.contract.limits import LIMITS
 from controller.control.gait_reference import PERRY_PHASES, GaitReference
 from controller.control.schedule import PhaseSpec, ReferenceKind, ScheduleFollower, StiffnessSchedule
 from controller.errors import CommandRejected
@@ -76,7 +77,7 @@ def test_round_trip_through_json() -> None:
                 }
             ],
             "phases[0].stiffness_nm_per_rad",
-            "200",
+            str(LIMITS.stiffness_nm_per_rad.high),
         ),
         (
             [

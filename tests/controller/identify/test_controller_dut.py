@@ -5,11 +5,11 @@ import time
 
 import pytest
 
+from controller.contract.motion import VelocityStrokeMotion
 from controller.errors import CalibrationError, ConfigurationError
 from controller.identify.controller_dut import ControllerDut, FixtureConfirmation, fixture_behaviour
 from controller.identify.dut import DutSample, FreeKnee, HeldKnee, ImposedKneeMotion, MotorVelocity
 from controller.modes import PatientBehaviour
-from controller.plant.patient import VelocityStrokeMotion
 
 
 def sample(k: int) -> DutSample:

@@ -3,10 +3,10 @@ explicit velocity path."""
 
 import pytest
 
+from controller.device.drive_io import RigDrive
 from controller.identify.dut import DesiredTorque, HeldKnee, Idle, Impedance, MotorVelocity, run_for
 from controller.identify.lockstep_dut import LockstepDut, LockstepOptions
 from controller.modes import ControlMode
-from controller.sim.chain_rig import RigDrive
 
 
 def test_motor_velocity_bypasses_the_torque_loop_and_the_torque_loop_takes_over_bumplessly() -> None:

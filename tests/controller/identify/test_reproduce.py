@@ -10,6 +10,7 @@ import pytest
 from controller.control.hinf import compare_with_published, published_response
 from controller.control.hinf_store import load_design
 from controller.identify import reproduce
+from controller.identify.experiments import sine_tracking
 from controller.identify.plant_fit import with_drive
 from controller.identify.reproduce_design import (
     FEM_STIFFNESS_SPRING_1,
@@ -27,7 +28,6 @@ from controller.identify.reproduce_impedance import (
     stiffness_job,
 )
 from controller.identify.reproduce_rows import JobResult, Row
-from controller.sim.experiments import sine_tracking
 
 
 def test_every_table_5_and_fig_16_setting_is_a_job() -> None:

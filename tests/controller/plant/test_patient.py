@@ -3,6 +3,12 @@ import math
 import numpy as np
 import pytest
 
+from controller.contract.motion import (
+    AngleChirpMotion,
+    VelocityStrokeMotion,
+    motion_from_wire,
+    motion_to_wire,
+)
 from controller.control.gait_reference import GaitReference
 from controller.errors import ConfigurationError
 from controller.identify.signals import ChirpSpec
@@ -10,19 +16,15 @@ from controller.modes import PatientBehaviour
 from controller.plant.orthosis import SimulatedOrthosis
 from controller.plant.parameters import default_parameters
 from controller.plant.patient import (
-    AngleChirpMotion,
     CompliantParameters,
     FatiguingParameters,
     FatiguingPatient,
     HeldPatient,
     ResistingParameters,
     SpasticParameters,
-    VelocityStrokeMotion,
     WalkerParameters,
     imposed_motion_patient,
     make_patient,
-    motion_from_wire,
-    motion_to_wire,
 )
 
 

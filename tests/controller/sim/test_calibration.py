@@ -13,8 +13,8 @@ import pytest
 
 from controller.control.sensing import SpringCalibration
 from controller.control.torque import VelocityCommandScaling
+from controller.identify.experiments import BandwidthResult, chirp_bandwidth, sine_tracking
 from controller.plant.parameters import PlantParameters, default_parameters
-from controller.sim.experiments import BandwidthResult, chirp_bandwidth, sine_tracking
 
 TOLERANCE = 0.15
 PAPER_BANDWIDTH_HZ = {1: 6.8, 2: 8.5, 3: 9.6}  # CEP 2015 sec. 4.3.1

@@ -6,10 +6,10 @@ import math
 
 import pytest
 
+from controller.contract.orthosis import ORTHOSIS, OrthosisDescription
 from controller.control import published
 from controller.device import epos_objects
 from controller.errors import ConfigurationError
-from controller.orthosis import ORTHOSIS, OrthosisDescription
 from controller.safety import limits
 
 

@@ -7,9 +7,9 @@ import pytest
 from controller.control.torque_signals import ChirpTorque, SineTorque
 from controller.errors import ConfigurationError
 from controller.identify.dut import HeldKnee, TrackedSignal, run_for
+from controller.identify.experiments import chirp_bandwidth, sine_tracking
 from controller.identify.lockstep_dut import LockstepDut
 from controller.modes import ControlMode
-from controller.sim.experiments import chirp_bandwidth, sine_tracking
 
 
 def test_the_chain_tracks_the_generator_itself_from_when_it_is_applied() -> None:

@@ -3,9 +3,9 @@ import pickle
 
 import pytest
 
-from controller.control.records import builder
 from controller.control.sensing import SpringCalibration
 from controller.device.drive_io import DriveFeedback
+from controller.records import builder
 
 
 def test_built_record_is_the_frozen_dataclass_itself() -> None:
