@@ -1350,35 +1350,69 @@ export interface components {
         DeviceKind: "simulated" | "real";
         /**
          * DeviceStatus
-         * @description GET /api/device/status, and the live socket's {"type": "status"} messages.
+         * @description GET /api/device/status, and the live socket's {"type": "status"} messages; the defaults are
+         *     the status without an answering controller.
          */
         DeviceStatus: {
-            /** Connected */
+            /**
+             * Connected
+             * @default false
+             */
             connected: boolean;
             device_kind: components["schemas"]["DeviceKind"] | null;
-            /** Drive State */
+            /**
+             * Drive State
+             * @default
+             */
             drive_state: string;
-            /** Safety State */
+            /**
+             * Safety State
+             * @default
+             */
             safety_state: string;
-            /** Mode */
+            /**
+             * Mode
+             * @default
+             */
             mode: string;
-            /** Torque Controller */
+            /**
+             * Torque Controller
+             * @default
+             */
             torque_controller: string;
-            /** Fault */
+            /**
+             * Fault
+             * @default
+             */
             fault: string;
-            /** Fault Reason */
+            /**
+             * Fault Reason
+             * @default
+             */
             fault_reason: string;
-            /** Enabled */
+            /**
+             * Enabled
+             * @default false
+             */
             enabled: boolean;
-            /** Calibrated */
+            /**
+             * Calibrated
+             * @default false
+             */
             calibrated: boolean;
-            /** Controller Alive */
+            /**
+             * Controller Alive
+             * @default false
+             */
             controller_alive: boolean;
-            /** Loop Rate Hz */
+            /**
+             * Loop Rate Hz
+             * @default 0
+             */
             loop_rate_hz: number;
             /** Torque Limit Nm */
             torque_limit_nm: number | null;
-            design_check?: components["schemas"]["DesignCheckOut"] | null;
+            design_check: components["schemas"]["DesignCheckOut"] | null;
         };
         /** ErrorOut */
         ErrorOut: {
@@ -1430,6 +1464,7 @@ export interface components {
         };
         /**
          * GaitTiming
+         * @description Who sets the pace of a variable-impedance session (SET_MODE's `gait_timing`).
          * @enum {string}
          */
         GaitTiming: "trajectory" | "online";
