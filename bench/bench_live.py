@@ -1,44 +1,6 @@
 """Live console in the real browser: latency from a control tick to its point on the chart, hop by
-hop, and the 3D knee view's update rate, on the whole system.
-
-A real `genu sim`, `genu controller` (over python-can-remote on loopback) and `genu serve` (with its
-3D view) run as processes, as in `genu demo`; headless Debian chromium (playwright) shows the live
-session screen. Every sample carries the controller's `unix_time_s`, taken at its tick; every
-figure is a time on this machine's wall clock minus that. The hops of the chart's path:
-
-1. the link: the bench subscribes to the controller's telemetry itself and notes when each sample
-   arrives (the controller's batching plus ZeroMQ; this subscriber shares its process with the
-   browser's driver, so its tail is longer than the backend's own);
-2. the backend: each /api/live message names when its newest sample reached the backend's telemetry
-   hub (`received_unix_s`) and when the message was sent (`sent_unix_s`);
-3. the page: an init script notes when each message arrives on the page's socket;
-4. the chart: a MutationObserver on the knee-angle chart notes each draw (the chart sets
-   `data-frames` right after uPlot drew the frame; the observer runs before any other task, so
-   every sample that arrived before it is on the canvas).
-
-Page times are performance.timeOrigin + performance.now(); the page clock's offset from the host
-clock is measured NTP-style (many page clock reads, each between two host clock reads; the one with
-the shortest round trip is kept, before and after the window) and removed.
-
-The 3D view is counted twice. On the wire: the bench connects its own viser client (it decodes the
-messages but renders nothing) and counts the distinct poses the server sent per second, with their
-latency. In the browser: in the view's frame, the distinct samples its read-out showed per second
-(the read-out is updated in the same atomic batch as the pose, and viser's client applies a batch at
-its next 3D frame). Headless chromium here renders WebGL in software on a shared 2-core machine, so
-the browser's 3D rate is a floor set by this machine's frame rate; the wire rate beside it is what
-the server delivers.
-
-Targets (issue 8): tick to chart point p95 <= 50 ms; charts at >= 30 frames per second; the 3D
-view at >= 30 Hz from the newest sample. The live screen is measured twice in one run: with the 3D
-view, as a therapist first sees it, then with it hidden by the screen's own "Hide the 3D view"
-button (its page unloaded; the backend's 3D server keeps running and, with no client, poses
-nothing). The condition says which, and names the page's WebGL renderer: where it is drawn in
-software, the difference is what the 3D view's rendering takes from the charts. Each window also
-reports the CPU per second of every process it involves (the simulated EPOS, controller, backend,
-this bench process, chromium's processes by type): on a 2-core machine 2000 ms/s is all there is.
-A window lasts at least the seconds asked, and on until the charts and the 3D view's read-out drew
-once each (at most `MAX_WINDOW_EXTENSION_S` more; a screen that draws nothing is an error), so that
-a short run on a loaded machine still has a sample for every figure.
+hop, and the 3D knee view's update rate, on the whole system (`genu sim`, `genu controller`,
+`genu serve` and headless chromium). What each figure measures and how: docs/bench-live.md.
 """
 
 from __future__ import annotations

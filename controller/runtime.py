@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import logging
 import math
-import threading
 import time
 from collections.abc import Callable
 from typing import Any, Protocol
@@ -95,11 +94,7 @@ _TARGET_STATE: dict[DriveAction, DriveState] = {
 }
 
 
-#: How long a stop recorded by `emergency_stop` (the link's estop callback) waits for the link to hand
-#: the same stop to the command handler, which then does not record it again: the link does so in
-#: the same poll (command socket) or the next tick (estop socket).
-# The tick's records, built without the frozen dataclasses' per-field setattr (records.builder):
-# the 25-field sample cost about 7 us a tick through its generated __init__.
+# The tick's records, built without the frozen dataclasses' per-field setattr (records.builder).
 _make_sample = builder(TelemetrySample)
 _make_command = builder(DriveCommand)
 
@@ -153,7 +148,6 @@ class ControllerRuntime:
         self.last_bus_io_s = 0.0
         #: Time the last tick spent after its SYNC went out (procedures' bookkeeping, telemetry), s.
         self.last_after_sync_s = 0.0
-        self._lock = threading.Lock()
         #: Motion commands only inside a session the backend opened (controller/session_gate.py).
         self.sessions = SessionGate()
         #: What the controller drives, read from the drive at boot (controller/device/identity.py).

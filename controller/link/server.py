@@ -1,27 +1,8 @@
 """Controller side of the link: command RPC, emergency stop and telemetry, kept off the tick.
 
-The loop thread only touches two queues. A link thread (`LinkWorker`, "genu-link") owns the command
-and telemetry sockets: it receives and parses commands, answers malformed ones and REPLAY requests
-itself, and queues the others for the tick; it sends the replies the tick queued, and packs, keeps
-(ring buffer) and sends the telemetry batches the tick handed over. `LinkServer.poll(handler)` is
-called once per tick and never blocks: it first handles every emergency stop that arrived, then at
-most `max_commands_per_poll` queued commands; nothing raises out of it. An idle poll is two empty
-checks, where reading the command socket's state cost about 20 us of the tick (bench/bench_loop.py),
-and `publish` appends a sample where packing and sending it cost about 15 us.
-
-The emergency stop has its own socket, owned by a small background thread (`EstopListener`) so
-that it works even while the tick is busy or stuck: the thread sets a thread-safe flag, calls the
-registered `on_estop` callback at once (meant to command the drive's quick stop directly, e.g. the
-CiA 402 quick-stop controlword), acknowledges, and queues the stop for the next `poll()`, which
-passes it to the handler before any command so the controller's state machine records the fault.
-Any message on that socket stops the device, readable or not: an unreadable stop request is still a
-stop request. An ESTOP on the command socket is applied the same way by the link thread as soon as
-it is read, then queued ahead of the other commands.
-
-Thread-safety: `poll`, `publish` and `flush` belong to the loop thread (one producer); `close` to
-the thread that owns the server. `estop_requested`, `estop_reason`, `trigger_estop` and `on_estop`
-may be used from any thread; the `on_estop` callback runs in the estop or link thread (or in the
-caller of `trigger_estop`) and must therefore itself be thread-safe (python-can's `Bus.send` is).
+A link thread (`LinkWorker`) owns the command and telemetry sockets, an estop thread
+(`EstopListener`) the emergency-stop socket; the tick only calls `LinkServer.poll`, which never
+blocks, and `publish`. Threads, ordering and what each may call: docs/architecture.md, "The link".
 """
 
 from __future__ import annotations
