@@ -7,13 +7,14 @@ import itertools
 import json
 import math
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
 
 from backend.app import create_app
+from backend.limits import LimitsOut, patient_limits
 from backend.settings import BackendSettings
 from controller import commands
 from controller.contract.errors import CommandRejected, ConfigurationError
@@ -50,14 +51,19 @@ def _bounds(prop: dict[str, Any]) -> dict[str, Any]:
 
 
 @pytest.fixture(scope="module")
-def schemas() -> dict[str, dict[str, Any]]:
+def backend() -> Iterator[tuple[dict[str, dict[str, Any]], LimitsOut]]:
     with tempfile.TemporaryDirectory() as tmp:
         app = create_app(BackendSettings(db_path=Path(tmp) / "schema.sqlite"))
         try:
-            found: dict[str, dict[str, Any]] = app.openapi()["components"]["schemas"]
+            # No controller: GET /api/limits serves the configuration's defaults.
+            yield app.openapi()["components"]["schemas"], patient_limits(app.state.services)
         finally:
             app.state.services.store.close()
-    return found
+
+
+@pytest.fixture(scope="module")
+def schemas(backend: tuple[dict[str, dict[str, Any]], LimitsOut]) -> dict[str, dict[str, Any]]:
+    return backend[0]
 
 
 @pytest.fixture(scope="module")
@@ -99,6 +105,16 @@ def test_the_schedule_and_the_knee_range_follow_the_contract(schemas: dict[str, 
 
 
 IMPEDANCE = {"stiffness_nm_per_rad": 10.0, "damping_nm_s_per_rad": 0.0}
+
+
+def test_the_patient_forms_limits_lie_inside_the_contract(
+    backend: tuple[dict[str, dict[str, Any]], LimitsOut],
+) -> None:
+    served = backend[1]
+    assert served.source == "defaults"
+    assert LIMITS.torque_limit_nm.holds(served.torque_limit_max_nm)
+    assert LIMITS.knee_angle_rad.holds(math.radians(served.knee_min_deg))
+    assert LIMITS.knee_angle_rad.holds(math.radians(served.knee_max_deg))
 
 
 def _phase(**change: float) -> dict[str, Any]:
