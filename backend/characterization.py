@@ -27,7 +27,6 @@ from controller.contract.motion import ImposedMotion, motion_from_wire
 router = APIRouter(tags=["characterization"])
 
 
-
 def _imposed_motion(wire: object, pending: str) -> ImposedMotion:
     """The motion the controller asks for (STATUS characterization.fixture_motion), re-checked."""
     try:
