@@ -21,14 +21,13 @@ from __future__ import annotations
 
 import logging
 import math
-import threading
 import time
 from collections.abc import Callable
 from typing import Any, Protocol
 
 from controller import commands
-from controller.control.chain import ControlChain, GaitTiming, TickOutput
-from controller.control.records import builder
+from controller.contract.enums import CharacterizationTest, GaitTiming
+from controller.control.chain import ControlChain, TickOutput
 from controller.control.schedule import StiffnessSchedule
 from controller.control.torque import TorqueController, make_torque_controller
 from controller.device.bus_log import SessionBusLog
@@ -38,7 +37,6 @@ from controller.errors import CommandRejected, GenuError
 from controller.identify.calibration_store import save_calibration
 from controller.identify.controller_calibration import CalibrationProcedure, ControllerCalibration
 from controller.identify.controller_characterization import (
-    CharacterizationTest,
     ControllerCharacterization,
     parse_request,
     store_result,
@@ -48,6 +46,7 @@ from controller.identify.spring_calibration import SpringCalibrationSpec
 from controller.link.messages import CommandKind, Reply, TelemetrySample
 from controller.loop.deadline import TickStart
 from controller.modes import ControlMode, TorqueControllerKind
+from controller.records import builder
 from controller.safety.design_gate import DesignGate, LoopModel
 from controller.safety.limits import SafetyLimits
 from controller.safety.states import MOVING_STATES, DriveAction
@@ -96,11 +95,7 @@ _TARGET_STATE: dict[DriveAction, DriveState] = {
 }
 
 
-#: How long a stop recorded by `emergency_stop` (the link's estop callback) waits for the link to hand
-#: the same stop to the command handler, which then does not record it again: the link does so in
-#: the same poll (command socket) or the next tick (estop socket).
-# The tick's records, built without the frozen dataclasses' per-field setattr (records.builder):
-# the 25-field sample cost about 7 us a tick through its generated __init__.
+# The tick's records, built without the frozen dataclasses' per-field setattr (records.builder).
 _make_sample = builder(TelemetrySample)
 _make_command = builder(DriveCommand)
 
@@ -155,7 +150,6 @@ class ControllerRuntime:
         self.last_bus_io_s = 0.0
         #: Time the last tick spent after its SYNC went out (procedures' bookkeeping, telemetry), s.
         self.last_after_sync_s = 0.0
-        self._lock = threading.Lock()
         #: Motion commands only inside a session the backend opened (controller/session_gate.py).
         self.sessions = SessionGate()
         #: The CAN log of each session (GENU_BUS_LOG_DIR; set by controller/app.py), or None.

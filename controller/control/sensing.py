@@ -1,7 +1,7 @@
 """Per-tick torque and knee-state estimate from the drive's encoders (CEP 2015 sec. 3.1, 4.1).
 
-The drive layer hands over the encoder angles in rad (controller/device/drive_units.py, with the
-resolutions of controller/orthosis.py); the calibration's offsets are encoder counts (as the
+The drive layer hands over the encoder angles in rad (controller/control/drive_units.py, with the
+resolutions of controller/contract/orthosis.py); the calibration's offsets are encoder counts (as the
 calibration found them) and are turned into angles by the same conversion.
 theta_m = motor angle - motor offset, theta_ww = theta_m / N + output offset angle,
 theta_l = knee encoder angle; deflection = theta_ww - theta_l (the calibration's pair of
@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 from mypy_extensions import mypyc_attr
 
+from controller.control.drive_units import UNITS, DriveMeasurement, DriveUnits
 from controller.control.filters import Biquad
 from controller.control.published import (
     BACKLASH_BLEND_DEFLECTION_RAD,
@@ -31,9 +32,8 @@ from controller.control.published import (
     TORQUE_FILTER_CUTOFF_HZ,
     spring,
 )
-from controller.control.records import builder
-from controller.device.drive_units import UNITS, DriveMeasurement, DriveUnits
 from controller.errors import CalibrationError, ConfigurationError
+from controller.records import builder
 
 
 @dataclass(frozen=True, slots=True)

@@ -8,9 +8,18 @@ it talks to.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import StrEnum
 from typing import Protocol
 
 from mypy_extensions import mypyc_attr
+
+
+class RigDrive(StrEnum):
+    """What drives the motor this tick (a procedure on the running controller or the lockstep rig)."""
+
+    OFF = "off"  # power stage off
+    CHAIN = "chain"  # the chain's torque controller sets the motor velocity
+    VELOCITY = "velocity"  # a direct motor velocity set-point
 
 
 # A Python class even when compiled: built every tick by records.builder (faster than a native one).

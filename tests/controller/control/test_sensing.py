@@ -3,9 +3,9 @@ import math
 import numpy as np
 import pytest
 
+from controller.control.drive_units import UNITS, DriveMeasurement
 from controller.control.sensing import SpringCalibration, TorqueSensing
 from controller.device.drive_io import DriveFeedback
-from controller.device.drive_units import UNITS, DriveMeasurement
 from controller.errors import CalibrationError, ConfigurationError
 
 

@@ -1,4 +1,4 @@
-"""The drive layer's SI view (controller/device/drive_units.py) of what each drive reports."""
+"""The drive layer's SI view (controller/control/drive_units.py) of what each drive reports."""
 
 from __future__ import annotations
 
@@ -7,13 +7,13 @@ from typing import Any
 
 import pytest
 
+from controller.contract.orthosis import OrthosisDescription
+from controller.control.drive_units import UNITS, DriveUnits
 from controller.device.cia402 import DriveState
 from controller.device.drive_io import DriveCommand, DriveFeedback
-from controller.device.drive_units import UNITS, DriveUnits
 from controller.device.epos_master import EposMaster
 from controller.device.sim_node import SimulatedEpos
 from controller.errors import ConfigurationError
-from controller.orthosis import OrthosisDescription
 
 
 def _run(master: EposMaster, sim: SimulatedEpos, clock: Any, rpm: int, ticks: int) -> DriveFeedback:

@@ -2,7 +2,7 @@
 
 The EPOS master (either drive profile) and the lockstep path hand the control chain a
 `DriveMeasurement` built here from the raw TPDO set (`DriveFeedback`), with the encoder resolutions
-taken from the one description of the orthosis (controller/orthosis.py). Both profiles report
+taken from the one description of the orthosis (controller/contract/orthosis.py). Both profiles report
 0x606C in rpm at the motor shaft and the master gives the current in mA whatever the drive counts
 it in (drive_profile.py), so one conversion serves both.
 
@@ -14,10 +14,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-from controller.control.records import builder
-from controller.device.drive_io import DriveFeedback
-from controller.orthosis import ORTHOSIS, OrthosisDescription
+from controller.contract.orthosis import ORTHOSIS, OrthosisDescription
+from controller.records import builder
+
+if TYPE_CHECKING:  # the raw set only types the conversion: no import of device/ at run time
+    from controller.device.drive_io import DriveFeedback
 
 _TWO_PI = 2.0 * math.pi
 RAD_PER_S_PER_RPM = _TWO_PI / 60.0
