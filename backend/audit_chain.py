@@ -1,7 +1,8 @@
 """Append-only, hash-chained audit log.
 
-Each record holds ids and an action only (never health data). Its hash is
-SHA-256(previous hash + canonical JSON of the record), so changing, inserting or deleting any record
+Each record holds ids and an action, and for a controller command its arguments (`detail`: numbers
+and enumerations only, never free text, names of patients or secrets; backend/controller_session.py).
+Its hash is SHA-256(previous hash + canonical JSON of the record, `detail` included when present), so changing, inserting or deleting any record
 breaks the chain from there on; `verify_chain` finds the first broken link. Triggers in the schema
 refuse UPDATE and DELETE through SQL; the chain catches edits made around them, and the anchor
 outside the database (backend/audit_anchor.py) a cut-off end or a chain rewritten from some record on.
@@ -40,6 +41,7 @@ def append(
     action: str,
     target_type: str,
     target_id: int | None,
+    detail: dict[str, Any] | None = None,
 ) -> str:
     """Add one record inside the caller's transaction; returns its hash."""
     last = list(db.query("SELECT id, sha256 FROM audit_log ORDER BY id DESC LIMIT 1"))
@@ -53,12 +55,16 @@ def append(
         "target_type": target_type,
         "target_id": target_id,
     }
+    detail_json = None
+    if detail is not None:
+        record["detail"] = detail
+        detail_json = canonical_json(detail)
     digest = record_sha256(prev, record)
     db.execute(
         "INSERT INTO audit_log (id, at_unix_s, account_id, action, target_type, target_id,"
-        " prev_sha256, sha256)"
-        " VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
-        [next_id, at_unix_s, account_id, action, target_type, target_id, prev, digest],
+        " prev_sha256, sha256, detail_json)"
+        " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+        [next_id, at_unix_s, account_id, action, target_type, target_id, prev, digest, detail_json],
     )
     return digest
 
@@ -111,6 +117,8 @@ def _verify_links(db: sqlite_utils.Database) -> AuditVerdict:
         if row["id"] != expected_id:
             return AuditVerdict(count, False, row["id"], f"record {expected_id} is missing")
         record = {k: row[k] for k in ("id", "at_unix_s", "account_id", "action", "target_type", "target_id")}
+        if row.get("detail_json") is not None:
+            record["detail"] = json.loads(row["detail_json"])
         if row["prev_sha256"] != prev:
             return AuditVerdict(count, False, row["id"], "previous-hash link broken")
         if record_sha256(prev, record) != row["sha256"]:

@@ -89,6 +89,7 @@ class Services:
         action: str,
         target_type: str,
         target_id: int | None,
+        detail: dict[str, Any] | None = None,
     ) -> None:
         audit_chain.append(
             db,
@@ -97,6 +98,7 @@ class Services:
             action=action,
             target_type=target_type,
             target_id=target_id,
+            detail=detail,
         )
 
     def audit_now(self, user: User | None, action: str, target_type: str, target_id: int | None) -> None:

@@ -5,13 +5,17 @@ The controller accepts motion commands only inside a session the backend opened 
 (controller/session_gate.py). A therapy session opens `session-<id>`; the device screen's actions
 outside one (enable, reset a fault, calibrate, characterization tests) run in the `device` session,
 which a therapy session's start replaces. Every command but the periodic ones (STATUS, HEARTBEAT,
-REPLAY), accepted or refused, goes into the audit log (who, which command, the answer) and, during a
-therapy session, into its record as a `command` event with the arguments and the controller's answer.
+REPLAY), accepted or refused, goes into the audit log (who, which command, its arguments, the answer)
+and, during a therapy session, into its record as a `command` event with the arguments and the
+controller's answer. The audit log keeps of the arguments only numbers, booleans and the values of
+known enumeration fields (`audit_arguments`): never free text (a stop's reason), names or secrets.
 """
 
 from __future__ import annotations
 
 import json
+import math
+import re
 from collections.abc import Mapping
 from typing import Any
 
@@ -25,6 +29,45 @@ from controller.modes import DeviceKind
 DEVICE_SESSION = "device"
 #: Sent too often to be worth a record: polling, liveness and gap filling.
 _UNRECORDED = frozenset({CommandKind.STATUS, CommandKind.HEARTBEAT, CommandKind.REPLAY})
+
+
+#: Argument fields whose string values are enumerations or ids, kept in the audit log; any other
+#: string (free text such as an emergency stop's reason) is left out.
+_AUDITED_STRINGS = frozenset(
+    {"mode", "kind", "procedure", "gait_timing", "session", "account", "test", "source", "phase", "controller"}
+)
+#: Fields never audited, whatever their value: credentials and keys.
+_SECRET = re.compile(r"pass|secret|token|key|credential|csrf|cookie", re.IGNORECASE)
+#: Longest refusal reason kept (the controller's own words: the field and its limit).
+_REASON_MAX = 200
+#: Longest string kept (enumeration values and session names are short).
+_AUDIT_STRING_MAX = 64
+
+
+def audit_arguments(args: Mapping[str, Any]) -> dict[str, Any]:
+    """The part of a command's arguments the audit log keeps (see the module docstring)."""
+    kept: dict[str, Any] = {}
+    for key, value in args.items():
+        key = str(key)
+        if _SECRET.search(key):
+            continue
+        if isinstance(value, bool):
+            kept[key] = value
+        elif isinstance(value, int | float):
+            if math.isfinite(value):
+                kept[key] = value
+        elif isinstance(value, str):
+            if key in _AUDITED_STRINGS and len(value) <= _AUDIT_STRING_MAX:
+                kept[key] = value
+        elif isinstance(value, Mapping):
+            nested = audit_arguments(value)
+            if nested:
+                kept[key] = nested
+        elif isinstance(value, list | tuple):
+            numbers = [v for v in value if isinstance(v, int | float) and not isinstance(v, bool)]
+            if numbers and len(numbers) == len(value) and all(math.isfinite(v) for v in numbers):
+                kept[key] = list(numbers)
+    return kept
 
 
 def therapy_session_name(session_id: int) -> str:
@@ -65,6 +108,8 @@ def record_command(
             f"controller.{kind.value}.{answer}",
             "session" if session_id is not None else "device",
             session_id,
+            detail={"args": audit_arguments(args or {})}
+            | ({} if reply.ok else {"reason": reply.reason[:_REASON_MAX]}),
         )
 
 

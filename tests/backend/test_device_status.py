@@ -4,9 +4,13 @@ the simulated one, never during another user's session); every command in the re
 
 from __future__ import annotations
 
+import json
+
 import pytest
 
+from backend.audit_chain import verify_chain
 from backend.context import Role
+from backend.controller_session import audit_arguments
 from controller.link.messages import CommandKind
 from tests.backend.conftest import Env
 
@@ -127,6 +131,33 @@ def test_every_command_of_a_session_is_in_its_record_and_the_audit_log(env: Env)
     ]
     assert "controller.set_limits.accepted" in actions and "controller.enable.refused" in actions
     assert "controller.close_session.accepted" in actions
+    # The audit log holds the arguments too (numbers and enumerations), and the refusal's reason.
+    audited = {
+        r["action"]: json.loads(r["detail_json"])
+        for r in env.svc.store.query_all(
+            "SELECT action, detail_json FROM audit_log WHERE target_type = 'session' AND target_id = ?"
+            " AND action LIKE 'controller.%'",
+            (sid,),
+        )
+    }
+    assert audited["controller.set_limits.accepted"]["args"]["torque_limit_nm"] == patient["torque_limit_nm"]
+    assert audited["controller.set_mode.accepted"]["args"]["mode"] == "transparent"
+    assert audited["controller.enable.refused"]["reason"] == "the drive is in fault: reset the fault first"
+    with env.svc.store.read() as db:
+        assert verify_chain(db).ok
+
+
+def test_the_audit_log_keeps_numbers_and_enumerations_of_arguments_never_free_text_or_secrets() -> None:
+    args = {
+        "reason": "Mrs Example's knee hurt", "mode": "fixed_impedance", "stiffness_nm_per_rad": 15.0,
+        "signal": {"kind": "sine", "amplitude_nm": 6.0, "label": "free text"}, "session": "session-4",
+        "account": "clin", "api_key": 12345, "password": "hunter2", "csrf_token": "x", "nan": float("nan"),
+        "enabled": True, "phases": [0.1, 0.2],
+    }  # fmt: skip
+    assert audit_arguments(args) == {
+        "mode": "fixed_impedance", "stiffness_nm_per_rad": 15.0, "signal": {"kind": "sine", "amplitude_nm": 6.0},
+        "session": "session-4", "account": "clin", "enabled": True, "phases": [0.1, 0.2],
+    }  # fmt: skip
 
 
 def test_without_a_controller_nothing_is_claimed(env: Env) -> None:
