@@ -202,6 +202,11 @@ class SimStatus:
     #: The simulator's wall clock (time.time()) when it read this status: an observer in another
     #: process times the drive by it, not by when the reply reached it (late on a loaded machine).
     unix_time_s: float = 0.0
+    #: Ground truth of the physics, for observers that must not trust the controller (the stop
+    #: reactions bench): the spring's torque on the knee and the knee angle; NaN if the physics
+    #: has no spring or leg.
+    spring_torque_nm: float = math.nan
+    knee_angle_rad: float = math.nan
 
     def as_dict(self) -> dict[str, Any]:
         return {name: getattr(self, name) for name in self.__slots__}
@@ -225,6 +230,7 @@ class SimulatedEpos:
         seed: int = 0,
         torque_sensor_node_id: int = 0,
         profile: DriveProfile = EPOS24,
+        present_as_real_drive: bool = False,
     ) -> None:
         if not 1 <= node_id <= 127:
             raise ConfigurationError(f"node_id={node_id} must lie in 1..127")
@@ -243,7 +249,13 @@ class SimulatedEpos:
         # canopen's own annotations are partial; the node is used through its documented API only.
         self.profile = profile
         self._node: Any = cast(Any, canopen.LocalNode(node_id, str(profile.eds_path())))
-        mark_simulated(self._node)  # says on the bus that it is the simulator (identity.py)
+        if present_as_real_drive:
+            # Test-only (`genu sim --test-only-present-as-real-drive`): the node keeps the identity of
+            # its EDS (maxon's vendor id, "EPOS", serial 0), as a real drive answers, so that tests can
+            # show what the backend refuses on a real device (docs/safety.md, "The device says what it is").
+            logger.warning("this simulated drive presents itself as a real drive (test-only)")
+        else:
+            mark_simulated(self._node)  # says on the bus that it is the simulator (identity.py)
         self.network.add_node(self._node)
         # NMT and heartbeat run on the simulated clock here, not on canopen's wall-clock threads.
         self.network.unsubscribe(0, self._node.nmt.on_command)
@@ -480,6 +492,12 @@ class SimulatedEpos:
                 sim_time_s=self._sim_time_s,
                 unix_time_s=time.time(),
                 patient_behaviour=self._patient_behaviour(),
+                spring_torque_nm=(
+                    float(self._physics.true_spring_torque_nm)
+                    if isinstance(self._physics, TorqueTruthPhysics)
+                    else math.nan
+                ),
+                knee_angle_rad=float(getattr(self._physics, "true_knee_angle_rad", math.nan)),
             )
 
     def _patient_behaviour(self) -> str:

@@ -191,6 +191,11 @@ def main(argv: Sequence[str]) -> int:
         help="simulated patient at start (needs a physics with a patient); default the physics' own",
     )
     parser.add_argument("--seed", type=int, default=0, help="seed of the fault injection randomness")
+    parser.add_argument(
+        "--test-only-present-as-real-drive",
+        action="store_true",
+        help="tests only: answer with the EDS identity a real drive has, not the simulator's own",
+    )
     args = parser.parse_args(list(argv))
     overrides = {
         key: value
@@ -222,7 +227,10 @@ def main(argv: Sequence[str]) -> int:
     previous_term = signal.signal(signal.SIGTERM, on_signal)
     try:
         behaviour = None if args.behaviour is None else PatientBehaviour(args.behaviour)
-        return _run(settings, endpoint, physics, args.seed, stop, behaviour)
+        return _run(
+            settings, endpoint, physics, args.seed, stop, behaviour,
+            present_as_real_drive=args.test_only_present_as_real_drive,
+        )  # fmt: skip
     finally:
         signal.signal(signal.SIGINT, previous_int)
         signal.signal(signal.SIGTERM, previous_term)
@@ -236,6 +244,8 @@ def _run(
     seed: int,
     stop: threading.Event,
     behaviour: PatientBehaviour | None,
+    *,
+    present_as_real_drive: bool = False,
 ) -> int:
     try:
         server = RemoteServer(settings.host, settings.port, interface="virtual", channel=settings.channel)
@@ -263,6 +273,7 @@ def _run(
             seed=seed,
             torque_sensor_node_id=settings.torque_sensor_node_id,
             profile=drive_profile(load(DriveSettings).drive),  # GENU_DRIVE
+            present_as_real_drive=present_as_real_drive,
         )
         if behaviour is not None:
             try:

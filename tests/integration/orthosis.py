@@ -155,6 +155,7 @@ def running_orthosis(
     rate_hz: float = 200.0,
     behaviour: PatientBehaviour = PatientBehaviour.HELD,
     extra_env: dict[str, str] | None = None,
+    sim_args: tuple[str, ...] = (),
 ) -> Iterator[Orthosis]:
     sim_port, control_port, *link_ports = free_ports(5)
     control = f"tcp://127.0.0.1:{control_port}"
@@ -174,7 +175,7 @@ def running_orthosis(
     tmp.mkdir(parents=True, exist_ok=True)
     sim_proc = start_sim(
         log_path=tmp / "sim.log", port=sim_port, control_port=control_port,
-        args=("--behaviour", behaviour.value), env=env,
+        args=("--behaviour", behaviour.value, *sim_args), env=env,
     ).proc  # fmt: skip
     ctl_log = (tmp / "controller.log").open("wb")
     controller_proc: subprocess.Popen[bytes] | None = None
