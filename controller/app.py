@@ -13,7 +13,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from types import FrameType
 
@@ -32,6 +32,7 @@ from controller.loop.deadline import DeadlineLoop
 from controller.loop.realtime import RealtimeOptions
 from controller.runtime import ControllerRuntime
 from controller.safety.drive_protection import drive_protection_parameters
+from controller.safety.faults import REACTIONS, FaultCode, FaultReaction
 from controller.safety.limits import SafetyLimits
 from controller.safety.supervisor import SafetySupervisor
 from controller.settings import CanSettings, ControllerSettings, DriveSettings, load
@@ -93,6 +94,7 @@ def build_runtime(
     calibration: LoadedCalibration,
     *,
     reference_torque: Callable[[], float] | None = None,
+    reactions: Mapping[FaultCode, FaultReaction] = REACTIONS,
 ) -> ControllerRuntime:
     dt_s = 1.0 / settings.loop_rate_hz
     # Without a stored calibration the torque estimate uses the published stiffness of the fitted
@@ -102,7 +104,7 @@ def build_runtime(
         TorqueSensing(spring_cal, settings.loop_rate_hz),
         make_torque_controller(settings.torque_controller, dt_s, spring_number=settings.spring),
     )
-    supervisor = SafetySupervisor(SafetyLimits.from_settings(settings))
+    supervisor = SafetySupervisor(SafetyLimits.from_settings(settings), reactions=reactions)
     return ControllerRuntime(
         settings,
         master,
@@ -163,7 +165,11 @@ def open_torque_sensor(settings: ControllerSettings, master: EposMaster) -> Call
     return sensor.torque_nm
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+def main(
+    argv: Sequence[str] | None = None, *, reactions: Mapping[FaultCode, FaultReaction] = REACTIONS
+) -> int:
+    """`genu controller`. `reactions` is the fault reaction table: the chosen one (faults.REACTIONS)
+    unless a bench measures another (bench/stop_reaction_controller.py); no setting changes it."""
     parser = argparse.ArgumentParser(prog="genu controller", description=__doc__.splitlines()[0])
     parser.add_argument("--boot-attempts", type=int, default=30)
     parser.add_argument("--log-level", default="INFO")
@@ -202,7 +208,12 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     link = LinkServer.from_settings(settings)
     runtime = build_runtime(
-        settings, master, link, calibration, reference_torque=open_torque_sensor(settings, master)
+        settings,
+        master,
+        link,
+        calibration,
+        reference_torque=open_torque_sensor(settings, master),
+        reactions=reactions,
     )
     runtime.identity = identity.as_status()
     link.on_estop = runtime.emergency_stop

@@ -48,6 +48,7 @@ from controller.link.messages import CommandKind, Reply, TelemetrySample
 from controller.loop.deadline import TickStart
 from controller.modes import ControlMode, TorqueControllerKind
 from controller.safety.design_gate import DesignGate, LoopModel
+from controller.safety.faults import FaultCode, FaultReaction
 from controller.safety.limits import SafetyLimits
 from controller.safety.states import MOVING_STATES, DriveAction
 from controller.safety.supervisor import SafetyInputs, SafetyOutput, SafetySupervisor
@@ -434,6 +435,8 @@ class ControllerRuntime:
         to the command handler as ESTOP marked `applied`: one press, one fault record, one log line.
         """
         self.supervisor.emergency_stop(reason)
+        if self.supervisor.reaction(FaultCode.EMERGENCY_STOP) is not FaultReaction.QUICK_STOP:
+            return  # a compliant stop needs the torque loop: the next tick applies it
         try:
             self.drive.quick_stop_now()
         except GenuError as exc:  # the loop still sends quick stop on its next tick

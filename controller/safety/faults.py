@@ -1,9 +1,13 @@
 """Fault codes, their reactions and the record kept of each fault.
 
-Two reactions exist. A protective stop ramps the torque to zero through the control loop and then
-holds or frees the knee (the safe state of the exercise); it needs trustworthy sensors, so it is used
-for faults where the torque estimate is still valid. A quick stop commands the drive's own quick stop
-(CiA 402) and is used whenever the sensors, the drive or the loop itself can no longer be trusted.
+Four reactions exist (docs/safety.md, "The safe state of a stop, measured", says which fault takes
+which and why). A protective stop ramps the torque to zero through the control loop and then holds or
+frees the knee (the safe state of the exercise). A compliant stop sets the allowed torque to zero at
+once and keeps the torque loop regulating zero interaction torque: the device lets the leg go where
+it goes. Both need trustworthy sensors, so they are used for faults where the torque estimate is still
+valid. A quick stop commands the drive's own quick stop (CiA 402: decelerate, then disable) and a
+power-off disables the power stage at once; they are left for faults where the sensors, the drive or
+the loop itself can no longer be trusted.
 """
 
 from __future__ import annotations
@@ -15,6 +19,8 @@ from enum import StrEnum
 class FaultReaction(StrEnum):
     PROTECTIVE_STOP = "protective_stop"  # torque ramp to zero, then the mode's safe state
     QUICK_STOP = "quick_stop"  # the drive's quick stop (controlword), at once
+    COMPLIANT_STOP = "compliant_stop"  # allowed torque zero at once, the torque loop keeps the knee free
+    POWER_OFF = "power_off"  # power stage off at once (current to zero), no deceleration ramp
 
 
 class FaultCode(StrEnum):
@@ -52,13 +58,18 @@ class FaultCode(StrEnum):
 
 _P = FaultReaction.PROTECTIVE_STOP
 _Q = FaultReaction.QUICK_STOP
+_C = FaultReaction.COMPLIANT_STOP
 
-#: Reaction per fault. Protective only where the torque estimate and the loop remain trustworthy.
+#: Reaction per fault (docs/safety.md, "The safe state of a stop, measured"). A compliant stop
+#: wherever the torque estimate and the loop remain trustworthy: the device stops pushing at once and
+#: keeps regulating zero interaction torque, so a leg that keeps moving (walking, a spasm, a push) is
+#: not held against a loaded spring; the quick stop where the sensors, the drive or the loop cannot be
+#: trusted (a torque loop on them could push).
 REACTIONS: dict[FaultCode, FaultReaction] = {
-    FaultCode.TORQUE_LIMIT: _P,
-    FaultCode.KNEE_OUT_OF_PATIENT_RANGE: _P,
+    FaultCode.TORQUE_LIMIT: _C,
+    FaultCode.KNEE_OUT_OF_PATIENT_RANGE: _C,
     FaultCode.KNEE_OUT_OF_DEVICE_RANGE: _Q,  # the mechanism cannot be there: angle sensing is wrong
-    FaultCode.KNEE_VELOCITY_LIMIT: _P,
+    FaultCode.KNEE_VELOCITY_LIMIT: _C,
     FaultCode.DEFLECTION_IMPLAUSIBLE: _Q,  # broken spring or encoder: no torque estimate left
     # The encoders still agree with each other, so the torque loop can ramp the (estimated) torque
     # down; with a broken spring that only recentres the deflection, which moves nothing.
@@ -73,10 +84,12 @@ REACTIONS: dict[FaultCode, FaultReaction] = {
     FaultCode.DRIVE_EMCY: _Q,
     FaultCode.DRIVE_NOT_VERIFIED: _Q,
     FaultCode.CALIBRATION_LOST: _Q,
-    FaultCode.CONSOLE_LOST: _P,
-    FaultCode.BACKEND_LOST: _P,
+    FaultCode.CONSOLE_LOST: _C,
+    FaultCode.BACKEND_LOST: _C,
     FaultCode.NON_FINITE: _Q,
-    FaultCode.EMERGENCY_STOP: _Q,
+    # The clinician's stop: the device stops pushing at once and the gear is not locked under a leg
+    # that keeps moving (a walking patient loads a held spring beyond the design torque).
+    FaultCode.EMERGENCY_STOP: _C,
 }
 
 _TEMPLATES: dict[FaultCode, str] = {
@@ -162,10 +175,12 @@ class FaultRecord:
         t_s: float,
         values: tuple[tuple[str, float], ...] = (),
         detail: str = "",
+        reaction: FaultReaction | None = None,
     ) -> FaultRecord:
-        """Build the record and its message from the code's template and the values."""
+        """Build the record and its message from the code's template and the values; the reaction is
+        the code's own unless the supervisor was given another table."""
         message = code.template.format(detail=detail, **dict(values))
-        return cls(code=code, reaction=code.reaction, t_s=t_s, message=message, values=values)
+        return cls(code=code, reaction=reaction or code.reaction, t_s=t_s, message=message, values=values)
 
     def value(self, name: str) -> float:
         """The recorded value called `name` (KeyError if absent)."""

@@ -28,13 +28,14 @@ import queue
 import threading
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
+from dataclasses import replace
 from typing import NamedTuple
 
 from controller.errors import CommandRejected
 from controller.modes import ControlMode
 from controller.safety.clamps import clamp_motor_velocity, clamp_torque
-from controller.safety.faults import FaultCode, FaultReaction, FaultRecord
+from controller.safety.faults import REACTIONS, FaultCode, FaultReaction, FaultRecord
 from controller.safety.limits import (
     GEAR_RATIO,
     MOTOR_COUNTS_PER_REV,
@@ -159,7 +160,18 @@ class _Trackers:
 class SafetySupervisor:
     """Checks limits and watchdogs once per tick and latches faults; see the module docstring."""
 
-    def __init__(self, limits: SafetyLimits, clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self,
+        limits: SafetyLimits,
+        clock: Callable[[], float] = time.monotonic,
+        reactions: Mapping[FaultCode, FaultReaction] = REACTIONS,
+    ) -> None:
+        """`reactions`: the reaction per fault; the default is the chosen table (faults.REACTIONS),
+        another one is for measuring the alternatives (bench/bench_stop_reactions.py)."""
+        missing = set(FaultCode) - set(reactions)
+        if missing:
+            raise ValueError(f"no reaction for {sorted(c.value for c in missing)}")
+        self._reactions = dict(reactions)
         self._limits = limits
         self._clock = clock
         self._lock = threading.RLock()
@@ -193,6 +205,10 @@ class SafetySupervisor:
     @property
     def limits(self) -> SafetyLimits:
         return self._limits
+
+    def reaction(self, code: FaultCode) -> FaultReaction:
+        """How this supervisor reacts to `code`."""
+        return self._reactions[code]
 
     @property
     def active_fault(self) -> FaultRecord | None:
@@ -276,7 +292,7 @@ class SafetySupervisor:
                 new, self._pending_records = self._pending_records, new
             estops = self._estop_reasons
             if not estops.empty():
-                self._honour_estop(now, new)
+                self._honour_estop(now, new, inputs.mode)
             conditions = self._conditions(inputs, now)
             if not clock_ok:
                 conditions.append((FaultCode.NON_FINITE, (), "the supervisor clock"))
@@ -293,7 +309,7 @@ class SafetySupervisor:
             self._advance(inputs, now)
             # An emergency stop that arrived while this tick ran still wins this tick.
             if not estops.empty():
-                self._honour_estop(now, new)
+                self._honour_estop(now, new, inputs.mode)
             out = self._outputs(inputs, tuple(new) if new else _NO_RECORDS)
             self._last_sent_rpm = out.allowed_motor_velocity_rpm
             return out
@@ -312,7 +328,7 @@ class SafetySupervisor:
 
     # ----- internals ------------------------------------------------------------------------------
 
-    def _honour_estop(self, now: float, new: list[FaultRecord]) -> None:
+    def _honour_estop(self, now: float, new: list[FaultRecord], mode: ControlMode) -> None:
         reasons: list[str] = []
         while True:
             try:
@@ -320,19 +336,40 @@ class SafetySupervisor:
             except queue.Empty:
                 break
         for reason in reasons:
-            self._latch(FaultRecord.create(FaultCode.EMERGENCY_STOP, now, (), reason), None, new)
+            self._latch(FaultRecord.create(FaultCode.EMERGENCY_STOP, now, (), reason), mode, new)
 
     def _latch(self, record: FaultRecord, mode: ControlMode | None, new: list[FaultRecord]) -> None:
+        reaction = self._reactions[record.code]
+        if record.reaction is not reaction:
+            record = replace(record, reaction=reaction)
         new.append(record)
         self._log.append(record)
         self._enable_pending = False
         self._disable_pending = False
         if self._active_fault is None:
             self._active_fault = record
-        if record.reaction is FaultReaction.QUICK_STOP:
+        if reaction is FaultReaction.QUICK_STOP:
             self._state = _QUICK_STOP_STATE
             self._scale = 0.0
             return
+        if reaction is FaultReaction.POWER_OFF:
+            if self._state is not _QUICK_STOP_STATE:  # never weaker than a quick stop under way
+                self._state = _STOPPED_FAULT
+                self._stop_is_fault = True
+                self._stopped_action = _DISABLED
+                self._scale = 0.0
+            return
+        if reaction is FaultReaction.COMPLIANT_STOP:
+            if self._state in (_RAMPING_UP, _ACTIVE, _STOPPING):
+                # Zero torque now; the torque loop keeps running on it (FREE) until the reset.
+                self._state = _STOPPED_FAULT
+                self._stop_is_fault = True
+                self._stopped_action = _RUN
+                self._scale = 0.0
+            elif self._state in (_INHIBITED, _READY):
+                self._state = _STOPPED_FAULT
+                self._stopped_action = _DISABLED
+            return  # already stopped (a fault latched before): that stop stands
         if self._state in (_RAMPING_UP, _ACTIVE):
             self._begin_stop(self._last_now_s)
         if self._state is _STOPPING:

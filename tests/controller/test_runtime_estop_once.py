@@ -41,7 +41,7 @@ def test_each_press_is_recorded_and_logged_once(wired: bool, caplog: pytest.LogC
         assert reply.ok, reply.reason
         _wait_for_records(r, 1)
         assert _estop_records(r) == 1
-        assert r.command(CommandKind.STATUS).data["safety_state"] == "quick_stop"
+        assert r.command(CommandKind.STATUS).data["safety_state"] == "stopped_fault"
         assert r.command(CommandKind.RESET_FAULT).ok
         assert r.client.estop("stop key").ok  # the estop socket: callback now, handler next tick
         _wait_for_records(r, 2)
@@ -63,4 +63,4 @@ def test_a_stop_recorded_long_ago_does_not_hide_a_new_one() -> None:
         assert r.command(CommandKind.ESTOP, {"reason": "same words"}).ok
         _wait_for_records(r, 2)
         assert _estop_records(r) == 2
-        assert r.command(CommandKind.STATUS).data["safety_state"] == "quick_stop"
+        assert r.command(CommandKind.STATUS).data["safety_state"] == "stopped_fault"

@@ -35,7 +35,7 @@ def test_motion_commands_outside_a_session_are_refused_with_the_reason_and_stops
             assert r.command(kind).ok, kind
         assert r.command(CommandKind.ESTOP, {"reason": "test"}).ok
         after = r.command(CommandKind.STATUS).data
-        assert after["safety_state"] == "quick_stop" and after["session"] == ""
+        assert after["safety_state"] == "stopped_fault" and after["session"] == ""
         # Resetting the stop needs a session too; inside one it works.
         assert not r.command(CommandKind.RESET_FAULT).ok
         assert r.command(CommandKind.OPEN_SESSION, {"session": "session-7", "account": "clin"}).ok

@@ -42,7 +42,12 @@ SINGLE_TICK_CASES = [
 
 
 def _expected_state(code: FaultCode) -> SafetyState:
-    return SafetyState.QUICK_STOP if code.reaction is FaultReaction.QUICK_STOP else SafetyState.STOPPING
+    return {
+        FaultReaction.QUICK_STOP: SafetyState.QUICK_STOP,
+        FaultReaction.PROTECTIVE_STOP: SafetyState.STOPPING,
+        FaultReaction.COMPLIANT_STOP: SafetyState.STOPPED_FAULT,
+        FaultReaction.POWER_OFF: SafetyState.STOPPED_FAULT,
+    }[code.reaction]
 
 
 @pytest.mark.parametrize(("code", "bad", "good"), SINGLE_TICK_CASES)
@@ -108,7 +113,7 @@ def test_patient_range_margin(make_bench):
     assert bench.all_faults() == []
     out = bench.tick(knee_angle_rad=1.31)
     assert out.new_faults[0].code is FaultCode.KNEE_OUT_OF_PATIENT_RANGE
-    assert out.state is SafetyState.STOPPING
+    assert out.state is SafetyState.STOPPED_FAULT  # compliant: zero torque at once
     bench2 = make_bench(limits)
     bench2.enable_and_reach_active()
     assert bench2.tick(knee_angle_rad=-0.01).new_faults[0].code is FaultCode.KNEE_OUT_OF_PATIENT_RANGE
@@ -220,9 +225,9 @@ def test_each_onset_is_recorded_once(bench):
     assert bench.all_faults() == [FaultCode.CONSOLE_LOST.value]
 
 
-def test_quick_stop_fault_escalates_a_protective_stop(bench):
+def test_quick_stop_fault_escalates_a_compliant_stop(bench):
     bench.enable_and_reach_active()
-    assert bench.tick(time_since_console_s=5.0).state is SafetyState.STOPPING
+    assert bench.tick(time_since_console_s=5.0).state is SafetyState.STOPPED_FAULT
     out = bench.tick(time_since_console_s=5.0, consecutive_overruns=10)
     assert out.state is SafetyState.QUICK_STOP
     assert out.active_fault is not None and out.active_fault.code is FaultCode.CONSOLE_LOST

@@ -178,7 +178,9 @@ def test_any_sequence_of_inputs_gives_safe_outputs(ticks, commands, warm_up, mak
         assert_output_safe(out, inputs)
         SEEN_STATES.add(out.state)
         if call == "estop":
-            assert out.state is SafetyState.QUICK_STOP
+            # A compliant stop, or the quick stop of a fault latched before it.
+            assert out.state in (SafetyState.STOPPED_FAULT, SafetyState.QUICK_STOP)
+            assert out.allowed_torque_nm == 0.0
         late = late_rpm = supervisor.clamp_motor_velocity_command(inputs.motor_velocity_command_rpm)
         assert math.isfinite(late) and abs(late) <= LIMITS.motor_velocity_limit_rpm
         if out.drive_action is not DriveAction.RUN:

@@ -110,7 +110,7 @@ def test_every_fault_has_a_reaction_and_a_readable_template():
         assert code.template
 
 
-def test_sensor_and_bus_faults_quick_stop_and_link_faults_ramp():
+def test_sensor_and_bus_faults_quick_stop_and_the_others_stop_compliantly():
     quick = {
         FaultCode.DEFLECTION_IMPLAUSIBLE,
         FaultCode.MOTOR_ENCODER_FROZEN,
@@ -120,16 +120,18 @@ def test_sensor_and_bus_faults_quick_stop_and_link_faults_ramp():
         FaultCode.DRIVE_EMCY,
         FaultCode.LOOP_OVERRUN,
         FaultCode.NON_FINITE,
-        FaultCode.EMERGENCY_STOP,
     }
-    protective = {
+    compliant = {
         FaultCode.CONSOLE_LOST,
         FaultCode.BACKEND_LOST,
         FaultCode.TORQUE_LIMIT,
         FaultCode.KNEE_VELOCITY_LIMIT,
+        FaultCode.KNEE_OUT_OF_PATIENT_RANGE,
+        FaultCode.EMERGENCY_STOP,
     }
     assert all(code.reaction is FaultReaction.QUICK_STOP for code in quick)
-    assert all(code.reaction is FaultReaction.PROTECTIVE_STOP for code in protective)
+    assert all(code.reaction is FaultReaction.COMPLIANT_STOP for code in compliant)
+    assert FaultCode.SPRING_TORQUE_MISMATCH.reaction is FaultReaction.PROTECTIVE_STOP
 
 
 def test_fault_record_message_from_template():

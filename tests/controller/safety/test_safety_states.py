@@ -16,7 +16,9 @@ from controller.safety import (
     LimitFlag,
     SafeState,
     SafetyState,
+    SafetySupervisor,
 )
+from controller.safety.faults import REACTIONS, FaultReaction
 
 TICK_S = 0.005  # the bench's tick (conftest)
 
@@ -73,7 +75,10 @@ def test_enable_by_input_edge_and_not_by_a_held_level(bench):
     assert bench.tick(enable_requested=True).state is SafetyState.RAMPING_UP
 
 
-def test_enable_rejections(bench):
+def test_enable_rejections(bench, clock, limits):
+    # The console timeout as a protective stop, whose ramp a reset may not cut short.
+    table = {**REACTIONS, FaultCode.CONSOLE_LOST: FaultReaction.PROTECTIVE_STOP}
+    bench.supervisor = SafetySupervisor(limits, clock=clock, reactions=table)
     bench.enable_and_reach_active()
     with pytest.raises(CommandRejected, match="already enabled"):
         bench.supervisor.enable()
@@ -93,6 +98,9 @@ def test_reset_without_a_fault_is_rejected(bench):
 
 @pytest.mark.parametrize("mode", list(ControlMode))
 def test_protective_stop_ramps_down_then_enters_the_modes_safe_state(bench, clock, limits, mode):
+    # The knee speed trip as a protective stop (the chosen table stops it compliantly).
+    table = {**REACTIONS, FaultCode.KNEE_VELOCITY_LIMIT: FaultReaction.PROTECTIVE_STOP}
+    bench.supervisor = SafetySupervisor(limits, clock=clock, reactions=table)
     bench.enable_and_reach_active(mode=mode, desired_torque_nm=6.0)
     t_fault = clock.t_s + TICK_S
     out = bench.tick(mode=mode, desired_torque_nm=6.0, knee_velocity_rad_per_s=5.0)
@@ -196,9 +204,11 @@ def test_emergency_stop_wins_from_any_state(bench):
     bench.enable_and_reach_active(desired_torque_nm=5.0)
     bench.supervisor.emergency_stop("stop button, session screen")
     out = bench.tick(desired_torque_nm=5.0, motor_velocity_command_rpm=900.0)
-    assert out.state is SafetyState.QUICK_STOP
-    assert out.drive_action is DriveAction.QUICK_STOP
-    assert (out.allowed_torque_nm, out.allowed_motor_velocity_rpm) == (0.0, 0.0)
+    # A compliant stop: no torque at once, the torque loop keeps running on zero torque (the knee free).
+    assert out.state is SafetyState.STOPPED_FAULT
+    assert out.drive_action is DriveAction.RUN
+    assert (out.allowed_torque_nm, out.torque_scale) == (0.0, 0.0)
+    assert out.allowed_motor_velocity_rpm == 900.0  # the torque loop's command on zero torque
     assert out.new_faults[0].code is FaultCode.EMERGENCY_STOP
     assert "stop button, session screen" in out.new_faults[0].message
     with pytest.raises(CommandRejected):
@@ -206,7 +216,8 @@ def test_emergency_stop_wins_from_any_state(bench):
     # Pressed before start-up too: latched even though nothing was moving.
     other = type(bench)(bench.supervisor.limits, type(bench.clock)())
     other.supervisor.emergency_stop("pressed at start-up")
-    assert other.tick().state is SafetyState.QUICK_STOP
+    out = other.tick()
+    assert out.state is SafetyState.STOPPED_FAULT and out.drive_action is DriveAction.DISABLED
 
 
 def test_emergency_stop_from_another_thread_during_a_check(bench):
@@ -231,8 +242,8 @@ def test_emergency_stop_from_another_thread_during_a_check(bench):
 
     out = bench.tick(desired_torque_nm=5.0, motor_velocity_command_rpm=900.0, emcy_codes=PressWhenRead((0,)))
     assert pressed == [True]
-    assert out.state is SafetyState.QUICK_STOP
-    assert out.allowed_torque_nm == 0.0 and out.allowed_motor_velocity_rpm == 0.0
+    assert out.state is SafetyState.STOPPED_FAULT
+    assert out.allowed_torque_nm == 0.0 and out.torque_scale == 0.0  # the compliant stop, this very tick
     assert [r.code for r in out.new_faults] == [FaultCode.EMERGENCY_STOP]
 
 
@@ -240,7 +251,7 @@ def test_emergency_stop_pressed_as_a_check_begins(bench):
     bench.enable_and_reach_active(desired_torque_nm=5.0)
     bench.clock.on_read = lambda: bench.supervisor.emergency_stop("read of the clock")
     out = bench.tick(desired_torque_nm=5.0)
-    assert out.state is SafetyState.QUICK_STOP and out.allowed_torque_nm == 0.0
+    assert out.state is SafetyState.STOPPED_FAULT and out.allowed_torque_nm == 0.0
 
 
 def test_emergency_stop_hammered_from_threads_while_ticking(make_bench):
@@ -265,13 +276,13 @@ def test_emergency_stop_hammered_from_threads_while_ticking(make_bench):
         out = bench.tick(desired_torque_nm=5.0)
         if was_pressed:
             ticks_after_press += 1
-            assert out.state is SafetyState.QUICK_STOP
+            assert out.state is SafetyState.STOPPED_FAULT
             if ticks_after_press > 3:
                 break
     for thread in threads:
         thread.join(timeout=5.0)
     out = bench.tick(desired_torque_nm=5.0)
-    assert out.state is SafetyState.QUICK_STOP and out.allowed_torque_nm == 0.0
+    assert out.state is SafetyState.STOPPED_FAULT and out.allowed_torque_nm == 0.0
     estops = [r for r in bench.supervisor.fault_log if r.code is FaultCode.EMERGENCY_STOP]
     assert len(estops) == 150  # every press recorded, none lost
 

@@ -1,0 +1,104 @@
+"""The four stop reactions and the table that picks one per fault (docs/safety.md, "The safe state of
+a stop, measured")."""
+
+from __future__ import annotations
+
+import pytest
+
+from controller.modes import ControlMode
+from controller.safety import SafetyLimits, SafetySupervisor
+from controller.safety.faults import REACTIONS, FaultCode, FaultReaction
+from controller.safety.states import DriveAction, SafetyState
+from tests.controller.safety.conftest import Bench, FakeClock
+
+
+def _bench(limits: SafetyLimits, **reactions: FaultReaction) -> Bench:
+    bench = Bench(limits, FakeClock())
+    table = {**REACTIONS, **{FaultCode(code): reaction for code, reaction in reactions.items()}}
+    bench.supervisor = SafetySupervisor(limits, clock=bench.clock, reactions=table)
+    return bench
+
+
+def test_the_chosen_table_stops_the_clinicians_stop_compliantly_and_untrusted_sensors_with_the_drive():
+    assert REACTIONS[FaultCode.EMERGENCY_STOP] is FaultReaction.COMPLIANT_STOP
+    assert REACTIONS[FaultCode.TORQUE_LIMIT] is FaultReaction.COMPLIANT_STOP
+    for code in (FaultCode.FEEDBACK_STALE, FaultCode.DRIVE_EMCY, FaultCode.MOTOR_ENCODER_JUMP):
+        assert REACTIONS[code] is FaultReaction.QUICK_STOP, code
+    # Only faults that leave the torque estimate valid may keep the torque loop running.
+    untrusted = {
+        FaultCode.KNEE_OUT_OF_DEVICE_RANGE, FaultCode.DEFLECTION_IMPLAUSIBLE, FaultCode.MOTOR_ENCODER_FROZEN,
+        FaultCode.OUTPUT_ENCODER_FROZEN, FaultCode.MOTOR_ENCODER_JUMP, FaultCode.OUTPUT_ENCODER_JUMP,
+        FaultCode.LOOP_OVERRUN, FaultCode.FEEDBACK_STALE, FaultCode.DRIVE_HEARTBEAT_LOST,
+        FaultCode.DRIVE_EMCY, FaultCode.DRIVE_NOT_VERIFIED, FaultCode.CALIBRATION_LOST, FaultCode.NON_FINITE,
+    }  # fmt: skip
+    loop_kept = {FaultReaction.COMPLIANT_STOP, FaultReaction.PROTECTIVE_STOP}
+    assert not [code for code in untrusted if REACTIONS[code] in loop_kept]
+
+
+def test_a_compliant_stop_drops_the_torque_at_once_and_keeps_the_torque_loop(limits):
+    bench = _bench(limits)
+    bench.enable_and_reach_active(desired_torque_nm=6.0)
+    bench.supervisor.emergency_stop("stop")
+    out = bench.tick(desired_torque_nm=6.0, motor_velocity_command_rpm=-400.0)
+    assert out.new_faults[0].reaction is FaultReaction.COMPLIANT_STOP
+    assert (out.state, out.drive_action, out.allowed_torque_nm) == (
+        SafetyState.STOPPED_FAULT,
+        DriveAction.RUN,
+        0.0,
+    )
+    assert out.allowed_motor_velocity_rpm == -400.0
+    out = bench.run(2.0, desired_torque_nm=6.0)
+    assert (out.state, out.drive_action, out.allowed_torque_nm) == (
+        SafetyState.STOPPED_FAULT,
+        DriveAction.RUN,
+        0.0,
+    )
+    # The velocity command stays clamped, and the supervisor will not re-enable by itself.
+    out = bench.tick(motor_velocity_command_rpm=1e6)
+    assert out.allowed_motor_velocity_rpm == limits.motor_velocity_limit_rpm
+    bench.supervisor.reset_fault()
+    assert bench.tick().state is SafetyState.READY
+
+
+def test_a_sensor_fault_during_a_compliant_stop_escalates_to_the_quick_stop(limits):
+    bench = _bench(limits)
+    bench.enable_and_reach_active()
+    bench.supervisor.emergency_stop("stop")
+    bench.tick()
+    out = bench.tick(consecutive_overruns=10)
+    assert (out.state, out.drive_action) == (SafetyState.QUICK_STOP, DriveAction.QUICK_STOP)
+    # ... and a later compliant fault never weakens it.
+    bench.supervisor.emergency_stop("stop again")
+    out = bench.tick()
+    assert (out.state, out.drive_action) == (SafetyState.QUICK_STOP, DriveAction.QUICK_STOP)
+
+
+def test_power_off_disables_the_power_stage_at_once(limits):
+    bench = _bench(limits, emergency_stop=FaultReaction.POWER_OFF)
+    bench.enable_and_reach_active(desired_torque_nm=6.0)
+    bench.supervisor.emergency_stop("stop")
+    out = bench.tick(desired_torque_nm=6.0, motor_velocity_command_rpm=300.0)
+    assert out.new_faults[0].reaction is FaultReaction.POWER_OFF
+    assert (out.state, out.drive_action) == (SafetyState.STOPPED_FAULT, DriveAction.DISABLED)
+    assert (out.allowed_torque_nm, out.allowed_motor_velocity_rpm) == (0.0, 0.0)
+
+
+def test_a_protective_emergency_stop_ends_in_the_exercises_safe_state(limits):
+    for mode, action in (
+        (ControlMode.TRANSPARENT, DriveAction.RUN),
+        (ControlMode.TORQUE_TRACKING, DriveAction.HOLD),
+    ):
+        bench = _bench(limits, emergency_stop=FaultReaction.PROTECTIVE_STOP)
+        bench.base = bench.base._replace(mode=mode)
+        bench.enable_and_reach_active()
+        bench.supervisor.emergency_stop("stop")
+        assert bench.tick().state is SafetyState.STOPPING
+        out = bench.run(0.6)
+        assert (out.state, out.drive_action) == (SafetyState.STOPPED_FAULT, action), mode
+
+
+def test_a_table_without_every_fault_is_refused(limits):
+    table = dict(REACTIONS)
+    del table[FaultCode.CONSOLE_LOST]
+    with pytest.raises(ValueError, match="console_lost"):
+        SafetySupervisor(limits, reactions=table)

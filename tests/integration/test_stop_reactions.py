@@ -1,0 +1,65 @@
+"""The safe state of a stop, across processes: `genu sim` with the walking patient and `genu controller`.
+
+The console's emergency stop while the patient walks in transparent mode must stop the device pushing
+without locking the worm gear under the leg (docs/safety.md, "The safe state of a stop, measured"):
+the knee torque stays below the 15 N m design torque, the knee keeps walking, and the fault is
+latched until the reset. With the drive's quick stop (the earlier reaction) the wheel stops and the
+knee's travel is bounded by the spring's deflection (0.19 rad in 2 s, bench/bench_stop_reactions.py),
+so this test fails against it.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import pytest
+
+from controller.link.messages import CommandKind
+from controller.modes import ControlMode, PatientBehaviour
+from tests.integration.orthosis import calibrate, running_orthosis
+
+DESIGN_TORQUE_NM = 15.0
+#: The walker's knee swings about 1 rad per 3 s cycle; a held wheel leaves it the spring's deflection.
+MIN_KNEE_TRAVEL_RAD = 0.35
+
+
+@pytest.fixture(scope="module")
+def calibration_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return calibrate(tmp_path_factory.mktemp("calibration"))
+
+
+def test_the_console_stop_of_a_walking_patient_is_compliant_and_stays_below_the_design_torque(
+    tmp_path: Path, calibration_dir: Path
+) -> None:
+    with running_orthosis(tmp_path, calibration_dir, behaviour=PatientBehaviour.WALKER) as o:
+        o.start_console_heartbeat()
+        o.ok(CommandKind.SET_MODE, {"mode": ControlMode.TRANSPARENT.value})
+        o.ok(CommandKind.ENABLE)
+        before = o.collect(4.0)
+        assert before and before[-1].fault == "", f"fault before the stop: {before[-1].fault}"
+        assert o.link.estop("console stop", timeout_s=1.0).ok
+        after = o.collect(2.5)
+        stopped = [s for s in after if s.fault]
+        assert stopped, "the emergency stop latched no fault"
+        assert stopped[0].fault == "emergency_stop", stopped[0].fault
+        window = stopped[: int(2.0 * 200)]
+        peak_nm = max(abs(s.measured_torque_nm) for s in window)
+        knees = [s.knee_angle_rad for s in window]
+        travel_rad = max(knees) - min(knees)
+        states = {s.drive_state for s in window}
+        print(
+            f"walking patient, console stop: peak knee torque {peak_nm:.1f} N m "
+            f"(before the stop {max(abs(s.measured_torque_nm) for s in before):.1f}), "
+            f"knee travel {travel_rad:.2f} rad in {len(window) / 200:.1f} s, drive states {sorted(states)}"
+        )
+        assert peak_nm < DESIGN_TORQUE_NM
+        assert travel_rad > MIN_KNEE_TRAVEL_RAD, "the knee was held: the stop locked the gear"
+        assert all(abs(s.desired_torque_nm) == 0.0 for s in window[2:]), "torque allowed after the stop"
+        status = o.ok(CommandKind.STATUS).data
+        assert status["safety_state"] == "stopped_fault" and status["fault"]
+        refused = o.command(CommandKind.ENABLE)
+        assert not refused.ok and "reset" in refused.reason
+        o.ok(CommandKind.RESET_FAULT)
+        time.sleep(0.1)
+        assert o.ok(CommandKind.STATUS).data["safety_state"] in ("ready", "inhibited")
