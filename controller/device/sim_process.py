@@ -3,7 +3,8 @@
 One process holds a python-can-remote server (websocket on loopback) bridging to a python-can
 `virtual` channel (given as `interface=`, not the deprecated `bustype=`), the SimulatedEpos on that
 channel, and a control endpoint (pyzmq REP, msgpack) for trainee actions. Controllers connect
-with interface="remote", channel="ws://HOST:PORT/".
+with interface="remote", channel="ws://HOST:PORT/"; the server admits only connections from sockets of
+its own user (loopback_peer.py).
 
 Control requests (msgpack maps) and replies:
     {"op": "status"}                                   -> {"ok": true, "status": {...}}
@@ -21,6 +22,8 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import importlib
+import logging
+import os
 import signal
 import sys
 import threading
@@ -35,6 +38,7 @@ from can_remote.server import RemoteServer
 from zmq.auth.thread import ThreadAuthenticator
 
 from controller.device.drive_profile import drive_profile
+from controller.device.loopback_peer import peer_uid
 from controller.device.sim_node import SimFault, SimulatedEpos
 from controller.errors import CommandRejected, ConfigurationError
 from controller.link.keys import load_keys
@@ -43,6 +47,8 @@ from controller.modes import PatientBehaviour
 from controller.plant.interface import DrivePhysics
 from controller.plant.patient import ImposedMotion, imposed_motion_patient, motion_from_wire
 from controller.settings import DriveSettings, SimulatorSettings, load
+
+logger = logging.getLogger(__name__)
 
 E = TypeVar("E", SimFault, PatientBehaviour)
 
@@ -169,7 +175,6 @@ def _serve_control(sim: SimulatedEpos, socket: zmq.Socket[bytes], stop: threadin
         socket.send(msgpack.packb(reply))
 
 
-
 #: Below the controller's loop (80) and CAN receive thread (75).
 SIM_FIFO_PRIORITY = 70
 #: The simulator's main thread (control endpoint): real-time too, below its drive threads.
@@ -237,6 +242,19 @@ def main(argv: Sequence[str]) -> int:
         sys.setswitchinterval(previous_interval)
 
 
+class _GuardedServer(RemoteServer):  # type: ignore[misc]  # python-can-remote has no annotations
+    """The CAN server, admitting only connections from sockets of this process's own user
+    (loopback_peer.py); a stranger's connection is closed before any of its bytes is read."""
+
+    def verify_request(self, request: Any, client_address: Any) -> bool:
+        local = request.getsockname()
+        uid = peer_uid((client_address[0], client_address[1]), (local[0], local[1]))
+        if uid == os.getuid():
+            return True
+        logger.warning("CAN server: refused %s:%s (socket of uid %s)", *client_address[:2], uid)
+        return False
+
+
 def _run(
     settings: SimulatorSettings,
     endpoint: str,
@@ -248,7 +266,8 @@ def _run(
     present_as_real_drive: bool = False,
 ) -> int:
     try:
-        server = RemoteServer(settings.host, settings.port, interface="virtual", channel=settings.channel)
+        # Only this user's processes put frames on the bus (loopback_peer.py).
+        server = _GuardedServer(settings.host, settings.port, interface="virtual", channel=settings.channel)
     except OSError as exc:
         raise ConfigurationError(f"port={settings.port}: cannot listen on {settings.host} ({exc})") from exc
     # The listening socket queues connections from now on; they are served only once the server

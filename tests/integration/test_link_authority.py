@@ -10,9 +10,11 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
+import can
 import pytest
 
 from controller.link.keys import KEYS_DIR_ENV, load_keys
@@ -72,7 +74,8 @@ def test_a_stranger_gets_no_command_and_no_stop_through_and_the_console_stop_sti
     assert after["session"] == TEST_SESSION["session"] and not after["fault"]  # no stop got through
     assert sim["faults_injected"] == []
     assert all(abs(s.desired_torque_nm) < 1e-9 for s in samples)
-    assert stopped["safety_state"] == "quick_stop" and stopped["fault"] == "emergency_stop"
+    # The console's stop is compliant (docs/safety.md); from READY it latches with the power stage off.
+    assert stopped["safety_state"] == "stopped_fault" and stopped["fault"] == "emergency_stop"
 
 
 def test_set_limits_outside_a_session_is_refused_with_the_reason(
@@ -91,3 +94,53 @@ def test_set_limits_outside_a_session_is_refused_with_the_reason(
     assert not reply.ok and reply.data["field"] == "session" and "no session is open" in reply.reason
     assert not enable.ok and enable.data["field"] == "session"
     assert after["torque_limit_nm"] == before["torque_limit_nm"] and not after["enabled"]
+
+
+def test_a_stranger_puts_no_frame_on_the_simulated_bus(tmp_path: Path, calibration_dir: Path) -> None:
+    """The simulator's python-can-remote server admits only sockets of its own user
+    (controller/device/loopback_peer.py): a process of another user on the host gets no websocket,
+    no web page, and Genu's own listener on the bus sees none of its frames."""
+    if os.getuid() != 0:
+        pytest.skip("playing another user needs root (the attacker drops to nobody)")
+    with running_orthosis(tmp_path, calibration_dir) as o:
+        channel = o.can_channel
+        port = channel.rsplit(":", 1)[1].strip("/")
+        listener = can.Bus(interface="remote", channel=channel)
+        seen: list[can.Message] = []
+        done = threading.Event()
+
+        def listen() -> None:
+            while not done.is_set():
+                msg = listener.recv(0.05)
+                if msg is not None and msg.arbitration_id in (0x000, 0x7E5):
+                    seen.append(msg)
+
+        thread = threading.Thread(target=listen, daemon=True)
+        thread.start()
+        out = subprocess.run(
+            [sys.executable, "-m", "tests.integration.bus_attacker", port],
+            env={**os.environ, "PYTHONPATH": str(ROOT)}, cwd=ROOT, capture_output=True, timeout=60,
+            check=True,
+        )  # fmt: skip
+        attack = json.loads(out.stdout)
+        time.sleep(0.3)
+        # Genu's own client on the same bus gets through, so the listener did listen.
+        own = can.Bus(interface="remote", channel=channel)
+        own.send(can.Message(arbitration_id=0x7E5, data=b"GENU", is_extended_id=False))
+        time.sleep(0.3)
+        done.set()
+        thread.join(timeout=2.0)
+        own.shutdown()
+        listener.shutdown()
+        status = o.ok(CommandKind.STATUS).data
+        sim = o.sim.status()
+        log = (tmp_path / "sim.log").read_text()
+    print(f"stranger (uid {attack['uid']}) on the bus: {attack['bus']}; web page: {attack['page']}")
+    assert attack["uid"] == 65534
+    assert not attack["bus"]["connected"] and attack["bus"]["sent"] == 0, attack
+    assert attack["page"]["status"] is None, attack
+    assert [bytes(m.data) for m in seen] == [b"GENU"], [(hex(m.arbitration_id), bytes(m.data)) for m in seen]
+    # The NMT stop never reached the drive. (A drive_emcy latched on a loaded machine, the drive's
+    # heartbeat consumer, is not the stranger's: it sent nothing.)
+    assert sim["nmt_state"] == "OPERATIONAL", (sim, status["fault"])
+    assert "CAN server: refused" in log
