@@ -3,9 +3,9 @@
 The console's emergency stop while the patient walks in transparent mode must stop the device pushing
 without locking the worm gear under the leg (docs/safety.md, "The safe state of a stop, measured"):
 the knee torque stays below the 15 N m design torque, the knee keeps walking, and the fault is
-latched until the reset. With the drive's quick stop (the earlier reaction) the wheel stops and the
-knee's travel is bounded by the spring's deflection (0.19 rad in 2 s, bench/bench_stop_reactions.py),
-so this test fails against it.
+latched until the reset. With the drive's quick stop (the earlier reaction) the drive leaves
+operation enabled and the wheel stops, the knee's travel bounded by the spring's deflection
+(0.2-0.5 rad in 2 s, bench/bench_stop_reactions.py), so this test fails against it.
 """
 
 from __future__ import annotations
@@ -32,8 +32,9 @@ def calibration_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_the_console_stop_of_a_walking_patient_is_compliant_and_stays_below_the_design_torque(
     tmp_path: Path, calibration_dir: Path
 ) -> None:
-    with running_orthosis(tmp_path, calibration_dir, behaviour=PatientBehaviour.WALKER) as o:
+    with running_orthosis(tmp_path, calibration_dir) as o:
         o.start_console_heartbeat()
+        o.sim.set_behaviour(PatientBehaviour.WALKER)  # starts walking now, heel strike first
         o.ok(CommandKind.SET_MODE, {"mode": ControlMode.TRANSPARENT.value})
         o.ok(CommandKind.ENABLE)
         before = o.collect(4.0)
@@ -55,6 +56,8 @@ def test_the_console_stop_of_a_walking_patient_is_compliant_and_stays_below_the_
         )
         assert peak_nm < DESIGN_TORQUE_NM
         assert travel_rad > MIN_KNEE_TRAVEL_RAD, "the knee was held: the stop locked the gear"
+        # The torque loop kept running: the drive was never told to quick stop or to power off.
+        assert states == {"operation_enabled"}, sorted(states)
         assert all(abs(s.desired_torque_nm) == 0.0 for s in window[2:]), "torque allowed after the stop"
         status = o.ok(CommandKind.STATUS).data
         assert status["safety_state"] == "stopped_fault" and status["fault"]
