@@ -2,10 +2,11 @@
 
 Each record holds ids and an action, and for a controller command its arguments (`detail`: numbers
 and enumerations only, never free text, names of patients or secrets; backend/controller_session.py).
-Its hash is SHA-256(previous hash + canonical JSON of the record, `detail` included when present), so changing, inserting or deleting any record
-breaks the chain from there on; `verify_chain` finds the first broken link. Triggers in the schema
-refuse UPDATE and DELETE through SQL; the chain catches edits made around them, and the anchor
-outside the database (backend/audit_anchor.py) a cut-off end or a chain rewritten from some record on.
+Its hash is SHA-256(previous hash + canonical JSON of the record, `detail` included when present),
+so changing, inserting or deleting any record breaks the chain from there on; `verify_chain` finds
+the first broken link. Triggers in the schema refuse UPDATE and DELETE through SQL; the chain catches
+edits made around them, and the anchor outside the database (backend/audit_anchor.py) a cut-off end
+or a chain rewritten from some record on.
 """
 
 from __future__ import annotations

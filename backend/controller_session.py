@@ -34,7 +34,8 @@ _UNRECORDED = frozenset({CommandKind.STATUS, CommandKind.HEARTBEAT, CommandKind.
 #: Argument fields whose string values are enumerations or ids, kept in the audit log; any other
 #: string (free text such as an emergency stop's reason) is left out.
 _AUDITED_STRINGS = frozenset(
-    {"mode", "kind", "procedure", "gait_timing", "session", "account", "test", "source", "phase", "controller"}
+    {"mode", "kind", "procedure", "gait_timing", "session", "account", "test", "source", "phase"}
+    | {"controller"}
 )
 #: Fields never audited, whatever their value: credentials and keys.
 _SECRET = re.compile(r"pass|secret|token|key|credential|csrf|cookie", re.IGNORECASE)

@@ -63,6 +63,11 @@ from controller.safety.faults import REACTIONS, FaultCode, FaultReaction
 
 TORQUE_LIMIT_NM = 10.0
 KNEE_RANGE_RAD = (-0.09, 2.0)
+LIMITS = {
+    "torque_limit_nm": TORQUE_LIMIT_NM,
+    "knee_min_rad": KNEE_RANGE_RAD[0],
+    "knee_max_rad": KNEE_RANGE_RAD[1],
+}
 #: The device's design torque (CEP 2015 sec. 2): no stop may leave more on the knee.
 DESIGN_TORQUE_NM = 15.0
 #: Exercise time before the fault (after the 1 s enable ramp) and watch time after it.
@@ -219,6 +224,8 @@ class _Orthosis:
         self.heartbeat.set()
         self.sim.clear()
         self.command(CommandKind.DISABLE)
+        # The limits first: a reset under the lowered ones would trip again at once.
+        self.ok(CommandKind.SET_LIMITS, LIMITS)
         deadline = time.monotonic() + 10.0
         while True:
             self.command(CommandKind.RESET_FAULT)
@@ -231,14 +238,6 @@ class _Orthosis:
             if time.monotonic() > deadline:
                 raise RuntimeError(f"the device did not become ready: {status}")
             time.sleep(0.1)
-        self.ok(
-            CommandKind.SET_LIMITS,
-            {
-                "torque_limit_nm": TORQUE_LIMIT_NM,
-                "knee_min_rad": KNEE_RANGE_RAD[0],
-                "knee_max_rad": KNEE_RANGE_RAD[1],
-            },
-        )
 
     def close(self) -> None:
         self._stop.set()
@@ -254,7 +253,13 @@ def run_trial(
     o.ready()
     o.sim.set_behaviour(exercise.patient)  # the walker starts its gait cycle now
     o.ok(CommandKind.SET_MODE, exercise.mode_args)
-    o.ok(CommandKind.ENABLE)
+    for _ in range(5):  # a fault latched meanwhile (the patient moving the unpowered knee): reset
+        if o.command(CommandKind.ENABLE).ok:
+            break
+        o.command(CommandKind.RESET_FAULT)
+        time.sleep(0.2)
+    else:
+        raise RuntimeError(f"enable refused: {o.command(CommandKind.STATUS).data.get('fault')}")
     time.sleep(1.0 + RUN_S + delay_s)
     o.telemetry.receive(0.0)
     t_start = time.time() - RUN_S
@@ -364,6 +369,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--trials", type=int, default=2, help="runs per row across the gait cycle; the worst kept"
     )
+    parser.add_argument("--reactions", default="", help="only these candidate reactions (comma-separated)")
     parser.add_argument(
         "--chosen-only", action="store_true", help="only the reactions faults.REACTIONS chooses"
     )
@@ -375,6 +381,9 @@ def main(argv: list[str] | None = None) -> int:
     faults = [f for f in FAULT_CLASSES if f.name in args.faults.split(",")]
     # One pair of processes per reaction table: each candidate for every fault class it can serve.
     tables: list[FaultReaction | None] = [None, Q, OFF, P, C]
+    if args.reactions:
+        wanted = args.reactions.split(",")
+        tables = [t for t in tables if (t.value if t is not None else "drive") in wanted]
     rows: dict[tuple[str, str, str], Row] = {}
     with tempfile.TemporaryDirectory(prefix="genu-stops-") as tmp:
         calibration = _calibrate(Path(tmp) / "calibration")

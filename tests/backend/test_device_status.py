@@ -155,8 +155,9 @@ def test_the_audit_log_keeps_numbers_and_enumerations_of_arguments_never_free_te
         "enabled": True, "phases": [0.1, 0.2],
     }  # fmt: skip
     assert audit_arguments(args) == {
-        "mode": "fixed_impedance", "stiffness_nm_per_rad": 15.0, "signal": {"kind": "sine", "amplitude_nm": 6.0},
-        "session": "session-4", "account": "clin", "enabled": True, "phases": [0.1, 0.2],
+        "mode": "fixed_impedance", "stiffness_nm_per_rad": 15.0,
+        "signal": {"kind": "sine", "amplitude_nm": 6.0}, "session": "session-4", "account": "clin",
+        "enabled": True, "phases": [0.1, 0.2],
     }  # fmt: skip
 
 

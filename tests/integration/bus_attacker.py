@@ -18,7 +18,7 @@ import sys
 from typing import Any
 
 import can
-import can_remote.client  # noqa: F401 - imported before the privileges are dropped
+import can_remote.client  # imported before the privileges are dropped, as the two below
 import can_remote.websocket  # noqa: F401
 
 NOBODY = 65534

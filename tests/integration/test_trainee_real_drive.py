@@ -36,10 +36,16 @@ def calibration_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def _trainee(backend: Backend) -> httpx.Client:
-    argv = [*genu_argv("admin", "--db", str(backend.db), "create", "--username", "trainee", "--role", "trainee",
-                       "--display-name", "Trainee", "--password-stdin")]  # fmt: skip
+    argv = [*genu_argv("admin", "--db", str(backend.db), "create", "--username", "trainee",
+                       "--role", "trainee", "--display-name", "Trainee", "--password-stdin")]  # fmt: skip
     subprocess.run(
-        argv, input=TRAINEE_PASSWORD + "\n", text=True, env=backend.env, cwd=ROOT, check=True, capture_output=True
+        argv,
+        input=TRAINEE_PASSWORD + "\n",
+        text=True,
+        env=backend.env,
+        cwd=ROOT,
+        check=True,
+        capture_output=True,
     )
     client = httpx.Client(base_url=backend.url, headers={"Origin": backend.url}, timeout=20)
     login = client.post("/api/auth/login", json={"username": "trainee", "password": TRAINEE_PASSWORD})
@@ -48,7 +54,9 @@ def _trainee(backend: Backend) -> httpx.Client:
     return client
 
 
-def test_a_trainee_cannot_enable_a_drive_the_controller_reports_as_real(tmp_path: Path, calibration_dir: Path) -> None:
+def test_a_trainee_cannot_enable_a_drive_the_controller_reports_as_real(
+    tmp_path: Path, calibration_dir: Path
+) -> None:
     with running_orthosis(tmp_path, calibration_dir, sim_args=("--test-only-present-as-real-drive",)) as o:
         status = o.ok(CommandKind.STATUS).data
         assert status["device_kind"] == "real", status.get("drive_identity")
@@ -72,7 +80,8 @@ def test_a_trainee_cannot_enable_a_drive_the_controller_reports_as_real(tmp_path
             patient = trainee.post("/api/patients", json=DEMO_PATIENT)
             assert patient.status_code == 201, patient.text
             created = trainee.post(
-                "/api/sessions", json={"patient_id": patient.json()["id"], "mode": "transparent", "device": "simulated"}
+                "/api/sessions",
+                json={"patient_id": patient.json()["id"], "mode": "transparent", "device": "simulated"},
             )
             if created.status_code == 201:  # the label is the client's: the start must still refuse
                 answers["start"] = trainee.post(f"/api/sessions/{created.json()['id']}/start")
@@ -81,11 +90,13 @@ def test_a_trainee_cannot_enable_a_drive_the_controller_reports_as_real(tmp_path
             answers["enable"] = trainee.post("/api/device/enable")
             answers["reset fault"] = trainee.post("/api/device/reset-fault")
             answers["calibrate"] = trainee.post("/api/device/calibrate", json={"procedure": "backlash"})
-            answers["sim fault"] = trainee.post("/api/sim/faults", json={"fault": "over_current", "active": True})
+            answers["sim fault"] = trainee.post(
+                "/api/sim/faults", json={"fault": "over_current", "active": True}
+            )
             for what, answer in answers.items():
                 print(f"trainee {what}: {answer.status_code} {answer.text[:160]}")
             assert answers["connect simulated"].status_code == 409  # the controller drives the real one
-            for what in ("connect real", "enable", "reset fault", "calibrate"):
+            for what in ("connect real", "enable", "reset fault", "calibrate", "sim fault"):
                 assert answers[what].status_code == 403, (what, answers[what].text)
             refused = answers.get("start", answers.get("create session"))
             assert refused is not None and refused.status_code in (403, 409), refused.text
