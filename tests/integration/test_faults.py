@@ -457,7 +457,8 @@ def test_backend_killed_during_a_session_stops_in_bounded_time_and_replay_recove
             backend.wait()
         stored = json.loads(state_file.read_text())
         fault = _first_fault(o, 4.0)
-        stopped = o.wait_for(lambda s: s.motor_velocity_command_rpm == 0.0 and s.fault != "", 3.0)
+        # A compliant stop: no torque from the fault's tick on (the torque loop keeps the knee free).
+        stopped = o.wait_for(lambda s: s.desired_torque_nm == 0.0 and s.fault != "", 3.0)
         # A restarted backend resumes from what the killed one stored.
         resumed = TelemetrySubscriber(
             e.telemetry, expect_seq=stored["last_seq"] + 1, expect_stream=stored["stream_id"]
@@ -477,7 +478,7 @@ def test_backend_killed_during_a_session_stops_in_bounded_time_and_replay_recove
     stop_s = stopped.unix_time_s - t_kill
     print(
         f"backend killed: {fault.fault} {fault_s:.2f} s after its last heartbeat (console timeout 1 s), "
-        f"torque ramped to zero and held {stop_s:.2f} s after the kill (bound 1 s + 0.5 s ramp); "
+        f"torque zero {stop_s:.2f} s after the kill (bound 1 s + 0.5 s); "
         f"new subscriber resumed at seq {stored['last_seq'] + 1}: {len(seqs)} samples, "
         f"{len(expected) - len(set(seqs))} missing, lost ranges {lost}, unfilled {missing}"
     )
