@@ -3,7 +3,8 @@
 One process holds a python-can-remote server (websocket on loopback) bridging to a python-can
 `virtual` channel (given as `interface=`, not the deprecated `bustype=`), the SimulatedEpos on that
 channel, and a control endpoint (pyzmq REP, msgpack) for trainee actions. Controllers connect
-with interface="remote", channel="ws://HOST:PORT/".
+with interface="remote", channel="ws://HOST:PORT/"; the server admits only connections from sockets of
+its own user (loopback_peer.py).
 
 Control requests (msgpack maps) and replies:
     {"op": "status"}                                   -> {"ok": true, "status": {...}}
@@ -21,6 +22,8 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import importlib
+import logging
+import os
 import signal
 import sys
 import threading
@@ -37,6 +40,7 @@ from zmq.auth.thread import ThreadAuthenticator
 from controller.contract.enums import SimFault
 from controller.contract.motion import ImposedMotion, motion_from_wire
 from controller.device.drive_profile import drive_profile
+from controller.device.loopback_peer import peer_uid
 from controller.device.sim_node import SimulatedEpos
 from controller.errors import CommandRejected, ConfigurationError
 from controller.link.keys import load_keys
@@ -45,6 +49,8 @@ from controller.modes import PatientBehaviour
 from controller.plant.interface import DrivePhysics
 from controller.plant.patient import imposed_motion_patient
 from controller.settings import DriveSettings, SimulatorSettings, load
+
+logger = logging.getLogger(__name__)
 
 E = TypeVar("E", SimFault, PatientBehaviour)
 
@@ -171,7 +177,6 @@ def _serve_control(sim: SimulatedEpos, socket: zmq.Socket[bytes], stop: threadin
         socket.send(msgpack.packb(reply))
 
 
-
 #: Below the controller's loop (80) and CAN receive thread (75).
 SIM_FIFO_PRIORITY = 70
 #: The simulator's main thread (control endpoint): real-time too, below its drive threads.
@@ -193,6 +198,11 @@ def main(argv: Sequence[str]) -> int:
         help="simulated patient at start (needs a physics with a patient); default the physics' own",
     )
     parser.add_argument("--seed", type=int, default=0, help="seed of the fault injection randomness")
+    parser.add_argument(
+        "--test-only-present-as-real-drive",
+        action="store_true",
+        help="tests only: answer with the EDS identity a real drive has, not the simulator's own",
+    )
     args = parser.parse_args(list(argv))
     overrides = {
         key: value
@@ -224,11 +234,27 @@ def main(argv: Sequence[str]) -> int:
     previous_term = signal.signal(signal.SIGTERM, on_signal)
     try:
         behaviour = None if args.behaviour is None else PatientBehaviour(args.behaviour)
-        return _run(settings, endpoint, physics, args.seed, stop, behaviour)
+        return _run(
+            settings, endpoint, physics, args.seed, stop, behaviour,
+            present_as_real_drive=args.test_only_present_as_real_drive,
+        )  # fmt: skip
     finally:
         signal.signal(signal.SIGINT, previous_int)
         signal.signal(signal.SIGTERM, previous_term)
         sys.setswitchinterval(previous_interval)
+
+
+class _GuardedServer(RemoteServer):  # type: ignore[misc]  # python-can-remote has no annotations
+    """The CAN server, admitting only connections from sockets of this process's own user
+    (loopback_peer.py); a stranger's connection is closed before any of its bytes is read."""
+
+    def verify_request(self, request: Any, client_address: Any) -> bool:
+        local = request.getsockname()
+        uid = peer_uid((client_address[0], client_address[1]), (local[0], local[1]))
+        if uid == os.getuid():
+            return True
+        logger.warning("CAN server: refused %s:%s (socket of uid %s)", *client_address[:2], uid)
+        return False
 
 
 def _run(
@@ -238,9 +264,12 @@ def _run(
     seed: int,
     stop: threading.Event,
     behaviour: PatientBehaviour | None,
+    *,
+    present_as_real_drive: bool = False,
 ) -> int:
     try:
-        server = RemoteServer(settings.host, settings.port, interface="virtual", channel=settings.channel)
+        # Only this user's processes put frames on the bus (loopback_peer.py).
+        server = _GuardedServer(settings.host, settings.port, interface="virtual", channel=settings.channel)
     except OSError as exc:
         raise ConfigurationError(f"port={settings.port}: cannot listen on {settings.host} ({exc})") from exc
     # The listening socket queues connections from now on; they are served only once the server
@@ -265,6 +294,7 @@ def _run(
             seed=seed,
             torque_sensor_node_id=settings.torque_sensor_node_id,
             profile=drive_profile(load(DriveSettings).drive),  # GENU_DRIVE
+            present_as_real_drive=present_as_real_drive,
         )
         if behaviour is not None:
             try:

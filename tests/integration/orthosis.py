@@ -174,6 +174,7 @@ def running_orthosis(
     behaviour: PatientBehaviour = PatientBehaviour.HELD,
     extra_env: dict[str, str] | None = None,
     drive: DriveKind | None = None,
+    sim_args: tuple[str, ...] = (),
 ) -> Iterator[Orthosis]:
     """`genu sim` and `genu controller` on `drive` (None: whatever GENU_DRIVE names)."""
     sim_port, control_port, *link_ports = free_ports(5)
@@ -195,7 +196,7 @@ def running_orthosis(
     tmp.mkdir(parents=True, exist_ok=True)
     sim_proc = start_sim(
         log_path=tmp / "sim.log", port=sim_port, control_port=control_port,
-        args=("--behaviour", behaviour.value), env=env, timeout_s=120.0,
+        args=("--behaviour", behaviour.value, *sim_args), env=env, timeout_s=120.0,
     ).proc  # fmt: skip
     ctl_log = (tmp / "controller.log").open("wb")
     controller_proc: subprocess.Popen[bytes] | None = None
