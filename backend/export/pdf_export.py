@@ -1,4 +1,5 @@
-"""PDF report: session facts, summary metrics, events and plots (reportlab + matplotlib)."""
+"""PDF report a therapist hands on: session facts, labelled results with units, the schedule, named
+events at session time and the charts (reportlab + matplotlib)."""
 
 from __future__ import annotations
 
@@ -15,12 +16,23 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.ticker import FuncFormatter
 from reportlab.lib import colors
 from reportlab.lib.pagesizes import A4
 from reportlab.lib.styles import getSampleStyleSheet
 from reportlab.lib.units import cm
-from reportlab.platypus import Image, Paragraph, SimpleDocTemplate, Spacer, Table, TableStyle
+from reportlab.platypus import Image, Paragraph, SimpleDocTemplate, Table, TableStyle
 
+from backend.export.report_words import (
+    CONTROLLERS,
+    EVENTS,
+    METRICS,
+    MODES,
+    REFERENCES,
+    event_text,
+    number,
+    session_time,
+)
 from backend.export.source import ExportSource
 
 #: Points per plot line; a long session is decimated for the figure only.
@@ -49,18 +61,19 @@ def _plot_data(source: ExportSource) -> dict[str, np.ndarray]:
     return {n: np.concatenate(p) if p else np.zeros(0) for n, p in parts.items()}
 
 
-def _figure(data: dict[str, np.ndarray]) -> io.BytesIO:
+def _figure(data: dict[str, np.ndarray], origin_s: float) -> io.BytesIO:
     fig, axes = plt.subplots(3, 1, figsize=(7.0, 7.5), sharex=True)
-    t = data["t_s"] - (data["t_s"][0] if len(data["t_s"]) else 0.0)
+    t = data["t_s"] - origin_s
     axes[0].plot(t, np.degrees(data["knee_angle_rad"]), label="knee angle")
     axes[0].plot(t, np.degrees(data["reference_angle_rad"]), "--", label="reference")
-    axes[0].set_ylabel("angle [deg]")
+    axes[0].set_ylabel("knee angle (°)")
     axes[1].plot(t, data["measured_torque_nm"], label="measured")
     axes[1].plot(t, data["desired_torque_nm"], "--", label="desired")
-    axes[1].set_ylabel("torque [N m]")
+    axes[1].set_ylabel("knee torque (N·m)")
     axes[2].plot(t, data["stiffness_nm_per_rad"])
-    axes[2].set_ylabel("stiffness [N m/rad]")
-    axes[2].set_xlabel("time [s]")
+    axes[2].set_ylabel("stiffness (N·m/rad)")
+    axes[2].set_xlabel("session time (min:s)")
+    axes[2].xaxis.set_major_formatter(FuncFormatter(lambda x, _pos: session_time(x)))
     for ax in axes[:2]:
         ax.legend(loc="upper right", fontsize=8)
     for ax in axes:
@@ -73,10 +86,41 @@ def _figure(data: dict[str, np.ndarray]) -> io.BytesIO:
     return out
 
 
-def _fmt(value: Any) -> str:
-    if isinstance(value, float):
-        return f"{value:.3g}"
-    return "-" if value is None else str(value)
+def _escape(text: str) -> str:
+    return text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+
+
+def _table(rows: list[list[str]], widths: list[float] | None = None, header: bool = False) -> Table:
+    table = Table(rows, colWidths=widths, hAlign="LEFT")
+    style = [
+        ("GRID", (0, 0), (-1, -1), 0.25, colors.grey),
+        ("FONTSIZE", (0, 0), (-1, -1), 9),
+        ("VALIGN", (0, 0), (-1, -1), "TOP"),
+    ]
+    if header:
+        style.append(("BACKGROUND", (0, 0), (-1, 0), colors.lightgrey))
+    else:
+        style.append(("BACKGROUND", (0, 0), (0, -1), colors.whitesmoke))
+    table.setStyle(TableStyle(style))
+    return table
+
+
+def _schedule_rows(schedule: dict[str, Any]) -> list[list[str]]:
+    rows = [["Gait cycle", "Stiffness", "Damping", "Reference", "Blend"]]
+    for phase in schedule["phases"]:
+        reference = REFERENCES.get(phase["reference"], phase["reference"])
+        if phase.get("equilibrium_angle_deg") is not None:
+            reference += f" at {number(phase['equilibrium_angle_deg'], '°')}"
+        rows.append(
+            [
+                f"{phase['start_percent']:g}-{phase['end_percent']:g} %",
+                number(phase["stiffness_nm_per_rad"], "N·m/rad", 0),
+                number(phase["damping_nm_s_per_rad"], "N·m·s/rad"),
+                reference,
+                number(phase["transition_s"], "s", 2),
+            ]
+        )
+    return rows
 
 
 def build_pdf(source: ExportSource, path: str) -> None:
@@ -84,9 +128,9 @@ def build_pdf(source: ExportSource, path: str) -> None:
     styles = getSampleStyleSheet()
     session, patient = meta["session"], meta["patient"]
     who = (
-        patient["pseudonym"]
+        f"{patient['pseudonym']} (pseudonymised)"
         if source.pseudonymised
-        else f"{patient['last_name']}, {patient['first_name']} ({patient['record_number']})"
+        else f"{patient['last_name']}, {patient['first_name']} (record {patient['record_number']})"
     )
     started = session["started_at_unix_s"]
     when = (
@@ -94,45 +138,56 @@ def build_pdf(source: ExportSource, path: str) -> None:
         if started
         else "not started"
     )
+    mode = MODES.get(session["mode"], session["mode"])
+    serial = session["device_serial"]
+    facts = [
+        ["Patient", who],
+        ["Started", when],
+        ["Mode", mode],
+        ["Torque controller", CONTROLLERS.get(session["torque_controller"], session["torque_controller"])],
+        ["Device", f"{session['device_kind']} orthosis" + (f", serial {serial}" if serial else "")],
+    ]
     story: list[Any] = [
-        Paragraph(f"Genu session {session['id']}", styles["Title"]),
-        Paragraph(
-            f"Patient: {who}. Started: {when}. Mode: {session['mode']}, torque controller "
-            f"{session['torque_controller']}, device {session['device_kind']} {session['device_serial']}.",
-            styles["Normal"],
-        ),
+        Paragraph(f"Genu therapy session {session['id']}", styles["Title"]),
+        _table(facts, [4.5 * cm, 12 * cm]),
     ]
     if session["recording_complete"] is False:
-        story.append(Paragraph(f"Recording incomplete: {session['incomplete_reason']}", styles["Normal"]))
-    story.append(Spacer(1, 0.4 * cm))
-    table = Table([["metric", "value"]] + [[k, _fmt(v)] for k, v in meta["metrics"].items()])
-    table.setStyle(
-        TableStyle(
-            [
-                ("GRID", (0, 0), (-1, -1), 0.25, colors.grey),
-                ("BACKGROUND", (0, 0), (-1, 0), colors.lightgrey),
-                ("FONTSIZE", (0, 0), (-1, -1), 8),
-            ]
-        )
-    )
-    story += [table, Spacer(1, 0.4 * cm)]
+        reason = session["incomplete_reason"] or "reason not recorded"
+        story.append(Paragraph(_escape(f"The recording is incomplete: {reason}."), styles["Normal"]))
+    story += [
+        Paragraph("Results", styles["Heading2"]),
+        _table([[line.label, line.show(meta["metrics"])] for line in METRICS], [4.5 * cm, 12 * cm]),
+    ]
+    schedule = meta["schedule_version"]
+    if schedule:
+        story += [
+            Paragraph(
+                _escape(f"Schedule: {schedule['name']} (version {schedule['version']})"), styles["Heading2"]
+            ),
+            _table(_schedule_rows(schedule), header=True),
+        ]
+    origin = float(started) if started else float(session["created_at_unix_s"])
+    events = [e for e in meta["events"] if e["kind"] != "command"]
+    if events:
+        story.append(Paragraph("Events (session time, min:s)", styles["Heading2"]))
+        rows = [["Time", "Event", "What happened"]]
+        for event in events:
+            rows.append(
+                [
+                    session_time(float(event["at_unix_s"]) - origin),
+                    EVENTS.get(event["kind"], event["kind"]),
+                    Paragraph(_escape(event_text(event["kind"], event["detail"])), styles["BodyText"]),
+                ]
+            )
+        story.append(_table(rows, [1.6 * cm, 3.4 * cm, 11.5 * cm], header=True))
     data = _plot_data(source)
     if len(data["t_s"]):
-        story.append(Image(_figure(data), width=16 * cm, height=17 * cm))
-    if meta["events"]:
-        story.append(Paragraph("Events", styles["Heading2"]))
-        for event in meta["events"]:
-            detail = event["detail"]
-            text = detail.get("text", "") if isinstance(detail, dict) else ""
-            story.append(
-                Paragraph(
-                    f"{_fmt(event['at_unix_s'])} s: {event['kind']} {text}".replace("&", "&amp;").replace(
-                        "<", "&lt;"
-                    ),
-                    styles["Normal"],
-                )
-            )
-    SimpleDocTemplate(path, pagesize=A4, title=f"Genu session {session['id']}").build(story)
+        # Samples carry the controller's clock; the first sample is the session's start.
+        story += [
+            Paragraph("Whole session", styles["Heading2"]),
+            Image(_figure(data, float(data["t_s"][0])), width=16 * cm, height=17 * cm),
+        ]
+    SimpleDocTemplate(path, pagesize=A4, title=f"Genu therapy session {session['id']}").build(story)
 
 
 def stream_pdf(source: ExportSource) -> Iterator[bytes]:
