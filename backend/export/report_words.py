@@ -129,7 +129,7 @@ def event_text(kind: str, detail: dict[str, Any]) -> str:
     if kind == "fault" and isinstance(detail.get("code"), str):
         return f"{fault_name(detail['code'])} (code {detail['code']})"
     if kind == "mode_change" and isinstance(detail.get("mode"), str):
-        return MODES.get(detail["mode"], detail["mode"])
+        return MODES.get(str(detail["mode"]), str(detail["mode"]))
     if isinstance(detail.get("stiffness_scale_percent"), int | float):
         return f"stiffness {detail['stiffness_scale_percent']:g} % of the schedule"
     if isinstance(detail.get("stiffness_nm_per_rad"), int | float):
