@@ -33,6 +33,7 @@ from backend.context import (
     visible_patient,
 )
 from backend.limits import limits_from_controller
+from backend.search_fold import matches
 from backend.text_fields import FreeText, OneLine
 from controller.settings import DEVICE_KNEE_MAX_RAD, DEVICE_KNEE_MIN_RAD, DEVICE_TORQUE_LIMIT_NM
 
@@ -186,17 +187,14 @@ def list_patients(
         where.append("deleted = 0")
     if user.role is Role.TRAINEE:
         where.append("is_demo = 1")
-    if q:
-        like = "%" + q.replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_") + "%"
-        where.append(
-            "(record_number LIKE ? ESCAPE '\\' OR first_name LIKE ? ESCAPE '\\'"
-            " OR last_name LIKE ? ESCAPE '\\' OR diagnosis LIKE ? ESCAPE '\\')"
-        )
-        params += [like] * 4
     rows = svc.store.query_all(
         f"SELECT * FROM patients WHERE {' AND '.join(where)} ORDER BY last_name, first_name, id",
         tuple(params),
     )
+    if q:
+        # In Python, not SQL LIKE: accents and letters such as ø fold as a therapist types them.
+        fields = ("record_number", "first_name", "last_name", "diagnosis")
+        rows = [r for r in rows if matches(q, *(r[f] for f in fields))]
     svc.audit_now(user, "patient.list", "patient", None)
     return [patient_out(r) for r in rows]
 

@@ -29,6 +29,26 @@ def test_create_read_patch_search_and_soft_delete(env) -> None:
     assert client.patch(f"/api/patients/{patient['id']}", json={"notes": "x"}).status_code == 404
 
 
+def test_search_finds_names_however_they_are_typed(env) -> None:
+    client = env.client(Role.CLINICIAN)
+    orsted = env.create_patient(client, record_number="MRN-Ø1", first_name="Søren", last_name="Ørsted")
+    muller = env.create_patient(client, record_number="MRN-U2", first_name="Jürgen", last_name="Müller")
+    strasse = env.create_patient(client, record_number="MRN-S3", last_name="Straße")
+    env.create_patient(client, record_number="MRN-O4", last_name="Oliveira")
+
+    def found(q: str) -> list[int]:
+        return [p["id"] for p in client.get("/api/patients", params={"q": q}).json()]
+
+    assert found("orsted") == [orsted["id"]]
+    assert found("ØRSTED") == [orsted["id"]]
+    assert found("soren") == [orsted["id"]]
+    assert found("muller") == [muller["id"]]
+    assert found("jurg") == [muller["id"]]
+    assert found("strasse") == [strasse["id"]]
+    assert found("Straße") == [strasse["id"]]
+    assert found("mrn-o1") == [orsted["id"]]
+
+
 @pytest.mark.parametrize(
     ("field", "value", "limit"),
     [
