@@ -16,6 +16,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import functools
+import logging
 import threading
 from collections.abc import Callable
 from enum import StrEnum
@@ -34,6 +35,8 @@ from controller.identify.procedure_drive import ProcedureDrive, enable_when_allo
 from controller.identify.procedure_worker import ProcedureJob, ProcedureWorker
 from controller.identify.progress import scaled
 from controller.identify.spring_calibration import SpringCalibrationSpec, calibrate_spring
+
+_log = logging.getLogger(__name__)
 
 
 class CalibrationProcedure(StrEnum):
@@ -205,6 +208,8 @@ class ControllerCalibration:
                     progress=scaled(self._report, 0.3, 0.95),
                 ).calibration
             path = store(calibration)
+            # The file's place is the engineer's (the log); the console's message leaves it out.
+            _log.info("%s calibration stored in %s", procedure.value, path)
             with self._lock:
                 # SUCCEEDED once the loop thread has loaded it (after_tick), so STATUS never says
                 # succeeded while the old calibration is still in use.
@@ -213,7 +218,7 @@ class ControllerCalibration:
                     f"{procedure.value}: backlash ± {calibration.backlash_rad:.4f} rad, motor centre "
                     f"{calibration.motor_offset_counts} counts, k_ext "
                     f"{calibration.stiffness_extension_nm_per_rad:.1f} / k_comp "
-                    f"{calibration.stiffness_compression_nm_per_rad:.1f} N m/rad; stored in {path}"
+                    f"{calibration.stiffness_compression_nm_per_rad:.1f} N m/rad; stored on the controller"
                 )
         except (GenuError, OSError) as exc:
             with self._lock:

@@ -351,7 +351,7 @@ class ControllerCharacterization:
             with self._lock:
                 self._results[request.test] = payload | {"stored_in": str(path)}
                 self._state, self._progress = TestState.SUCCEEDED, 1.0
-                self._message = f"{name}: {_summary(request.test, payload)}; stored in {path}"
+                self._message = f"{name}: {_summary(request.test, payload)}; stored on the controller"
         except (GenuError, OSError) as exc:
             with self._lock:
                 self._state, self._message = TestState.FAILED, f"{name}: {exc}"

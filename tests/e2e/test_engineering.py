@@ -12,6 +12,7 @@ import pytest
 from playwright.sync_api import expect
 
 from tests.e2e.conftest import DEMO_PASSWORD
+from tests.e2e.plain_words import assert_plain
 
 pytestmark = [pytest.mark.e2e, pytest.mark.slow]
 
@@ -63,7 +64,18 @@ def test_a_short_torque_bandwidth_test_from_the_tests_screen(stack_console: Any)
 
     bandwidth = page.get_by_test_id("result-bandwidth")
     expect(bandwidth).to_have_text(re.compile(r"^\d+\.\d\d Hz ± \d+\.\d\d Hz$"), timeout=60_000)
-    expect(page.get_by_test_id("result-frf").locator("canvas")).to_be_visible()
+    frf = page.get_by_test_id("result-frf")
+    expect(frf.locator("canvas")).to_be_visible()
+    expect(frf).to_have_attribute("data-x-scale", "log")  # a Bode plot: frequency on a log axis
+    card = page.get_by_test_id("test-result")
+    # The verdict agrees with the warnings: "good" only when none lists a dip below 0.90.
+    verdict = page.get_by_test_id("result-coherence").inner_text()
+    warned = card.locator(".notice").all_inner_texts()
+    if any("below 0.90" in w for w in warned):
+        assert "below 0.90" in verdict or verdict.startswith("Too low"), (verdict, warned)
+    # The file's name is the engineer's detail line; the controller's folders are never shown.
+    expect(card.locator(".detail")).to_contain_text(re.compile(r"^File: [\w.-]+\.json$"))
+    assert_plain(page, "test result")
     console.shot("41-engineering-test-result")
 
     result = _api_result(console)

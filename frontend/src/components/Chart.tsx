@@ -35,18 +35,20 @@ export function Chart(props: {
   axes: AxisSpec[];
   height?: number;
   timeX?: boolean;
+  /** A logarithmic x axis (frequency responses); x must be positive. */
+  logX?: boolean;
   testId?: string;
 }) {
   const box = useRef<HTMLDivElement>(null);
   const plot = useRef<uPlot | null>(null);
-  const { data, series, xLabel, axes, height = 220, timeX = false } = props;
+  const { data, series, xLabel, axes, height = 220, timeX = false, logX = false } = props;
   useEffect(() => {
     const el = box.current;
     if (!el) return;
     const opts: uPlot.Options = {
       width: Math.max(320, el.clientWidth),
       height,
-      scales: { x: { time: timeX } },
+      scales: { x: logX ? { time: false, distr: 3, log: 10 } : { time: timeX } },
       series: seriesOf(series),
       axes: baseAxes(xLabel, axes, timeX),
       legend: { live: true },
@@ -60,9 +62,9 @@ export function Chart(props: {
       u.destroy();
       plot.current = null;
     };
-  }, [data, series, xLabel, axes, height, timeX]);
+  }, [data, series, xLabel, axes, height, timeX, logX]);
   return (
-    <figure className="chart" data-testid={props.testId}>
+    <figure className="chart" data-testid={props.testId} data-x-scale={logX ? "log" : "linear"}>
       <figcaption>{props.title}</figcaption>
       <div ref={box} />
     </figure>

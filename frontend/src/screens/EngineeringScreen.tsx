@@ -9,6 +9,8 @@ import { Chart } from "../components/Chart";
 import { Field, Notice } from "../components/ui";
 import { useLive } from "../live/LiveContext";
 import { CONTROLLER_LABELS, fmt } from "../util/format";
+import { unwrapDeg } from "../util/phase";
+import { coherenceWords, fileName } from "./engineeringWords";
 import { usePoll } from "../util/usePoll";
 
 interface TestInfo {
@@ -249,13 +251,14 @@ export function EngineeringScreen() {
 function ResultCard({ result }: { result: CharacterizationResult }) {
   const info = TESTS[result.test];
   const when = new Date(result.finished_unix_s * 1000).toLocaleString();
-  // Up to the top of the sweep only: above it nothing was excited and the estimate is noise.
+  // Up to the top of the sweep only: above it nothing was excited and the estimate is noise. A log
+  // frequency axis needs f > 0, and the phase reads on past -180 degrees (unwrapped).
   const top = result.sweep_stop_hz ?? Infinity;
-  const keep = result.frequency_hz.flatMap((f, i) => (f <= top ? [i] : []));
+  const keep = result.frequency_hz.flatMap((f, i) => (f > 0 && f <= top ? [i] : []));
   const frf: [number[], number[], number[]] = [
     keep.map((i) => result.frequency_hz[i]!),
     keep.map((i) => result.magnitude_db[i]!),
-    keep.map((i) => result.phase_deg[i]!),
+    unwrapDeg(keep.map((i) => result.phase_deg[i]!)),
   ];
   return (
     <div className="card" data-testid="test-result">
@@ -287,7 +290,7 @@ function ResultCard({ result }: { result: CharacterizationResult }) {
               </>
             ) : null}
             <dt>Coherence</dt>
-            <dd>{result.coherence_ok ? "Good over the band" : "Low in places: see the warnings"}</dd>
+            <dd data-testid="result-coherence">{coherenceWords(result)}</dd>
           </dl>
           {result.warnings.length ? (
             <Notice kind="warn">
@@ -305,7 +308,8 @@ function ResultCard({ result }: { result: CharacterizationResult }) {
                 { label: "Magnitude (dB)", stroke: "#1d4ed8", scale: "db" },
                 { label: "Phase (°)", stroke: "#b45309", scale: "deg", dash: [6, 4] },
               ]}
-              xLabel="Frequency (Hz)"
+              xLabel="Frequency (Hz, log scale)"
+              logX
               axes={[
                 { scale: "db", label: "Magnitude (dB)" },
                 { scale: "deg", label: "Phase (°)", side: 1 },
@@ -315,9 +319,10 @@ function ResultCard({ result }: { result: CharacterizationResult }) {
         </>
       )}
       <p className="muted small">
-        {CONTROLLER_LABELS[result.torque_controller] ?? result.torque_controller}, spring {result.spring}, {fmt(result.loop_rate_hz, "Hz", 0)}. Stored on the controller in{" "}
-        <code>{result.stored_in}</code>.
+        {CONTROLLER_LABELS[result.torque_controller] ?? result.torque_controller}, spring {result.spring}, {fmt(result.loop_rate_hz, "Hz", 0)}. Stored on the controller.
+        {" "}<span className="detail">File: {fileName(result.stored_in)}</span>
       </p>
     </div>
   );
 }
+
