@@ -125,6 +125,42 @@ def test_schedule_is_edited_by_dragging_and_saved_as_a_version(console: Any) -> 
     expect(page.get_by_role("heading", name=re.compile("Schedule:"))).to_be_visible()
 
 
+def test_schedule_phases_stay_contiguous_and_unsaved_edits_are_never_dropped(console: Any) -> None:
+    page = console.page
+    console.sign_in("clinician")
+    patient = console.backend.demo_patient_id
+    page.goto(f"/#/patients/{patient}/schedules/new")
+    # A phase's end typed in the table moves the next phase's start with it.
+    page.get_by_label("End, phase 1").fill("45")
+    expect(page.get_by_label("Start, phase 2")).to_have_value("45")
+    expect(page.locator("[data-testid=phase-table] .field-error")).to_have_count(0)
+    expect(page.get_by_role("button", name="Create schedule")).to_be_enabled()
+    expect(page.get_by_test_id("schedule-unsaved")).to_be_visible()
+    # Leaving asks first; Cancel keeps the edits on screen.
+    page.get_by_role("link", name="Back to patient").click()
+    dialog = page.get_by_role("dialog", name="Discard the unsaved changes?")
+    expect(dialog).to_be_visible()
+    assert_plain(page, "schedule discard")
+    console.shot("08-schedule-unsaved")
+    dialog.get_by_role("button", name="Cancel").click()
+    expect(dialog).to_be_hidden()
+    expect(page.get_by_label("End, phase 1")).to_have_value("45")
+    # A template would replace the phases: it asks too.
+    page.get_by_label("Start from a template").select_option(index=1)
+    expect(dialog).to_be_visible()
+    dialog.get_by_role("button", name="Cancel").click()
+    expect(page.get_by_label("End, phase 1")).to_have_value("45")
+    # The header's links ask as well; Discard leaves.
+    page.get_by_role("link", name="Patients", exact=True).click()
+    expect(dialog).to_be_visible()
+    dialog.get_by_role("button", name="Discard changes").click()
+    expect(page.get_by_role("heading", name="Patients", exact=True)).to_be_visible()
+    # Nothing edited: no question.
+    page.goto(f"/#/patients/{patient}/schedules/new")
+    page.get_by_role("link", name="Back to patient").click()
+    expect(page.get_by_role("heading", name=re.compile("Demo, Dana"))).to_be_visible()
+
+
 def test_console_is_keyboard_navigable(console: Any) -> None:
     page = console.page
     console.sign_in("clinician")

@@ -1,6 +1,6 @@
-import { cleanup, render, screen } from "@testing-library/react";
-import { afterEach, describe, expect, it } from "vitest";
-import { Field } from "./ui";
+import { cleanup, fireEvent, render, screen } from "@testing-library/react";
+import { afterEach, describe, expect, it, vi } from "vitest";
+import { ConfirmDialog, Field } from "./ui";
 
 afterEach(cleanup);
 
@@ -16,5 +16,31 @@ describe("Field", () => {
     const err = screen.getByRole("alert");
     expect(err.textContent).toBe("Must be at most 15 N·m.");
     expect(input.getAttribute("aria-describedby")).toBe(err.id);
+  });
+});
+
+describe("ConfirmDialog", () => {
+  it("is cancelled by Escape and never confirmed by it", () => {
+    const onCancel = vi.fn();
+    const onConfirm = vi.fn();
+    render(
+      <ConfirmDialog open title="Finish the session?" confirmLabel="Finish session" onCancel={onCancel} onConfirm={onConfirm}>
+        <p>Sure?</p>
+      </ConfirmDialog>,
+    );
+    fireEvent.keyDown(window, { key: "Escape" });
+    expect(onCancel).toHaveBeenCalledTimes(1);
+    expect(onConfirm).not.toHaveBeenCalled();
+  });
+
+  it("listens to no key while closed", () => {
+    const onCancel = vi.fn();
+    render(
+      <ConfirmDialog open={false} title="Finish the session?" confirmLabel="Finish session" onCancel={onCancel} onConfirm={() => {}}>
+        <p>Sure?</p>
+      </ConfirmDialog>,
+    );
+    fireEvent.keyDown(window, { key: "Escape" });
+    expect(onCancel).not.toHaveBeenCalled();
   });
 });

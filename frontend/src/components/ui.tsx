@@ -39,7 +39,8 @@ export function Notice(props: { kind?: "error" | "info" | "ok" | "warn"; childre
 /**
  * A confirmation dialog that never covers the STOP button: it is opened non-modal (a modal
  * <dialog> puts everything outside it, the shell's STOP included, out of reach) over a backdrop
- * that lies below the shell's header. Escape stays the emergency stop (EmergencyStop).
+ * that lies below the shell's header. Escape stays the emergency stop (EmergencyStop) and also
+ * cancels the open dialog: it never confirms anything.
  */
 export function ConfirmDialog(props: {
   open: boolean;
@@ -63,6 +64,15 @@ export function ConfirmDialog(props: {
       else d.removeAttribute("open");
     }
   }, [props.open]);
+  const { open, onCancel } = props;
+  useEffect(() => {
+    if (!open) return;
+    const onKey = (e: KeyboardEvent) => {
+      if (e.key === "Escape") onCancel();
+    };
+    window.addEventListener("keydown", onKey);
+    return () => window.removeEventListener("keydown", onKey);
+  }, [open, onCancel]);
   return (
     <>
       {props.open ? <div className="dialog-backdrop" aria-hidden="true" onClick={props.onCancel} /> : null}

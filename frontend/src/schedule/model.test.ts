@@ -1,5 +1,5 @@
 import { describe, expect, it } from "vitest";
-import { LIMITS, moveBoundary, paperVariableImpedance, removePhase, setGain, splitPhase, validatePhases } from "./model";
+import { LIMITS, moveBoundary, paperVariableImpedance, removePhase, samePhases, setEnd, setGain, setStart, splitPhase, validatePhases } from "./model";
 
 describe("schedule model", () => {
   it("accepts the paper's variable impedance schedule", () => {
@@ -44,5 +44,23 @@ describe("schedule model", () => {
     const removed = removePhase(split, 1);
     expect(removed.map((p) => [p.start_percent, p.end_percent])).toEqual([[0, 60], [60, 100]]);
     expect(validatePhases(removed)).toEqual({});
+  });
+
+  it("moves the next phase's start with a phase's end, and the previous end with a start", () => {
+    const three = splitPhase(paperVariableImpedance(), 0); // 0-30, 30-60, 60-100
+    const ended = setEnd(three, 0, 40);
+    expect(ended.map((p) => [p.start_percent, p.end_percent])).toEqual([[0, 40], [40, 60], [60, 100]]);
+    expect(validatePhases(ended)).toEqual({});
+    const started = setStart(three, 2, 70);
+    expect(started.map((p) => [p.start_percent, p.end_percent])).toEqual([[0, 30], [30, 70], [70, 100]]);
+    // While the field is empty only the field changes; the neighbour keeps its start.
+    const typing = setEnd(three, 1, Number.NaN);
+    expect(typing[2]!.start_percent).toBe(60);
+  });
+
+  it("tells edited phases from the saved ones", () => {
+    const saved = paperVariableImpedance();
+    expect(samePhases(saved, paperVariableImpedance())).toBe(true);
+    expect(samePhases(saved, setGain(saved, 1, "stiffness_nm_per_rad", 30))).toBe(false);
   });
 });

@@ -106,3 +106,21 @@ export function removePhase(phases: Phase[], i: number): Phase[] {
   else out[i - 1] = { ...out[i - 1]!, end_percent: phases[i]!.end_percent };
   return out;
 }
+
+/** Type a phase's end: the next phase starts there too, so the cycle stays without gaps. A value
+ * still being typed (empty, not a number) changes only the field itself. */
+export function setEnd(phases: Phase[], i: number, percent: number): Phase[] {
+  const moves = Number.isFinite(percent);
+  return phases.map((p, j) => (j === i ? { ...p, end_percent: percent } : moves && j === i + 1 ? { ...p, start_percent: percent } : p));
+}
+
+/** Type a phase's start: the previous phase ends there too. */
+export function setStart(phases: Phase[], i: number, percent: number): Phase[] {
+  const moves = Number.isFinite(percent);
+  return phases.map((p, j) => (j === i ? { ...p, start_percent: percent } : moves && j === i - 1 ? { ...p, end_percent: percent } : p));
+}
+
+/** Whether the phases differ from those last loaded or saved (edits that leaving would lose). */
+export function samePhases(a: readonly Phase[], b: readonly Phase[]): boolean {
+  return JSON.stringify(a) === JSON.stringify(b);
+}

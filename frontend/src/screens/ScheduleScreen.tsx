@@ -2,8 +2,8 @@ import { useEffect, useState } from "react";
 import { api, call } from "../api/client";
 import { ApiError, messageOf } from "../api/errors";
 import type { Phase, Schedule, ScheduleTemplate } from "../api/types";
-import { Field, Loading, Notice } from "../components/ui";
-import { LIMITS, newPhase, paperVariableImpedance, removePhase, splitPhase, validatePhases } from "../schedule/model";
+import { ConfirmDialog, Field, Loading, Notice } from "../components/ui";
+import { LIMITS, newPhase, paperVariableImpedance, removePhase, samePhases, setEnd, setStart, splitPhase, validatePhases } from "../schedule/model";
 import { ScheduleChart } from "../schedule/ScheduleChart";
 import { fmtDate } from "../util/format";
 import { navigate } from "../util/router";
@@ -19,6 +19,31 @@ export function ScheduleScreen(props: { patientId?: number; scheduleId?: number 
   const [saved, setSaved] = useState("");
   const [busy, setBusy] = useState(false);
   const [loading, setLoading] = useState(props.scheduleId !== undefined);
+  // The phases as last loaded or saved: edits beyond them are never dropped without asking.
+  const [baseline, setBaseline] = useState<Phase[]>(paperVariableImpedance());
+  const [pending, setPending] = useState<(() => void) | null>(null);
+  const dirty = !samePhases(phases, baseline);
+  /** Runs `action` at once, or after the therapist agrees to discard the unsaved edits. */
+  const unlessDirty = (action: () => void) => (dirty ? setPending(() => action) : action());
+
+  // Leaving the screen by a link or closing the tab asks first while edits are unsaved.
+  useEffect(() => {
+    if (!dirty) return;
+    const onClick = (e: MouseEvent) => {
+      const link = (e.target as Element | null)?.closest?.("a[href^='#/']");
+      if (!link || e.defaultPrevented) return;
+      e.preventDefault();
+      const to = link.getAttribute("href")!.slice(1);
+      setPending(() => () => navigate(to));
+    };
+    const onUnload = (e: BeforeUnloadEvent) => e.preventDefault();
+    document.addEventListener("click", onClick, { capture: true });
+    window.addEventListener("beforeunload", onUnload);
+    return () => {
+      document.removeEventListener("click", onClick, { capture: true });
+      window.removeEventListener("beforeunload", onUnload);
+    };
+  }, [dirty]);
 
   useEffect(() => {
     call(api.GET("/api/schedule-templates"))
@@ -33,6 +58,7 @@ export function ScheduleScreen(props: { patientId?: number; scheduleId?: number 
         setSchedule(s);
         setName(s.name);
         setPhases(s.latest.phases);
+        setBaseline(s.latest.phases);
         setViewVersion(s.latest.id);
       })
       .catch((e: unknown) => setError(messageOf(e)))
@@ -44,6 +70,7 @@ export function ScheduleScreen(props: { patientId?: number; scheduleId?: number 
     try {
       const v = await call(api.GET("/api/schedule-versions/{version_id}", { params: { path: { version_id: versionId } } }));
       setPhases(v.phases);
+      setBaseline(v.phases);
     } catch (e) {
       setError(messageOf(e));
     }
@@ -68,9 +95,11 @@ export function ScheduleScreen(props: { patientId?: number; scheduleId?: number 
         const s = await call(api.GET("/api/schedules/{schedule_id}", { params: { path: { schedule_id: schedule.id } } }));
         setSchedule(s);
         setViewVersion(v.id);
+        setBaseline(phases);
         setSaved(`Saved as version ${v.version}.`);
       } else if (props.patientId !== undefined) {
         const s = await call(api.POST("/api/patients/{patient_id}/schedules", { params: { path: { patient_id: props.patientId } }, body: { name, phases } }));
+        setBaseline(phases);
         navigate(`/schedules/${s.id}`);
       }
     } catch (e) {
@@ -93,7 +122,13 @@ export function ScheduleScreen(props: { patientId?: number; scheduleId?: number 
           aria-label={`${label}, phase ${i + 1}`}
           aria-invalid={err ? true : undefined}
           value={Number.isFinite(phases[i]![k] ?? Number.NaN) ? String(phases[i]![k]) : ""}
-          onChange={(e) => setField(i, k, e.target.value === "" ? Number.NaN : Number(e.target.value))}
+          onChange={(e) => {
+            const v = e.target.value === "" ? Number.NaN : Number(e.target.value);
+            // A phase's end is the next one's start: both move together.
+            if (k === "end_percent") edit(setEnd(phases, i, v));
+            else if (k === "start_percent") edit(setStart(phases, i, v));
+            else setField(i, k, v);
+          }}
         />
         {err ? (
           <div className="field-error" role="alert">
@@ -114,6 +149,25 @@ export function ScheduleScreen(props: { patientId?: number; scheduleId?: number 
       </div>
       {error ? <Notice>{error}</Notice> : null}
       {saved ? <Notice kind="ok">{saved}</Notice> : null}
+      {dirty ? (
+        <p className="muted small" data-testid="schedule-unsaved">
+          Unsaved changes: {schedule ? "save them as a new version" : "create the schedule"} to keep them.
+        </p>
+      ) : null}
+      <ConfirmDialog
+        open={pending !== null}
+        title="Discard the unsaved changes?"
+        confirmLabel="Discard changes"
+        onCancel={() => setPending(null)}
+        onConfirm={() => {
+          const action = pending;
+          setPending(null);
+          setBaseline(phases); // agreed: nothing left to protect while the action runs
+          action?.();
+        }}
+      >
+        <p>The phases you changed have not been saved. Cancel to keep editing and save them.</p>
+      </ConfirmDialog>
       <div className="card">
         <div className="toolbar">
           {!schedule ? (
@@ -123,7 +177,10 @@ export function ScheduleScreen(props: { patientId?: number; scheduleId?: number 
           ) : (
             <Field label="Version">
               {(id) => (
-                <select id={id} value={viewVersion ?? ""} onChange={(e) => void showVersion(Number(e.target.value))}>
+                <select id={id} value={viewVersion ?? ""} onChange={(e) => {
+                    const to = Number(e.target.value);
+                    unlessDirty(() => void showVersion(to));
+                  }}>
                   {schedule.versions.map((v) => (
                     <option key={v.id} value={v.id}>
                       Version {v.version} · {fmtDate(v.created_at_unix_s)}
@@ -140,8 +197,8 @@ export function ScheduleScreen(props: { patientId?: number; scheduleId?: number 
                 value=""
                 onChange={(e) => {
                   const t = templates.find((t) => t.key === e.target.value);
-                  if (t) edit(t.phases);
-                  else if (e.target.value === "__paper") edit(paperVariableImpedance());
+                  if (t) unlessDirty(() => edit(t.phases));
+                  else if (e.target.value === "__paper") unlessDirty(() => edit(paperVariableImpedance()));
                 }}
               >
                 <option value="">Choose…</option>
@@ -229,7 +286,7 @@ export function ScheduleScreen(props: { patientId?: number; scheduleId?: number 
           N·m·s/rad, transition up to {LIMITS.transition_s.max} s. The patient's torque limit still applies.
         </p>
         <div className="actions">
-          <button type="button" className="btn" onClick={() => edit([newPhase(0, 100)])}>
+          <button type="button" className="btn" onClick={() => unlessDirty(() => edit([newPhase(0, 100)]))}>
             Reset to one phase
           </button>
           <button type="button" className="btn btn-primary" disabled={busy || Object.keys(local).length > 0} onClick={() => void save()}>
