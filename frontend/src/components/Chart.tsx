@@ -1,6 +1,7 @@
 // A uPlot chart for static data (session review, progress). Resizes with its container.
 import { useEffect, useRef } from "react";
 import uPlot from "uplot";
+import { atLeastSpan, tickLabels } from "./ticks";
 
 export interface SeriesSpec {
   label: string;
@@ -14,12 +15,16 @@ export interface AxisSpec {
   scale: string;
   label: string;
   side?: 1 | 3;
+  /** The least span the auto range may shrink to (units of the axis). */
+  minSpan?: number;
 }
 
-export function baseAxes(xLabel: string, axes: AxisSpec[], timeX = false): uPlot.Axis[] {
+const numberTicks = (_u: uPlot, vals: number[], _i: number, _s: number, incr: number) => tickLabels(vals, incr);
+
+export function baseAxes(xLabel: string, axes: AxisSpec[], timeX = false, logX = false): uPlot.Axis[] {
   return [
-    { label: xLabel, stroke: "#334155", grid: { stroke: "#e2e8f0" }, ...(timeX ? {} : { values: (_u: uPlot, v: number[]) => v.map((x) => String(x)) }) },
-    ...axes.map((a) => ({ scale: a.scale, label: a.label, side: a.side ?? 3, stroke: "#334155", grid: { stroke: a.side === 1 ? "transparent" : "#e2e8f0" } })),
+    { label: xLabel, stroke: "#334155", grid: { stroke: "#e2e8f0" }, ...(timeX || logX ? {} : { values: numberTicks }) },
+    ...axes.map((a) => ({ scale: a.scale, label: a.label, side: a.side ?? 3, stroke: "#334155", grid: { stroke: a.side === 1 ? "transparent" : "#e2e8f0" }, values: numberTicks })),
   ];
 }
 
@@ -48,9 +53,12 @@ export function Chart(props: {
     const opts: uPlot.Options = {
       width: Math.max(320, el.clientWidth),
       height,
-      scales: { x: logX ? { time: false, distr: 3, log: 10 } : { time: timeX } },
+      scales: {
+        x: logX ? { time: false, distr: 3, log: 10 } : { time: timeX },
+        ...Object.fromEntries(axes.flatMap((a) => (a.minSpan ? [[a.scale, { auto: true, range: (_u: uPlot, lo: number, hi: number) => atLeastSpan(lo, hi, a.minSpan!) }]] : []))),
+      },
       series: seriesOf(series),
-      axes: baseAxes(xLabel, axes, timeX),
+      axes: baseAxes(xLabel, axes, timeX, logX),
       legend: { live: true },
     };
     const u = new uPlot(opts, data, el);

@@ -46,7 +46,8 @@ const PHASE: SeriesSpec[] = [
   { label: "Gait phase (1–7)", stroke: "#b45309", scale: "phase" },
 ];
 const AX_ANGLE: AxisSpec[] = [{ scale: "y", label: "Knee angle (°)" }];
-const AX_TORQUE: AxisSpec[] = [{ scale: "y", label: "Torque (N·m)" }];
+// At least 2 N·m tall: a resting knee's torque is a flat line, not noise at full height.
+const AX_TORQUE: AxisSpec[] = [{ scale: "y", label: "Torque (N·m)", minSpan: 2 }];
 const AX_PHASE: AxisSpec[] = [
   { scale: "k", label: "Stiffness (N·m/rad)" },
   { scale: "phase", label: "Gait phase", side: 1 },
