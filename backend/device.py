@@ -207,8 +207,19 @@ def _device_kind(svc: Services) -> DeviceKind | None:
 def _may_drive(svc: Services, user: User) -> None:
     if user.role is not Role.TRAINEE:
         return
-    if _device_kind(svc) is not DeviceKind.SIMULATED:
-        raise HTTPException(status_code=403, detail="trainees may only drive the simulated device")
+    # The simulated orthosis needs no Connect for a trainee: whatever the controller drives decides.
+    kind = _device_kind(svc)
+    if kind is None:
+        raise HTTPException(
+            status_code=503,
+            detail="the simulated orthosis is not connected yet: wait until the header shows"
+            " 'Simulated', then try again",
+        )
+    if kind is not DeviceKind.SIMULATED:
+        raise HTTPException(
+            status_code=403,
+            detail="trainees practise on the simulated orthosis only, and this console drives a real one",
+        )
     running = open_therapy_session(svc)
     if running is not None:
         owner = svc.store.query_one("SELECT created_by FROM sessions WHERE id = ?", (running,))

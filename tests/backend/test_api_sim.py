@@ -141,3 +141,16 @@ def test_a_silent_simulator_is_a_503(tmp_path: Path) -> None:
 def test_the_endpoint_setting_refuses_a_remote_address(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="sim_control_endpoint"):
         settings_for(tmp_path, sim_control_endpoint="tcp://10.0.0.5:5570")
+
+
+def test_a_trainee_needs_no_connect_and_is_told_to_wait_while_no_device_is_reported(sim_env: Env) -> None:
+    trainee = sim_env.client(Role.TRAINEE)
+    # No POST /api/device/connect: the simulated orthosis the controller reports is enough.
+    assert trainee.post("/api/sim/behaviour", json={"behaviour": "walker"}).status_code == 200
+    sim_env.controller.status["device_kind"] = None
+    waiting = trainee.post("/api/sim/behaviour", json={"behaviour": "walker"})
+    assert waiting.status_code == 503
+    assert "not connected yet" in waiting.json()["detail"] and "Simulated" in waiting.json()["detail"]
+    sim_env.controller.status["device_kind"] = "real"
+    real = trainee.post("/api/sim/behaviour", json={"behaviour": "walker"})
+    assert real.status_code == 403 and "simulated orthosis only" in real.json()["detail"]

@@ -298,8 +298,10 @@ def test_trainee_picks_a_behaviour_and_injects_a_fault(stack_console: Any) -> No
     console.sign_in("trainee")
     page.goto("/#/device")
     expect(page.get_by_role("button", name="Connect orthosis")).to_have_count(0)  # simulated only
-    page.get_by_role("button", name="Connect simulated").click()
+    # No Connect: what a trainee expects of a practice orthosis that is already there.
     page.goto("/#/trainee")
+    expect(page.get_by_test_id("device-badge")).to_contain_text("Simulated", timeout=15_000)
+    expect(page.get_by_test_id("trainee-waiting")).to_have_count(0)
     page.get_by_role("radio", name=re.compile("walker")).check()
     page.get_by_role("button", name="Apply behaviour").click()
     expect(page.locator(".notice-ok")).to_contain_text("walker")

@@ -8,6 +8,7 @@ import type { Session } from "../api/types";
 import { ESTOP_EVENT } from "../components/EmergencyStop";
 import { FaultDetail, FaultSentence, ResetFaultButton, useFault } from "../components/FaultPanel";
 import { LiveKneeView } from "../components/KneeView";
+import { TorqueFeel } from "../components/TorqueFeel";
 import { ConfirmDialog, Field, Loading, Notice } from "../components/ui";
 import { LiveChart, type LiveAxis, type LiveSeries } from "../live/LiveChart";
 import type { LiveConnection, LiveSample } from "../live/LiveConnection";
@@ -126,6 +127,7 @@ function LiveControls(props: { session: Session; onError: (msg: string) => void 
   return (
     <div className="card" data-testid="live-controls">
       <h2>Live controls</h2>
+      {!status.fault ? <TorqueFeel stopped={false} /> : null}
       {own === "variable_impedance" ? (
         <Field label="Stiffness, percent of the schedule" unit="%" error={fieldErrors.percent}>
           {(fid) => (
@@ -325,6 +327,7 @@ export function LiveSession(props: { sessionId: number }) {
           The orthosis has stopped. <FaultSentence code={fault.code} />
         </div>
         {error ? <div>{error}</div> : null}
+        <TorqueFeel stopped />
         <div className="actions">
           <ResetFaultButton code={fault.code} reason={fault.reason} onError={setError} />
         </div>

@@ -86,7 +86,15 @@ export function TraineeScreen() {
       <div className="page-head">
         <h1 id="tr-title">Trainee practice</h1>
       </div>
-      <Notice kind="info">Practice runs against the simulated orthosis only. Connect it on the Device screen, then start a session with a demonstration patient.</Notice>
+      <Notice kind="info">Practice runs against the simulated orthosis only; it is ready without connecting. Choose a simulated patient here, then start a session with a demonstration patient.</Notice>
+      {!status.connected ? (
+        <Notice kind="warn">
+          <span data-testid="trainee-waiting">The simulated orthosis is not connected yet: the header shows “Simulated” once it is. </span>
+          <a className="btn btn-small" href="#/device">
+            Open the Device screen
+          </a>
+        </Notice>
+      ) : null}
       {real ? <Notice kind="warn">The console is connected to a real orthosis: practice controls are disabled.</Notice> : null}
       {error ? <Notice>{error}</Notice> : null}
       {msg ? <Notice kind="ok">{msg}</Notice> : null}
