@@ -36,6 +36,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 import numpy.typing as npt
 import viser
+from viser._messages import RemoveNotificationMessage
 
 from controller.errors import ConfigurationError
 from controller.modes import GaitPhase
@@ -131,7 +132,13 @@ def pose_of(sample: KneeSample) -> ScenePose:
     )
 
 
-_READOUT_STYLE = "font: 600 14px system-ui, sans-serif; line-height: 1.4"
+# Wraps within the narrow panel of the console's view (viser's small bottom sheet), never clipped.
+_READOUT_STYLE = (
+    "font: 600 13px system-ui, sans-serif; line-height: 1.35; white-space: normal;"
+    " overflow-wrap: anywhere; padding-bottom: 2px"
+)
+#: The id of the viewer's own software-WebGL notice (viser client, BrowserWarning.tsx).
+VIEWER_SOFTWARE_TOAST = "webgl-software-rendering"
 
 
 def readout_html(pose: ScenePose, applied_unix_s: float | None = None) -> str:
@@ -344,8 +351,14 @@ class KneeScene:
         self.close()
 
     # -- internals ----------------------------------------------------------------------------
-    def _wake_for_client(self, _client: viser.ClientHandle) -> None:
+    def _wake_for_client(self, client: viser.ClientHandle) -> None:
         self._fresh.set()
+        # The viewer announces software WebGL in a toast of its own over the view; the console says
+        # it in a clinician's words beside the view (frontend/src/components/KneeView.tsx). The
+        # toast is closed by the viewer's own message for closing a notification, by its id.
+        client._websock_connection.queue_message(  # viser has no public handle for its own toasts
+            RemoveNotificationMessage(uuid=VIEWER_SOFTWARE_TOAST)
+        )
 
     def _render_loop(self) -> None:
         next_t = self._clock()

@@ -3,6 +3,7 @@ at the three screen sizes the clinics use (screenshots of each into docs/img/)."
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Any
 
@@ -26,7 +27,18 @@ DEVELOPER_LANGUAGE = (
     ".json",
     "ws://",
     "Dev Settings",
+    "Software WebGL",
+    "Fault: ",
+    "drive state:",
+    "undefined",
+    "NaN",
+    "[object Object]",
+    "e+0",
+    "e-0",
 )
+
+#: A program's names: snake_case identifiers ("operation_enabled", "torque_limit", "stored_in").
+IDENTIFIER = re.compile(r"\b[a-z][a-z0-9]*(?:_[a-z0-9]+)+\b")
 
 #: The screen sizes of the clinic's laptops and tablets.
 SIZES = ((1366, 768), (1280, 800), (1024, 768))
@@ -60,7 +72,7 @@ _OVERLAPS = """() => {
 def developer_language(page: Any) -> list[str]:
     """The developer strings on the page now (outside the engineer's detail lines)."""
     text = page.evaluate(_VISIBLE_TEXT)
-    return [s for s in DEVELOPER_LANGUAGE if s in text]
+    return [s for s in DEVELOPER_LANGUAGE if s in text] + IDENTIFIER.findall(text)
 
 
 def assert_plain(page: Any, where: str) -> None:

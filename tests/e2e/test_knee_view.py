@@ -114,6 +114,29 @@ def _hide_readout(frame: Any) -> None:
     )
 
 
+#: Words of the viewer's own developer chrome that must not cover the view (its toast, its panel).
+VIEWER_CHROME = ("Software WebGL", "WebGL is running", "Dev Settings", "ws://")
+
+
+def _check_view_chrome(frame: Any) -> None:
+    """Inside the 3D view: none of the viewer's developer notices shows, and the read-out's caption
+    lies whole within the frame."""
+    deadline = time.monotonic() + 10.0
+    while True:
+        text = frame.evaluate("document.body.innerText")
+        shown = [w for w in VIEWER_CHROME if w in text]
+        if not shown or time.monotonic() > deadline:
+            break
+        time.sleep(0.2)
+    assert not shown, f"the viewer shows its own developer chrome: {shown}"
+    box = frame.evaluate(
+        """() => { const r = document.querySelector('.genu-knee-readout').getBoundingClientRect();
+                   return [r.left, r.top, r.right, r.bottom, window.innerWidth, window.innerHeight]; }"""
+    )
+    left, top, right, bottom, width, height = box
+    assert left >= 0 and top >= 0 and right <= width + 0.5 and bottom <= height + 0.5, box
+
+
 def test_live_view_renders_moves_and_shows_the_telemetry_angle(stack_console: Any) -> None:
     console, page = stack_console, stack_console.page
     with _api(console.backend) as api:
@@ -141,6 +164,7 @@ def test_live_view_renders_moves_and_shows_the_telemetry_angle(stack_console: An
             )
             console.shot("20-knee-view-live")
             frame = view.element_handle().content_frame()
+            _check_view_chrome(frame)
 
             # The angle the view shows is the telemetry's for that very sample (the console's live
             # stream carries every other sample: the shown one lies between its neighbours).

@@ -1,17 +1,6 @@
 import { useLive } from "../live/LiveContext";
-import { SIM_PATIENT_LABELS } from "../util/format";
-
-/** The CiA 402 drive states in a word (the device screen shows the state's own name). */
-const DRIVE_WORDS: Record<string, string> = {
-  not_ready_to_switch_on: "starting",
-  switch_on_disabled: "off",
-  ready_to_switch_on: "ready",
-  switched_on: "ready",
-  operation_enabled: "enabled",
-  quick_stop_active: "quick stop",
-  fault_reaction_active: "fault",
-  fault: "fault",
-};
+import { faultWords } from "../live/faultWords";
+import { DRIVE_STATE_WORDS, SIM_PATIENT_LABELS } from "../util/format";
 
 /** Drive state at a glance, in the shell: fault in red, enabled in green, otherwise neutral. */
 export function DeviceBadge() {
@@ -20,15 +9,16 @@ export function DeviceBadge() {
   let text = "No device";
   if (status.fault) {
     kind = "fault";
-    text = `Fault: ${status.fault}`;
+    // The cause and what to do are in the screen's stop banner; the header says it stopped.
+    text = "Orthosis stopped";
   } else if (status.connected) {
     kind = status.enabled ? "enabled" : "neutral";
-    text = `${status.device_kind === "real" ? "Orthosis" : "Simulated"} · ${DRIVE_WORDS[status.drive_state ?? ""] ?? (status.drive_state || "unknown")}`;
+    text = `${status.device_kind === "real" ? "Orthosis" : "Simulated"} · ${DRIVE_STATE_WORDS[status.drive_state ?? ""] ?? "state unknown"}`;
   }
   // The simulated patient on the simulated orthosis (a real orthosis has a real patient).
   const patient = status.device_kind !== "real" && simPatient ? SIM_PATIENT_LABELS[simPatient] ?? simPatient : "";
   return (
-    <a href="#/device" className={`badge badge-${kind}`} data-testid="device-badge" title={`Live link: ${link}`}>
+    <a href="#/device" className={`badge badge-${kind}`} data-testid="device-badge" title={status.fault ? `${faultWords(status.fault, status.torque_limit_nm).cause}. Live link: ${link}` : `Live link: ${link}`}>
       <span className={`dot dot-${link}`} aria-hidden="true" />
       {text}
       {patient ? (

@@ -6,7 +6,7 @@ import { useAuth } from "../auth";
 import { FaultDetail, FaultSentence, ResetFaultButton } from "../components/FaultPanel";
 import { Notice } from "../components/ui";
 import { useLive } from "../live/LiveContext";
-import { fmt } from "../util/format";
+import { DRIVE_STATE_WORDS, fmt } from "../util/format";
 import { usePoll } from "../util/usePoll";
 
 export function DeviceScreen() {
@@ -90,7 +90,16 @@ export function DeviceScreen() {
             <dt>Device</dt>
             <dd>{status.connected ? (status.device_kind === "real" ? "Orthosis (EPOS drive)" : "Simulated orthosis") : "Not connected"}</dd>
             <dt>Drive state</dt>
-            <dd data-testid="drive-state">{status.drive_state || "—"}</dd>
+            <dd data-testid="drive-state">
+              {status.drive_state ? (
+                <>
+                  {sentence(DRIVE_STATE_WORDS[status.drive_state] ?? "state unknown").replace(/\.$/, "")}
+                  <span className="detail"> (drive state for the engineer: {status.drive_state})</span>
+                </>
+              ) : (
+                "—"
+              )}
+            </dd>
             <dt>Power stage</dt>
             <dd>{status.enabled ? "Enabled" : "Disabled"}</dd>
             <dt>Controller</dt>

@@ -37,6 +37,19 @@ export const GAIT_TIMING_LABELS: Record<string, { short: string; detail: string 
   online: { short: "The patient leads", detail: "estimated from the knee" },
 };
 
+/** The CiA 402 drive states in a word (the Device screen keeps the state's own name for the
+ * engineer in a detail line). */
+export const DRIVE_STATE_WORDS: Record<string, string> = {
+  not_ready_to_switch_on: "starting",
+  switch_on_disabled: "off",
+  ready_to_switch_on: "ready",
+  switched_on: "ready",
+  operation_enabled: "enabled",
+  quick_stop_active: "quick stop",
+  fault_reaction_active: "fault",
+  fault: "fault",
+};
+
 export const DEG_PER_RAD = 180 / Math.PI;
 
 /** The simulated patient in a word or two, for the header (controller/modes.py PatientBehaviour). */
