@@ -271,6 +271,10 @@ def test_device_panel_against_the_controller(stack_console: Any) -> None:
     page.get_by_role("button", name="Connect simulated").click()
     expect(page.get_by_test_id("drive-state")).not_to_have_text("—", timeout=20_000)
     expect(page.get_by_text(re.compile(r"Running at \d+ Hz"))).to_be_visible()
+    # The drive's state in a word; its CiA 402 name only in the engineer's detail line.
+    in_a_word = re.compile(r"^(Starting|Off|Ready|Enabled|Quick stop|Fault)")
+    expect(page.get_by_test_id("drive-state")).to_contain_text(in_a_word)
+    assert_plain(page, "device")
     fault_card = page.get_by_test_id("fault-card")
     if fault_card.count() == 0:
         return  # no fault to reset on this run

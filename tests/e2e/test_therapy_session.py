@@ -2,7 +2,8 @@
 the console's defaults: sign in, create the patient with the form's defaults, write the stiffness
 schedule, connect, centre the backlash, run variable impedance with a walking patient for 60 s with
 the 3D view shown, change the stiffness live, switch to transparent, press STOP over an open
-dialog, reset the fault, continue in a new session, finish, review to the replay slider's end and
+dialog, reset the fault, continue in a new session, a drive fault there and a resume in place,
+finish, review to the replay slider's end and
 export. Asserts on what the screen shows (never developer language, tests/e2e/plain_words.py) and
 on the exported files; the screenshots go to test-artifacts/e2e/, the live, stop and review
 screens at the three screen sizes to docs/img/."""
@@ -28,6 +29,7 @@ import pyarrow.parquet as pq
 import pytest
 from playwright.sync_api import Error as PlaywrightError
 from playwright.sync_api import expect
+from pypdf import PdfReader
 
 from tests.e2e.plain_words import assert_plain, check_layout
 
@@ -299,6 +301,28 @@ def _switch_to_transparent(page: Any) -> None:
     controls.get_by_role("button", name="Switch to transparent").click()
     expect(controls.get_by_test_id("live-controls-message")).to_contain_text("Now transparent")
     expect(controls.get_by_role("button", name=re.compile("^Back to Variable impedance"))).to_be_visible()
+    # What the walker feels of transparent mode is said, from the torque the controller measures.
+    _torque_feel_said(page, controls, "Transparent mode still resists")
+
+
+#: The torque a patient feels (frontend/src/live/torqueFeel.ts FELT_TORQUE_NM).
+FELT_TORQUE_NM = 3.0
+
+
+def _torque_feel_said(page: Any, scope: Any, words: str) -> None:
+    """Within 6 s the screen either says what the patient feels, with the torque in N·m, or reads a
+    torque under what a patient feels; a felt torque without a word fails."""
+    note = scope.get_by_test_id("torque-feel")
+    deadline = time.monotonic() + 6.0
+    felt: list[float] = []
+    while time.monotonic() < deadline:
+        if note.count() and note.is_visible():
+            expect(note).to_contain_text(words)
+            expect(note).to_contain_text(re.compile(r"up to \d+\.\d N·m"))
+            return
+        felt.append(abs(_number(_stat(page, "Measured torque"), "N·m")))
+        page.wait_for_timeout(250)
+    assert max(felt) < FELT_TORQUE_NM + 0.5, f"{felt} N·m felt, and nothing said it ({words!r})"
 
 
 def _check_walking(seen: Watched) -> None:
@@ -348,6 +372,8 @@ def _emergency_stop_and_reset(console: Any, earlier_fault: bool) -> str:
         expect(banner.get_by_test_id("fault-detail")).to_contain_text(CONSOLE_STOP)
     for chart in page.locator(".live-chart figcaption").all():
         expect(chart).to_contain_text("held at the stop")
+    # The stopped orthosis holds against the walking leg: the banner says so with the torque.
+    _torque_feel_said(page, banner, "The stopped orthosis holds the knee")
     for name in ("Start", "Pause", "Finish"):
         expect(page.get_by_role("button", name=name, exact=True)).to_be_disabled()
     assert_plain(page, "stop")
@@ -398,6 +424,7 @@ def _continue_and_finish(console: Any) -> int:
     expect(page.locator(".live .stop-banner")).to_have_count(0)
     knee = page.locator(".stat", has_text="Knee angle").locator(".stat-value")
     expect(knee).to_have_text(re.compile(r"^-?\d+\.\d°$"))
+    _protective_stop_and_resume_in_place(console)
     page.get_by_role("button", name="Finish").click()
     confirm = page.get_by_role("dialog", name="Finish the session?")
     confirm.get_by_role("button", name="Finish session").click()
@@ -406,6 +433,61 @@ def _continue_and_finish(console: Any) -> int:
     expect(page.get_by_role("button", name="Start")).to_be_disabled()
     console.shot("29-therapy-finished")
     return int(page.url.split("/sessions/")[1].split("/")[0])
+
+
+def _sim_fault(console: Any, fault: str, active: bool) -> None:
+    """A fault of the simulated drive through the backend API (POST /api/sim/faults)."""
+    base = console.backend.base_url
+    with httpx.Client(base_url=base, headers={"Origin": base}, timeout=15) as c:
+        r = c.post("/api/auth/login", json={"username": "clinician", "password": console.password})
+        r.raise_for_status()
+        headers = {"X-Genu-CSRF": str(r.json()["csrf_token"])}
+        body = {"fault": fault, "active": active}
+        c.post("/api/sim/faults", headers=headers, json=body).raise_for_status()
+
+
+def _protective_stop_and_resume_in_place(console: Any) -> None:
+    """The drive faults while the patient walks (a motor over-current, injected into the simulated
+    drive): the session stays open, one banner names the fault; once it is cleared and reset, the
+    therapy resumes in place, in the same session, with one click."""
+    page = console.page
+    here = page.url
+    state = page.get_by_test_id("session-state")
+    banner = page.locator(".live .stop-banner")
+    _sim_fault(console, "over_current", True)
+    try:
+        expect(banner.get_by_test_id("fault-cause")).to_have_text("The drive reported a fault of its own")
+    finally:
+        _sim_fault(console, "over_current", False)
+    expect(banner).to_have_count(1)
+    expect(state).to_have_attribute("data-state", "running")  # the session is not ended by a fault
+    assert_plain(page, "protective stop")
+    console.shot("29a-therapy-protective-stop")
+    _set_behaviour(console, "compliant")
+    confirm = page.get_by_role("dialog", name="Reset the fault?").get_by_role("button", name="Reset fault")
+    for _ in range(3):  # the drive's own fault may need its EMCY to clear first
+        banner.get_by_role("button", name="Reset fault…").click()
+        with page.expect_response(lambda r: r.url.endswith("/api/device/reset-fault")) as reset:
+            confirm.click()
+        assert reset.value.status == 200, reset.value.text()
+        try:
+            expect(banner.get_by_test_id("fault-cause")).to_have_count(0, timeout=5_000)
+            break
+        except AssertionError:
+            continue
+    expect(banner).to_contain_text("The fault is reset; the orthosis is off")
+    console.shot("29b-therapy-resume-offered")
+    _set_behaviour(console, "walker")
+    with page.expect_response(lambda r: r.url.endswith("/start") and r.request.method == "POST") as resumed:
+        banner.get_by_role("button", name="Resume in place").click()
+    assert resumed.value.status == 200, resumed.value.text()
+    expect(state).to_have_attribute("data-state", "running")
+    expect(banner).to_have_count(0)
+    expect(page.get_by_test_id("device-badge")).to_contain_text("enabled")
+    assert page.url == here  # the same session, resumed where it was
+    expect(page.locator(".stat", has_text="Knee angle").locator(".stat-value")).to_have_text(
+        re.compile(r"^-?\d+\.\d°$")
+    )
 
 
 def _review(console: Any, session_id: int, watched: Watched) -> dict[str, str]:
@@ -544,6 +626,12 @@ def _check_exports(files: dict[str, Path], shown: dict[str, str], walked_s: floa
 
     pdf = files["PDF report"].read_bytes()
     assert pdf.startswith(b"%PDF-") and b"%%EOF" in pdf[-1024:] and len(pdf) > 10_000
+    report = "\n".join(page.extract_text() for page in PdfReader(files["PDF report"]).pages)
+    named = ("Variable impedance (schedule)", f"Schedule: {SCHEDULE_NAME}", "Emergency stop", "steps/min")
+    for words in named:
+        assert words in report, words
+    for raw in ("variable_impedance", "loop_period", "e+0", "Walker"):  # pseudonymised: no name
+        assert raw not in report, raw
 
     with zipfile.ZipFile(files["All (ZIP)"]) as archive:
         names = archive.namelist()
