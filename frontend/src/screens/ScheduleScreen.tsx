@@ -8,10 +8,12 @@ import { ScheduleChart } from "../schedule/ScheduleChart";
 import { fmtDate } from "../util/format";
 import { navigate } from "../util/router";
 
+const NEW_SCHEDULE_NAME = "Variable impedance";
+
 export function ScheduleScreen(props: { patientId?: number; scheduleId?: number }) {
   const [schedule, setSchedule] = useState<Schedule | null>(null);
   const [templates, setTemplates] = useState<ScheduleTemplate[]>([]);
-  const [name, setName] = useState("Variable impedance");
+  const [name, setName] = useState(NEW_SCHEDULE_NAME);
   const [phases, setPhases] = useState<Phase[]>(paperVariableImpedance());
   const [viewVersion, setViewVersion] = useState<number | null>(null);
   const [serverErrors, setServerErrors] = useState<Record<string, string>>({});
@@ -22,7 +24,8 @@ export function ScheduleScreen(props: { patientId?: number; scheduleId?: number 
   // The phases as last loaded or saved: edits beyond them are never dropped without asking.
   const [baseline, setBaseline] = useState<Phase[]>(paperVariableImpedance());
   const [pending, setPending] = useState<(() => void) | null>(null);
-  const dirty = !samePhases(phases, baseline);
+  // A new schedule's name is an edit too (a saved one's name is not edited here).
+  const dirty = !samePhases(phases, baseline) || (!schedule && name !== NEW_SCHEDULE_NAME && name.trim() !== "");
   /** Runs `action` at once, or after the therapist agrees to discard the unsaved edits. */
   const unlessDirty = (action: () => void) => (dirty ? setPending(() => action) : action());
 
