@@ -21,5 +21,7 @@ describe("tick labels", () => {
     expect(atLeastSpan(0.001, 0.003, 2)).toEqual([-0.998, 1.002]);
     expect(atLeastSpan(-5, 5, 2)).toEqual([-5, 5]);
     expect(atLeastSpan(null, null, 2)).toEqual([-1, 1]);
+    expect(atLeastSpan(Infinity, -Infinity, 2)).toEqual([-1, 1]);
+    expect(atLeastSpan(Number.NaN, 4, 2)).toEqual([3, 5]);
   });
 });

@@ -22,8 +22,9 @@ export function tickLabels(splits: readonly (number | null)[], incr: number): st
 /** A scale's range with at least `minSpan` between its ends, centred on the data: the torque of a
  * resting knee is drawn as the flat line it is, not as noise blown up to the chart's height. */
 export function atLeastSpan(min: number | null, max: number | null, minSpan: number): [number, number] {
-  const lo = min ?? 0;
-  const hi = max ?? 0;
+  // No data yet: uPlot may pass nulls or infinities, and a NaN range would stall its tick search.
+  const lo = min !== null && Number.isFinite(min) ? min : max !== null && Number.isFinite(max) ? max : 0;
+  const hi = max !== null && Number.isFinite(max) ? max : lo;
   if (hi - lo >= minSpan) return [lo, hi];
   const mid = (lo + hi) / 2;
   return [mid - minSpan / 2, mid + minSpan / 2];
