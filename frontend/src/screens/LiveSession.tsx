@@ -8,6 +8,7 @@ import type { Session } from "../api/types";
 import { ESTOP_EVENT } from "../components/EmergencyStop";
 import { FaultDetail, FaultSentence, ResetFaultButton, useFault } from "../components/FaultPanel";
 import { LiveKneeView } from "../components/KneeView";
+import { TorqueFeel } from "../components/TorqueFeel";
 import { ConfirmDialog, Field, Loading, Notice } from "../components/ui";
 import { LiveChart, type LiveAxis, type LiveSeries } from "../live/LiveChart";
 import type { LiveConnection, LiveSample } from "../live/LiveConnection";
@@ -27,7 +28,8 @@ const TORQUE_SERIES: LiveSeries[] = [
   { channel: "desired_torque_nm", label: "Desired torque (N·m)", stroke: "#64748b", dash: [6, 4] },
   { channel: "measured_torque_nm", label: "Measured torque (N·m)", stroke: "#1d4ed8" },
 ];
-const TORQUE_AXES: LiveAxis[] = [{ scale: "y", label: "Torque (N·m)" }];
+// At least 2 N·m tall: a resting knee's torque is a flat line, not noise at full height.
+const TORQUE_AXES: LiveAxis[] = [{ scale: "y", label: "Torque (N·m)", minSpan: 2 }];
 const PHASE_SERIES: LiveSeries[] = [
   { channel: "stiffness_nm_per_rad", label: "Stiffness (N·m/rad)", stroke: "#7c3aed", scale: "k", paths: "stepped" },
   { channel: "gait_phase_index", label: "Gait phase", stroke: "#b45309", scale: "phase", paths: "stepped" },
@@ -125,6 +127,7 @@ function LiveControls(props: { session: Session; onError: (msg: string) => void 
   return (
     <div className="card" data-testid="live-controls">
       <h2>Live controls</h2>
+      {!status.fault ? <TorqueFeel stopped={false} /> : null}
       {own === "variable_impedance" ? (
         <Field label="Stiffness, percent of the schedule" unit="%" error={fieldErrors.percent}>
           {(fid) => (
@@ -324,6 +327,7 @@ export function LiveSession(props: { sessionId: number }) {
           The orthosis has stopped. <FaultSentence code={fault.code} />
         </div>
         {error ? <div>{error}</div> : null}
+        <TorqueFeel stopped />
         <div className="actions">
           <ResetFaultButton code={fault.code} reason={fault.reason} onError={setError} />
         </div>
