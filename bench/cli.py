@@ -50,6 +50,8 @@ REGISTRY: dict[str, tuple[BenchSpec, ...]] = {
     # machine that draws WebGL in software the two show what the 3D view's rendering costs the charts.
     "live": (BenchSpec("bench.bench_live", 20.0),),
     "supervisor": (BenchSpec("bench.bench_supervisor", 5.0),),
+    # Each assessment's figures beside the simulated patient's known parameters.
+    "assess": (BenchSpec("bench.bench_assess", 0.0),),
     "login": (BenchSpec("bench.bench_login", 10.0),),
     "commands": (
         BenchSpec("bench.bench_commands", 10.0, {"rate_hz": 200.0}),
