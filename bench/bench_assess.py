@@ -24,9 +24,9 @@ def run(seconds: float, **_: Any) -> list[Figure]:
         ("resisting", RESISTING, AssessmentKind.PASSIVE_STIFFNESS, resisting_figures),
     ):
         start = time.monotonic()
-        result = assess_twin(patient, kind)  # type: ignore[arg-type]
+        result = assess_twin(patient, kind)
         wall = time.monotonic() - start
-        for f in figures_of(result):  # type: ignore[operator]
+        for f in figures_of(result):
             error = f.error
             out.append(
                 {

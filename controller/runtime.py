@@ -27,6 +27,9 @@ from collections.abc import Callable
 from typing import Any, Protocol
 
 from controller import commands
+from controller.assess.host import ControllerAssessment
+from controller.assess.protocol import AssessmentLimits
+from controller.assess.protocol import parse_request as parse_assessment
 from controller.control.chain import ControlChain, GaitTiming, TickOutput
 from controller.control.records import builder
 from controller.control.schedule import StiffnessSchedule
@@ -191,6 +194,8 @@ class ControllerRuntime:
         self.characterization = ControllerCharacterization(
             settings.loop_rate_hz, reference_torque=reference_torque, fixture_setter=fixture_setter
         )
+        # ASSESS: the knee assessments of a seated patient, run like a test (controller/assess/host.py).
+        self.assessment = ControllerAssessment(settings.loop_rate_hz, wall_clock=wall_clock)
 
     # ------------------------------------------------------------------ the tick
 
@@ -204,6 +209,8 @@ class ControllerRuntime:
         calibration_rpm = self.calibration.before_tick(self.chain)  # None unless a procedure sets it
         if calibration_rpm is None:
             calibration_rpm = self.characterization.before_tick(self.chain)
+        if calibration_rpm is None:
+            calibration_rpm = self.assessment.before_tick(self.chain)
         out = self.chain.tick(feedback, start.t_s)
         safety = self._safety
         assert safety is not None  # set by the limiter hook inside chain.tick
@@ -224,6 +231,15 @@ class ControllerRuntime:
         self.last_output = out
         self._calibration_tick(out, feedback, rpm, safety)
         self._characterization_tick(out, feedback, rpm, safety)
+        if self.assessment.active:
+            fault = safety.active_fault
+            self.assessment.after_tick(
+                out,
+                feedback,
+                rpm,
+                None if fault is None else f"fault {fault.code.value}: {fault.message}",
+                self.supervisor.state in MOVING_STATES,
+            )
         self._publish(start, out, safety, rpm, feedback)
         self.last_after_sync_s = self._clock() - self._last_sync_sent_s
 
@@ -321,7 +337,7 @@ class ControllerRuntime:
             return Reply.accept(result=found)
         limit_nm, rate_hz = self.supervisor.limits.torque_limit_nm, self.settings.loop_rate_hz
         request = parse_request(args, torque_limit_nm=limit_nm, loop_rate_hz=rate_hz)
-        if self.supervisor.state in MOVING_STATES or self.calibration.active:
+        if self.supervisor.state in MOVING_STATES or self.calibration.active or self.assessment.active:
             raise CommandRejected(
                 f"test={request.test.value}: refused while a session or a calibration runs; stop it first",
                 field="test",
@@ -346,6 +362,40 @@ class ControllerRuntime:
         )
         return Reply.accept(**self.status())
 
+    def _assess(self, args: dict[str, Any]) -> Reply:
+        """ASSESS {kind, body_mass_kg, shank_length_m, ...} starts one within the patient's limits
+        (controller/assess/protocol.py); {result: true} returns the newest result."""
+        if set(args) == {"result"}:
+            found = self.assessment.result()
+            if found is None:
+                raise CommandRejected("result: no assessment result yet", field="result")
+            return Reply.accept(result=found)
+        limits = self.supervisor.limits
+        allowed = AssessmentLimits(
+            limits.knee_min_rad,
+            limits.knee_max_rad,
+            limits.torque_limit_nm,
+            limits.knee_speed_limit_rad_per_s,
+        )
+        spec = parse_assessment(args, allowed)
+        if self.supervisor.state in MOVING_STATES or self.calibration.active or self.characterization.active:
+            raise CommandRejected(
+                f"kind={spec.kind.value}: refused while a session, a calibration or a test runs; "
+                "stop it first",
+                field="kind",
+            )
+        if not self.calibration_loaded:
+            raise CommandRejected(f"kind={spec.kind.value}: calibrate the spring first", field="kind")
+        self.design_gate.require_enable(self.chain.torque_controller)
+        self.assessment.start(
+            spec,
+            allowed,
+            enable=self.supervisor.enable,
+            disable=self.supervisor.disable,
+            settle_s=limits.enable_ramp_s + 0.5,
+        )
+        return Reply.accept(**self.status())
+
     def _calibrate(self, args: dict[str, Any]) -> Reply:
         """CALIBRATE {procedure: backlash|spring, dwell_s} starts one; {confirm: true} confirms the
         knee fixture."""
@@ -354,7 +404,7 @@ class ControllerRuntime:
                 raise CommandRejected("confirm: no knee fixture is waiting for confirmation", field="confirm")
             return Reply.accept(**self.status())
         procedure = commands.enum_value(args, "procedure", CalibrationProcedure)
-        if self.supervisor.state in MOVING_STATES or self.characterization.active:
+        if self.supervisor.state in MOVING_STATES or self.characterization.active or self.assessment.active:
             raise CommandRejected(
                 f"procedure={procedure.value}: refused while a session is moving or a test runs",
                 field="procedure",
@@ -465,6 +515,7 @@ class ControllerRuntime:
             self.supervisor.disable()
             self.calibration.abort(f"session {closed.session_id} closed")
             self.characterization.abort(f"session {closed.session_id} closed")
+            self.assessment.abort(f"session {closed.session_id} closed")
             log.info("session %s closed", closed.session_id)
             return Reply.accept(**self.status())
         if kind is CommandKind.HEARTBEAT:
@@ -489,6 +540,7 @@ class ControllerRuntime:
             reason = f"{kind.value} by the clinician"
             self.calibration.abort(reason)
             self.characterization.abort(reason)
+            self.assessment.abort(reason)
             return Reply.accept(**self.status())
         if kind is CommandKind.ESTOP:
             reason = str(args.get("reason", "emergency stop"))
@@ -530,14 +582,17 @@ class ControllerRuntime:
             return self._calibrate(args)
         if kind is CommandKind.START_TEST:
             return self._start_test(args)
+        if kind is CommandKind.ASSESS:
+            return self._assess(args)
         raise CommandRejected(f"{kind.value}: not available on this controller", field="kind")
 
     def _refuse_during_procedure(self, kind: CommandKind) -> None:
         """A calibration or a test owns the chain while it runs; changing it underneath would void
         the measurement and could move the knee in a way the procedure does not expect."""
-        if self.calibration.active or self.characterization.active:
+        if self.calibration.active or self.characterization.active or self.assessment.active:
             raise CommandRejected(
-                f"{kind.value}: refused while a calibration or a test runs; stop it first", field="kind"
+                f"{kind.value}: refused while a calibration, a test or an assessment runs; stop it first",
+                field="kind",
             )
 
     def _set_mode(self, args: dict[str, Any]) -> Reply:
@@ -577,6 +632,7 @@ class ControllerRuntime:
             "calibrated": self.calibration_loaded,
             "calibration": self.calibration.status(),
             "characterization": self.characterization.status(),
+            "assessment": self.assessment.status(),
             "loop_rate_hz": self.settings.loop_rate_hz,
             "seq": self._seq,
             "torque_limit_nm": self.supervisor.limits.torque_limit_nm,

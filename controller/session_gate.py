@@ -27,6 +27,7 @@ MOTION_COMMANDS = frozenset(
         CommandKind.LOAD_SCHEDULE,
         CommandKind.ENABLE,
         CommandKind.START_TEST,
+        CommandKind.ASSESS,
         CommandKind.CALIBRATE,
         CommandKind.RESET_FAULT,
     }
@@ -61,7 +62,7 @@ class SessionGate:
         """Refuse a motion command outside a session (a START_TEST that only reads a result passes)."""
         if kind not in MOTION_COMMANDS or self.current is not None:
             return
-        if kind is CommandKind.START_TEST and set(args) == {"result"}:
+        if kind in (CommandKind.START_TEST, CommandKind.ASSESS) and set(args) == {"result"}:
             return
         raise CommandRejected(
             f"{kind.value}: refused, no session is open on the controller (the backend opens one"

@@ -1,8 +1,9 @@
 """The assessment procedure on any DeviceUnderTest: the lockstep twin or the running controller.
 
-The knee starts where it rests inside the allowed range. Range of motion: flex slowly until the
+The knee starts where it rests inside the allowed range. Range of motion: extend slowly until the
 resistance reaches the threshold (or the orthosis torque its cap, or the allowed range its end),
-then extend the same way. Passive stiffness: slow sweeps over that range in both directions.
+then flex, then extend again the same way: the limits are the last two sweeps' ends. Passive
+stiffness: slow sweeps over that range in both directions.
 Velocity-dependent resistance: one flexing stroke per speed over the range, each from the
 extension limit, braking before the flexion limit, the knee taken back slowly in between. The knee
 ends in the middle of the range.
@@ -124,10 +125,13 @@ def run_assessment(
         )
     hold_still(dut, HOLD_S)
     out: dict[str, Any] = {"kind": spec.kind.value, "gravity_moment_nm": spec.gravity.moment_nm}
-    # Range of motion.
-    progress(0.0, "range of motion: flexing slowly until the knee resists")
+    # Range of motion: extend first, so that a knee resting beyond its flexion limit is measured
+    # from the other end; the limits are those of the flexing sweep and of the extending one after it.
+    progress(0.0, "range of motion: extending slowly until the knee resists")
+    run.slow(-1, limits.low_rad, limits.high_rad)
+    progress(0.2 * share, "range of motion: flexing slowly until the knee resists")
     flex = run.slow(+1, limits.low_rad, limits.high_rad)
-    progress(0.5 * share, "range of motion: extending slowly until the knee resists")
+    progress(0.6 * share, "range of motion: extending slowly until the knee resists")
     ext = run.slow(-1, limits.low_rad, limits.high_rad)
     ext_limit, flex_limit = ext.end_angle_rad, flex.end_angle_rad
     out["range_of_motion"] = {

@@ -24,6 +24,7 @@ class CommandKind(StrEnum):
     SET_LIMITS = "set_limits"  # per-patient torque and range limits
     CALIBRATE = "calibrate"
     START_TEST = "start_test"
+    ASSESS = "assess"  # a knee assessment of the seated patient (controller/assess/)
     RESET_FAULT = "reset_fault"
     STATUS = "status"
     REPLAY = "replay"  # resend telemetry from the ring buffer, from a sequence number

@@ -31,7 +31,7 @@ def spastic() -> dict[str, object]:
 
 
 def test_spastic_patient_threshold_gain_and_tone(spastic: dict[str, object]) -> None:
-    for figure in spastic_figures(spastic):  # type: ignore[arg-type]
+    for figure in spastic_figures(spastic):
         assert figure.error is not None, figure
         assert abs(figure.error) <= BOUNDS[figure.name], figure
 
