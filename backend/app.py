@@ -12,6 +12,7 @@ from fastapi.responses import FileResponse, JSONResponse
 
 from backend import (
     accounts,
+    assessments,
     audit,
     auth,
     characterization,
@@ -142,6 +143,7 @@ def create_app(
         export_router.router,
         device.router,
         characterization.router,
+        assessments.router,
         live.router,
         knee_view.router,
     ):

@@ -18,6 +18,8 @@ SHANK_FOOT_COM_FRACTION = 0.606
 GRAVITY_M_PER_S2 = 9.81
 #: Thigh from the vertical when seated (hip flexed 90 degrees).
 SEATED_THIGH_RAD = math.pi / 2.0
+#: Knee-to-ankle length per body height (Drillis & Contini 1966, in Winter 2009 Fig. 4.1).
+SHANK_LENGTH_PER_HEIGHT = 0.246
 
 
 @dataclass(frozen=True, slots=True)
@@ -38,10 +40,15 @@ class LegGravity:
         """Winter's fractions applied to the patient's body mass and knee-to-malleolus length."""
         if not (math.isfinite(body_mass_kg) and 20.0 <= body_mass_kg <= 250.0):
             raise ConfigurationError(f"body_mass_kg={body_mass_kg}: must be within [20, 250] kg")
-        if not (math.isfinite(shank_length_m) and 0.2 <= shank_length_m <= 0.7):
-            raise ConfigurationError(f"shank_length_m={shank_length_m}: must be within [0.2, 0.7] m")
+        if not (math.isfinite(shank_length_m) and 0.1 <= shank_length_m <= 0.7):
+            raise ConfigurationError(f"shank_length_m={shank_length_m}: must be within [0.1, 0.7] m")
         mass = SHANK_FOOT_MASS_FRACTION * body_mass_kg
         return cls(mass * GRAVITY_M_PER_S2 * SHANK_FOOT_COM_FRACTION * shank_length_m)
+
+    @classmethod
+    def from_body(cls, body_mass_kg: float, height_m: float) -> LegGravity:
+        """From a patient record's body mass and height (shank length 0.246 of the height)."""
+        return cls.from_anthropometry(body_mass_kg, SHANK_LENGTH_PER_HEIGHT * height_m)
 
     def torque_nm(self, knee_angle_rad: float) -> float:
         """Gravity on the shank, positive when it flexes the knee."""

@@ -131,7 +131,7 @@ def parse_request(args: Mapping[str, Any], limits: AssessmentLimits) -> Assessme
     protocol checked against the patient's limits."""
     kind = commands.enum_value(args, "kind", AssessmentKind)
     body = commands.number(args, "body_mass_kg", low=20.0, high=250.0, unit="kg")
-    shank = commands.number(args, "shank_length_m", low=0.2, high=0.7, unit="m")
+    shank = commands.number(args, "shank_length_m", low=0.1, high=0.7, unit="m")
     kwargs: dict[str, Any] = {"kind": kind, "gravity": LegGravity.from_anthropometry(body, shank)}
     slow = commands.optional_number(args, "slow_speed_deg_per_s", low=1.0, high=20.0, unit="deg/s")
     if slow is not None:

@@ -83,7 +83,8 @@ def test_database_newer_than_the_code_is_refused(tmp_path: Path) -> None:
 def test_misnumbered_migration_is_refused(tmp_path: Path) -> None:
     bad = tmp_path / "migrations"
     shutil.copytree(MIGRATIONS, bad)
-    (bad / "0009_skipped.sql").write_text("CREATE TABLE t (x);\n")
+    skipped = len(migration_files(MIGRATIONS)) + 2  # one number left out
+    (bad / f"{skipped:04d}_skipped.sql").write_text("CREATE TABLE t (x);\n")
     with pytest.raises(ConfigurationError, match="expected number"):
         migration_files(bad)
 

@@ -1,0 +1,158 @@
+"""The assessment endpoints: ASSESS reaches the controller after the patient's limits, with the
+leg's gravity from the record; the result is stored once with the patient and its date, listed,
+and turned into a proposed schedule that saves through the schedules' own path.
+
+The stand-in controller re-validates ASSESS with the controller's own parser and answers with the
+real procedure's figures on the lockstep twin (controller/assess/twin.py), so what is stored and
+proposed is what an assessment measures, not typed figures."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import replace
+from typing import Any
+
+import pytest
+
+from backend.context import Role
+from backend.device_link import LinkReply
+from controller.assess.protocol import AssessmentLimits, parse_request
+from controller.assess.twin import SPASTIC, assess_twin
+from controller.errors import CommandRejected
+from controller.link.messages import CommandKind
+from tests.backend.conftest import Env, FakeController
+
+IDLE = {"kind": "", "state": "idle", "progress": 0.0, "message": "", "has_result": False}
+
+
+class AssessingController(FakeController):
+    __test__ = False
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.assessment: dict[str, Any] = dict(IDLE)
+        self.status["assessment"] = self.assessment
+        self.result: dict[str, Any] | None = None
+        self.limits = AssessmentLimits(-0.09, 2.0, 10.0, 4.0)
+
+    def request(
+        self, kind: CommandKind, args: Mapping[str, Any] | None = None, timeout_s: float = 1.0
+    ) -> LinkReply:
+        args = dict(args or {})
+        if kind is CommandKind.SET_LIMITS:
+            self.limits = replace(self.limits, torque_limit_nm=float(args["torque_limit_nm"]))
+        if kind is not CommandKind.ASSESS:
+            return super().request(kind, args, timeout_s)
+        self.commands.append((kind, args))
+        if set(args) == {"result"}:
+            return LinkReply(
+                self.result is not None, "" if self.result else "result: none yet", {"result": self.result}
+            )
+        try:
+            self.spec = parse_request(args, self.limits)
+        except CommandRejected as exc:
+            return LinkReply(False, exc.reason)
+        self.assessment |= {"kind": args["kind"], "state": "running", "progress": 0.3, "message": "sweeping"}
+        return LinkReply(True, "", {"assessment": dict(self.assessment)})
+
+    def finish(self, env: Env) -> None:
+        """The procedure's end, with the real figures of the spastic patient on the twin."""
+        result = assess_twin(SPASTIC, self.spec.kind)
+        self.result = result | {"finished_unix_s": env.svc.clock() + 1.0}
+        self.assessment |= {"state": "succeeded", "progress": 1.0, "message": "done", "has_result": True}
+
+
+@pytest.fixture
+def assess_env(env: Env) -> Env:
+    controller = AssessingController()
+    env.svc.link = controller
+    env.controller = controller
+    return env
+
+
+def test_start_follow_store_list_and_propose(assess_env: Env) -> None:
+    env = assess_env
+    controller = env.controller
+    assert isinstance(controller, AssessingController)
+    client = env.client(Role.CLINICIAN)
+    patient = env.create_patient(client, torque_limit_nm=9.0, body_mass_kg=80.0, height_m=1.8)
+    started = client.post(f"/api/patients/{patient['id']}/assessments", json={"kind": "velocity_resistance"})
+    assert started.status_code == 201, started.text
+    out = started.json()
+    assert out["state"] == "running" and out["result"] is None
+    kinds = [k for k, _ in controller.commands]
+    assert kinds.index(CommandKind.SET_LIMITS) < kinds.index(CommandKind.ASSESS)
+    sent = next(dict(a or {}) for k, a in controller.commands if k is CommandKind.ASSESS)
+    assert sent["body_mass_kg"] == 80.0 and sent["shank_length_m"] == pytest.approx(0.246 * 1.8)
+    assert controller.spec.torque_cap_nm == 8.0  # the default, inside the patient's 9 N m
+
+    following = client.get(f"/api/assessments/{out['id']}").json()
+    assert following["state"] == "running" and following["progress"] == 0.3
+
+    proposal = client.get(f"/api/assessments/{out['id']}/proposed-schedule")
+    assert proposal.status_code == 409
+
+    controller.finish(env)
+    done = client.get(f"/api/assessments/{out['id']}").json()
+    assert done["state"] == "succeeded" and done["finished_at_unix_s"] is not None
+    figures = done["result"]["velocity_resistance"]
+    assert figures["threshold_rad_per_s"] == pytest.approx(SPASTIC.threshold_rad_per_s, abs=0.05)
+    again = client.get(f"/api/assessments/{out['id']}").json()
+    assert again == done  # completed once
+    listed = client.get(f"/api/patients/{patient['id']}/assessments").json()
+    assert [a["id"] for a in listed] == [out["id"]]
+
+    proposal = client.get(f"/api/assessments/{out['id']}/proposed-schedule").json()
+    swing = proposal["phases"][1]
+    assert "passive stiffness" in swing["stiffness"]["rule"] and "reflex gain" in swing["damping"]["rule"]
+    assert swing["damping"]["value"] == pytest.approx(figures["reflex_gain_nm_s_per_rad"], abs=0.01)
+    # Reviewed and edited, then saved through the schedules' path (a version, audited there).
+    phases = proposal["schedule"]
+    phases[0]["stiffness_nm_per_rad"] = 90.0
+    saved = client.post(
+        f"/api/patients/{patient['id']}/schedules", json={"name": "From assessment", "phases": phases}
+    )
+    assert saved.status_code == 201, saved.text
+    assert saved.json()["latest"]["phases"][0]["stiffness_nm_per_rad"] == 90.0
+    actions = [r["action"] for r in env.svc.store.query_all("SELECT action FROM audit_log ORDER BY id")]
+    assert "assessment.start.velocity_resistance" in actions and "assessment.succeeded" in actions
+    assert "schedule.create" in actions
+
+
+def test_a_protocol_beyond_the_patients_limits_is_refused(assess_env: Env) -> None:
+    client = assess_env.client(Role.CLINICIAN)
+    patient = assess_env.create_patient(client, torque_limit_nm=5.0)
+    refused = client.post(
+        f"/api/patients/{patient['id']}/assessments", json={"kind": "range_of_motion", "torque_cap_nm": 8.0}
+    )
+    assert refused.status_code == 409 and "torque_cap_nm" in refused.json()["detail"]
+    assert client.get(f"/api/patients/{patient['id']}/assessments").json() == []
+
+
+@pytest.mark.parametrize(
+    ("body", "field"),
+    [
+        ({"kind": "tardieu"}, "kind"),
+        ({"kind": "range_of_motion", "slow_speed_deg_per_s": 90.0}, "slow_speed_deg_per_s"),
+        ({"kind": "range_of_motion", "torque_cap_nm": "NaN"}, "torque_cap_nm"),
+        ({"kind": "velocity_resistance", "speeds_deg_per_s": [30.0, 90.0]}, "speeds_deg_per_s"),
+        ({"kind": "range_of_motion", "body_mass_kg": 70.0}, "body_mass_kg"),
+    ],
+)
+def test_bad_input_is_refused_naming_the_field(assess_env: Env, body: dict[str, Any], field: str) -> None:
+    client = assess_env.client(Role.CLINICIAN)
+    patient = assess_env.create_patient(client)
+    response = client.post(f"/api/patients/{patient['id']}/assessments", json=body)
+    assert response.status_code == 422, response.text
+    assert field in [str(p) for e in response.json()["detail"] for p in e["loc"]]
+
+
+def test_trainee_on_the_real_device_and_admin_are_refused(assess_env: Env) -> None:
+    clinician = assess_env.client(Role.CLINICIAN)
+    patient = assess_env.create_patient(clinician)
+    assess_env.controller.status["device_kind"] = "real"
+    body = {"kind": "range_of_motion"}
+    url = f"/api/patients/{patient['id']}/assessments"
+    assert assess_env.client(Role.ADMIN).post(url, json=body).status_code == 403
+    trainee = assess_env.client(Role.TRAINEE).post(url, json=body)
+    assert trainee.status_code in (403, 404)
