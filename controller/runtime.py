@@ -30,6 +30,9 @@ from controller import commands
 from controller.assess.host import ControllerAssessment
 from controller.assess.protocol import AssessmentLimits
 from controller.assess.protocol import parse_request as parse_assessment
+from controller.assist.assist_as_needed import AssistAsNeeded
+from controller.assist.command import AssistAction
+from controller.assist.command import parse_start as parse_assist
 from controller.control.chain import ControlChain, GaitTiming, TickOutput
 from controller.control.records import builder
 from controller.control.schedule import StiffnessSchedule
@@ -196,6 +199,8 @@ class ControllerRuntime:
         )
         # ASSESS: the knee assessments of a seated patient, run like a test (controller/assess/host.py).
         self.assessment = ControllerAssessment(settings.loop_rate_hz, wall_clock=wall_clock)
+        # ASSIST: each phase's stiffness adapts over gait cycles (controller/assist/).
+        self.assist: AssistAsNeeded | None = None
 
     # ------------------------------------------------------------------ the tick
 
@@ -229,6 +234,11 @@ class ControllerRuntime:
         self._last_sync_sent_s = self._clock()
         self.last_bus_io_s = self._last_sync_sent_s - io_start_s
         self.last_output = out
+        assist = self.assist
+        if assist is not None and out.enabled and out.mode is ControlMode.VARIABLE_IMPEDANCE:
+            adapted = assist.observe(out)
+            if adapted is not None:  # the follower ramps to it from the next tick
+                self.chain.load_schedule(adapted)
         self._calibration_tick(out, feedback, rpm, safety)
         self._characterization_tick(out, feedback, rpm, safety)
         if self.assessment.active:
@@ -396,6 +406,29 @@ class ControllerRuntime:
         )
         return Reply.accept(**self.status())
 
+    def _assist(self, args: dict[str, Any]) -> Reply:
+        """ASSIST {action: start, bounds, ...} on the loaded schedule in variable impedance;
+        {action: freeze|resume|reset|stop}."""
+        action = commands.enum_value(args, "action", AssistAction)
+        if action is AssistAction.START:
+            if self.chain.mode is not ControlMode.VARIABLE_IMPEDANCE:
+                raise CommandRejected(
+                    f"action=start: only in variable_impedance mode (now {self.chain.mode.value})",
+                    field="action",
+                )
+            self.assist = parse_assist(args, self.chain.schedule)
+            return Reply.accept(**self.status())
+        assist = self.assist
+        if assist is None:
+            raise CommandRejected(f"action={action.value}: assist-as-needed is not running", field="action")
+        if action in (AssistAction.FREEZE, AssistAction.RESUME):
+            assist.freeze(action is AssistAction.FREEZE)
+        elif action is AssistAction.RESET:
+            self.chain.load_schedule(assist.reset())
+        else:
+            self.assist = None
+        return Reply.accept(**self.status())
+
     def _calibrate(self, args: dict[str, Any]) -> Reply:
         """CALIBRATE {procedure: backlash|spring, dwell_s} starts one; {confirm: true} confirms the
         knee fixture."""
@@ -558,6 +591,9 @@ class ControllerRuntime:
             return Reply.accept(**self.status())
         if kind in (CommandKind.SET_MODE, CommandKind.SET_TORQUE_CONTROLLER, CommandKind.LOAD_SCHEDULE):
             self._refuse_during_procedure(kind)
+        if kind in (CommandKind.SET_MODE, CommandKind.LOAD_SCHEDULE) and self.assist is not None:
+            self.assist = None  # the therapist's own schedule or mode ends the adaptation
+            log.info("assist-as-needed ended by %s", kind.value)
         if kind is CommandKind.SET_MODE:
             return self._set_mode(args)
         if kind is CommandKind.SET_TORQUE_CONTROLLER:
@@ -584,6 +620,8 @@ class ControllerRuntime:
             return self._start_test(args)
         if kind is CommandKind.ASSESS:
             return self._assess(args)
+        if kind is CommandKind.ASSIST:
+            return self._assist(args)
         raise CommandRejected(f"{kind.value}: not available on this controller", field="kind")
 
     def _refuse_during_procedure(self, kind: CommandKind) -> None:
@@ -633,6 +671,7 @@ class ControllerRuntime:
             "calibration": self.calibration.status(),
             "characterization": self.characterization.status(),
             "assessment": self.assessment.status(),
+            "assist": self.assist.status() if self.assist is not None else {"active": False},
             "loop_rate_hz": self.settings.loop_rate_hz,
             "seq": self._seq,
             "torque_limit_nm": self.supervisor.limits.torque_limit_nm,

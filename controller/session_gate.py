@@ -28,6 +28,7 @@ MOTION_COMMANDS = frozenset(
         CommandKind.ENABLE,
         CommandKind.START_TEST,
         CommandKind.ASSESS,
+        CommandKind.ASSIST,
         CommandKind.CALIBRATE,
         CommandKind.RESET_FAULT,
     }

@@ -25,6 +25,7 @@ class CommandKind(StrEnum):
     CALIBRATE = "calibrate"
     START_TEST = "start_test"
     ASSESS = "assess"  # a knee assessment of the seated patient (controller/assess/)
+    ASSIST = "assist"  # assist-as-needed on the session's schedule (controller/assist/)
     RESET_FAULT = "reset_fault"
     STATUS = "status"
     REPLAY = "replay"  # resend telemetry from the ring buffer, from a sequence number
