@@ -13,6 +13,7 @@ from fastapi.responses import FileResponse, JSONResponse
 from backend import (
     accounts,
     assessments,
+    assist,
     audit,
     auth,
     characterization,
@@ -144,6 +145,7 @@ def create_app(
         device.router,
         characterization.router,
         assessments.router,
+        assist.router,
         live.router,
         knee_view.router,
     ):
