@@ -9,6 +9,7 @@ import { ConfirmDialog, Loading, Notice } from "../components/ui";
 import { fmt, fmtDate, fmtDuration, MODE_LABELS } from "../util/format";
 import { navigate } from "../util/router";
 import { useAsync } from "../util/useAsync";
+import { Assessments } from "./Assessments";
 
 const PROGRESS_SERIES: SeriesSpec[] = [
   { label: "Knee range of motion (°)", stroke: "#0f766e", scale: "deg" },
@@ -125,6 +126,7 @@ export function PatientPage(props: { patientId: number }) {
           ))}
         </ul>
       </div>
+      <Assessments patientId={p.id} canRun={canEdit} onScheduleSaved={schedules.reload} />
       <div className="card">
         <h2>Session history</h2>
         {sessions.error ? <Notice>{sessions.error}</Notice> : null}
