@@ -17,6 +17,7 @@ import { LIMITS } from "../schedule/model";
 import { CONTROLLER_LABELS, fmt, MODE_LABELS } from "../util/format";
 import { navigate } from "../util/router";
 import { useAsync } from "../util/useAsync";
+import { AssistPanel } from "./AssistPanel";
 
 const ANGLE_SERIES: LiveSeries[] = [
   { channel: "knee_angle_deg", label: "Knee angle (°)", stroke: "#0f766e" },
@@ -400,6 +401,7 @@ export function LiveSession(props: { sessionId: number }) {
             <LiveKneeView />
           </div>
           {session.state !== "stopped" && session.state !== "aborted" ? <LiveControls session={session} onError={setError} /> : null}
+          {session.state !== "stopped" && session.state !== "aborted" ? <AssistPanel session={session} /> : null}
           <div className="card">
             <h2>Note</h2>
             <textarea rows={2} aria-label="Session note" value={note} onChange={(e) => setNote(e.target.value)} />
