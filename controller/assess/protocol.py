@@ -154,7 +154,8 @@ def parse_request(args: Mapping[str, Any], limits: AssessmentLimits) -> Assessme
             commands.number({"v": v}, "v", low=10.0, high=330.0, unit="deg/s") * DEG for v in speeds
         )
     if "torque_cap_nm" not in kwargs:
-        kwargs["torque_cap_nm"] = min(DEFAULT_TORQUE_CAP_NM, limits.torque_limit_nm)
+        # A fifth below the patient's limit: braking at the cap overshoots it by a little.
+        kwargs["torque_cap_nm"] = min(DEFAULT_TORQUE_CAP_NM, 0.8 * limits.torque_limit_nm)
     try:
         spec = AssessmentSpec(**kwargs)
     except ConfigurationError as exc:

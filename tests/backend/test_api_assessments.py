@@ -84,7 +84,7 @@ def test_start_follow_store_list_and_propose(assess_env: Env) -> None:
     assert kinds.index(CommandKind.SET_LIMITS) < kinds.index(CommandKind.ASSESS)
     sent = next(dict(a or {}) for k, a in controller.commands if k is CommandKind.ASSESS)
     assert sent["body_mass_kg"] == 80.0 and sent["shank_length_m"] == pytest.approx(0.246 * 1.8)
-    assert controller.spec.torque_cap_nm == 8.0  # the default, inside the patient's 9 N m
+    assert controller.spec.torque_cap_nm == pytest.approx(0.8 * 9.0)  # a fifth below the patient's 9 N m
 
     following = client.get(f"/api/assessments/{out['id']}").json()
     assert following["state"] == "running" and following["progress"] == 0.3

@@ -6,6 +6,7 @@ progress plot across assessments."""
 from __future__ import annotations
 
 import re
+import time
 from typing import Any
 
 import httpx
@@ -34,6 +35,7 @@ def _prepare(base: str) -> int:
         patient.raise_for_status()
         c.post("/api/device/connect", headers=csrf, json={"device": "simulated"}).raise_for_status()
         c.post("/api/sim/behaviour", headers=csrf, json={"behaviour": "compliant"}).raise_for_status()
+        time.sleep(2.0)  # a fault the start-up left (the seated shank's first reading) shows by now
         status = c.get("/api/device/status").json()
         if status.get("fault"):
             c.post("/api/device/reset-fault", headers=csrf).raise_for_status()
@@ -54,6 +56,7 @@ def test_assess_accept_the_proposed_schedule_and_see_progress(stack_console: Any
     progress = page.get_by_test_id("assessment-progress")
     expect(progress).to_contain_text(re.compile("range of motion|enable ramp|starting"), timeout=20_000)
     console.shot("50-assessment-running")
+    expect(progress).not_to_contain_text("failed", timeout=5_000)
     table = page.get_by_test_id("assessment-table")
     expect(table).to_be_visible(timeout=150_000)
     expect(progress).to_contain_text("succeeded")
