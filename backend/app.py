@@ -12,6 +12,8 @@ from fastapi.responses import FileResponse, JSONResponse
 
 from backend import (
     accounts,
+    assessments,
+    assist,
     audit,
     auth,
     characterization,
@@ -143,6 +145,8 @@ def create_app(
         export_router.router,
         device.router,
         characterization.router,
+        assessments.router,
+        assist.router,
         live.router,
         knee_view.router,
         viser_proxy.router,
