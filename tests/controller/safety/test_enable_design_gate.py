@@ -47,6 +47,9 @@ from controller.safety.limits import SafetyLimits
 from controller.safety.supervisor import SafetySupervisor
 from controller.settings import CanSettings, ControllerSettings
 
+#: The runtime ticks on the real clock against a simulated drive thread: alone, after the others.
+pytestmark = pytest.mark.serial
+
 SPRING = 3
 
 
