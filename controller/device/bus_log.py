@@ -70,10 +70,10 @@ class SessionBusLog(can.Listener):
     """The frames of the session open on the controller, in a file of its own.
 
     A listener of the run log's `Notifier`: `open()` and `close()` are called on the loop thread
-    (OPEN_SESSION, CLOSE_SESSION). `close()` only detaches the writer (one reference store, so no
-    frame after it goes in) and both leave the file work to the thread "genu-session-log", so a file
-    system that stalls never stalls the tick. Frames are written from the moment the session's file
-    is open (a few ms after OPEN_SESSION) until CLOSE_SESSION.
+    (OPEN_SESSION, CLOSE_SESSION) and only swap references under a lock held for one frame at most;
+    the thread "genu-session-log" creates and closes the files, so a file system that stalls never
+    stalls the tick. The frames the log hears between `open()` and `close()` go in: until the
+    thread has the file open they wait in memory, so a late thread loses none of them.
     """
 
     def __init__(self, directory: Path, fmt: BusLogFormat) -> None:
@@ -81,9 +81,10 @@ class SessionBusLog(can.Listener):
         self.format = fmt
         #: The open session's file, "" between sessions (STATUS names it: `session_bus_log`).
         self.path = ""
-        self._lock = threading.Lock()  # held while a frame is written and while a writer changes
+        self._lock = threading.Lock()  # held while one frame is written or a reference swapped
+        #: The open session's frames until its file is open; its identity marks the session.
+        self._pending: list[can.Message] | None = None
         self._writer: Any = None
-        self._writer_path = ""
         #: Work for the thread, in order; None ends it.
         self._jobs: queue.SimpleQueue[Callable[[], None] | None] = queue.SimpleQueue()
         self._stopped = False
@@ -94,18 +95,21 @@ class SessionBusLog(can.Listener):
         """Start the session's file (after closing any other); returns its path."""
         path = session_bus_log_path(self.directory, session_id, opened_unix_s, self.format)
         self.close()
-        self.path = str(path)
-        self._jobs.put(lambda: self._open_file(path))
+        session: list[can.Message] = []
+        with self._lock:
+            self.path = str(path)
+            self._pending = session
+        self._jobs.put(lambda: self._open_file(path, session))
         return path
 
     def close(self) -> None:
         """Close the session's file: no frame after this call goes in."""
-        self.path = ""
-        old, self._writer = self._writer, None
+        with self._lock:
+            self.path = ""
+            self._pending = None
+            old, self._writer = self._writer, None
         if old is not None:
-            self._jobs.put(lambda: self._close_file(old))
-        # A file the thread was opening meanwhile (it read the path before this call) closes too.
-        self._jobs.put(self._close_stale)
+            self._jobs.put(old.stop)  # flushes and closes the file
 
     def wait_idle(self, timeout_s: float = 5.0) -> None:
         """Until the queued opens and closes are done (tests)."""
@@ -118,6 +122,8 @@ class SessionBusLog(can.Listener):
             writer = self._writer
             if writer is not None:
                 writer.on_message_received(msg)
+            elif self._pending is not None:
+                self._pending.append(msg)
 
     def stop(self) -> None:
         """Close any open file and end the thread (the Notifier calls it when the run log stops)."""
@@ -128,31 +134,27 @@ class SessionBusLog(can.Listener):
         self._jobs.put(None)
         self._thread.join(5.0)
 
-    def _open_file(self, path: Path) -> None:
+    def _open_file(self, path: Path, session: list[can.Message]) -> None:
         try:
             writer = _writer(path, self.format)
         except OSError as exc:
             logger.error("session CAN log %s could not be opened: %s", path, exc)
             return
-        with self._lock:
-            if self.path != str(path):  # closed (or another opened) while the file was created
-                writer.stop()
-                return
-            self._writer = writer
-            self._writer_path = str(path)
+        while True:  # what came before the file was open, in batches taken under the lock
+            with self._lock:
+                batch = session[:]
+                session.clear()
+                if not batch:
+                    current = self._pending is session
+                    if current:
+                        self._writer = writer
+                        self._pending = None
+                    break
+            for msg in batch:
+                writer.on_message_received(msg)
+        if not current:  # closed while the file was being opened: it holds what came until then
+            writer.stop()
         logger.info("session CAN log: %s", path)
-
-    def _close_stale(self) -> None:
-        with self._lock:
-            writer = self._writer
-            if writer is None or self._writer_path == self.path:
-                return
-            self._writer = None
-        self._close_file(writer)
-
-    def _close_file(self, writer: Any) -> None:
-        with self._lock:  # a frame being written to it finishes first
-            writer.stop()  # flushes and closes the file
 
     def _work(self) -> None:
         while (job := self._jobs.get()) is not None:
