@@ -20,10 +20,9 @@ from backend.context import CareUser, RowId, Services, Svc, User, visible_patien
 from backend.device import _device_kind, _take_device
 from backend.schedule_proposal import ProposedSchedule, propose
 from backend.sessions import command
-from controller.assess.gravity import SHANK_LENGTH_PER_HEIGHT
-from controller.assess.protocol import AssessmentKind
-from controller.identify.controller_characterization import TestState
-from controller.link.messages import CommandKind
+from controller.contract.anthropometry import SHANK_LENGTH_PER_HEIGHT
+from controller.contract.enums import AssessmentKind, TestState
+from controller.contract.messages import CommandKind
 
 router = APIRouter(tags=["assessments"])
 

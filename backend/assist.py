@@ -16,8 +16,8 @@ from backend.context import CareUser, RowId, Svc
 from backend.live_controls import _live_row
 from backend.schedules import STIFFNESS_MAX_NM_PER_RAD
 from backend.sessions import EventKind, add_event, command, visible_session
-from controller.assist.command import AssistAction
-from controller.link.messages import CommandKind
+from controller.contract.enums import AssistAction
+from controller.contract.messages import CommandKind
 
 router = APIRouter(tags=["sessions"])
 

@@ -11,8 +11,8 @@ from __future__ import annotations
 import time
 from typing import Any
 
-from controller.assess.protocol import AssessmentKind
 from controller.assess.twin import RESISTING, SPASTIC, assess_twin, resisting_figures, spastic_figures
+from controller.contract.enums import AssessmentKind
 
 Figure = dict[str, Any]
 

@@ -30,9 +30,8 @@ from controller.assess.host import ControllerAssessment
 from controller.assess.protocol import AssessmentLimits
 from controller.assess.protocol import parse_request as parse_assessment
 from controller.assist.assist_as_needed import AssistAsNeeded
-from controller.assist.command import AssistAction
 from controller.assist.command import parse_start as parse_assist
-from controller.contract.enums import CharacterizationTest, GaitTiming
+from controller.contract.enums import AssistAction, CharacterizationTest, GaitTiming
 from controller.control.chain import ControlChain, TickOutput
 from controller.control.schedule import StiffnessSchedule
 from controller.control.torque import TorqueController, make_torque_controller

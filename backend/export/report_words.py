@@ -11,7 +11,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from controller.safety.faults import FaultCode
+from controller.contract.enums import FaultCode
 
 
 @dataclass(frozen=True)

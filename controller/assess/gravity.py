@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from controller.contract.anthropometry import SHANK_LENGTH_PER_HEIGHT
 from controller.errors import ConfigurationError
 
 SHANK_FOOT_MASS_FRACTION = 0.061
@@ -18,8 +19,6 @@ SHANK_FOOT_COM_FRACTION = 0.606
 GRAVITY_M_PER_S2 = 9.81
 #: Thigh from the vertical when seated (hip flexed 90 degrees).
 SEATED_THIGH_RAD = math.pi / 2.0
-#: Knee-to-ankle length per body height (Drillis & Contini 1966, in Winter 2009 Fig. 4.1).
-SHANK_LENGTH_PER_HEIGHT = 0.246
 
 
 @dataclass(frozen=True, slots=True)

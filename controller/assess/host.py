@@ -18,14 +18,14 @@ from collections.abc import Callable
 from typing import Any
 
 from controller.assess.procedure import run_assessment
-from controller.assess.protocol import AssessmentKind, AssessmentLimits, AssessmentSpec
+from controller.assess.protocol import AssessmentLimits, AssessmentSpec
+from controller.contract.enums import AssessmentKind, TestState
 from controller.control.chain import ControlChain, TickOutput
 from controller.device.drive_io import DriveFeedback
 from controller.errors import CommandRejected, GenuError
-from controller.identify.controller_characterization import TestState
+from controller.identify.chain_route import sample_of
 from controller.identify.controller_dut import ControllerDut
 from controller.identify.dut import MotorVelocity, run_for
-from controller.identify.lockstep_dut import sample_of
 from controller.identify.procedure_drive import ProcedureDrive, enable_when_allowed
 from controller.identify.procedure_worker import ProcedureJob, ProcedureWorker
 from controller.identify.progress import scaled

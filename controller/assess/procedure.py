@@ -22,8 +22,9 @@ from controller.assess.analysis import (
     stroke_figures,
 )
 from controller.assess.knee_motion import Move, MoveEnd, StopCondition, braking_distance_rad, move
-from controller.assess.protocol import AssessmentKind, AssessmentLimits, AssessmentSpec, steps_for
+from controller.assess.protocol import AssessmentLimits, AssessmentSpec, steps_for
 from controller.assess.scales import LIMITS, grade
+from controller.contract.enums import AssessmentKind
 from controller.errors import CalibrationError
 from controller.identify.dut import DeviceUnderTest, DutSample, MotorVelocity
 from controller.identify.progress import ProgressCallback, no_progress

@@ -10,22 +10,16 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from enum import StrEnum
 from typing import Any
 
 from controller import commands
 from controller.assess.gravity import LegGravity
+from controller.contract.enums import AssessmentKind
 from controller.errors import CommandRejected, ConfigurationError
 
 DEG = math.pi / 180.0
 #: Orthosis torque at which a sweep ends by default (lowered to the patient's limit when below).
 DEFAULT_TORQUE_CAP_NM = 8.0
-
-
-class AssessmentKind(StrEnum):
-    RANGE_OF_MOTION = "range_of_motion"
-    PASSIVE_STIFFNESS = "passive_stiffness"
-    VELOCITY_RESISTANCE = "velocity_resistance"
 
 
 #: Each assessment with the ones it needs, in the order they run.

@@ -8,7 +8,8 @@ from typing import Any
 
 from controller.assess.gravity import LegGravity
 from controller.assess.procedure import run_assessment
-from controller.assess.protocol import AssessmentKind, AssessmentLimits, AssessmentSpec
+from controller.assess.protocol import AssessmentLimits, AssessmentSpec
+from controller.contract.enums import AssessmentKind
 from controller.identify.lockstep_dut import LockstepDut
 from controller.plant.orthosis import SimulatedOrthosis
 from controller.plant.parameters import default_parameters

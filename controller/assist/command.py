@@ -4,7 +4,6 @@ stop it; every value re-checked here."""
 from __future__ import annotations
 
 from collections.abc import Mapping
-from enum import StrEnum
 from typing import Any
 
 from controller import commands
@@ -12,14 +11,6 @@ from controller.assist.assist_as_needed import AssistAsNeeded, AssistSettings, P
 from controller.control.impedance import MAX_STIFFNESS_NM_PER_RAD
 from controller.control.schedule import StiffnessSchedule
 from controller.errors import CommandRejected
-
-
-class AssistAction(StrEnum):
-    START = "start"
-    FREEZE = "freeze"
-    RESUME = "resume"
-    RESET = "reset"
-    STOP = "stop"
 
 
 def parse_start(args: Mapping[str, Any], schedule: StiffnessSchedule) -> AssistAsNeeded:

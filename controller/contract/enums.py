@@ -120,3 +120,46 @@ def fixture_patient(name: str) -> PatientBehaviour | None:
         return FIXTURE_PATIENT.get(KneeFixtureName(name))
     except ValueError:
         return None
+
+
+class AssessmentKind(StrEnum):
+    """A knee assessment of the seated patient (controller/assess/)."""
+
+    RANGE_OF_MOTION = "range_of_motion"
+    PASSIVE_STIFFNESS = "passive_stiffness"
+    VELOCITY_RESISTANCE = "velocity_resistance"
+
+
+class AssistAction(StrEnum):
+    """What an ASSIST command asks of assist-as-needed (controller/assist/)."""
+
+    START = "start"
+    FREEZE = "freeze"
+    RESUME = "resume"
+    RESET = "reset"
+    STOP = "stop"
+
+
+class FaultCode(StrEnum):
+    """Every fault the supervisor can latch. Its reason and reaction: controller/safety/faults.py."""
+
+    TORQUE_LIMIT = "torque_limit"
+    KNEE_OUT_OF_PATIENT_RANGE = "knee_out_of_patient_range"
+    KNEE_OUT_OF_DEVICE_RANGE = "knee_out_of_device_range"
+    KNEE_VELOCITY_LIMIT = "knee_velocity_limit"
+    DEFLECTION_IMPLAUSIBLE = "deflection_implausible"
+    SPRING_TORQUE_MISMATCH = "spring_torque_mismatch"
+    MOTOR_ENCODER_FROZEN = "motor_encoder_frozen"
+    OUTPUT_ENCODER_FROZEN = "output_encoder_frozen"
+    MOTOR_ENCODER_JUMP = "motor_encoder_jump"
+    OUTPUT_ENCODER_JUMP = "output_encoder_jump"
+    LOOP_OVERRUN = "loop_overrun"
+    FEEDBACK_STALE = "feedback_stale"
+    DRIVE_HEARTBEAT_LOST = "drive_heartbeat_lost"
+    DRIVE_EMCY = "drive_emcy"
+    DRIVE_NOT_VERIFIED = "drive_not_verified"
+    CALIBRATION_LOST = "calibration_lost"
+    CONSOLE_LOST = "console_lost"
+    BACKEND_LOST = "backend_lost"
+    NON_FINITE = "non_finite"
+    EMERGENCY_STOP = "emergency_stop"

@@ -15,45 +15,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import StrEnum
 
+from controller.contract.enums import FaultCode as FaultCode  # its home is the contract
+
 
 class FaultReaction(StrEnum):
     PROTECTIVE_STOP = "protective_stop"  # torque ramp to zero, then the mode's safe state
     QUICK_STOP = "quick_stop"  # the drive's quick stop (controlword), at once
     COMPLIANT_STOP = "compliant_stop"  # allowed torque zero at once, the torque loop keeps the knee free
     POWER_OFF = "power_off"  # power stage off at once (current to zero), no deceleration ramp
-
-
-class FaultCode(StrEnum):
-    """Every fault the supervisor can latch. `template` is the reason a clinician reads."""
-
-    TORQUE_LIMIT = "torque_limit"
-    KNEE_OUT_OF_PATIENT_RANGE = "knee_out_of_patient_range"
-    KNEE_OUT_OF_DEVICE_RANGE = "knee_out_of_device_range"
-    KNEE_VELOCITY_LIMIT = "knee_velocity_limit"
-    DEFLECTION_IMPLAUSIBLE = "deflection_implausible"
-    SPRING_TORQUE_MISMATCH = "spring_torque_mismatch"
-    MOTOR_ENCODER_FROZEN = "motor_encoder_frozen"
-    OUTPUT_ENCODER_FROZEN = "output_encoder_frozen"
-    MOTOR_ENCODER_JUMP = "motor_encoder_jump"
-    OUTPUT_ENCODER_JUMP = "output_encoder_jump"
-    LOOP_OVERRUN = "loop_overrun"
-    FEEDBACK_STALE = "feedback_stale"
-    DRIVE_HEARTBEAT_LOST = "drive_heartbeat_lost"
-    DRIVE_EMCY = "drive_emcy"
-    DRIVE_NOT_VERIFIED = "drive_not_verified"
-    CALIBRATION_LOST = "calibration_lost"
-    CONSOLE_LOST = "console_lost"
-    BACKEND_LOST = "backend_lost"
-    NON_FINITE = "non_finite"
-    EMERGENCY_STOP = "emergency_stop"
-
-    @property
-    def template(self) -> str:
-        return _TEMPLATES[self]
-
-    @property
-    def reaction(self) -> FaultReaction:
-        return REACTIONS[self]
 
 
 _P = FaultReaction.PROTECTIVE_STOP
@@ -179,8 +148,8 @@ class FaultRecord:
     ) -> FaultRecord:
         """Build the record and its message from the code's template and the values; the reaction is
         the code's own unless the supervisor was given another table."""
-        message = code.template.format(detail=detail, **dict(values))
-        return cls(code=code, reaction=reaction or code.reaction, t_s=t_s, message=message, values=values)
+        message = template_of(code).format(detail=detail, **dict(values))
+        return cls(code=code, reaction=reaction or REACTIONS[code], t_s=t_s, message=message, values=values)
 
     def value(self, name: str) -> float:
         """The recorded value called `name` (KeyError if absent)."""
@@ -188,3 +157,8 @@ class FaultRecord:
             if key == name:
                 return val
         raise KeyError(name)
+
+
+def template_of(code: FaultCode) -> str:
+    """The reason a clinician reads, with `{detail}` and the record's values to fill in."""
+    return _TEMPLATES[code]

@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import pytest
 
-from controller.assess.protocol import AssessmentKind
 from controller.assess.twin import RESISTING, SPASTIC, assess_twin, resisting_figures, spastic_figures
+from controller.contract.enums import AssessmentKind
 
 BOUNDS = {
     "reflex threshold": 0.05,

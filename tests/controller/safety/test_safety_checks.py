@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from controller.safety import FaultCode, FaultReaction, PatientLimits, SafetyLimits, SafetyState
+from controller.safety import REACTIONS, FaultCode, FaultReaction, PatientLimits, SafetyLimits, SafetyState
 from controller.settings import ControllerSettings
 
 # (code, tick overrides just beyond the limit, overrides just inside it). Default limits: torque limit
@@ -47,7 +47,7 @@ def _expected_state(code: FaultCode) -> SafetyState:
         FaultReaction.PROTECTIVE_STOP: SafetyState.STOPPING,
         FaultReaction.COMPLIANT_STOP: SafetyState.STOPPED_FAULT,
         FaultReaction.POWER_OFF: SafetyState.STOPPED_FAULT,
-    }[code.reaction]
+    }[REACTIONS[code]]
 
 
 @pytest.mark.parametrize(("code", "bad", "good"), SINGLE_TICK_CASES)

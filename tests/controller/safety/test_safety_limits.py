@@ -9,7 +9,7 @@ import pytest
 
 from controller.errors import CommandRejected
 from controller.safety import FaultCode, FaultReaction, FaultRecord, PatientLimits, SafetyLimits
-from controller.safety.faults import REACTIONS
+from controller.safety.faults import REACTIONS, template_of
 from controller.safety.limits import SPRING_TORQUE_CAPACITY_NM, spring_deflection_range_rad
 from controller.settings import ControllerSettings
 
@@ -106,8 +106,8 @@ def test_spring_deflection_range_from_capacity_stiffness_and_backlash():
 def test_every_fault_has_a_reaction_and_a_readable_template():
     assert set(REACTIONS) == set(FaultCode)
     for code in FaultCode:
-        assert code.reaction in FaultReaction
-        assert code.template
+        assert REACTIONS[code] in FaultReaction
+        assert template_of(code)
 
 
 def test_sensor_and_bus_faults_quick_stop_and_the_others_stop_compliantly():
@@ -129,9 +129,9 @@ def test_sensor_and_bus_faults_quick_stop_and_the_others_stop_compliantly():
         FaultCode.KNEE_OUT_OF_PATIENT_RANGE,
         FaultCode.EMERGENCY_STOP,
     }
-    assert all(code.reaction is FaultReaction.QUICK_STOP for code in quick)
-    assert all(code.reaction is FaultReaction.COMPLIANT_STOP for code in compliant)
-    assert FaultCode.SPRING_TORQUE_MISMATCH.reaction is FaultReaction.PROTECTIVE_STOP
+    assert all(REACTIONS[code] is FaultReaction.QUICK_STOP for code in quick)
+    assert all(REACTIONS[code] is FaultReaction.COMPLIANT_STOP for code in compliant)
+    assert REACTIONS[FaultCode.SPRING_TORQUE_MISMATCH] is FaultReaction.PROTECTIVE_STOP
 
 
 def test_fault_record_message_from_template():
