@@ -3,7 +3,6 @@
 // fall behind the data (old samples are simply overwritten), and a slow frame skips, never queues.
 import { useEffect, useRef } from "react";
 import uPlot from "uplot";
-import { atLeastSpan, tickLabels } from "../components/ticks";
 import { mmss } from "../util/format";
 import type { Channel, TelemetryRing } from "./ring";
 
@@ -26,8 +25,6 @@ export interface LiveAxis {
   label: string;
   side?: 1 | 3;
   range?: [number, number];
-  /** The least span the auto range may shrink to (units of the axis). */
-  minSpan?: number;
   values?: (v: number) => string;
 }
 
@@ -50,10 +47,7 @@ export function LiveChart(props: { ring: TelemetryRing; title: string; series: L
     const cap = ring.capacity;
     const buffers = [new Float64Array(cap), ...series.map(() => new Float64Array(cap))];
     const scales: uPlot.Scales = { x: { time: false, range: (_u, _min, max) => [max - windowS, max] } };
-    for (const a of axes) {
-      const minSpan = a.minSpan;
-      scales[a.scale] = a.range ? { range: a.range } : minSpan ? { auto: true, range: (_u, lo, hi) => atLeastSpan(lo, hi, minSpan) } : { auto: true };
-    }
+    for (const a of axes) scales[a.scale] = a.range ? { range: a.range } : { auto: true };
     const opts: uPlot.Options = {
       width: Math.max(320, el.clientWidth),
       height,
@@ -89,7 +83,7 @@ export function LiveChart(props: { ring: TelemetryRing; title: string; series: L
           side: a.side ?? 3,
           stroke: "#334155",
           grid: { stroke: a.side === 1 ? "transparent" : "#e2e8f0" },
-          values: a.values ? (_u: uPlot, vals: number[]) => vals.map((v) => a.values!(v)) : (_u: uPlot, vals: number[], _i: number, _s: number, incr: number) => tickLabels(vals, incr),
+          ...(a.values ? { values: (_u: uPlot, vals: number[]) => vals.map((v) => a.values!(v)) } : {}),
         })),
       ],
     };

@@ -28,8 +28,7 @@ const TORQUE_SERIES: LiveSeries[] = [
   { channel: "desired_torque_nm", label: "Desired torque (N·m)", stroke: "#64748b", dash: [6, 4] },
   { channel: "measured_torque_nm", label: "Measured torque (N·m)", stroke: "#1d4ed8" },
 ];
-// At least 2 N·m tall: a resting knee's torque is a flat line, not noise at full height.
-const TORQUE_AXES: LiveAxis[] = [{ scale: "y", label: "Torque (N·m)", minSpan: 2 }];
+const TORQUE_AXES: LiveAxis[] = [{ scale: "y", label: "Torque (N·m)" }];
 const PHASE_SERIES: LiveSeries[] = [
   { channel: "stiffness_nm_per_rad", label: "Stiffness (N·m/rad)", stroke: "#7c3aed", scale: "k", paths: "stepped" },
   { channel: "gait_phase_index", label: "Gait phase", stroke: "#b45309", scale: "phase", paths: "stepped" },
