@@ -1119,6 +1119,7 @@ export interface components {
         };
         /**
          * AssessmentKind
+         * @description A knee assessment of the seated patient (controller/assess/).
          * @enum {string}
          */
         AssessmentKind: "range_of_motion" | "passive_stiffness" | "velocity_resistance";
@@ -1153,6 +1154,7 @@ export interface components {
         };
         /**
          * AssistAction
+         * @description What an ASSIST command asks of assist-as-needed (controller/assist/).
          * @enum {string}
          */
         AssistAction: "start" | "freeze" | "resume" | "reset" | "stop";
