@@ -382,10 +382,12 @@ class KneeScene:
             delay = next_t - self._clock()
             if delay > 0 and self._stop.wait(delay):  # at most render_rate_hz; samples meanwhile coalesce
                 break
+            posed_at = self._clock()
             if self.render_once():
                 self.server.flush()  # send now, not at the end of viser's 1/60 s window
-            # the next pose a period after this one, or at once after a stall (no catching up)
-            next_t = max(next_t + self._period_s, self._clock())
+            # The next pose a whole period after this one began: after a late pose, a schedule kept
+            # in phase would pose twice within one period (no catching up).
+            next_t = posed_at + self._period_s
 
     def _build_scene(self) -> None:
         self.server.gui.configure_theme(
