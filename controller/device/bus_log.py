@@ -16,6 +16,7 @@ session (`session_bus_log_path`); a worker thread opens and closes the files, ne
 
 from __future__ import annotations
 
+import copy
 import logging
 import queue
 import re
@@ -27,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 import can
+from can.util import channel2int
 
 from controller.errors import ConfigurationError, DeviceError
 from controller.settings import CanSettings
@@ -35,6 +37,34 @@ logger = logging.getLogger(__name__)
 
 #: BLF container size: what a crash can lose.
 BLF_CONTAINER_BYTES = 16 * 1024
+
+
+class _Fanout(can.Listener):
+    """The bus log's listeners behind one, so that a stop can hand them the frames still queued."""
+
+    #: Bound on the frames drained at a stop, so a busy bus cannot hold the stop up.
+    MAX_DRAINED_FRAMES = 100_000
+
+    def __init__(self, listeners: list[can.Listener]) -> None:
+        self._listeners = listeners
+
+    def on_message_received(self, msg: can.Message) -> None:
+        for listener in self._listeners:
+            listener.on_message_received(msg)
+
+    def stop(self) -> None:
+        """Called by the Notifier: the listeners stay open until `close()`, after the drain."""
+
+    def drain(self, bus: can.BusABC) -> None:
+        for _ in range(self.MAX_DRAINED_FRAMES):
+            msg = bus.recv(timeout=0.0)
+            if msg is None:
+                return
+            self.on_message_received(msg)
+
+    def close(self) -> None:
+        for listener in self._listeners:
+            listener.stop()
 
 
 class BusLogFormat(StrEnum):
@@ -59,10 +89,23 @@ def session_bus_log_path(directory: Path, session_id: str, opened_unix_s: float,
     return directory / f"can-session-{session_id.replace(':', '_')}-{stamp}.{fmt.value}"
 
 
+class _BlfWriter(can.BLFWriter):
+    """BLF keeps a channel number of 16 bits, taken from the trailing digits of the channel's name:
+    a name such as a virtual bus's "genu-<uuid>" may end in more digits than that. A log holds one
+    bus, so such a frame is written on the file's own channel."""
+
+    def on_message_received(self, msg: can.Message) -> None:
+        number = channel2int(msg.channel)
+        if number is not None and not 0 <= number < 0xFFFF:
+            msg = copy.copy(msg)
+            msg.channel = None
+        super().on_message_received(msg)
+
+
 def _writer(path: Path, fmt: BusLogFormat) -> Any:
     path.parent.mkdir(parents=True, exist_ok=True)
     if fmt is BusLogFormat.BLF:
-        return can.BLFWriter(str(path), max_container_size=BLF_CONTAINER_BYTES)
+        return _BlfWriter(str(path), max_container_size=BLF_CONTAINER_BYTES)
     return can.ASCWriter(str(path))
 
 
@@ -183,6 +226,7 @@ class BusLog:
         self._own_bus = bus is None
         self._writer: Any = None
         self._notifier: can.Notifier | None = None
+        self._listeners = _Fanout([])
         self.sessions = sessions
 
     def start(self) -> None:
@@ -202,13 +246,19 @@ class BusLog:
         listeners: list[can.Listener] = [self._writer]
         if self.sessions is not None:
             listeners.append(self.sessions)
-        self._notifier = can.Notifier(self._bus, listeners, timeout=0.1)
+        self._listeners = _Fanout(listeners)
+        self._notifier = can.Notifier(self._bus, [self._listeners], timeout=0.1)
         logger.info("CAN bus log: %s", self.path)
 
     def stop(self) -> None:
         if self._notifier is not None:
-            self._notifier.stop()  # stops its listeners too: the writer flushes and closes
+            self._notifier.stop()  # joins its reader thread; the fanout keeps its listeners open
             self._notifier = None
+            if self._bus is not None:
+                # Frames already received but not yet read belong in the log too (the last ones
+                # before a stop are the ones an incident review needs).
+                self._listeners.drain(self._bus)
+            self._listeners.close()  # the writer flushes and closes
             self._writer = None
         if self._own_bus and self._bus is not None:
             self._bus.shutdown()

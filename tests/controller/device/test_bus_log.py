@@ -95,3 +95,19 @@ def test_a_killed_writer_loses_only_its_last_container(tmp_path: Path) -> None:
     read = sum(1 for _ in can.BLFReader(str(path)))
     # The unwritten container (16 KiB) and the file's buffer: about a second of traffic, never more.
     assert frames - 1100 <= read < frames
+
+
+def test_a_channel_named_with_more_digits_than_blf_numbers_is_logged_on_the_files_channel(
+    tmp_path: Path,
+) -> None:
+    # BLF numbers a channel from the trailing digits of its name, in 16 bits: a virtual bus named
+    # "genu-...97923794f7764725" would otherwise end the log's thread with a struct error.
+    channel = "genu-log-7764725"
+    path = tmp_path / "log.blf"
+    log = BusLog(CanSettings(interface="virtual", channel=channel), path)
+    log.start()
+    with can.Bus(interface="virtual", channel=channel) as sender:
+        for i in range(5):
+            sender.send(can.Message(arbitration_id=0x181, data=bytes([i]), is_extended_id=False))
+    log.stop()
+    assert [bytes(m.data) for m in can.LogReader(str(path))] == [bytes([i]) for i in range(5)]
