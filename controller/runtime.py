@@ -217,7 +217,12 @@ class ControllerRuntime:
         out = self.chain.tick(self._units.measurement(feedback), start.t_s)
         safety = self._safety
         assert safety is not None  # set by the limiter hook inside chain.tick
-        requested = out.motor_velocity_command_rpm if calibration_rpm is None else calibration_rpm
+        # A latched fault's stop is the chain's (a compliant stop's zero-torque loop), never a
+        # procedure's own velocity, from the tick it latches.
+        if calibration_rpm is None or safety.active_fault is not None:
+            requested = out.motor_velocity_command_rpm
+        else:
+            requested = calibration_rpm
         rpm = self.supervisor.clamp_motor_velocity_command(requested)
         action = safety.drive_action
         if action is not DriveAction.RUN:
@@ -508,15 +513,40 @@ class ControllerRuntime:
     # ------------------------------------------------------------------ emergency stop (any thread)
 
     def emergency_stop(self, reason: str) -> None:
-        """Top priority: the supervisor latches a quick stop, and the drive is told at once (RPDO with
-        the quick-stop controlword) so that the stop works even while the loop thread is busy.
+        """Top priority, from the link's estop thread (`on_estop`); returns once a stop was commanded.
 
-        The link calls this at once from its estop thread (`on_estop`) and then hands the same stop
-        to the command handler as ESTOP marked `applied`: one press, one fault record, one log line.
+        With the quick-stop reaction the drive is told at once (RPDO with the quick-stop controlword).
+        A compliant stop needs the torque loop, so the next tick applies it; this thread waits up to
+        two loop periods (at least 5 ms) for that tick, and if none ran (the loop thread is stuck)
+        it sends the drive's quick stop itself and the stop latches as a quick stop. A failed quick
+        stop raises, so the link does not report `stopped`.
+
+        The link then hands the same stop to the command handler as ESTOP marked `applied`: one
+        press, one fault record, one log line.
         """
+        supervisor = self.supervisor
+        supervisor.emergency_stop(reason)
+        if supervisor.reaction(FaultCode.EMERGENCY_STOP) is FaultReaction.QUICK_STOP:
+            self._quick_stop_now()
+            return
+        period_s = 1.0 / self.settings.loop_rate_hz
+        # Two periods, at least 5 ms: a 1 kHz loop under load misses 2 ms often; a stuck one never ticks.
+        wait_s = max(2.0 * period_s, 0.005)
+        deadline_s = time.monotonic() + wait_s
+        while supervisor.estop_pending and time.monotonic() < deadline_s:
+            time.sleep(period_s / 8.0)
+        if supervisor.escalate_pending_estop(period_s):
+            log.error("no control tick within %.1f ms of the emergency stop: quick stop", 1e3 * wait_s)
+            self.drive.quick_stop_now()  # a failure propagates: the stop was not commanded
+
+    def _estop_on_loop(self, reason: str) -> None:
+        """An emergency stop the link did not apply, from the loop thread: the tick in progress
+        applies it (it must not wait for a tick)."""
         self.supervisor.emergency_stop(reason)
-        if self.supervisor.reaction(FaultCode.EMERGENCY_STOP) is not FaultReaction.QUICK_STOP:
-            return  # a compliant stop needs the torque loop: the next tick applies it
+        if self.supervisor.reaction(FaultCode.EMERGENCY_STOP) is FaultReaction.QUICK_STOP:
+            self._quick_stop_now()
+
+    def _quick_stop_now(self) -> None:
         try:
             self.drive.quick_stop_now()
         except GenuError as exc:  # the loop still sends quick stop on its next tick
@@ -583,7 +613,7 @@ class ControllerRuntime:
         if kind is CommandKind.ESTOP:
             reason = str(args.get("reason", "emergency stop"))
             if args.get("applied") is not True:  # the link's on_estop call has not applied it
-                self.emergency_stop(reason)
+                self._estop_on_loop(reason)
             return Reply.accept(**self.status())
         if kind is CommandKind.RESET_FAULT:
             try:

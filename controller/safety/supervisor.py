@@ -51,6 +51,8 @@ from controller.safety.states import (
     SafetyState,
 )
 
+_Q = FaultReaction.QUICK_STOP
+_WATCHDOG_CODES = frozenset({FaultCode.CONSOLE_LOST, FaultCode.BACKEND_LOST})
 _WHEEL_RAD_PER_MOTOR_COUNT = 2.0 * math.pi / (MOTOR_COUNTS_PER_REV * GEAR_RATIO)
 _RAD_PER_S_PER_RPM = 2.0 * math.pi / 60.0
 _RAMP = int(LimitFlag.RAMP)
@@ -59,6 +61,13 @@ _FAULT_LOG_LENGTH = 256
 _INF = math.inf
 _NO_RECORDS: tuple[FaultRecord, ...] = ()
 _NO_CODES: frozenset[FaultCode] = frozenset()
+
+#: A compliant stop left alone ends with the power stage off after this long: it is for the moments
+#: after the stop (the leg is not held against a loaded spring), not a state to stay in (docs/safety.md).
+COMPLIANT_STOP_MAX_S = 3.0
+#: A free-running stop whose measured torque stays beyond the trip level this long (the trip came from
+#: the torque loop itself, e.g. an unstable one) escalates to the drive's quick stop.
+COMPLIANT_STOP_TORQUE_ESCALATION_S = 0.05
 
 # Module-level aliases: one global lookup instead of an attribute chain on the tick path.
 _INHIBITED = SafetyState.INHIBITED
@@ -183,6 +192,10 @@ class SafetySupervisor:
         self._ramp_from = 0.0
         self._stop_is_fault = False
         self._stopped_action = _DISABLED
+        self._compliant_since_s: float | None = None  # when the running compliant stop began
+        self._high_torque_since_s: float | None = None  # torque beyond the trip in a free stop, since
+        self._checks = 0  # ticks checked (telemetry of the supervisor, tests)
+        self._estop_quick = False  # the next estop latches as a quick stop (the loop missed it)
         self._active_fault: FaultRecord | None = None
         self._active_codes: frozenset[FaultCode] | set[FaultCode] = _NO_CODES
         self._pending_records: list[FaultRecord] = []
@@ -244,11 +257,41 @@ class SafetySupervisor:
             self._enable_pending = True
 
     def disable(self) -> None:
-        """The clinician's stop: torque ramps to zero, then the power stage goes off. No fault."""
+        """The clinician's stop: torque ramps to zero, then the power stage goes off. No fault.
+
+        In a latched stop whose drive still runs or holds, the power stage goes off at the next tick
+        (the fault stays latched)."""
         with self._lock:
             self._enable_pending = False
             if self._state in (_RAMPING_UP, _ACTIVE):
                 self._disable_pending = True
+            elif self._state is _STOPPED_FAULT:
+                self._stopped_action = _DISABLED
+                self._compliant_since_s = None
+
+    @property
+    def checks(self) -> int:
+        """Ticks checked so far (any thread; the count only grows)."""
+        return self._checks
+
+    @property
+    def estop_pending(self) -> bool:
+        """An emergency stop was asked for and no tick has latched it yet (any thread)."""
+        return not self._estop_reasons.empty()
+
+    def escalate_pending_estop(self, wait_s: float) -> bool:
+        """True if an emergency stop is still pending (no tick latched it): it then latches as a quick
+        stop, matching the drive's quick stop the caller sends now. A tick holding the lock longer
+        than `wait_s` counts as not ticking."""
+        got = self._lock.acquire(timeout=wait_s)
+        try:
+            if got and self._estop_reasons.empty():
+                return False
+            self._estop_quick = True
+            return True
+        finally:
+            if got:
+                self._lock.release()
 
     def reset_fault(self) -> None:
         """Clear a latched fault once the stop is complete. Motion needs a new enable afterwards."""
@@ -269,6 +312,9 @@ class SafetySupervisor:
             self._disable_pending = False
             self._stop_is_fault = False
             self._stopped_action = _DISABLED
+            self._compliant_since_s = None
+            self._high_torque_since_s = None
+            self._estop_quick = False
             self._trackers = _Trackers()
 
     def emergency_stop(self, reason: str) -> None:
@@ -307,11 +353,14 @@ class SafetySupervisor:
             elif self._active_codes:
                 self._active_codes = _NO_CODES
             self._advance(inputs, now)
+            if self._state is _STOPPED_FAULT and self._stopped_action is _RUN:
+                self._watch_free_stop(inputs, now, new)
             # An emergency stop that arrived while this tick ran still wins this tick.
             if not estops.empty():
                 self._honour_estop(now, new, inputs.mode)
             out = self._outputs(inputs, tuple(new) if new else _NO_RECORDS)
             self._last_sent_rpm = out.allowed_motor_velocity_rpm
+            self._checks += 1
             return out
 
     def clamp_motor_velocity_command(self, command_rpm: float) -> float:
@@ -335,11 +384,44 @@ class SafetySupervisor:
                 reasons.append(self._estop_reasons.get_nowait())
             except queue.Empty:
                 break
+        reaction = _Q if self._estop_quick else None
+        self._estop_quick = False
         for reason in reasons:
-            self._latch(FaultRecord.create(FaultCode.EMERGENCY_STOP, now, (), reason), mode, new)
+            self._latch(FaultRecord.create(FaultCode.EMERGENCY_STOP, now, (), reason), mode, new, reaction)
 
-    def _latch(self, record: FaultRecord, mode: ControlMode | None, new: list[FaultRecord]) -> None:
-        reaction = self._reactions[record.code]
+    def _watch_free_stop(self, inputs: SafetyInputs, now: float, new: list[FaultRecord]) -> None:
+        """A stop whose drive still runs the torque loop: bounded in time, and a quick stop if the
+        torque stays beyond the trip level (the loop itself may be what drives it)."""
+        since = self._compliant_since_s
+        if since is not None and now - since >= COMPLIANT_STOP_MAX_S:
+            self._stopped_action = _DISABLED
+            self._compliant_since_s = None
+            self._high_torque_since_s = None
+            return
+        torque = inputs.measured_torque_nm
+        trip = self._limits.measured_torque_trip_nm
+        if not abs(torque) > trip:  # NaN is the NON_FINITE check's
+            self._high_torque_since_s = None
+            return
+        high_since = self._high_torque_since_s
+        if high_since is None:
+            self._high_torque_since_s = now
+        elif now - high_since >= COMPLIANT_STOP_TORQUE_ESCALATION_S:
+            record = FaultRecord.create(
+                FaultCode.TORQUE_LIMIT, now, (("measured_torque_nm", torque), ("trip_nm", trip)), reaction=_Q
+            )
+            self._latch(record, inputs.mode, new, _Q)
+
+    def _latch(
+        self,
+        record: FaultRecord,
+        mode: ControlMode | None,
+        new: list[FaultRecord],
+        reaction: FaultReaction | None = None,
+    ) -> None:
+        """`reaction`: instead of the table's (an escalation)."""
+        if reaction is None:
+            reaction = self._reactions[record.code]
         if record.reaction is not reaction:
             record = replace(record, reaction=reaction)
         new.append(record)
@@ -366,9 +448,15 @@ class SafetySupervisor:
                 self._stop_is_fault = True
                 self._stopped_action = _RUN
                 self._scale = 0.0
+                self._compliant_since_s = self._last_now_s
+                self._high_torque_since_s = None
             elif self._state in (_INHIBITED, _READY):
                 self._state = _STOPPED_FAULT
                 self._stopped_action = _DISABLED
+            elif record.code in _WATCHDOG_CODES and self._state is _STOPPED_FAULT:
+                # Nobody is watching the free-running stop any more: end it powered off.
+                self._stopped_action = _DISABLED
+                self._compliant_since_s = None
             return  # already stopped (a fault latched before): that stop stands
         if self._state in (_RAMPING_UP, _ACTIVE):
             self._begin_stop(self._last_now_s)
@@ -505,7 +593,8 @@ class SafetySupervisor:
             if not inputs.calibration_loaded:
                 found.append((FaultCode.CALIBRATION_LOST, (), ""))
         limits = self._limits
-        if inputs.session_active:
+        # Armed whenever the drive runs the loop, in a session or in a stop that keeps it running.
+        if inputs.session_active or self._drive_action() is _RUN:
             if inputs.time_since_console_s > limits.console_timeout_s:
                 found.append(
                     _cond(

@@ -62,3 +62,19 @@ def test_one_session_at_a_time_and_closing_it_stops_the_motion() -> None:
             assert time.monotonic() < end, "closing the session did not stop the motion"
             time.sleep(0.05)
         assert not r.command(CommandKind.ENABLE).ok
+
+
+def test_closing_the_session_after_an_emergency_stop_takes_the_power_stage_off() -> None:
+    with rig(200.0) as r:
+        assert r.command(CommandKind.HEARTBEAT, {"source": "console"}).ok
+        assert r.enable().ok
+        time.sleep(0.1)
+        assert r.client.estop("stop key").ok
+        time.sleep(0.1)
+        status = r.command(CommandKind.STATUS).data
+        assert status["safety_state"] == "stopped_fault" and status["drive_state"] == "operation_enabled"
+        assert r.command(CommandKind.CLOSE_SESSION, {"session": "rig"}).ok
+        end = time.monotonic() + 2.0
+        while r.command(CommandKind.STATUS).data["drive_state"] == "operation_enabled":
+            assert time.monotonic() < end, "the power stage stayed on outside a session"
+            time.sleep(0.05)

@@ -102,3 +102,52 @@ def test_a_table_without_every_fault_is_refused(limits):
     del table[FaultCode.CONSOLE_LOST]
     with pytest.raises(ValueError, match="console_lost"):
         SafetySupervisor(limits, reactions=table)
+
+
+def _compliantly_stopped(limits: SafetyLimits) -> Bench:
+    bench = _bench(limits)
+    bench.enable_and_reach_active()
+    bench.supervisor.emergency_stop("stop")
+    out = bench.tick()
+    assert (out.state, out.drive_action) == (SafetyState.STOPPED_FAULT, DriveAction.RUN)
+    return bench
+
+
+def test_a_compliant_stop_left_alone_ends_with_the_power_stage_off(limits):
+    from controller.safety.supervisor import COMPLIANT_STOP_MAX_S
+
+    bench = _compliantly_stopped(limits)
+    assert bench.run(COMPLIANT_STOP_MAX_S - 0.1).drive_action is DriveAction.RUN
+    out = bench.run(0.2)
+    assert (out.state, out.drive_action) == (SafetyState.STOPPED_FAULT, DriveAction.DISABLED)
+    bench.supervisor.reset_fault()
+    assert bench.tick().state is SafetyState.READY
+
+
+def test_the_clinicians_stop_takes_the_power_stage_off_in_a_compliant_stop(limits):
+    bench = _compliantly_stopped(limits)
+    bench.supervisor.disable()  # what closing the session does
+    out = bench.tick()
+    assert (out.state, out.drive_action) == (SafetyState.STOPPED_FAULT, DriveAction.DISABLED)
+    assert out.active_fault is not None  # still latched: a reset is needed
+
+
+def test_the_watchdogs_stay_armed_while_a_stop_keeps_the_drive_running(limits):
+    bench = _compliantly_stopped(limits)
+    out = bench.tick(session_active=False, time_since_console_s=limits.console_timeout_s + 1.0)
+    assert [f.code for f in out.new_faults] == [FaultCode.CONSOLE_LOST]
+    # Nobody watches the free-running stop any more: it ends powered off.
+    assert (out.state, out.drive_action) == (SafetyState.STOPPED_FAULT, DriveAction.DISABLED)
+
+
+def test_a_compliant_stop_whose_torque_stays_beyond_the_trip_escalates_to_the_quick_stop(limits):
+    bench = _compliantly_stopped(limits)
+    high = limits.measured_torque_trip_nm * 1.2
+    # A short excursion (a push) does not escalate ...
+    assert bench.run(0.03, measured_torque_nm=high).state is SafetyState.STOPPED_FAULT
+    assert bench.run(0.03).state is SafetyState.STOPPED_FAULT
+    # ... a torque that stays beyond the trip (an unstable loop) does, within about 50 ms.
+    out = bench.run(0.06, measured_torque_nm=-high)
+    assert (out.state, out.drive_action) == (SafetyState.QUICK_STOP, DriveAction.QUICK_STOP)
+    escalation = [f for o in bench.outputs for f in o.new_faults if f.reaction is FaultReaction.QUICK_STOP]
+    assert [f.code for f in escalation] == [FaultCode.TORQUE_LIMIT]
