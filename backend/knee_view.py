@@ -113,8 +113,10 @@ def start_replay(session_id: RowId, user: CareUser, svc: Svc) -> ReplayOut:
     if not samples:
         raise HTTPException(status_code=409, detail=f"session {session_id} has no recorded samples to replay")
     scene = views.replay_scene()
-    scene.replay(samples, show_slider=False)
+    # Named before it is shown: a socket opened for another session checks this id before each
+    # message it passes on (backend/viser_proxy.py).
     views.replay_session_id = session_id
+    scene.replay(samples, show_slider=False)
     svc.audit_now(user, "session.replay", "session", session_id)
     return ReplayOut(
         session_id=session_id,

@@ -73,11 +73,20 @@ def _scene(svc: Services, user: User, view: ViewName) -> KneeScene:
     return scene
 
 
+def _check_forwarded_path(path: str) -> None:
+    """Only a plain path under the view's own root goes to viser: no dot segments, no query or
+    fragment smuggled in a decoded path, no backslash."""
+    segments = path.split("/")
+    if any(part in (".", "..") for part in segments) or any(c in path for c in "?#\\"):
+        raise HTTPException(status_code=404, detail="no such file in the 3D view")
+
+
 @router.get("/viser/{view}")
 @router.get("/viser/{view}/{path:path}")
 async def view_http(view: ViewName, request: Request, user: CareUser, path: str = "") -> Response:
     svc: Services = request.app.state.services
     scene = _scene(svc, user, view)
+    _check_forwarded_path(path)
     headers = {"accept-encoding": request.headers.get("accept-encoding", "identity")}
     async with (
         httpx.AsyncClient(timeout=10.0) as client,
@@ -118,8 +127,30 @@ async def view_socket(websocket: WebSocket, view: ViewName, path: str = "") -> N
         return
     async with upstream:
         await websocket.accept(subprotocol=upstream.subprotocol)
-        watch = _while_replay_visible(svc, user) if view is ViewName.REPLAY else None
-        await _pump_both(websocket, upstream, watch)
+        if view is ViewName.REPLAY:
+            await _pump_both(websocket, upstream, _while_replay_visible(svc, user), _replay_gate(svc, user))
+        else:
+            await _pump_both(websocket, upstream)
+
+
+def _replay_gate(svc: Services, user: User) -> Callable[[], bool]:
+    """Asked before each message to the browser: False once the replay holds a session this user
+    may not see, so not one of its messages goes out (the watch below closes idle sockets too)."""
+    views = svc.extras["knee_views"]
+    held = [views.replay_session_id]
+
+    def may_send() -> bool:
+        now = views.replay_session_id
+        if now == held[0]:
+            return True
+        try:
+            visible_session(svc, user, now)
+        except HTTPException:
+            return False
+        held[0] = now
+        return True
+
+    return may_send
 
 
 async def _while_replay_visible(svc: Services, user: User) -> None:
@@ -140,7 +171,10 @@ async def _while_replay_visible(svc: Services, user: User) -> None:
 
 
 async def _pump_both(
-    browser: WebSocket, upstream: ClientConnection, watch: Coroutine[Any, Any, None] | None = None
+    browser: WebSocket,
+    upstream: ClientConnection,
+    watch: Coroutine[Any, Any, None] | None = None,
+    may_send: Callable[[], bool] | None = None,
 ) -> None:
     """Forward messages both ways until either side closes (or `watch` returns); then close both."""
 
@@ -154,6 +188,8 @@ async def _pump_both(
 
     async def to_browser() -> None:
         async for data in upstream:
+            if may_send is not None and not may_send():
+                return
             if isinstance(data, bytes):
                 await browser.send_bytes(data)
             else:
