@@ -159,6 +159,12 @@ def test_a_dot_segment_query_or_backslash_in_the_path_is_not_forwarded(served: S
     with httpx.Client(base_url=served.base_url, headers={"Cookie": served.cookie(Role.CLINICIAN)}) as client:
         assert client.get("/viser/live/").status_code == 200
         # Encoded so that the client sends them as they are; the route sees them decoded.
-        for path in ("/viser/live/%2E%2E/%2E%2E/api/health", "/viser/live/a/%2E/b",
-                     "/viser/live/index.html%3Fx=1", "/viser/live/x%23y", "/viser/live/%5C..%5Cx"):  # fmt: skip
+        smuggled = (
+            "/viser/live/%2E%2E/%2E%2E/api/health",
+            "/viser/live/a/%2E/b",
+            "/viser/live/index.html%3Fx=1",
+            "/viser/live/x%23y",
+            "/viser/live/%5C..%5Cx",
+        )
+        for path in smuggled:
             assert client.get(path).status_code == 404, path
