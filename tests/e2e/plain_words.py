@@ -33,9 +33,10 @@ DEVELOPER_LANGUAGE = (
     "undefined",
     "NaN",
     "[object Object]",
-    "e+0",
-    "e-0",
 )
+
+#: A number in exponent form ("1.8e+09", "5e-05"): a digit, e, a signed digit (not "torque-0.9").
+EXPONENT = re.compile(r"\de[+-]?\d")
 
 #: A program's names: snake_case identifiers ("operation_enabled", "torque_limit", "stored_in").
 IDENTIFIER = re.compile(r"\b[a-z][a-z0-9]*(?:_[a-z0-9]+)+\b")
@@ -52,8 +53,16 @@ _VISIBLE_TEXT = """() => {
 
 _OVERLAPS = """() => {
   const out = [];
-  if (document.documentElement.scrollWidth > window.innerWidth + 1)
-    out.push(`page scrolls sideways: ${document.documentElement.scrollWidth} > ${window.innerWidth}`);
+  if (document.documentElement.scrollWidth > window.innerWidth + 1) {
+    // Name the innermost elements past the right edge, so that a failure says what to fix.
+    const past = [...document.querySelectorAll('body *')].filter(
+      (e) => e.getBoundingClientRect().right > window.innerWidth + 1 &&
+        ![...e.children].some((c) => c.getBoundingClientRect().right > window.innerWidth + 1));
+    const names = past.slice(0, 3).map(
+      (e) => e.tagName.toLowerCase() + (e.className ? '.' + String(e.className).split(' ').join('.') : ''));
+    const wide = document.documentElement.scrollWidth;
+    out.push(`page scrolls sideways: ${wide} > ${window.innerWidth} (${names.join(', ')})`);
+  }
   for (const el of document.querySelectorAll('main input, main select, main textarea, main button')) {
     const box = el.closest('.card, fieldset, .notice');
     if (!box || el.offsetParent === null) continue;
@@ -72,7 +81,14 @@ _OVERLAPS = """() => {
 def developer_language(page: Any) -> list[str]:
     """The developer strings on the page now (outside the engineer's detail lines)."""
     text = page.evaluate(_VISIBLE_TEXT)
-    return [s for s in DEVELOPER_LANGUAGE if s in text] + IDENTIFIER.findall(text)
+
+    def around(at: int, length: int) -> str:  # the words beside it say where on the screen it is
+        return " ".join(text[max(at - 30, 0) : at + length + 30].split())
+
+    found = [f"{s!r} in '{around(text.index(s), len(s))}'" for s in DEVELOPER_LANGUAGE if s in text]
+    names = [f"{m.group()!r} in '{around(m.start(), len(m.group()))}'" for m in IDENTIFIER.finditer(text)]
+    exponents = [f"{m.group()!r} in '{around(m.start(), len(m.group()))}'" for m in EXPONENT.finditer(text)]
+    return found + names + exponents
 
 
 def assert_plain(page: Any, where: str) -> None:

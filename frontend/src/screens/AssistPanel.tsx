@@ -86,7 +86,7 @@ export function AssistPanel(props: { session: Session }) {
         Each phase's stiffness adapts every gait cycle: less while the patient follows the trajectory, more when the knee falls behind, never
         outside the bounds, never by more than 5 N·m/rad a cycle.
       </p>
-      <table className="table">
+      <table className="table assist-table">
         <thead>
           <tr>
             <th scope="col">Gait cycle</th>

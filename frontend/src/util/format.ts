@@ -1,8 +1,10 @@
 // Every number on screen carries its unit.
 export function fmt(value: number | null | undefined, unit: string, digits = 1): string {
   if (value === null || value === undefined || !Number.isFinite(value)) return "—";
+  // A value that rounds to zero reads 0, not -0.00.
+  const shown = value.toFixed(digits).replace(/^-(0(\.0+)?)$/, "$1");
   // Degrees and percent sit on the number; other units get a (thin) space.
-  return unit === "°" || unit === "%" ? `${value.toFixed(digits)}${unit}` : `${value.toFixed(digits)} ${unit}`;
+  return unit === "°" || unit === "%" ? `${shown}${unit}` : `${shown} ${unit}`;
 }
 
 export function fmtDate(unixS: number | null | undefined): string {
