@@ -23,18 +23,17 @@ from backend.app import build_services, create_app
 from backend.context import Role
 from backend.db import Store
 from backend.device_link import DeviceLink
-from backend.settings import BackendSettings
-from backend.telemetry_hub import TelemetryHub
-from backend.viser_scene import (
+from backend.knee_pose import (
     ARC_SEGMENTS,
     FULL_SCALE_ARC_RAD,
     NO_PHASE_COLOUR,
     PHASE_COLOURS,
-    KneeScene,
-    knee_scene_hook,
     rotation_about_knee_axis,
     torque_arc_points,
 )
+from backend.settings import BackendSettings
+from backend.telemetry_hub import TelemetryHub
+from backend.viser_scene import KneeScene, knee_scene_hook
 from controller.errors import ConfigurationError
 from controller.link.messages import TelemetrySample
 from controller.modes import GaitPhase
