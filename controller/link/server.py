@@ -26,6 +26,7 @@ from controller.link import codec
 from controller.link.endpoints import SETTING_OF, LinkEndpoints
 from controller.link.keys import LinkKeys, load_keys
 from controller.link.ring import DEFAULT_CAPACITY, TelemetryRing
+from controller.link.threads import EstopListener, LinkWorker, _split_envelope
 from controller.settings import ControllerSettings
 
 log = logging.getLogger(__name__)
@@ -39,67 +40,12 @@ EstopCallback = Callable[[str], None]
 REPLAY_CHUNK_ROWS = 500
 #: Commands the link thread holds for the tick at most; further ones are refused (a stuck tick).
 INBOX_LIMIT = 256
-#: How often the link thread looks at its closing flag when nothing arrives, ms.
-_IDLE_POLL_MS = 50
 
 #: Longest a telemetry sample waits in the controller for its batch: less than a tick at 200 Hz, so
 #: there every sample leaves at once (the console shows every other one: a batch of two delayed the
 #: shown one by a whole tick, 5 ms of the console's 50 ms budget, issue 8); at 1 kHz three samples
 #: share a message. Sending costs the link thread, not the tick.
 DEFAULT_MAX_BATCH_AGE_S = 0.002
-
-
-def _split_envelope(frames: list[bytes]) -> tuple[list[bytes], list[bytes]]:
-    """ROUTER frames -> (routing envelope incl. the empty delimiter of REQ peers, body frames)."""
-    if not frames:
-        return [], []
-    envelope = [frames[0]]
-    body = frames[1:]
-    if body and body[0] == b"":
-        envelope.append(b"")
-        body = body[1:]
-    return envelope, body
-
-
-class EstopListener(threading.Thread):
-    """Receives on the emergency-stop socket and stops the device without waiting for the tick."""
-
-    def __init__(self, socket: zmq.Socket[bytes], server: LinkServer) -> None:
-        super().__init__(name="genu-estop", daemon=True)
-        self._socket = socket
-        self._server = server
-        self._closing = threading.Event()
-
-    def run(self) -> None:
-        socket = self._socket
-        try:
-            while not self._closing.is_set():
-                if not socket.poll(50, zmq.POLLIN):
-                    continue
-                while True:
-                    try:
-                        frames = socket.recv_multipart(zmq.NOBLOCK)
-                    except zmq.Again:
-                        break
-                    self._answer(frames)
-        except zmq.ZMQError as exc:
-            if not self._closing.is_set():
-                log.error("estop socket failed: %s", exc)
-        finally:
-            socket.close(linger=0)
-
-    def _answer(self, frames: list[bytes]) -> None:
-        envelope, body = _split_envelope(frames)
-        raw = body[-1] if body else b""
-        reason = codec.decode_estop_reason(raw)
-        reply = self._server.trigger_estop(reason, source="estop socket")
-        if envelope:
-            # a requester that is gone gets no acknowledgement; the stop itself already happened
-            with contextlib.suppress(zmq.ZMQError):
-                self._socket.send_multipart([*envelope, codec.encode_reply(None, reply)], zmq.NOBLOCK)
-
-    def close(self) -> None:
-        self._closing.set()
 
 
 @dataclass(frozen=True, slots=True)
@@ -118,45 +64,6 @@ class _Request:
 _Outgoing = tuple[list[bytes], int | None, Reply]
 #: A telemetry batch the tick handed over: its samples, oldest first.
 _Batch = list[TelemetrySample]
-
-
-class LinkWorker(threading.Thread):
-    """The link thread: command socket and telemetry socket, so that the tick never does socket I/O.
-
-    It sleeps in zmq's poll (the interpreter lock released) on the command socket and on a wake-up
-    pipe the loop thread writes one byte to when it queued a reply or a batch.
-    """
-
-    def __init__(self, server: LinkServer) -> None:
-        super().__init__(name="genu-link", daemon=True)
-        self._server = server
-        self.closing = threading.Event()
-
-    def run(self) -> None:
-        server = self._server
-        command = server._command
-        poller = zmq.Poller()
-        poller.register(command, zmq.POLLIN)
-        poller.register(server._wake_read, zmq.POLLIN)
-        while True:
-            try:
-                events = dict(poller.poll(_IDLE_POLL_MS))
-                if server._wake_read in events:
-                    server._drain_wake()
-                server._send_outgoing()
-                if command in events:
-                    server._receive_commands()
-                if self.closing.is_set():
-                    server._send_outgoing()  # what the loop handed over before close() goes out
-                    return
-            except zmq.ZMQError as exc:
-                if self.closing.is_set():
-                    return
-                log.error("link thread: %s", exc)
-                self.closing.wait(0.01)
-            except Exception:  # a bug here must not end the link: the console would lose the device
-                log.exception("link thread failed; it carries on")
-                self.closing.wait(0.01)
 
 
 class LinkServer:
