@@ -497,8 +497,9 @@ def device_call_costs(calls: int = 3000) -> list[Figure]:
     """
     import can
 
+    from controller.device.drive_configuration import DriveConfiguration
     from controller.device.drive_io import DriveCommand
-    from controller.device.epos_master import DriveConfiguration, pdo_layout
+    from controller.device.pdo_layout import pdo_layout
 
     logging.getLogger("canopen").setLevel(logging.WARNING)
     figures: list[Figure] = []

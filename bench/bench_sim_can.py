@@ -22,8 +22,9 @@ import can
 import numpy as np
 
 from controller.device.cia402 import DriveState
+from controller.device.drive_configuration import DriveConfiguration
 from controller.device.drive_io import DriveCommand
-from controller.device.epos_master import DriveConfiguration, EposMaster
+from controller.device.epos_master import EposMaster
 from controller.processes import start_sim, stop_sim
 from controller.settings import CanSettings
 

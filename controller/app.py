@@ -21,8 +21,9 @@ from controller.control.chain import ControlChain
 from controller.control.sensing import SpringCalibration, TorqueSensing
 from controller.control.torque import make_torque_controller
 from controller.device.bus_log import BusLog, BusLogFormat, SessionBusLog, bus_log_path
+from controller.device.drive_configuration import DriveConfiguration
 from controller.device.drive_profile import drive_profile
-from controller.device.epos_master import DriveConfiguration, EposMaster
+from controller.device.epos_master import EposMaster
 from controller.device.identity import read_identity
 from controller.device.torque_sensor import TorqueSensorReader
 from controller.errors import CalibrationError, DeviceError, GenuError

@@ -22,8 +22,8 @@ import canopen
 from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 
 from controller.device import epos_objects as obj
+from controller.device.drive_configuration import DriveConfiguration
 from controller.device.drive_profile import EPOS24, DriveProfile, drive_profile
-from controller.device.epos_master import DriveConfiguration
 from controller.device.optional_objects import ABORT_OBJECT_DOES_NOT_EXIST, ABORT_SUBINDEX_DOES_NOT_EXIST
 from controller.errors import ConfigurationError
 from controller.modes import DriveKind

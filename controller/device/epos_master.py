@@ -29,26 +29,22 @@ from typing import Any
 
 import can
 import canopen
-from canopen import objectdictionary
-from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 
-from controller.contract.orthosis import ORTHOSIS
 from controller.device import epos_objects as obj
 from controller.device.cia402 import Command, DriveState, command_towards, decode_statusword
+from controller.device.drive_configuration import DriveConfiguration
 from controller.device.drive_io import DriveCommand, DriveFeedback, DriveIO
-from controller.device.drive_profile import EPOS24, MAX_CURRENT, MOTOR_RATED_CURRENT, DriveProfile
+from controller.device.drive_profile import EPOS24, DriveProfile
 from controller.device.epos_objects import EposErrorCode
 from controller.device.frame_burst import Frame, FrameBurst, frame_burst
 from controller.device.optional_objects import (
     OptionalOutcome,
-    OptionalParameter,
-    comm_cycle_parameter,
-    optional_parameters,
     write_optional,
 )
+from controller.device.pdo_layout import pdo_layout
+from controller.device.sdo_config import SdoConfiguration
 from controller.errors import (
     CommandRejected,
-    ConfigurationError,
     DeviceError,
     DriveConfigurationMismatch,
     DriveTimeout,
@@ -68,113 +64,6 @@ RPDO1_OBJECTS: tuple[obj.ObjectAddress, ...] = EPOS24.rpdo1_objects()
 
 #: DriveFeedback without its frozen dataclass's per-field setattr: one per TPDO set (records.builder).
 _make_feedback = builder(DriveFeedback)
-
-#: RE 40 maximum speed (CEP 2015 Table 1), a whole rpm for 0x607F.
-MOTOR_MAX_SPEED_RPM = round(ORTHOSIS.motor_max_speed_rpm)
-
-
-def pdo_layout(pdo: Any) -> struct.Struct:
-    """One struct for a whole mapped PDO (a canopen PdoMap), from its variables' own formats.
-
-    canopen encodes and decodes a PDO one variable at a time (a map lookup, a bounds check, a debug
-    log line and a copy each); with every variable byte-aligned and in order, the same bytes come
-    from one `pack_into` / `unpack_from` on the map's `data`. Refuses a mapping it cannot express.
-    """
-    formats: list[str] = []
-    offset_bits = 0
-    for var in pdo.map:
-        od_var = var.od
-        if var.offset != offset_bits or var.length % 8 or var.length != len(od_var):
-            raise ConfigurationError(
-                f"{pdo.name}: 0x{var.index:04X}:{var.subindex:02X} is not byte-aligned in order "
-                f"(offset {var.offset} bits, length {var.length} bits)"
-            )
-        formats.append(od_var.STRUCT_TYPES[od_var.data_type].format.lstrip("<>=!@"))
-        offset_bits += var.length
-    layout = struct.Struct("<" + "".join(formats))
-    if layout.size != len(pdo.data):
-        raise ConfigurationError(f"{pdo.name}: layout of {layout.size} bytes for {len(pdo.data)} data bytes")
-    return layout
-
-
-@dataclass(frozen=True, slots=True)
-class DriveConfiguration:
-    """What the master writes into the drive at boot."""
-
-    loop_period_s: float = 0.005  # 200 Hz, CEP 2015
-    drive_heartbeat_ms: int = 20  # 0x1017 of the drive
-    controller_node_id: int = 127  # the master's own heartbeat COB-ID is 0x700 + this
-    controller_heartbeat_ms: int = 10  # period of the master's heartbeat
-    consumer_heartbeat_ms: int = 50  # 0x1016: the drive stops when the master is silent this long
-    max_velocity_rpm: int = MOTOR_MAX_SPEED_RPM  # 0x607F
-    continuous_current_limit_ma: int = 5000  # 0x6410.1, EPOS 24/5 continuous rating
-    output_current_limit_ma: int = 10000  # 0x6410.2, EPOS 24/5 peak rating
-    max_following_error_counts: int = 2000  # 0x6065
-    # 0x6085. From full speed to rest in 82 ms, so that consumer time + ramp stays under 150 ms.
-    quick_stop_deceleration_rpm_per_s: int = 100_000
-
-    def __post_init__(self) -> None:
-        checks: tuple[tuple[str, float, float, float], ...] = (
-            ("loop_period_s", self.loop_period_s, 0.0005, 0.02),
-            ("drive_heartbeat_ms", self.drive_heartbeat_ms, 1, 1000),
-            ("controller_node_id", self.controller_node_id, 1, 127),
-            ("controller_heartbeat_ms", self.controller_heartbeat_ms, 1, 1000),
-            ("consumer_heartbeat_ms", self.consumer_heartbeat_ms, 1, 1000),
-            ("max_velocity_rpm", self.max_velocity_rpm, 1, MOTOR_MAX_SPEED_RPM),
-            ("continuous_current_limit_ma", self.continuous_current_limit_ma, 0, 5000),
-            ("output_current_limit_ma", self.output_current_limit_ma, 0, 10000),
-            ("max_following_error_counts", self.max_following_error_counts, 1, 2**31 - 1),
-            ("quick_stop_deceleration_rpm_per_s", self.quick_stop_deceleration_rpm_per_s, 1, 2**32 - 1),
-        )
-        for name, value, low, high in checks:
-            if not (math.isfinite(value) and low <= value <= high):
-                raise ConfigurationError(f"DriveConfiguration.{name}={value} must lie in [{low}, {high}]")
-        if self.consumer_heartbeat_ms <= self.controller_heartbeat_ms:
-            raise ConfigurationError(
-                f"DriveConfiguration.consumer_heartbeat_ms={self.consumer_heartbeat_ms} must exceed "
-                f"controller_heartbeat_ms={self.controller_heartbeat_ms}"
-            )
-
-    def parameters(self, profile: DriveProfile = EPOS24) -> tuple[tuple[obj.ObjectAddress, int, str], ...]:
-        """(object, value, name) written and read back at boot, in order."""
-        if profile.current_in_per_mille:
-            # CiA 402: the rated current (mA) and the maximum in per mille of it.
-            per_mille = round(1000 * self.output_current_limit_ma / max(1, self.continuous_current_limit_ma))
-            currents: tuple[tuple[obj.ObjectAddress, int, str], ...] = (
-                (MOTOR_RATED_CURRENT, self.continuous_current_limit_ma, "motor rated current"),
-                (MAX_CURRENT, per_mille, "max current"),
-            )
-            knee: tuple[tuple[obj.ObjectAddress, int, str], ...] = ()
-        else:
-            currents = (
-                (obj.CONTINUOUS_CURRENT_LIMIT, self.continuous_current_limit_ma, "continuous current limit"),
-                (obj.OUTPUT_CURRENT_LIMIT, self.output_current_limit_ma, "output current limit"),
-            )
-            # The knee encoder is counted 1:1 (the EPOS scales its digital position input).
-            knee = (
-                (obj.DIGITAL_POSITION_SCALING_NUMERATOR, 1, "digital position input scaling numerator"),
-                (obj.DIGITAL_POSITION_SCALING_DENOMINATOR, 1, "digital position input scaling denominator"),
-            )
-        return (
-            (obj.MODES_OF_OPERATION, profile.velocity_mode, "modes of operation"),
-            (profile.velocity_setpoint, 0, "velocity set-point"),
-            (obj.PRODUCER_HEARTBEAT, self.drive_heartbeat_ms, "producer heartbeat time"),
-            (
-                obj.CONSUMER_HEARTBEAT_1,
-                (self.controller_node_id << 16) | self.consumer_heartbeat_ms,
-                "consumer heartbeat time",
-            ),
-            (obj.MAX_PROFILE_VELOCITY, self.max_velocity_rpm, "max profile velocity"),
-            *currents,
-            (obj.MAX_FOLLOWING_ERROR, self.max_following_error_counts, "max following error"),
-            (obj.QUICK_STOP_DECELERATION, self.quick_stop_deceleration_rpm_per_s, "quick stop deceleration"),
-            *knee,
-        )
-
-    def optional(self, profile: DriveProfile = EPOS24) -> tuple[OptionalParameter, ...]:
-        """Written after `parameters()`, only where the drive has them (optional_objects.py)."""
-        quantised = profile.velocity_quantised_per_ms
-        return (comm_cycle_parameter(self.loop_period_s), *optional_parameters(quantised))
 
 
 @dataclass(frozen=True, slots=True)
@@ -208,7 +97,7 @@ class _Latest:
     emcy_codes: tuple[int, ...] = ()  # int(code) of each of `faults`, kept so a read costs nothing
 
 
-class EposMaster:
+class EposMaster(SdoConfiguration):
     """DriveIO over CANopen to one EPOS. Open, `boot()`, then call `sync()` once a tick."""
 
     def __init__(
@@ -331,101 +220,6 @@ class EposMaster:
             self._sdo_write(obj.CONTROLWORD, int(Command.DISABLE_VOLTAGE), "controlword")
         except (DriveConfigurationMismatch, DriveTimeout):
             logger.warning("could not disable the drive after a configuration mismatch")
-
-    def _sdo_write(self, address: obj.ObjectAddress, value: int, name: str) -> None:
-        index, subindex = address
-        try:
-            self._sdo_var(address).raw = value
-        except SdoAbortedError as exc:
-            raise DriveConfigurationMismatch(
-                f"0x{index:04X}:{subindex:02X} {name}: drive refused {value} (SDO abort 0x{exc.code:08X})"
-            ) from exc
-        except SdoCommunicationError as exc:
-            raise DriveTimeout(f"0x{index:04X}:{subindex:02X} {name}: no SDO answer ({exc})") from exc
-
-    def _sdo_read(self, address: obj.ObjectAddress, name: str) -> int:
-        index, subindex = address
-        try:
-            return int(self._sdo_var(address).raw)
-        except SdoAbortedError as exc:
-            raise DriveConfigurationMismatch(
-                f"0x{index:04X}:{subindex:02X} {name}: read refused (SDO abort 0x{exc.code:08X})"
-            ) from exc
-        except SdoCommunicationError as exc:
-            raise DriveTimeout(f"0x{index:04X}:{subindex:02X} {name}: no SDO answer ({exc})") from exc
-
-    def _sdo_var(self, address: obj.ObjectAddress) -> Any:
-        index, subindex = address
-        entry = self.node.sdo[index]
-        if isinstance(self.node.object_dictionary[index], objectdictionary.ODVariable):
-            return entry
-        return entry[subindex]
-
-    def _write_verified(self, address: obj.ObjectAddress, value: int, name: str) -> None:
-        self._sdo_write(address, value, name)
-        self._expect(address, value, name)
-
-    def _expect(self, address: obj.ObjectAddress, value: int, name: str) -> None:
-        read = self._sdo_read(address, name)
-        if read != value:
-            index, subindex = address
-            raise DriveConfigurationMismatch(
-                f"0x{index:04X}:{subindex:02X} {name}: wrote {value}, read back {read}"
-            )
-
-    def _configure_pdos(self) -> None:
-        """Map TPDO1/2 and RPDO1 (transmission type 1: every SYNC), disable the others, read back."""
-        profile = self.profile
-        layout = {
-            ("tpdo", 1): profile.tpdo1_objects(),
-            ("tpdo", 2): profile.tpdo2_objects(),
-            ("rpdo", 1): profile.rpdo1_objects(),
-        }
-        for kind, pdo_set, comm_base, map_base in (
-            ("tpdo", self.node.tpdo, obj.TPDO_COMM_BASE, obj.TPDO_MAP_BASE),
-            ("rpdo", self.node.rpdo, obj.RPDO_COMM_BASE, obj.RPDO_MAP_BASE),
-        ):
-            for number in range(1, obj.PDO_COUNT + 1):
-                pdo = pdo_set[number]
-                pdo.read(from_od=True)  # COB-IDs of the predefined connection set, from the EDS
-                pdo.clear()
-                objects = layout.get((kind, number), ())
-                for index, subindex in objects:
-                    pdo.add_variable(index, subindex)
-                pdo.trans_type = obj.TRANSMISSION_EVERY_SYNC
-                pdo.enabled = bool(objects)
-                pdo.save()
-                if not objects:
-                    pdo.enabled = False
-                self._verify_pdo(comm_base + number - 1, map_base + number - 1, pdo, objects)
-
-    def _verify_pdo(
-        self,
-        comm_index: int,
-        map_index: int,
-        pdo: Any,
-        objects: tuple[obj.ObjectAddress, ...],
-    ) -> None:
-        cob_id = int(self._sdo_read((comm_index, 1), "PDO COB-ID"))
-        valid = not cob_id & obj.PDO_DISABLED_BIT
-        if valid != bool(objects) or (cob_id & 0x7FF) != pdo.cob_id:
-            raise DriveConfigurationMismatch(
-                f"0x{comm_index:04X}:01 PDO COB-ID: expected 0x{pdo.cob_id:X} "
-                f"{'valid' if objects else 'disabled'}, read back 0x{cob_id:08X}"
-            )
-        if not objects:
-            return
-        self._expect((comm_index, 2), obj.TRANSMISSION_EVERY_SYNC, "PDO transmission type")
-        self._expect((map_index, 0), len(objects), "PDO number of mapped objects")
-        for slot, (index, subindex) in enumerate(objects, start=1):
-            bits = len(
-                self.node.object_dictionary[index]
-                if not subindex
-                else self.node.object_dictionary[index][subindex]
-            )
-            self._expect((map_index, slot), index << 16 | subindex << 8 | bits, f"PDO mapping entry {slot}")
-
-    # ------------------------------------------------------------------ per tick
 
     def sync(self) -> None:
         """Send the queued RPDO1, the controller heartbeat when due, then SYNC. Call once per tick."""

@@ -8,7 +8,7 @@ import pytest
 
 from controller.contract.orthosis import ORTHOSIS, OrthosisDescription
 from controller.control import published, torque
-from controller.device import epos_master, epos_objects
+from controller.device import drive_configuration, epos_objects
 from controller.errors import ConfigurationError
 from controller.plant import parameters
 from controller.safety import limits
@@ -40,7 +40,7 @@ def test_motor_speed_springs_and_range_have_one_home() -> None:
     rpm = ORTHOSIS.motor_max_speed_rpm
     assert rpm == 8200.0
     assert limits.MOTOR_MAX_SPEED_RPM == torque.MOTOR_MAX_SPEED_RPM == rpm
-    assert epos_master.MOTOR_MAX_SPEED_RPM == lockstep.MAX_TARGET_RPM == round(rpm)
+    assert drive_configuration.MOTOR_MAX_SPEED_RPM == lockstep.MAX_TARGET_RPM == round(rpm)
     plant = parameters.default_parameters()
     assert plant.drive.max_motor_speed_rpm == rpm and plant.drive.gear_ratio == ORTHOSIS.gear_ratio
     for spring in ORTHOSIS.springs:

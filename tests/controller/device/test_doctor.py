@@ -9,8 +9,9 @@ import canopen
 import pytest
 
 from controller.device import doctor
+from controller.device.drive_configuration import DriveConfiguration
 from controller.device.drive_profile import CIA402, EPOS24, DriveProfile
-from controller.device.epos_master import DriveConfiguration, EposMaster
+from controller.device.epos_master import EposMaster
 from controller.device.sim_node import NmtState, SimulatedEpos
 
 

@@ -14,8 +14,9 @@ from canopen.sdo.exceptions import SdoAbortedError
 
 from controller.device import epos_objects as obj
 from controller.device.cia402 import DriveState, decode_statusword
+from controller.device.drive_configuration import DriveConfiguration
 from controller.device.drive_io import DriveCommand, DriveFeedback
-from controller.device.epos_master import DriveConfiguration, EposMaster
+from controller.device.epos_master import EposMaster
 from controller.device.epos_objects import EposErrorCode
 from controller.device.sim_node import NmtState, SimFault, SimulatedEpos
 from controller.errors import CommandRejected, ConfigurationError, DeviceError, DriveConfigurationMismatch

@@ -8,7 +8,8 @@ import canopen
 import pytest
 
 from controller.device import epos_objects as obj
-from controller.device.epos_master import RPDO1_OBJECTS, TPDO1_OBJECTS, TPDO2_OBJECTS, pdo_layout
+from controller.device.epos_master import RPDO1_OBJECTS, TPDO1_OBJECTS, TPDO2_OBJECTS
+from controller.device.pdo_layout import pdo_layout
 from controller.errors import ConfigurationError
 
 
