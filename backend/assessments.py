@@ -19,7 +19,7 @@ from pydantic import BaseModel, ConfigDict, Field, StrictFloat
 from backend.context import CareUser, RowId, Services, Svc, User, visible_patient
 from backend.device import _device_kind, _take_device
 from backend.schedule_proposal import ProposedSchedule, propose
-from backend.sessions import command
+from backend.session_service import command
 from controller.contract.anthropometry import SHANK_LENGTH_PER_HEIGHT
 from controller.contract.enums import AssessmentKind, TestState
 from controller.contract.messages import CommandKind

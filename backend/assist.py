@@ -15,7 +15,9 @@ from pydantic import BaseModel, ConfigDict, Field, StrictFloat
 from backend.context import CareUser, RowId, Svc
 from backend.live_controls import _live_row
 from backend.schedules import STIFFNESS_MAX_NM_PER_RAD
-from backend.sessions import EventKind, add_event, command, visible_session
+from backend.session_models import EventKind
+from backend.session_service import command, visible_session
+from backend.session_store import add_event
 from controller.contract.enums import AssistAction
 from controller.contract.messages import CommandKind
 

@@ -16,7 +16,7 @@ from pydantic import BaseModel, ConfigDict, Field, StrictFloat, ValidationError
 
 from backend.context import CareUser, Svc
 from backend.device import _device_kind, _sim_call, _simulator, _take_device
-from backend.sessions import command
+from backend.session_service import command
 from backend.text_fields import JsonInt
 from controller.contract.enums import CharacterizationTest, DeviceKind, TestState, fixture_patient
 from controller.contract.errors import ConfigurationError

@@ -62,7 +62,9 @@ class ControllerWatch:
 
     def _interrupt(self, session_id: int, last_arrival_unix_s: float) -> int:
         svc = self._svc
-        from backend.sessions import EventKind, SessionState, _finish_recording, add_event
+        from backend.session_models import EventKind, SessionState
+        from backend.session_service import finish_recording
+        from backend.session_store import add_event
 
         at = self._wall()
         newest = svc.hub.latest() if svc.hub is not None else None
@@ -87,7 +89,7 @@ class ControllerWatch:
             svc.hub.wake_all()
         log.error("session %d interrupted: %s", session_id, reason)
         # The record names what is missing; nothing is replayed from a ring that died with the process.
-        _finish_recording(svc, session_id, reason=reason)
+        finish_recording(svc, session_id, reason=reason)
         log.info("session %d record closed: %s", session_id, json.dumps(reason))
         return session_id
 

@@ -28,7 +28,8 @@ from backend.controller_session import (
     open_therapy_session,
 )
 from backend.replies import CommandOut, OkOut
-from backend.sessions import EstopIn, command, emergency_stop
+from backend.session_models import EstopIn
+from backend.session_service import command, emergency_stop
 from controller.contract.enums import DeviceKind, PatientBehaviour, SimFault, fixture_patient
 from controller.contract.errors import CommandRejected, DriveTimeout
 from controller.contract.messages import CommandKind

@@ -21,7 +21,7 @@ from pydantic import BaseModel, Field
 from backend.context import CareUser, RowId, Services, Svc
 from backend.knee_pose import ReplaySample, ScenePose
 from backend.sample_store import iter_batches
-from backend.sessions import visible_session
+from backend.session_service import visible_session
 from backend.viser_proxy import REPLAY_VIEW_PATH
 from backend.viser_scene import KneeViews
 

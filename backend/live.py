@@ -24,7 +24,7 @@ from starlette.concurrency import run_in_threadpool
 from backend.chart_samples import live_sample
 from backend.context import Services, User, websocket_user
 from backend.device import device_status
-from backend.sessions import emergency_stop
+from backend.session_service import emergency_stop
 from controller.contract.messages import CommandKind, TelemetrySample
 
 router = APIRouter()

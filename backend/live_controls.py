@@ -12,16 +12,9 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from backend.context import CareUser, RowId, Svc
 from backend.schedules import STIFFNESS_MAX_NM_PER_RAD, controller_schedule, load_version
-from backend.sessions import (
-    EventKind,
-    SessionOut,
-    SessionState,
-    add_event,
-    command,
-    session_mode_args,
-    session_out,
-    visible_session,
-)
+from backend.session_models import EventKind, SessionOut, SessionState, session_out
+from backend.session_service import command, session_mode_args, visible_session
+from backend.session_store import add_event
 from controller.contract.enums import ControlMode
 from controller.contract.messages import CommandKind
 

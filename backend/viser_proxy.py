@@ -29,7 +29,7 @@ from websockets.asyncio.client import ClientConnection
 from websockets.typing import Subprotocol
 
 from backend.context import CARE_ROLES, CareUser, Services, User, websocket_user
-from backend.sessions import visible_session
+from backend.session_service import visible_session
 from backend.viser_scene import KneeScene, KneeViews
 
 router = APIRouter(include_in_schema=False)

@@ -46,7 +46,7 @@ MEDIA_TYPES = {
 
 
 def load_source(svc: Services, user: User, session_id: int, pseudonymised: bool) -> ExportSource:
-    from backend.sessions import session_metrics, visible_session
+    from backend.session_service import session_metrics, visible_session
 
     session = visible_session(svc, user, session_id)
     patient = visible_patient(svc, user, session["patient_id"], include_deleted=True)
