@@ -33,8 +33,8 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from bench.bench_live import _session, _Stack
 from bench.browser import CHROMIUM, UNTHROTTLED_ARGS
+from bench.live_stack import _session, _Stack
 from controller.link.client import LinkClient
 from controller.link.endpoints import LinkEndpoints
 from controller.link.messages import CommandKind
