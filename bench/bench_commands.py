@@ -32,7 +32,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from bench.bench_loop import controller, simulated_epos
+from bench.loop_stack import controller, simulated_epos
 from controller.identify.controller_characterization import RESULT_FRF_POINTS, CharacterizationTest
 from controller.link.client import LinkClient
 from controller.link.endpoints import LinkEndpoints

@@ -1,42 +1,8 @@
 """Loop timing of the real controller tick: Genu's deadline loop beside opensourceleg's SoftRealtimeLoop.
 
-`genu sim` runs as a subprocess on a free loopback port (python-can-remote). In this process the
-benchmark builds what `genu controller` builds, with controller/app.py's own functions: an
-EposMaster with `drive_configuration`, `connect_and_boot`, a LinkServer and `build_runtime`. Then
-`runtime.tick` runs, in turns of 5 s so that both see the same load of a shared machine, under
-
-- ours: `DeadlineLoop` with `RealtimeOptions.for_controller()` and the CAN notifier threads as
-  companions (SCHED_FIFO where permitted, otherwise normal priority: the condition says which);
-- theirs: `SoftRealtimeLoop` at normal priority (it asks nothing of the scheduler).
-
-The drive is kept enabled in transparent mode against the simulator's held leg, with a console
-heartbeat (and a re-enable, should the supervisor stop it) sent by a LinkClient in a process of its
-own (bench/console_heartbeat.py; in this process its thread would contend for the GIL with the
-loop, which the real controller, talking to a console elsewhere, does not): so the
-tick runs its full path (torque sensing, the H-infinity torque controller, the supervisor, the
-RPDO and SYNC, telemetry) and not the shorter disabled one. Without a stored spring calibration the
-runtime is given the published stiffness of the spring (CEP 2015 Table 2), which only lets the
-supervisor leave INHIBITED; the tick's work is the same.
-
-Both loops are timed the same way (perf_counter at the start and end of the tick):
-
-- period error |start_k − start_{k−1} − T|, p50 / p99 / max, µs (the step between turns excluded)
-- compute time p99, µs (the target's figure: the whole tick), and the same time in parts: the loop
-  thread's CPU time of the tick (wall minus CPU is waiting: for the GIL held by the CAN receive or
-  zmq threads, or for a core), its bus I/O (`drive.sync()`: the tick's frames written), the rest
-  ("tick work") and start to SYNC sent; overruns: periods longer than 1.5 T
-- what the tick no longer does itself, so that it stays in view: the CPU time per tick of the link
-  thread (receiving and answering commands, packing and sending telemetry)
-- TPDO freshness: share of ticks whose feedback answered the previous tick's SYNC
-- torque-loop share: ticks in which the supervisor let the chain run its torque loop (shows how much
-  of the measurement is the full, enabled tick; a feedback_stale or heartbeat stop ends it until the
-  console's next ENABLE)
-- missed ticks and the CPU load of this process
-
-With `sweep=True` the deadline loop then runs the same tick with several wake-up margins (sleep
-until the margin before the deadline, then yield-spin), to check `DEFAULT_SPIN_MARGIN_S`.
-`python -m bench.bench_loop --profile --seconds 5 --rate 200` prints a cProfile of the tick instead.
-SoftRealtimeLoop installs signal handlers, so `run` must be called from the main thread.
+The tick runs as `genu controller` builds it, against `genu sim` over python-can-remote, in turns of
+5 s under each loop. What each figure measures and how: docs/bench-loop.md. SoftRealtimeLoop
+installs signal handlers, so `run` must be called from the main thread.
 """
 
 from __future__ import annotations
@@ -46,33 +12,22 @@ import logging
 import math
 import os
 import signal
-import subprocess
-import sys
 import tempfile
 import threading
 import time
 from array import array
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
-from dataclasses import dataclass
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from bench.loop_stack import _Console, _Controller, controller, simulated_epos
 from controller import compiled
 from controller.app import (
-    LoadedCalibration,
-    build_runtime,
-    connect_and_boot,
     controller_threads,
-    drive_configuration,
 )
-from controller.control.sensing import SpringCalibration
 from controller.device.cia402 import DriveState
-from controller.device.drive_io import DriveFeedback
-from controller.device.epos_master import EposMaster
-from controller.link.server import LinkServer
 from controller.loop import (
     DEFAULT_SPIN_MARGIN_S,
     DeadlineLoop,
@@ -81,102 +36,13 @@ from controller.loop import (
 )
 from controller.loop.deadline import TickStart
 from controller.loop.realtime import RealtimeSession
-from controller.modes import PatientBehaviour
-from controller.processes import free_ports, running_sim
-from controller.runtime import ControllerRuntime
-from controller.safety.limits import SafetyLimits
-from controller.settings import CanSettings, ControllerSettings, load
 
 Figure = dict[str, Any]
 ANCHOR = "opensourceleg SoftRealtimeLoop"
 SWEEP_MARGINS_S = (0.0, 100e-6, 300e-6, 1000e-6)
 TURN_S = 5.0
-#: Generous: on a loaded machine the simulator's imports alone have taken over 30 s.
-SIM_START_TIMEOUT_S = 120.0
 
 log = logging.getLogger("genu.bench.loop")
-
-
-class _CountingMaster(EposMaster):
-    """The controller's EposMaster, noting whether each tick's feedback was fresh (one flag per read)."""
-
-    last_fresh = False
-
-    def read_feedback(self) -> DriveFeedback:
-        feedback = super().read_feedback()
-        self.last_fresh = feedback.fresh
-        return feedback
-
-
-@contextmanager
-def simulated_epos(log_path: Path) -> Iterator[str]:
-    """`genu sim` with a held leg on free loopback ports; yields its python-can-remote channel."""
-    args = ("--behaviour", PatientBehaviour.HELD.value)
-    with running_sim(log_path=log_path, args=args, timeout_s=SIM_START_TIMEOUT_S) as sim:
-        yield sim.channel
-
-
-@dataclass
-class _Controller:
-    settings: ControllerSettings
-    master: _CountingMaster
-    link: LinkServer
-    runtime: ControllerRuntime
-
-
-@contextmanager
-def controller(channel: str, rate_hz: float, calibration_dir: Path) -> Iterator[_Controller]:
-    """What `genu controller` builds (controller/app.py), on `channel`, at `rate_hz`."""
-    command, telemetry, estop = (f"tcp://127.0.0.1:{p}" for p in free_ports(3))
-    settings = load(
-        ControllerSettings, loop_rate_hz=rate_hz, calibration_dir=calibration_dir,
-        link_command_endpoint=command, link_telemetry_endpoint=telemetry, link_estop_endpoint=estop,
-    )  # fmt: skip
-    can_settings = load(CanSettings, interface="remote", channel=channel)
-    limits = SafetyLimits.from_settings(settings)
-    master = _CountingMaster(can_settings, drive_configuration(settings, limits))
-    try:
-        connect_and_boot(master, 30, 0.5)
-        link = LinkServer.from_settings(settings)
-        try:
-            published = SpringCalibration.published(settings.spring)
-            calibration = LoadedCalibration(published, "published stiffness (CEP 2015 Table 2), bench only")
-            runtime = build_runtime(settings, master, link, calibration)
-            link.on_estop = runtime.emergency_stop
-            try:
-                yield _Controller(settings, master, link, runtime)
-            finally:
-                runtime.shutdown()
-        finally:
-            link.close()
-    finally:
-        master.close()
-
-
-class _Console:
-    """bench/console_heartbeat.py in a process of its own, as the clinician's console is."""
-
-    def __init__(self, settings: ControllerSettings, log_path: Path) -> None:
-        endpoints = (
-            settings.link_command_endpoint, settings.link_telemetry_endpoint, settings.link_estop_endpoint
-        )
-        self.log_path = log_path
-        with log_path.open("wb") as out:
-            self.proc = subprocess.Popen(
-                [sys.executable, "-m", "bench.console_heartbeat", *endpoints],
-                stdout=out, stderr=subprocess.STDOUT, cwd=Path(__file__).resolve().parents[1],
-            )  # fmt: skip
-
-    def stop(self) -> int:
-        """Stop the console; how many ENABLE commands it had accepted."""
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        return sum(1 for line in self.log_path.read_text().splitlines() if line.startswith("enabled "))
 
 
 class _Recorder:
@@ -467,104 +333,6 @@ def _as_figures(
     return figures
 
 
-def _call_cost_us(call: Callable[[], object], calls: int, pace_s: float = 0.001) -> tuple[float, float]:
-    """p50 and p99 of one call, µs, each call paced like a tick (so the bus is never flooded)."""
-    samples = array("d", bytes(8 * calls))
-    for i in range(calls):
-        t = time.perf_counter()
-        call()
-        samples[i] = time.perf_counter() - t
-        time.sleep(max(0.0, pace_s - (time.perf_counter() - t)))
-    arr = np.frombuffer(samples, dtype=np.float64) * 1e6
-    return float(np.percentile(arr, 50)), float(np.percentile(arr, 99))
-
-
-def controller_threads_of(master: EposMaster) -> list[threading.Thread]:
-    """The master's receive threads (no link in the per-call measurement)."""
-    from controller.loop import notifier_threads
-
-    return notifier_threads(master.network.notifier)
-
-
-def device_call_costs(calls: int = 3000) -> list[Figure]:
-    """Per-call cost of the device side of the tick, against `genu sim` over python-can-remote.
-
-    Run as the loop runs (SCHED_FIFO where permitted, CAN receive thread raised, GC managed), each
-    EposMaster call beside what the same job costs through canopen's per-variable PdoVariable API
-    (`pdo[index].raw = value` for each mapped object, then `transmit()`, and `sync.transmit()`;
-    `pdo[index].raw` to decode), and one bare frame sent through the bus (python-can-remote's
-    framing plus the loopback socket: what one frame sent on its own costs).
-    """
-    import can
-
-    from controller.device.drive_configuration import DriveConfiguration
-    from controller.device.drive_io import DriveCommand
-    from controller.device.pdo_layout import pdo_layout
-
-    logging.getLogger("canopen").setLevel(logging.WARNING)
-    figures: list[Figure] = []
-    with (
-        tempfile.TemporaryDirectory(prefix="genu-bench-calls-") as tmp,
-        simulated_epos(Path(tmp) / "sim.log") as channel,
-    ):
-        can_settings = load(CanSettings, interface="remote", channel=channel)
-        master = EposMaster(can_settings, DriveConfiguration(loop_period_s=0.001))
-        connect_and_boot(master, 30, 0.5)
-        session = RealtimeSession(RealtimeOptions.for_controller(), controller_threads_of(master))
-        session.enter()
-        try:
-            rpdo, tpdo1 = master.node.rpdo[1], master.node.tpdo[1]
-            tpdo1_layout = pdo_layout(tpdo1)
-            command = DriveCommand(int(master.controlword), 0)
-            frame = can.Message(arbitration_id=0x77F, data=b"\x05", is_extended_id=False)
-            bus = master.network.bus
-
-            def rpdo_per_variable() -> None:
-                rpdo[0x6040].raw = command.controlword
-                rpdo[0x206B].raw = command.target_velocity_rpm
-                rpdo.transmit()
-
-            master.sync()
-            master.wait_feedback(0.05)
-            def rpdo_and_sync_through_canopen() -> None:
-                rpdo_per_variable()
-                master.network.sync.transmit()
-
-            def rpdo_and_sync() -> None:
-                master.write_command(command)
-                master.sync()
-
-            pairs: list[tuple[str, Callable[[], object], str, Callable[[], object] | None]] = [
-                ("write_command + sync (RPDO1 and SYNC in one burst, heartbeat every 10 ms)", rpdo_and_sync,
-                 "canopen per-variable encode, RPDO1 transmit, SYNC transmit", rpdo_and_sync_through_canopen),
-                ("write_command (queues RPDO1)", lambda: master.write_command(command), "none", None),
-                ("TPDO1 decode", lambda: tpdo1_layout.unpack_from(tpdo1.data),
-                 "canopen per-variable decode",
-                 lambda: (tpdo1[0x6041].raw, tpdo1[0x6064].raw, tpdo1[0x6078].raw)),
-                ("sync (SYNC, heartbeat every 10 ms)", master.sync,
-                 "one bare frame through the bus", lambda: bus.send(frame)),
-                ("read_feedback", master.read_feedback, "none", None),
-                ("step (CiA 402)", lambda: master.step(DriveState.SWITCHED_ON), "none", None),
-            ]  # fmt: skip
-            for name, ours, anchor, theirs in pairs:
-                p50, p99 = _call_cost_us(ours, calls)
-                a50, a99 = _call_cost_us(theirs, calls) if theirs is not None else (math.nan, math.nan)
-                condition = (
-                    f"{calls} calls paced at 1 ms, EposMaster over python-can-remote to genu sim, "
-                    f"RealtimeOptions.for_controller(); load avg {os.getloadavg()[0]:.1f} "
-                    f"on {os.cpu_count()} cores"
-                )
-                for q, value, anchor_value in (("p50", p50, a50), ("p99", p99, a99)):
-                    figures.append({
-                        "bench": "loop", "figure": f"{name} {q}", "value": value, "unit": "us",
-                        "condition": condition, "anchor": anchor, "anchor_value": anchor_value,
-                    })  # fmt: skip
-        finally:
-            session.exit()
-            master.close()
-    return figures
-
-
 def profile_tick(seconds: float, rate_hz: float, top: int = 25) -> str:
     """cProfile of `runtime.tick` under the deadline loop, drive enabled as in `run`: where the time goes."""
     import cProfile
@@ -613,6 +381,8 @@ if __name__ == "__main__":
     parser.add_argument("--calls", action="store_true", help="per-call cost of the device side of the tick")
     args = parser.parse_args()
     if args.calls:
+        from bench.device_calls import device_call_costs
+
         print(format_table(device_call_costs()))
         raise SystemExit(0)
     if args.profile:
