@@ -1,11 +1,12 @@
 """`SimulatedEpos`: a Maxon EPOS 24/5 as a CANopen node (canopen.LocalNode on epos24.eds).
 
 What canopen's LocalNode gives: an SDO server on the object dictionary, PDO map objects, an EMCY
-producer. What it does not do, and this module adds: range checks with the right SDO aborts, TPDOs
-sent on SYNC and RPDOs applied on SYNC, NMT reset with boot-up, a heartbeat producer and consumer on
-the simulated clock, the CiA 402 state machine driving the power stage and velocity set-point of a
-`DrivePhysics`, drive-side current and velocity limits, EMCY with EPOS error codes, error history, and
-fault injection.
+producer. What it does not do, this module and its bases (SimCanopenNode in sim_canopen.py,
+SimDriveModel in sim_drive_model.py) add: range checks with the right SDO aborts, TPDOs sent on
+SYNC and RPDOs applied on SYNC, NMT reset with boot-up, a heartbeat producer and consumer on the
+simulated clock, the CiA 402 state machine driving the power stage and velocity set-point of a
+`DrivePhysics`, drive-side current and velocity limits, EMCY with EPOS error codes, error history,
+and fault injection.
 
 Time: every timer reads the injected clock `now()`. `advance(dt_s)` steps the physics and the timers
 by dt_s (tests step it; the fake clock must move by the same dt); `run_realtime()` does the same
