@@ -1,4 +1,5 @@
-"""The controller's tick and its command handler: drive, control chain, safety and link together.
+"""The controller's tick: drive, control chain, safety and link together (the command handler and
+the status: controller/runtime_commands.py).
 
 One tick, in this order (see docs/architecture.md):
 1. the link is polled: emergency stops first, then a few commands;
