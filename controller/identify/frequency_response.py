@@ -122,13 +122,15 @@ def impedance_bandwidth(
     spec: ImposedChirpSpec | None = None,
     *,
     reference_band_hz: tuple[float, float] | None = None,
+    segment_s: float | None = None,
     progress: ProgressCallback = no_progress,
 ) -> FrfRun:
     """CEP 2015 Fig. 16 / 17, Table 5: rendered damping or stiffness against an imposed motion.
 
     The bandwidth is where |T| leaves ± 3 dB of its low-frequency value, read over
     `reference_band_hz` (default 0.5-1 Hz for damping, up to 0.3 Hz for stiffness); the coherence is
-    checked from the bottom of that band up to the crossing.
+    checked from the bottom of that band up to the crossing. `segment_s` is the Welch segment
+    (default half a repetition, `frf.measure_bandwidth`).
     """
     spec = spec or ImposedChirpSpec()
     if not LIMITS.characterization_gain.holds(gain):
@@ -173,6 +175,7 @@ def impedance_bandwidth(
         response,
         rate,
         repetitions=spec.chirp.repetitions,
+        segment_s=segment_s,
         max_hz=spec.chirp.stop_hz,
         reference_band_hz=reference_band_hz or _DEFAULT_REFERENCE_BAND_HZ[test],
         either_direction=True,

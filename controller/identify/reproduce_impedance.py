@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from controller.control.published import PUBLISHED_LOOP_RATE_HZ
 from controller.control.torque import HinfSource, HinfTorqueController, TorqueController
 from controller.identify.frequency_response import ImpedanceTest, ImposedChirpSpec, impedance_bandwidth
+from controller.identify.frf import check_coherence
 from controller.identify.lockstep_dut import LockstepDut, LockstepOptions
 from controller.identify.reproduce_design import per_spring_design
 from controller.identify.reproduce_rows import JobResult, Row
@@ -48,6 +49,7 @@ class SweepProtocol:
     repetitions: int
     amplitude_rad: float
     reference_band_hz: tuple[float, float]
+    segment_s: float | None = None  # Welch segment; None: half a repetition
 
     def spec(self) -> ImposedChirpSpec:
         chirp = ChirpSpec(
@@ -66,8 +68,11 @@ STIFFNESS_PROTOCOL = {
     for kv, top in zip(STIFFNESS_GAINS_NM_PER_RAD, (2.0, 5.0, 10.0), strict=True)
 }
 #: Damping: the velocity of an angle chirp is small at low frequency, so the gain is read over
-#: 0.5-1 Hz; 0.2 -> 8 Hz.
-DAMPING_PROTOCOL = SweepProtocol(0.2, 8.0, 80.0, 2, 0.05, (0.5, 1.0))
+#: 0.5-1 Hz; 0.2 -> 8 Hz. 10 s segments: in the half-repetition (40 s) segments, the only ones that
+#: hold 0.5-1 Hz at full weight are centred on the bottom turnaround, where the down and the up pass
+#: of a frequency f interfere and cancel at (f - f_0)^2 / r = n - 1/4 (r the sweep rate, 0.195 Hz/s:
+#: 0.58, 0.78, 1.05 Hz); a 10 s segment holds one pass, so those nulls no longer empty the band.
+DAMPING_PROTOCOL = SweepProtocol(0.2, 8.0, 80.0, 2, 0.05, (0.5, 1.0), segment_s=10.0)
 
 
 def _dut(spring_number: int, params: PlantParameters | None, per_spring_k: bool) -> LockstepDut:
@@ -100,6 +105,7 @@ def stiffness_job(
         kv,
         protocol.spec(),
         reference_band_hz=protocol.reference_band_hz,
+        segment_s=protocol.segment_s,
     )
     bw = run.bandwidth
     k_note = ", K_i per spring" if per_spring_k else ""
@@ -127,9 +133,17 @@ def damping_job(bv: float, params: PlantParameters | None = None, per_spring_k: 
         bv,
         protocol.spec(),
         reference_band_hz=protocol.reference_band_hz,
+        segment_s=protocol.segment_s,
     )
     bw = run.bandwidth
     coherence = _coherence_note(bw.coherence_ok, bw.warnings)
+    # The rendered damping is read over the reference band alone: its verdict is that band's, while
+    # the bandwidth's covers everything up to the crossing, which the drive's current limit sets
+    # (without the limit |T_b| stays within 3 dB up to 8 Hz).
+    damping_check = check_coherence(run.frf, protocol.reference_band_hz)
+    damping_coherence = _coherence_note(
+        damping_check.ok, () if not damping_check.low_bands_hz else (damping_check.describe(),)
+    )
     rows = (
         Row(
             f"damping control bandwidth, spring 3, b_v = {bv:.0f} N m s/rad{k_note}",
@@ -147,8 +161,9 @@ def damping_job(bv: float, params: PlantParameters | None = None, per_spring_k: 
             PAPER_INTRINSIC_DAMPING_NM_S_PER_RAD,
             bw.reference_gain - bv,
             "N m s/rad",
-            f"|T_b| over {protocol.reference_band_hz[0]:g}-{protocol.reference_band_hz[1]:g} Hz; {coherence}",
-            bw.coherence_ok,
+            f"|T_b| over {protocol.reference_band_hz[0]:g}-{protocol.reference_band_hz[1]:g} Hz; "
+            + damping_coherence,
+            damping_check.ok,
             hypothesis=per_spring_k,
         ),
     )

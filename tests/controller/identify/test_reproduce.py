@@ -84,12 +84,18 @@ def test_stored_set_on_spring_3_stiffness_at_low_gain() -> None:
 
 
 def test_stored_set_on_damping_misses_fig_16_and_says_so() -> None:
-    # docs/plant-calibration.md: b_v = 10 gives about 4.6 Hz (paper 3) and about 4 N m s/rad of
-    # intrinsic damping (paper 3), and its sweep fails the coherence check at 0.55-0.6 Hz.
+    # docs/plant-calibration.md: b_v = 10 gives about 5 Hz (paper 3) and about 4.3 N m s/rad of
+    # intrinsic damping (paper 3). The damping is read over a band whose coherence passes; the
+    # bandwidth's sweep fails the check at the crossing, which the drive's current limit sets.
     bandwidth, intrinsic = damping_job(10.0).rows
     assert bandwidth.ratio is not None and bandwidth.ratio > 1.3
     assert intrinsic.ratio is not None and intrinsic.ratio > 1.2
+    assert intrinsic.coherence_ok is True, intrinsic.note
     assert bandwidth.coherence_ok is False and "COHERENCE TOO LOW" in bandwidth.note
+    no_limit = with_drive({"peak_current_a": 100.0, "continuous_current_a": 100.0})
+    unlimited, _ = damping_job(10.0, no_limit).rows
+    assert unlimited.coherence_ok is True, unlimited.note
+    assert unlimited.genu_value > 1.2 * bandwidth.genu_value
 
 
 def test_hypothesis_rows_are_shown_but_not_counted() -> None:
