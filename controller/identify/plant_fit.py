@@ -12,8 +12,10 @@ bounded by what a 1 kHz EPOS 24/5 loop on the RE 40 with the reflected 0.47 kg m
 between about 1 and 100 Hz), the viscous drive damping (the RE 40 no-load figure to 10x it) and the
 motor's Coulomb friction (0 to 5x the RE 40 no-load torque). Bounded Nelder-Mead (scipy.optimize)
 in log space, a fixed budget of evaluations; the best set, its residuals and those of the stored
-set are written to a JSON file with the date and the command. Nothing here changes the stored set:
-adopting a fit is a change of controller/plant/parameters.py, made by hand with its evidence.
+set are written to a JSON file with the date and the command, and with `--parameters-out` the best
+set as a parameter file (the format of controller/plant/plant_parameters.json, each fitted value
+marked calibrated with the run that gave it; `parameters_from_file` loads it). Nothing here changes
+the stored set: adopting a fit is a change of plant_parameters.json, made by hand with its evidence.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +45,7 @@ from controller.identify.reproduce_impedance import (
     stiffness_job,
 )
 from controller.identify.reproduce_rows import Row
+from controller.plant.parameter_data import PACKAGED_NAME, Provenance
 from controller.plant.parameters import DriveParameters, PlantParameters, default_parameters
 
 #: CEP 2015 sec. 4.3.1 and Fig. 19 (the figures of `genu reproduce`, one home each there).
@@ -194,12 +198,21 @@ def _as_json(e: Evaluation) -> dict[str, Any]:
     }
 
 
+def write_parameter_file(values: dict[str, float], path: Path, reference: str) -> None:
+    """The packaged parameter set with the fitted drive values in place, marked calibrated."""
+    raw = json.loads(resources.files("controller.plant").joinpath(PACKAGED_NAME).read_text(encoding="utf-8"))
+    for name, value in values.items():
+        raw["drive"][name].update(value=value, source=Provenance.CALIBRATED.value, reference=reference)
+    path.write_text(json.dumps(raw, indent=2) + "\n", encoding="utf-8")
+
+
 def main(argv: Sequence[str]) -> int:
     parser = argparse.ArgumentParser(prog="genu fit-plant", description=__doc__.splitlines()[0])
     parser.add_argument("--budget", type=int, default=60, help="evaluations of the whole figure set")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--minutes", type=float, default=30.0, help="time bound (the best so far is kept)")
     parser.add_argument("--out", type=Path, default=Path("plant-fit.json"))
+    parser.add_argument("--parameters-out", type=Path, help="also write the best set as a parameter file")
     args = parser.parse_args(list(argv))
     if not 1 <= args.budget <= 2000:
         parser.error(f"--budget={args.budget}: must lie in [1, 2000]")
@@ -227,5 +240,11 @@ def main(argv: Sequence[str]) -> int:
         print(f"{label}: cost {e.cost:.4f}, {e.within_15_percent} of {len(e.figures)} within 15 %")
         for name, paper, genu in e.figures:
             print(f"  {name}: paper {paper:g}, Genu {genu:.3g}, ratio {genu / paper:.2f}")
+    if args.parameters_out is not None:
+        date = datetime.now(UTC).date().isoformat()
+        note = f"genu fit-plant {date}: cost {best.cost:.3f}, {best.within_15_percent} of {len(best.figures)}"
+        write_parameter_file(
+            best.values, args.parameters_out, note + " figures within 15 % (docs/plant-calibration.md)"
+        )
     print(f"{n} evaluations in {time.monotonic() - started:.0f} s; written to {args.out}")
     return 0

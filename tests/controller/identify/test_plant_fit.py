@@ -6,11 +6,14 @@ from __future__ import annotations
 import io
 import math
 import time
+from pathlib import Path
 
 import pytest
 
 from controller.identify import plant_fit
-from controller.identify.plant_fit import FIT_BOUNDS, Evaluation, with_drive
+from controller.identify.plant_fit import FIT_BOUNDS, Evaluation, with_drive, write_parameter_file
+from controller.plant.parameter_data import Provenance, load_parameter_data
+from controller.plant.parameters import DATA_FIELDS, parameters_from_file
 
 
 def test_with_drive_changes_only_the_named_fields() -> None:
@@ -48,3 +51,12 @@ def test_fit_moves_towards_the_figures_within_its_bounds_and_its_time(
     log = io.StringIO()
     _, _, n = plant_fit.fit(200, None, deadline_s=time.monotonic() - 1.0, log=log)
     assert n == 1 and "time bound" in log.getvalue()
+
+
+def test_a_fitted_set_is_written_as_a_parameter_file_the_plant_loads(tmp_path: Path) -> None:
+    path = tmp_path / "fitted.json"
+    write_parameter_file({"velocity_ki_a_per_rad": 6.5, "velocity_filter_hz": 90.0}, path, "fit of today")
+    plant = parameters_from_file(path)
+    assert (plant.drive.velocity_ki_a_per_rad, plant.drive.velocity_filter_hz) == (6.5, 90.0)
+    entry = load_parameter_data(DATA_FIELDS, path).entry("drive", "velocity_ki_a_per_rad")
+    assert entry.source is Provenance.CALIBRATED and entry.reference == "fit of today"

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from controller.control.hinf import compare_with_published, published_response
@@ -128,3 +129,21 @@ def test_one_k_per_spring_meets_the_intrinsic_damping_and_the_held_leg() -> None
     assert intrinsic.hypothesis and intrinsic.ratio == pytest.approx(1.0, abs=0.1)
     held = sine_tracking(3, leg_held=True, stored_controller=per_spring_design(3)).rms_error_nm
     assert held == pytest.approx(0.1, rel=0.1)
+
+
+def test_table_5_spread_needs_a_damping_that_changes_with_the_spring() -> None:
+    # docs/plant-calibration.md: Table 5 at k_v 10 reads f = k_v / (2 pi b) with b 2.65 N m s/rad
+    # for spring 1 and 3.98 for spring 3. With one K the device's own damping is N (60/2 pi) / |K|
+    # whatever the spring, so the springs cross together, at that b; one K per spring spreads them
+    # the paper's way (spring 1 fastest).
+    paper = PAPER_STIFFNESS_BANDWIDTH_HZ
+    one_k = [stiffness_job(s, 10.0).rows[0].genu_value for s in (1, 3)]
+    per_spring = [stiffness_job(s, 10.0, per_spring_k=True).rows[0].genu_value for s in (1, 3)]
+    # The linear reading: T_k = k_v + j w N (60/2 pi) / K(j w), and where it leaves +3 dB.
+    f = np.linspace(0.05, 1.0, 2000)
+    t_k = 10.0 + 1j * 2.0 * math.pi * f * 150.0 * 60.0 / (2.0 * math.pi) / published_response(f)
+    linear = float(f[np.argmax(np.abs(t_k) > 10.0 * math.sqrt(2.0))])
+    assert one_k[0] == pytest.approx(one_k[1], rel=0.03)
+    assert one_k[1] == pytest.approx(linear, rel=0.1)
+    assert one_k[0] / one_k[1] < 0.5 * (paper[1][10.0] / paper[3][10.0] - 1.0) + 1.0
+    assert per_spring[0] > 1.1 * per_spring[1]
