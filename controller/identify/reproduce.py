@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import csv
 import multiprocessing
+import os
 import re
 import sys
 import time
@@ -309,6 +310,7 @@ def main(argv: Sequence[str]) -> int:
     if not 1 <= args.workers <= 8:
         parser.error(f"--workers={args.workers}: must lie in [1, 8]")
     started = time.monotonic()
+    load_at_start = os.getloadavg()[0]  # the run time means little without the machine's load
     results = run_all(args.workers)
     rows = [r for res in results for r in res.rows]
     table = markdown_table(rows)
@@ -326,7 +328,10 @@ def main(argv: Sequence[str]) -> int:
         update_readme(args.readme, table)
     sys.stdout.write(table)
     sys.stdout.write(f"\n{summary(rows)}\n")
-    sys.stdout.write(f"{len(rows)} rows in {time.monotonic() - started:.0f} s; written to {args.out}/\n")
+    sys.stdout.write(
+        f"{len(rows)} rows in {time.monotonic() - started:.0f} s on {args.workers} worker(s), load average "
+        f"{load_at_start:.1f} at the start and {os.getloadavg()[0]:.1f} at the end; written to {args.out}/\n"
+    )
     failed = low_coherence(rows)
     if failed:
         sys.stderr.write(
