@@ -62,6 +62,7 @@ HOT_MODULES: tuple[str, ...] = (
     "controller.plant.encoders",
     "controller.plant.epos_velocity_loop",
     "controller.plant.patient",
+    "controller.plant.fatigue",
 )
 #: mypyc's shared library of the group (a top-level module beside the compiled package tree).
 GROUP = "genu_hot"

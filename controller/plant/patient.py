@@ -17,6 +17,7 @@ from controller.contract.motion import ImposedMotion, smoothstep
 from controller.control.gait_reference import GaitReference
 from controller.errors import ConfigurationError
 from controller.modes import PatientBehaviour
+from controller.plant.fatigue import FatiguedPatient, FatigueParameters
 
 
 def _check(name: str, value: float, low: float, high: float) -> None:
@@ -315,46 +316,15 @@ class SpasticPatient:
 
 @dataclass(frozen=True, slots=True)
 class FatiguingParameters:
-    """A resisting patient whose effort fades: strength = floor + (1 - floor) exp(-t / time_constant)."""
+    """The treadmill walker who tires (the fatigue: plant/fatigue.py)."""
 
-    resisting: ResistingParameters = field(default_factory=ResistingParameters)
-    time_constant_s: float = 180.0
-    floor_fraction: float = 0.2
-
-    def __post_init__(self) -> None:
-        _check("time_constant_s", self.time_constant_s, 1.0, 7200.0)
-        _check("floor_fraction", self.floor_fraction, 0.0, 1.0)
+    walker: WalkerParameters = field(default_factory=WalkerParameters)
+    fatigue: FatigueParameters = field(default_factory=FatigueParameters)
 
 
-class FatiguingPatient:
-    behaviour = PatientBehaviour.FATIGUING
-
-    def __init__(self, params: FatiguingParameters | None = None) -> None:
-        self.params = params or FatiguingParameters()
-
-    @property
-    def constrains_leg(self) -> bool:
-        return False
-
-    def strength_fraction(self, t_s: float) -> float:
-        p = self.params
-        return p.floor_fraction + (1.0 - p.floor_fraction) * math.exp(-max(t_s, 0.0) / p.time_constant_s)
-
-    def torque_nm(self, t_s: float, knee_angle_rad: float, knee_velocity_rad_per_s: float) -> float:
-        r = self.params.resisting
-        s = self.strength_fraction(t_s)
-        return s * _pd(
-            r.stiffness_nm_per_rad,
-            r.damping_nm_s_per_rad,
-            r.max_torque_nm,
-            r.intended_angle_rad,
-            0.0,
-            knee_angle_rad,
-            knee_velocity_rad_per_s,
-        )
-
-    def gait_progress(self, t_s: float) -> float | None:
-        return None
+def fatiguing_walker(params: FatiguingParameters | None = None) -> FatiguedPatient:
+    p = params or FatiguingParameters()
+    return FatiguedPatient(WalkerPatient(p.walker), p.fatigue)
 
 
 PatientParameters = (
@@ -375,13 +345,13 @@ STANDING_BEHAVIOURS = frozenset({PatientBehaviour.WALKER, PatientBehaviour.FATIG
 
 def make_patient(behaviour: PatientBehaviour, params: PatientParameters | None = None) -> Patient:
     """The patient model for a behaviour, with default or given parameters (checked against it)."""
-    table: dict[PatientBehaviour, tuple[type, type]] = {
+    table: dict[PatientBehaviour, tuple[Callable[..., Patient], type]] = {
         PatientBehaviour.HELD: (HeldPatient, HeldParameters),
         PatientBehaviour.COMPLIANT: (CompliantPatient, CompliantParameters),
         PatientBehaviour.RESISTING: (ResistingPatient, ResistingParameters),
         PatientBehaviour.WALKER: (WalkerPatient, WalkerParameters),
         PatientBehaviour.SPASTIC: (SpasticPatient, SpasticParameters),
-        PatientBehaviour.FATIGUING: (FatiguingPatient, FatiguingParameters),
+        PatientBehaviour.FATIGUING: (fatiguing_walker, FatiguingParameters),
     }
     try:
         cls, params_cls = table[PatientBehaviour(behaviour)]
@@ -408,9 +378,22 @@ _PARAMETER_CLASSES: dict[PatientBehaviour, type] = {
 _WALKER_GAIT_FIELDS = ("cycle_time_s", "range_of_motion_rad")
 
 
+def _number(name: str, value: object) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ConfigurationError(f"{name}={value!r}: must be a finite number")
+    return float(value)
+
+
 def patient_parameters(behaviour: PatientBehaviour, values: Mapping[str, object]) -> PatientParameters:
     """Parameters from plain numbers (the trainee console, tests); unknown names are refused."""
     params_cls = _PARAMETER_CLASSES[PatientBehaviour(behaviour)]
+    if params_cls is FatiguingParameters:  # the fatigue's own numbers; the rest are the walker's
+        own = {f.name for f in fields(FatigueParameters)}
+        fatigue = {n: _number(n, v) for n, v in values.items() if n in own}
+        rest = {n: v for n, v in values.items() if n not in own}
+        walker = patient_parameters(PatientBehaviour.WALKER, rest)
+        assert isinstance(walker, WalkerParameters)
+        return FatiguingParameters(walker, FatigueParameters(**fatigue))
     names = {f.name for f in fields(params_cls)}
     allowed = (names - {"gait"}) | (set(_WALKER_GAIT_FIELDS) if "gait" in names else set())
     kwargs: dict[str, object] = {}
@@ -420,12 +403,10 @@ def patient_parameters(behaviour: PatientBehaviour, values: Mapping[str, object]
             raise ConfigurationError(
                 f"{name}: not a parameter of the {behaviour.value} patient (one of {sorted(allowed)})"
             )
-        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-            raise ConfigurationError(f"{name}={value!r}: must be a finite number")
         if name in _WALKER_GAIT_FIELDS:
-            gait[name] = float(value)
+            gait[name] = _number(name, value)
         else:
-            kwargs[name] = float(value)
+            kwargs[name] = _number(name, value)
     if gait:
         kwargs["gait"] = GaitReference(**{"cycle_time_s": 3.0, **gait})
     result: PatientParameters = params_cls(**kwargs)

@@ -13,7 +13,7 @@ const BEHAVIOURS: Record<PatientBehaviour, string> = {
   resisting: "The patient pushes against the orthosis.",
   walker: "Walking on a treadmill with a normal gait cycle.",
   spastic: "Velocity-dependent spastic resistance (catch) in flexion.",
-  fatiguing: "Walking that slows and weakens over the session.",
+  fatiguing: "Walking that weakens over the session.",
 };
 
 /** Faults a trainee can inject into the simulated drive, with what to expect (SimFault in the schema). */

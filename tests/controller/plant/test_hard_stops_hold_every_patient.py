@@ -65,7 +65,6 @@ def _strongest(behaviour: PatientBehaviour, towards_extension: bool) -> Patient:
     table = {
         PatientBehaviour.COMPLIANT: CompliantParameters(tone_stiffness_nm_per_rad=50.0, rest_angle_rad=end),
         PatientBehaviour.RESISTING: resisting,
-        PatientBehaviour.FATIGUING: FatiguingParameters(resisting=resisting),
         PatientBehaviour.SPASTIC: SpasticParameters(
             threshold_rad_per_s=0.05,
             gain_nm_s_per_rad=500.0,
@@ -83,6 +82,9 @@ def _strongest(behaviour: PatientBehaviour, towards_extension: bool) -> Patient:
             tolerated_torque_nm=84.0,
         ),
     }
+    walker = table[PatientBehaviour.WALKER]
+    assert isinstance(walker, WalkerParameters)
+    table[PatientBehaviour.FATIGUING] = FatiguingParameters(walker=walker)  # fresh, at first
     return make_patient(behaviour, table[behaviour])
 
 
@@ -100,10 +102,11 @@ def test_the_stops_hold_the_knee_in_the_device_range(
     o.inject_spring_break()
     o.set_patient(_WithSpring(_strongest(behaviour, towards_extension), sign * TRIP_NM))
     o._onset_since_s = -float("inf")  # at full strength from the first step
-    if behaviour is PatientBehaviour.WALKER:
+    if behaviour in (PatientBehaviour.WALKER, PatientBehaviour.FATIGUING):
         # The walker's gait starts where it is nearest this stop, not at heel strike: its own
         # swing then arrives at the other stop at gait speed.
-        gait = o.patient.patient.params.gait  # type: ignore[attr-defined]
+        model = o.patient.patient  # type: ignore[attr-defined]
+        gait = getattr(model, "patient", model).params.gait
         grid = [i / 1000.0 for i in range(1000)]
         nearest = (min if towards_extension else max)(grid, key=gait.angle_rad)
         o._patient_since_s = -nearest * gait.cycle_time_s

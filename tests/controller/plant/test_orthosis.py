@@ -214,12 +214,8 @@ def _wind_spring(o: SimulatedOrthosis, rpm: float, seconds: float) -> None:
 
 
 def test_resisting_patient_holds_against_the_orthosis_and_fatigue_lets_go() -> None:
-    from controller.plant.patient import (
-        FatiguingParameters,
-        FatiguingPatient,
-        ResistingParameters,
-        ResistingPatient,
-    )
+    from controller.plant.fatigue import FatiguedPatient, FatigueParameters
+    from controller.plant.patient import ResistingParameters, ResistingPatient
 
     start = THIGH_SEATED_RAD
     resisting = ResistingParameters(intended_angle_rad=start)
@@ -238,7 +234,7 @@ def test_resisting_patient_holds_against_the_orthosis_and_fatigue_lets_go() -> N
     assert relaxed.true_knee_angle_rad - start > 3 * (strong.true_knee_angle_rad - start)
     assert strong.true_spring_torque_nm > 4 * relaxed.true_spring_torque_nm
     tired = SimulatedOrthosis(
-        patient=FatiguingPatient(FatiguingParameters(resisting, time_constant_s=2.0, floor_fraction=0.1)),
+        patient=FatiguedPatient(ResistingPatient(resisting), FatigueParameters(2.0, floor_fraction=0.1)),
         knee_angle_rad=start,
         thigh_angle_rad=THIGH_SEATED_RAD,
     )

@@ -13,18 +13,21 @@ from controller.control.gait_reference import GaitReference
 from controller.errors import ConfigurationError
 from controller.identify.signals import ChirpSpec
 from controller.modes import PatientBehaviour
+from controller.plant.fatigue import FatiguedPatient, FatigueParameters
 from controller.plant.orthosis import SimulatedOrthosis
 from controller.plant.parameters import default_parameters
 from controller.plant.patient import (
     CompliantParameters,
     FatiguingParameters,
-    FatiguingPatient,
     HeldPatient,
     ResistingParameters,
+    ResistingPatient,
     SpasticParameters,
     WalkerParameters,
+    WalkerPatient,
     imposed_motion_patient,
     make_patient,
+    patient_parameters,
 )
 
 
@@ -81,14 +84,30 @@ def test_spastic_catch_only_above_threshold_and_rises_sharply() -> None:
     assert p.torque_nm(0.0, 0.5, -10.0) == pytest.approx(25.0)
 
 
-def test_fatiguing_effort_fades_with_time_constant() -> None:
-    params = FatiguingParameters(time_constant_s=120.0, floor_fraction=0.25)
-    p = FatiguingPatient(params)
+def test_fatigue_fades_effort_with_time_constant() -> None:
+    p = FatiguedPatient(ResistingPatient(), FatigueParameters(time_constant_s=120.0, floor_fraction=0.25))
     fresh = p.torque_nm(0.0, 0.1, 0.0)
     later = p.torque_nm(120.0, 0.1, 0.0)
     tired = p.torque_nm(3600.0, 0.1, 0.0)
     assert later / fresh == pytest.approx(0.25 + 0.75 * math.exp(-1.0))
     assert tired / fresh == pytest.approx(0.25, abs=1e-6)
+
+
+def test_the_fatiguing_patient_is_a_walker_who_tires() -> None:
+    values = {"cycle_time_s": 2.5, "time_constant_s": 30.0, "floor_fraction": 0.2}
+    params = patient_parameters(PatientBehaviour.FATIGUING, values)
+    assert params == FatiguingParameters(
+        WalkerParameters(gait=GaitReference(cycle_time_s=2.5)), FatigueParameters(30.0, 0.2)
+    )
+    tiring, fresh = make_patient(PatientBehaviour.FATIGUING, params), WalkerPatient(params.walker)
+    assert tiring.gait_progress(1.0) == fresh.gait_progress(1.0)  # it walks the walker's gait
+    for t_s in (0.0, 30.0, 300.0):  # the same knee, the walker's effort times its strength
+        expected = 0.2 + 0.8 * math.exp(-t_s / 30.0)
+        assert tiring.torque_nm(t_s, 0.1, 0.0) == pytest.approx(expected * fresh.torque_nm(t_s, 0.1, 0.0))
+    with pytest.raises(ConfigurationError, match="floor_fraction"):
+        patient_parameters(PatientBehaviour.FATIGUING, {"floor_fraction": 1.5})
+    with pytest.raises(ConfigurationError, match="not a parameter"):
+        patient_parameters(PatientBehaviour.FATIGUING, {"intended_angle_rad": 0.2})
 
 
 def test_wrong_parameters_for_behaviour_refused() -> None:
