@@ -2,7 +2,8 @@
 start it with the therapist's per-phase bounds, freeze, resume, reset or stop it, and follow the
 support per phase. Each command is recorded with the session (backend/sessions.py command); each
 adaptation the controller made is added to the session's events as a schedule change with its
-tracking error and effort when the console follows the assist (GET), once per change."""
+tracking error, the error the update used and the effort when the console follows the assist
+(GET), once per change."""
 
 from __future__ import annotations
 
@@ -47,7 +48,10 @@ class AssistChangeOut(BaseModel):
     t_s: float
     from_nm_per_rad: float
     to_nm_per_rad: float
+    #: The phase's whole rms tracking error in the cycle, rad.
     rms_error_rad: float
+    #: What the update used: the rms error over the ticks the orthosis pulled the knee along, rad.
+    assisted_error_rad: float
     mean_effort_nm: float
 
 

@@ -1,15 +1,26 @@
 """Assist-as-needed within a variable-impedance session: each phase's stiffness adapts once per
-gait cycle from the patient's tracking error in that phase.
+gait cycle from what the orthosis had to do for the patient in that phase.
 
 The update is the error-driven law with a forgetting factor of Emken et al. (2007, "Motor
 adaptation as a greedy optimization of error and effort", J. Neurophysiol. 97: 3997), applied to
-stiffness: k_{n+1} = f k_n + g e_n, with e_n the rms of (reference - knee) over the phase in cycle
-n. While the patient follows (e small) the forgetting factor f < 1 takes support away; when the
-knee falls behind the error term gives it back. Each change is at most `max_step_nm_per_rad` a cycle
-and within the phase's [min, max] the therapist set; the schedule follower then ramps the stiffness
-over the phase's transition time (controller/control/schedule.py), so the torque never steps. The
-effort (mean |interaction torque| over the phase) is kept beside each change for the therapist.
-Freeze holds the present values; reset goes back to the schedule the session started with.
+stiffness: k_{n+1} = f k_n + g e_n. The forgetting factor f < 1 takes support away; the error term
+gives it back. e_n is the error the orthosis made up, not the whole tracking error: the rms over
+the phase of (reference - knee) on the ticks where the interaction torque does positive work on the
+knee (torque and knee velocity of one sign: the orthosis pulls the knee along), zero on the others.
+A patient who does the work leads the reference or moves with it, and the orthosis then holds the
+knee back or does nothing; that error is the patient's own pace (with online gait timing the
+reference is only an estimate of where the patient is), not a need for support. A patient who
+cannot keep up is pulled along.
+
+Only steady gait cycles adapt: one whose duration differs from the cycle before by more than
+`STEADY_CYCLE_CHANGE` is a start, a stop, a stumble or a gait estimate still finding the patient's
+rhythm; the reference was then not where the patient was, and the error of that cycle says nothing
+about the support the phase needs. Each change is at most `max_step_nm_per_rad` a cycle and within
+the phase's [min, max] the therapist set; the schedule follower then ramps the stiffness over the
+phase's transition time (controller/control/schedule.py), so the torque never steps. The whole
+tracking error and the effort (mean |interaction torque| over the phase) are kept beside each change
+for the therapist. Freeze holds the present values; reset goes back to the schedule the session
+started with.
 """
 
 from __future__ import annotations
@@ -22,6 +33,11 @@ from typing import Any
 from controller.control.chain import TickOutput
 from controller.control.schedule import StiffnessSchedule
 from controller.errors import CommandRejected
+
+#: The largest change of a gait cycle's duration from the one before for the cycle to adapt the
+#: support. Healthy adults' stride time varies by about 2 % (coefficient of variation; Hausdorff
+#: 2005, J. NeuroEng. Rehabil. 2: 19), so a 10 % change is several times a steady walker's.
+STEADY_CYCLE_CHANGE = 0.1
 
 
 @dataclass(frozen=True, slots=True)
@@ -68,15 +84,21 @@ class AssistChange:
     t_s: float
     from_nm_per_rad: float
     to_nm_per_rad: float
+    #: The phase's whole rms tracking error in the cycle, rad.
     rms_error_rad: float
+    #: What the update used: the rms error over the ticks the orthosis pulled the knee along, rad.
+    assisted_error_rad: float
     mean_effort_nm: float
 
 
 class _PhaseStats:
-    __slots__ = ("effort", "n", "sq")
+    __slots__ = ("assisted", "effort", "n", "sq")
 
     def __init__(self) -> None:
-        self.n, self.sq, self.effort = 0, 0.0, 0.0
+        self.n, self.sq, self.assisted, self.effort = 0, 0.0, 0.0, 0.0
+
+    def rms(self) -> float:
+        return math.sqrt(self.sq / self.n) if self.n else 0.0
 
 
 class AssistAsNeeded:
@@ -106,6 +128,10 @@ class AssistAsNeeded:
         self.changes: list[AssistChange] = []
         self._stats = [_PhaseStats() for _ in schedule.phases]
         self._last_progress: float | None = None
+        self._cycle_start_s: float | None = None
+        self._last_duration_s: float | None = None
+        #: Whole cycles that did not adapt the support: not steady (see STEADY_CYCLE_CHANGE).
+        self.unsteady_cycles = 0
         #: Each phase's rms tracking error over the last whole cycle, rad.
         self.last_errors_rad: list[float] = [0.0] * len(schedule.phases)
 
@@ -129,17 +155,32 @@ class AssistAsNeeded:
             return self._cycle_end(out.t_s)
         stats = self._stats[self.schedule.index_at(progress)]
         error = out.reference_angle_rad - out.knee_angle_rad
+        torque = out.measured_torque_nm
+        squared = error * error
         stats.n += 1
-        stats.sq += error * error
-        stats.effort += abs(out.measured_torque_nm)
+        stats.sq += squared
+        if torque * out.knee_velocity_rad_per_s > 0.0:  # positive work on the knee: pulled along
+            stats.assisted += squared
+        stats.effort += abs(torque)
         return None
 
     def _cycle_end(self, t_s: float) -> StiffnessSchedule | None:
         stats, self._stats = self._stats, [_PhaseStats() for _ in self.schedule.phases]
-        first = self.cycle == 0  # the session started within this cycle: not a whole one
+        # The first cycle is not a whole one (the session started within it); the first whole one
+        # has none before it to be steady against.
+        start, before = self._cycle_start_s, self._last_duration_s
+        duration = None if start is None else t_s - start
+        self._cycle_start_s, self._last_duration_s = t_s, duration
+        steady = (
+            duration is not None
+            and before is not None
+            and abs(duration - before) <= STEADY_CYCLE_CHANGE * before
+        )
+        if duration is not None and not steady:
+            self.unsteady_cycles += 1
         self.cycle += 1
-        self.last_errors_rad = [math.sqrt(st.sq / st.n) if st.n else 0.0 for st in stats]
-        if self.frozen or first:
+        self.last_errors_rad = [st.rms() for st in stats]
+        if self.frozen or not steady:
             return None
         s = self.settings
         phases = list(self.schedule.phases)
@@ -147,15 +188,16 @@ class AssistAsNeeded:
         for i, (phase, st, b) in enumerate(zip(phases, stats, self.bounds, strict=True)):
             if st.n == 0:
                 continue
-            rms = math.sqrt(st.sq / st.n)
+            assisted = math.sqrt(st.assisted / st.n)
             k = phase.stiffness_nm_per_rad
-            target = s.forgetting * k + s.error_gain_nm_per_rad2 * rms
+            target = s.forgetting * k + s.error_gain_nm_per_rad2 * assisted
             step = max(-s.max_step_nm_per_rad, min(s.max_step_nm_per_rad, target - k))
             new = max(b.min_nm_per_rad, min(b.max_nm_per_rad, k + step))
             if abs(new - k) < 1e-9:
                 continue
             phases[i] = dataclasses.replace(phase, stiffness_nm_per_rad=new)
-            self.changes.append(AssistChange(self.cycle, i, t_s, k, new, rms, st.effort / st.n))
+            effort = st.effort / st.n
+            self.changes.append(AssistChange(self.cycle, i, t_s, k, new, st.rms(), assisted, effort))
             changed = True
         if not changed:
             return None
@@ -170,5 +212,6 @@ class AssistAsNeeded:
             "stiffness_nm_per_rad": self.stiffness(),
             "bounds": [[b.min_nm_per_rad, b.max_nm_per_rad] for b in self.bounds],
             "changes": len(self.changes),
+            "unsteady_cycles": self.unsteady_cycles,
             "recent_changes": [dataclasses.asdict(c) for c in self.changes[-20:]],
         }

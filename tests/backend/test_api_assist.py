@@ -12,7 +12,7 @@ from tests.backend.conftest import Env
 from tests.backend.test_api_live_controls import _running, _sent
 
 CHANGE = {"cycle": 3, "phase": 1, "t_s": 9.1, "from_nm_per_rad": 40.0, "to_nm_per_rad": 36.0,
-          "rms_error_rad": 0.01, "mean_effort_nm": 1.9}  # fmt: skip
+          "rms_error_rad": 0.01, "assisted_error_rad": 0.004, "mean_effort_nm": 1.9}  # fmt: skip
 
 
 def test_start_freeze_and_changes_recorded_once(env: Env) -> None:

@@ -1,19 +1,24 @@
 """Assist-as-needed on the running controller against the simulated EPOS over CAN: the simulated
-treadmill walker in a variable-impedance session that it leads (online gait timing, as the console
-runs it), ASSIST started on a two-phase schedule; the support falls while the walker follows,
-stays inside the bounds, holds when frozen and returns to the start on reset, and the stiffness
-the telemetry records (what the backend records) is the adapted one. The tiring walker's rise is
-shown on the lockstep twin (tests/controller/assist/), whose walker can tire within a test."""
+treadmill walker, then the walker who tires, each in a variable-impedance session it leads (online
+gait timing, as the console runs it), ASSIST started on a two-phase schedule. The walker's support
+falls in both phases, holds when frozen and returns to the start on reset; the tiring walker's
+rises in both phases as it tires (a 30 s time constant) until the upper bound holds it; every value
+stays inside the bounds, and no torque step: the schedule follower ramps every change of stiffness
+over the phase's 0.2 s transition, so no tick moves the recorded stiffness by more than the bounds'
+width over 40 ticks, and the part of the desired torque's tick-to-tick change that the stiffness
+change makes, |dk| |reference - knee|, stays within what walking itself moves the desired torque in
+a tick (over the ticks the stiffness held, all but the largest 1 %: the gait estimate's re-anchoring
+jumps). The stiffness the telemetry records (what the backend records) is the adapted one."""
 
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 import numpy as np
 import pytest
 
-from controller.link.messages import CommandKind
+from controller.link.messages import CommandKind, TelemetrySample
 from controller.modes import PatientBehaviour
 from tests.integration.orthosis import Orthosis, calibrate, running_orthosis
 
@@ -21,6 +26,8 @@ pytestmark = pytest.mark.integration
 
 START = 40.0
 BOUNDS = [[10.0, 80.0], [10.0, 80.0]]
+#: The most a tick may move the stiffness: the bounds' width ramped over 0.2 s at 200 Hz.
+RAMPED_NM_PER_RAD_PER_TICK = (BOUNDS[0][1] - BOUNDS[0][0]) / 40.0
 
 
 def _phase(start: float, end: float) -> dict[str, object]:
@@ -50,48 +57,112 @@ def assist_status(o: Orthosis) -> dict[str, object]:
     return status
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="over CAN the walker's tracking error keeps the error-driven update above its forgetting: "
-    "the support rose to its 80 N m/rad bound in both phases within 60 s, where the lockstep twin's "
-    "walker lowers it (tests/controller/assist/); the update's gain is set on the twin only",
-)
-def test_walker_support_falls_within_bounds_freeze_and_reset(orthosis: Orthosis) -> None:
-    o = orthosis
+def stiffness(o: Orthosis) -> list[float]:
+    values = assist_status(o)["stiffness_nm_per_rad"]
+    assert isinstance(values, list)
+    return [float(v) for v in values]
+
+
+def walk(o: Orthosis, behaviour: PatientBehaviour, params: dict[str, float] | None = None) -> None:
+    """A variable-impedance session on the held leg, then `behaviour` walks and sets the pace."""
     o.sim.set_thigh_angle(0.0)
     o.sim.set_behaviour(PatientBehaviour.HELD)
+    end = time.monotonic() + 5.0
+    while o.ok(CommandKind.STATUS).data["safety_state"] == "stopping":  # an earlier session's STOP
+        assert time.monotonic() < end
+        time.sleep(0.1)
     if o.ok(CommandKind.STATUS).data["fault"]:
         o.ok(CommandKind.RESET_FAULT)
-    refused = o.command(CommandKind.ASSIST, {"action": "start", "bounds": BOUNDS})
-    assert not refused.ok and "variable_impedance" in refused.reason
     o.ok(CommandKind.LOAD_SCHEDULE, {"schedule": SCHEDULE})
     o.ok(CommandKind.SET_MODE, {"mode": "variable_impedance", "gait_timing": "online"})
     o.ok(CommandKind.ENABLE)
-    o.sim.set_behaviour(PatientBehaviour.WALKER)
+    o.sim.set_behaviour(behaviour, params)
     o.collect(3.0)
+
+
+def adapt_until(o: Orthosis, done: Callable[[list[float]], bool], timeout_s: float) -> list[TelemetrySample]:
+    """Telemetry from ASSIST start until `done(stiffness per phase)` (checked each second)."""
+    o.ok(CommandKind.ASSIST, {"action": "start", "bounds": BOUNDS})
+    samples: list[TelemetrySample] = []
+    deadline = time.monotonic() + timeout_s
+    while not done(stiffness(o)):
+        status = o.ok(CommandKind.STATUS).data
+        assert not status["fault"] and time.monotonic() < deadline, {
+            k: status[k] for k in ("fault", "fault_reason", "safety_state", "assist")
+        }
+        samples += o.collect(1.0)
+    faults = {s.fault for s in samples if s.fault}
+    assert not faults, (faults, o.ok(CommandKind.STATUS).data["fault_reason"])
+    return samples
+
+
+def check_bounds_and_no_torque_step(samples: list[TelemetrySample]) -> tuple[float, float]:
+    """Every recorded stiffness inside the bounds and ramped; returns the largest torque change a
+    stiffness change made in a tick and walking's 99th percentile, N m."""
+    seq = np.array([s.seq for s in samples])
+    k = np.array([s.stiffness_nm_per_rad for s in samples])
+    error = np.array([s.reference_angle_rad - s.knee_angle_rad for s in samples])
+    tau = np.array([s.desired_torque_nm for s in samples])
+    assert k.min() >= BOUNDS[0][0] - 1e-6 and k.max() <= BOUNDS[0][1] + 1e-6, (k.min(), k.max())
+    ticks = np.diff(seq)
+    assert ticks.min() >= 1
+    moved = np.abs(np.diff(k)) / ticks
+    assert moved.max() <= RAMPED_NM_PER_RAD_PER_TICK + 1e-6, moved.max()
+    by_support = float((moved * np.abs(error[1:])).max())
+    by_gait = float(np.percentile((np.abs(np.diff(tau)) / ticks)[moved == 0.0], 99.0))
+    assert by_support <= by_gait, (by_support, by_gait)
+    return by_support, by_gait
+
+
+def report(
+    who: str, o: Orthosis, final: list[float], seconds: float, by_support: float, by_gait: float
+) -> None:
+    status = assist_status(o)
+    print(
+        f"\nassist on the {who} over CAN: {START} -> {[round(k, 1) for k in final]} N m/rad in "
+        f"{seconds:.0f} s ({status['cycle']} cycles, {status['unsteady_cycles']} not steady); "
+        f"torque change by a stiffness change <= {by_support:.3f} N m a tick (walking: {by_gait:.3f})"
+    )
+
+
+def test_walker_support_falls_within_bounds_freeze_and_reset(orthosis: Orthosis) -> None:
+    o = orthosis
+    refused = o.command(CommandKind.ASSIST, {"action": "start", "bounds": BOUNDS})
+    assert not refused.ok and "variable_impedance" in refused.reason
+    walk(o, PatientBehaviour.WALKER)
     outside = o.command(CommandKind.ASSIST, {"action": "start", "bounds": [[50.0, 80.0], [10.0, 80.0]]})
     assert not outside.ok and "bounds" in outside.reason
-    o.ok(CommandKind.ASSIST, {"action": "start", "bounds": BOUNDS})
-    walked = o.collect(60.0)
-    faults = {s.fault for s in walked if s.fault}
-    assert not faults, (faults, o.ok(CommandKind.STATUS).data["fault_reason"])
-    status = assist_status(o)
-    final = status["stiffness_nm_per_rad"]
-    assert isinstance(final, list) and status["changes"]
-    print(f"\nassist on the walker over CAN: {status['cycle']} cycles, stiffness {final}")
-    assert all(k < START - 5.0 for k in final), final
-    k = np.array([s.stiffness_nm_per_rad for s in walked[400:]])
-    assert k.min() >= BOUNDS[0][0] - 1e-6 and k.max() <= START + 1e-6
-    # The recorded stiffness in the last cycle is the adapted one, not the starting schedule.
-    assert abs(float(np.median(k[-400:])) - float(np.mean(final))) < 10.0
+    started = time.monotonic()
+    walked = adapt_until(o, lambda ks: all(k < START - 10.0 for k in ks), timeout_s=60.0)
+    final = stiffness(o)
+    report("walker", o, final, time.monotonic() - started, *check_bounds_and_no_torque_step(walked))
+    k = np.array([s.stiffness_nm_per_rad for s in walked])
+    assert k.max() <= START + 5.0 + 1e-6  # at most one cycle's step above the start on the way down
+    # The recorded stiffness in the last second is the adapted one, not the starting schedule.
+    assert abs(float(np.median(k[-200:])) - float(np.mean(final))) < 10.0
 
     o.ok(CommandKind.ASSIST, {"action": "freeze"})
     held = assist_status(o)["changes"]
-    o.collect(10.0)
+    o.collect(4.0)  # more than a gait cycle
     assert assist_status(o)["changes"] == held and assist_status(o)["frozen"] is True
     o.ok(CommandKind.ASSIST, {"action": "reset"})
-    time.sleep(4.0)
-    assert assist_status(o)["stiffness_nm_per_rad"] == [START, START]
+    assert stiffness(o) == [START, START]
+    recorded = o.collect(1.0)
+    assert all(abs(s.stiffness_nm_per_rad - START) < 1e-6 for s in recorded[-100:])
     o.ok(CommandKind.ASSIST, {"action": "stop"})
     assert assist_status(o) == {"active": False}
+    o.ok(CommandKind.STOP)
+
+
+def test_tiring_walker_support_rises_within_bounds(orthosis: Orthosis) -> None:
+    o = orthosis
+    walk(o, PatientBehaviour.FATIGUING, {"time_constant_s": 30.0})
+    started = time.monotonic()
+    top = BOUNDS[0][1]
+    walked = adapt_until(o, lambda ks: max(ks) >= top - 1e-6 and min(ks) > START + 10.0, timeout_s=70.0)
+    walked += o.collect(4.0)  # more than a gait cycle at the upper bound: it holds there
+    final = stiffness(o)
+    assert max(final) == top and min(final) > START + 10.0, final
+    report("tiring walker", o, final, time.monotonic() - started, *check_bounds_and_no_torque_step(walked))
+    o.ok(CommandKind.ASSIST, {"action": "stop"})
     o.ok(CommandKind.STOP)

@@ -1172,6 +1172,8 @@ export interface components {
             to_nm_per_rad: number;
             /** Rms Error Rad */
             rms_error_rad: number;
+            /** Assisted Error Rad */
+            assisted_error_rad: number;
             /** Mean Effort Nm */
             mean_effort_nm: number;
         };

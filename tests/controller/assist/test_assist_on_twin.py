@@ -1,11 +1,15 @@
-"""Assist-as-needed on the simulated orthosis (lockstep twin), 150 s of treadmill walking each: the
-walker who follows gets less support in both phases, the walker who tires gets it back once the
-tiring shows, every value inside the therapist's bounds, and no torque step when a value changes.
+"""Assist-as-needed on the simulated orthosis (lockstep twin), 150 s of treadmill walking each on
+the reference's timing: the walker who follows gets less support in both phases, the walker who
+tires gets it back once the tiring shows, every value inside the therapist's bounds, and no torque
+step when a value changes. With online gait timing (the walker sets the pace, as on the running
+controller: tests/integration/test_assist_on_controller.py) 45 s show the same both ways.
 
-No torque step: each change is at most 5 N m/rad a cycle and the schedule follower ramps it over
-the phase's 0.2 s transition, so over the 0.3 s after a change the desired torque may move tick to
-tick no faster than it did over the same part of the cycle before (within 25 % and 0.05 N m: the
-gait itself is the same from cycle to cycle, the patient's effort is not quite)."""
+No torque step: the schedule follower ramps every change of stiffness (the assist's, and between
+phases of different support) over the phase's 0.2 s transition, so no tick moves the stiffness by
+more than the bounds' width over 40 ticks, and the share of the desired torque's tick-to-tick change
+that the stiffness change makes, |dk| |reference - knee|, stays within what walking itself moves
+the desired torque in a tick (over the ticks the stiffness held, all but the largest 1 %: with
+online timing the gait estimate's re-anchoring jumps)."""
 
 from __future__ import annotations
 
@@ -13,12 +17,16 @@ import numpy as np
 import pytest
 
 from controller.assist.assist_as_needed import AssistAsNeeded, AssistSettings, PhaseBounds
-from controller.assist.twin import BOUNDS, CYCLE_S, START_NM_PER_RAD, AssistedRun, run_assisted, two_phase
+from controller.assist.twin import BOUNDS, START_NM_PER_RAD, AssistedRun, run_assisted, two_phase
+from controller.contract.enums import GaitTiming
 from controller.errors import CommandRejected
-from controller.plant.fatiguing_walker import FatiguingWalkerPatient
-from controller.plant.patient import WalkerPatient
+from controller.plant.fatigue import FatigueParameters
+from controller.plant.patient import FatiguingParameters, WalkerPatient, fatiguing_walker
 
 SECONDS = 150.0
+#: The most a tick may move the stiffness: the widest difference the bounds allow, ramped over the
+#: phase's 0.2 s transition (40 ticks at 200 Hz). A step would move it all in one tick.
+RAMPED_NM_PER_RAD_PER_TICK = (BOUNDS.max_nm_per_rad - BOUNDS.min_nm_per_rad) / 40.0
 
 
 @pytest.fixture(scope="module")
@@ -28,7 +36,7 @@ def walker() -> AssistedRun:
 
 @pytest.fixture(scope="module")
 def tiring() -> AssistedRun:
-    return run_assisted(FatiguingWalkerPatient(), SECONDS)
+    return run_assisted(fatiguing_walker(), SECONDS)
 
 
 def _inside_bounds(run: AssistedRun) -> None:
@@ -39,17 +47,12 @@ def _inside_bounds(run: AssistedRun) -> None:
 
 
 def _no_torque_step(run: AssistedRun) -> None:
-    rate = 1.0 / float(np.median(np.diff(run.t_s)))
-    step = np.abs(np.diff(run.desired_torque_nm))
-    window = round(0.3 * rate)
-    cycle = round(CYCLE_S * rate)
-    for t_c in sorted({c.t_s for c in run.assist.changes}):
-        i = int(np.searchsorted(run.t_s, t_c))
-        if i - cycle < 0 or i + window >= step.size:
-            continue
-        after = step[i : i + window].max()
-        before = step[i - cycle : i - cycle + window].max()
-        assert after <= 1.25 * before + 0.05, (t_c, after, before)
+    after = run.t_s[1:] > 1.0  # after the mode's start
+    moved = np.abs(np.diff(run.stiffness_nm_per_rad))[after]
+    by_support = moved * np.abs(run.error_rad[1:][after])
+    by_gait = np.percentile(np.abs(np.diff(run.desired_torque_nm))[after][moved == 0.0], 99.0)
+    assert moved.max() <= RAMPED_NM_PER_RAD_PER_TICK + 1e-9, moved.max()
+    assert by_support.max() <= by_gait, (by_support.max(), by_gait)
 
 
 def test_support_falls_while_the_walker_follows(walker: AssistedRun) -> None:
@@ -70,10 +73,30 @@ def test_support_rises_as_the_walker_tires(tiring: AssistedRun) -> None:
     _no_torque_step(tiring)
 
 
+def test_with_online_timing_the_walker_needs_less_and_the_tiring_walker_more() -> None:
+    # The walker leads the estimated reference by some 40 ms: 0.04 rad rms error in swing, which
+    # the update does not count (the orthosis holds the knee back there); the estimate's first
+    # cycles, some seconds apart, do not adapt.
+    walker = run_assisted(WalkerPatient(), 45.0, timing=GaitTiming.ONLINE)
+    assert all(k < START_NM_PER_RAD - 10.0 for k in walker.assist.stiffness()), walker.assist.stiffness()
+    assert walker.assist.unsteady_cycles >= 1
+    tiring = run_assisted(
+        fatiguing_walker(FatiguingParameters(fatigue=FatigueParameters(time_constant_s=30.0))),
+        45.0,
+        timing=GaitTiming.ONLINE,
+    )
+    assert all(k > START_NM_PER_RAD + 20.0 for k in tiring.assist.stiffness()), tiring.assist.stiffness()
+    for run in (walker, tiring):
+        _inside_bounds(run)
+        _no_torque_step(run)
+
+
 def test_every_change_is_kept_with_its_error_and_effort(tiring: AssistedRun) -> None:
     changes = tiring.assist.changes
     assert changes and all(abs(c.to_nm_per_rad - c.from_nm_per_rad) <= 5.0 + 1e-9 for c in changes)
     assert all(c.rms_error_rad > 0.0 and c.mean_effort_nm > 0.0 for c in changes)
+    # What the update used is the part of the tracking error the orthosis made up.
+    assert all(0.0 <= c.assisted_error_rad <= c.rms_error_rad for c in changes)
     status = tiring.assist.status()
     assert status["changes"] == len(changes) and status["stiffness_nm_per_rad"] == tiring.assist.stiffness()
 
