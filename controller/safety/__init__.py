@@ -5,7 +5,8 @@ from controller.safety.drive_protection import ActuatorConstants, DriveProtectio
 from controller.safety.faults import REACTIONS, FaultCode, FaultReaction, FaultRecord
 from controller.safety.limits import PatientLimits, SafetyLimits, spring_deflection_range_rad
 from controller.safety.states import SAFE_STATE_BY_MODE, DriveAction, LimitFlag, SafeState, SafetyState
-from controller.safety.supervisor import SafetyInputs, SafetyOutput, SafetySupervisor
+from controller.safety.supervisor import SafetySupervisor
+from controller.safety.tick_io import SafetyInputs, SafetyOutput
 
 __all__ = [
     "REACTIONS",

@@ -23,26 +23,21 @@ values and its message are built only on the tick a fault latches.
 
 from __future__ import annotations
 
-import math
 import queue
 import threading
 import time
 from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import replace
-from typing import NamedTuple
 
 from controller.errors import CommandRejected
 from controller.modes import ControlMode
+from controller.safety.checks import tick_conditions
 from controller.safety.clamps import clamp_motor_velocity, clamp_torque
+from controller.safety.conditions import Condition
+from controller.safety.encoder_watch import Trackers
 from controller.safety.faults import REACTIONS, FaultCode, FaultReaction, FaultRecord
-from controller.safety.limits import (
-    GEAR_RATIO,
-    MOTOR_COUNTS_PER_REV,
-    MOTOR_SIDE_INERTIA_KG_M2,
-    MOTOR_TORQUE_CONSTANT_NM_PER_A,
-    SafetyLimits,
-)
+from controller.safety.limits import SafetyLimits
 from controller.safety.states import (
     SAFE_STATE_BY_MODE,
     DriveAction,
@@ -50,15 +45,22 @@ from controller.safety.states import (
     SafeState,
     SafetyState,
 )
+from controller.safety.tick_io import SafetyInputs, SafetyOutput
+
+# SafetyInputs and SafetyOutput are the supervisor's own interface: importable from here too.
+__all__ = [
+    "COMPLIANT_STOP_MAX_S",
+    "COMPLIANT_STOP_TORQUE_ESCALATION_S",
+    "SafetyInputs",
+    "SafetyOutput",
+    "SafetySupervisor",
+]
 
 _Q = FaultReaction.QUICK_STOP
 _WATCHDOG_CODES = frozenset({FaultCode.CONSOLE_LOST, FaultCode.BACKEND_LOST})
-_WHEEL_RAD_PER_MOTOR_COUNT = 2.0 * math.pi / (MOTOR_COUNTS_PER_REV * GEAR_RATIO)
-_RAD_PER_S_PER_RPM = 2.0 * math.pi / 60.0
 _RAMP = int(LimitFlag.RAMP)
 _MOTION_INHIBITED = int(LimitFlag.MOTION_INHIBITED)
 _FAULT_LOG_LENGTH = 256
-_INF = math.inf
 _NO_RECORDS: tuple[FaultRecord, ...] = ()
 _NO_CODES: frozenset[FaultCode] = frozenset()
 
@@ -81,89 +83,6 @@ _RUN = DriveAction.RUN
 _HOLD = DriveAction.HOLD
 _DISABLED = DriveAction.DISABLED
 _QUICK_STOP_ACTION = DriveAction.QUICK_STOP
-
-
-class SafetyInputs(NamedTuple):
-    """Everything the supervisor needs from one tick, raw where possible.
-
-    Times since a heartbeat may be +inf (never heard); NaN anywhere is a fault. Counts are the
-    drive's int32 positions; they may wrap. Immutable (a named tuple: cheap to build every tick).
-    """
-
-    mode: ControlMode
-    knee_angle_rad: float
-    knee_velocity_rad_per_s: float
-    deflection_rad: float  # theta_ww - theta_l after backlash compensation
-    measured_torque_nm: float  # tau_l = k_s * deflection, filtered (CEP 2015 eq. 1 and sec. 3.1)
-    motor_position_counts: int
-    output_position_counts: int
-    desired_torque_nm: float
-    motor_velocity_command_rpm: float
-    feedback_fresh: bool  # the TPDO set answering the latest SYNC has arrived
-    time_since_drive_heartbeat_s: float
-    consecutive_overruns: int
-    time_since_console_s: float
-    time_since_backend_s: float
-    session_active: bool
-    enable_requested: bool  # edge-triggered: a rising edge asks for enable, a held level does not
-    drive_verified: bool  # configured at boot and read back
-    calibration_loaded: bool  # spring and backlash calibration loaded or done
-    emcy_codes: tuple[int, ...] = ()  # EMCY error codes received since the previous tick
-    motor_current_a: float = 0.0  # the drive's current actual (0x6078), same TPDO set
-    motor_velocity_rpm: float = 0.0  # the drive's velocity actual (0x606C), same TPDO set
-    # Time from sending the previous SYNC to reading this feedback (inf: no SYNC yet or unknown).
-    feedback_wait_s: float = _INF
-
-
-_FLOAT_FIELDS = tuple(
-    name
-    for name, kind in SafetyInputs.__annotations__.items()
-    if getattr(kind, "__forward_arg__", kind) in ("float", float)
-)
-_TIME_FIELDS = frozenset(
-    {"time_since_drive_heartbeat_s", "time_since_console_s", "time_since_backend_s", "feedback_wait_s"}
-)
-
-
-class SafetyOutput(NamedTuple):
-    state: SafetyState
-    drive_action: DriveAction
-    allowed_torque_nm: float
-    allowed_motor_velocity_rpm: float
-    torque_scale: float  # 0..1, the enable / stop ramp
-    limit_flags: int  # LimitFlag bits, for telemetry
-    new_faults: tuple[FaultRecord, ...] = ()
-    active_fault: FaultRecord | None = None  # the fault that latched the current stop
-
-
-_Condition = tuple[FaultCode, tuple[tuple[str, float], ...], str]
-
-
-class _Trackers:
-    """Per-tick memory of the encoder, bus and spring watchdogs."""
-
-    __slots__ = (
-        "motor_accel_rad_per_s2",
-        "motor_frozen_since_s",
-        "prev_motor_counts",
-        "prev_motor_rpm",
-        "prev_output_counts",
-        "spring_inconsistent",
-        "stale_ticks",
-        "ticks_since_fresh",
-        "wheel_travel_since_output_change_rad",
-    )
-
-    def __init__(self) -> None:
-        self.stale_ticks = 0
-        self.ticks_since_fresh = 1
-        self.prev_motor_counts: int | None = None
-        self.prev_output_counts: int | None = None
-        self.prev_motor_rpm: float | None = None
-        self.motor_frozen_since_s: float | None = None
-        self.wheel_travel_since_output_change_rad = 0.0
-        self.spring_inconsistent = 0  # consecutive loading samples with too little motor torque
-        self.motor_accel_rad_per_s2 = math.nan  # between the last two fresh sets; NaN when unknown
 
 
 class SafetySupervisor:
@@ -206,7 +125,7 @@ class SafetySupervisor:
         self._prereq_reason = "the drive is not configured and verified yet"
         self._last_now_s = 0.0
         self._last_sent_rpm = 0.0
-        self._trackers = _Trackers()
+        self._trackers = Trackers()
         self._log: deque[FaultRecord] = deque(maxlen=_FAULT_LOG_LENGTH)
 
     # ----- commands (any thread) -------------------------------------------------------------
@@ -315,7 +234,7 @@ class SafetySupervisor:
             self._compliant_since_s = None
             self._high_torque_since_s = None
             self._estop_quick = False
-            self._trackers = _Trackers()
+            self._trackers = Trackers()
 
     def emergency_stop(self, reason: str) -> None:
         """Highest priority, safe from any thread, never blocks: the drive quick-stops at the latest
@@ -561,336 +480,16 @@ class SafetySupervisor:
 
     # ----- the checks -------------------------------------------------------------------------------
 
-    def _conditions(self, inputs: SafetyInputs, now: float) -> list[_Condition]:
+    def _conditions(self, inputs: SafetyInputs, now: float) -> list[Condition]:
         """Every fault condition true this tick (recorded only on its onset)."""
-        found: list[_Condition] = []
-        motor_counts = inputs.motor_position_counts
-        output_counts = inputs.output_position_counts
-        counts_ok = type(motor_counts) is int and type(output_counts) is int
-        if not counts_ok:
-            m, o = _as_count(motor_counts), _as_count(output_counts)
-            counts_ok = m is not None and o is not None
-            if counts_ok:
-                motor_counts, output_counts = int(motor_counts), int(output_counts)
-        if not (counts_ok and _all_acceptable(inputs)):
-            bad = _unacceptable_fields(inputs)
-            if _as_count(inputs.motor_position_counts) is None:
-                bad.append("motor_position_counts")
-            if _as_count(inputs.output_position_counts) is None:
-                bad.append("output_position_counts")
-            if bad:
-                found.append((FaultCode.NON_FINITE, (), ", ".join(bad)))
-        verified = inputs.drive_verified
         state = self._state
-        if state is _ACTIVE or state is _RAMPING_UP or state is _STOPPING:
-            moving = True
-        else:
-            action = self._drive_action()
-            moving = action is _RUN or action is _HOLD
-        if moving:
-            if not verified:
-                found.append((FaultCode.DRIVE_NOT_VERIFIED, (), ""))
-            if not inputs.calibration_loaded:
-                found.append((FaultCode.CALIBRATION_LOST, (), ""))
-        limits = self._limits
-        # Armed whenever the drive runs the loop, in a session or in a stop that keeps it running.
-        if inputs.session_active or self._drive_action() is _RUN:
-            if inputs.time_since_console_s > limits.console_timeout_s:
-                found.append(
-                    _cond(
-                        FaultCode.CONSOLE_LOST,
-                        since_s=inputs.time_since_console_s,
-                        timeout_s=limits.console_timeout_s,
-                    )
-                )
-            if inputs.time_since_backend_s > limits.backend_timeout_s:
-                found.append(
-                    _cond(
-                        FaultCode.BACKEND_LOST,
-                        since_s=inputs.time_since_backend_s,
-                        timeout_s=limits.backend_timeout_s,
-                    )
-                )
-        if not verified:
-            # The bus and encoder watchdogs arm once the drive is configured and its PDOs run.
-            self._trackers = _Trackers()
-            return found
-        self._drive_checks(inputs, found)
-        if counts_ok:
-            self._encoder_checks(inputs, motor_counts, output_counts, now, found)
-        if inputs.calibration_loaded:
-            self._sensor_checks(inputs, found)
-            if not moving:
-                self._trackers.spring_inconsistent = 0
-            elif counts_ok and inputs.feedback_fresh:
-                self._spring_check(inputs, found)
-        return found
-
-    def _drive_checks(self, inputs: SafetyInputs, found: list[_Condition]) -> None:
-        limits = self._limits
-        if inputs.time_since_drive_heartbeat_s > limits.drive_heartbeat_timeout_s:
-            found.append(
-                _cond(
-                    FaultCode.DRIVE_HEARTBEAT_LOST,
-                    since_s=inputs.time_since_drive_heartbeat_s,
-                    timeout_s=limits.drive_heartbeat_timeout_s,
-                )
-            )
-        if inputs.emcy_codes:
-            # EMCY code 0x0000 is "error reset or no error" (CiA 301): not a fault.
-            emcy = tuple(int(code) for code in inputs.emcy_codes if int(code) != 0)
-            if emcy:
-                detail = ", ".join(f"0x{code & 0xFFFF:04X}" for code in emcy)
-                values = tuple((f"emcy_{i}", float(code)) for i, code in enumerate(emcy))
-                found.append((FaultCode.DRIVE_EMCY, values, detail))
-        if inputs.consecutive_overruns > limits.max_consecutive_overruns:
-            found.append(
-                _cond(
-                    FaultCode.LOOP_OVERRUN,
-                    consecutive_overruns=inputs.consecutive_overruns,
-                    limit=limits.max_consecutive_overruns,
-                )
-            )
-
-    def _encoder_checks(
-        self, inputs: SafetyInputs, motor: int, output: int, now: float, found: list[_Condition]
-    ) -> None:
-        limits = self._limits
-        tr = self._trackers
-        if not inputs.feedback_fresh:
-            tr.ticks_since_fresh += 1
-            # A set is missing only once the drive has had its answer window since the SYNC: the
-            # catch-up tick after a late one reads at once, before any drive could have answered.
-            # (NaN waits are judged: only a measured short wait excuses a tick.)
-            if not inputs.feedback_wait_s < limits.pdo_answer_window_s:
-                tr.stale_ticks += 1
-            if tr.stale_ticks > limits.max_stale_ticks:
-                found.append(
-                    _cond(
-                        FaultCode.FEEDBACK_STALE,
-                        stale_ticks=tr.stale_ticks,
-                        limit_ticks=limits.max_stale_ticks,
-                    )
-                )
-            return
-        ticks = tr.ticks_since_fresh
-        tr.stale_ticks = 0
-        tr.ticks_since_fresh = 1
-        rpm = inputs.motor_velocity_rpm
-        prev_rpm = tr.prev_motor_rpm
-        tr.prev_motor_rpm = rpm
-        tr.motor_accel_rad_per_s2 = (
-            math.nan
-            if prev_rpm is None
-            else (rpm - prev_rpm) * _RAD_PER_S_PER_RPM / (ticks * limits.loop_period_s)
+        action = self._drive_action()
+        ramping = state is _ACTIVE or state is _RAMPING_UP or state is _STOPPING
+        moving = ramping or action is _RUN or action is _HOLD
+        found = tick_conditions(
+            inputs, self._limits, self._trackers, moving, action is _RUN, self._last_sent_rpm, now
         )
-        prev_motor, prev_output = tr.prev_motor_counts, tr.prev_output_counts
-        tr.prev_motor_counts, tr.prev_output_counts = motor, output
-        if prev_motor is None or prev_output is None:
-            return
-        d_motor = (motor - prev_motor + 0x80000000) % 0x100000000 - 0x80000000  # int32 wrap
-        d_output = (output - prev_output + 0x80000000) % 0x100000000 - 0x80000000
-        if abs(d_motor) > limits.motor_jump_counts * ticks:
-            found.append(
-                _cond(
-                    FaultCode.MOTOR_ENCODER_JUMP,
-                    jump_counts=d_motor,
-                    ticks=ticks,
-                    limit_counts=limits.motor_jump_counts,
-                )
-            )
-        if abs(d_output) > limits.output_jump_counts * ticks:
-            found.append(
-                _cond(
-                    FaultCode.OUTPUT_ENCODER_JUMP,
-                    jump_counts=d_output,
-                    ticks=ticks,
-                    limit_counts=limits.output_jump_counts,
-                )
-            )
-        # Motor frozen: it was told to turn (the command actually sent last tick) but did not.
-        if d_motor == 0 and abs(self._last_sent_rpm) >= limits.frozen_min_command_rpm:
-            if tr.motor_frozen_since_s is None:
-                tr.motor_frozen_since_s = now
-            frozen_s = now - tr.motor_frozen_since_s
-            if frozen_s >= limits.frozen_window_s:
-                found.append(
-                    _cond(
-                        FaultCode.MOTOR_ENCODER_FROZEN,
-                        motor_position_counts=motor,
-                        frozen_s=frozen_s,
-                        command_rpm=self._last_sent_rpm,
-                    )
-                )
-        else:
-            tr.motor_frozen_since_s = None
-        # Output frozen: an intact spring cannot let the worm wheel travel further than its full
-        # deflection span while the output stands still, so more travel proves a frozen encoder.
-        if d_output != 0:
-            tr.wheel_travel_since_output_change_rad = 0.0
-        else:
-            tr.wheel_travel_since_output_change_rad += d_motor * _WHEEL_RAD_PER_MOTOR_COUNT
-            span = limits.deflection_max_rad - limits.deflection_min_rad
-            travel = abs(tr.wheel_travel_since_output_change_rad)
-            if travel > span:
-                found.append(
-                    _cond(
-                        FaultCode.OUTPUT_ENCODER_FROZEN,
-                        output_position_counts=output,
-                        wheel_travel_rad=travel,
-                        span_rad=span,
-                    )
-                )
-
-    def _spring_check(self, inputs: SafetyInputs, found: list[_Condition]) -> None:
-        """A spring that carries the torque the encoders report needs the motor to push it there.
-
-        While the motor turns the worm wheel into the loaded spring (velocity and torque of one sign),
-        the motor's torque through the gear must at least balance the spring: k_t i - J_m dw_m/dt
-        >= tau_l / N (CEP 2015 eq. 6-8; gear friction only adds to the current, so this holds for any
-        worm-gear efficiency). A broken spring leaves only friction and inertia: the motor-side torque
-        stays near zero while the encoders still show the deflection the loop asked for, which no
-        other check can see when the leg is held. Rotor inertia is taken out with the velocity
-        difference between fresh samples; the 50 Hz filter on the torque estimate and the drive's
-        averaging are covered by the fraction (0.5 of the lossless bound) and by needing
-        `spring_check_samples` consecutive loading samples short of it.
-        """
-        limits = self._limits
-        tr = self._trackers
-        accel = tr.motor_accel_rad_per_s2
-        if accel != accel:
-            return  # no velocity difference yet
-        rpm = inputs.motor_velocity_rpm
-        torque = inputs.measured_torque_nm
-        if not (
-            abs(torque) >= limits.spring_check_min_torque_nm
-            and rpm * torque > 0.0
-            and abs(rpm) >= limits.spring_check_min_speed_rpm
-        ):
-            return  # not loading the spring: nothing to compare (unloading may be self-locked)
-        motor_nm = MOTOR_TORQUE_CONSTANT_NM_PER_A * inputs.motor_current_a - MOTOR_SIDE_INERTIA_KG_M2 * accel
-        motor_side_nm = GEAR_RATIO * motor_nm if torque > 0.0 else -GEAR_RATIO * motor_nm
-        required_nm = limits.spring_check_fraction * abs(torque)
-        if motor_side_nm >= required_nm:
-            tr.spring_inconsistent = 0
-            return
-        tr.spring_inconsistent += 1
-        if tr.spring_inconsistent >= limits.spring_check_samples:
-            found.append(
-                _cond(
-                    FaultCode.SPRING_TORQUE_MISMATCH,
-                    measured_torque_nm=torque,
-                    motor_side_torque_nm=motor_side_nm,
-                    current_a=inputs.motor_current_a,
-                    samples=tr.spring_inconsistent,
-                    required_nm=required_nm,
-                )
-            )
-
-    def _sensor_checks(self, inputs: SafetyInputs, found: list[_Condition]) -> None:
-        limits = self._limits
-        torque = inputs.measured_torque_nm
-        if abs(torque) > limits.measured_torque_trip_nm and torque - torque == 0.0:
-            found.append(
-                _cond(
-                    FaultCode.TORQUE_LIMIT, measured_torque_nm=torque, trip_nm=limits.measured_torque_trip_nm
-                )
-            )
-        knee = inputs.knee_angle_rad
-        if knee - knee == 0.0:  # finite
-            if not (
-                limits.device_knee_min_rad - limits.device_range_margin_rad
-                <= knee
-                <= limits.device_knee_max_rad + limits.device_range_margin_rad
-            ):
-                found.append(
-                    _cond(
-                        FaultCode.KNEE_OUT_OF_DEVICE_RANGE,
-                        knee_angle_rad=knee,
-                        min_rad=limits.device_knee_min_rad,
-                        max_rad=limits.device_knee_max_rad,
-                    )
-                )
-            elif not (
-                limits.knee_min_rad - limits.patient_range_margin_rad
-                <= knee
-                <= limits.knee_max_rad + limits.patient_range_margin_rad
-            ):
-                found.append(
-                    _cond(
-                        FaultCode.KNEE_OUT_OF_PATIENT_RANGE,
-                        knee_angle_rad=knee,
-                        min_rad=limits.knee_min_rad,
-                        max_rad=limits.knee_max_rad,
-                        margin_rad=limits.patient_range_margin_rad,
-                    )
-                )
-        velocity = inputs.knee_velocity_rad_per_s
-        if abs(velocity) > limits.knee_speed_limit_rad_per_s and velocity - velocity == 0.0:
-            found.append(
-                _cond(
-                    FaultCode.KNEE_VELOCITY_LIMIT,
-                    knee_velocity_rad_per_s=velocity,
-                    limit_rad_per_s=limits.knee_speed_limit_rad_per_s,
-                )
-            )
-        deflection = inputs.deflection_rad
-        if (
-            not limits.deflection_min_rad <= deflection <= limits.deflection_max_rad
-            and deflection - deflection == 0.0
-        ):
-            found.append(
-                _cond(
-                    FaultCode.DEFLECTION_IMPLAUSIBLE,
-                    deflection_rad=deflection,
-                    min_rad=limits.deflection_min_rad,
-                    max_rad=limits.deflection_max_rad,
-                )
-            )
-
-
-def _cond(code: FaultCode, detail: str = "", **values: float) -> _Condition:
-    return code, tuple((name, float(value)) for name, value in values.items()), detail
-
-
-def _all_acceptable(inputs: SafetyInputs) -> bool:
-    """Fast path: one sum is finite only if every term is (a false alarm on overflow is re-checked)."""
-    total = (
-        inputs.knee_angle_rad
-        + inputs.knee_velocity_rad_per_s
-        + inputs.deflection_rad
-        + inputs.measured_torque_nm
-        + inputs.desired_torque_nm
-        + inputs.motor_velocity_command_rpm
-        + inputs.motor_current_a
-        + inputs.motor_velocity_rpm
-    )
-    if total - total != 0.0:
-        return False
-    # "Time since" may be +inf (never heard); NaN and -inf are refused.
-    a = inputs.time_since_drive_heartbeat_s
-    b = inputs.time_since_console_s
-    c = inputs.time_since_backend_s
-    d = inputs.feedback_wait_s
-    return a == a and b == b and c == c and d == d and -_INF not in (a, b, c, d)
-
-
-def _unacceptable_fields(inputs: SafetyInputs) -> list[str]:
-    return [
-        name
-        for name in _FLOAT_FIELDS
-        if not _acceptable(float(getattr(inputs, name)), allow_inf=name in _TIME_FIELDS)
-    ]
-
-
-def _acceptable(value: float, *, allow_inf: bool) -> bool:
-    if math.isnan(value):
-        return False
-    return (allow_inf and value > 0.0) or math.isfinite(value)
-
-
-def _as_count(value: int) -> int | None:
-    """The count as an int, or None if it is not a finite number."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return int(value)
+        if not inputs.drive_verified:
+            # The bus and encoder watchdogs arm once the drive is configured and its PDOs run.
+            self._trackers = Trackers()
+        return found
