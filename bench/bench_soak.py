@@ -34,6 +34,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from controller.control.drive_units import RPM_PER_RAD_PER_S
 from controller.device.sim_control import SimControlClient
 from controller.device.sim_node import SimFault
 from controller.link.client import LinkClient
@@ -41,7 +42,7 @@ from controller.link.endpoints import LinkEndpoints
 from controller.link.messages import CommandKind, TelemetrySample
 from controller.link.subscriber import TelemetrySubscriber
 from controller.processes import free_ports, genu_argv, start_sim, stop_in_reverse
-from controller.safety.limits import knee_speed_to_motor_rpm
+from controller.safety.limits import knee_speed_to_motor_rad_per_s
 
 Figure = dict[str, Any]
 
@@ -121,7 +122,7 @@ class _Session:
         self._heartbeat.start()
         self.seqs: set[int] = set()
         self.unsafe_samples = 0
-        self.limit_rpm = knee_speed_to_motor_rpm(KNEE_SPEED_LIMIT_RAD_PER_S)
+        self.limit_rpm = knee_speed_to_motor_rad_per_s(KNEE_SPEED_LIMIT_RAD_PER_S) * RPM_PER_RAD_PER_S
 
     def _console(self) -> None:
         client = LinkClient(self.endpoints)

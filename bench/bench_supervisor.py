@@ -35,7 +35,7 @@ _NOMINAL: dict[str, Any] = {
     "deflection_rad": 0.05,
     "measured_torque_nm": 5.0,
     "desired_torque_nm": 5.0,
-    "motor_velocity_command_rpm": 0.0,
+    "motor_velocity_command_rad_per_s": 0.0,
     "feedback_fresh": True,
     "time_since_drive_heartbeat_s": 0.01,
     "consecutive_overruns": 0,
@@ -47,7 +47,7 @@ _NOMINAL: dict[str, Any] = {
     "calibration_loaded": True,
     "emcy_codes": (),
     "motor_current_a": 2.0,
-    "motor_velocity_rpm": 500.0,
+    "motor_velocity_rad_per_s": 50.0,
     "feedback_wait_s": 0.004,
 }
 
@@ -79,13 +79,13 @@ def run(seconds: float, **_: Any) -> list[Figure]:
         for inputs in prepared:
             t[0] += 0.005
             supervisor.check(inputs)
-            supervisor.clamp_motor_velocity_command(500.0)
+            supervisor.clamp_motor_velocity_command(50.0)
         batches.append((time.thread_time() - start) / BATCH)
         for inputs in [_inputs(next(counter)) for _ in range(200)]:
             t[0] += 0.005
             a = time.perf_counter_ns()
             supervisor.check(inputs)
-            supervisor.clamp_motor_velocity_command(500.0)
+            supervisor.clamp_motor_velocity_command(50.0)
             singles.append(time.perf_counter_ns() - a)
         start = time.thread_time()
         for n in range(BATCH):

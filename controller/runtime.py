@@ -209,27 +209,28 @@ class ControllerRuntime:
         prev = start.previous
         self._tick_feedback = feedback
         self._tick_consecutive_overruns = prev.consecutive_overruns if prev else 0
-        calibration_rpm = self.calibration.before_tick(self.chain)  # None unless a procedure sets it
-        if calibration_rpm is None:
-            calibration_rpm = self.characterization.before_tick(self.chain)
-        if calibration_rpm is None:
-            calibration_rpm = self.assessment.before_tick(self.chain)
+        procedure_velocity = self.calibration.before_tick(self.chain)  # rad/s; None unless a procedure
+        if procedure_velocity is None:
+            procedure_velocity = self.characterization.before_tick(self.chain)
+        if procedure_velocity is None:
+            procedure_velocity = self.assessment.before_tick(self.chain)
         out = self.chain.tick(self._units.measurement(feedback), start.t_s)
         safety = self._safety
         assert safety is not None  # set by the limiter hook inside chain.tick
         # A latched fault's stop is the chain's (a compliant stop's zero-torque loop), never a
         # procedure's own velocity, from the tick it latches.
-        if calibration_rpm is None or safety.active_fault is not None:
-            requested = out.motor_velocity_command_rpm
+        if procedure_velocity is None or safety.active_fault is not None:
+            requested = out.motor_velocity_command_rad_per_s
         else:
-            requested = calibration_rpm
-        rpm = self.supervisor.clamp_motor_velocity_command(requested)
+            requested = procedure_velocity
+        velocity = self.supervisor.clamp_motor_velocity_command(requested)
         action = safety.drive_action
         if action is not DriveAction.RUN:
-            rpm = 0.0
+            velocity = 0.0
         self._follow_safety(safety)
-        if rpm != out.motor_velocity_command_rpm:
-            self.chain.applied_command(rpm)
+        if velocity != out.motor_velocity_command_rad_per_s:
+            self.chain.applied_command(velocity)
+        rpm = self._units.setpoint_rpm(velocity)  # the drive's units, here only
         self.drive.step(_TARGET_STATE[action])
         self.drive.write_command(_make_command(self.drive.controlword, round(rpm)))
         io_start_s = self._clock()
@@ -242,14 +243,14 @@ class ControllerRuntime:
             adapted = assist.observe(out)
             if adapted is not None:  # the follower ramps to it from the next tick
                 self.chain.load_schedule(adapted)
-        self._calibration_tick(out, feedback, rpm, safety)
-        self._characterization_tick(out, feedback, rpm, safety)
+        self._calibration_tick(out, feedback, velocity, safety)
+        self._characterization_tick(out, feedback, velocity, safety)
         if self.assessment.active:
             fault = safety.active_fault
             self.assessment.after_tick(
                 out,
                 feedback,
-                rpm,
+                velocity,
                 None if fault is None else f"fault {fault.code.value}: {fault.message}",
                 self.supervisor.state in MOVING_STATES,
             )
@@ -280,7 +281,7 @@ class ControllerRuntime:
             motor_position_counts=feedback.motor_position_counts,
             output_position_counts=feedback.output_position_counts,
             desired_torque_nm=tau_d,
-            motor_velocity_command_rpm=0.0,  # clamped after the torque controller, see tick()
+            motor_velocity_command_rad_per_s=0.0,  # clamped after the torque controller, see tick()
             feedback_fresh=feedback.fresh,
             time_since_drive_heartbeat_s=drive.time_since_drive_heartbeat_s(),
             consecutive_overruns=self._tick_consecutive_overruns,
@@ -294,7 +295,7 @@ class ControllerRuntime:
             calibration_loaded=self.calibration_loaded or self.calibration.active,
             emcy_codes=new_emcy,
             motor_current_a=sensed.current_a,
-            motor_velocity_rpm=float(feedback.motor_velocity_rpm),  # the drive's rpm, as sent
+            motor_velocity_rad_per_s=sensed.motor_velocity_rad_per_s,
             feedback_wait_s=self._tick_feedback_wait_s,
         )
         safety = supervisor.check(inputs)
@@ -302,7 +303,7 @@ class ControllerRuntime:
         return safety.allowed_torque_nm
 
     def _calibration_tick(
-        self, out: TickOutput, feedback: DriveFeedback, rpm: float, safety: SafetyOutput
+        self, out: TickOutput, feedback: DriveFeedback, velocity: float, safety: SafetyOutput
     ) -> None:
         if not self.calibration.active:
             return
@@ -310,7 +311,7 @@ class ControllerRuntime:
         done = self.calibration.after_tick(
             out,
             feedback,
-            rpm,
+            velocity,
             None if fault is None else f"fault {fault.code.value}: {fault.message}",
             self.supervisor.state in MOVING_STATES,
         )
@@ -321,7 +322,7 @@ class ControllerRuntime:
             log.info("calibration loaded: %s", self.calibration.status()["message"])
 
     def _characterization_tick(
-        self, out: TickOutput, feedback: DriveFeedback, rpm: float, safety: SafetyOutput
+        self, out: TickOutput, feedback: DriveFeedback, velocity: float, safety: SafetyOutput
     ) -> None:
         if not self.characterization.active:
             return
@@ -329,7 +330,7 @@ class ControllerRuntime:
         if self.characterization.after_tick(
             out,
             feedback,
-            rpm,
+            velocity,
             None if fault is None else f"fault {fault.code.value}: {fault.message}",
             self.supervisor.state in MOVING_STATES,
         ):

@@ -92,10 +92,15 @@ class ControllerAssessment:
         dut = self._dut
         if dut is None:
             return None
-        return self._route.velocity_rpm(dut, chain)
+        return self._route.velocity_rad_per_s(dut, chain)
 
     def after_tick(
-        self, out: TickOutput, feedback: DriveFeedback, sent_rpm: float, fault: str | None, moving: bool
+        self,
+        out: TickOutput,
+        feedback: DriveFeedback,
+        sent_rad_per_s: float,
+        fault: str | None,
+        moving: bool,
     ) -> bool:
         dut = self._dut
         if dut is None:
@@ -105,7 +110,7 @@ class ControllerAssessment:
             self.abort(fault)
         elif stopped:
             self.abort("the session stopped during the assessment")
-        dut.publish(sample_of(out, feedback, sent_rpm, None))
+        dut.publish(sample_of(out, feedback, sent_rad_per_s, None))
         thread = self._thread
         if thread is None or thread.is_alive() or moving:
             return False

@@ -15,11 +15,9 @@ from enum import StrEnum
 import numpy as np
 import numpy.typing as npt
 
-from controller.control.published import GEAR_RATIO, RPM_PER_RAD_PER_S
+from controller.control.published import GEAR_RATIO
 from controller.errors import CalibrationError
 from controller.identify.dut import DeviceUnderTest, DutSample, MotorVelocity
-
-RPM_PER_KNEE_RAD_PER_S = GEAR_RATIO * RPM_PER_RAD_PER_S
 
 
 class MoveEnd(StrEnum):
@@ -77,7 +75,7 @@ def move(
     end_angle = dut.read().knee_angle_rad
 
     def tick() -> None:
-        dut.apply(MotorVelocity(v * RPM_PER_KNEE_RAD_PER_S))
+        dut.apply(MotorVelocity(v * GEAR_RATIO))  # the motor turns N times the knee
         dut.step()
         samples.append(dut.read())
         commanded.append(v)

@@ -64,6 +64,10 @@ class OrthosisDescription:
     knee_speed_limit_rad_per_s: float = 5.7
     springs: tuple[SpringDescription, ...] = CEP2015_SPRINGS
 
+    @property
+    def motor_max_speed_rad_per_s(self) -> float:
+        return self.motor_max_speed_rpm * 2.0 * math.pi / 60.0
+
     def __post_init__(self) -> None:
         for name in ("motor_counts_per_rev", "knee_counts_per_rev"):
             value = getattr(self, name)

@@ -22,16 +22,18 @@ Per-tick data flow (CEP 2015 sec. 4, Fig. 9-11):
       │  mode changes blend tau_d from its previous value over `mode_transition_s` (no torque step)
       │  optional `desired_torque_limiter` hook: the safety supervisor clamps tau_d here
       ▼
-    tau_d ─► torque controller (H-infinity K(z), PI or Kong DOB; torque.py) ─► omega_m^d [rpm]
+    tau_d ─► torque controller (H-infinity K(z), PI or Kong DOB; torque.py) ─► omega_m^d [rad/s]
       ▼
     TickOutput (every channel of link.messages.TelemetrySample the chain knows)
 
 The chain does no safety limiting of its own beyond the torque controller's motor-speed saturation:
 the supervisor (controller/safety) reads `TickOutput.desired_torque_nm` and
-`motor_velocity_command_rpm`, clamps them, and reports an overridden set-point back with
-`applied_command()` so the torque controller continues bumplessly from what was really sent.
-While disabled the chain keeps sensing and estimating and outputs 0 rpm; enabling aligns the torque
-controller with that 0 rpm and blends tau_d in from zero, so it starts without a jump.
+`motor_velocity_command_rad_per_s`, clamps them, and reports an overridden set-point back with
+`applied_command()` so the torque controller continues bumplessly from what was really sent. The
+chain sees SI only, in and out: the drive layer turns the set-point into the drive's units
+(controller/control/drive_units.py).
+While disabled the chain keeps sensing and estimating and outputs 0; enabling aligns the torque
+controller with that 0 and blends tau_d in from zero, so it starts without a jump.
 """
 
 from __future__ import annotations
@@ -95,7 +97,7 @@ class TickOutput:
     unlimited_desired_torque_nm: float  # before the limiter hook
     measured_torque_nm: float
     deflection_rad: float
-    motor_velocity_command_rpm: float
+    motor_velocity_command_rad_per_s: float  # omega_m^d, motor shaft
     motor_velocity_rad_per_s: float  # motor shaft, as the drive measured it
     current_a: float
     signal_finished: bool  # torque-tracking test generator has run out
@@ -120,7 +122,7 @@ class ControlChain:
         "_follower",
         "_gait_restart_pending",
         "_hold_angle",
-        "_last_command_rpm",
+        "_last_command_rad_per_s",
         "_last_desired_nm",
         "_last_measured_nm",
         "_last_sensed",
@@ -183,7 +185,7 @@ class ControlChain:
         self._mode_transition_s = mode_transition_s
         self._limiter = desired_torque_limiter
         self._enabled = False
-        self._last_command_rpm = 0.0
+        self._last_command_rad_per_s = 0.0
         self._last_desired_nm = 0.0
         self._last_measured_nm = 0.0
         self._last_t: float | None = None
@@ -224,7 +226,7 @@ class ControlChain:
             self._enabled = True
             self._start_blend(0.0)
             self._controller.reset_bumpless(0.0, 0.0, self._last_measured_nm)
-            self._last_command_rpm = 0.0
+            self._last_command_rad_per_s = 0.0
 
     def disable(self) -> None:
         self._enabled = False
@@ -301,17 +303,20 @@ class ControlChain:
             raise ConfigurationError(
                 f"torque controller period {controller.dt_s} s differs from {self.dt_s} s"
             )
-        controller.reset_bumpless(self._last_command_rpm, self._last_desired_nm, self._last_measured_nm)
+        controller.reset_bumpless(self._last_command_rad_per_s, self._last_desired_nm, self._last_measured_nm)
         self._controller = controller
         self._controller_kind = controller.kind
 
-    def applied_command(self, rpm: float) -> None:
+    def applied_command(self, rad_per_s: float) -> None:
         """The set-point actually sent (after the supervisor's clamps); keeps the controller aligned."""
-        if not math.isfinite(rpm):
-            raise CommandRejected(f"rpm={rpm}: must be finite", field="motor_velocity_command_rpm")
-        if rpm != self._last_command_rpm:
-            self._controller.reset_bumpless(rpm, self._last_desired_nm, self._last_measured_nm)
-            self._last_command_rpm = rpm
+        if not math.isfinite(rad_per_s):
+            raise CommandRejected(
+                f"motor_velocity_command_rad_per_s={rad_per_s}: must be finite",
+                field="motor_velocity_command_rad_per_s",
+            )
+        if rad_per_s != self._last_command_rad_per_s:
+            self._controller.reset_bumpless(rad_per_s, self._last_desired_nm, self._last_measured_nm)
+            self._last_command_rad_per_s = rad_per_s
 
     def _start_blend(self, from_nm: float) -> None:
         self._blend_from_nm = from_nm
@@ -421,9 +426,9 @@ class ControlChain:
             period = self.dt_s
             command = self._controller.update(tau_d, measured, dt if dt < period else period)
         else:
-            # The controller is not stepped; enable() aligns it with the 0 rpm being sent.
+            # The controller is not stepped; enable() aligns it with the 0 being sent.
             command = 0.0
-        self._last_command_rpm = command
+        self._last_command_rad_per_s = command
         self._last_desired_nm = tau_d
         self._last_measured_nm = measured
 

@@ -2,12 +2,12 @@
 
 The loop, at the control rate f_s = 1/T:
 
-    tau_d ─►(+)─e─► K(z) ─u[rpm]─► z^-d ─► P_zoh(z) ─tau─► F(z) ─tau_meas─┐
-             ▲(-)                                                          │
-             └─────────────────────────────────────────────────────────────┘
+    tau_d ─►(+)─e─► K(z) ─u[rad/s]─► z^-d ─► P_zoh(z) ─tau─► F(z) ─tau_meas─┐
+             ▲(-)                                                            │
+             └───────────────────────────────────────────────────────────────┘
 
 P is the fixed-load actuator (CEP 2015 eq. 14, or a first-order inner velocity loop of the drive
-followed by the spring integrator), driven in rpm and discretised with a zero-order hold; z^-d is
+followed by the spring integrator), driven in rad/s and discretised with a zero-order hold; z^-d is
 the transport delay in samples (one sample: the set-point computed in tick k is applied at the next
 SYNC); F is the 2nd-order 50 Hz Butterworth on the torque estimate (CEP 2015 sec. 4.1).
 
@@ -27,7 +27,7 @@ import numpy.typing as npt
 from scipy import signal
 
 from controller.control.filters import Biquad
-from controller.control.published import RPM_PER_RAD_PER_S, TORQUE_FILTER_CUTOFF_HZ, ActuatorModel
+from controller.control.published import TORQUE_FILTER_CUTOFF_HZ, ActuatorModel
 from controller.control.statespace import DiscreteStateSpace
 from controller.control.torque import TorqueController
 from controller.errors import ControlDesignError
@@ -52,7 +52,7 @@ class DesignCheck:
 
 @dataclass(frozen=True, slots=True)
 class LoopPlant:
-    """Continuous fixed-load plant from motor velocity set-point [rpm] to spring torque [N m].
+    """Continuous fixed-load plant from motor velocity set-point [rad/s] to spring torque [N m].
 
     With `inner_loop_bandwidth_hz` None, the drive's velocity loop is the PI of CEP 2015 eq. 9 inside
     eq. 14. With a bandwidth, the drive loop is taken as first order, omega_m = omega_d / (s/w_v + 1),
@@ -67,18 +67,15 @@ class LoopPlant:
     velocity_average_s: float = 0.0
 
     def transfer_function(self) -> tuple[FloatArray, FloatArray]:
-        rad_per_s_per_rpm = 1.0 / RPM_PER_RAD_PER_S
         if self.inner_loop_bandwidth_hz is None and self.velocity_average_s > 0.0:
-            num, den = _averaged_velocity_plant(self)
-            return num * rad_per_s_per_rpm, den
+            return _averaged_velocity_plant(self)
         if self.inner_loop_bandwidth_hz is None:
-            num, den = self.model.fixed_load_plant()
-            return num * rad_per_s_per_rpm, den
+            return self.model.fixed_load_plant()
         fv = self.inner_loop_bandwidth_hz
         if not (math.isfinite(fv) and fv > 0.0):
             raise ControlDesignError(f"inner_loop_bandwidth_hz={fv}: must be finite and > 0")
         wv = 2.0 * math.pi * fv
-        k = self.model.stiffness_nm_per_rad / self.model.gear_ratio * rad_per_s_per_rpm
+        k = self.model.stiffness_nm_per_rad / self.model.gear_ratio
         return np.array([k * wv]), np.array([1.0, wv, 0.0])
 
 
@@ -155,7 +152,7 @@ def check_loop(
     """Stability and margins of the sampled torque loop.
 
     `controller` maps the torque error (or minus the measured torque) in N m to the velocity
-    set-point in rpm at the controller's sample time. `reference_path` maps tau_d to the set-point
+    set-point in rad/s at the controller's sample time. `reference_path` maps tau_d to the set-point
     when it differs from `controller` (feedforward structures); it only affects the bandwidth.
     """
     dt = controller.dt_s

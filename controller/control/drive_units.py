@@ -1,10 +1,12 @@
-"""The drive's units turned into SI: the one place where counts, rpm and mA become rad, rad/s and A.
+"""The drive's units and SI: the one place where counts, rpm and mA become rad, rad/s and A, and the
+control chain's motor velocity set-point in rad/s becomes the drive's rpm.
 
 The EPOS master (either drive profile) and the lockstep path hand the control chain a
 `DriveMeasurement` built here from the raw TPDO set (`DriveFeedback`), with the encoder resolutions
 taken from the one description of the orthosis (controller/contract/orthosis.py). Both profiles report
 0x606C in rpm at the motor shaft and the master gives the current in mA whatever the drive counts
-it in (drive_profile.py), so one conversion serves both.
+it in (drive_profile.py), so one conversion serves both. Both take the set-point (0x206B, 0x60FF) in
+whole rpm at the motor shaft: the runtime and the lockstep rig send `setpoint_rpm` rounded.
 
 The angles are the encoders' own: zero where each encoder was at power-up. Where the spring is
 unloaded (the calibration's offsets) is the sensing's business (controller/control/sensing.py).
@@ -24,6 +26,7 @@ if TYPE_CHECKING:  # the raw set only types the conversion: no import of device/
 
 _TWO_PI = 2.0 * math.pi
 RAD_PER_S_PER_RPM = _TWO_PI / 60.0
+RPM_PER_RAD_PER_S = 60.0 / _TWO_PI
 
 
 @dataclass(frozen=True, slots=True)
@@ -43,7 +46,7 @@ _make_measurement = builder(DriveMeasurement)
 
 
 class DriveUnits:
-    """Counts, rpm and mA of one orthosis's drive to SI (and the set-point's rpm from rad/s)."""
+    """Counts, rpm and mA of one orthosis's drive to SI, and the set-point from rad/s to rpm."""
 
     __slots__ = ("_knee_scale", "_motor_scale", "orthosis")
 
@@ -57,6 +60,11 @@ class DriveUnits:
 
     def knee_angle_rad(self, counts: int) -> float:
         return _TWO_PI * counts / self._knee_scale
+
+    def setpoint_rpm(self, velocity_rad_per_s: float) -> float:
+        """A motor velocity set-point in the drive's rpm, before its rounding to a whole rpm (what
+        telemetry records as motor_velocity_command_rpm); the drive is sent `round()` of it."""
+        return velocity_rad_per_s * RPM_PER_RAD_PER_S
 
     def measurement(self, feedback: DriveFeedback) -> DriveMeasurement:
         """The SI view of one raw set (every tick: plain arithmetic, the record built by `builder`)."""

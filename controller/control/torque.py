@@ -1,28 +1,31 @@
-"""Velocity-sourced torque controllers: tau_d, tau_measured -> motor velocity set-point [rpm].
+"""Velocity-sourced torque controllers: tau_d, tau_measured -> motor velocity set-point [rad/s].
 
 The SEA is driven through the EPOS velocity loop (CEP 2015 sec. 4.2, after Robinson 2000): the torque
 controller outputs omega_m^d and the spring turns the resulting worm-wheel motion into torque.
 
-Units of the set-point. K(s) of CEP 2015 / ICAR is designed for the eq. 14 plant, whose input is
-omega_m^d in rad/s; the EPOS takes rpm. Two conventions are offered (`VelocityCommandScaling`):
+Every controller outputs omega_m^d in rad/s at the motor shaft; the drive layer turns it into the
+drive's own units (controller/control/drive_units.py). K(s) of CEP 2015 / ICAR is designed for the
+eq. 14 plant, whose input is omega_m^d in rad/s, and published as run on an EPOS that takes rpm. How
+its output number becomes rad/s is `VelocityCommandScaling`, applied once at the controller's output
+(`_ErrorDrivenController`), so K keeps its published form:
 
-* PHYSICAL: rpm = (60 / 2 pi) x K output. This is the loop the H-infinity design assumes. On the
-  ideal eq. 14 plant with one sample of transport delay it is unstable at 200 Hz and stable at 1 kHz
-  (see design_check.py); with the 50 Hz measurement filter it is marginal even at 1 kHz.
-* NUMERIC_RPM (default): the number K outputs is sent as rpm, i.e. the loop gain is 2 pi / 60 below
+* PHYSICAL: the K output is rad/s. This is the loop the H-infinity design assumes. On the ideal
+  eq. 14 plant with one sample of transport delay it is unstable at 200 Hz and stable at 1 kHz (see
+  design_check.py); with the 50 Hz measurement filter it is marginal even at 1 kHz.
+* NUMERIC_RPM (default): the number K outputs was sent as rpm, i.e. the loop gain is 2 pi / 60 below
   the design. The paper ran K at 200 Hz with the 50 Hz filter and measured 6.8-9.6 Hz torque
   bandwidths; only this convention gives a stable 200 Hz loop and bandwidths of that order
   (design_check with a 10-20 Hz first-order drive loop: about 5.4-7.6 Hz for the published K), so it
   is taken as the convention the published controller was run with.
 
-The PI and disturbance-observer controllers are designed here directly in rpm, so they need no
+The PI and disturbance-observer controllers are designed here directly in rad/s, so they need no
 convention.
 
 Every controller is a linear filter run by `DiscreteStateSpace`; `feedback_model()` exposes the path
 from (-measured torque) to the set-point and `reference_model()` the path from the desired torque,
 so design_check.py can verify the sampled loop before the controller is enabled. The output is
-saturated at the motor's maximum speed (CEP 2015 sec. 3: 8200 rpm); the safety supervisor applies the
-patient's tighter limits.
+saturated at the motor's maximum speed (CEP 2015 sec. 3: 8200 rpm, 858.7 rad/s); the safety supervisor
+applies the patient's tighter limits.
 """
 
 from __future__ import annotations
@@ -37,27 +40,28 @@ import numpy.typing as npt
 from scipy import linalg
 
 from controller.contract.orthosis import ORTHOSIS
+from controller.control.drive_units import RAD_PER_S_PER_RPM
 from controller.control.hinf_store import StoredHinfController, load_design
-from controller.control.published import PUBLISHED_K, RPM_PER_RAD_PER_S
+from controller.control.published import PUBLISHED_K
 from controller.control.statespace import DiscreteStateSpace
 from controller.errors import CommandRejected, ConfigurationError, ControlDesignError, DeviceError
 from controller.modes import TorqueControllerKind
 
 #: Maxon RE 40 maximum speed (CEP 2015 sec. 3).
-MOTOR_MAX_SPEED_RPM = ORTHOSIS.motor_max_speed_rpm
+MOTOR_MAX_SPEED_RAD_PER_S = ORTHOSIS.motor_max_speed_rad_per_s
 
 FloatArray = npt.NDArray[np.float64]
 
 
 class VelocityCommandScaling(StrEnum):
-    """How a K(s) designed for rad/s becomes an EPOS set-point in rpm (see the module docstring)."""
+    """What the number a published K(s) outputs means, in rad/s (see the module docstring)."""
 
     PHYSICAL = "physical"
     NUMERIC_RPM = "numeric_rpm"
 
     @property
-    def rpm_per_unit(self) -> float:
-        return RPM_PER_RAD_PER_S if self is VelocityCommandScaling.PHYSICAL else 1.0
+    def rad_per_s_per_unit(self) -> float:
+        return 1.0 if self is VelocityCommandScaling.PHYSICAL else RAD_PER_S_PER_RPM
 
 
 class HinfSource(StrEnum):
@@ -75,21 +79,24 @@ class TorqueController(Protocol):
     def dt_s(self) -> float: ...
 
     def update(self, desired_torque_nm: float, measured_torque_nm: float, dt: float) -> float:
-        """Motor velocity set-point in rpm for this tick."""
+        """Motor velocity set-point in rad/s for this tick."""
         ...
 
     def reset_bumpless(
-        self, current_output_rpm: float, desired_torque_nm: float = 0.0, measured_torque_nm: float = 0.0
+        self,
+        current_output_rad_per_s: float,
+        desired_torque_nm: float = 0.0,
+        measured_torque_nm: float = 0.0,
     ) -> None:
-        """Initialise the state so the next output continues from `current_output_rpm`."""
+        """Initialise the state so the next output continues from `current_output_rad_per_s`."""
         ...
 
     def feedback_model(self) -> DiscreteStateSpace:
-        """(-measured torque) [N m] -> set-point [rpm], for the design check (fresh copy)."""
+        """(-measured torque) [N m] -> set-point [rad/s], for the design check (fresh copy)."""
         ...
 
     def reference_model(self) -> DiscreteStateSpace:
-        """desired torque [N m] -> set-point [rpm] with the measurement at zero (fresh copy)."""
+        """desired torque [N m] -> set-point [rad/s] with the measurement at zero (fresh copy)."""
         ...
 
 
@@ -109,22 +116,27 @@ def _check_inputs(desired_torque_nm: float, measured_torque_nm: float, dt: float
 _isfinite = math.isfinite
 
 
-def _clamp(rpm: float) -> float:
-    return max(-MOTOR_MAX_SPEED_RPM, min(MOTOR_MAX_SPEED_RPM, rpm))
+def _clamp(rad_per_s: float) -> float:
+    return max(-MOTOR_MAX_SPEED_RAD_PER_S, min(MOTOR_MAX_SPEED_RAD_PER_S, rad_per_s))
 
 
 class _ErrorDrivenController:
-    """u = K(z) (r - y) with an optional prefilter on r: the shape shared by all three controllers."""
+    """u = g K(z) (r - y) with an optional prefilter on r: the shape shared by all three controllers.
+
+    `rad_per_s_per_unit` (g): what one unit of K's output is in rad/s; 1 for a K designed in rad/s.
+    """
 
     def __init__(
         self,
         kind: TorqueControllerKind,
         feedback: DiscreteStateSpace,
         prefilter: DiscreteStateSpace | None = None,
+        rad_per_s_per_unit: float = 1.0,
     ) -> None:
         self._kind = kind
         self._k = feedback
         self._pre = prefilter
+        self._g = rad_per_s_per_unit
         self._max_dt_s = 10.0 * feedback.dt_s  # update()'s input check, every tick
         self._k_matrices = (feedback.A, feedback.B, feedback.C, feedback.D)
         self._pre_matrices = (
@@ -147,18 +159,21 @@ class _ErrorDrivenController:
             _check_inputs(desired_torque_nm, measured_torque_nm, dt, self._k.dt_s)
         pre = self._pre
         reference_nm = desired_torque_nm if pre is None else pre.step(desired_torque_nm)
-        u = self._k.step(reference_nm - measured_torque_nm)
-        if u > MOTOR_MAX_SPEED_RPM:
-            return MOTOR_MAX_SPEED_RPM
-        if u < -MOTOR_MAX_SPEED_RPM:
-            return -MOTOR_MAX_SPEED_RPM
+        u = self._k.step(reference_nm - measured_torque_nm) * self._g  # x 1.0 is exact
+        if u > MOTOR_MAX_SPEED_RAD_PER_S:
+            return MOTOR_MAX_SPEED_RAD_PER_S
+        if u < -MOTOR_MAX_SPEED_RAD_PER_S:
+            return -MOTOR_MAX_SPEED_RAD_PER_S
         return u
 
     def reset_bumpless(
-        self, current_output_rpm: float, desired_torque_nm: float = 0.0, measured_torque_nm: float = 0.0
+        self,
+        current_output_rad_per_s: float,
+        desired_torque_nm: float = 0.0,
+        measured_torque_nm: float = 0.0,
     ) -> None:
         for name, v in (
-            ("current_output_rpm", current_output_rpm),
+            ("current_output_rad_per_s", current_output_rad_per_s),
             ("desired_torque_nm", desired_torque_nm),
             ("measured_torque_nm", measured_torque_nm),
         ):
@@ -167,11 +182,14 @@ class _ErrorDrivenController:
         if self._pre is not None:
             # Prefilter at steady state for the present desired torque (unit DC gain).
             self._pre.initialise_bumpless(desired_torque_nm, desired_torque_nm * self._pre.dc_gain())
-        self._k.initialise_bumpless(desired_torque_nm - measured_torque_nm, _clamp(current_output_rpm))
+        self._k.initialise_bumpless(
+            desired_torque_nm - measured_torque_nm, _clamp(current_output_rad_per_s) / self._g
+        )
 
     def feedback_model(self) -> DiscreteStateSpace:
         a, b, c, d = self._k_matrices
-        return DiscreteStateSpace(a, b, c, d, self._k.dt_s)
+        g = self._g
+        return DiscreteStateSpace(a, b, c * g, d * g, self._k.dt_s)
 
     def reference_model(self) -> DiscreteStateSpace:
         k = self.feedback_model()
@@ -200,29 +218,27 @@ class HinfTorqueController(_ErrorDrivenController):
     ) -> None:
         self.source = source
         self.scaling = scaling
-        g = scaling.rpm_per_unit
+        # K as published or synthesised; its output's unit is the scaling's, turned into rad/s once.
         if source is HinfSource.PUBLISHED:
-            k = DiscreteStateSpace.from_continuous_tf(np.array(PUBLISHED_K.num) * g, PUBLISHED_K.den, dt_s)
+            k = DiscreteStateSpace.from_continuous_tf(np.array(PUBLISHED_K.num), PUBLISHED_K.den, dt_s)
         else:
             s = stored if stored is not None else load_design(spring_number)
-            k = DiscreteStateSpace.from_continuous_ss(
-                s.A, s.B, np.array(s.C) * g, s.D * g, dt_s, method="tustin"
-            )
-        super().__init__(TorqueControllerKind.HINF, k)
+            k = DiscreteStateSpace.from_continuous_ss(s.A, s.B, np.array(s.C), s.D, dt_s, method="tustin")
+        super().__init__(TorqueControllerKind.HINF, k, rad_per_s_per_unit=scaling.rad_per_s_per_unit)
 
 
 @dataclass(frozen=True, slots=True)
 class PiGains:
-    """u [rpm] = kp e + ki integral(e), e in N m."""
+    """u [rad/s] = kp e + ki integral(e), e in N m."""
 
-    kp_rpm_per_nm: float
-    ki_rpm_per_nm_s: float
+    kp_rad_per_s_per_nm: float
+    ki_rad_per_s_per_nm_s: float
 
     def __post_init__(self) -> None:
-        for name in ("kp_rpm_per_nm", "ki_rpm_per_nm_s"):
+        for name in ("kp_rad_per_s_per_nm", "ki_rad_per_s_per_nm_s"):
             v = getattr(self, name)
-            if not (math.isfinite(v) and 0.0 <= v <= 1.0e5):
-                raise ConfigurationError(f"{name}={v}: must be finite, within [0, 1e5]")
+            if not (math.isfinite(v) and 0.0 <= v <= 1.0e4):
+                raise ConfigurationError(f"{name}={v}: must be finite, within [0, 1e4]")
 
     @classmethod
     def for_crossover(
@@ -231,9 +247,8 @@ class PiGains:
         """Loop shaping on tau = k_s omega_m / (N s): |L| = 1 at `crossover_hz`, integral corner a
         quarter of a decade below it, so the PI adds little phase lag at crossover."""
         wc = 2.0 * math.pi * crossover_hz
-        kp_rad = wc * gear_ratio / stiffness_nm_per_rad  # rad/s per N m
-        kp = kp_rad * RPM_PER_RAD_PER_S
-        return cls(kp_rpm_per_nm=kp, ki_rpm_per_nm_s=kp * wc / 4.0)
+        kp = wc * gear_ratio / stiffness_nm_per_rad  # rad/s per N m
+        return cls(kp_rad_per_s_per_nm=kp, ki_rad_per_s_per_nm_s=kp * wc / 4.0)
 
 
 class PiTorqueController(_ErrorDrivenController):
@@ -242,7 +257,7 @@ class PiTorqueController(_ErrorDrivenController):
     def __init__(self, dt_s: float, gains: PiGains) -> None:
         self.gains = gains
         k = DiscreteStateSpace.from_continuous_tf(
-            [gains.kp_rpm_per_nm, gains.ki_rpm_per_nm_s], [1.0, 0.0], dt_s, method="tustin"
+            [gains.kp_rad_per_s_per_nm, gains.ki_rad_per_s_per_nm_s], [1.0, 0.0], dt_s, method="tustin"
         )
         super().__init__(TorqueControllerKind.PI, k)
 
@@ -251,14 +266,15 @@ class PiTorqueController(_ErrorDrivenController):
 class DobDesign:
     """Kong 2009 structure adapted to a velocity-sourced SEA.
 
-    Nominal plant, set-point [rpm] -> torque [N m] with the knee held still (the drive's velocity
-    loop taken as first order): P_n(s) = b / (s (tau_v s + 1)), b = k_s (2 pi / 60) / N.
+    Nominal plant, set-point [rad/s] -> torque [N m] with the knee held still (the drive's velocity
+    loop taken as first order): P_n(s) = b / (s (tau_v s + 1)), b = k_s / N.
     """
 
     stiffness_nm_per_rad: float
     velocity_loop_bandwidth_hz: float = 15.0
     q_cutoff_hz: float = 20.0  # Kong 2009 sec. V: Q = 20 Hz low-pass
-    lq_r: float = 1.0e-3  # LQ input weight, (N m)^2 per rpm^2; state weight diag(1, 0)
+    #: LQ input weight, (N m)^2 per (rad/s)^2 (1e-3 per rpm^2); state weight diag(1, 0)
+    lq_r: float = 1.0e-3 / RAD_PER_S_PER_RPM**2
     derivative_filter_hz: float = 100.0
     gear_ratio: float = ORTHOSIS.gear_ratio
 
@@ -267,7 +283,7 @@ class DobDesign:
             "stiffness_nm_per_rad": (1.0, 1.0e4),
             "velocity_loop_bandwidth_hz": (0.5, 1000.0),
             "q_cutoff_hz": (0.5, 500.0),
-            "lq_r": (1.0e-12, 1.0e3),
+            "lq_r": (1.0e-10, 1.0e5),
             "derivative_filter_hz": (1.0, 5000.0),
             "gear_ratio": (1.0, 1000.0),
         }
@@ -287,7 +303,7 @@ class DobDesign:
         return cls(stiffness_nm_per_rad=stiffness_nm_per_rad, q_cutoff_hz=min(20.0, loop_rate_hz / 25.0))
 
     def plant_gain(self) -> float:
-        return self.stiffness_nm_per_rad / RPM_PER_RAD_PER_S / self.gear_ratio
+        return self.stiffness_nm_per_rad / self.gear_ratio
 
     def lq_pd_gains(self) -> tuple[float, float]:
         """LQ-optimal PD (Kong 2009 eq. 14-16) on x = [tau, dtau/dt] of P_n: u = -kp tau - kd dtau/dt."""
@@ -366,7 +382,7 @@ class DobTorqueController(_ErrorDrivenController):
 
     Adaptation to the velocity-sourced SEA of CEP 2015 (Kong's motor is torque-sourced and its loop
     closes on motor angle): the nominal model is the velocity-commanded actuator with the knee held
-    still, P_n = b / (s (tau_v s + 1)) from rpm to torque, so the PD acts on the torque error and its
+    still, P_n = b / (s (tau_v s + 1)) from rad/s to torque, so the PD acts on the torque error and its
     output is a velocity set-point; knee motion and friction are the disturbance the DOB estimates
     and cancels below the Q cut-off. The three blocks are linear, so they are run as one equivalent
     error-driven filter with a prefilter (see `DobDesign.filters`); this also removes the algebraic
@@ -403,8 +419,11 @@ def make_torque_controller(
 
 
 def switch_bumpless(
-    new: TorqueController, current_output_rpm: float, desired_torque_nm: float, measured_torque_nm: float
+    new: TorqueController,
+    current_output_rad_per_s: float,
+    desired_torque_nm: float,
+    measured_torque_nm: float,
 ) -> TorqueController:
     """Hand over to `new` so that its first set-point continues from the old controller's."""
-    new.reset_bumpless(current_output_rpm, desired_torque_nm, measured_torque_nm)
+    new.reset_bumpless(current_output_rad_per_s, desired_torque_nm, measured_torque_nm)
     return new

@@ -73,23 +73,31 @@ def estimate_backlash(
 
 @dataclass(frozen=True, slots=True)
 class BacklashSpec:
-    speed_rpm: float = 5.0  # motor shaft; 0.0035 rad/s at the worm wheel, ~3 s across the play
+    speed_rad_per_s: float = (
+        0.5  # motor shaft (about 5 rpm); 0.0033 rad/s at the worm wheel, ~3 s across the play
+    )
     max_travel_rad: float = 0.05  # worm wheel; give up beyond this (no contact found)
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.speed_rpm) and 1.0 <= self.speed_rpm <= 100.0):
-            raise ConfigurationError(f"speed_rpm={self.speed_rpm}: must lie in [1, 100] rpm")
+        if not (math.isfinite(self.speed_rad_per_s) and 0.1 <= self.speed_rad_per_s <= 10.0):
+            raise ConfigurationError(f"speed_rad_per_s={self.speed_rad_per_s}: must lie in [0.1, 10] rad/s")
         if not (math.isfinite(self.max_travel_rad) and 0.0 < self.max_travel_rad <= 0.2):
             raise ConfigurationError(f"max_travel_rad={self.max_travel_rad}: must lie in (0, 0.2] rad")
 
 
 def _creep_until_output_moves(
-    dut: DeviceUnderTest, rpm: float, max_travel_rad: float, direction: int, reference: int, counts: int
+    dut: DeviceUnderTest,
+    velocity_rad_per_s: float,
+    max_travel_rad: float,
+    direction: int,
+    reference: int,
+    counts: int,
 ) -> int:
-    """Turn at `rpm` until the output reads `counts` counts beyond `reference` in `direction`."""
+    """Turn at `velocity_rad_per_s` until the output reads `counts` counts beyond `reference` in
+    `direction`."""
     start = dut.read()
     limit = worm_wheel_rad_to_motor_counts(max_travel_rad)
-    dut.apply(MotorVelocity(rpm))
+    dut.apply(MotorVelocity(velocity_rad_per_s))
     while True:
         dut.step()
         s = dut.read()
@@ -112,14 +120,14 @@ def centre_backlash(
     dut.set_fixture(FreeKnee())
     progress(0.1, "backlash: turning the motor forward until the output moves")
     start_counts = dut.read().output_position_counts
-    forward = _creep_until_output_moves(dut, spec.speed_rpm, spec.max_travel_rad, +1, start_counts, 1)
+    forward = _creep_until_output_moves(dut, spec.speed_rad_per_s, spec.max_travel_rad, +1, start_counts, 1)
     progress(0.45, "backlash: turning the motor back until the output moves")
     backward = _creep_until_output_moves(
-        dut, -spec.speed_rpm, 2.0 * spec.max_travel_rad, -1, start_counts, _BACK_COUNTS
+        dut, -spec.speed_rad_per_s, 2.0 * spec.max_travel_rad, -1, start_counts, _BACK_COUNTS
     )
     half_width, centre = estimate_backlash(forward, backward)
     progress(0.8, f"backlash: {half_width:.4f} rad; centring the motor")
-    at_centre = move_motor_to(dut, centre, max_rpm=4.0 * spec.speed_rpm, tolerance_counts=2.0)
+    at_centre = move_motor_to(dut, centre, max_rad_per_s=4.0 * spec.speed_rad_per_s, tolerance_counts=2.0)
     dut.apply(MotorVelocity(0.0))
     progress(1.0, f"backlash: ± {half_width:.4f} rad, motor centred at {round(centre)} counts")
     return BacklashEstimate(

@@ -22,13 +22,13 @@ _TORQUE_MODES = (ControlMode.TORQUE_TRACKING, ControlMode.FIXED_IMPEDANCE)
 def route_command(chain: ControlChain, command: DutCommand, previous: DutCommand) -> tuple[RigDrive, float]:
     """Set the chain's mode for `command` (only when it changed) and say what drives the motor.
 
-    Returns (RigDrive.CHAIN, 0) when the chain's torque controller drives, (RigDrive.VELOCITY, rpm)
+    Returns (RigDrive.CHAIN, 0) when the chain's torque controller drives, (RigDrive.VELOCITY, rad/s)
     for a direct set-point and (RigDrive.OFF, 0) for the power stage off.
     """
     if isinstance(command, Idle):
         return RigDrive.OFF, 0.0
     if isinstance(command, MotorVelocity):
-        return RigDrive.VELOCITY, command.velocity_rpm
+        return RigDrive.VELOCITY, command.velocity_rad_per_s
     if command != previous or chain.mode not in _TORQUE_MODES:
         if isinstance(command, DesiredTorque):
             chain.set_mode(ControlMode.TORQUE_TRACKING, signal=StepTorque(command.torque_nm))
@@ -48,18 +48,18 @@ _make_sample = builder(DutSample)
 
 
 def sample_of(
-    out: TickOutput, feedback: DriveFeedback, sent_rpm: float, reference_torque_nm: float | None
+    out: TickOutput, feedback: DriveFeedback, sent_rad_per_s: float, reference_torque_nm: float | None
 ) -> DutSample:
     """A procedure's view of one chain tick."""
     return _make_sample(
         t_s=out.t_s,
         motor_position_counts=feedback.motor_position_counts,
         output_position_counts=feedback.output_position_counts,
-        motor_velocity_rpm=float(feedback.motor_velocity_rpm),
+        motor_velocity_rad_per_s=out.motor_velocity_rad_per_s,
         knee_angle_rad=out.knee_angle_rad,
         knee_velocity_rad_per_s=out.knee_velocity_rad_per_s,
         desired_torque_nm=out.desired_torque_nm,
         measured_torque_nm=out.measured_torque_nm,
-        motor_velocity_command_rpm=float(sent_rpm),
+        motor_velocity_command_rad_per_s=float(sent_rad_per_s),
         reference_torque_nm=reference_torque_nm,
     )

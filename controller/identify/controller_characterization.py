@@ -247,14 +247,19 @@ class ControllerCharacterization:
     # -- the loop thread ------------------------------------------------------------------------------
 
     def before_tick(self, chain: ControlChain) -> float | None:
-        """The velocity set-point that replaces the chain's this tick, or None if the chain drives."""
+        """The velocity set-point [rad/s] that replaces the chain's this tick, or None if the chain drives."""
         dut = self._dut
         if dut is None:
             return None
-        return self._route.velocity_rpm(dut, chain)
+        return self._route.velocity_rad_per_s(dut, chain)
 
     def after_tick(
-        self, out: TickOutput, feedback: DriveFeedback, sent_rpm: float, fault: str | None, moving: bool
+        self,
+        out: TickOutput,
+        feedback: DriveFeedback,
+        sent_rad_per_s: float,
+        fault: str | None,
+        moving: bool,
     ) -> bool:
         """Report the tick; True once, when the test has ended and the drive stopped."""
         dut = self._dut
@@ -266,7 +271,7 @@ class ControllerCharacterization:
         elif stopped:
             self.abort("the session stopped during the test")
         reference = self._reference() if self._reference is not None else None
-        dut.publish(sample_of(out, feedback, sent_rpm, reference))
+        dut.publish(sample_of(out, feedback, sent_rad_per_s, reference))
         thread = self._thread
         if thread is None or thread.is_alive() or moving:
             return False

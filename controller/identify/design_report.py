@@ -3,7 +3,7 @@ synthesised K(s) against the published one (ICAR eq. 14), and the discrete margi
 (controller.control.hinf and controller.control.design_check), as text and as matplotlib PNGs.
 
 The plotted discrete open loop is built again with python-control from the same parts the design
-check uses (K(z) of the running controller, one sample of delay, the ZOH plant in rpm, the 50 Hz
+check uses (K(z) of the running controller, one sample of delay, the ZOH plant in rad/s, the 50 Hz
 Butterworth on the measured torque); its margins are checked against the design check's in tests.
 """
 
@@ -19,6 +19,7 @@ import numpy as np
 import numpy.typing as npt
 
 from controller.control.design_check import DesignCheck, LoopPlant, check_loop
+from controller.control.drive_units import RAD_PER_S_PER_RPM
 from controller.control.filters import Biquad
 from controller.control.hinf import (
     compare_with_published,
@@ -171,7 +172,7 @@ def design_report(spring_number: int, loop_rate_hz: float = PUBLISHED_LOOP_RATE_
     return DesignReport(
         synthesised_averaged_velocity=averaged,
         velocity_step_rpm=step,
-        quantisation_ripple_rms_nm=torque_ripple_rms_nm(model, step, VELOCITY_SAMPLE_S),
+        quantisation_ripple_rms_nm=torque_ripple_rms_nm(model, step * RAD_PER_S_PER_RPM, VELOCITY_SAMPLE_S),
         spring_number=spring_number,
         gamma=design.gamma,
         published_gamma=PUBLISHED_GAMMA,

@@ -28,12 +28,12 @@ def _finite(name: str, value: float) -> None:
 
 @dataclass(frozen=True, slots=True)
 class MotorVelocity:
-    """Drive the motor directly at a velocity set-point (torque loop bypassed), motor shaft rpm."""
+    """Drive the motor directly at a velocity set-point (torque loop bypassed), motor shaft rad/s."""
 
-    velocity_rpm: float
+    velocity_rad_per_s: float
 
     def __post_init__(self) -> None:
-        _finite("velocity_rpm", self.velocity_rpm)
+        _finite("velocity_rad_per_s", self.velocity_rad_per_s)
 
 
 @dataclass(frozen=True, slots=True)
@@ -87,12 +87,12 @@ class DutSample:
     t_s: float
     motor_position_counts: int
     output_position_counts: int
-    motor_velocity_rpm: float
+    motor_velocity_rad_per_s: float  # as the drive measured it (0x606C)
     knee_angle_rad: float
     knee_velocity_rad_per_s: float
     desired_torque_nm: float  # what the torque loop was asked this tick (0 for motor velocity)
     measured_torque_nm: float  # the controller's spring-based estimate (filtered)
-    motor_velocity_command_rpm: float
+    motor_velocity_command_rad_per_s: float  # the set-point sent this tick
     # Torque from an independent reference: an external torque sensor when one is fitted (CEP 2015
     # used an ATI Gamma SI-65-5), the simulator's ground truth otherwise; None when neither exists.
     reference_torque_nm: float | None

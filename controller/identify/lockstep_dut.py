@@ -116,12 +116,12 @@ class LockstepDut:
             t_s=first.timestamp_s,
             motor_position_counts=self.io.read_feedback().motor_position_counts,
             output_position_counts=self.io.read_feedback().output_position_counts,
-            motor_velocity_rpm=float(self.io.read_feedback().motor_velocity_rpm),
+            motor_velocity_rad_per_s=first.motor_velocity_rad_per_s,
             knee_angle_rad=first.knee_angle_rad,
             knee_velocity_rad_per_s=first.knee_velocity_rad_per_s,
             desired_torque_nm=0.0,
             measured_torque_nm=first.torque_nm,
-            motor_velocity_command_rpm=0.0,
+            motor_velocity_command_rad_per_s=0.0,
             reference_torque_nm=self.orthosis.true_spring_torque_nm,
         )
 
@@ -149,12 +149,12 @@ class LockstepDut:
             raise ConfigurationError(f"fixture {fixture!r}: unknown")
 
     def apply(self, command: DutCommand) -> None:
-        drive, rpm = route_command(self.chain, command, self._command)
+        drive, velocity = route_command(self.chain, command, self._command)
         self._command = command
         if drive is RigDrive.OFF:
             self.rig.power_off()
         elif drive is RigDrive.VELOCITY:
-            self.rig.drive_velocity(rpm)
+            self.rig.drive_velocity(velocity)
         else:
             self.rig.drive_with_chain()
 
@@ -164,7 +164,7 @@ class LockstepDut:
         # TPDOs: before the step, which latches the feedback and then advances the physics.
         reference_nm = self.orthosis.true_spring_torque_nm
         out = rig.step()
-        self._sample = sample_of(out, self.io.read_feedback(), rig.sent_rpm, reference_nm)
+        self._sample = sample_of(out, self.io.read_feedback(), rig.sent_rad_per_s, reference_nm)
 
     def read(self) -> DutSample:
         return self._sample

@@ -13,15 +13,16 @@ from controller.identify.dut import DeviceUnderTest, DutSample, MotorVelocity
 SERVO_TIME_CONSTANT_S = 0.05
 
 
-def servo_rpm(target_counts: float, position_counts: int, max_rpm: float) -> float:
-    """Velocity set-point that closes the motor position on `target_counts` with a first-order response."""
-    error_rev = (target_counts - position_counts) / MOTOR_ENCODER_COUNTS_PER_REV
-    rpm = 60.0 * error_rev / SERVO_TIME_CONSTANT_S
-    return max(-max_rpm, min(max_rpm, rpm))
+def servo_velocity(target_counts: float, position_counts: int, max_rad_per_s: float) -> float:
+    """Velocity set-point [rad/s] that closes the motor position on `target_counts` with a first-order
+    response."""
+    error_rad = 2.0 * math.pi * (target_counts - position_counts) / MOTOR_ENCODER_COUNTS_PER_REV
+    velocity = error_rad / SERVO_TIME_CONSTANT_S
+    return max(-max_rad_per_s, min(max_rad_per_s, velocity))
 
 
 def hold_motor_at(
-    dut: DeviceUnderTest, target_counts: float, duration_s: float, max_rpm: float
+    dut: DeviceUnderTest, target_counts: float, duration_s: float, max_rad_per_s: float
 ) -> list[DutSample]:
     """Servo the motor on `target_counts` for `duration_s`; every sample of the period."""
     if not (math.isfinite(duration_s) and duration_s > 0.0):
@@ -29,7 +30,9 @@ def hold_motor_at(
     ticks = max(1, round(duration_s * dut.loop_rate_hz))
     out: list[DutSample] = []
     for _ in range(ticks):
-        dut.apply(MotorVelocity(servo_rpm(target_counts, dut.read().motor_position_counts, max_rpm)))
+        dut.apply(
+            MotorVelocity(servo_velocity(target_counts, dut.read().motor_position_counts, max_rad_per_s))
+        )
         dut.step()
         out.append(dut.read())
     return out
@@ -38,7 +41,7 @@ def hold_motor_at(
 def move_motor_to(
     dut: DeviceUnderTest,
     target_counts: float,
-    max_rpm: float,
+    max_rad_per_s: float,
     *,
     tolerance_counts: float = 20.0,
     timeout_s: float = 5.0,
@@ -49,7 +52,7 @@ def move_motor_to(
         sample = dut.read()
         if abs(sample.motor_position_counts - target_counts) <= tolerance_counts:
             return sample
-        dut.apply(MotorVelocity(servo_rpm(target_counts, sample.motor_position_counts, max_rpm)))
+        dut.apply(MotorVelocity(servo_velocity(target_counts, sample.motor_position_counts, max_rad_per_s)))
         dut.step()
     raise CalibrationError(
         f"motor did not reach {target_counts:.0f} counts within {timeout_s} s "

@@ -26,24 +26,24 @@ class ProcedureDrive:
     def reset(self) -> None:
         self._previous: DutCommand = MotorVelocity(0.0)
         self._drive = RigDrive.VELOCITY
-        self._override_rpm = 0.0
+        self._override_rad_per_s = 0.0
         self._was_moving = False
 
-    def velocity_rpm(self, dut: ControllerDut, chain: ControlChain) -> float | None:
-        """The velocity set-point that replaces the chain's this tick, or None if the chain drives."""
+    def velocity_rad_per_s(self, dut: ControllerDut, chain: ControlChain) -> float | None:
+        """The velocity set-point [rad/s] that replaces the chain's this tick, or None if the chain drives."""
         if dut.aborted is not None:
             return 0.0
         command = dut.command
         if command != self._previous:
             try:
-                self._drive, self._override_rpm = route_command(chain, command, self._previous)
+                self._drive, self._override_rad_per_s = route_command(chain, command, self._previous)
             except GenuError as exc:
                 dut.abort(f"command refused: {exc}")
-                self._drive, self._override_rpm = RigDrive.VELOCITY, 0.0
+                self._drive, self._override_rad_per_s = RigDrive.VELOCITY, 0.0
             self._previous = command
         if self._drive is RigDrive.CHAIN:
             return None
-        return self._override_rpm if self._drive is RigDrive.VELOCITY else 0.0
+        return self._override_rad_per_s if self._drive is RigDrive.VELOCITY else 0.0
 
     def session_stopped(self, moving: bool) -> bool:
         """True on the tick the drive stops moving after it moved (a stop during the procedure)."""

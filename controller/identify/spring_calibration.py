@@ -135,7 +135,7 @@ class SpringCalibrationSpec:
     max_deflection_rad: float = 0.08  # ~8 N m on spring 3
     average_fraction: float = 0.5  # the last half of each dwell is averaged
     blend_deflection_rad: float = BACKLASH_BLEND_DEFLECTION_RAD
-    max_rpm: float = 200.0
+    max_rad_per_s: float = 20.0  # motor shaft, about 190 rpm
 
     def __post_init__(self) -> None:
         checks = (
@@ -143,7 +143,7 @@ class SpringCalibrationSpec:
             ("dwell_s", self.dwell_s, 0.05, 60.0),
             ("max_deflection_rad", self.max_deflection_rad, 0.02, 0.15),
             ("average_fraction", self.average_fraction, 0.05, 1.0),
-            ("max_rpm", self.max_rpm, 1.0, 2000.0),
+            ("max_rad_per_s", self.max_rad_per_s, 0.1, 200.0),
         )
         for name, value, low, high in checks:
             if not (math.isfinite(value) and low <= value <= high):
@@ -201,7 +201,9 @@ def calibrate_spring(
     targets = spec.targets_rad()
     points: list[SpringPoint] = []
     for i, (target, loading) in enumerate(targets):
-        samples = hold_motor_at(dut, m0 + worm_wheel_rad_to_motor_counts(target), spec.dwell_s, spec.max_rpm)
+        samples = hold_motor_at(
+            dut, m0 + worm_wheel_rad_to_motor_counts(target), spec.dwell_s, spec.max_rad_per_s
+        )
         tail = samples[-max(1, round(len(samples) * spec.average_fraction)) :]
         refs = [s.reference_torque_nm for s in tail if s.reference_torque_nm is not None]
         if len(refs) != len(tail):
@@ -209,7 +211,7 @@ def calibrate_spring(
         deflection = float(np.mean([_deflection_rad(s, m0, o0) for s in tail]))
         points.append(SpringPoint(deflection, float(np.mean(refs)), loading))
         progress((i + 1) / len(targets) * 0.95, f"spring: step {i + 1}/{len(targets)}, {deflection:+.4f} rad")
-    hold_motor_at(dut, m0, 0.2, spec.max_rpm)
+    hold_motor_at(dut, m0, 0.2, spec.max_rad_per_s)
     dut.apply(MotorVelocity(0.0))
     fit = fit_spring(points, spec.blend_deflection_rad)
     centre_counts = round(m0 + worm_wheel_rad_to_motor_counts(fit.centre_offset_rad))

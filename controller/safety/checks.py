@@ -19,7 +19,7 @@ def tick_conditions(
     trackers: Trackers,
     moving: bool,
     drive_runs: bool,
-    last_sent_rpm: float,
+    last_sent_rad_per_s: float,
     now: float,
 ) -> list[Condition]:
     """Every fault condition true this tick (recorded only on its onset)."""
@@ -68,7 +68,7 @@ def tick_conditions(
         return found  # the bus and encoder watchdogs arm once the drive is verified
     drive_checks(inputs, limits, found)
     if counts_ok:
-        encoder_checks(inputs, limits, trackers, motor_counts, output_counts, now, last_sent_rpm, found)
+        encoder_checks(inputs, limits, trackers, motor_counts, output_counts, now, last_sent_rad_per_s, found)
     if inputs.calibration_loaded:
         sensor_checks(inputs, limits, found)
         if not moving:

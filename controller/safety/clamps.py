@@ -42,16 +42,16 @@ def clamp_torque(desired_torque_nm: float, knee_angle_rad: float, limits: Safety
     return torque, flags
 
 
-def clamp_motor_velocity(command_rpm: float, limits: SafetyLimits) -> tuple[float, int]:
-    """Motor velocity command limited to ±motor_velocity_limit_rpm; non-finite gives zero."""
-    if not math.isfinite(command_rpm):
+def clamp_motor_velocity(command_rad_per_s: float, limits: SafetyLimits) -> tuple[float, int]:
+    """Motor velocity command limited to ±motor_velocity_limit_rad_per_s; non-finite gives zero."""
+    if not math.isfinite(command_rad_per_s):
         return 0.0, _NON_FINITE
-    limit = limits.motor_velocity_limit_rpm
-    if command_rpm > limit:
+    limit = limits.motor_velocity_limit_rad_per_s
+    if command_rad_per_s > limit:
         return limit, _MOTOR_VELOCITY
-    if command_rpm < -limit:
+    if command_rad_per_s < -limit:
         return -limit, _MOTOR_VELOCITY
-    return command_rpm, 0
+    return command_rad_per_s, 0
 
 
 def _taper(room_rad: float, taper_rad: float) -> float:

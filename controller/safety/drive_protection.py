@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from controller.control.drive_units import RAD_PER_S_PER_RPM
 from controller.errors import ConfigurationError
 from controller.safety.limits import (
     GEAR_RATIO,
@@ -101,8 +102,9 @@ def drive_protection_parameters(
             f"current limit {current_limit_ma} mA exceeds the drive's peak "
             f"{constants.drive_peak_current_ma} mA"
         )
+    # 0x607F is in the drive's rpm: the supervisor's limit in rad/s, converted as for the set-point.
     max_velocity_rpm = min(
-        math.ceil(DRIVE_LIMIT_MARGIN * limits.motor_velocity_limit_rpm),
+        math.ceil(DRIVE_LIMIT_MARGIN * limits.motor_velocity_limit_rad_per_s / RAD_PER_S_PER_RPM),
         math.floor(constants.motor_max_speed_rpm),
     )
     # If the motor lags its demand by more than the spring can deflect, the gear is blocked.

@@ -20,7 +20,6 @@ from controller.safety.limits import (
 from controller.safety.tick_io import SafetyInputs
 
 _WHEEL_RAD_PER_MOTOR_COUNT = 2.0 * math.pi / (MOTOR_COUNTS_PER_REV * GEAR_RATIO)
-_RAD_PER_S_PER_RPM = 2.0 * math.pi / 60.0
 
 
 class Trackers:
@@ -30,7 +29,7 @@ class Trackers:
         "motor_accel_rad_per_s2",
         "motor_frozen_since_s",
         "prev_motor_counts",
-        "prev_motor_rpm",
+        "prev_motor_rad_per_s",
         "prev_output_counts",
         "spring_inconsistent",
         "stale_ticks",
@@ -43,7 +42,7 @@ class Trackers:
         self.ticks_since_fresh = 1
         self.prev_motor_counts: int | None = None
         self.prev_output_counts: int | None = None
-        self.prev_motor_rpm: float | None = None
+        self.prev_motor_rad_per_s: float | None = None
         self.motor_frozen_since_s: float | None = None
         self.wheel_travel_since_output_change_rad = 0.0
         self.spring_inconsistent = 0  # consecutive loading samples with too little motor torque
@@ -57,7 +56,7 @@ def encoder_checks(
     motor: int,
     output: int,
     now: float,
-    last_sent_rpm: float,
+    last_sent_rad_per_s: float,
     found: list[Condition],
 ) -> None:
     if not inputs.feedback_fresh:
@@ -79,13 +78,11 @@ def encoder_checks(
     ticks = tr.ticks_since_fresh
     tr.stale_ticks = 0
     tr.ticks_since_fresh = 1
-    rpm = inputs.motor_velocity_rpm
-    prev_rpm = tr.prev_motor_rpm
-    tr.prev_motor_rpm = rpm
+    velocity = inputs.motor_velocity_rad_per_s
+    prev_velocity = tr.prev_motor_rad_per_s
+    tr.prev_motor_rad_per_s = velocity
     tr.motor_accel_rad_per_s2 = (
-        math.nan
-        if prev_rpm is None
-        else (rpm - prev_rpm) * _RAD_PER_S_PER_RPM / (ticks * limits.loop_period_s)
+        math.nan if prev_velocity is None else (velocity - prev_velocity) / (ticks * limits.loop_period_s)
     )
     prev_motor, prev_output = tr.prev_motor_counts, tr.prev_output_counts
     tr.prev_motor_counts, tr.prev_output_counts = motor, output
@@ -112,7 +109,7 @@ def encoder_checks(
             )
         )
     # Motor frozen: it was told to turn (the command actually sent last tick) but did not.
-    if d_motor == 0 and abs(last_sent_rpm) >= limits.frozen_min_command_rpm:
+    if d_motor == 0 and abs(last_sent_rad_per_s) >= limits.frozen_min_command_rad_per_s:
         if tr.motor_frozen_since_s is None:
             tr.motor_frozen_since_s = now
         frozen_s = now - tr.motor_frozen_since_s
@@ -122,7 +119,7 @@ def encoder_checks(
                     FaultCode.MOTOR_ENCODER_FROZEN,
                     motor_position_counts=motor,
                     frozen_s=frozen_s,
-                    command_rpm=last_sent_rpm,
+                    command_rad_per_s=last_sent_rad_per_s,
                 )
             )
     else:
@@ -162,12 +159,12 @@ def spring_check(inputs: SafetyInputs, limits: SafetyLimits, tr: Trackers, found
     accel = tr.motor_accel_rad_per_s2
     if accel != accel:
         return  # no velocity difference yet
-    rpm = inputs.motor_velocity_rpm
+    velocity = inputs.motor_velocity_rad_per_s
     torque = inputs.measured_torque_nm
     if not (
         abs(torque) >= limits.spring_check_min_torque_nm
-        and rpm * torque > 0.0
-        and abs(rpm) >= limits.spring_check_min_speed_rpm
+        and velocity * torque > 0.0
+        and abs(velocity) >= limits.spring_check_min_speed_rad_per_s
     ):
         return  # not loading the spring: nothing to compare (unloading may be self-locked)
     motor_nm = MOTOR_TORQUE_CONSTANT_NM_PER_A * inputs.motor_current_a - MOTOR_SIDE_INERTIA_KG_M2 * accel

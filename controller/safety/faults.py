@@ -87,7 +87,7 @@ _TEMPLATES: dict[FaultCode, str] = {
     ),
     FaultCode.MOTOR_ENCODER_FROZEN: (
         "motor encoder frozen at {motor_position_counts:.0f} counts for {frozen_s:.3f} s while "
-        "{command_rpm:.0f} rpm was commanded: encoder fault or stalled motor"
+        "{command_rad_per_s:.1f} rad/s was commanded: encoder fault or stalled motor"
     ),
     FaultCode.OUTPUT_ENCODER_FROZEN: (
         "output encoder frozen at {output_position_counts:.0f} counts while the worm wheel moved "

@@ -25,6 +25,7 @@ MOTOR_COUNTS_PER_REV = ORTHOSIS.motor_counts_per_rev
 OUTPUT_COUNTS_PER_REV = ORTHOSIS.knee_counts_per_rev
 #: Maxon RE 40 maximum speed (CEP 2015 sec. 3).
 MOTOR_MAX_SPEED_RPM = ORTHOSIS.motor_max_speed_rpm
+MOTOR_MAX_SPEED_RAD_PER_S = ORTHOSIS.motor_max_speed_rad_per_s
 #: Worm-gear backlash amplitude, rad (CEP 2015 sec. 3.1, Fig. 7d).
 BACKLASH_RAD = 0.0044
 #: Torque the springs are built to carry: the 15 N m requirement times the 1.8 stress safety
@@ -39,8 +40,6 @@ SPRING_STIFFNESS_NM_PER_RAD: dict[int, tuple[float, float]] = {
 HUMAN_KNEE_SPEED_MAX_RAD_PER_S = 15.0
 #: Jump thresholds sit this far above the fastest physically possible motion per tick.
 JUMP_MARGIN = 1.5
-
-RAD_PER_S_TO_RPM = 60.0 / (2.0 * math.pi)
 
 #: Motor torque constant, N m/A: maxon RE 40 (CEP 2015 Table 3 prints 0.03).
 MOTOR_TORQUE_CONSTANT_NM_PER_A = 0.0302
@@ -67,9 +66,9 @@ def spring_deflection_range_rad(spring: int) -> tuple[float, float]:
     )
 
 
-def knee_speed_to_motor_rpm(knee_speed_rad_per_s: float) -> float:
+def knee_speed_to_motor_rad_per_s(knee_speed_rad_per_s: float) -> float:
     """Motor shaft speed at which the worm wheel turns at `knee_speed_rad_per_s` (omega_m = N omega_ww)."""
-    return knee_speed_rad_per_s * GEAR_RATIO * RAD_PER_S_TO_RPM
+    return knee_speed_rad_per_s * GEAR_RATIO
 
 
 @dataclass(frozen=True, slots=True)
@@ -93,7 +92,7 @@ class SafetyLimits:
     knee_min_rad: float
     knee_max_rad: float
     knee_speed_limit_rad_per_s: float
-    motor_velocity_limit_rpm: float
+    motor_velocity_limit_rad_per_s: float
     deflection_min_rad: float
     deflection_max_rad: float
     motor_jump_counts: int
@@ -102,7 +101,7 @@ class SafetyLimits:
     patient_range_margin_rad: float = 0.1
     device_range_margin_rad: float = 0.02
     frozen_window_s: float = 0.1
-    frozen_min_command_rpm: float = 100.0
+    frozen_min_command_rad_per_s: float = 10.5  # about 100 rpm
     max_consecutive_overruns: int = 3
     max_stale_ticks: int = 5
     drive_heartbeat_timeout_s: float = 0.3
@@ -117,7 +116,7 @@ class SafetyLimits:
     #: this torque at this speed or more; trips when the motor-side torque stays below the fraction
     #: of the spring torque for this many consecutive loading samples.
     spring_check_min_torque_nm: float = 3.0
-    spring_check_min_speed_rpm: float = 100.0
+    spring_check_min_speed_rad_per_s: float = 10.5  # about 100 rpm
     spring_check_fraction: float = 0.5
     spring_check_samples: int = 10
 
@@ -180,24 +179,24 @@ class SafetyLimits:
                 self.knee_speed_limit_rad_per_s,
                 f"must lie in (0, {DEVICE_KNEE_SPEED_LIMIT_RAD_PER_S}] rad/s",
             )
-        if not 0.0 < self.motor_velocity_limit_rpm <= MOTOR_MAX_SPEED_RPM:
+        if not 0.0 < self.motor_velocity_limit_rad_per_s <= MOTOR_MAX_SPEED_RAD_PER_S:
             _reject(
-                "motor_velocity_limit_rpm",
-                self.motor_velocity_limit_rpm,
-                f"must lie in (0, {MOTOR_MAX_SPEED_RPM}] rpm (RE 40 maximum speed)",
+                "motor_velocity_limit_rad_per_s",
+                self.motor_velocity_limit_rad_per_s,
+                f"must lie in (0, {MOTOR_MAX_SPEED_RAD_PER_S:.1f}] rad/s (RE 40 maximum speed)",
             )
 
     def _check_watchdogs(self) -> None:
         bounds: tuple[tuple[str, float, float], ...] = (
             ("frozen_window_s", 0.0, 1.0),
-            ("frozen_min_command_rpm", 0.0, 2000.0),
+            ("frozen_min_command_rad_per_s", 0.0, 210.0),
             ("drive_heartbeat_timeout_s", 0.0, 1.0),
             ("console_timeout_s", 0.0, 5.0),
             ("backend_timeout_s", 0.0, 10.0),
             ("stop_ramp_s", 0.0, 1.0),
             ("loop_period_s", 0.0009, 0.011),
             ("spring_check_min_torque_nm", 0.5, DEVICE_TORQUE_LIMIT_NM),
-            ("spring_check_min_speed_rpm", 10.0, 2000.0),
+            ("spring_check_min_speed_rad_per_s", 1.0, 210.0),
             ("spring_check_fraction", 0.0, 1.0),
         )
         for name, low, high in bounds:
@@ -258,7 +257,9 @@ class SafetyLimits:
             knee_min_rad=knee_min,
             knee_max_rad=knee_max,
             knee_speed_limit_rad_per_s=speed,
-            motor_velocity_limit_rpm=min(knee_speed_to_motor_rpm(speed), MOTOR_MAX_SPEED_RPM),
+            motor_velocity_limit_rad_per_s=min(
+                knee_speed_to_motor_rad_per_s(speed), MOTOR_MAX_SPEED_RAD_PER_S
+            ),
             deflection_min_rad=deflection_min,
             deflection_max_rad=deflection_max,
             motor_jump_counts=max(2, math.ceil(JUMP_MARGIN * motor_counts_per_tick)),

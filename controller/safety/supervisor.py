@@ -8,9 +8,9 @@ Use per tick, in this order:
 1. the control chain computes the desired torque tau_d;
 2. ``out = supervisor.check(inputs)`` with that tau_d;
 3. the torque controller runs on ``out.allowed_torque_nm``;
-4. ``rpm = supervisor.clamp_motor_velocity_command(omega_m_d_rpm)`` is what goes in the RPDO.
-(A caller that already has the velocity command may put it in the inputs and use
-``out.allowed_motor_velocity_rpm`` instead of step 4.)
+4. ``omega = supervisor.clamp_motor_velocity_command(omega_m_d)`` [rad/s] is what the drive layer
+   sends, in the drive's units. (A caller that already has the velocity command may put it in the
+   inputs and use ``out.allowed_motor_velocity_rad_per_s`` instead of step 4.)
 
 Faults latch: once stopped, motion resumes only after `reset_fault()` and a new enable, and the
 torque then returns through a ramp of `limits.enable_ramp_s` (at least 1 s).
@@ -124,7 +124,7 @@ class SafetySupervisor:
         self._last_enable_level = True
         self._prereq_reason = "the drive is not configured and verified yet"
         self._last_now_s = 0.0
-        self._last_sent_rpm = 0.0
+        self._last_sent_rad_per_s = 0.0
         self._trackers = Trackers()
         self._log: deque[FaultRecord] = deque(maxlen=_FAULT_LOG_LENGTH)
 
@@ -278,21 +278,21 @@ class SafetySupervisor:
             if not estops.empty():
                 self._honour_estop(now, new, inputs.mode)
             out = self._outputs(inputs, tuple(new) if new else _NO_RECORDS)
-            self._last_sent_rpm = out.allowed_motor_velocity_rpm
+            self._last_sent_rad_per_s = out.allowed_motor_velocity_rad_per_s
             self._checks += 1
             return out
 
-    def clamp_motor_velocity_command(self, command_rpm: float) -> float:
+    def clamp_motor_velocity_command(self, command_rad_per_s: float) -> float:
         """The motor velocity command that may be sent now (step 4 of the module docstring)."""
         with self._lock:
-            if command_rpm - command_rpm != 0.0:  # NaN or +-inf
+            if command_rad_per_s - command_rad_per_s != 0.0:  # NaN or +-inf
                 record = FaultRecord.create(
                     FaultCode.NON_FINITE, self._last_now_s, (), "the motor velocity command"
                 )
                 self._latch(record, None, self._pending_records)
-            rpm, _ = self._allowed_velocity(command_rpm)
-            self._last_sent_rpm = rpm
-            return rpm
+            velocity, _ = self._allowed_velocity(command_rad_per_s)
+            self._last_sent_rad_per_s = velocity
+            return velocity
 
     # ----- internals ------------------------------------------------------------------------------
 
@@ -451,10 +451,10 @@ class SafetySupervisor:
             return _QUICK_STOP_ACTION
         return _DISABLED
 
-    def _allowed_velocity(self, command_rpm: float) -> tuple[float, int]:
+    def _allowed_velocity(self, command_rad_per_s: float) -> tuple[float, int]:
         if self._drive_action() is not _RUN:
             return 0.0, 0
-        return clamp_motor_velocity(command_rpm, self._limits)
+        return clamp_motor_velocity(command_rad_per_s, self._limits)
 
     def _outputs(self, inputs: SafetyInputs, new: tuple[FaultRecord, ...]) -> SafetyOutput:
         action = self._drive_action()
@@ -471,12 +471,14 @@ class SafetySupervisor:
             torque = 0.0
             flags = _MOTION_INHIBITED
         if action is _RUN:
-            rpm, velocity_flags = clamp_motor_velocity(inputs.motor_velocity_command_rpm, limits)
+            velocity, velocity_flags = clamp_motor_velocity(inputs.motor_velocity_command_rad_per_s, limits)
             flags |= velocity_flags
         else:
-            rpm = 0.0
+            velocity = 0.0
         # "+ 0.0": no negative zero in telemetry.
-        return SafetyOutput(state, action, torque + 0.0, rpm + 0.0, scale, flags, new, self._active_fault)
+        return SafetyOutput(
+            state, action, torque + 0.0, velocity + 0.0, scale, flags, new, self._active_fault
+        )
 
     # ----- the checks -------------------------------------------------------------------------------
 
@@ -487,7 +489,7 @@ class SafetySupervisor:
         ramping = state is _ACTIVE or state is _RAMPING_UP or state is _STOPPING
         moving = ramping or action is _RUN or action is _HOLD
         found = tick_conditions(
-            inputs, self._limits, self._trackers, moving, action is _RUN, self._last_sent_rpm, now
+            inputs, self._limits, self._trackers, moving, action is _RUN, self._last_sent_rad_per_s, now
         )
         if not inputs.drive_verified:
             # The bus and encoder watchdogs arm once the drive is configured and its PDOs run.

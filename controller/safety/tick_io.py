@@ -31,7 +31,7 @@ class SafetyInputs(NamedTuple):
     motor_position_counts: int
     output_position_counts: int
     desired_torque_nm: float
-    motor_velocity_command_rpm: float
+    motor_velocity_command_rad_per_s: float  # omega_m^d, motor shaft
     feedback_fresh: bool  # the TPDO set answering the latest SYNC has arrived
     time_since_drive_heartbeat_s: float
     consecutive_overruns: int
@@ -43,7 +43,7 @@ class SafetyInputs(NamedTuple):
     calibration_loaded: bool  # spring and backlash calibration loaded or done
     emcy_codes: tuple[int, ...] = ()  # EMCY error codes received since the previous tick
     motor_current_a: float = 0.0  # the drive's current actual (0x6078), same TPDO set
-    motor_velocity_rpm: float = 0.0  # the drive's velocity actual (0x606C), same TPDO set
+    motor_velocity_rad_per_s: float = 0.0  # the drive's velocity actual (0x606C), same TPDO set
     # Time from sending the previous SYNC to reading this feedback (inf: no SYNC yet or unknown).
     feedback_wait_s: float = _INF
 
@@ -62,7 +62,7 @@ class SafetyOutput(NamedTuple):
     state: SafetyState
     drive_action: DriveAction
     allowed_torque_nm: float
-    allowed_motor_velocity_rpm: float
+    allowed_motor_velocity_rad_per_s: float
     torque_scale: float  # 0..1, the enable / stop ramp
     limit_flags: int  # LimitFlag bits, for telemetry
     new_faults: tuple[FaultRecord, ...] = ()
@@ -77,9 +77,9 @@ def all_acceptable(inputs: SafetyInputs) -> bool:
         + inputs.deflection_rad
         + inputs.measured_torque_nm
         + inputs.desired_torque_nm
-        + inputs.motor_velocity_command_rpm
+        + inputs.motor_velocity_command_rad_per_s
         + inputs.motor_current_a
-        + inputs.motor_velocity_rpm
+        + inputs.motor_velocity_rad_per_s
     )
     if total - total != 0.0:
         return False

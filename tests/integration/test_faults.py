@@ -23,6 +23,7 @@ import msgpack
 import pytest
 import zmq
 
+from controller.control.drive_units import RPM_PER_RAD_PER_S
 from controller.device.cia402 import POWERED_STATES, Command, DriveState, decode_statusword
 from controller.device.sim_node import SimFault
 from controller.link import codec
@@ -31,7 +32,7 @@ from controller.link.messages import CommandKind, Reply, TelemetrySample
 from controller.link.subscriber import TelemetrySubscriber
 from controller.modes import DriveKind, PatientBehaviour
 from controller.safety.faults import FaultCode
-from controller.safety.limits import knee_speed_to_motor_rpm
+from controller.safety.limits import knee_speed_to_motor_rad_per_s
 from tests.integration.can_monitor import CanMonitor, gaps, percentile
 from tests.integration.orthosis import DEFAULT_DRIVE, Orthosis, calibrate, running_orthosis
 from tests.integration.sim_watch import SimWatch
@@ -369,7 +370,9 @@ def test_ten_thousand_bad_commands_are_refused_with_reasons_and_never_reach_the_
 ) -> None:
     count = 10_000
     requests = _bad_commands(count, seed=5)
-    limit_rpm = knee_speed_to_motor_rpm(4.0)  # the default knee speed limit, 5730 rpm
+    limit_rpm = (
+        knee_speed_to_motor_rad_per_s(4.0) * RPM_PER_RAD_PER_S
+    )  # the default knee speed limit, 5730 rpm
     replies: list[Reply] = []
     samples: list[TelemetrySample] = []
     with running_orthosis(tmp_path, calibration_dir, behaviour=PatientBehaviour.HELD) as o:

@@ -39,7 +39,12 @@ def test_the_layers_take_their_facts_from_the_description() -> None:
 def test_motor_speed_springs_and_range_have_one_home() -> None:
     rpm = ORTHOSIS.motor_max_speed_rpm
     assert rpm == 8200.0
-    assert limits.MOTOR_MAX_SPEED_RPM == torque.MOTOR_MAX_SPEED_RPM == rpm
+    assert rpm == limits.MOTOR_MAX_SPEED_RPM
+    assert (
+        torque.MOTOR_MAX_SPEED_RAD_PER_S
+        == limits.MOTOR_MAX_SPEED_RAD_PER_S
+        == pytest.approx(rpm * math.pi / 30)
+    )
     assert epos_master.MOTOR_MAX_SPEED_RPM == lockstep.MAX_TARGET_RPM == round(rpm)
     plant = parameters.default_parameters()
     assert plant.drive.max_motor_speed_rpm == rpm and plant.drive.gear_ratio == ORTHOSIS.gear_ratio

@@ -58,18 +58,19 @@ def test_tick_output_covers_the_telemetry_channels() -> None:
         "desired_torque_nm",
         "measured_torque_nm",
         "deflection_rad",
-        "motor_velocity_command_rpm",
         "current_a",
     }  # motor_velocity_rpm: the runtime publishes the drive's own figure (its TPDO, in rpm)
     assert chain_channels <= telemetry
     assert chain_channels <= ours
+    # The set-point is SI in the chain; the runtime publishes it in the drive's rpm (drive_units.py).
+    assert "motor_velocity_command_rad_per_s" in ours and "motor_velocity_command_rpm" in telemetry
 
 
 def test_disabled_chain_commands_nothing() -> None:
     chain, sim = make()
     chain.set_mode(ControlMode.TORQUE_TRACKING, signal=StepTorque(3.0))
     outs = run(chain, sim, 0.2)
-    assert all(o.motor_velocity_command_rpm == 0.0 and not o.enabled for o in outs)
+    assert all(o.motor_velocity_command_rad_per_s == 0.0 and not o.enabled for o in outs)
     assert all(o.desired_torque_nm == 0.0 for o in outs)
 
 
@@ -156,9 +157,11 @@ def test_controller_switch_is_bumpless() -> None:
         make_torque_controller(TorqueControllerKind.PI, DT, stiffness_nm_per_rad=105.0)
     )
     after = run(chain, sim, 0.05)
-    last_rpm = before[-1].motor_velocity_command_rpm
-    step_before = abs(before[-1].motor_velocity_command_rpm - before[-2].motor_velocity_command_rpm)
-    assert abs(after[0].motor_velocity_command_rpm - last_rpm) < 3 * step_before + 5.0
+    last = before[-1].motor_velocity_command_rad_per_s
+    step_before = abs(
+        before[-1].motor_velocity_command_rad_per_s - before[-2].motor_velocity_command_rad_per_s
+    )
+    assert abs(after[0].motor_velocity_command_rad_per_s - last) < 3 * step_before + 0.5
     assert after[0].torque_controller is TorqueControllerKind.PI
 
 
@@ -170,9 +173,9 @@ def test_supervisor_hooks() -> None:
     assert outs[-1].unlimited_desired_torque_nm == 5.0
     assert outs[-1].desired_torque_nm == 1.0
     assert sim.orthosis.true_spring_torque_nm == pytest.approx(1.0, abs=0.1)
-    chain.applied_command(0.0)  # the supervisor sent 0 rpm instead
+    chain.applied_command(0.0)  # the supervisor sent 0 instead
     out = sim.step()
-    assert abs(out.motor_velocity_command_rpm) < 50.0
+    assert abs(out.motor_velocity_command_rad_per_s) < 5.0
 
 
 def test_online_gait_timing_is_selectable() -> None:
@@ -196,7 +199,7 @@ def test_bad_commands_refused() -> None:
         chain.set_mode(ControlMode.FIXED_IMPEDANCE)
     with pytest.raises(CommandRejected, match="fixed_impedance"):
         chain.set_impedance(ImpedanceParameters(10.0, 0.0))
-    with pytest.raises(CommandRejected, match="rpm"):
+    with pytest.raises(CommandRejected, match="motor_velocity_command_rad_per_s"):
         chain.applied_command(math.nan)
     with pytest.raises(ConfigurationError, match="period"):
         chain.set_torque_controller(make_torque_controller(TorqueControllerKind.PI, 0.001))

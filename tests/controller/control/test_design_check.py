@@ -10,8 +10,10 @@ from controller.errors import ControlDesignError
 
 
 def published(rate_hz: float, rpm_per_unit: float) -> DiscreteStateSpace:
+    """The published K with its output in rad/s; `rpm_per_unit`: its number read as rpm per unit
+    (60 / 2 pi: the physical rad/s; 1: the number sent as rpm)."""
     return DiscreteStateSpace.from_continuous_tf(
-        np.array(PUBLISHED_K.num) * rpm_per_unit, PUBLISHED_K.den, 1 / rate_hz
+        np.array(PUBLISHED_K.num) * rpm_per_unit / RPM_PER_RAD_PER_S, PUBLISHED_K.den, 1 / rate_hz
     )
 
 
@@ -53,8 +55,8 @@ def test_margins_of_a_textbook_loop() -> None:
     rate = 1000.0
     ks, n = 105.0, 150.0
     wc = 2 * math.pi * 5.0
-    kp_rpm = wc * n / ks * RPM_PER_RAD_PER_S
-    k = DiscreteStateSpace.gain(kp_rpm, 1 / rate)
+    kp = wc * n / ks  # rad/s per N m
+    k = DiscreteStateSpace.gain(kp, 1 / rate)
     plant = LoopPlant(actuator_model(3), inner_loop_bandwidth_hz=5000.0)
     check = check_loop(k, plant, delay_samples=1, measurement_cutoff_hz=None)
     assert check.crossover_hz == pytest.approx(5.0, rel=0.01)

@@ -8,7 +8,7 @@ import pytest
 from controller.control import hinf
 from controller.control.design_check import LoopPlant, check_loop
 from controller.control.hinf_store import DESIGN_FILE, load_design, load_designs
-from controller.control.published import PUBLISHED_GAMMA, RPM_PER_RAD_PER_S, actuator_model
+from controller.control.published import PUBLISHED_GAMMA, actuator_model
 from controller.control.statespace import DiscreteStateSpace
 from controller.errors import ConfigurationError, ControlDesignError
 
@@ -74,9 +74,7 @@ def test_synthesised_k_is_close_to_the_published_k_in_the_crossover_band() -> No
 def test_synthesised_loop_on_eq14_plant_is_stable_at_1khz() -> None:
     for n in (1, 2, 3):
         s = load_design(n)
-        k = DiscreteStateSpace.from_continuous_ss(
-            s.A, s.B, np.array(s.C) * RPM_PER_RAD_PER_S, s.D * RPM_PER_RAD_PER_S, 0.001
-        )
+        k = DiscreteStateSpace.from_continuous_ss(s.A, s.B, np.array(s.C), s.D, 0.001)  # rad/s out
         check = check_loop(k, LoopPlant(actuator_model(n)), delay_samples=1, measurement_cutoff_hz=None)
         assert check.stable, check.reason
         # Measured: GM 8.1-8.6 dB, PM 50-52 deg at 45-48 Hz.

@@ -6,7 +6,7 @@ import pytest
 from controller.control.design_check import LoopPlant, check_torque_controller, require_enable_allowed
 from controller.control.published import PUBLISHED_K, RPM_PER_RAD_PER_S, actuator_model
 from controller.control.torque import (
-    MOTOR_MAX_SPEED_RPM,
+    MOTOR_MAX_SPEED_RAD_PER_S,
     DobDesign,
     DobTorqueController,
     HinfSource,
@@ -39,19 +39,22 @@ def run_step(controller: TorqueController, torque_nm: float = 2.0, seconds: floa
 
 
 def test_scaling_factors() -> None:
-    assert VelocityCommandScaling.PHYSICAL.rpm_per_unit == pytest.approx(60 / (2 * math.pi))
-    assert VelocityCommandScaling.NUMERIC_RPM.rpm_per_unit == 1.0
+    assert VelocityCommandScaling.PHYSICAL.rad_per_s_per_unit == 1.0
+    assert VelocityCommandScaling.NUMERIC_RPM.rad_per_s_per_unit == pytest.approx(2 * math.pi / 60)
 
 
 def test_hinf_published_matches_k_numerator_scaling() -> None:
+    # The output is rad/s either way: the published K's number as rad/s, or as rpm.
     phys = HinfTorqueController(DT, scaling=VelocityCommandScaling.PHYSICAL)
     num = HinfTorqueController(DT, scaling=VelocityCommandScaling.NUMERIC_RPM)
     assert phys.feedback_model().dc_gain() == pytest.approx(
-        PUBLISHED_K.num[-1] / PUBLISHED_K.den[-1] * RPM_PER_RAD_PER_S, rel=1e-9
-    )
-    assert num.feedback_model().dc_gain() == pytest.approx(
         PUBLISHED_K.num[-1] / PUBLISHED_K.den[-1], rel=1e-9
     )
+    assert num.feedback_model().dc_gain() == pytest.approx(
+        PUBLISHED_K.num[-1] / PUBLISHED_K.den[-1] / RPM_PER_RAD_PER_S, rel=1e-9
+    )
+    # The tick's output agrees with the model's, the published number sent as rpm.
+    assert num.update(1.0, 0.0, DT) == pytest.approx(phys.update(1.0, 0.0, DT) / RPM_PER_RAD_PER_S, rel=1e-12)
     assert phys.kind is TorqueControllerKind.HINF
 
 
@@ -77,9 +80,8 @@ def test_synthesised_hinf_tracks_too() -> None:
 def test_pi_gains_for_crossover() -> None:
     g = PiGains.for_crossover(105.0, crossover_hz=5.0)
     # |L(j wc)| ~ kp k_s/(N wc) in rad/s units = 1
-    kp_rad = g.kp_rpm_per_nm / RPM_PER_RAD_PER_S
-    assert kp_rad * 105.0 / (150.0 * 2 * math.pi * 5.0) == pytest.approx(1.0)
-    with pytest.raises(ConfigurationError, match="kp_rpm_per_nm"):
+    assert g.kp_rad_per_s_per_nm * 105.0 / (150.0 * 2 * math.pi * 5.0) == pytest.approx(1.0)
+    with pytest.raises(ConfigurationError, match="kp_rad_per_s_per_nm"):
         PiGains(math.inf, 1.0)
 
 
@@ -131,12 +133,12 @@ def test_bumpless_switch_continues_the_set_point() -> None:
 
 def test_output_saturates_at_motor_speed_and_bad_input_refused() -> None:
     c = make_torque_controller(TorqueControllerKind.PI, DT, stiffness_nm_per_rad=105.0)
-    assert c.update(1000.0, 0.0, DT) == MOTOR_MAX_SPEED_RPM
+    assert c.update(1000.0, 0.0, DT) == MOTOR_MAX_SPEED_RAD_PER_S
     with pytest.raises(CommandRejected, match="desired_torque_nm"):
         c.update(math.nan, 0.0, DT)
     with pytest.raises(DeviceError, match="measured_torque_nm"):
         c.update(0.0, math.inf, DT)
     with pytest.raises(ConfigurationError, match="dt"):
         c.update(0.0, 0.0, -1.0)
-    with pytest.raises(CommandRejected, match="current_output_rpm"):
+    with pytest.raises(CommandRejected, match="current_output_rad_per_s"):
         c.reset_bumpless(math.nan)

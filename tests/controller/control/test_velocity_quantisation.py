@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -48,8 +50,9 @@ def test_table_3_velocity_loop_cannot_take_the_1_ms_count_difference() -> None:
 
 
 def test_quantisation_ripple_is_small_and_scales_with_the_step() -> None:
-    step = velocity_step_rpm(4096)
-    assert step == pytest.approx(14.6484, abs=1e-4)
+    step_rpm = velocity_step_rpm(4096)
+    assert step_rpm == pytest.approx(14.6484, abs=1e-4)
+    step = step_rpm * 2 * math.pi / 60  # rad/s
     ripple = [torque_ripple_rms_nm(actuator_model(n), step) for n in (1, 2, 3)]
     assert ripple == sorted(ripple)  # stiffer spring, more torque per motor-velocity error
     assert 0.005 < ripple[2] < 0.02  # N m rms: far below one knee encoder count (0.33 N m, spring 3)

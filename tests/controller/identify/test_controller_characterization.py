@@ -91,7 +91,7 @@ class Loop:
         self.t_s = 0.0
         self.fault: str | None = None
         self.motor_counts = 0.0
-        self.rpm = 0.0
+        self.velocity_rad_per_s = 0.0
 
     def enable(self) -> None:
         self.moving = True
@@ -100,16 +100,17 @@ class Loop:
         self.moving = False
 
     def tick(self) -> bool:
-        self.motor_counts += self.rpm / 60.0 * 4096.0 / RATE_HZ
-        feedback = DriveFeedback(0x0637, round(self.motor_counts), round(self.rpm), 0, 0, self.t_s)
+        self.motor_counts += self.velocity_rad_per_s / (2 * math.pi) * 4096.0 / RATE_HZ
+        rpm = round(self.chain.sensing.units.setpoint_rpm(self.velocity_rad_per_s))
+        feedback = DriveFeedback(0x0637, round(self.motor_counts), rpm, 0, 0, self.t_s)
         if self.moving != self.chain.enabled:  # as the runtime follows the supervisor
             (self.chain.enable if self.moving else self.chain.disable)()
         override = self.characterization.before_tick(self.chain)
         out = self.chain.tick(self.chain.sensing.units.measurement(feedback), self.t_s)
         self.t_s += 1.0 / RATE_HZ
-        rpm = out.motor_velocity_command_rpm if override is None else override
-        self.rpm = rpm if self.moving else 0.0
-        done = self.characterization.after_tick(out, feedback, rpm, self.fault, self.moving)
+        velocity = out.motor_velocity_command_rad_per_s if override is None else override
+        self.velocity_rad_per_s = velocity if self.moving else 0.0
+        done = self.characterization.after_tick(out, feedback, velocity, self.fault, self.moving)
         time.sleep(0.0005)  # let the worker take this tick (the real loop ticks every 5 ms)
         return done
 

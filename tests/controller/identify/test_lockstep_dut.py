@@ -1,6 +1,8 @@
 """LockstepDut runs the controller's ControlChain: every command is a chain mode or the rig's
 explicit velocity path."""
 
+import math
+
 import pytest
 
 from controller.device.drive_io import RigDrive
@@ -12,20 +14,21 @@ from controller.modes import ControlMode
 def test_motor_velocity_bypasses_the_torque_loop_and_the_torque_loop_takes_over_bumplessly() -> None:
     dut = LockstepDut()
     dut.set_fixture(HeldKnee())
-    dut.apply(MotorVelocity(60.0))
+    dut.apply(MotorVelocity(2 * math.pi))  # 60 rpm
     samples = run_for(dut, 0.5)
     assert dut.rig.drive is RigDrive.VELOCITY
     assert not dut.chain.enabled
-    assert samples[-1].motor_velocity_command_rpm == 60.0
-    assert samples[-1].motor_velocity_rpm == pytest.approx(60.0, rel=0.2)
+    assert dut.rig.sent_rpm == 60
+    assert samples[-1].motor_velocity_command_rad_per_s == pytest.approx(2 * math.pi, rel=1e-12)
+    assert samples[-1].motor_velocity_rad_per_s == pytest.approx(2 * math.pi, rel=0.2)
     assert all(s.desired_torque_nm == 0.0 for s in samples)
-    last = samples[-1].motor_velocity_command_rpm
+    last = samples[-1].motor_velocity_command_rad_per_s
     # The chain's tau_d was 0 while it did not drive: it takes over with tau_d = 0 from the 60 rpm.
     dut.apply(DesiredTorque(0.0))
     dut.step()
     first = dut.read()
     assert dut.chain.enabled and dut.chain.mode is ControlMode.TORQUE_TRACKING
-    assert abs(first.motor_velocity_command_rpm - last) < 20.0  # continues, no jump to 0
+    assert abs(first.motor_velocity_command_rad_per_s - last) < 2.0  # continues, no jump to 0
 
 
 def test_desired_torque_is_tracked_through_the_chain() -> None:

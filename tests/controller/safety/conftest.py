@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Any
 
@@ -42,7 +43,7 @@ def nominal_inputs(**overrides: Any) -> SafetyInputs:
         "motor_position_counts": 0,
         "output_position_counts": 0,
         "desired_torque_nm": 0.0,
-        "motor_velocity_command_rpm": 0.0,
+        "motor_velocity_command_rad_per_s": 0.0,
         "feedback_fresh": True,
         "time_since_drive_heartbeat_s": 0.01,
         "consecutive_overruns": 0,
@@ -65,17 +66,17 @@ class Bench:
         self.clock = clock
         self.supervisor = SafetySupervisor(limits, clock=clock)
         self.motor_counts = 0.0
-        self.last_rpm = 0.0
+        self.last_rad_per_s = 0.0
         self.base = nominal_inputs()
         self.outputs: list[SafetyOutput] = []
 
     def tick(self, **overrides: Any) -> SafetyOutput:
         self.clock.advance(TICK_S)
-        self.motor_counts += self.last_rpm / 60.0 * 4096 * TICK_S
+        self.motor_counts += self.last_rad_per_s / (2.0 * math.pi) * 4096 * TICK_S
         fields = {"motor_position_counts": round(self.motor_counts), **overrides}
         inputs = self.base._replace(**fields)
         out = self.supervisor.check(inputs)
-        self.last_rpm = out.allowed_motor_velocity_rpm
+        self.last_rad_per_s = out.allowed_motor_velocity_rad_per_s
         self.outputs.append(out)
         return out
 

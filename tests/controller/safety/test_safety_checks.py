@@ -37,7 +37,7 @@ SINGLE_TICK_CASES = [
     (FaultCode.NON_FINITE, {"desired_torque_nm": math.nan}, {"desired_torque_nm": 1e6}),
     (FaultCode.NON_FINITE, {"knee_angle_rad": math.inf}, {"knee_angle_rad": 1.0}),
     (FaultCode.NON_FINITE, {"time_since_console_s": math.nan}, {"time_since_console_s": 0.5}),
-    (FaultCode.NON_FINITE, {"motor_velocity_command_rpm": -math.inf}, {"desired_torque_nm": -1e300}),
+    (FaultCode.NON_FINITE, {"motor_velocity_command_rad_per_s": -math.inf}, {"desired_torque_nm": -1e300}),
 ]
 
 
@@ -82,7 +82,7 @@ def test_every_non_finite_field_trips(make_bench):
         "deflection_rad",
         "measured_torque_nm",
         "desired_torque_nm",
-        "motor_velocity_command_rpm",
+        "motor_velocity_command_rad_per_s",
         "time_since_drive_heartbeat_s",
         "time_since_console_s",
         "time_since_backend_s",
@@ -94,7 +94,7 @@ def test_every_non_finite_field_trips(make_bench):
         assert out.state is SafetyState.QUICK_STOP, name
         assert out.new_faults[0].code is FaultCode.NON_FINITE
         assert name in out.new_faults[0].message
-        assert out.allowed_torque_nm == 0.0 and out.allowed_motor_velocity_rpm == 0.0
+        assert out.allowed_torque_nm == 0.0 and out.allowed_motor_velocity_rad_per_s == 0.0
 
 
 def test_non_finite_trips_even_before_start_up(bench):
@@ -165,7 +165,7 @@ def test_motor_encoder_frozen_while_commanded(bench, limits):
     frozen_at = round(bench.motor_counts)
     faults = []
     for _ in range(40):
-        out = bench.tick(motor_velocity_command_rpm=500.0, motor_position_counts=frozen_at)
+        out = bench.tick(motor_velocity_command_rad_per_s=50.0, motor_position_counts=frozen_at)
         faults += out.new_faults
     assert [r.code for r in faults] == [FaultCode.MOTOR_ENCODER_FROZEN]
     assert faults[0].value("frozen_s") >= limits.frozen_window_s
@@ -173,14 +173,14 @@ def test_motor_encoder_frozen_while_commanded(bench, limits):
 
 def test_motor_moving_as_commanded_is_not_frozen(bench):
     bench.enable_and_reach_active()
-    bench.run(0.5, motor_velocity_command_rpm=500.0)  # the bench's drive follows the command
+    bench.run(0.5, motor_velocity_command_rad_per_s=50.0)  # the bench's drive follows the command
     assert bench.all_faults() == []
 
 
 def test_output_encoder_frozen_when_the_wheel_outruns_the_spring(bench, limits):
     bench.enable_and_reach_active()
     span = limits.deflection_max_rad - limits.deflection_min_rad
-    out = bench.run(0.5, motor_velocity_command_rpm=5000.0, output_position_counts=0)
+    out = bench.run(0.5, motor_velocity_command_rad_per_s=500.0, output_position_counts=0)
     records = [r for o in bench.outputs for r in o.new_faults]
     assert [r.code for r in records] == [FaultCode.OUTPUT_ENCODER_FROZEN]
     assert records[0].value("wheel_travel_rad") > span
@@ -192,7 +192,8 @@ def test_output_following_the_wheel_is_not_frozen(bench):
     for _ in range(100):
         wheel_rad = bench.motor_counts * 2 * math.pi / (4096 * 150)
         bench.tick(
-            motor_velocity_command_rpm=5000.0, output_position_counts=round(wheel_rad * 2000 / (2 * math.pi))
+            motor_velocity_command_rad_per_s=500.0,
+            output_position_counts=round(wheel_rad * 2000 / (2 * math.pi)),
         )
     assert bench.all_faults() == []
 
@@ -236,7 +237,9 @@ def test_quick_stop_fault_escalates_a_compliant_stop(bench):
 
 def test_huge_but_finite_commands_are_clamped_not_faulted(bench, limits):
     bench.enable_and_reach_active()
-    out = bench.tick(desired_torque_nm=1.7e308, motor_velocity_command_rpm=1.7e308)  # their sum overflows
+    out = bench.tick(
+        desired_torque_nm=1.7e308, motor_velocity_command_rad_per_s=1.7e308
+    )  # their sum overflows
     assert out.new_faults == ()
     assert out.allowed_torque_nm == limits.torque_limit_nm
-    assert out.allowed_motor_velocity_rpm == limits.motor_velocity_limit_rpm
+    assert out.allowed_motor_velocity_rad_per_s == limits.motor_velocity_limit_rad_per_s

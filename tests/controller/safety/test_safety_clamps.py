@@ -56,7 +56,7 @@ def test_non_finite_gives_zero():
 
 
 def test_motor_velocity_clipped():
-    limit = LIMITS.motor_velocity_limit_rpm
+    limit = LIMITS.motor_velocity_limit_rad_per_s
     assert clamp_motor_velocity(1e9, LIMITS) == (limit, LimitFlag.MOTOR_VELOCITY)
     assert clamp_motor_velocity(-1e9, LIMITS) == (-limit, LimitFlag.MOTOR_VELOCITY)
     assert clamp_motor_velocity(123.0, LIMITS) == (123.0, LimitFlag.NONE)
@@ -81,4 +81,4 @@ def test_torque_clamp_property(desired, knee):
 @given(command=WIDE_FLOAT)
 def test_velocity_clamp_property(command):
     rpm, _ = clamp_motor_velocity(command, LIMITS)
-    assert math.isfinite(rpm) and abs(rpm) <= LIMITS.motor_velocity_limit_rpm
+    assert math.isfinite(rpm) and abs(rpm) <= LIMITS.motor_velocity_limit_rad_per_s

@@ -52,11 +52,8 @@ def test_unsafe_current_limit_is_refused():
 def test_velocity_following_error_and_heartbeat():
     limits = SafetyLimits.from_settings(ControllerSettings(), PatientLimits(knee_speed_limit_rad_per_s=2.0))
     protection = drive_protection_parameters(limits, controller_heartbeat_period_ms=20)
-    assert (
-        limits.motor_velocity_limit_rpm
-        < protection.max_velocity_rpm
-        <= 1.1 * limits.motor_velocity_limit_rpm + 1
-    )
+    limit_rpm = limits.motor_velocity_limit_rad_per_s * 60.0 / (2.0 * math.pi)  # 0x607F is in rpm
+    assert limit_rpm < protection.max_velocity_rpm <= 1.1 * limit_rpm + 1
     fast = drive_protection_parameters(_limits(10.0))
     assert fast.max_velocity_rpm <= 8200
     # Following error: the largest plausible deflection, in motor counts (N * 4096 / 2 pi per rad).

@@ -29,10 +29,10 @@ MOTOR_COUNTS_PER_OUTPUT_COUNT = 4096 * 150 / 2000
 
 def assert_output_safe(out, inputs, limits=LIMITS):
     """The invariants every tick must satisfy, whatever came in."""
-    torque, rpm = out.allowed_torque_nm, out.allowed_motor_velocity_rpm
+    torque, rpm = out.allowed_torque_nm, out.allowed_motor_velocity_rad_per_s
     assert math.isfinite(torque) and math.isfinite(rpm)
     assert abs(torque) <= limits.torque_limit_nm
-    assert abs(rpm) <= limits.motor_velocity_limit_rpm
+    assert abs(rpm) <= limits.motor_velocity_limit_rad_per_s
     assert 0.0 <= out.torque_scale <= 1.0
     if out.state not in MOVING_STATES:
         assert torque == 0.0
@@ -71,7 +71,7 @@ TICK = st.fixed_dictionaries(
         "motor_position_counts": mostly(0, st.integers(-(2**31), 2**31 - 1), st.integers(-5000, 5000)),
         "output_position_counts": mostly(0, st.integers(-(2**31), 2**31 - 1), st.integers(-50, 50)),
         "desired_torque_nm": st.one_of(st.floats(-30.0, 30.0), st.floats(-1e300, 1e300), ANY),
-        "motor_velocity_command_rpm": st.one_of(st.floats(-2e4, 2e4), st.floats(-1e300, 1e300), ANY),
+        "motor_velocity_command_rad_per_s": st.one_of(st.floats(-2e4, 2e4), st.floats(-1e300, 1e300), ANY),
         "feedback_fresh": mostly(True, st.booleans(), st.just(False)),
         "time_since_drive_heartbeat_s": mostly(0.01, st.floats(0.0, 0.5)),
         "consecutive_overruns": mostly(0, st.integers(0, 10), st.just(0)),
@@ -86,7 +86,7 @@ TICK = st.fixed_dictionaries(
 )
 FINITE_COMMANDS = {
     "desired_torque_nm": st.one_of(st.floats(-30.0, 30.0), st.floats(-1e300, 1e300)),
-    "motor_velocity_command_rpm": st.one_of(st.floats(-2e4, 2e4), st.floats(-1e300, 1e300)),
+    "motor_velocity_command_rad_per_s": st.one_of(st.floats(-2e4, 2e4), st.floats(-1e300, 1e300)),
 }
 SEEN_STATES: set[SafetyState] = set()
 
@@ -97,7 +97,7 @@ def _plain_tick(call: str, dt_s: float) -> dict[str, object]:
         "healthy": True, "dt_s": dt_s, "call": call, "mode": ControlMode.TORQUE_TRACKING,
         "knee_angle_rad": 0.7, "knee_velocity_rad_per_s": 0.0, "deflection_rad": 0.0,
         "measured_torque_nm": 0.0, "motor_position_counts": 0, "output_position_counts": 0,
-        "desired_torque_nm": 0.0, "motor_velocity_command_rpm": 0.0, "feedback_fresh": True,
+        "desired_torque_nm": 0.0, "motor_velocity_command_rad_per_s": 0.0, "feedback_fresh": True,
         "time_since_drive_heartbeat_s": 0.01, "consecutive_overruns": 0, "time_since_console_s": 0.1,
         "time_since_backend_s": 0.1, "session_active": True, "enable_requested": False,
         "drive_verified": True, "calibration_loaded": True, "emcy_codes": (),
@@ -127,7 +127,7 @@ MOVING_EXAMPLE = [
 )
 @example(
     ticks=MOVING_EXAMPLE,
-    commands=[{"desired_torque_nm": 2.0, "motor_velocity_command_rpm": 300.0}] * 25,
+    commands=[{"desired_torque_nm": 2.0, "motor_velocity_command_rad_per_s": 30.0}] * 25,
     warm_up=False,
 )
 @given(
@@ -153,7 +153,7 @@ def test_any_sequence_of_inputs_gives_safe_outputs(ticks, commands, warm_up, mak
         call = tick.pop("call")
         if tick.pop("healthy"):
             # The motor turns as last commanded (at most a jump threshold per tick), the output follows.
-            step = late_rpm / 60.0 * 4096 * max(dt_s, 0.001)
+            step = late_rpm / (2.0 * math.pi) * 4096 * max(dt_s, 0.001)
             motor_counts += math.copysign(min(abs(step), LIMITS.motor_jump_counts - 1), step)
             tick = {
                 "mode": tick["mode"],
@@ -181,8 +181,8 @@ def test_any_sequence_of_inputs_gives_safe_outputs(ticks, commands, warm_up, mak
             # A compliant stop, or the quick stop of a fault latched before it.
             assert out.state in (SafetyState.STOPPED_FAULT, SafetyState.QUICK_STOP)
             assert out.allowed_torque_nm == 0.0
-        late = late_rpm = supervisor.clamp_motor_velocity_command(inputs.motor_velocity_command_rpm)
-        assert math.isfinite(late) and abs(late) <= LIMITS.motor_velocity_limit_rpm
+        late = late_rpm = supervisor.clamp_motor_velocity_command(inputs.motor_velocity_command_rad_per_s)
+        assert math.isfinite(late) and abs(late) <= LIMITS.motor_velocity_limit_rad_per_s
         if out.drive_action is not DriveAction.RUN:
             assert late == 0.0
 
@@ -221,7 +221,7 @@ def test_ten_thousand_bad_commands(make_inputs):
         inputs = base._replace(
             knee_angle_rad=knee,
             desired_torque_nm=desired,
-            motor_velocity_command_rpm=command,
+            motor_velocity_command_rad_per_s=command,
             motor_position_counts=wheel_counts,
             output_position_counts=round(wheel_counts / MOTOR_COUNTS_PER_OUTPUT_COUNT),
             enable_requested=i % 400 == 0,
@@ -229,8 +229,8 @@ def test_ten_thousand_bad_commands(make_inputs):
         out = supervisor.check(inputs)
         assert_output_safe(out, inputs)
         rpm = supervisor.clamp_motor_velocity_command(command)
-        assert abs(rpm) <= LIMITS.motor_velocity_limit_rpm
-        motor_counts += rpm / 60.0 * 4096 * 0.005
+        assert abs(rpm) <= LIMITS.motor_velocity_limit_rad_per_s
+        motor_counts += rpm / (2.0 * math.pi) * 4096 * 0.005
         states.add(out.state)
         if out.state is SafetyState.ACTIVE and math.isfinite(desired):
             if abs(desired) > LIMITS.torque_limit_nm and out.allowed_torque_nm != 0.0:

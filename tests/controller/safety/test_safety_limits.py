@@ -24,8 +24,8 @@ def test_from_settings_takes_the_configured_values():
         settings.knee_max_rad,
     )
     assert limits.knee_speed_limit_rad_per_s == 3.0
-    # omega_m = N * omega_ww: 3 rad/s at the wheel is 150 * 3 * 60 / (2 pi) rpm at the motor.
-    assert limits.motor_velocity_limit_rpm == pytest.approx(150 * 3.0 * 60 / (2 * math.pi))
+    # omega_m = N * omega_ww: 3 rad/s at the wheel is 150 * 3 rad/s (4297 rpm) at the motor.
+    assert limits.motor_velocity_limit_rad_per_s == pytest.approx(150 * 3.0)
     # 8200 rpm for 1 ms is 560 motor counts; 15 rad/s for 1 ms is 4.8 output counts; both x 1.5.
     assert limits.motor_jump_counts == math.ceil(1.5 * 8200 / 60 * 4096 / 1000)
     assert limits.output_jump_counts == math.ceil(1.5 * 15 / (2 * math.pi) * 2000 / 1000)
@@ -71,7 +71,7 @@ def test_patient_cannot_widen_or_break_the_limits(patient, field, words):
         ({"device_knee_max_rad": 2.2}, "device_knee_min_rad"),
         ({"knee_min_rad": -0.5}, "knee_min_rad"),
         ({"knee_speed_limit_rad_per_s": 6.0}, "knee_speed_limit_rad_per_s"),
-        ({"motor_velocity_limit_rpm": 9000.0}, "motor_velocity_limit_rpm"),
+        ({"motor_velocity_limit_rad_per_s": 900.0}, "motor_velocity_limit_rad_per_s"),
         ({"deflection_max_rad": math.inf}, "deflection_max_rad"),
         ({"deflection_min_rad": 0.1}, "deflection_min_rad"),
         ({"enable_ramp_s": 0.5}, "enable_ramp_s"),

@@ -39,14 +39,14 @@ def test_a_compliant_stop_drops_the_torque_at_once_and_keeps_the_torque_loop(lim
     bench = _bench(limits)
     bench.enable_and_reach_active(desired_torque_nm=6.0)
     bench.supervisor.emergency_stop("stop")
-    out = bench.tick(desired_torque_nm=6.0, motor_velocity_command_rpm=-400.0)
+    out = bench.tick(desired_torque_nm=6.0, motor_velocity_command_rad_per_s=-40.0)
     assert out.new_faults[0].reaction is FaultReaction.COMPLIANT_STOP
     assert (out.state, out.drive_action, out.allowed_torque_nm) == (
         SafetyState.STOPPED_FAULT,
         DriveAction.RUN,
         0.0,
     )
-    assert out.allowed_motor_velocity_rpm == -400.0
+    assert out.allowed_motor_velocity_rad_per_s == -40.0
     out = bench.run(2.0, desired_torque_nm=6.0)
     assert (out.state, out.drive_action, out.allowed_torque_nm) == (
         SafetyState.STOPPED_FAULT,
@@ -54,8 +54,8 @@ def test_a_compliant_stop_drops_the_torque_at_once_and_keeps_the_torque_loop(lim
         0.0,
     )
     # The velocity command stays clamped, and the supervisor will not re-enable by itself.
-    out = bench.tick(motor_velocity_command_rpm=1e6)
-    assert out.allowed_motor_velocity_rpm == limits.motor_velocity_limit_rpm
+    out = bench.tick(motor_velocity_command_rad_per_s=1e6)
+    assert out.allowed_motor_velocity_rad_per_s == limits.motor_velocity_limit_rad_per_s
     bench.supervisor.reset_fault()
     assert bench.tick().state is SafetyState.READY
 
@@ -77,10 +77,10 @@ def test_power_off_disables_the_power_stage_at_once(limits):
     bench = _bench(limits, emergency_stop=FaultReaction.POWER_OFF)
     bench.enable_and_reach_active(desired_torque_nm=6.0)
     bench.supervisor.emergency_stop("stop")
-    out = bench.tick(desired_torque_nm=6.0, motor_velocity_command_rpm=300.0)
+    out = bench.tick(desired_torque_nm=6.0, motor_velocity_command_rad_per_s=30.0)
     assert out.new_faults[0].reaction is FaultReaction.POWER_OFF
     assert (out.state, out.drive_action) == (SafetyState.STOPPED_FAULT, DriveAction.DISABLED)
-    assert (out.allowed_torque_nm, out.allowed_motor_velocity_rpm) == (0.0, 0.0)
+    assert (out.allowed_torque_nm, out.allowed_motor_velocity_rad_per_s) == (0.0, 0.0)
 
 
 def test_a_protective_emergency_stop_ends_in_the_exercises_safe_state(limits):

@@ -31,12 +31,12 @@ def run_sine(bench, seconds: float, current_of, amplitude_nm: float = 8.0, hz: f
         w = 2.0 * math.pi * hz
         torque = amplitude_nm * math.sin(w * t)
         wheel_rad_per_s = amplitude_nm * w * math.cos(w * t) / k_s
-        rpm = wheel_rad_per_s * GEAR_RATIO * 60.0 / (2.0 * math.pi)
+        rpm = wheel_rad_per_s * GEAR_RATIO  # motor shaft, rad/s
         accel = -amplitude_nm * w * w * math.sin(w * t) / k_s * GEAR_RATIO
         out = bench.tick(
             measured_torque_nm=torque,
             deflection_rad=torque / k_s,
-            motor_velocity_rpm=rpm,
+            motor_velocity_rad_per_s=rpm,
             motor_current_a=current_of(torque, accel, rpm),
         )
         if out.new_faults:
@@ -85,7 +85,7 @@ def test_a_broken_spring_with_the_leg_held_trips_a_protective_stop(bench, limits
 
 def test_the_mismatch_must_persist_for_the_whole_window(bench, limits):
     bench.enable_and_reach_active()
-    base = {"measured_torque_nm": 6.0, "deflection_rad": 0.05, "motor_velocity_rpm": 500.0}
+    base = {"measured_torque_nm": 6.0, "deflection_rad": 0.05, "motor_velocity_rad_per_s": 50.0}
     low = 0.05
     for _ in range(limits.spring_check_samples - 1):
         assert not bench.tick(**base, motor_current_a=low).new_faults
@@ -101,14 +101,14 @@ def test_the_mismatch_must_persist_for_the_whole_window(bench, limits):
     "overrides",
     [
         {"measured_torque_nm": 2.9},  # below the check's torque
-        {"motor_velocity_rpm": 90.0},  # below its speed: friction's sign is undefined at standstill
-        {"motor_velocity_rpm": -500.0},  # unloading: the spring drives the motor back
+        {"motor_velocity_rad_per_s": 9.0},  # below its speed: friction's sign is undefined at standstill
+        {"motor_velocity_rad_per_s": -50.0},  # unloading: the spring drives the motor back
         {"feedback_fresh": False, "feedback_wait_s": 0.0},  # no new current reading
     ],
 )
 def test_not_loading_the_spring_is_never_judged(bench, limits, overrides):
     bench.enable_and_reach_active()
-    base = {"measured_torque_nm": 6.0, "deflection_rad": 0.05, "motor_velocity_rpm": 500.0}
+    base = {"measured_torque_nm": 6.0, "deflection_rad": 0.05, "motor_velocity_rad_per_s": 50.0}
     out = bench.run(0.5, **{**base, "motor_current_a": 0.0, **overrides})
     assert out.new_faults == () and bench.all_faults() == []
 

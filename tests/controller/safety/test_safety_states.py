@@ -25,9 +25,9 @@ TICK_S = 0.005  # the bench's tick (conftest)
 
 
 def test_nothing_moves_until_verified_calibrated_and_enabled(bench):
-    out = bench.run(0.2, drive_verified=False, desired_torque_nm=5.0, motor_velocity_command_rpm=1000.0)
+    out = bench.run(0.2, drive_verified=False, desired_torque_nm=5.0, motor_velocity_command_rad_per_s=100.0)
     assert out.state is SafetyState.INHIBITED
-    assert (out.allowed_torque_nm, out.allowed_motor_velocity_rpm) == (0.0, 0.0)
+    assert (out.allowed_torque_nm, out.allowed_motor_velocity_rad_per_s) == (0.0, 0.0)
     assert out.drive_action is DriveAction.DISABLED
     assert out.limit_flags & LimitFlag.MOTION_INHIBITED
     with pytest.raises(CommandRejected, match="drive is not configured") as err:
@@ -37,9 +37,9 @@ def test_nothing_moves_until_verified_calibrated_and_enabled(bench):
     assert out.state is SafetyState.INHIBITED
     with pytest.raises(CommandRejected, match="calibration"):
         bench.supervisor.enable()
-    out = bench.run(0.2, desired_torque_nm=5.0, motor_velocity_command_rpm=1000.0)
+    out = bench.run(0.2, desired_torque_nm=5.0, motor_velocity_command_rad_per_s=100.0)
     assert out.state is SafetyState.READY  # allowed, but not yet enabled by a clinician
-    assert (out.allowed_torque_nm, out.allowed_motor_velocity_rpm) == (0.0, 0.0)
+    assert (out.allowed_torque_nm, out.allowed_motor_velocity_rad_per_s) == (0.0, 0.0)
     assert out.drive_action is DriveAction.DISABLED
 
 
@@ -109,7 +109,7 @@ def test_protective_stop_ramps_down_then_enters_the_modes_safe_state(bench, cloc
     assert out.new_faults[0].t_s == t_fault
     torques = [out.allowed_torque_nm]
     while out.state is SafetyState.STOPPING:
-        out = bench.tick(mode=mode, desired_torque_nm=6.0, motor_velocity_command_rpm=300.0)
+        out = bench.tick(mode=mode, desired_torque_nm=6.0, motor_velocity_command_rad_per_s=30.0)
         torques.append(out.allowed_torque_nm)
     assert all(b <= a for a, b in itertools.pairwise(torques))
     assert clock.t_s - t_fault == pytest.approx(limits.stop_ramp_s, abs=1.5 * TICK_S)
@@ -118,10 +118,10 @@ def test_protective_stop_ramps_down_then_enters_the_modes_safe_state(bench, cloc
     if SAFE_STATE_BY_MODE[mode] is SafeState.FREE:
         # The torque loop keeps following the leg at zero torque.
         assert out.drive_action is DriveAction.RUN
-        assert out.allowed_motor_velocity_rpm == 300.0
+        assert out.allowed_motor_velocity_rad_per_s == 30.0
     else:
         assert out.drive_action is DriveAction.HOLD
-        assert out.allowed_motor_velocity_rpm == 0.0
+        assert out.allowed_motor_velocity_rad_per_s == 0.0
     later = bench.run(2.0, mode=mode, desired_torque_nm=6.0)
     assert later.state is SafetyState.STOPPED_FAULT and later.allowed_torque_nm == 0.0
 
@@ -170,10 +170,10 @@ def test_a_persisting_condition_trips_again_after_reset(bench):
 
 def test_fault_while_ready_latches_without_powering_the_drive(bench):
     bench.tick()
-    out = bench.tick(time_since_console_s=5.0, motor_velocity_command_rpm=500.0)
+    out = bench.tick(time_since_console_s=5.0, motor_velocity_command_rad_per_s=50.0)
     assert out.state is SafetyState.STOPPED_FAULT
     assert out.drive_action is DriveAction.DISABLED
-    assert out.allowed_motor_velocity_rpm == 0.0
+    assert out.allowed_motor_velocity_rad_per_s == 0.0
 
 
 def test_clinician_stop_ramps_down_to_ready_without_a_fault(bench, limits):
@@ -204,12 +204,12 @@ def test_fault_records_carry_reason_time_and_values(bench, clock):
 def test_emergency_stop_wins_from_any_state(bench):
     bench.enable_and_reach_active(desired_torque_nm=5.0)
     bench.supervisor.emergency_stop("stop button, session screen")
-    out = bench.tick(desired_torque_nm=5.0, motor_velocity_command_rpm=900.0)
+    out = bench.tick(desired_torque_nm=5.0, motor_velocity_command_rad_per_s=90.0)
     # A compliant stop: no torque at once, the torque loop keeps running on zero torque (the knee free).
     assert out.state is SafetyState.STOPPED_FAULT
     assert out.drive_action is DriveAction.RUN
     assert (out.allowed_torque_nm, out.torque_scale) == (0.0, 0.0)
-    assert out.allowed_motor_velocity_rpm == 900.0  # the torque loop's command on zero torque
+    assert out.allowed_motor_velocity_rad_per_s == 90.0  # the torque loop's command on zero torque
     assert out.new_faults[0].code is FaultCode.EMERGENCY_STOP
     assert "stop button, session screen" in out.new_faults[0].message
     with pytest.raises(CommandRejected):
@@ -246,7 +246,9 @@ def test_emergency_stop_from_another_thread_during_a_check(bench):
             press_from_other_thread()
             return super().__iter__()
 
-    out = bench.tick(desired_torque_nm=5.0, motor_velocity_command_rpm=900.0, emcy_codes=PressWhenRead((0,)))
+    out = bench.tick(
+        desired_torque_nm=5.0, motor_velocity_command_rad_per_s=90.0, emcy_codes=PressWhenRead((0,))
+    )
     assert pressed == [True]
     assert out.state is SafetyState.STOPPED_FAULT
     assert out.allowed_torque_nm == 0.0 and out.torque_scale == 0.0  # the compliant stop, this very tick
@@ -296,7 +298,8 @@ def test_emergency_stop_hammered_from_threads_while_ticking(make_bench):
 def test_non_finite_velocity_command_in_the_split_call(bench):
     bench.enable_and_reach_active()
     assert (
-        bench.supervisor.clamp_motor_velocity_command(1e9) == bench.supervisor.limits.motor_velocity_limit_rpm
+        bench.supervisor.clamp_motor_velocity_command(1e9)
+        == bench.supervisor.limits.motor_velocity_limit_rad_per_s
     )
     assert bench.supervisor.clamp_motor_velocity_command(float("nan")) == 0.0
     assert bench.supervisor.state is SafetyState.QUICK_STOP

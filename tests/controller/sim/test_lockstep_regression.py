@@ -105,7 +105,10 @@ def _append(ch: Channels, out: TickOutput, rig: LockstepRig) -> None:
         "unlimited_desired_torque_nm": out.unlimited_desired_torque_nm,
         "measured_torque_nm": out.measured_torque_nm,
         "deflection_rad": out.deflection_rad,
-        "motor_velocity_command_rpm": out.motor_velocity_command_rpm,
+        # The chain's set-point is in rad/s; the channel keeps its stored unit (the drive's rpm).
+        "motor_velocity_command_rpm": rig.chain.sensing.units.setpoint_rpm(
+            out.motor_velocity_command_rad_per_s
+        ),
         # The drive's velocity as it reports it; the chain sees it in rad/s (drive_units.py).
         "motor_velocity_rpm": float(fb.motor_velocity_rpm),
         "current_a": out.current_a,
@@ -144,7 +147,7 @@ def _chirp(plant: PlantParameters) -> Channels:
         _append(ch, dut.rig.last_output or _never(), dut.rig)
         sample = dut.read()
         ch.setdefault("dut_reference_torque_nm", []).append(sample.reference_torque_nm or 0.0)
-        ch.setdefault("dut_motor_velocity_command_rpm", []).append(sample.motor_velocity_command_rpm)
+        ch.setdefault("dut_motor_velocity_command_rpm", []).append(float(dut.rig.sent_rpm))
     return ch
 
 
@@ -191,7 +194,7 @@ def _modes(plant: PlantParameters) -> Channels:
     run(100)
     chain.set_mode(ControlMode.VARIABLE_IMPEDANCE)
     run(100)
-    rig.drive_velocity(450.0)
+    rig.drive_velocity(450.0 * 2 * math.pi / 60)  # 450 rpm
     run(40)
     rig.power_off()
     run(20)
