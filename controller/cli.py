@@ -23,6 +23,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "characterize": ("controller.identify.cli:main", "run a characterization procedure"),
     "reproduce": ("controller.identify.reproduce:main", "reproduce the papers' experiments on the simulator"),
     "fit-plant": ("controller.identify.plant_fit:main", "fit the drive's parameters to the papers' figures"),
+    "bus-log": ("controller.identify.bus_log_cli:main", "replay a session's CAN bus log into the analysis"),
     "bench": ("bench.cli:main", "run benchmarks and print figures beside their anchors"),
 }
 
