@@ -12,7 +12,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
-from controller.app import LoadedCalibration, build_runtime, connect_and_boot, drive_configuration
+from controller.app import LoadedCalibration, build_runtime, connect_and_boot
 from controller.control.sensing import SpringCalibration
 from controller.device.drive_io import DriveFeedback
 from controller.device.epos_master import EposMaster
@@ -20,6 +20,7 @@ from controller.link.server import LinkServer
 from controller.modes import PatientBehaviour
 from controller.processes import free_ports, running_sim
 from controller.runtime import ControllerRuntime
+from controller.safety.drive_protection import drive_configuration
 from controller.safety.limits import SafetyLimits
 from controller.settings import CanSettings, ControllerSettings, load
 

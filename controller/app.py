@@ -21,7 +21,6 @@ from controller.control.chain import ControlChain
 from controller.control.sensing import SpringCalibration, TorqueSensing
 from controller.control.torque import make_torque_controller
 from controller.device.bus_log import BusLog, BusLogFormat, SessionBusLog, bus_log_path
-from controller.device.drive_configuration import DriveConfiguration
 from controller.device.drive_profile import drive_profile
 from controller.device.epos_master import EposMaster
 from controller.device.identity import read_identity
@@ -32,16 +31,13 @@ from controller.link.server import LinkServer
 from controller.loop.deadline import DeadlineLoop
 from controller.loop.realtime import RealtimeOptions
 from controller.runtime import ControllerRuntime
-from controller.safety.drive_protection import drive_protection_parameters
+from controller.safety.drive_protection import drive_configuration
 from controller.safety.faults import REACTIONS, FaultCode, FaultReaction
 from controller.safety.limits import SafetyLimits
 from controller.safety.supervisor import SafetySupervisor
 from controller.settings import CanSettings, ControllerSettings, DriveSettings, load
 
 log = logging.getLogger("genu.controller")
-
-#: EPOS 24/5 continuous output current rating, mA.
-EPOS_CONTINUOUS_CURRENT_MA = 5000
 
 
 @dataclass(frozen=True)
@@ -57,25 +53,6 @@ def load_spring_calibration(settings: ControllerSettings) -> LoadedCalibration:
         return LoadedCalibration(None, str(exc))
     where = settings.calibration_dir
     return LoadedCalibration(cal, f"spring {settings.spring} calibration loaded from {where}")
-
-
-def drive_configuration(settings: ControllerSettings, limits: SafetyLimits) -> DriveConfiguration:
-    """The drive's own protections, derived from the controller's limits (second safety layer)."""
-    # The drive's consumer window is three 20 ms periods (60 ms) while the master sends its heartbeat
-    # every 10 ms from its SCHED_FIFO loop: six chances per window. A dead controller leaves the motor
-    # without current after the window plus the quick-stop ramp (a few ms from the low motor speeds
-    # of a held or assisted knee, 57 ms at most from the velocity limit).
-    protection = drive_protection_parameters(limits, controller_heartbeat_period_ms=20)
-    return DriveConfiguration(
-        loop_period_s=1.0 / settings.loop_rate_hz,
-        max_velocity_rpm=protection.max_velocity_rpm,
-        # The EPOS 24/5 rates 5 A continuous; the output limit carries the torque-limit equivalent.
-        continuous_current_limit_ma=min(protection.current_limit_ma, EPOS_CONTINUOUS_CURRENT_MA),
-        output_current_limit_ma=protection.current_limit_ma,
-        max_following_error_counts=protection.max_following_error,
-        controller_heartbeat_ms=10,
-        consumer_heartbeat_ms=protection.heartbeat_consumer_ms,
-    )
 
 
 def start_bus_log(settings: ControllerSettings, can_settings: CanSettings) -> BusLog | None:

@@ -43,7 +43,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def _defaults(args: argparse.Namespace) -> tuple[DriveKind, int, float]:
     """The drive, node and rated current the controller would use, for those not given."""
-    from controller.app import drive_configuration
+    from controller.safety.drive_protection import drive_configuration
     from controller.safety.limits import SafetyLimits
     from controller.settings import CanSettings, ControllerSettings, DriveSettings, load
 

@@ -20,6 +20,7 @@ import math
 from dataclasses import dataclass
 
 from controller.control.drive_units import RAD_PER_S_PER_RPM
+from controller.device.drive_configuration import DriveConfiguration
 from controller.errors import ConfigurationError
 from controller.safety.limits import (
     GEAR_RATIO,
@@ -28,6 +29,7 @@ from controller.safety.limits import (
     SPRING_TORQUE_CAPACITY_NM,
     SafetyLimits,
 )
+from controller.settings import ControllerSettings
 
 #: The drive limits sit this far above the controller's own.
 DRIVE_LIMIT_MARGIN = 1.1
@@ -120,4 +122,27 @@ def drive_protection_parameters(
         max_velocity_rpm=max_velocity_rpm,
         max_following_error=max_following_error,
         heartbeat_consumer_ms=HEARTBEAT_PERIODS_TO_TIMEOUT * controller_heartbeat_period_ms,
+    )
+
+
+#: EPOS 24/5 continuous output current rating, mA.
+EPOS_CONTINUOUS_CURRENT_MA = 5000
+
+
+def drive_configuration(settings: ControllerSettings, limits: SafetyLimits) -> DriveConfiguration:
+    """The drive's own protections, derived from the controller's limits (second safety layer)."""
+    # The drive's consumer window is three 20 ms periods (60 ms) while the master sends its heartbeat
+    # every 10 ms from its SCHED_FIFO loop: six chances per window. A dead controller leaves the motor
+    # without current after the window plus the quick-stop ramp (a few ms from the low motor speeds
+    # of a held or assisted knee, 57 ms at most from the velocity limit).
+    protection = drive_protection_parameters(limits, controller_heartbeat_period_ms=20)
+    return DriveConfiguration(
+        loop_period_s=1.0 / settings.loop_rate_hz,
+        max_velocity_rpm=protection.max_velocity_rpm,
+        # The EPOS 24/5 rates 5 A continuous; the output limit carries the torque-limit equivalent.
+        continuous_current_limit_ma=min(protection.current_limit_ma, EPOS_CONTINUOUS_CURRENT_MA),
+        output_current_limit_ma=protection.current_limit_ma,
+        max_following_error_counts=protection.max_following_error,
+        controller_heartbeat_ms=10,
+        consumer_heartbeat_ms=protection.heartbeat_consumer_ms,
     )

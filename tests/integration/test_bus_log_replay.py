@@ -31,7 +31,7 @@ def calibration(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def _rated_current_ma() -> float:
-    from controller.app import drive_configuration
+    from controller.safety.drive_protection import drive_configuration
     from controller.safety.limits import SafetyLimits
     from controller.settings import ControllerSettings
 

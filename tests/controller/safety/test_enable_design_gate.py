@@ -21,7 +21,6 @@ from dataclasses import dataclass
 import can
 import pytest
 
-from controller.app import drive_configuration
 from controller.control.chain import ControlChain
 from controller.control.sensing import SpringCalibration, TorqueSensing
 from controller.control.torque import (
@@ -43,6 +42,7 @@ from controller.plant.parameters import default_parameters
 from controller.processes import free_ports
 from controller.runtime import ControllerRuntime
 from controller.safety.design_gate import LoopModel
+from controller.safety.drive_protection import drive_configuration
 from controller.safety.limits import SafetyLimits
 from controller.safety.supervisor import SafetySupervisor
 from controller.settings import CanSettings, ControllerSettings
