@@ -34,6 +34,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from controller.contract.orthosis import ORTHOSIS
 from controller.device.sim_control import SimControlClient
 from controller.device.sim_node import SimFault
 from controller.link.client import LinkClient
@@ -48,7 +49,7 @@ Figure = dict[str, Any]
 TORQUE_LIMIT_NM = 10.0
 KNEE_SPEED_LIMIT_RAD_PER_S = 4.0
 #: The device's design torque (CEP 2015 sec. 2): no stop may leave more on the knee.
-DESIGN_TORQUE_NM = 15.0
+DESIGN_TORQUE_NM = ORTHOSIS.design_torque_nm
 #: How long after a fault latched the knee torque is watched: the 0.5 s stop ramp and after it.
 STOP_WINDOW_S = 0.8
 #: An injected fault must latch within this time (the slowest check, stale PDOs, needs 30 ms).

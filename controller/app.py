@@ -31,7 +31,7 @@ from controller.link.server import LinkServer
 from controller.loop.deadline import DeadlineLoop
 from controller.loop.realtime import RealtimeOptions
 from controller.runtime import ControllerRuntime
-from controller.safety.drive_protection import drive_protection_parameters
+from controller.safety.drive_protection import CONTROLLER_HEARTBEAT_SIZING_MS, drive_protection_parameters
 from controller.safety.faults import REACTIONS, FaultCode, FaultReaction
 from controller.safety.limits import SafetyLimits
 from controller.safety.supervisor import SafetySupervisor
@@ -64,7 +64,9 @@ def drive_configuration(settings: ControllerSettings, limits: SafetyLimits) -> D
     # every 10 ms from its SCHED_FIFO loop: six chances per window. A dead controller leaves the motor
     # without current after the window plus the quick-stop ramp (a few ms from the low motor speeds
     # of a held or assisted knee, 57 ms at most from the velocity limit).
-    protection = drive_protection_parameters(limits, controller_heartbeat_period_ms=20)
+    protection = drive_protection_parameters(
+        limits, controller_heartbeat_period_ms=CONTROLLER_HEARTBEAT_SIZING_MS
+    )
     return DriveConfiguration(
         loop_period_s=1.0 / settings.loop_rate_hz,
         max_velocity_rpm=protection.max_velocity_rpm,

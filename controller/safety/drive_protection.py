@@ -32,6 +32,8 @@ from controller.safety.limits import (
 DRIVE_LIMIT_MARGIN = 1.1
 #: The drive declares the controller dead after this many missed heartbeat periods.
 HEARTBEAT_PERIODS_TO_TIMEOUT = 3
+#: The controller heartbeat period `genu controller` sizes the drive's consumer window on, ms.
+CONTROLLER_HEARTBEAT_SIZING_MS = 20
 
 
 @dataclass(frozen=True, slots=True)

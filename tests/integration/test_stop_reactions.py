@@ -15,11 +15,12 @@ from pathlib import Path
 
 import pytest
 
+from controller.contract.orthosis import ORTHOSIS
 from controller.link.messages import CommandKind
 from controller.modes import ControlMode, PatientBehaviour
 from tests.integration.orthosis import calibrate, running_orthosis
 
-DESIGN_TORQUE_NM = 15.0
+DESIGN_TORQUE_NM = ORTHOSIS.design_torque_nm
 #: The walker's knee swings about 1 rad per 3 s cycle; a held wheel leaves it the spring's deflection.
 MIN_KNEE_TRAVEL_RAD = 0.35
 
