@@ -11,7 +11,8 @@ on for `WATCH_S`.
 
 Fault classes and how they are caused:
 - emergency_stop: the console's stop on the link's estop socket;
-- console_lost: the console's heartbeat stops (the stop follows 1 s later; watched from then);
+- console_lost: the console's heartbeat stops, the backend's status poll goes on (the stop follows
+  1 s later; watched from then);
 - torque_limit: SET_LIMITS lowers the patient's torque limit to 0.1 N m (trip at 1.1 N m measured);
 - knee_range: SET_LIMITS narrows the patient's knee range to end 0.15 rad short of the knee;
 - feedback_stale: the drive answers every SYNC 30 ms late (the controller's commands still arrive);
@@ -51,6 +52,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from controller.contract.orthosis import ORTHOSIS
 from controller.device.sim_control import SimControlClient
 from controller.device.sim_node import SimFault
 from controller.link.client import LinkClient
@@ -69,7 +71,7 @@ LIMITS = {
     "knee_max_rad": KNEE_RANGE_RAD[1],
 }
 #: The device's design torque (CEP 2015 sec. 2): no stop may leave more on the knee.
-DESIGN_TORQUE_NM = 15.0
+DESIGN_TORQUE_NM = ORTHOSIS.design_torque_nm
 #: Exercise time before the fault (after the 1 s enable ramp) and watch time after it.
 RUN_S = 3.0
 WATCH_S = 2.0
@@ -202,9 +204,13 @@ class _Orthosis:
             self.truth.append((st["unix_time_s"], st["spring_torque_nm"], st["knee_angle_rad"]))
 
     def _console(self) -> None:
+        """The console's heartbeat while `heartbeat` is set, and the backend's own status poll always:
+        a lost console alone leaves the backend talking, as the backend does (backend_lost is its own
+        fault class)."""
         client = LinkClient(self.endpoints)
         try:
             while not self._stop.wait(0.2):
+                client.request(CommandKind.STATUS, None, timeout_s=0.5)
                 if self.heartbeat.is_set():
                     client.request(CommandKind.HEARTBEAT, None, timeout_s=0.5)
         finally:

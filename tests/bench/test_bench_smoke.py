@@ -54,6 +54,11 @@ def test_benchmark_runs_briefly(name: str) -> None:
         if isinstance(fig["value"], float):
             assert math.isfinite(fig["value"]), fig
     assert name in format_table(figures)
+    if name == "soak":  # beside its faults, the peak knee torque during every stop (issue 15)
+        detected = next(f["value"] for f in figures if f["figure"] == "faults detected")
+        peaks = [f for f in figures if f["figure"].startswith("peak knee torque, stop on ")]
+        assert (len(peaks) > 0) == (detected > 0), figures
+        assert all(math.isfinite(f["value"]) for f in peaks), peaks
 
 
 def test_json_output_is_one_object_per_line(capsys: pytest.CaptureFixture[str]) -> None:
