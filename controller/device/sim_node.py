@@ -790,14 +790,18 @@ class SimulatedEpos:
             self._consumer_tripped = True
             # The simulator's log says how late the master was, for whoever reads the trip.
             logger.warning("controller heartbeat missing for %.1f ms: EMCY 0x8130", (now - last) * 1e3)
-            self._raise_error(EposErrorCode.CAN_LIFE_GUARD)
+            self._master_lost()
 
     def _leave_operational(self) -> None:
-        # 0x6007 abort connection option code: what the drive does when its master goes away.
-        if self.drive_state is not DriveState.OPERATION_ENABLED:
-            return
+        if self.drive_state is DriveState.OPERATION_ENABLED:
+            self._master_lost()
+
+    def _master_lost(self) -> None:
+        """0x6007 abort connection option code (CiA 402), for a lapsed heartbeat consumer as for NMT:
+        1 fault (EMCY 0x8130, fault reaction), 2 disable voltage, 3 quick stop, 0 nothing. A drive
+        not enabled records the error (nothing moves either way)."""
         option = self._read_optional(obj.ABORT_CONNECTION_OPTION_CODE, 1)
-        if option == 1:
+        if option == 1 or self.drive_state is not DriveState.OPERATION_ENABLED:
             self._raise_error(EposErrorCode.CAN_LIFE_GUARD)
         elif option == 2:
             self._enter(DriveState.SWITCH_ON_DISABLED)
