@@ -30,6 +30,7 @@ from enum import StrEnum
 from controller.control.gait_reference import GaitReference
 from controller.control.impedance import ImpedanceParameters
 from controller.control.torque_signals import SineTorque
+from controller.device.drive_io import RigDrive
 from controller.device.epos_master import DriveConfiguration
 from controller.errors import ConfigurationError
 from controller.identify.lockstep_dut import LockstepDut
@@ -166,8 +167,8 @@ def run_stop(
             rig.drive_velocity(held_rpm)  # the last RPDO stays in force
         elif stop is TwinStop.CONTROLLER_LOST and powered:
             ramping = True
-        elif stop is TwinStop.GUARD and t < CONSUMER_WINDOW_S + dt:
-            rig.drive_with_chain()
+        elif stop is TwinStop.GUARD and rig.drive is not RigDrive.CHAIN:
+            rig.drive_with_chain()  # the second master takes over, bumplessly from the set-point held
         if stop is TwinStop.COMPLIANT_STOP and powered and t >= COMPLIANT_STOP_MAX_S:
             ramping = False
             rig.power_off()
