@@ -35,6 +35,8 @@ from controller.settings import ControllerSettings
 DRIVE_LIMIT_MARGIN = 1.1
 #: The drive declares the controller dead after this many missed heartbeat periods.
 HEARTBEAT_PERIODS_TO_TIMEOUT = 3
+#: The controller heartbeat period `genu controller` sizes the drive's consumer window on, ms.
+CONTROLLER_HEARTBEAT_SIZING_MS = 20
 
 
 @dataclass(frozen=True, slots=True)
@@ -135,7 +137,9 @@ def drive_configuration(settings: ControllerSettings, limits: SafetyLimits) -> D
     # every 10 ms from its SCHED_FIFO loop: six chances per window. A dead controller leaves the motor
     # without current after the window plus the quick-stop ramp (a few ms from the low motor speeds
     # of a held or assisted knee, 57 ms at most from the velocity limit).
-    protection = drive_protection_parameters(limits, controller_heartbeat_period_ms=20)
+    protection = drive_protection_parameters(
+        limits, controller_heartbeat_period_ms=CONTROLLER_HEARTBEAT_SIZING_MS
+    )
     return DriveConfiguration(
         loop_period_s=1.0 / settings.loop_rate_hz,
         max_velocity_rpm=protection.max_velocity_rpm,
