@@ -27,6 +27,7 @@ import math
 from dataclasses import dataclass, replace
 from enum import StrEnum
 
+from controller.control.drive_units import RAD_PER_S_PER_RPM
 from controller.control.gait_reference import GaitReference
 from controller.control.impedance import ImpedanceParameters
 from controller.control.torque_signals import SineTorque
@@ -164,7 +165,7 @@ def run_stop(
     for k in range(round(watch_s / dt)):
         t = k * dt
         if stop in (TwinStop.CONTROLLER_LOST, TwinStop.GUARD) and t < CONSUMER_WINDOW_S:
-            rig.drive_velocity(held_rpm)  # the last RPDO stays in force
+            rig.drive_velocity(held_rpm * RAD_PER_S_PER_RPM)  # the last RPDO stays in force
         elif stop is TwinStop.CONTROLLER_LOST and powered:
             ramping = True
         elif stop is TwinStop.GUARD and rig.drive is not RigDrive.CHAIN:
@@ -177,7 +178,7 @@ def run_stop(
         if ramping and powered:
             step = QUICK_STOP_DECELERATION_RPM_PER_S * dt
             held_rpm = 0.0 if abs(held_rpm) <= step else held_rpm - math.copysign(step, held_rpm)
-            rig.drive_velocity(held_rpm)
+            rig.drive_velocity(held_rpm * RAD_PER_S_PER_RPM)
             if held_rpm == 0.0:  # at rest: switch on disabled (quick stop) or fault (fault reaction)
                 rig.power_off()
                 orthosis.set_power_stage(False)
