@@ -10,7 +10,8 @@ an open replay socket is closed once another user loads a session its user may n
 
 viser's page unpacks its code in inline scripts and WebAssembly and styles itself inline, which the
 console's policy forbids; its responses carry a policy of their own (`VIEW_CSP`), still closed to
-every other origin and framed by this one only.
+every other origin and framed by this one only. The page goes out with a style sheet that hides the
+viewer's developer chrome (backend/viser_chrome.py).
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from websockets.typing import Subprotocol
 
 from backend.context import CARE_ROLES, CareUser, Services, User, websocket_user
 from backend.sessions import visible_session
+from backend.viser_chrome import styled_view_page
 from backend.viser_scene import KneeScene, KneeViews
 
 router = APIRouter(include_in_schema=False)
@@ -94,6 +96,10 @@ async def view_http(view: ViewName, request: Request, user: CareUser, path: str 
     ):
         body = b"".join([part async for part in answer.aiter_raw()])  # as encoded (gzip) by viser
     passed = {name: answer.headers[name] for name in _PASSED_HEADERS if name in answer.headers}
+    if answer.status_code == 200 and passed.get("content-type", "").startswith("text/html"):
+        # The page itself: with the style sheet that hides viser's developer chrome (off the loop: ~30 ms).
+        encoding = passed.get("content-encoding", "identity")
+        body = await asyncio.to_thread(styled_view_page, body, encoding)
     passed["content-security-policy"] = VIEW_CSP
     passed["cache-control"] = "no-store"
     return Response(body, status_code=answer.status_code, headers=passed)

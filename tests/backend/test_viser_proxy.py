@@ -28,6 +28,7 @@ from backend.accounts import create_account
 from backend.app import create_app
 from backend.context import Role
 from backend.serve import uvicorn_options
+from backend.viser_chrome import VIEW_STYLE_CSS
 from backend.viser_proxy import LIVE_VIEW_PATH, VIEW_CSP
 from backend.viser_scene import KneeScene, KneeViews, knee_scene_hook
 from controller.errors import ConfigurationError
@@ -120,6 +121,7 @@ def test_a_signed_in_clinician_or_trainee_gets_the_page_and_the_live_socket(serv
         with httpx.Client(base_url=served.base_url, headers={"Cookie": cookie}) as client:
             page = client.get("/viser/live/")
         assert page.status_code == 200 and "<title>Viser</title>" in page.text
+        assert f"<style>{VIEW_STYLE_CSS}</style></head>" in page.text  # without viser's developer chrome
         assert page.headers["content-security-policy"] == VIEW_CSP
         assert "frame-ancestors 'self'" in VIEW_CSP
 

@@ -1,9 +1,11 @@
-"""Checks every console e2e test can make: no developer language on screen, and a layout that holds
-at the three screen sizes the clinics use (screenshots of each into docs/img/)."""
+"""Checks every console e2e test can make: no developer language on screen (nor in the 3D view's
+frame: none of the viewer's own developer chrome), and a layout that holds at the three screen sizes
+the clinics use (screenshots of each into docs/img/)."""
 
 from __future__ import annotations
 
 import re
+import time
 from pathlib import Path
 from typing import Any
 
@@ -44,6 +46,14 @@ IDENTIFIER = re.compile(r"\b[a-z][a-z0-9]*(?:_[a-z0-9]+)+\b")
 #: The screen sizes of the clinic's laptops and tablets.
 SIZES = ((1366, 768), (1280, 800), (1024, 768))
 DOCS_IMG = Path(__file__).resolve().parents[2] / "docs" / "img"
+#: The screens whose layout the browser tests check and shoot at every size, into
+#: docs/img/console-{screen}-{width}x{height}.png (the README links each).
+SCREENS = ("new-session", "live", "stop", "review")
+
+
+def screenshot_path(screen: str, width: int, height: int) -> Path:
+    return DOCS_IMG / f"console-{screen}-{width}x{height}.png"
+
 
 _VISIBLE_TEXT = """() => {
   const copy = document.body.cloneNode(true);
@@ -98,7 +108,9 @@ def assert_plain(page: Any, where: str) -> None:
 
 def check_layout(page: Any, name: str) -> list[Path]:
     """At each size: nothing runs out of its box or makes the page scroll sideways; the STOP button
-    stays in view; a screenshot into docs/img/. The viewport is restored afterwards."""
+    stays in view; a screenshot of the screen's top into docs/img/. The viewport is restored
+    afterwards (the scroll position is not)."""
+    assert name in SCREENS, f"{name!r} is not one of the screens the README shows: {SCREENS}"
     before = page.viewport_size
     shots = []
     try:
@@ -110,10 +122,85 @@ def check_layout(page: Any, name: str) -> list[Path]:
             stop = page.get_by_test_id("estop").bounding_box()
             assert stop is not None and stop["x"] + stop["width"] <= width and stop["y"] >= 0, (name, stop)
             DOCS_IMG.mkdir(parents=True, exist_ok=True)
-            path = DOCS_IMG / f"console-{name}-{width}x{height}.png"
+            path = screenshot_path(name, width, height)
+            page.evaluate("window.scrollTo(0, 0)")  # the screen from its top, as it opens
+            page.wait_for_timeout(100)  # the scroll's repaint, not a state
             page.screenshot(path=str(path))
             shots.append(path)
     finally:
         if before:
             page.set_viewport_size(before)
     return shots
+
+
+#: Words of the 3D viewer's own developer chrome (viser's toasts and its configuration panel: the
+#: server's address, Dev Settings), in the frame's text or in its fields.
+VIEWER_CHROME = ("Software WebGL", "WebGL is running", "WebGL unavailable", "Dev Settings", "ws://", "wss://")
+
+#: Whether a pointer reaches element `e` now: a box on screen, on top at its centre.
+_ON_TOP = """const onTop = (e) => {
+  const r = e.getBoundingClientRect();
+  if (r.width < 1 || r.height < 1) return false;
+  const hit = document.elementFromPoint(r.left + r.width / 2, r.top + r.height / 2);
+  return hit !== null && (hit === e || e.contains(hit));
+};"""
+
+#: The frame's text and the values of the fields one can reach (a hidden field's value is not shown).
+_VIEWER_WORDS = f"""() => {{ {_ON_TOP}
+  const fields = [...document.querySelectorAll('input, textarea')].filter(onTop).map((e) => e.value);
+  return [document.body.innerText, ...fields].join('\\n');
+}}"""
+
+#: The controls a pointer can reach now, each marked with its number for `_CLICK`; their names.
+_REACHABLE = f"""() => {{ {_ON_TOP}
+  const controls = [...document.querySelectorAll('button, [role=button], a[href]')].filter(onTop);
+  controls.forEach((e, i) => {{ e.dataset.genuProbe = String(i); }});
+  return controls.map((e) => e.getAttribute('aria-label') || e.textContent.trim());
+}}"""
+
+#: Clicks the control marked `i` if it is still there; whether it was.
+_CLICK = """(i) => {
+  const e = document.querySelector(`[data-genu-probe="${i}"]`);
+  if (e) e.click();
+  return e !== null;
+}"""
+
+_CAPTION = f"""() => {{ {_ON_TOP}
+  const e = document.querySelector('.genu-knee-readout');
+  if (!e) return null;
+  const r = e.getBoundingClientRect();
+  return {{ box: [r.left, r.top, r.right, r.bottom], width: window.innerWidth, height: window.innerHeight,
+           clipped: e.scrollHeight > e.clientHeight + 1 || e.scrollWidth > e.clientWidth + 1,
+           onTop: onTop(e), text: e.innerText }};
+}}"""
+
+
+def _viewer_chrome(frame: Any) -> list[str]:
+    words = frame.evaluate(_VIEWER_WORDS)
+    return [w for w in VIEWER_CHROME if w in words]
+
+
+def check_view_chrome(frame: Any) -> None:
+    """Inside the 3D view (`frame`, a playwright Frame): none of the viewer's developer notices or
+    controls shows, while it connects neither; the read-out's caption lies whole and uncovered
+    within the frame; and none of the controls a pointer can reach opens the viewer's developer
+    controls (each is clicked, then clicked again to put the panel back)."""
+    deadline = time.monotonic() + 30.0  # a loaded machine's software WebGL page connects in seconds
+    while True:
+        shown, caption = _viewer_chrome(frame), frame.evaluate(_CAPTION)
+        assert not shown, f"the 3D view shows the viewer's own developer chrome: {shown}"
+        if caption is not None or time.monotonic() > deadline:
+            break
+        frame.wait_for_timeout(200)
+    assert caption is not None, "the 3D view shows no read-out"
+    left, top, right, bottom = caption["box"]
+    inside = left >= 0 and top >= 0 and right <= caption["width"] + 0.5 and bottom <= caption["height"] + 0.5
+    whole = inside and not caption["clipped"] and caption["onTop"]
+    assert whole, f"the 3D view's caption is not whole: {caption}"
+    for i, name in enumerate(frame.evaluate(_REACHABLE)):
+        if not frame.evaluate(_CLICK, i):
+            continue
+        frame.wait_for_timeout(300)  # the panel's own transition, not a state
+        opened = _viewer_chrome(frame)
+        frame.evaluate(_CLICK, i)
+        assert not opened, f"the 3D view's control {name!r} opens the viewer's developer chrome: {opened}"

@@ -1,5 +1,6 @@
 """The Viser 3D knee view in the browser, on the whole system (simulated EPOS, controller, backend):
-it renders and moves with the knee, the angle it shows is the telemetry's, it can be hidden (and the
+it renders and moves with the knee, the angle it shows is the telemetry's, it shows none of the viewer's
+developer chrome (live and replay) and its caption whole, it can be hidden (and the
 browser remembers that), and a recorded session replays under the review screen's time slider.
 Screenshots in test-artifacts/e2e/."""
 
@@ -17,6 +18,7 @@ import pytest
 from playwright.sync_api import expect
 
 from tests.e2e.conftest import ARTIFACTS, Backend, login
+from tests.e2e.plain_words import check_view_chrome
 
 pytestmark = [pytest.mark.e2e, pytest.mark.slow]
 
@@ -114,29 +116,6 @@ def _hide_readout(frame: Any) -> None:
     )
 
 
-#: Words of the viewer's own developer chrome that must not cover the view (its toast, its panel).
-VIEWER_CHROME = ("Software WebGL", "WebGL is running", "Dev Settings", "ws://")
-
-
-def _check_view_chrome(frame: Any) -> None:
-    """Inside the 3D view: none of the viewer's developer notices shows, and the read-out's caption
-    lies whole within the frame."""
-    deadline = time.monotonic() + 10.0
-    while True:
-        text = frame.evaluate("document.body.innerText")
-        shown = [w for w in VIEWER_CHROME if w in text]
-        if not shown or time.monotonic() > deadline:
-            break
-        time.sleep(0.2)
-    assert not shown, f"the viewer shows its own developer chrome: {shown}"
-    box = frame.evaluate(
-        """() => { const r = document.querySelector('.genu-knee-readout').getBoundingClientRect();
-                   return [r.left, r.top, r.right, r.bottom, window.innerWidth, window.innerHeight]; }"""
-    )
-    left, top, right, bottom, width, height = box
-    assert left >= 0 and top >= 0 and right <= width + 0.5 and bottom <= height + 0.5, box
-
-
 def test_live_view_renders_moves_and_shows_the_telemetry_angle(stack_console: Any) -> None:
     console, page = stack_console, stack_console.page
     with _api(console.backend) as api:
@@ -164,7 +143,7 @@ def test_live_view_renders_moves_and_shows_the_telemetry_angle(stack_console: An
             )
             console.shot("20-knee-view-live")
             frame = view.element_handle().content_frame()
-            _check_view_chrome(frame)
+            check_view_chrome(frame)  # the viewer's own developer chrome: none of it, the caption whole
 
             # The angle the view shows is the telemetry's for that very sample (the console's live
             # stream carries every other sample: the shown one lies between its neighbours).
@@ -283,6 +262,7 @@ def test_review_replays_the_recorded_session_under_the_slider(stack_console: Any
         replay_readout = page.frame_locator("[data-testid=replay-view]").locator(".genu-knee-readout")
         expect(replay_readout).to_have_attribute("data-seq", re.compile(r"^\d+$"), timeout=60_000)
         frame = view.element_handle().content_frame()
+        check_view_chrome(frame)
         slider = page.get_by_label("Replay time")
         pose_line = page.get_by_test_id("replay-pose")
         lo, hi = float(slider.get_attribute("min") or 0), float(slider.get_attribute("max") or 0)

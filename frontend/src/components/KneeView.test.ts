@@ -1,5 +1,5 @@
 import { describe, expect, it } from "vitest";
-import { LIVE_VIEW_HIDDEN_KEY, embeddedViewUrl, liveViewHidden, rememberLiveViewHidden } from "./KneeView";
+import { LIVE_VIEW_HIDDEN_KEY, embeddedViewUrl, liveViewHidden, rememberLiveViewHidden, webGlDrawingOf } from "./KneeView";
 
 describe("the 3D view's embedded URL", () => {
   it("halves the view's resolution only where WebGL is drawn in software", () => {
@@ -53,5 +53,25 @@ describe("the live 3D view's hidden preference", () => {
     expect(liveViewHidden(refusing)).toBe(false);
     expect(() => rememberLiveViewHidden(true, refusing)).not.toThrow();
     expect(liveViewHidden(null)).toBe(false);
+  });
+});
+
+/** A WebGL context as far as the probe asks it: its renderer's name, with or without the debug extension. */
+function contextNaming(renderer: string, debugInfo: boolean): WebGLRenderingContext {
+  const UNMASKED = 0x9246;
+  const RENDERER = 0x1f01;
+  return {
+    RENDERER,
+    getExtension: (name: string) => (debugInfo && name === "WEBGL_debug_renderer_info" ? { UNMASKED_RENDERER_WEBGL: UNMASKED } : null),
+    getParameter: (p: number) => (p === (debugInfo ? UNMASKED : RENDERER) ? renderer : "wrong parameter"),
+  } as unknown as WebGLRenderingContext;
+}
+
+describe("how the browser draws the 3D view", () => {
+  it("tells a graphics processor, a CPU rasteriser and no WebGL apart", () => {
+    expect(webGlDrawingOf(null)).toBe("none");
+    expect(webGlDrawingOf(contextNaming("ANGLE (Google, Vulkan 1.3.0 (SwiftShader Device (Subzero)))", true))).toBe("software");
+    expect(webGlDrawingOf(contextNaming("llvmpipe (LLVM 15.0.6, 256 bits)", false))).toBe("software");
+    expect(webGlDrawingOf(contextNaming("ANGLE (Intel, Mesa Intel(R) UHD Graphics 620)", true))).toBe("gpu");
   });
 });

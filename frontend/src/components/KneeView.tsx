@@ -15,24 +15,36 @@ type Pose = components["schemas"]["PoseOut"];
 /** WebGL renderers that draw on the CPU (Chrome's SwiftShader, Mesa's llvmpipe and softpipe). */
 const SOFTWARE_RENDERER = /swiftshader|llvmpipe|softpipe|software/i;
 
-let softwareWebGl: boolean | undefined;
+/** How this browser draws WebGL: on a graphics processor, in software on the CPU, or not at all. */
+export type WebGlDrawing = "gpu" | "software" | "none";
 
-/** Whether this browser renders WebGL in software (probed once, with a throwaway context). */
-export function rendersWebGlInSoftware(): boolean {
-  if (softwareWebGl !== undefined) return softwareWebGl;
-  softwareWebGl = false;
+/** How a WebGL context draws (null: the browser gave none): its renderer names a CPU rasteriser or not. */
+export function webGlDrawingOf(gl: WebGLRenderingContext | null): WebGlDrawing {
+  if (!gl) return "none";
+  const info = gl.getExtension("WEBGL_debug_renderer_info");
+  const renderer = String(gl.getParameter(info ? info.UNMASKED_RENDERER_WEBGL : gl.RENDERER));
+  return SOFTWARE_RENDERER.test(renderer) ? "software" : "gpu";
+}
+
+let webGl: WebGlDrawing | undefined;
+
+/** How this browser draws WebGL (probed once, with a throwaway context). */
+export function webGlDrawing(): WebGlDrawing {
+  if (webGl !== undefined) return webGl;
+  webGl = "none";
   try {
     const gl = document.createElement("canvas").getContext("webgl");
-    if (gl) {
-      const info = gl.getExtension("WEBGL_debug_renderer_info");
-      const renderer = String(gl.getParameter(info ? info.UNMASKED_RENDERER_WEBGL : gl.RENDERER));
-      softwareWebGl = SOFTWARE_RENDERER.test(renderer);
-      gl.getExtension("WEBGL_lose_context")?.loseContext();
-    }
+    webGl = webGlDrawingOf(gl);
+    gl?.getExtension("WEBGL_lose_context")?.loseContext();
   } catch {
-    /* no WebGL at all: the view says so itself */
+    /* no WebGL at all */
   }
-  return softwareWebGl;
+  return webGl;
+}
+
+/** Whether this browser renders WebGL in software. */
+export function rendersWebGlInSoftware(): boolean {
+  return webGlDrawing() === "software";
 }
 
 /**
@@ -48,7 +60,16 @@ export function embeddedViewUrl(url: string, software: boolean = rendersWebGlInS
   return url.startsWith("/") ? `${u.pathname}${u.search}` : u.toString();
 }
 
+/** The view's page, framed; where the browser cannot draw WebGL, that said instead (the viewer's own
+ * notices are hidden in its page, backend/viser_chrome.py). */
 function ViewFrame(props: { url: string; title: string; testId: string }) {
+  if (webGlDrawing() === "none") {
+    return (
+      <p className="small muted" data-testid="knee-view-no-webgl">
+        This browser cannot draw 3D (its WebGL is switched off or missing). The charts and read-outs show the same session.
+      </p>
+    );
+  }
   return <iframe className="viser" src={embeddedViewUrl(props.url)} title={props.title} data-testid={props.testId} />;
 }
 
