@@ -3,7 +3,7 @@ the console's defaults: sign in, create the patient with the form's defaults, wr
 schedule, connect, centre the backlash, run variable impedance with a walking patient for 60 s with
 the 3D view shown, change the stiffness live, switch to transparent, press STOP over an open
 dialog, reset the fault, continue in a new session, a drive fault there and a resume in place,
-finish, review to the replay slider's end and
+a pause and a resume in place, finish, review to the replay slider's end and
 export. Asserts on what the screen shows (never developer language, tests/e2e/plain_words.py) and
 on the exported files; the screenshots go to test-artifacts/e2e/, the live, stop and review
 screens at the three screen sizes to docs/img/."""
@@ -31,7 +31,7 @@ from playwright.sync_api import Error as PlaywrightError
 from playwright.sync_api import expect
 from pypdf import PdfReader
 
-from tests.e2e.plain_words import assert_plain, check_layout
+from tests.e2e.plain_words import assert_plain, check_layout, check_view_chrome
 
 pytestmark = [pytest.mark.e2e, pytest.mark.slow]
 
@@ -112,6 +112,7 @@ def _create_patient(console: Any, record: str) -> int:
     page.get_by_role("button", name="Save patient").click()
     expect(page.get_by_role("heading", name=re.compile("Walker, Wanda"))).to_be_visible()
     expect(page.locator("main")).to_contain_text(f"{PATIENT_TORQUE_LIMIT_NM:.1f} N·m")
+    assert_plain(page, "patient")
     console.shot("20-therapy-patient")
     return int(page.url.split("/patients/")[1].split("?")[0])
 
@@ -150,6 +151,7 @@ def _write_schedule(console: Any) -> None:
     expect(page.get_by_role("heading", name=f"Schedule: {SCHEDULE_NAME}")).to_be_visible()
     expect(page.get_by_label("Stiffness, phase 1")).to_have_value(f"{STANCE_K_NM_PER_RAD:g}")
     expect(page.get_by_label("Stiffness, phase 2")).to_have_value(f"{SWING_K_NM_PER_RAD:g}")
+    assert_plain(page, "schedule")
     console.shot("22-therapy-schedule-saved")
 
 
@@ -190,6 +192,7 @@ def _connect_and_calibrate(console: Any) -> None:
     # The bar moved through the procedure's steps (polled, so a step can be seen twice or skipped).
     assert len(set(percents)) >= 3 and max(percents) >= 75, percents
     expect(page.get_by_test_id("calibration")).to_contain_text("Yes")
+    assert_plain(page, "device")
     console.shot("24-therapy-calibrated")
 
 
@@ -239,8 +242,8 @@ def _prepare_and_start(console: Any, patient_id: int, *, patient_leads: bool = F
 
 def _walk(console: Any, session_id: int) -> Watched:
     """The patient starts to walk once the orthosis runs (a walker on the unpowered orthosis loads
-    it beyond its torque limit); 30 s of walking, read off the screen once a second, while the
-    session must stay running. `session_id` is the session on screen."""
+    it beyond its torque limit); WALK_S of walking, read off the screen once a second, while the
+    session must stay running and the 3D view shown. `session_id` is the session on screen."""
     page = console.page
     # Through the API the trainee screen uses (that screen has its own test): opening another
     # screen or tab here stalls the live screen's heartbeat on a loaded machine (console_lost).
@@ -248,7 +251,9 @@ def _walk(console: Any, session_id: int) -> Watched:
     seen = Watched()
     knee = page.locator(".stat", has_text="Knee angle").locator(".stat-value")
     expect(knee).to_have_text(re.compile(r"^-?\d+\.\d°$"), timeout=20_000)
-    expect(page.locator("iframe.viser")).to_be_visible()  # the 3D view stays shown the whole walk
+    view = page.locator("iframe.viser")
+    expect(view).to_be_visible()
+    check_view_chrome(view.element_handle().content_frame())  # none of the viewer's developer chrome
     # The header names the simulated patient.
     expect(page.get_by_test_id("sim-patient")).to_contain_text("walking", timeout=10_000)
     started = time.monotonic()
@@ -260,6 +265,7 @@ def _walk(console: Any, session_id: int) -> Watched:
         if state != "running" or faults:
             seen.cut_short = f"after {elapsed:.1f} s of walking: session {state}, {faults}"
             break
+        assert view.is_visible(), f"the 3D view went away after {elapsed:.1f} s of walking"
         seen.knee_deg.append(_number(_stat(page, "Knee angle"), "°"))
         seen.torque_nm.append(_number(_stat(page, "Measured torque"), "N·m"))
         seen.phases.add(_stat(page, "Gait phase"))
@@ -425,14 +431,49 @@ def _continue_and_finish(console: Any) -> int:
     knee = page.locator(".stat", has_text="Knee angle").locator(".stat-value")
     expect(knee).to_have_text(re.compile(r"^-?\d+\.\d°$"))
     _protective_stop_and_resume_in_place(console)
+    _pause_and_resume_in_place(console)
     page.get_by_role("button", name="Finish").click()
     confirm = page.get_by_role("dialog", name="Finish the session?")
     confirm.get_by_role("button", name="Finish session").click()
     expect(state).to_have_attribute("data-state", "stopped")
     expect(page.get_by_test_id("session-ended")).to_contain_text("finished")
     expect(page.get_by_role("button", name="Start")).to_be_disabled()
+    assert_plain(page, "finished session")
     console.shot("29-therapy-finished")
     return int(page.url.split("/sessions/")[1].split("/")[0])
+
+
+def _session_events(console: Any, session_id: int) -> list[str]:
+    """The kinds of a session's recorded events, oldest first (GET /api/sessions/{id}/events)."""
+    base = console.backend.base_url
+    with httpx.Client(base_url=base, headers={"Origin": base}, timeout=15) as c:
+        login = {"username": "clinician", "password": console.password}
+        c.post("/api/auth/login", json=login).raise_for_status()
+        r = c.get(f"/api/sessions/{session_id}/events")
+        r.raise_for_status()
+        return [str(e["kind"]) for e in r.json()]
+
+
+def _pause_and_resume_in_place(console: Any) -> None:
+    """Pause holds the therapy in its session (the patient stands still meanwhile); Resume carries
+    it on in the same session; both are sent to the controller and recorded."""
+    page = console.page
+    here = page.url
+    session_id = int(here.split("/sessions/")[1].split("/")[0])
+    state = page.get_by_test_id("session-state")
+    _set_behaviour(console, "compliant")
+    page.get_by_role("button", name="Pause", exact=True).click()
+    expect(state).to_have_attribute("data-state", "paused")
+    expect(page.get_by_role("button", name="Pause", exact=True)).to_be_disabled()
+    assert_plain(page, "paused session")
+    with page.expect_response(lambda r: r.url.endswith("/start") and r.request.method == "POST") as resumed:
+        page.get_by_role("button", name="Resume", exact=True).click()
+    assert resumed.value.status == 200, resumed.value.text()
+    expect(state).to_have_attribute("data-state", "running")
+    assert page.url == here
+    _set_behaviour(console, "walker")
+    kinds = _session_events(console, session_id)
+    assert "pause" in kinds and "resume" in kinds[kinds.index("pause") :], kinds
 
 
 def _sim_fault(console: Any, fault: str, active: bool) -> None:
@@ -537,7 +578,9 @@ def _review(console: Any, session_id: int, watched: Watched) -> dict[str, str]:
 def _replay_to_the_end(page: Any) -> None:
     """The 3D replay, its slider moved to its very end: the pose there, and no error."""
     page.get_by_role("button", name="Replay in 3D").click()
-    expect(page.get_by_test_id("replay-view")).to_be_visible(timeout=30_000)
+    view = page.get_by_test_id("replay-view")
+    expect(view).to_be_visible(timeout=30_000)
+    check_view_chrome(view.element_handle().content_frame())
     slider = page.get_by_label("Replay time")
     end = slider.evaluate(
         """(el) => {
