@@ -216,9 +216,10 @@ class ControllerCalibration:
                 self._result, self._progress = calibration, 0.99
                 self._message = (
                     f"{procedure.value}: backlash ± {calibration.backlash_rad:.4f} rad, motor centre "
-                    f"{calibration.motor_offset_counts} counts, k_ext "
-                    f"{calibration.stiffness_extension_nm_per_rad:.1f} / k_comp "
-                    f"{calibration.stiffness_compression_nm_per_rad:.1f} N m/rad; stored on the controller"
+                    f"{calibration.motor_offset_counts} counts, spring stiffness "
+                    f"{calibration.stiffness_extension_nm_per_rad:.1f} N·m/rad in extension, "
+                    f"{calibration.stiffness_compression_nm_per_rad:.1f} N·m/rad in compression;"
+                    " stored on the controller"
                 )
         except (GenuError, OSError) as exc:
             with self._lock:

@@ -3,7 +3,8 @@ the console's defaults: sign in, create the patient with the form's defaults, wr
 schedule, connect, centre the backlash, run variable impedance with a walking patient for 60 s with
 the 3D view shown, change the stiffness live, switch to transparent, press STOP over an open
 dialog, reset the fault, continue in a new session, a drive fault there and a resume in place,
-a pause and a resume in place, finish, review to the replay slider's end and
+a pause and a resume in place, back to the live session from the session form and from the
+review, finish, review to the replay slider's end and
 export. Asserts on what the screen shows (never developer language, tests/e2e/plain_words.py) and
 on the exported files; the screenshots go to test-artifacts/e2e/, the live, stop and review
 screens at the three screen sizes to docs/img/."""
@@ -432,6 +433,7 @@ def _continue_and_finish(console: Any) -> int:
     expect(knee).to_have_text(re.compile(r"^-?\d+\.\d°$"))
     _protective_stop_and_resume_in_place(console)
     _pause_and_resume_in_place(console)
+    _back_to_the_live_session(console)
     page.get_by_role("button", name="Finish").click()
     confirm = page.get_by_role("dialog", name="Finish the session?")
     confirm.get_by_role("button", name="Finish session").click()
@@ -474,6 +476,23 @@ def _pause_and_resume_in_place(console: Any) -> None:
     _set_behaviour(console, "walker")
     kinds = _session_events(console, session_id)
     assert "pause" in kinds and "resume" in kinds[kinds.index("pause") :], kinds
+
+
+def _back_to_the_live_session(console: Any) -> None:
+    """While a session runs, the session form and the session's review each lead back to its live
+    screen with one click (the live connection and its heartbeat stay with the page meanwhile)."""
+    page = console.page
+    here = page.url
+    page.get_by_role("link", name="Live session", exact=True).click()
+    expect(page.get_by_role("heading", name="New session")).to_be_visible()
+    page.get_by_role("link", name="Back to the live session").click()
+    page.wait_for_url(here)
+    page.get_by_role("link", name="Review", exact=True).click()
+    expect(page.get_by_role("heading", name=re.compile("Session review"))).to_be_visible()
+    assert_plain(page, "review of a running session")
+    page.get_by_role("link", name="Back to the live session").click()
+    page.wait_for_url(here)
+    expect(page.get_by_test_id("session-state")).to_have_attribute("data-state", "running")
 
 
 def _sim_fault(console: Any, fault: str, active: bool) -> None:
