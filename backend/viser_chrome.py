@@ -20,11 +20,12 @@ import functools
 import gzip
 
 #: The parts of viser's page hidden: the toggle to its configuration (found by the Tabler icon it
-#: draws, "adjustments"), the configuration itself (the stack holding its "Reset View" button,
-#: "home-move"), and its notification layer (viser's toasts; the view sends none of its own).
+#: draws, "adjustments"), the configuration itself (the stack holding its server-address field, the
+#: panel's only text field: the view's own panel has none), and its notification layer (viser's
+#: toasts; the view sends none of its own).
 VIEW_STYLE_CSS = (
     "button:has(.tabler-icon-adjustments),"
-    " .mantine-Stack-root:has(.tabler-icon-home-move),"
+    " .mantine-Stack-root:has(.mantine-TextInput-root),"
     " .mantine-Notifications-root { display: none !important; }"
 )
 _STYLE = f"<style>{VIEW_STYLE_CSS}</style>".encode()

@@ -180,23 +180,26 @@ def _viewer_chrome(frame: Any) -> list[str]:
     return [w for w in VIEWER_CHROME if w in words]
 
 
+def _whole(caption: dict[str, Any]) -> bool:
+    left, top, right, bottom = caption["box"]
+    inside = left >= 0 and top >= 0 and right <= caption["width"] + 0.5 and bottom <= caption["height"] + 0.5
+    return bool(inside and not caption["clipped"] and caption["onTop"])
+
+
 def check_view_chrome(frame: Any) -> None:
     """Inside the 3D view (`frame`, a playwright Frame): none of the viewer's developer notices or
     controls shows, while it connects neither; the read-out's caption lies whole and uncovered
     within the frame; and none of the controls a pointer can reach opens the viewer's developer
     controls (each is clicked, then clicked again to put the panel back)."""
     deadline = time.monotonic() + 30.0  # a loaded machine's software WebGL page connects in seconds
-    while True:
+    while True:  # until the caption is whole: the panel slides in once the page has connected
         shown, caption = _viewer_chrome(frame), frame.evaluate(_CAPTION)
         assert not shown, f"the 3D view shows the viewer's own developer chrome: {shown}"
-        if caption is not None or time.monotonic() > deadline:
+        if (caption is not None and _whole(caption)) or time.monotonic() > deadline:
             break
         frame.wait_for_timeout(200)
     assert caption is not None, "the 3D view shows no read-out"
-    left, top, right, bottom = caption["box"]
-    inside = left >= 0 and top >= 0 and right <= caption["width"] + 0.5 and bottom <= caption["height"] + 0.5
-    whole = inside and not caption["clipped"] and caption["onTop"]
-    assert whole, f"the 3D view's caption is not whole: {caption}"
+    assert _whole(caption), f"the 3D view's caption is not whole: {caption}"
     for i, name in enumerate(frame.evaluate(_REACHABLE)):
         if not frame.evaluate(_CLICK, i):
             continue
