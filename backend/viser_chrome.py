@@ -23,9 +23,11 @@ import gzip
 #: draws, "adjustments"), the configuration itself (the stack holding its server-address field, the
 #: panel's only text field: the view's own panel has none), and its notification layer (viser's
 #: toasts; the view sends none of its own).
+#: Child combinators only: the browser then re-matches a rule when those very children change, not
+#: at every change below (viser rewrites its panel and scene tree many times a second).
 VIEW_STYLE_CSS = (
-    "button:has(.tabler-icon-adjustments),"
-    " .mantine-Stack-root:has(.mantine-TextInput-root),"
+    ".mantine-ActionIcon-root:has(> .mantine-ActionIcon-icon > .tabler-icon-adjustments),"
+    " .mantine-Stack-root:has(> .mantine-TextInput-root),"
     " .mantine-Notifications-root { display: none !important; }"
 )
 _STYLE = f"<style>{VIEW_STYLE_CSS}</style>".encode()
