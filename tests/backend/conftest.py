@@ -12,8 +12,8 @@ import itertools
 import math
 import threading
 from collections import OrderedDict
-from collections.abc import Iterable, Iterator, Mapping
-from dataclasses import dataclass
+from collections.abc import Callable, Iterable, Iterator, Mapping
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -27,9 +27,19 @@ from backend.app import create_app
 from backend.context import CSRF_HEADER, Role, Services
 from backend.device_link import LinkReply
 from backend.settings import BackendSettings
+from controller.assess.protocol import AssessmentLimits, parse_request
+from controller.assess.twin import SPASTIC, assess_twin
+from controller.errors import CommandRejected
 from controller.link.messages import CommandKind, TelemetrySample
 
 GAIT_CYCLE_S = 2.2  # CEP 2015 sec. 5.2
+#: The stand-in's stance is the first 60 % of its gait cycle (the two-phase schedule, PHASES).
+STANCE_SHARE = 0.6
+#: Time over which an adapted phase's stiffness ramps from the one before (the phases' transition_s).
+ADAPT_RAMP_S = 0.05
+
+#: Assist-as-needed's support as the stand-in renders it: (gait cycle number, stance?) -> N m/rad.
+AdaptedStiffness = Callable[[int, bool], float]
 
 
 class FakeController:
@@ -56,15 +66,29 @@ class FakeController:
             },
         }  # fmt: skip
         self.fault = ""
+        #: When set, each gait cycle's stance and swing stiffness (assist-as-needed adapting them),
+        #: ramped over ADAPT_RAMP_S from the phase before as the schedule follower does.
+        self.adapted: AdaptedStiffness | None = None
         self._lock = threading.Lock()
+
+    def _adapted_stiffness(self, t: float, progress: float) -> float:
+        assert self.adapted is not None
+        cycle = int(t // GAIT_CYCLE_S)
+        stance = progress < STANCE_SHARE
+        target = self.adapted(cycle, stance)
+        before = self.adapted(cycle - 1, False) if stance else self.adapted(cycle, True)
+        into_phase_s = (progress if stance else progress - STANCE_SHARE) * GAIT_CYCLE_S
+        return before + (target - before) * min(1.0, into_phase_s / ADAPT_RAMP_S)
 
     def make_sample(self, seq: int) -> TelemetrySample:
         t = seq / self.rate_hz
         progress = (t / GAIT_CYCLE_S) % 1.0
         angle = 0.6 * (1.0 - math.cos(2 * math.pi * progress)) / 2.0
         velocity = 0.6 * math.pi / GAIT_CYCLE_S * math.sin(2 * math.pi * progress)
-        stance = progress < 0.6
+        stance = progress < STANCE_SHARE
         k = 100.0 if stance else 25.0
+        if self.adapted is not None:
+            k = self._adapted_stiffness(t, progress)
         desired = k * (0.3 - angle)
         return TelemetrySample(
             seq=seq,
@@ -289,14 +313,150 @@ def cheap_argon2(monkeypatch: pytest.MonkeyPatch) -> None:
     )
 
 
-@pytest.fixture
-def env(tmp_path: Path) -> Iterator[Env]:
+def make_env(tmp_path: Path, controller: FakeController) -> Env:
+    """The backend on a SQLite file in `tmp_path`, talking to `controller`, one account per role."""
     clock = FakeClock()
-    controller = FakeController()
     app = create_app(settings_for(tmp_path), controller, clock=clock, pump=False)
     svc: Services = app.state.services
     e = Env(app, svc, controller, clock, tmp_path)
     for role in Role:
         e.add_account(role.value, role)
+    return e
+
+
+@pytest.fixture
+def env(tmp_path: Path) -> Iterator[Env]:
+    e = make_env(tmp_path, FakeController())
     yield e
-    svc.store.close()
+    e.svc.store.close()
+
+
+IDLE_ASSESSMENT = {"kind": "", "state": "idle", "progress": 0.0, "message": "", "has_result": False}
+
+
+class AssessingController(FakeController):
+    """The stand-in that also assesses: it re-validates ASSESS with the controller's own parser and
+    answers with the real procedure's figures on the lockstep twin (controller/assess/twin.py), so
+    what is stored is what an assessment measures, not typed figures."""
+
+    __test__ = False
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.assessment: dict[str, Any] = dict(IDLE_ASSESSMENT)
+        self.status["assessment"] = self.assessment
+        self.result: dict[str, Any] | None = None
+        self.limits = AssessmentLimits(-0.09, 2.0, 10.0, 4.0)
+
+    def request(
+        self, kind: CommandKind, args: Mapping[str, Any] | None = None, timeout_s: float = 1.0
+    ) -> LinkReply:
+        args = dict(args or {})
+        if kind is CommandKind.SET_LIMITS:
+            self.limits = replace(self.limits, torque_limit_nm=float(args["torque_limit_nm"]))
+        if kind is not CommandKind.ASSESS:
+            return super().request(kind, args, timeout_s)
+        self.commands.append((kind, args))
+        if set(args) == {"result"}:
+            return LinkReply(
+                self.result is not None, "" if self.result else "result: none yet", {"result": self.result}
+            )
+        try:
+            self.spec = parse_request(args, self.limits)
+        except CommandRejected as exc:
+            return LinkReply(False, exc.reason)
+        self.assessment |= {"kind": args["kind"], "state": "running", "progress": 0.3, "message": "sweeping"}
+        return LinkReply(True, "", {"assessment": dict(self.assessment)})
+
+    def finish(self, env: Env) -> None:
+        """The procedure's end, with the real figures of the spastic patient on the twin."""
+        result = assess_twin(SPASTIC, self.spec.kind)
+        self.result = result | {"finished_unix_s": env.svc.clock() + 1.0}
+        self.assessment |= {"state": "succeeded", "progress": 1.0, "message": "done", "has_result": True}
+
+
+DAY_S = 86_400.0
+#: Samples of each recorded session of `progress_record` (200 Hz).
+SESSION_SAMPLES = (1000, 1200)
+#: The support per phase (N m/rad) of bounds ASSIST_BOUNDS that assist-as-needed starts from.
+ASSIST_BOUNDS = [
+    {"min_nm_per_rad": 60.0, "max_nm_per_rad": 120.0},
+    {"min_nm_per_rad": 10.0, "max_nm_per_rad": 60.0},
+]
+
+
+def assisted_support(cycle: int, stance: bool) -> float:
+    """The stand-in's adapted support: stance support falls as the walker follows, swing rises."""
+    return max(60.0, 100.0 - 4.0 * cycle) if stance else min(45.0, 25.0 + 3.0 * cycle)
+
+
+@dataclass
+class ProgressRecord:
+    env: Env
+    patient: dict[str, Any]
+    #: velocity resistance on day 0, range of motion on day 3.
+    assessment_ids: tuple[int, int]
+    #: On the schedule as saved (day 1), then with assist-as-needed (day 2).
+    fixed_session: int
+    assisted_session: int
+
+
+def assess(env: Env, client: TestClient, patient_id: int, kind: str) -> int:
+    controller = env.controller
+    assert isinstance(controller, AssessingController)
+    started = client.post(f"/api/patients/{patient_id}/assessments", json={"kind": kind})
+    assert started.status_code == 201, started.text
+    controller.finish(env)
+    done = client.get(f"/api/assessments/{started.json()['id']}").json()
+    assert done["state"] == "succeeded", done
+    return int(done["id"])
+
+
+def record_session(
+    env: Env, client: TestClient, patient_id: int, version_id: int, samples: int, *, assist: bool
+) -> int:
+    created = client.post(
+        "/api/sessions",
+        json={"patient_id": patient_id, "schedule_version_id": version_id, "mode": "variable_impedance",
+              "device": "simulated"},
+    )  # fmt: skip
+    assert created.status_code == 201, created.text
+    sid = created.json()["id"]
+    assert client.post(f"/api/sessions/{sid}/start").status_code == 200
+    if assist:
+        started = client.post(
+            f"/api/sessions/{sid}/assist", json={"action": "start", "bounds": ASSIST_BOUNDS}
+        )
+        assert started.status_code == 200, started.text
+        env.controller.adapted = assisted_support
+    env.controller.produce(samples)
+    env.pump()
+    env.controller.adapted = None
+    env.clock.advance(samples / env.controller.rate_hz)
+    assert client.post(f"/api/sessions/{sid}/stop").status_code == 200
+    return int(sid)
+
+
+@pytest.fixture
+def progress_record(tmp_path: Path) -> Iterator[ProgressRecord]:
+    """A patient with recorded sessions on a real SQLite file: an assessment, a session on the
+    schedule, a session with assist-as-needed a day later, and a range-of-motion assessment after."""
+    e = make_env(tmp_path, AssessingController())
+    client = e.client(Role.CLINICIAN)
+    patient = e.create_patient(client, first_name="Joana", last_name="Zimmermann", knee_max_deg=110.0)
+    first = assess(e, client, patient["id"], "velocity_resistance")
+    version = client.post(
+        f"/api/patients/{patient['id']}/schedules", json={"name": "gait", "phases": e.phases()}
+    ).json()["latest"]["id"]
+    e.clock.advance(DAY_S)  # a day later (and signed in again)
+    fixed = record_session(
+        e, e.client(Role.CLINICIAN), patient["id"], version, SESSION_SAMPLES[0], assist=False
+    )
+    e.clock.advance(DAY_S)
+    assisted = record_session(
+        e, e.client(Role.CLINICIAN), patient["id"], version, SESSION_SAMPLES[1], assist=True
+    )
+    e.clock.advance(DAY_S)
+    second = assess(e, e.client(Role.CLINICIAN), patient["id"], "range_of_motion")
+    yield ProgressRecord(e, patient, (first, second), fixed, assisted)
+    e.svc.store.close()

@@ -8,58 +8,14 @@ proposed is what an assessment measures, not typed figures."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from dataclasses import replace
 from typing import Any
 
 import pytest
 
 from backend.context import Role
-from backend.device_link import LinkReply
-from controller.assess.protocol import AssessmentLimits, parse_request
-from controller.assess.twin import SPASTIC, assess_twin
-from controller.errors import CommandRejected
+from controller.assess.twin import SPASTIC
 from controller.link.messages import CommandKind
-from tests.backend.conftest import Env, FakeController
-
-IDLE = {"kind": "", "state": "idle", "progress": 0.0, "message": "", "has_result": False}
-
-
-class AssessingController(FakeController):
-    __test__ = False
-
-    def __init__(self) -> None:
-        super().__init__()
-        self.assessment: dict[str, Any] = dict(IDLE)
-        self.status["assessment"] = self.assessment
-        self.result: dict[str, Any] | None = None
-        self.limits = AssessmentLimits(-0.09, 2.0, 10.0, 4.0)
-
-    def request(
-        self, kind: CommandKind, args: Mapping[str, Any] | None = None, timeout_s: float = 1.0
-    ) -> LinkReply:
-        args = dict(args or {})
-        if kind is CommandKind.SET_LIMITS:
-            self.limits = replace(self.limits, torque_limit_nm=float(args["torque_limit_nm"]))
-        if kind is not CommandKind.ASSESS:
-            return super().request(kind, args, timeout_s)
-        self.commands.append((kind, args))
-        if set(args) == {"result"}:
-            return LinkReply(
-                self.result is not None, "" if self.result else "result: none yet", {"result": self.result}
-            )
-        try:
-            self.spec = parse_request(args, self.limits)
-        except CommandRejected as exc:
-            return LinkReply(False, exc.reason)
-        self.assessment |= {"kind": args["kind"], "state": "running", "progress": 0.3, "message": "sweeping"}
-        return LinkReply(True, "", {"assessment": dict(self.assessment)})
-
-    def finish(self, env: Env) -> None:
-        """The procedure's end, with the real figures of the spastic patient on the twin."""
-        result = assess_twin(SPASTIC, self.spec.kind)
-        self.result = result | {"finished_unix_s": env.svc.clock() + 1.0}
-        self.assessment |= {"state": "succeeded", "progress": 1.0, "message": "done", "has_result": True}
+from tests.backend.conftest import AssessingController, Env
 
 
 @pytest.fixture
