@@ -23,6 +23,7 @@ from reportlab.lib.styles import getSampleStyleSheet
 from reportlab.lib.units import cm
 from reportlab.platypus import Image, Paragraph, SimpleDocTemplate, Table, TableStyle
 
+from backend.export.pdf_progress import story as progress_story
 from backend.export.report_words import (
     CONTROLLERS,
     EVENTS,
@@ -34,6 +35,7 @@ from backend.export.report_words import (
     session_time,
 )
 from backend.export.source import ExportSource
+from backend.progress_store import ProgressOut, patient_progress
 from controller.contract.messages import channels
 
 #: Points per plot line; a long session is decimated for the figure only.
@@ -124,6 +126,19 @@ def _schedule_rows(schedule: dict[str, Any]) -> list[list[str]]:
     return rows
 
 
+def _progress(source: ExportSource) -> ProgressOut:
+    """The patient's sessions and assessments up to the end of this one."""
+    s = source.session
+    until = s["stopped_at_unix_s"] or s["started_at_unix_s"] or s["created_at_unix_s"]
+    conn = source.reader()
+    try:
+        return patient_progress(
+            conn, int(source.patient["id"]), simulated_only=source.simulated_only, until_unix_s=until
+        )
+    finally:
+        conn.close()
+
+
 def build_pdf(source: ExportSource, path: str) -> None:
     meta = source.metadata()
     styles = getSampleStyleSheet()
@@ -188,6 +203,7 @@ def build_pdf(source: ExportSource, path: str) -> None:
             Paragraph("Whole session", styles["Heading2"]),
             Image(_figure(data, float(data["t_s"][0])), width=16 * cm, height=17 * cm),
         ]
+    story += progress_story(_progress(source), styles, _table)
     SimpleDocTemplate(path, pagesize=A4, title=f"Genu therapy session {session['id']}").build(story)
 
 

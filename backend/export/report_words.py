@@ -7,6 +7,7 @@ everything itself and never prints a raw key or code without a name beside it.
 
 from __future__ import annotations
 
+import datetime as dt
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -140,3 +141,21 @@ def event_text(kind: str, detail: dict[str, Any]) -> str:
     if isinstance(detail.get("reason"), str):
         return str(detail["reason"])
     return ""
+
+
+ASSESSMENTS: dict[str, str] = {
+    "range_of_motion": "Range of motion",
+    "passive_stiffness": "Range of motion and passive stiffness",
+    "velocity_resistance": "Range, stiffness and resistance to fast stretch",
+}
+
+
+def report_date(unix_s: float | None) -> str:
+    """A day as the report prints it (UTC, as the session's start)."""
+    if unix_s is None:
+        return "-"
+    return dt.datetime.fromtimestamp(unix_s, dt.UTC).strftime("%Y-%m-%d")
+
+
+def percent_span(start: float, end: float) -> str:
+    return f"{start:g}-{end:g} %"

@@ -11,6 +11,7 @@ from fastapi.responses import StreamingResponse
 
 from backend.context import (
     CareUser,
+    Role,
     RowId,
     Services,
     Svc,
@@ -70,6 +71,7 @@ def load_source(svc: Services, user: User, session_id: int, pseudonymised: bool)
         metrics=session_metrics(svc, session_id),
         pseudonymised=pseudonymised,
         pseudonym=pseudonym(pseudonym_key(svc.store), int(patient["id"])),
+        simulated_only=user.role is Role.TRAINEE,
     )
 
 

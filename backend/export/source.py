@@ -36,6 +36,8 @@ class ExportSource:
     metrics: dict[str, Any]
     pseudonymised: bool
     pseudonym: str
+    #: The report's progress across sessions counts sessions on the simulated orthosis only (a trainee's).
+    simulated_only: bool = False
 
     @property
     def session_id(self) -> int:
