@@ -1,7 +1,8 @@
 """A knee assessment from the patient page on the whole system (simulated EPOS, controller,
 backend): run it with the simulated patient seated and relaxed, watch its progress, read its
-figures, open the schedule proposed from it, change a value, save it as a new schedule, and see the
-progress plot across assessments."""
+figures, open the schedule proposed from it, change a value, save it as a new schedule, walk a
+session on it with assist as needed adapting the support, finish it, and see on the patient page's
+progress that session's support at its end beside the assessment's figures."""
 
 from __future__ import annotations
 
@@ -14,8 +15,26 @@ import pytest
 from playwright.sync_api import expect
 
 from tests.e2e.conftest import DEMO_PASSWORD
+from tests.e2e.plain_words import assert_plain, check_layout
 
 pytestmark = [pytest.mark.e2e, pytest.mark.slow]
+
+SCHEDULE_NAME = "Assessed schedule"
+STANCE_K_NM_PER_RAD = 90.0
+#: Walking with assist as needed until it changes a phase's support: a gait cycle of 2.2 s
+#: (CEP 2015 sec. 5.2) after the first heel strike, allowed many times over on a loaded machine.
+ADAPT_TIMEOUT_MS = 40_000
+#: The live screen (charts every frame, the 3D view) answers slowly on a loaded machine.
+LIVE_TIMEOUT_MS = 45_000
+
+
+def _behaviour(base: str, behaviour: str) -> None:
+    """The simulated patient's behaviour through the backend API (POST /api/sim/behaviour)."""
+    with httpx.Client(base_url=base, headers={"Origin": base}, timeout=15) as c:
+        r = c.post("/api/auth/login", json={"username": "clinician", "password": DEMO_PASSWORD})
+        r.raise_for_status()
+        headers = {"X-Genu-CSRF": r.json()["csrf_token"]}
+        c.post("/api/sim/behaviour", headers=headers, json={"behaviour": behaviour}).raise_for_status()
 
 
 def _prepare(base: str) -> int:
@@ -69,22 +88,120 @@ def test_assess_accept_the_proposed_schedule_and_see_progress(stack_console: Any
     expect(proposal).to_contain_text("CEP 2015 stance stiffness")
     expect(proposal).to_contain_text("passive stiffness")
     console.shot("51-assessment-proposal")
-    page.get_by_label("Stiffness 0–60 %").fill("90")
-    page.get_by_label("Name", exact=True).fill("Assessed schedule")
+    page.get_by_label("Stiffness 0–60 %").fill(f"{STANCE_K_NM_PER_RAD:g}")
+    page.get_by_label("Name", exact=True).fill(SCHEDULE_NAME)
     page.get_by_role("button", name="Save as a new schedule").click()
-    expect(page.get_by_text('Saved as "Assessed schedule", version 1.')).to_be_visible()
-    expect(page.get_by_role("link", name="Assessed schedule")).to_be_visible()
-    expect(page.get_by_test_id("assessment-progress-chart").locator("canvas")).to_be_visible()
+    expect(page.get_by_text(f'Saved as "{SCHEDULE_NAME}", version 1.')).to_be_visible()
+    expect(page.get_by_role("link", name=SCHEDULE_NAME)).to_be_visible()
+    expect(page.get_by_test_id("progress-range-chart").locator("canvas")).to_be_visible()
     console.shot("52-assessment-progress")
+
+    try:
+        session_id, held = _adaptive_session(console, patient_id)
+        _end_of_session_support_in_progress(console, patient_id, session_id, held)
+    finally:
+        _behaviour(console.backend.base_url, "held")  # as found
 
     base = console.backend.base_url
     with httpx.Client(base_url=base, headers={"Origin": base}, timeout=15) as c:
         login = c.post("/api/auth/login", json={"username": "clinician", "password": DEMO_PASSWORD})
         login.raise_for_status()
         schedules = c.get(f"/api/patients/{patient_id}/schedules").json()
-        saved = next(s for s in schedules if s["name"] == "Assessed schedule")
-        assert saved["latest"]["phases"][0]["stiffness_nm_per_rad"] == 90.0
-        held = {"behaviour": "held"}
+        saved = next(s for s in schedules if s["name"] == SCHEDULE_NAME)
+        assert saved["latest"]["phases"][0]["stiffness_nm_per_rad"] == STANCE_K_NM_PER_RAD
+        progress = c.get(f"/api/patients/{patient_id}/progress").json()
+        assert [s["session_id"] for s in progress["sessions"]] == [session_id]
+        assert progress["sessions"][0]["assist_as_needed"] is True
+
+
+def _assist_status(console: Any, session_id: int) -> dict[str, Any]:
+    base = console.backend.base_url
+    with httpx.Client(base_url=base, headers={"Origin": base}, timeout=15) as c:
         c.post(
-            "/api/sim/behaviour", headers={"X-Genu-CSRF": login.json()["csrf_token"]}, json=held
-        )  # as found
+            "/api/auth/login", json={"username": "clinician", "password": DEMO_PASSWORD}
+        ).raise_for_status()
+        status: dict[str, Any] = c.get(f"/api/sessions/{session_id}/assist").json()
+        return status
+
+
+def _support_shown(panel: Any, phases: int) -> list[float]:
+    texts = [panel.get_by_test_id(f"assist-support-{i}").inner_text() for i in range(phases)]
+    return [float(re.sub(r"[^\d.\-]", "", t)) for t in texts]
+
+
+def _adaptive_session(console: Any, patient_id: int) -> tuple[int, list[float]]:
+    """A variable-impedance session on the saved schedule with assist as needed while the
+    simulated patient walks; the support is held (frozen), then the session finished. Returns the
+    session and the support per phase the panel showed when it was held."""
+    page = console.page
+    page.get_by_role("link", name="Start a session").click()
+    page.get_by_label("Mode").select_option("variable_impedance")
+    expect(page.get_by_label("Stiffness schedule")).to_contain_text(f"{SCHEDULE_NAME} (version 1)")
+    page.get_by_role("button", name="Prepare session").click()
+    state = page.get_by_test_id("session-state")
+    expect(state).to_have_attribute("data-state", "created")
+    page.get_by_role("button", name="Start").click(timeout=LIVE_TIMEOUT_MS)
+    expect(state).to_have_attribute("data-state", "running", timeout=LIVE_TIMEOUT_MS)
+    session_id = int(page.url.split("/sessions/")[1].split("/")[0])
+    _behaviour(console.backend.base_url, "walker")  # walks once the orthosis runs (not unpowered)
+
+    panel = page.get_by_test_id("assist-panel")
+    phases = panel.locator("tbody tr").count()
+    scheduled = _support_shown(panel, phases)  # the schedule's, before assist as needed starts
+    assert scheduled[0] == STANCE_K_NM_PER_RAD, scheduled
+    # From the keyboard: the side column's cards above the panel change height as the live read-outs
+    # update, so the panel's buttons are seldom still for the two frames a pointer click waits for.
+    start = panel.get_by_role("button", name="Start assist as needed")
+    expect(start).to_be_enabled(timeout=LIVE_TIMEOUT_MS)
+    start.press("Enter", timeout=LIVE_TIMEOUT_MS)
+    expect(panel).to_contain_text("Assist as needed started.", timeout=LIVE_TIMEOUT_MS)
+    # Walk until assist as needed has changed a phase's support (a heel strike ends the first, partial
+    # gait cycle; the next one's end is the first change), read off the panel's 1 s poll.
+    try:
+        page.wait_for_function(
+            """([a, b]) => {
+              const shown = (i) => document.querySelector(`[data-testid=assist-support-${i}]`)?.textContent;
+              return shown(0) !== a || shown(1) !== b;
+            }""",
+            arg=[panel.get_by_test_id(f"assist-support-{i}").inner_text() for i in range(2)],
+            timeout=ADAPT_TIMEOUT_MS,
+        )
+    except Exception as exc:
+        raise AssertionError(f"no support changed: {_assist_status(console, session_id)}") from exc
+    expect(state).to_have_attribute("data-state", "running")
+    panel.get_by_role("button", name="Freeze").press("Enter", timeout=LIVE_TIMEOUT_MS)
+    expect(panel).to_contain_text("Support held where it is.", timeout=LIVE_TIMEOUT_MS)
+    page.wait_for_timeout(1500)  # the panel's next poll (1 s) shows the held values
+    held = _support_shown(panel, phases)
+    assert held != scheduled, (held, _assist_status(console, session_id))
+    console.shot("53-assessment-adaptive-session")
+    # A gait cycle on the held support, so that every phase has passed on it in the recording.
+    page.wait_for_timeout(3000)
+    page.get_by_role("button", name="Finish").click(timeout=LIVE_TIMEOUT_MS)
+    page.get_by_role("dialog", name="Finish the session?").get_by_role(
+        "button", name="Finish session"
+    ).click()
+    expect(state).to_have_attribute("data-state", "stopped")
+    return session_id, held
+
+
+def _end_of_session_support_in_progress(
+    console: Any, patient_id: int, session_id: int, held: list[float]
+) -> None:
+    """The patient page's progress: the session by date with each phase's support at its end (from
+    the recording) as the panel showed it held, and the support chart across dates."""
+    page = console.page
+    page.goto(f"/#/patients/{patient_id}")
+    row = page.get_by_test_id("progress-table").locator(
+        "tbody tr", has=page.locator(f'a[href="#/sessions/{session_id}"]')
+    )
+    expect(row).to_contain_text("Assist as needed")
+    text = row.locator("td").last.inner_text()
+    shown = [float(k) for k in re.findall(r": (-?\d+) N·m/rad", text)]
+    assert len(shown) == len(held), (text, held)
+    assert all(abs(a - b) <= 0.6 for a, b in zip(shown, held, strict=True)), (text, held)
+    expect(page.get_by_test_id("progress-support-chart").locator("canvas")).to_be_visible()
+    expect(page.get_by_test_id("progress-support-chart")).to_contain_text("at session end")
+    assert_plain(page, "patient progress")
+    check_layout(page, "patient-progress")
+    console.shot("54-assessment-progress-after-session")

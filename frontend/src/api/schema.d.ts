@@ -516,7 +516,11 @@ export interface paths {
             path?: never;
             cookie?: never;
         };
-        /** Get Progress */
+        /**
+         * Get Progress
+         * @description Per finished session: range of motion, gait cycles and the support each phase needed at its
+         *     end; per succeeded assessment: its figures. Oldest first; a trainee sees simulated sessions only.
+         */
         get: operations["get_progress_api_patients__patient_id__progress_get"];
         put?: never;
         post?: never;
@@ -1151,6 +1155,30 @@ export interface components {
             started_at_unix_s: number;
             /** Finished At Unix S */
             finished_at_unix_s: number | null;
+        };
+        /** AssessmentProgress */
+        AssessmentProgress: {
+            /** Assessment Id */
+            assessment_id: number;
+            kind: components["schemas"]["AssessmentKind"];
+            /** Finished At Unix S */
+            finished_at_unix_s: number;
+            /** Extension Limit Deg */
+            extension_limit_deg: number | null;
+            /** Flexion Limit Deg */
+            flexion_limit_deg: number | null;
+            /** Passive Stiffness Nm Per Rad */
+            passive_stiffness_nm_per_rad: number | null;
+            /** Catch Angle Deg */
+            catch_angle_deg: number | null;
+            /** Catch Speed Deg Per S */
+            catch_speed_deg_per_s: number | null;
+            /** Resistance Growth Nm S Per Rad */
+            resistance_growth_nm_s_per_rad: number | null;
+            /** Tardieu X */
+            tardieu_x: number | null;
+            /** Modified Ashworth Analogue */
+            modified_ashworth_analogue: string | null;
         };
         /**
          * AssistAction
@@ -1921,6 +1949,17 @@ export interface components {
             /** Max Nm Per Rad */
             max_nm_per_rad: number;
         };
+        /** PhaseSupport */
+        PhaseSupport: {
+            /** Start Percent */
+            start_percent: number;
+            /** End Percent */
+            end_percent: number;
+            /** Stiffness Nm Per Rad */
+            stiffness_nm_per_rad: number | null;
+            /** Schedule Nm Per Rad */
+            schedule_nm_per_rad: number;
+        };
         /** PhasesIn */
         PhasesIn: {
             /** Phases */
@@ -1949,25 +1988,9 @@ export interface components {
             /** Patient Id */
             patient_id: number;
             /** Sessions */
-            sessions: components["schemas"]["ProgressPoint"][];
-        };
-        /** ProgressPoint */
-        ProgressPoint: {
-            /** Session Id */
-            session_id: number;
-            /** Started At Unix S */
-            started_at_unix_s: number | null;
-            mode: components["schemas"]["ControlMode"];
-            /** Knee Rom Deg */
-            knee_rom_deg: number;
-            /** Mean Stiffness Nm Per Rad */
-            mean_stiffness_nm_per_rad: number | null;
-            /** Rms Torque Error Nm */
-            rms_torque_error_nm: number | null;
-            /** Duration S */
-            duration_s: number;
-            /** Gait Cycles */
-            gait_cycles: number;
+            sessions: components["schemas"]["SessionProgress"][];
+            /** Assessments */
+            assessments: components["schemas"]["AssessmentProgress"][];
         };
         /** ProposedPhase */
         ProposedPhase: {
@@ -2157,6 +2180,32 @@ export interface components {
             signal?: (components["schemas"]["SineSignal"] | components["schemas"]["ChirpSignal"] | components["schemas"]["StepSignal"]) | null;
             /** @default trajectory */
             gait_timing: components["schemas"]["GaitTiming"];
+        };
+        /** SessionProgress */
+        SessionProgress: {
+            /** Session Id */
+            session_id: number;
+            /** Started At Unix S */
+            started_at_unix_s: number | null;
+            mode: components["schemas"]["ControlMode"];
+            /** Assist As Needed */
+            assist_as_needed: boolean;
+            /** Duration S */
+            duration_s: number;
+            /** Gait Cycles */
+            gait_cycles: number;
+            /** Knee Min Deg */
+            knee_min_deg: number | null;
+            /** Knee Max Deg */
+            knee_max_deg: number | null;
+            /** Knee Rom Deg */
+            knee_rom_deg: number;
+            /** Mean Stiffness Nm Per Rad */
+            mean_stiffness_nm_per_rad: number | null;
+            /** Rms Torque Error Nm */
+            rms_torque_error_nm: number | null;
+            /** Support */
+            support: components["schemas"]["PhaseSupport"][];
         };
         /**
          * SessionState

@@ -9,6 +9,8 @@ export interface SeriesSpec {
   scale?: string;
   dash?: number[];
   width?: number;
+  /** Sparse series (progress across dates): a marker at each value, the line drawn across gaps. */
+  markers?: boolean;
 }
 
 export interface AxisSpec {
@@ -29,7 +31,7 @@ export function baseAxes(xLabel: string, axes: AxisSpec[], timeX = false, logX =
 }
 
 export function seriesOf(specs: SeriesSpec[]): uPlot.Series[] {
-  return [{}, ...specs.map((s) => ({ label: s.label, stroke: s.stroke, width: s.width ?? 2, scale: s.scale ?? "y", ...(s.dash ? { dash: s.dash } : {}) }))];
+  return [{}, ...specs.map((s) => ({ label: s.label, stroke: s.stroke, width: s.width ?? 2, scale: s.scale ?? "y", ...(s.dash ? { dash: s.dash } : {}), ...(s.markers ? { spanGaps: true, points: { show: true, size: 7 } } : {}) }))];
 }
 
 export function Chart(props: {
@@ -43,10 +45,12 @@ export function Chart(props: {
   /** A logarithmic x axis (frequency responses); x must be positive. */
   logX?: boolean;
   testId?: string;
+  /** Room on either side of the data along x (units of x): markers at the ends stay whole. */
+  xPad?: number;
 }) {
   const box = useRef<HTMLDivElement>(null);
   const plot = useRef<uPlot | null>(null);
-  const { data, series, xLabel, axes, height = 220, timeX = false, logX = false } = props;
+  const { data, series, xLabel, axes, height = 220, timeX = false, logX = false, xPad } = props;
   useEffect(() => {
     const el = box.current;
     if (!el) return;
@@ -54,7 +58,7 @@ export function Chart(props: {
       width: Math.max(320, el.clientWidth),
       height,
       scales: {
-        x: logX ? { time: false, distr: 3, log: 10 } : { time: timeX },
+        x: logX ? { time: false, distr: 3, log: 10 } : { time: timeX, ...(xPad ? { range: (_u: uPlot, lo: number, hi: number): uPlot.Range.MinMax => [lo - xPad, hi + xPad] } : {}) },
         ...Object.fromEntries(axes.flatMap((a) => (a.minSpan ? [[a.scale, { auto: true, range: (_u: uPlot, lo: number, hi: number) => atLeastSpan(lo, hi, a.minSpan!) }]] : []))),
       },
       series: seriesOf(series),
@@ -70,7 +74,7 @@ export function Chart(props: {
       u.destroy();
       plot.current = null;
     };
-  }, [data, series, xLabel, axes, height, timeX, logX]);
+  }, [data, series, xLabel, axes, height, timeX, logX, xPad]);
   return (
     <figure className="chart" data-testid={props.testId} data-x-scale={logX ? "log" : "linear"}>
       <figcaption>{props.title}</figcaption>

@@ -1,12 +1,10 @@
 // Knee assessments on the patient page: run one with the patient seated in the orthosis, follow it,
-// read its figures, accept (after review) the schedule proposed from it, and follow the figures
-// across assessments.
+// read its figures and accept (after review) the schedule proposed from it. The figures across
+// assessments are on the page's progress card (ProgressCard.tsx).
 import { useEffect, useMemo, useState } from "react";
-import type uPlot from "uplot";
 import { api, call } from "../api/client";
 import { messageOf } from "../api/errors";
 import type { components } from "../api/schema";
-import { Chart, type AxisSpec, type SeriesSpec } from "../components/Chart";
 import { Notice } from "../components/ui";
 import { fmt, fmtDate } from "../util/format";
 import { useAsync } from "../util/useAsync";
@@ -22,16 +20,6 @@ const KINDS: { kind: Kind; label: string }[] = [
 ];
 const KIND_LABEL: Record<string, string> = Object.fromEntries(KINDS.map((k) => [k.kind, k.label]));
 const DEG = 180 / Math.PI;
-
-const SERIES: SeriesSpec[] = [
-  { label: "Flexion limit (°)", stroke: "#0f766e", scale: "deg" },
-  { label: "Extension limit (°)", stroke: "#0369a1", scale: "deg", dash: [6, 4] },
-  { label: "Passive stiffness (N·m/rad)", stroke: "#b45309", scale: "k" },
-];
-const AXES: AxisSpec[] = [
-  { scale: "deg", label: "Knee angle (°)" },
-  { scale: "k", label: "Stiffness (N·m/rad)", side: 1 },
-];
 
 interface Figures {
   extensionDeg: number | null;
@@ -59,7 +47,7 @@ function figures(a: Assessment): Figures {
   };
 }
 
-export function Assessments(props: { patientId: number; canRun: boolean; onScheduleSaved: () => void }) {
+export function Assessments(props: { patientId: number; canRun: boolean; onScheduleSaved: () => void; onAssessed: () => void }) {
   const path = { params: { path: { patient_id: props.patientId } } };
   const list = useAsync(() => call(api.GET("/api/patients/{patient_id}/assessments", path)), [props.patientId]);
   const [kind, setKind] = useState<Kind>("passive_stiffness");
@@ -69,6 +57,7 @@ export function Assessments(props: { patientId: number; canRun: boolean; onSched
   const [name, setName] = useState("From assessment");
   const [error, setError] = useState("");
   const [saved, setSaved] = useState("");
+  const onAssessed = props.onAssessed;
 
   // Follow the running assessment until it ends, then show it among the others.
   useEffect(() => {
@@ -77,13 +66,16 @@ export function Assessments(props: { patientId: number; canRun: boolean; onSched
       try {
         const next = await call(api.GET("/api/assessments/{assessment_id}", { params: { path: { assessment_id: running.id } } }));
         setRunning(next);
-        if (next.state !== "running") list.reload();
+        if (next.state !== "running") {
+          list.reload();
+          onAssessed();
+        }
       } catch (e) {
         setError(messageOf(e));
       }
     }, 500);
     return () => window.clearTimeout(timer);
-  }, [running, list]);
+  }, [running, list, onAssessed]);
 
   async function start() {
     setError("");
@@ -134,12 +126,6 @@ export function Assessments(props: { patientId: number; canRun: boolean; onSched
   }
 
   const done = useMemo(() => (list.data ?? []).filter((a) => a.state === "succeeded"), [list.data]);
-  const plot = useMemo<uPlot.AlignedData | null>(() => {
-    if (done.length === 0) return null;
-    const f = done.map(figures);
-    return [f.map((_, i) => i + 1), f.map((x) => x.flexionDeg), f.map((x) => x.extensionDeg), f.map((x) => x.stiffness)];
-  }, [done]);
-
   const busy = running?.state === "running";
   return (
     <div className="card" aria-labelledby="assess-title">
@@ -276,9 +262,6 @@ export function Assessments(props: { patientId: number; canRun: boolean; onSched
             </button>
           </div>
         </section>
-      ) : null}
-      {plot ? (
-        <Chart title="Range of motion and passive stiffness per assessment" data={plot} series={SERIES} axes={AXES} xLabel="Assessment number" testId="assessment-progress-chart" />
       ) : null}
       <p className="muted small">
         The Tardieu and Ashworth grades are robotic analogues: the orthosis imposes the speeds, clonus is not detected, and the measured figures are

@@ -1,24 +1,13 @@
-import { useMemo, useState } from "react";
-import type uPlot from "uplot";
-import { api, call, callAs } from "../api/client";
-import type { ProgressOut } from "../api/types";
+import { useState } from "react";
+import { api, call } from "../api/client";
 import { messageOf } from "../api/errors";
 import { useAuth } from "../auth";
-import { Chart, type AxisSpec, type SeriesSpec } from "../components/Chart";
 import { ConfirmDialog, Loading, Notice } from "../components/ui";
 import { fmt, fmtDate, fmtDuration, MODE_LABELS } from "../util/format";
 import { navigate } from "../util/router";
 import { useAsync } from "../util/useAsync";
 import { Assessments } from "./Assessments";
-
-const PROGRESS_SERIES: SeriesSpec[] = [
-  { label: "Knee range of motion (°)", stroke: "#0f766e", scale: "deg" },
-  { label: "Torque rms error (N·m)", stroke: "#b45309", scale: "nm" },
-];
-const PROGRESS_AXES: AxisSpec[] = [
-  { scale: "deg", label: "Range of motion (°)" },
-  { scale: "nm", label: "Torque error (N·m)", side: 1 },
-];
+import { ProgressCard } from "./ProgressCard";
 
 export function PatientPage(props: { patientId: number }) {
   const id = props.patientId;
@@ -27,15 +16,9 @@ export function PatientPage(props: { patientId: number }) {
   const patient = useAsync(() => call(api.GET("/api/patients/{patient_id}", path)), [id]);
   const schedules = useAsync(() => call(api.GET("/api/patients/{patient_id}/schedules", path)), [id]);
   const sessions = useAsync(() => call(api.GET("/api/patients/{patient_id}/sessions", path)), [id]);
-  const progress = useAsync(() => callAs<ProgressOut>(api.GET("/api/patients/{patient_id}/progress", path)), [id]);
+  const progress = useAsync(() => call(api.GET("/api/patients/{patient_id}/progress", path)), [id]);
   const [confirmDelete, setConfirmDelete] = useState(false);
   const [error, setError] = useState("");
-
-  const progressData = useMemo<uPlot.AlignedData | null>(() => {
-    const pts = progress.data?.sessions ?? [];
-    if (pts.length === 0) return null;
-    return [pts.map((_, i) => i + 1), pts.map((p) => p.knee_rom_deg), pts.map((p) => p.rms_torque_error_nm)];
-  }, [progress.data]);
 
   async function remove() {
     setConfirmDelete(false);
@@ -126,7 +109,7 @@ export function PatientPage(props: { patientId: number }) {
           ))}
         </ul>
       </div>
-      <Assessments patientId={p.id} canRun={canEdit} onScheduleSaved={schedules.reload} />
+      <Assessments patientId={p.id} canRun={canEdit} onScheduleSaved={schedules.reload} onAssessed={progress.reload} />
       <div className="card">
         <h2>Session history</h2>
         {sessions.error ? <Notice>{sessions.error}</Notice> : null}
@@ -160,15 +143,7 @@ export function PatientPage(props: { patientId: number }) {
           </table>
         ) : null}
       </div>
-      <div className="card">
-        <h2>Progress</h2>
-        {progress.error ? <Notice>{progress.error}</Notice> : null}
-        {progressData ? (
-          <Chart title="Range of motion and torque error per session" data={progressData} series={PROGRESS_SERIES} axes={PROGRESS_AXES} xLabel="Session number" />
-        ) : (
-          <p className="muted">Progress appears after the first recorded session.</p>
-        )}
-      </div>
+      <ProgressCard progress={progress.data} error={progress.error} />
       <ConfirmDialog open={confirmDelete} title="Remove this patient?" confirmLabel="Remove" onConfirm={() => void remove()} onCancel={() => setConfirmDelete(false)}>
         <p>The record is hidden from the list; sessions and exports stay available to administrators.</p>
       </ConfirmDialog>
