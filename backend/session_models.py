@@ -131,22 +131,6 @@ def session_out(row: dict[str, Any]) -> SessionOut:
     )
 
 
-class ProgressPoint(BaseModel):
-    session_id: int
-    started_at_unix_s: float | None
-    mode: ControlMode
-    knee_rom_deg: float
-    mean_stiffness_nm_per_rad: float | None
-    rms_torque_error_nm: float | None
-    duration_s: float
-    gait_cycles: int
-
-
-class ProgressOut(BaseModel):
-    patient_id: int
-    sessions: list[ProgressPoint]
-
-
 def event_out(row: dict[str, Any]) -> EventOut:
     return EventOut(
         id=row["id"],
@@ -155,17 +139,4 @@ def event_out(row: dict[str, Any]) -> EventOut:
         kind=EventKind(row["kind"]),
         detail=json.loads(row["detail_json"]),
         account_id=row["account_id"],
-    )
-
-
-def progress_point(row: dict[str, Any], metrics: dict[str, Any]) -> ProgressPoint:
-    return ProgressPoint(
-        session_id=row["id"],
-        started_at_unix_s=row["started_at_unix_s"],
-        mode=ControlMode(row["mode"]),
-        knee_rom_deg=metrics["knee_rom_deg"],
-        mean_stiffness_nm_per_rad=metrics["mean_stiffness_nm_per_rad"],
-        rms_torque_error_nm=metrics["rms_torque_error_nm"],
-        duration_s=metrics["duration_s"],
-        gait_cycles=metrics["gait_cycles"],
     )

@@ -20,15 +20,6 @@ def patient_sessions(svc: Services, patient_id: int) -> list[dict[str, Any]]:
     return svc.store.query_all("SELECT * FROM sessions WHERE patient_id = ? ORDER BY id", (patient_id,))
 
 
-def ended_sessions(svc: Services, patient_id: int) -> list[dict[str, Any]]:
-    """A patient's stopped and aborted sessions, oldest first (the progress view)."""
-    return svc.store.query_all(
-        "SELECT id, started_at_unix_s, mode, device_kind FROM sessions WHERE patient_id = ?"
-        " AND state IN ('stopped', 'aborted') ORDER BY started_at_unix_s, id",
-        (patient_id,),
-    )
-
-
 def open_session(svc: Services, other_than: int | None = None) -> dict[str, Any] | None:
     """The running or paused session (other than `other_than`), if any."""
     if other_than is None:

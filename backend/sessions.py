@@ -1,5 +1,5 @@
 """Therapy sessions' routes: create, start, pause, stop, emergency stop, live impedance changes,
-events, metrics, chart samples and progress across sessions. The work is in
+events, metrics and chart samples (progress across sessions: backend/progress.py). The work is in
 backend/session_service.py, the SQL in backend/session_store.py, the shapes in backend/session_models.py.
 """
 
@@ -18,12 +18,10 @@ from backend.session_models import (
     EventOut,
     ImpedanceChange,
     NoteIn,
-    ProgressOut,
     SessionCreate,
     SessionOut,
     SessionState,
     event_out,
-    progress_point,
     session_out,
 )
 from backend.session_service import (
@@ -185,14 +183,3 @@ def get_samples(
         conn.close()
     svc.audit_now(user, "session.samples.read", "session", session_id)
     return out
-
-
-@router.get("/api/patients/{patient_id}/progress")
-def get_progress(patient_id: RowId, user: CareUser, svc: Svc) -> ProgressOut:
-    visible_patient(svc, user, patient_id, include_deleted=True)
-    rows = store.ended_sessions(svc, patient_id)
-    if user.role is Role.TRAINEE:
-        rows = [r for r in rows if r["device_kind"] == DeviceKind.SIMULATED.value]
-    points = [progress_point(r, session_metrics(svc, r["id"])) for r in rows]
-    svc.audit_now(user, "patient.progress.read", "patient", patient_id)
-    return ProgressOut(patient_id=patient_id, sessions=points)
