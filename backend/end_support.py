@@ -2,9 +2,10 @@
 
 Assist-as-needed changes a phase's stiffness once per gait cycle and the schedule follower ramps to
 the new value over the phase's transition time from the phase's start (controller/assist/,
-controller/control/schedule.py), so the value a phase settled on in its last complete pass is the
-stiffness at the pass's last sample (a pass the session ended in counts once it has lasted the
-phase's transition time; before that the pass before it does). Only the session's tail is decoded:
+controller/control/schedule.py; the phase rule is controller/contract/gait_phases.py), so the value
+a phase settled on in its last complete pass is the stiffness at the pass's last sample (a pass the
+session ended in counts once it has lasted the phase's transition time; before that the pass before
+it does). Only the session's tail is decoded:
 a window of samples back from the last, doubled until every phase has settled once or the whole
 session is read.
 """
@@ -19,7 +20,7 @@ import numpy as np
 
 from backend.sample_store import iter_batches
 from controller.contract.enums import ControlMode
-from controller.control.schedule import StiffnessSchedule
+from controller.contract.gait_phases import DEFAULT_TRANSITION_S, phase_index
 
 #: The first window: 8 s at 1 kHz, three gait cycles of the 2.2 s reference (CEP 2015 sec. 5.2).
 FIRST_WINDOW_SAMPLES = 8192
@@ -41,7 +42,7 @@ def _tail(conn: sqlite3.Connection, session_id: int, lo: int, hi: int) -> tuple[
 
 
 def _settled(
-    schedule: StiffnessSchedule,
+    phases: Sequence[Mapping[str, Any]],
     t: np.ndarray,
     progress: np.ndarray,
     stiffness: np.ndarray,
@@ -51,19 +52,20 @@ def _settled(
     into the next phase, or one that lasted the phase's transition time (the session may end in a
     phase); None when no pass in the window settled."""
     # The phase of each sample by the controller's own rule; -1 outside the schedule's mode.
+    ends = [float(p["end_percent"]) for p in phases]
     index = np.array(
-        [schedule.index_at(float(p)) if s else -1 for p, s in zip(progress, scheduled, strict=True)],
+        [phase_index(ends, float(p)) if s else -1 for p, s in zip(progress, scheduled, strict=True)],
         dtype=np.int64,
     )
     values: list[float | None] = []
-    for i, phase in enumerate(schedule.phases):
+    for i, phase in enumerate(phases):
         inside = np.flatnonzero(index == i)
         passes = np.split(inside, np.flatnonzero(np.diff(inside) > 1) + 1) if len(inside) else []
         value = None
         for run in reversed(passes):
             last = int(run[-1])
             went_on = last + 1 < len(index) and index[last + 1] >= 0
-            if went_on or t[last] - t[run[0]] >= phase.transition_s:
+            if went_on or t[last] - t[run[0]] >= float(phase.get("transition_s", DEFAULT_TRANSITION_S)):
                 value = float(stiffness[last])
                 break
         values.append(value)
@@ -80,14 +82,12 @@ def end_stiffness(
     """Per schedule phase, the stiffness (N m/rad) it settled on at the end of the session's
     recording; None for a phase the recording never reached."""
     # Only where each phase lies matters here: the boundaries, and the controller's phase rule.
-    keys = ("start_percent", "end_percent", "stiffness_nm_per_rad", "damping_nm_s_per_rad", "transition_s")
-    schedule = StiffnessSchedule.from_dict({"phases": [{k: p[k] for k in keys if k in p} for p in phases]})
     if first_seq is None or last_seq is None:
-        return [None] * len(schedule.phases)
+        return [None] * len(phases)
     window = FIRST_WINDOW_SAMPLES
     while True:
         lo = max(first_seq, last_seq - window + 1)
-        values = _settled(schedule, *_tail(conn, session_id, lo, last_seq))
+        values = _settled(phases, *_tail(conn, session_id, lo, last_seq))
         if all(v is not None for v in values) or lo == first_seq:
             return values
         window *= 2

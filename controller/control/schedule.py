@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from enum import StrEnum
 from typing import Any
 
+from controller.contract.gait_phases import DEFAULT_TRANSITION_S, phase_index
 from controller.contract.limits import LIMITS
 from controller.control.gait_reference import GaitReference
 from controller.control.impedance import MAX_DAMPING_NM_S_PER_RAD, MAX_STIFFNESS_NM_PER_RAD
@@ -52,7 +53,7 @@ class PhaseSpec:
     damping_nm_s_per_rad: float
     reference: ReferenceKind = ReferenceKind.TRAJECTORY
     equilibrium_angle_rad: float | None = None
-    transition_s: float = 0.1
+    transition_s: float = DEFAULT_TRANSITION_S
 
     def __post_init__(self) -> None:
         _finite_in(self.start_percent, "start_percent", 0.0, 100.0, "%")
@@ -164,11 +165,7 @@ class StiffnessSchedule:
         )
 
     def index_at(self, progress: float) -> int:
-        percent = (progress % 1.0) * 100.0
-        for i, p in enumerate(self.phases):
-            if percent < p.end_percent:
-                return i
-        return len(self.phases) - 1
+        return phase_index([p.end_percent for p in self.phases], progress)
 
     def to_dict(self) -> dict[str, Any]:
         return {"phases": [p.to_dict() for p in self.phases]}
@@ -219,7 +216,7 @@ def _phase_from_dict(item: object, i: int) -> PhaseSpec:
             damping_nm_s_per_rad=item["damping_nm_s_per_rad"],
             reference=ref,
             equilibrium_angle_rad=item.get("equilibrium_angle_rad"),
-            transition_s=item.get("transition_s", 0.1),
+            transition_s=item.get("transition_s", DEFAULT_TRANSITION_S),
         )
     except CommandRejected as exc:
         field = f"{where}.{exc.field}" if exc.field else where
