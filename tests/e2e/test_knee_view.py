@@ -262,7 +262,6 @@ def test_review_replays_the_recorded_session_under_the_slider(stack_console: Any
         replay_readout = page.frame_locator("[data-testid=replay-view]").locator(".genu-knee-readout")
         expect(replay_readout).to_have_attribute("data-seq", re.compile(r"^\d+$"), timeout=60_000)
         frame = view.element_handle().content_frame()
-        check_view_chrome(frame)
         slider = page.get_by_label("Replay time")
         pose_line = page.get_by_test_id("replay-pose")
         lo, hi = float(slider.get_attribute("min") or 0), float(slider.get_attribute("max") or 0)
@@ -298,6 +297,8 @@ def test_review_replays_the_recorded_session_under_the_slider(stack_console: Any
             angles.append(shown["angle"])
         # The walker moved the knee over the recording (a stride is about a second): so did the view.
         assert max(angles) - min(angles) > 2.0, angles
+        # Last: its check clicks every control a pointer can reach in the view, the panel's among them.
+        check_view_chrome(frame)
 
 
 def _wait_for_pose_near(page: Any, pose_line: Any, target_s: float, *, tolerance_s: float) -> float:
