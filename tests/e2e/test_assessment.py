@@ -41,6 +41,20 @@ def _behaviour(base: str, behaviour: str) -> None:
         c.post("/api/sim/behaviour", headers=headers, json={"behaviour": behaviour}).raise_for_status()
 
 
+def _leave_as_found(base: str) -> None:
+    """Whatever the session came to: no session open, no fault latched, the patient's leg held."""
+    with httpx.Client(base_url=base, headers={"Origin": base}, timeout=15) as c:
+        r = c.post("/api/auth/login", json={"username": "clinician", "password": DEMO_PASSWORD})
+        r.raise_for_status()
+        csrf = {"X-Genu-CSRF": r.json()["csrf_token"]}
+        for session in c.get("/api/sessions-open").json():
+            c.post(f"/api/sessions/{session['id']}/stop", headers=csrf).raise_for_status()
+        c.post("/api/sim/behaviour", headers=csrf, json={"behaviour": "held"}).raise_for_status()
+        time.sleep(1.0)  # the held leg settles before the fault it may have left is reset
+        if c.get("/api/device/status").json().get("fault"):
+            c.post("/api/device/reset-fault", headers=csrf).raise_for_status()
+
+
 def _prepare(base: str) -> int:
     """A patient of the test's own (knee range 0-110 deg, room around the seated shank's 90 deg)
     and the simulated patient relaxed."""
@@ -113,7 +127,7 @@ def test_assess_accept_the_proposed_schedule_and_see_progress(stack_console: Any
         session_id, held = _adaptive_session(console, patient_id)
         _end_of_session_support_in_progress(console, patient_id, session_id, held)
     finally:
-        _behaviour(console.backend.base_url, "held")  # as found
+        _leave_as_found(console.backend.base_url)  # the stack is shared with the next tests
         page.set_default_timeout(15_000)
 
     base = console.backend.base_url
