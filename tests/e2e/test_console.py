@@ -216,7 +216,7 @@ def test_session_is_prepared_and_reviewed_with_friendly_errors(console: Any, see
     expect(page.locator("iframe.viser")).to_be_visible()  # the real viser server behind GET /api/viser
     console.shot("08-live-session-no-controller")
     # No controller runs: starting must fail with a sentence, not a dump, and change nothing.
-    page.get_by_role("button", name="Start").click()
+    page.get_by_role("button", name="Start", exact=True).click()
     alert = page.locator(".notice-error")
     expect(alert).to_be_visible()
     expect(alert).not_to_contain_text("Traceback")

@@ -230,7 +230,7 @@ def _prepare_and_start(console: Any, patient_id: int, *, patient_leads: bool = F
     expect(page.get_by_role("heading", name=re.compile("Variable impedance"))).to_be_visible()
     state = page.get_by_test_id("session-state")
     expect(state).to_have_attribute("data-state", "created")
-    page.get_by_role("button", name="Start").click()
+    page.get_by_role("button", name="Start", exact=True).click()
     page.wait_for_function(
         "() => document.querySelector('[data-testid=session-state]').dataset.state === 'running'"
         " || document.querySelector('.live .notice-error') !== null",
@@ -439,7 +439,7 @@ def _continue_and_finish(console: Any) -> int:
     confirm.get_by_role("button", name="Finish session").click()
     expect(state).to_have_attribute("data-state", "stopped")
     expect(page.get_by_test_id("session-ended")).to_contain_text("finished")
-    expect(page.get_by_role("button", name="Start")).to_be_disabled()
+    expect(page.get_by_role("button", name="Start", exact=True)).to_be_disabled()
     assert_plain(page, "finished session")
     console.shot("29-therapy-finished")
     return int(page.url.split("/sessions/")[1].split("/")[0])
