@@ -456,6 +456,18 @@ def _session_events(console: Any, session_id: int) -> list[str]:
         return [str(e["kind"]) for e in r.json()]
 
 
+def _wait_until_at_rest(console: Any, timeout_s: float = 10.0) -> None:
+    """Until the controller's safety state is no longer "stopping" (GET /api/device/status)."""
+    base = console.backend.base_url
+    with httpx.Client(base_url=base, headers={"Origin": base}, timeout=15) as c:
+        login = {"username": "clinician", "password": console.password}
+        c.post("/api/auth/login", json=login).raise_for_status()
+        deadline = time.monotonic() + timeout_s
+        while c.get("/api/device/status").json().get("safety_state") == "stopping":
+            assert time.monotonic() < deadline, f"the orthosis was still stopping after {timeout_s} s"
+            time.sleep(0.2)
+
+
 def _pause_and_resume_in_place(console: Any) -> None:
     """Pause holds the therapy in its session (the patient stands still meanwhile); Resume carries
     it on in the same session; both are sent to the controller and recorded."""
@@ -468,6 +480,9 @@ def _pause_and_resume_in_place(console: Any) -> None:
     expect(state).to_have_attribute("data-state", "paused")
     expect(page.get_by_role("button", name="Pause", exact=True)).to_be_disabled()
     assert_plain(page, "paused session")
+    # The pause brings the orthosis to rest first; the controller refuses to enable while it is still
+    # stopping ("wait until stopped"), and the console does not yet hold Resume back meanwhile.
+    _wait_until_at_rest(console)
     with page.expect_response(lambda r: r.url.endswith("/start") and r.request.method == "POST") as resumed:
         page.get_by_role("button", name="Resume", exact=True).click()
     assert resumed.value.status == 200, resumed.value.text()
