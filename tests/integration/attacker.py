@@ -7,6 +7,7 @@ Prints, as JSON, every answer it got and every telemetry message it received.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sys
 import time
@@ -50,10 +51,14 @@ def main(argv: list[str]) -> int:
     sim = _socket(ctx, zmq.DEALER, sim_control, server_key)
     sub = _socket(ctx, zmq.SUB, telemetry, server_key)
     sub.setsockopt(zmq.SUBSCRIBE, b"")
-    for i, request in enumerate(COMMANDS):
-        cmd.send_multipart([b"", msgpack.packb({"id": i, **request})], zmq.NOBLOCK)
-    stop.send_multipart([b"", b"any bytes at all"], zmq.NOBLOCK)
-    sim.send_multipart([b"", msgpack.packb({"op": "inject", "fault": "spring_break"})], zmq.NOBLOCK)
+    # Without waiting: a socket whose handshake the server refused has no peer and zmq says Again.
+    with contextlib.suppress(zmq.Again):
+        for i, request in enumerate(COMMANDS):
+            cmd.send_multipart([b"", msgpack.packb({"id": i, **request})], zmq.NOBLOCK)
+    with contextlib.suppress(zmq.Again):
+        stop.send_multipart([b"", b"any bytes at all"], zmq.NOBLOCK)
+    with contextlib.suppress(zmq.Again):
+        sim.send_multipart([b"", msgpack.packb({"op": "inject", "fault": "spring_break"})], zmq.NOBLOCK)
     received = 0
     end = time.monotonic() + 2.0
     while time.monotonic() < end:

@@ -4,6 +4,7 @@ stop and no sample through, and is answered nothing."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import stat
 import time
@@ -34,6 +35,13 @@ def _stranger(kind: int, endpoint: str, *, with_keys: bool) -> zmq.Socket[bytes]
     return sock
 
 
+def _try_send(sock: zmq.Socket[bytes], frames: list[bytes]) -> None:
+    """Send without waiting. A socket whose handshake the server refused has no peer to queue for,
+    and zmq says so (Again): nothing went through, which is the point of these tests."""
+    with contextlib.suppress(zmq.Again):
+        sock.send_multipart(frames, zmq.NOBLOCK)
+
+
 @pytest.mark.parametrize("with_keys", [False, True], ids=["no keys", "own keys"])
 def test_a_stranger_gets_no_command_and_no_stop_through(
     server: LinkServer, handler: Any, run_loop: Loop, with_keys: bool
@@ -44,8 +52,8 @@ def test_a_stranger_gets_no_command_and_no_stop_through(
         command = _stranger(zmq.DEALER, server.endpoints.command, with_keys=with_keys)
         estop = _stranger(zmq.DEALER, server.endpoints.estop, with_keys=with_keys)
         for i, kind in enumerate(("set_limits", "set_mode", "enable", "reset_fault")):
-            command.send_multipart([b"", msgpack.packb({"id": i, "kind": kind, "args": {}})], zmq.NOBLOCK)
-        estop.send_multipart([b"", msgpack.packb({"reason": "denial of service"})], zmq.NOBLOCK)
+            _try_send(command, [b"", msgpack.packb({"id": i, "kind": kind, "args": {}})])
+        _try_send(estop, [b"", msgpack.packb({"reason": "denial of service"})])
         answered = command.poll(1000) or estop.poll(200)
         command.close()
         estop.close()
