@@ -10,7 +10,6 @@ controller's result or reason, once."""
 from __future__ import annotations
 
 import json
-import math
 from typing import Any
 
 from fastapi import APIRouter, HTTPException
@@ -19,7 +18,7 @@ from pydantic import BaseModel, ConfigDict, Field, StrictFloat
 from backend.context import CareUser, RowId, Services, Svc, User, visible_patient
 from backend.device import _device_kind, _take_device
 from backend.schedule_proposal import ProposedSchedule, propose
-from backend.session_service import command
+from backend.session_service import command, patient_limit_args
 from controller.contract.anthropometry import SHANK_LENGTH_PER_HEIGHT
 from controller.contract.enums import AssessmentKind, TestState
 from controller.contract.messages import CommandKind
@@ -123,11 +122,7 @@ def start_assessment(patient_id: RowId, body: AssessmentIn, user: CareUser, svc:
     command(
         svc,
         CommandKind.SET_LIMITS,
-        {
-            "torque_limit_nm": patient["torque_limit_nm"],
-            "knee_min_rad": math.radians(patient["knee_min_deg"]),
-            "knee_max_rad": math.radians(patient["knee_max_deg"]),
-        },
+        patient_limit_args(patient),
         user=user,
     )
     args: dict[str, Any] = {

@@ -25,6 +25,7 @@ from backend.context import (
 )
 from backend.patients import KNEE_MAX_LIMIT_DEG, KNEE_MIN_LIMIT_DEG
 from backend.text_fields import OneLine
+from controller.contract.gait_phases import DEFAULT_TRANSITION_S
 from controller.contract.limits import LIMITS
 
 router = APIRouter(tags=["schedules"])
@@ -55,7 +56,7 @@ class Phase(BaseModel):
     equilibrium_angle_deg: StrictFloat | None = Field(
         default=None, ge=KNEE_MIN_LIMIT_DEG, le=KNEE_MAX_LIMIT_DEG
     )
-    transition_s: StrictFloat = Field(default=0.05, ge=TRANSITION_MIN_S, le=TRANSITION_MAX_S)
+    transition_s: StrictFloat = Field(default=DEFAULT_TRANSITION_S, ge=TRANSITION_MIN_S, le=TRANSITION_MAX_S)
 
     @model_validator(mode="after")
     def _consistent(self) -> Phase:

@@ -105,6 +105,15 @@ def check_new_session(svc: Services, user: User, body: SessionCreate, patient: d
         )
 
 
+def patient_limit_args(patient: dict[str, Any]) -> dict[str, float]:
+    """SET_LIMITS arguments from a patient row: the patient's torque limit and knee range."""
+    return {
+        "torque_limit_nm": patient["torque_limit_nm"],
+        "knee_min_rad": math.radians(patient["knee_min_deg"]),
+        "knee_max_rad": math.radians(patient["knee_max_deg"]),
+    }
+
+
 def command(
     svc: Services,
     kind: CommandKind,
@@ -245,11 +254,7 @@ def start_on_controller(svc: Services, user: User, row: dict[str, Any], *, first
         command(
             svc,
             CommandKind.SET_LIMITS,
-            {
-                "torque_limit_nm": patient["torque_limit_nm"],
-                "knee_min_rad": math.radians(patient["knee_min_deg"]),
-                "knee_max_rad": math.radians(patient["knee_max_deg"]),
-            },
+            patient_limit_args(patient),
             user=user,
             session_id=session_id,
         )

@@ -1940,7 +1940,7 @@ export interface components {
             equilibrium_angle_deg?: number | null;
             /**
              * Transition S
-             * @default 0.05
+             * @default 0.1
              */
             transition_s: number;
         };
