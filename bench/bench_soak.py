@@ -42,7 +42,7 @@ from controller.link.client import LinkClient
 from controller.link.endpoints import LinkEndpoints
 from controller.link.messages import CommandKind, TelemetrySample
 from controller.link.subscriber import TelemetrySubscriber
-from controller.processes import free_ports, genu_argv, start_sim, stop_in_reverse
+from controller.processes import free_ports, genu_argv, simulated_stack_env, start_sim, stop_in_reverse
 from controller.safety.limits import knee_speed_to_motor_rad_per_s
 
 Figure = dict[str, Any]
@@ -84,15 +84,11 @@ class _Session:
         control = f"tcp://127.0.0.1:{control_port}"
         env = {
             **os.environ,
-            "GENU_SIM_CONTROL_ENDPOINT": control,
-            "GENU_CAN_INTERFACE": "remote",
-            "GENU_CAN_CHANNEL": f"ws://127.0.0.1:{sim_port}/",
-            "GENU_CALIBRATION_DIR": str(calibration),
+            **simulated_stack_env(
+                sim_port=sim_port, endpoints=self.endpoints, calibration_dir=calibration, sim_control=control
+            ),
             "GENU_TORQUE_LIMIT_NM": str(TORQUE_LIMIT_NM),
             "GENU_KNEE_SPEED_LIMIT_RAD_PER_S": str(KNEE_SPEED_LIMIT_RAD_PER_S),
-            "GENU_LINK_COMMAND_ENDPOINT": self.endpoints.command,
-            "GENU_LINK_TELEMETRY_ENDPOINT": self.endpoints.telemetry,
-            "GENU_LINK_ESTOP_ENDPOINT": self.endpoints.estop,
         }
         sim = start_sim(
             log_path=workdir / "sim.log", port=sim_port, control_port=control_port,

@@ -60,7 +60,7 @@ from controller.link.endpoints import LinkEndpoints
 from controller.link.messages import CommandKind, Reply
 from controller.link.subscriber import TelemetrySubscriber
 from controller.modes import ControlMode, PatientBehaviour
-from controller.processes import free_ports, genu_argv, start_sim, stop_in_reverse
+from controller.processes import free_ports, genu_argv, simulated_stack_env, start_sim, stop_in_reverse
 from controller.safety.faults import REACTIONS, FaultCode, FaultReaction
 
 TORQUE_LIMIT_NM = 10.0
@@ -154,14 +154,10 @@ class _Orthosis:
         self.workdir = workdir
         self.env = {
             **os.environ,
-            "GENU_SIM_CONTROL_ENDPOINT": control,
-            "GENU_CAN_INTERFACE": "remote",
-            "GENU_CAN_CHANNEL": f"ws://127.0.0.1:{sim_port}/",
-            "GENU_CALIBRATION_DIR": str(calibration),
+            **simulated_stack_env(
+                sim_port=sim_port, endpoints=self.endpoints, calibration_dir=calibration, sim_control=control
+            ),
             "GENU_TORQUE_LIMIT_NM": str(TORQUE_LIMIT_NM),
-            "GENU_LINK_COMMAND_ENDPOINT": self.endpoints.command,
-            "GENU_LINK_TELEMETRY_ENDPOINT": self.endpoints.telemetry,
-            "GENU_LINK_ESTOP_ENDPOINT": self.endpoints.estop,
         }
         self.sim_proc = start_sim(
             log_path=workdir / "sim.log", port=sim_port, control_port=control_port,

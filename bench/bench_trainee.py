@@ -39,7 +39,7 @@ from controller.link.client import LinkClient
 from controller.link.endpoints import LinkEndpoints
 from controller.link.messages import CommandKind
 from controller.link.subscriber import TelemetrySubscriber
-from controller.processes import free_ports, genu_argv, start_sim, stop_in_reverse
+from controller.processes import free_ports, genu_argv, simulated_stack_env, start_sim, stop_in_reverse
 
 Figure = dict[str, Any]
 
@@ -73,12 +73,7 @@ class _Pair:
         self.endpoints = LinkEndpoints(*(f"tcp://127.0.0.1:{p}" for p in link))
         env = {
             **os.environ,
-            "GENU_CAN_INTERFACE": "remote",
-            "GENU_CAN_CHANNEL": f"ws://127.0.0.1:{sim_port}/",
-            "GENU_CALIBRATION_DIR": str(calibration),
-            "GENU_LINK_COMMAND_ENDPOINT": self.endpoints.command,
-            "GENU_LINK_TELEMETRY_ENDPOINT": self.endpoints.telemetry,
-            "GENU_LINK_ESTOP_ENDPOINT": self.endpoints.estop,
+            **simulated_stack_env(sim_port=sim_port, endpoints=self.endpoints, calibration_dir=calibration),
             **extra_env,
         }
         self._log = (workdir / "controller.log").open("wb")

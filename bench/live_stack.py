@@ -17,7 +17,14 @@ import httpx
 
 from controller.link.endpoints import LinkEndpoints
 from controller.link.subscriber import TelemetrySubscriber
-from controller.processes import free_ports, genu_argv, port_open, start_sim, stop_in_reverse
+from controller.processes import (
+    free_ports,
+    genu_argv,
+    port_open,
+    simulated_stack_env,
+    start_sim,
+    stop_in_reverse,
+)
 
 _READOUT_SEQ = re.compile(r'data-seq="(\d+)"')
 _READOUT_APPLIED = re.compile(r'data-applied-unix-s="([0-9.]+)"')
@@ -90,15 +97,7 @@ class _Stack:
         self.endpoints = LinkEndpoints(*(f"tcp://127.0.0.1:{p}" for p in link))
         env = {
             **os.environ,
-            "GENU_CAN_INTERFACE": "remote",
-            "GENU_CAN_CHANNEL": f"ws://127.0.0.1:{sim_port}/",
-            "GENU_CALIBRATION_DIR": str(calibration),
-            "GENU_LINK_COMMAND_ENDPOINT": self.endpoints.command,
-            "GENU_LINK_TELEMETRY_ENDPOINT": self.endpoints.telemetry,
-            "GENU_LINK_ESTOP_ENDPOINT": self.endpoints.estop,
-            "GENU_CONTROLLER_COMMAND_ENDPOINT": self.endpoints.command,
-            "GENU_CONTROLLER_TELEMETRY_ENDPOINT": self.endpoints.telemetry,
-            "GENU_CONTROLLER_ESTOP_ENDPOINT": self.endpoints.estop,
+            **simulated_stack_env(sim_port=sim_port, endpoints=self.endpoints, calibration_dir=calibration),
             **(extra_env or {}),
         }
         self.procs: list[subprocess.Popen[bytes]] = []

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from controller.errors import GenuError
+from controller.link.endpoints import LinkEndpoints
 
 
 class ProcessGroupError(GenuError):
@@ -139,6 +140,34 @@ class SimProcess:
 
     def log(self) -> str:
         return self.log_path.read_text(errors="replace") if self.log_path.exists() else ""
+
+
+def simulated_stack_env(
+    *,
+    sim_port: int,
+    endpoints: LinkEndpoints,
+    calibration_dir: Path,
+    sim_control: str | None = None,
+) -> dict[str, str]:
+    """The environment that points `genu controller` at a `genu sim` on loopback `sim_port` (its
+    python-can-remote CAN server) and puts the link on `endpoints`, for the controller that binds
+    them and the backend that connects to them; with `sim_control`, the simulator's control
+    endpoint too. The demo, the benches and the integration tests start their stacks from it."""
+    env = {
+        "GENU_CAN_INTERFACE": "remote",
+        "GENU_CAN_CHANNEL": f"ws://127.0.0.1:{sim_port}/",
+        "GENU_CALIBRATION_DIR": str(calibration_dir),
+    }
+    for name, url in (
+        ("COMMAND", endpoints.command),
+        ("TELEMETRY", endpoints.telemetry),
+        ("ESTOP", endpoints.estop),
+    ):
+        env[f"GENU_LINK_{name}_ENDPOINT"] = url
+        env[f"GENU_CONTROLLER_{name}_ENDPOINT"] = url
+    if sim_control is not None:
+        env["GENU_SIM_CONTROL_ENDPOINT"] = sim_control
+    return env
 
 
 def start_sim(

@@ -16,6 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from types import FrameType
 
+from controller.link.endpoints import LinkEndpoints
 from controller.modes import PatientBehaviour
 from controller.processes import (
     ChildSpec,
@@ -23,6 +24,7 @@ from controller.processes import (
     ProcessGroupError,
     free_ports,
     genu_argv,
+    simulated_stack_env,
     wait_for_first_exit,
 )
 
@@ -133,16 +135,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     calibration_dir = data / "calibration"
     db_path = data / "genu.sqlite"
     sim_port, control_port, viser_port, *link_ports = free_ports(6, avoid={args.port})
-    names = ("COMMAND", "TELEMETRY", "ESTOP")
-    endpoints = {name: f"tcp://127.0.0.1:{port}" for name, port in zip(names, link_ports, strict=True)}
+    endpoints = LinkEndpoints(*(f"tcp://127.0.0.1:{port}" for port in link_ports))
     sim_control = f"tcp://127.0.0.1:{control_port}"
     common = {
-        # the controller binds these, the backend connects to them
-        **{f"GENU_LINK_{name}_ENDPOINT": url for name, url in endpoints.items()},
-        **{f"GENU_CONTROLLER_{name}_ENDPOINT": url for name, url in endpoints.items()},
+        # the controller binds the link's endpoints, the backend connects to them
+        **simulated_stack_env(
+            sim_port=sim_port, endpoints=endpoints, calibration_dir=calibration_dir, sim_control=sim_control
+        ),
         "GENU_SPRING": str(args.spring),
         "GENU_SIM_SPRING": str(args.spring),
-        "GENU_SIM_CONTROL_ENDPOINT": sim_control,
     }
 
     _calibrate(calibration_dir, args.spring, data / "logs" / "calibration.log")
@@ -171,12 +172,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             ChildSpec(
                 "controller",
                 genu_argv("controller"),
-                {
-                    **common,
-                    "GENU_CAN_INTERFACE": "remote",
-                    "GENU_CAN_CHANNEL": f"ws://127.0.0.1:{sim_port}/",
-                    "GENU_CALIBRATION_DIR": str(calibration_dir),
-                },
+                common,
                 log_path=data / "logs" / "controller.log",
             )
         )

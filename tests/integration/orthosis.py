@@ -26,7 +26,7 @@ from controller.link.endpoints import LinkEndpoints
 from controller.link.messages import CommandKind, Reply, TelemetrySample
 from controller.link.subscriber import TelemetrySubscriber
 from controller.modes import DriveKind, PatientBehaviour
-from controller.processes import free_ports, genu_argv, start_sim, stop_in_reverse
+from controller.processes import free_ports, genu_argv, simulated_stack_env, start_sim, stop_in_reverse
 from controller.settings import DriveSettings, load
 
 #: The drive GENU_DRIVE names (the EPOS 24/5 unless set), then every other one (see conftest.py).
@@ -182,14 +182,10 @@ def running_orthosis(
     endpoints = LinkEndpoints(*(f"tcp://127.0.0.1:{p}" for p in link_ports))
     env = {
         **os.environ,
-        "GENU_SIM_CONTROL_ENDPOINT": control,
-        "GENU_CAN_INTERFACE": "remote",
-        "GENU_CAN_CHANNEL": f"ws://127.0.0.1:{sim_port}/",
-        "GENU_CALIBRATION_DIR": str(calibration_dir),
+        **simulated_stack_env(
+            sim_port=sim_port, endpoints=endpoints, calibration_dir=calibration_dir, sim_control=control
+        ),
         "GENU_LOOP_RATE_HZ": str(rate_hz),
-        "GENU_LINK_COMMAND_ENDPOINT": endpoints.command,
-        "GENU_LINK_TELEMETRY_ENDPOINT": endpoints.telemetry,
-        "GENU_LINK_ESTOP_ENDPOINT": endpoints.estop,
         **(extra_env or {}),
         **({"GENU_DRIVE": drive.value} if drive is not None else {}),
     }
