@@ -5,6 +5,7 @@ the errors with their EMCY and fault reactions, and the measured objects the PDO
 from __future__ import annotations
 
 import random
+from collections.abc import Callable
 from enum import Enum
 from typing import Any, Protocol, runtime_checkable
 
@@ -120,6 +121,9 @@ class SimDriveModel:
     _demand_rpm: float
     _limited: bool
     _power_on: bool
+    #: The drive's clock when the power stage last switched off; None while it is on.
+    _power_off_at_s: float | None
+    _clock: Callable[[], float]
     _active_errors: list[EposErrorCode]
     _over_current_s: float
     _current_avg_a: float
@@ -228,6 +232,8 @@ class SimDriveModel:
             self._physics.set_target_velocity_rpm(0.0)
         if on != self._power_on:
             self._power_on = on
+            # Stamped when the drive code runs, at or after the simulated instant: an upper bound.
+            self._power_off_at_s = None if on else self._clock()
             self._physics.set_power_stage(on)
             if on and isinstance(self._physics, CurrentLimitedPhysics):
                 # Like the EPOS current controller: continuous limit 0x6410.1, output limit 0x6410.2.

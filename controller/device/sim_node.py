@@ -90,6 +90,10 @@ class SimStatus:
     #: has no spring or leg.
     spring_torque_nm: float = math.nan
     knee_angle_rad: float = math.nan
+    #: How long the power stage had been off (no current) when this status was read, on the drive's
+    #: clock; NaN while it is on or before it first switched off. An observer that reads late still
+    #: learns when the current went to zero: at unix_time_s minus this.
+    power_stage_off_for_s: float = math.nan
 
     def as_dict(self) -> dict[str, Any]:
         return {name: getattr(self, name) for name in self.__slots__}
@@ -185,6 +189,7 @@ class SimulatedEpos(SimCanopenNode):
         self._demand_rpm = 0.0
         self._limited = False
         self._power_on = False
+        self._power_off_at_s: float | None = None
         self._active_errors: list[EposErrorCode] = []
         self._over_current_s = 0.0
         self._current_avg_a = 0.0
@@ -378,6 +383,9 @@ class SimulatedEpos(SimCanopenNode):
                     else math.nan
                 ),
                 knee_angle_rad=float(getattr(self._physics, "true_knee_angle_rad", math.nan)),
+                power_stage_off_for_s=(
+                    math.nan if self._power_off_at_s is None else self._clock() - self._power_off_at_s
+                ),
             )
 
     def _patient_behaviour(self) -> str:

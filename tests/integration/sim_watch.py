@@ -26,6 +26,14 @@ class SimReading:
     current_a: float
     drive_state: str
     error_name: str
+    #: how long the power stage had been off when the simulator read the state (NaN while on)
+    power_stage_off_for_s: float
+
+    @property
+    def power_off_t_s(self) -> float:
+        """When the power stage switched off, on the simulator's time.time(): however late this
+        process got to ask (a loaded machine deschedules it), the drive's own account of when."""
+        return self.t_s - self.power_stage_off_for_s
 
 
 class SimWatch:
@@ -47,6 +55,7 @@ class SimWatch:
             float(status["current_a"]),
             str(status["drive_state"]),
             str(status["error_name"]),
+            float(status["power_stage_off_for_s"]),
         )
 
     def until(self, predicate: Any, timeout_s: float) -> tuple[SimReading, list[SimReading]]:

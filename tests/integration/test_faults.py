@@ -25,12 +25,14 @@ import zmq
 
 from controller.control.drive_units import RPM_PER_RAD_PER_S
 from controller.device.cia402 import POWERED_STATES, Command, DriveState, decode_statusword
+from controller.device.epos_objects import EposErrorCode
 from controller.device.sim_node import SimFault
 from controller.link import codec
 from controller.link.keys import load_keys
 from controller.link.messages import CommandKind, Reply, TelemetrySample
 from controller.link.subscriber import TelemetrySubscriber
 from controller.modes import DriveKind, PatientBehaviour
+from controller.safety.drive_protection import CONTROLLER_HEARTBEAT_SIZING_MS, HEARTBEAT_PERIODS_TO_TIMEOUT
 from controller.safety.faults import FaultCode
 from controller.safety.limits import knee_speed_to_motor_rad_per_s
 from tests.integration.can_monitor import CanMonitor, gaps, percentile
@@ -159,6 +161,9 @@ def test_kill_9_of_the_controller_at_15_nm_zeroes_the_drive_current_within_150_m
         # delay it saw, its 0x1016 window after the heartbeat it last processed).
         late_beat_ms: list[float] = []
         trip_after_beat_ms: list[float] = []
+        # How long after the power stage switched off this process first read it off: its own lateness,
+        # which the figures above exclude (they are the drive's stamps, not the time of the reading).
+        read_late_ms: list[float] = []
         try:
             for trial in range(trials):
                 if warm is not None:
@@ -178,35 +183,56 @@ def test_kill_9_of_the_controller_at_15_nm_zeroes_the_drive_current_within_150_m
                 _, before = watch.until(lambda r: r.power_stage_on and abs(r.current_a) > 0.05, 2.0)
                 currents_a.append(max(abs(r.current_a) for r in before))
                 t_kill = o.kill_controller()
-                zero, after = watch.until(lambda r: not r.power_stage_on and r.current_a == 0.0, 2.0)
-                tripped = next(r for r in after if r.drive_state != "operation_enabled")
-                to_trip_ms.append((tripped.t_s - t_kill) * 1e3)
-                last_beat = max(monitor.controller_heartbeat_t_s, default=math.nan)
+                zero, _ = watch.until(lambda r: not r.power_stage_on and r.current_a == 0.0, 2.0)
+                # Timed by the drive, not by when this process got to look (on a loaded machine it is
+                # descheduled for hundreds of ms): the consumer's EMCY on the bus, stamped as it was sent,
+                # and the drive's own record of when its power stage switched off.
+                t_trip = _emcy_after(monitor, t_kill, EposErrorCode.CAN_LIFE_GUARD)
+                t_zero = zero.power_off_t_s
+                assert t_kill < t_trip <= t_zero + 1e-3 and t_zero <= zero.t_s, (t_kill, t_trip, t_zero, zero)
+                to_trip_ms.append((t_trip - t_kill) * 1e3)
+                to_zero_ms.append((t_zero - t_kill) * 1e3)
+                read_late_ms.append((zero.t_s - t_zero) * 1e3)
+                # The monitor has seen the EMCY, so every heartbeat before it too (one channel, in order).
+                beats = list(monitor.controller_heartbeat_t_s)
+                last_beat = max(beats, default=math.nan)
                 late_beat_ms.append(max(0.0, (last_beat - t_kill) * 1e3))
-                trip_after_beat_ms.append((tripped.t_s - last_beat) * 1e3)
-                hb = [t for t in monitor.controller_heartbeat_t_s if t <= t_kill]
-                to_zero_ms.append((zero.t_s - t_kill) * 1e3)
-                since_heartbeat_ms.append((zero.t_s - hb[-1]) * 1e3 if hb else math.nan)
+                trip_after_beat_ms.append((t_trip - last_beat) * 1e3)
+                hb = [t for t in beats if t <= t_kill]
+                since_heartbeat_ms.append((t_zero - hb[-1]) * 1e3 if hb else math.nan)
         finally:
             if warm is not None and warm.poll() is None:
                 warm.kill()
                 warm.wait()
             monitor.close()
             watch.close()
+    window_ms = HEARTBEAT_PERIODS_TO_TIMEOUT * CONTROLLER_HEARTBEAT_SIZING_MS
     print(
         f"kill -9 at 15 N m limit ({drive.value}): {len(to_zero_ms)}/{trials} trials, kill -> zero current "
         f"median {percentile(to_zero_ms, 50):.1f} ms, max {max(to_zero_ms):.1f} ms (limit 150 ms); "
-        f"kill -> consumer trip (drive leaves operation enabled) median {percentile(to_trip_ms, 50):.1f} "
+        f"kill -> consumer trip (EMCY 0x8130 on the bus) median {percentile(to_trip_ms, 50):.1f} "
         f"max {max(to_trip_ms):.1f} ms; "
         f"last controller heartbeat -> zero max {max(since_heartbeat_ms):.1f} ms "
-        f"(consumer window 99 ms); controller heartbeats on the bus after the kill up to "
+        f"(consumer window {window_ms} ms); controller heartbeats on the bus after the kill up to "
         f"{max(late_beat_ms):.1f} ms, drive trip after the last heartbeat on the bus "
         f"max {max(trip_after_beat_ms):.1f} ms; "
+        f"this process first read the current zero up to {max(read_late_ms):.1f} ms after it was; "
         f"current before the kill >= {min(currents_a):.2f} A; "
         f"faults latched with nothing injected: {spurious}"
     )
     assert len(to_zero_ms) == trials
     assert max(to_zero_ms) < 150.0, to_zero_ms
+
+
+def _emcy_after(monitor: CanMonitor, t0: float, code: EposErrorCode, timeout_s: float = 2.0) -> float:
+    """Bus time of the first EMCY with `code` after t0 (waiting for the monitor to receive it)."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        times = [e.t_s for e in list(monitor.emcy) if e.t_s > t0 and e.code == int(code)]
+        if times:
+            return min(times)
+        time.sleep(0.01)
+    raise AssertionError(f"no EMCY 0x{int(code):04X} on the bus within {timeout_s} s")
 
 
 # ------------------------------------------------------------------------------ drive and bus faults

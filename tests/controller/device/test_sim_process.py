@@ -164,18 +164,19 @@ def test_killed_master_process_stops_the_drive_within_150_ms(sim_process: SimPro
         assert _read_line(master, 15.0).startswith("running")
         status = sim_process.client.status()
         assert status["power_stage_on"] and status["current_a"] > 0
+        killed_at = time.time()  # the simulator's clock too: its status says when, on time.time()
         master.kill()
-        killed_at = time.monotonic()
         master.wait()
         stopped_after = None
-        while time.monotonic() - killed_at < 1.0:
+        while time.time() - killed_at < 1.0:
             status = sim_process.client.status()
             if status["current_a"] == 0.0 and not status["power_stage_on"]:
-                stopped_after = time.monotonic() - killed_at
+                # When the drive switched its power stage off, not when this process got to ask.
+                stopped_after = status["unix_time_s"] - status["power_stage_off_for_s"] - killed_at
                 break
             time.sleep(0.002)
         assert stopped_after is not None, status
-        assert stopped_after < 0.150
+        assert 0.0 < stopped_after < 0.150, stopped_after
         assert status["error_name"] == "CAN_LIFE_GUARD"
     finally:
         if master.poll() is None:
