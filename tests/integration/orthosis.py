@@ -77,6 +77,12 @@ class Orthosis:
         while not self.link.request(CommandKind.STATUS, None, timeout_s=0.5).ok:
             assert self.controller_proc.poll() is None, (self.log_dir / "controller.log").read_text()
             assert time.monotonic() < deadline, "controller did not answer"
+        # What the killed controller published is still queued here and no news of this one (a wait
+        # for "enabled, torque reached" would take its last samples): drop it. Bounded, as the new
+        # controller keeps publishing; everything queued before its STATUS reply is gone in one pass.
+        for _ in range(1000):
+            if not self.telemetry.receive(0.0):
+                break
         open_session(self.link)
 
     def command(self, kind: CommandKind, args: dict[str, object] | None = None) -> Reply:
