@@ -43,6 +43,7 @@ log = logging.getLogger("genu.compiled")
 #: before the record's own check names it).
 HOT_MODULES: tuple[str, ...] = (
     "controller.control.chain",
+    "controller.control.engagement",
     "controller.control.sensing",
     "controller.control.statespace",
     "controller.control.filters",

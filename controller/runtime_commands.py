@@ -345,6 +345,8 @@ class RuntimeCommands:
             "enabled": self.supervisor.state in MOVING_STATES,
             "mode": self.chain.mode.value,
             "gait_timing": self.chain.gait_timing.value,
+            # The spring's engagement blend under way (controller/control/engagement.py), s.
+            "engagement_remaining_s": self.chain.engagement_remaining_s,
             "torque_controller": self.chain.torque_controller.kind.value,
             "fault": fault.code.value if fault is not None else "",
             "fault_reason": fault.message if fault is not None else "",

@@ -18,6 +18,8 @@ Per-tick data flow (CEP 2015 sec. 4, Fig. 9-11):
       VARIABLE_IMPEDANCE   schedule.ScheduleFollower: k_v, b_v, theta_d per phase, ramped transitions
                            (online timing: theta_d = knee until the estimator has locked on)
       POSITION_HOLD        stiff spring about the knee angle held when the mode was entered
+      │  engagement: a spring that starts with the knee far from theta_d takes theta_d from the knee
+      │  into the mode's reference at a bounded speed (engagement.py)
       │  impedance law tau_d = k_v(theta_d - theta) + b_v(dtheta_d - dtheta)   (CEP 2015 eq. 17)
       │  mode changes blend tau_d from its previous value over `mode_transition_s` (no torque step)
       │  optional `desired_torque_limiter` hook: the safety supervisor clamps tau_d here
@@ -46,6 +48,7 @@ from typing import TYPE_CHECKING
 from mypy_extensions import mypyc_attr
 
 from controller.contract.enums import GaitTiming
+from controller.control.engagement import ENGAGEMENT_SPEED_RAD_PER_S, Engagement
 from controller.control.gait_phase import OnlineGaitPhase, TimedGaitPhase
 from controller.control.gait_reference import GaitReference, phase_at
 from controller.control.impedance import ImpedanceParameters, impedance_torque_nm
@@ -72,6 +75,7 @@ _TORQUE_TRACKING = ControlMode.TORQUE_TRACKING
 _TRANSPARENT = ControlMode.TRANSPARENT
 _VARIABLE_IMPEDANCE = ControlMode.VARIABLE_IMPEDANCE
 _FIXED_IMPEDANCE = ControlMode.FIXED_IMPEDANCE
+_POSITION_HOLD = ControlMode.POSITION_HOLD
 _isfinite = math.isfinite
 
 
@@ -117,6 +121,7 @@ class ControlChain:
         "_controller",
         "_controller_kind",
         "_enabled",
+        "_engagement",
         "_fixed",
         "_fixed_angle",
         "_follower",
@@ -153,6 +158,7 @@ class ControlChain:
         gait_timing: GaitTiming = GaitTiming.TRAJECTORY,
         mode_transition_s: float = 0.2,
         desired_torque_limiter: Callable[[float], float] | None = None,
+        engagement_speed_rad_per_s: float | None = ENGAGEMENT_SPEED_RAD_PER_S,
     ) -> None:
         if abs(sensing.dt_s - torque_controller.dt_s) > 1e-9:
             raise ConfigurationError(
@@ -183,6 +189,9 @@ class ControlChain:
         self._blend_from_nm = 0.0
         self._blend_elapsed_s = math.inf
         self._mode_transition_s = mode_transition_s
+        # A spring that engages far from the knee takes its reference there from the knee
+        # (engagement.py); None only for a test rig whose reference is its excitation.
+        self._engagement = Engagement(engagement_speed_rad_per_s)
         self._limiter = desired_torque_limiter
         self._enabled = False
         self._last_command_rad_per_s = 0.0
@@ -210,6 +219,11 @@ class ControlChain:
         return self._schedule
 
     @property
+    def engagement_remaining_s(self) -> float:
+        """Time left of the blend that takes the reference from the knee into the mode's, s."""
+        return self._engagement.remaining_s
+
+    @property
     def last_sensed(self) -> SensedState:
         """The sensed state of the tick in progress (or the last one); for the limiter hook."""
         if self._last_sensed is None:
@@ -225,6 +239,7 @@ class ControlChain:
         if not self._enabled:
             self._enabled = True
             self._start_blend(0.0)
+            self._engagement.arm()
             self._controller.reset_bumpless(0.0, 0.0, self._last_measured_nm)
             self._last_command_rad_per_s = 0.0
 
@@ -272,6 +287,7 @@ class ControlChain:
         self._mode_pending_start = True
         self._follower.reset()
         self._start_blend(self._last_desired_nm)
+        self._engagement.arm()
 
     def set_reference(self, reference: GaitReference) -> None:
         """New gait reference (cycle time, range of motion); the reference clock restarts."""
@@ -282,6 +298,7 @@ class ControlChain:
         self._online_locked = False
         self._gait_restart_pending = True
         self._start_blend(self._last_desired_nm)
+        self._engagement.arm()
 
     def set_impedance(self, impedance: ImpedanceParameters) -> None:
         """Live change of k_v, b_v in fixed-impedance mode (blended like a mode change)."""
@@ -359,6 +376,7 @@ class ControlChain:
             unlocked = not locked
             if locked and not self._online_locked:
                 self._start_blend(self._last_desired_nm)
+                self._engagement.arm()
             self._online_locked = locked
         else:
             progress = self._timed.progress(t_s)
@@ -407,6 +425,16 @@ class ControlChain:
                 b_v = POSITION_HOLD_DAMPING_NM_S_PER_RAD
                 theta_d = self._hold_angle
                 dtheta_d = 0.0
+            engagement = self._engagement
+            # Not while no spring about a reference of its own is rendered (the online estimate not
+            # locked on; position hold, whose reference is where the knee was).
+            if (
+                engagement.active
+                and self._enabled
+                and not (unlocked and mode is _VARIABLE_IMPEDANCE)
+                and mode is not _POSITION_HOLD
+            ):
+                theta_d, dtheta_d = engagement.blend(theta_d, dtheta_d, knee, dt)
             tau_mode = impedance_torque_nm(k_v, b_v, theta_d, knee, dtheta_d, knee_velocity)
 
         tau_d = tau_mode if self._blend_elapsed_s >= self._mode_transition_s else self._blend(tau_mode, dt)

@@ -103,9 +103,12 @@ class LockstepDut:
             spring_number=o.spring_number,
             stiffness_nm_per_rad=plant.spring.stiffness_compression_nm_per_rad,
         )
-        # Mode changes complete within one tick: a test's desired torque is its excitation, which
-        # the console's blend between modes would low-pass.
-        self.chain = ControlChain(sensing, controller, mode_transition_s=dt / 2.0)
+        # Mode changes complete within one tick, and a spring engages about its angle at once (no
+        # engagement blend): a test's desired torque and impedance reference are its excitation,
+        # which the console's blends would low-pass.
+        self.chain = ControlChain(
+            sensing, controller, mode_transition_s=dt / 2.0, engagement_speed_rad_per_s=None
+        )
         self.rig = LockstepRig(self.orthosis, self.chain)
         self.clock = self.rig.clock
         self.io = self.rig.io

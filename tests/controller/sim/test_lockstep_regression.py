@@ -1,13 +1,16 @@
 """The lockstep path's numbers are pinned: speeding it up must not change what it computes.
 
-`lockstep_reference.npz` (next to this file) holds every tick's output of three short runs through
+`lockstep_reference.npz` (next to this file) holds every tick's output of four short runs through
 the one lockstep path (LockstepRig: LockstepDriveIO SYNC -> ControlChain.tick -> SimulatedOrthosis):
 
 * chirp: the benchmark's run (LockstepDut, published H-infinity K(z), leg held, a fast chirp);
 * free: a moving leg (a spring-damper patient defined here) under a DOB controller tracking a sine,
   starting near the flexion hard stop, so the patient, gravity, damping and hard-stop paths run;
 * modes: a PI controller through fixed and variable impedance, a direct velocity set-point, power
-  off and back, with a set-point delay in the drive (the delayed set-point queue).
+  off and back, with a set-point delay in the drive (the delayed set-point queue);
+* engage: an H-infinity controller engaging variable impedance with the knee 1.1 rad from the gait
+  reference, then a fixed-impedance spring mid-blend (the engagement blend, controller/control/
+  engagement.py; the free and modes runs' chains have none, as when they were recorded).
 
 The plant parameters are stored in the file too (as JSON), so a recalibration of the defaults does
 not move the reference. How it was produced: `python -m tests.controller.sim.test_lockstep_regression`
@@ -15,7 +18,8 @@ not move the reference. How it was produced: `python -m tests.controller.sim.tes
 physics hot paths (git 90f6669); it writes the file from `record()` below. One channel was then
 re-recorded on purpose, with the stored plant: `chirp/dut_reference_torque_nm`, when LockstepDut
 began to read its reference torque at the SYNC instead of after the physics step (the new channel
-is the old one delayed by exactly one tick; every other channel was unchanged). The test re-runs
+is the old one delayed by exactly one tick; every other channel was unchanged). The engage run was
+added later with the stored plant, the three earlier runs' stored channels kept as they were. The test re-runs
 `record()` on the present code and compares every channel: identical up to float rounding (rtol
 1e-9; the runs are closed-loop and quantised, so any change of the arithmetic beyond rounding shows
 up as a count flipping and a far larger difference).
@@ -34,6 +38,7 @@ import numpy as np
 import numpy.typing as npt
 
 from controller.control.chain import ControlChain, TickOutput
+from controller.control.engagement import ENGAGEMENT_SPEED_RAD_PER_S
 from controller.control.impedance import ImpedanceParameters
 from controller.control.sensing import SpringCalibration, TorqueSensing
 from controller.control.torque import make_torque_controller
@@ -155,13 +160,19 @@ def _never() -> TickOutput:
     raise AssertionError("the rig ran no tick")
 
 
-def _rig(plant: PlantParameters, kind: TorqueControllerKind, orthosis: SimulatedOrthosis) -> LockstepRig:
+def _rig(
+    plant: PlantParameters, kind: TorqueControllerKind, orthosis: SimulatedOrthosis, *, engage: bool = False
+) -> LockstepRig:
     dt = 1.0 / RATE_HZ
     sensing = TorqueSensing(SpringCalibration.published(3), RATE_HZ)
     controller = make_torque_controller(
         kind, dt, spring_number=3, stiffness_nm_per_rad=plant.spring.stiffness_compression_nm_per_rad
     )
-    return LockstepRig(orthosis, ControlChain(sensing, controller, mode_transition_s=0.05))
+    # The free and modes runs were recorded before the spring's engagement blend: without it they
+    # still pin the arithmetic they pinned; the engage run pins the blend.
+    speed = ENGAGEMENT_SPEED_RAD_PER_S if engage else None
+    chain = ControlChain(sensing, controller, mode_transition_s=0.05, engagement_speed_rad_per_s=speed)
+    return LockstepRig(orthosis, chain)
 
 
 def _free(plant: PlantParameters) -> Channels:
@@ -204,10 +215,29 @@ def _modes(plant: PlantParameters) -> Channels:
     return ch
 
 
+def _engage(plant: PlantParameters) -> Channels:
+    # A knee at 1.2 rad engaging variable impedance about the gait reference (1.1 rad away), then a
+    # fixed-impedance spring about 0.3 rad while the first blend is still under way.
+    orthosis = SimulatedOrthosis(plant, _SpringDamperPatient(), knee_angle_rad=1.2)
+    rig = _rig(plant, TorqueControllerKind.HINF, orthosis, engage=True)
+    chain = rig.chain
+    ch: Channels = {}
+    chain.set_mode(ControlMode.VARIABLE_IMPEDANCE)
+    rig.drive_with_chain()
+    for _ in range(240):
+        _append(ch, rig.step(), rig)
+    chain.set_mode(
+        ControlMode.FIXED_IMPEDANCE, impedance=ImpedanceParameters(20.0, 0.5), equilibrium_angle_rad=0.3
+    )
+    for _ in range(160):
+        _append(ch, rig.step(), rig)
+    return ch
+
+
 def record(plant: PlantParameters) -> dict[str, npt.NDArray[np.float64]]:
-    """Every channel of the three runs, as `<run>/<channel>` arrays."""
+    """Every channel of the four runs, as `<run>/<channel>` arrays."""
     arrays: dict[str, npt.NDArray[np.float64]] = {}
-    for run_name, run in (("chirp", _chirp), ("free", _free), ("modes", _modes)):
+    for run_name, run in (("chirp", _chirp), ("free", _free), ("modes", _modes), ("engage", _engage)):
         for name, values in run(plant).items():
             arrays[f"{run_name}/{name}"] = np.asarray(values, dtype=np.float64)
     return arrays
@@ -228,6 +258,10 @@ def test_the_reference_runs_exercise_their_paths() -> None:
     assert np.ptp(ref["free/true_human_torque_nm"]) > 0.5
     assert set(np.unique(ref["modes/enabled"])) == {0.0, 1.0}
     assert np.ptp(ref["modes/stiffness_nm_per_rad"]) > 10.0
+    # The engage run starts its spring with theta_d at the knee, 1.1 rad from the gait reference.
+    engaging = ref["engage/reference_angle_rad"] - ref["engage/knee_angle_rad"]
+    assert abs(engaging[np.argmax(ref["engage/enabled"] > 0)]) < 0.01
+    assert np.max(np.abs(engaging)) < 0.5
 
 
 def test_lockstep_outputs_match_the_reference() -> None:
