@@ -46,7 +46,10 @@ class PatientPhysics(Protocol):
 class PosturePhysics(Protocol):
     """Physics with the patient's thigh orientation as a setting (SimulatedOrthosis)."""
 
-    def set_thigh_angle(self, thigh_angle_rad: float) -> None: ...
+    def set_thigh_angle(self, thigh_angle_rad: float, over_s: float = 0.0) -> None: ...
+
+    @property
+    def thigh_angle_rad(self) -> float: ...
 
 
 @runtime_checkable

@@ -46,7 +46,9 @@ from controller.device.torque_sensor import SimulatedTorqueSensor
 from controller.errors import CommandRejected, ConfigurationError
 from controller.modes import PatientBehaviour
 from controller.plant.interface import DrivePhysics
+from controller.plant.leg import THIGH_STANDING_RAD
 from controller.plant.patient import STANDING_BEHAVIOURS, Patient, make_patient, patient_parameters
+from controller.plant.stand_up import STAND_UP_S, STANDING_TOLERANCE_RAD, sit_to_stand
 
 logger = logging.getLogger(__name__)
 
@@ -325,12 +327,22 @@ class SimulatedEpos(SimCanopenNode):
     ) -> None:
         if not isinstance(self._physics, PatientPhysics):
             raise CommandRejected("this physics has no simulated patient", field="behaviour")
+        # A treadmill walker stands; one chosen while seated first stands up (patient.STAND_UP_S),
+        # rather than being set upright mid-stride with its knee wherever the seat left it.
+        posture = self._physics if isinstance(self._physics, PosturePhysics) else None
+        rises = (
+            behaviour in STANDING_BEHAVIOURS
+            and posture is not None
+            and abs(posture.thigh_angle_rad - THIGH_STANDING_RAD) > STANDING_TOLERANCE_RAD
+        )
         try:
-            patient = make_patient(behaviour, patient_parameters(behaviour, params) if params else None)
+            chosen = patient_parameters(behaviour, params) if params else None
+            patient = make_patient(behaviour, sit_to_stand(behaviour, chosen) if rises else chosen)
         except ConfigurationError as exc:
             raise CommandRejected(str(exc), field="params") from None
-        if behaviour in STANDING_BEHAVIOURS and isinstance(self._physics, PosturePhysics):
-            self.set_thigh_angle(0.0)  # a treadmill walker stands
+        if posture is not None and behaviour in STANDING_BEHAVIOURS:
+            with self._lock:
+                posture.set_thigh_angle(THIGH_STANDING_RAD, STAND_UP_S if rises else 0.0)
         self.set_patient(patient)
 
     def set_patient(self, patient: Patient) -> None:

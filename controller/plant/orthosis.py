@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 from collections import deque
 
+from controller.contract.motion import smoothstep
 from controller.errors import ConfigurationError
 from controller.plant.encoders import IncrementalEncoder
 from controller.plant.epos_velocity_loop import EposVelocityLoop
@@ -64,6 +65,7 @@ class SimulatedOrthosis:
         "_setpoint_delay_s",
         "_step_dt_s",
         "_step_terms",
+        "_thigh_move",
         "human_torque_nm",
         "knee_angle_rad",
         "knee_velocity_rad_per_s",
@@ -133,6 +135,8 @@ class SimulatedOrthosis:
         self.overcurrent_forced = False
         self.human_torque_nm = 0.0
         self.spring_torque_nm = 0.0
+        # A thigh turning to a new posture: (start time, duration, from, to), or None when still.
+        self._thigh_move: tuple[float, float, float, float] | None = None
 
     # -- patient ---------------------------------------------------------------------------------
 
@@ -222,6 +226,8 @@ class SimulatedOrthosis:
             raise ConfigurationError(f"dt_s={dt_s}: must be finite and >= 0")
         if dt_s == 0.0:
             return
+        if self._thigh_move is not None:
+            self._turn_thigh()
         # Locals: this loop is the simulator's hot path. The EPOS PI (EposVelocityLoop.update) is
         # inlined on its state, which is written back after the loop. What depends only on the step
         # length and the fixed parameters is computed once per length (`_step_terms`); the loop's
@@ -435,8 +441,34 @@ class SimulatedOrthosis:
 
     # -- set-up ----------------------------------------------------------------------------------
 
-    def set_thigh_angle(self, thigh_angle_rad: float) -> None:
-        self.leg.set_thigh_angle(thigh_angle_rad)
+    def set_thigh_angle(self, thigh_angle_rad: float, over_s: float = 0.0) -> None:
+        """The thigh's orientation from the vertical; with `over_s` > 0 it turns there from where it
+        is along a smoothstep over that time (a patient who stands up), one step at a time."""
+        if not (math.isfinite(over_s) and 0.0 <= over_s <= 10.0):
+            raise ConfigurationError(f"over_s={over_s}: must lie in [0, 10] s")
+        if over_s == 0.0:
+            self._thigh_move = None
+            self.leg.set_thigh_angle(thigh_angle_rad)
+            return
+        start = self.leg.thigh_angle_rad
+        self.leg.set_thigh_angle(thigh_angle_rad)  # the leg checks the target
+        self.leg.set_thigh_angle(start)
+        self._thigh_move = (self.time_s, over_s, start, thigh_angle_rad)
+
+    @property
+    def thigh_angle_rad(self) -> float:
+        return self.leg.thigh_angle_rad
+
+    def _turn_thigh(self) -> None:
+        move = self._thigh_move
+        assert move is not None
+        start_s, over_s, start, end = move
+        u = (self.time_s - start_s) / over_s
+        if u >= 1.0:
+            self._thigh_move = None
+            self.leg.set_thigh_angle(end)
+        else:
+            self.leg.set_thigh_angle(smoothstep(start, end, u, over_s)[0])
 
     def constrain_leg(self, constrained: bool) -> None:
         """Hold the knee still whatever the patient does (I_H -> infinity), or release it."""

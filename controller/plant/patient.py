@@ -191,6 +191,9 @@ class WalkerParameters:
     lag_tolerance_rad: float = 0.08
     reaction_time_s: float = 0.15
     resume_time_s: float = 3.0  # about one gait cycle
+    # A walker chosen while seated first stands up (plant/stand_up.py): its knee taken from where it
+    # is to the gait's heel strike over this time, its gait starting after. 0: it walks at once.
+    stand_up_s: float = 0.0
 
     def __post_init__(self) -> None:
         _check("stiffness_nm_per_rad", self.stiffness_nm_per_rad, 0.0, 5000.0)
@@ -201,6 +204,7 @@ class WalkerParameters:
         _check("lag_tolerance_rad", self.lag_tolerance_rad, 0.01, 1.0)
         _check("reaction_time_s", self.reaction_time_s, 0.01, 1.0)
         _check("resume_time_s", self.resume_time_s, 0.05, 10.0)
+        _check("stand_up_s", self.stand_up_s, 0.0, 10.0)
 
 
 class WalkerPatient:
@@ -215,18 +219,30 @@ class WalkerPatient:
         self._perceived_effort_nm = 0.0
         self._perceived_lag_rad = 0.0
         self.effort_fraction = 1.0  # 1 = full effort; below 1 while yielding
+        self._stand_from_rad: float | None = None  # the knee where the stand-up began
 
     @property
     def constrains_leg(self) -> bool:
         return False
 
+    def intended(self, t_s: float, knee_angle_rad: float) -> tuple[float, float]:
+        """Where the walker means its knee to be at its own time `t_s`: angle and velocity."""
+        p = self.params
+        if t_s < p.stand_up_s:
+            if self._stand_from_rad is None:
+                self._stand_from_rad = knee_angle_rad
+            heel_strike = p.gait.angle_rad(0.0)
+            return smoothstep(self._stand_from_rad, heel_strike, t_s / p.stand_up_s, p.stand_up_s)
+        _progress, angle, velocity = p.gait.at_time(t_s - p.stand_up_s)
+        return angle, velocity
+
     def intended_angle_rad(self, t_s: float) -> float:
         g = self.params.gait
-        return g.angle_rad(g.progress_at(t_s))
+        return g.angle_rad(g.progress_at(t_s - self.params.stand_up_s))
 
     def torque_nm(self, t_s: float, knee_angle_rad: float, knee_velocity_rad_per_s: float) -> float:
         p = self.params
-        _progress, angle, velocity = p.gait.at_time(t_s)
+        angle, velocity = self.intended(t_s, knee_angle_rad)
         lag = angle - knee_angle_rad
         intent = _pd(
             p.stiffness_nm_per_rad,
@@ -241,6 +257,7 @@ class WalkerPatient:
         if not dt >= 0.0:  # an earlier time: a new run
             self._perceived_effort_nm = self._perceived_lag_rad = 0.0
             self.effort_fraction = 1.0
+            self._stand_from_rad = None
             dt = 0.0
         elif dt == math.inf:  # the first call
             dt = 0.0
@@ -259,7 +276,9 @@ class WalkerPatient:
         return fraction * intent
 
     def gait_progress(self, t_s: float) -> float | None:
-        return self.params.gait.progress_at(t_s)
+        if t_s < self.params.stand_up_s:
+            return None  # standing up, not walking yet
+        return self.params.gait.progress_at(t_s - self.params.stand_up_s)
 
 
 # -- spastic --------------------------------------------------------------------------------------

@@ -21,6 +21,7 @@ from controller.errors import CommandRejected, ConfigurationError
 from controller.modes import PatientBehaviour
 from controller.plant.orthosis import SimulatedOrthosis
 from controller.plant.parameters import default_parameters
+from controller.plant.stand_up import STAND_UP_S
 
 
 def _step(sim: SimulatedEpos, clock: Any, seconds: float) -> None:
@@ -170,8 +171,19 @@ def test_a_walking_patient_stands_up(channel: str) -> None:
         for walking in (PatientBehaviour.WALKER, PatientBehaviour.FATIGUING):
             sim.set_thigh_angle(math.pi / 2)
             sim.set_patient_behaviour(walking)
-            assert orthosis.leg.thigh_angle_rad == 0.0, walking
             assert orthosis.patient.behaviour is walking
+            # It rises from the seat over STAND_UP_S, no walking yet, then walks standing.
+            for _ in range(round(STAND_UP_S / 2.0 / 0.005)):
+                orthosis.step(0.005)
+            assert 0.1 < orthosis.leg.thigh_angle_rad < math.pi / 2 - 0.1, walking
+            assert orthosis.gait_progress is None
+            for _ in range(round(STAND_UP_S / 2.0 / 0.005) + 2):
+                orthosis.step(0.005)
+            assert orthosis.leg.thigh_angle_rad == 0.0, walking
+            assert orthosis.gait_progress is not None
+            # Already standing, a walker chosen again steps off at once.
+            sim.set_patient_behaviour(walking)
+            assert orthosis.leg.thigh_angle_rad == 0.0 and orthosis.gait_progress is not None
     finally:
         sim.close()
 

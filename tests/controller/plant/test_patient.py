@@ -29,6 +29,7 @@ from controller.plant.patient import (
     make_patient,
     patient_parameters,
 )
+from controller.plant.stand_up import STAND_UP_S, sit_to_stand
 
 
 def test_every_behaviour_has_a_model() -> None:
@@ -214,3 +215,38 @@ def test_the_orthosis_follows_an_imposed_motion_without_a_fade_in() -> None:
     # The seated shank's weight (about 9 N m at full extension) on a 3000 N m/rad drive: mrad. A
     # drive that faded in like a person would let the shank drop first (0.07 rad when tried).
     assert worst < 0.01, worst
+
+
+def test_a_seated_walker_stands_up_before_its_first_step() -> None:
+    walker = make_patient(PatientBehaviour.WALKER, sit_to_stand(PatientBehaviour.WALKER, None))
+    assert isinstance(walker, WalkerPatient)
+    gait = walker.params.gait
+    seated_knee = 1.4
+    # Its intent: from the knee it finds to the gait's heel strike over STAND_UP_S, smoothly.
+    assert walker.intended(0.0, seated_knee) == (seated_knee, 0.0)
+    halfway, speed = walker.intended(STAND_UP_S / 2.0, 0.3)  # the start is kept, not the knee now
+    assert halfway == pytest.approx((seated_knee + gait.angle_rad(0.0)) / 2.0) and speed < 0.0
+    assert walker.gait_progress(STAND_UP_S - 0.01) is None
+    # Then it walks its gait from heel strike.
+    assert walker.intended(STAND_UP_S + 0.3, 0.0) == pytest.approx(
+        gait.angle_and_velocity(0.3 / gait.cycle_time_s)
+    )
+    assert walker.gait_progress(STAND_UP_S + 0.3) == pytest.approx(0.3 / gait.cycle_time_s)
+    tiring = sit_to_stand(PatientBehaviour.FATIGUING, None)
+    assert isinstance(tiring, FatiguingParameters) and tiring.walker.stand_up_s == STAND_UP_S
+    with pytest.raises(ConfigurationError):
+        sit_to_stand(PatientBehaviour.HELD, None)
+
+
+def test_the_thigh_turns_upright_over_the_stand_up() -> None:
+    orthosis = SimulatedOrthosis(default_parameters(3), knee_angle_rad=1.4)
+    orthosis.set_thigh_angle(0.0, over_s=STAND_UP_S)
+    angles = []
+    for _ in range(round((STAND_UP_S + 0.1) / 0.005)):
+        orthosis.step(0.005)
+        angles.append(orthosis.thigh_angle_rad)
+    assert angles[0] == pytest.approx(math.pi / 2, abs=1e-3) and angles[-1] == 0.0
+    assert np.all(np.diff(angles) <= 0.0)
+    assert np.max(np.abs(np.diff(angles))) < 1.6 * (math.pi / 2) / STAND_UP_S * 0.005
+    with pytest.raises(ConfigurationError):
+        orthosis.set_thigh_angle(0.0, over_s=-1.0)
