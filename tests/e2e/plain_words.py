@@ -48,7 +48,7 @@ SIZES = ((1366, 768), (1280, 800), (1024, 768))
 DOCS_IMG = Path(__file__).resolve().parents[2] / "docs" / "img"
 #: The screens whose layout the browser tests check and shoot at every size, into
 #: docs/img/console-{screen}-{width}x{height}.png (the README links each).
-SCREENS = ("new-session", "live", "stop", "review")
+SCREENS = ("new-session", "live", "stop", "review", "patient-progress")
 
 
 def screenshot_path(screen: str, width: int, height: int) -> Path:

@@ -1,8 +1,9 @@
 """A knee assessment from the patient page on the whole system (simulated EPOS, controller,
 backend): run it with the simulated patient seated and relaxed, watch its progress, read its
-figures, open the schedule proposed from it, change a value, save it as a new schedule, walk a
-session on it with assist as needed adapting the support, finish it, and see on the patient page's
-progress that session's support at its end beside the assessment's figures."""
+figures, open the schedule proposed from it, lower its values to what the patient's torque limit
+holds, save it as a new schedule, start a session on it with the knee where the assessment left
+it, stand the patient up and walk with assist as needed adapting the support, finish it, and see
+on the patient page's progress that session's support at its end beside the assessment's figures."""
 
 from __future__ import annotations
 
@@ -20,7 +21,15 @@ from tests.e2e.plain_words import assert_plain, check_layout
 pytestmark = [pytest.mark.e2e, pytest.mark.slow]
 
 SCHEDULE_NAME = "Assessed schedule"
-STANCE_K_NM_PER_RAD = 90.0
+#: The proposal's CEP 2015 values (stance 100, swing 25 + the passive stiffness) ask for far more
+#: than this patient's torque limit over the 56 deg of walking, as the session form says; the
+#: therapist lowers both to what the limit holds (7.8 N m at most, backend/schedule_torque.py).
+STANCE_K_NM_PER_RAD = 8.0
+SWING_K_NM_PER_RAD = 3.0
+#: The patient form's default and the controller's configured limit. The simulated walker's own
+#: swing (Winter's 17.5 N m peak effort) puts up to about 11 N m on the orthosis against any
+#: spring, so a lower limit trips during walking whatever the schedule (docs/safety.md).
+PATIENT_TORQUE_LIMIT_NM = 10.0
 #: Walking with assist as needed until it changes a phase's support: a gait cycle of 2.2 s
 #: (CEP 2015 sec. 5.2) after the first heel strike, allowed many times over on a loaded machine.
 ADAPT_TIMEOUT_MS = 40_000
@@ -66,7 +75,7 @@ def _prepare(base: str) -> int:
             "record_number": "ASSESS-001", "first_name": "Ari", "last_name": "Assessed",
             "birth_date": "1975-01-01", "sex": "other", "body_mass_kg": 70.0, "height_m": 1.75,
             "treated_side": "left", "diagnosis": "", "notes": "", "knee_min_deg": 0.0,
-            "knee_max_deg": 110.0, "torque_limit_nm": 8.0, "is_demo": True,
+            "knee_max_deg": 110.0, "torque_limit_nm": PATIENT_TORQUE_LIMIT_NM, "is_demo": True,
         }  # fmt: skip
         patient = c.post("/api/patients", headers=csrf, json=body)
         patient.raise_for_status()
@@ -79,14 +88,6 @@ def _prepare(base: str) -> int:
         return int(patient.json()["id"])
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=WalkerTripped,
-    reason="the simulated walker, set walking as the session starts after the seated assessment, "
-    "trips the torque limit before a gait cycle ends, so assist as needed never adapts: measured "
-    "9.67-9.74 N m against the 9.6 N m trip of the patient's 8 N m limit (and 12.02 against 12.0 "
-    "with a 10 N m limit); the walker's start from a seated, mid-range knee is the simulator's",
-)
 def test_assess_accept_the_proposed_schedule_and_see_progress(stack_console: Any) -> None:
     console = stack_console
     page = console.page
@@ -115,6 +116,7 @@ def test_assess_accept_the_proposed_schedule_and_see_progress(stack_console: Any
     expect(proposal).to_contain_text("passive stiffness")
     console.shot("51-assessment-proposal")
     page.get_by_label("Stiffness 0–60 %").fill(f"{STANCE_K_NM_PER_RAD:g}")
+    page.get_by_label("Stiffness 60–100 %").fill(f"{SWING_K_NM_PER_RAD:g}")
     page.get_by_label("Name", exact=True).fill(SCHEDULE_NAME)
     page.get_by_role("button", name="Save as a new schedule").click()
     expect(page.get_by_text(f'Saved as "{SCHEDULE_NAME}", version 1.')).to_be_visible()
@@ -136,7 +138,12 @@ def test_assess_accept_the_proposed_schedule_and_see_progress(stack_console: Any
         login.raise_for_status()
         schedules = c.get(f"/api/patients/{patient_id}/schedules").json()
         saved = next(s for s in schedules if s["name"] == SCHEDULE_NAME)
-        assert saved["latest"]["phases"][0]["stiffness_nm_per_rad"] == STANCE_K_NM_PER_RAD
+        assert [p["stiffness_nm_per_rad"] for p in saved["latest"]["phases"]] == [
+            STANCE_K_NM_PER_RAD,
+            SWING_K_NM_PER_RAD,
+        ]
+        check = c.get(f"/api/schedule-versions/{saved['latest']['id']}/torque-check").json()
+        assert check["holds"] is True, check  # the patient's limit holds the edited schedule
         progress = c.get(f"/api/patients/{patient_id}/progress").json()
         assert [s["session_id"] for s in progress["sessions"]] == [session_id]
         assert progress["sessions"][0]["assist_as_needed"] is True
@@ -165,13 +172,20 @@ def _adaptive_session(console: Any, patient_id: int) -> tuple[int, list[float]]:
     page.get_by_role("link", name="Start a session").click()
     page.get_by_label("Mode").select_option("variable_impedance")
     expect(page.get_by_label("Stiffness schedule")).to_contain_text(f"{SCHEDULE_NAME} (version 1)")
+    # The simulated walker keeps its own 3.0 s cycle, not the reference's 2.2 s: the patient leads
+    # (the gait progress estimated from the knee), as the assist-as-needed integration tests walk.
+    page.get_by_role("radiogroup", name="Pace").get_by_role(
+        "radio", name=re.compile("The patient leads")
+    ).check()
     page.get_by_role("button", name="Prepare session").click()
     state = page.get_by_test_id("session-state")
     expect(state).to_have_attribute("data-state", "created")
     page.get_by_role("button", name="Start", exact=True).click()
     expect(state).to_have_attribute("data-state", "running", timeout=LIVE_TIMEOUT_MS)
     session_id = int(page.url.split("/sessions/")[1].split("/")[0])
-    _behaviour(console.backend.base_url, "walker")  # walks once the orthosis runs (not unpowered)
+    # The seated patient stands up and walks once the orthosis runs (not unpowered); the spring
+    # takes its reference from the seated knee into the gait (controller/control/engagement.py).
+    _behaviour(console.backend.base_url, "walker")
 
     panel = page.get_by_test_id("assist-panel")
     phases = panel.locator("tbody tr").count()
