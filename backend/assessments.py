@@ -181,4 +181,5 @@ def proposed_schedule(assessment_id: RowId, user: CareUser, svc: Svc) -> Propose
         raise HTTPException(
             status_code=409, detail=f"assessment {assessment_id} has no result to propose from"
         )
-    return propose(assessment_id, json.loads(row["result_json"]))
+    patient = visible_patient(svc, user, row["patient_id"], include_deleted=True)
+    return propose(assessment_id, json.loads(row["result_json"]), float(patient["torque_limit_nm"]))

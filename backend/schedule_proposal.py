@@ -12,7 +12,10 @@ Perry 1992) on the normal-gait trajectory, and the rules start from its values (
   resistance at which the assessment stopped the knee);
 - swing damping: with a catch, the reflex gain (N m s/rad), at most 15 N m s/rad, so the
   impedance law resists the velocity error where the stretch reflex adds its own; none without;
-- stance damping: none, as in CEP 2015.
+- stance damping: none, as in CEP 2015;
+- a torque cap on each phase, last: the patient's torque limit over the largest distance the
+  phase's reference can be from a walking knee (backend/schedule_torque.py, the session form's own
+  check), so that the proposal is a schedule the patient's limit holds.
 The therapist reviews and edits every value before it is saved as a schedule version.
 """
 
@@ -23,6 +26,7 @@ from typing import Any
 
 from pydantic import BaseModel
 
+from backend.schedule_torque import expected_peak
 from backend.schedules import DAMPING_MAX_NM_S_PER_RAD, Phase
 from controller.control.gait_reference import GaitReference
 
@@ -80,10 +84,30 @@ def _range_cap(k: float, rule: str, lo: float, hi: float, rom: dict[str, Any]) -
     )
 
 
+def _torque_cap(
+    k: float, rule: str, start: float, end: float, torque_limit_nm: float, reference: GaitReference
+) -> tuple[float, str]:
+    unit = Phase(start_percent=start, end_percent=end, stiffness_nm_per_rad=1.0, damping_nm_s_per_rad=0.0)
+    _, _, deviation = expected_peak([unit], reference)
+    # Rounded down to the 0.1 the proposal shows, so that the value shown still holds.
+    cap = math.floor(10.0 * torque_limit_nm / deviation) / 10.0 if deviation > 0.0 else k
+    if cap >= k:
+        return k, rule
+    return cap, (
+        f"capped at {cap:.1f} N m/rad: the patient's {torque_limit_nm:g} N m torque limit over the "
+        f"{math.degrees(deviation):.0f} deg this phase's reference can be from a walking knee "
+        f"(uncapped: {k:.1f} N m/rad, {rule})"
+    )
+
+
 def propose(
-    assessment_id: int, result: dict[str, Any], reference: GaitReference | None = None
+    assessment_id: int,
+    result: dict[str, Any],
+    torque_limit_nm: float,
+    reference: GaitReference | None = None,
 ) -> ProposedSchedule:
-    """The proposal for a succeeded assessment's result (passive stiffness at least)."""
+    """The proposal for a succeeded assessment's result (passive stiffness at least), for a patient
+    whose torque limit is `torque_limit_nm`."""
     reference = reference or GaitReference()
     rom = result["range_of_motion"]
     segments = result.get("passive_stiffness", {}).get("segments", [])
@@ -101,6 +125,9 @@ def propose(
         if raw > SWING_MAX_NM_PER_RAD:
             swing_rule += f" = {raw:.0f}, held at 60 (CEP 2015 Table 5's highest)"
     swing_k, swing_rule = _range_cap(swing_k, swing_rule, *_trajectory_range(reference, 60.0, 100.0), rom)
+    limit = torque_limit_nm
+    stance_k, stance_rule = _torque_cap(stance_k, stance_rule, 0.0, STANCE_END_PERCENT, limit, reference)
+    swing_k, swing_rule = _torque_cap(swing_k, swing_rule, STANCE_END_PERCENT, 100.0, limit, reference)
     if velocity is not None and velocity.get("threshold_rad_per_s") is not None:
         gain = float(velocity["reflex_gain_nm_s_per_rad"])
         swing_b = min(gain, DAMPING_MAX_NM_S_PER_RAD)

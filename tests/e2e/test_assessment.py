@@ -1,9 +1,10 @@
 """A knee assessment from the patient page on the whole system (simulated EPOS, controller,
 backend): run it with the simulated patient seated and relaxed, watch its progress, read its
-figures, open the schedule proposed from it, lower its values to what the patient's torque limit
-holds, save it as a new schedule, start a session on it with the knee where the assessment left
-it, stand the patient up and walk with assist as needed adapting the support, finish it, and see
-on the patient page's progress that session's support at its end beside the assessment's figures."""
+figures, open the schedule proposed from it (capped at what the patient's torque limit holds),
+lower its values further, save it as a new schedule, start a session on it with the knee where the
+assessment left it, stand the patient up and walk with assist as needed adapting the support,
+finish it, and see on the patient page's progress that session's support at its end beside the
+assessment's figures."""
 
 from __future__ import annotations
 
@@ -21,9 +22,9 @@ from tests.e2e.plain_words import assert_plain, check_layout
 pytestmark = [pytest.mark.e2e, pytest.mark.slow]
 
 SCHEDULE_NAME = "Assessed schedule"
-#: The proposal's CEP 2015 values (stance 100, swing 25 + the passive stiffness) ask for far more
-#: than this patient's torque limit over the 56 deg of walking, as the session form says; the
-#: therapist lowers both to what the limit holds (7.8 N m at most, backend/schedule_torque.py).
+#: The proposal is capped at what the patient's torque limit holds over the 56 deg of walking
+#: (backend/schedule_proposal.py); the therapist lowers both phases further, since the simulated
+#: walker's own swing adds to what the spring asks (docs/safety.md, Engaging the spring).
 STANCE_K_NM_PER_RAD = 8.0
 SWING_K_NM_PER_RAD = 3.0
 #: The patient form's default and the controller's configured limit. The simulated walker's own
@@ -114,6 +115,7 @@ def test_assess_accept_the_proposed_schedule_and_see_progress(stack_console: Any
     proposal = page.get_by_test_id("proposal")
     expect(proposal).to_contain_text("CEP 2015 stance stiffness")
     expect(proposal).to_contain_text("passive stiffness")
+    expect(proposal).to_contain_text("10 N m torque limit")  # capped at what the patient's limit holds
     console.shot("51-assessment-proposal")
     page.get_by_label("Stiffness 0–60 %").fill(f"{STANCE_K_NM_PER_RAD:g}")
     page.get_by_label("Stiffness 60–100 %").fill(f"{SWING_K_NM_PER_RAD:g}")
