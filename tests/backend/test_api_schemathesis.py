@@ -205,6 +205,10 @@ def test_the_stateful_phase_passes_every_check(served: Served, role: Role) -> No
             max_examples=STATEFUL_EXAMPLES,
             deadline=None,
             database=None,
+            # The same sequences every run: drawn at random, a trainee's few steps were now and then
+            # all refused (403/404), and the run said nothing of the API; derandomized, a change
+            # to the schema still draws new ones.
+            derandomize=True,
             suppress_health_check=list(HealthCheck),
             stateful_step_count=4,
         )
