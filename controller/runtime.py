@@ -26,6 +26,8 @@ import time
 from collections.abc import Callable
 from typing import Any, Protocol
 
+from mypy_extensions import mypyc_attr
+
 from controller.assess.host import ControllerAssessment
 from controller.assist.assist_as_needed import AssistAsNeeded
 from controller.control.chain import ControlChain, TickOutput
@@ -99,6 +101,9 @@ _make_command = builder(DriveCommand)
 _NO_EMCY: tuple[int, ...] = ()
 
 
+# Compiled with the hot path (controller/compiled.py), as a Python class: its command handler is
+# the pure RuntimeCommands mixin, and a native class cannot inherit from a Python one.
+@mypyc_attr(native_class=False)
 class ControllerRuntime(RuntimeCommands):
     """Owns the chain and the supervisor; `tick()` runs in the loop thread, `handle()` from poll()."""
 

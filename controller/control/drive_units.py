@@ -18,6 +18,8 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+from mypy_extensions import mypyc_attr
+
 from controller.contract.orthosis import ORTHOSIS, OrthosisDescription
 from controller.records import builder
 
@@ -29,6 +31,8 @@ RAD_PER_S_PER_RPM = _TWO_PI / 60.0
 RPM_PER_RAD_PER_S = 60.0 / _TWO_PI
 
 
+# A Python class even when compiled: built every tick by records.builder (faster than a native one).
+@mypyc_attr(native_class=False)
 @dataclass(frozen=True, slots=True)
 class DriveMeasurement:
     """One TPDO set in SI units: what the control chain sees of the drive."""

@@ -24,6 +24,11 @@ DiscretisationMethod = Literal["tustin", "bilinear", "zoh", "foh", "euler", "bac
 
 FloatArray = npt.NDArray[np.float64]
 
+#: True when this module runs compiled (controller/compiled.py): there the plain loops of `step` are
+#: native code, and a call out to the generated Python `step` (and its attribute access into a
+#: native object) costs several times the arithmetic; interpreted, the generated code is the faster.
+_NATIVE = not __file__.endswith(".py")
+
 
 def _as_matrix(name: str, value: npt.ArrayLike, shape: tuple[int, int]) -> FloatArray:
     arr = np.array(value, dtype=np.float64, copy=True)
@@ -176,7 +181,24 @@ class DiscreteStateSpace:
 
     def step(self, u: float) -> float:
         """Output for input u at this sample, then advance the state by one sample."""
-        return self._step(self, u)
+        if not _NATIVE:
+            return self._step(self, u)
+        # The generated step's sums in the same order (y = D u + C_0 x_0 + ..., x'_i = B_i u +
+        # A_i0 x_0 + ...): bit for bit its result (tests/controller/test_compiled.py).
+        x = self._x
+        c = self._c
+        y = self._d * u
+        for j in range(self._n):
+            y += c[j] * x[j]
+        b = self._b
+        nxt: list[float] = []
+        for i, row in enumerate(self._a):
+            s = b[i] * u
+            for j in range(self._n):
+                s += row[j] * x[j]
+            nxt.append(s)
+        self._x = nxt
+        return y
 
     def output(self, u: float) -> float:
         """Output for input u without advancing the state."""
