@@ -345,14 +345,16 @@ class ControllerRuntime(RuntimeCommands):
     ) -> None:
         prev = start.previous
         fault = safety.active_fault
+        # `_value_`, not `value`: the same string, read from the member's own attributes without
+        # the enum's Python-level property (five of those a tick cost several microseconds).
         sample = _make_sample(
             seq=self._seq,
             t_s=start.t_s,
             unix_time_s=self._wall(),
-            drive_state=self.drive.state.value,
-            mode=out.mode.value,
-            torque_controller=out.torque_controller.value,
-            gait_phase=out.gait_phase.value if out.gait_phase is not None else "",
+            drive_state=self.drive.state._value_,
+            mode=out.mode._value_,
+            torque_controller=out.torque_controller._value_,
+            gait_phase=out.gait_phase._value_ if out.gait_phase is not None else "",
             gait_progress=out.gait_progress,
             knee_angle_rad=out.knee_angle_rad,
             knee_velocity_rad_per_s=out.knee_velocity_rad_per_s,
@@ -370,7 +372,7 @@ class ControllerRuntime(RuntimeCommands):
             compute_us=prev.compute_s * 1e6 if prev else 0.0,
             overrun=bool(prev.overrun) if prev else False,
             limit_flags=safety.limit_flags,
-            fault=fault.code.value if fault is not None else "",
+            fault=fault.code._value_ if fault is not None else "",
         )
         self._seq += 1
         self.last_sample = sample
