@@ -38,10 +38,11 @@ log = logging.getLogger("genu.compiled")
 
 #: The modules compiled: the control chain and its parts, the supervisor, the drive records and units,
 #: the runtime's tick (controller/runtime.py; its command handler, runtime_commands.py, stays pure),
-#: the tick's CAN frame encoder (frame_burst.py), and the simulator's physics (controller/plant/). Pure: records.builder (it builds code at run time) and the
-#: parsers of a console's input into typed records, schedule.py and torque_signals.py (compiled code
-#: trusts a record's annotations and would refuse a wrong type with a TypeError naming no field,
-#: before the record's own check names it).
+#: the tick's CAN frame encoder (frame_burst.py), and the simulator's physics (controller/plant/).
+#: Pure: records.builder (it builds code at run time), the parsers of a console's input into typed
+#: records, schedule.py and torque_signals.py, and the EPOS master (compiled code trusts a record's
+#: annotations and would refuse a wrong type with a TypeError naming no field, before the record's
+#: own check names it).
 HOT_MODULES: tuple[str, ...] = (
     "controller.control.chain",
     "controller.control.sensing",
