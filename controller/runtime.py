@@ -48,7 +48,8 @@ from controller.runtime_commands import RuntimeCommands
 from controller.safety.design_gate import DesignGate, LoopModel
 from controller.safety.faults import FaultCode, FaultReaction
 from controller.safety.states import MOVING_STATES, DriveAction
-from controller.safety.supervisor import SafetyInputs, SafetyOutput, SafetySupervisor
+from controller.safety.supervisor import SafetyOutput, SafetySupervisor
+from controller.safety.tick_io import safety_inputs
 from controller.session_gate import SessionGate
 from controller.settings import ControllerSettings
 
@@ -96,6 +97,67 @@ _TARGET_STATE: dict[DriveAction, DriveState] = {
 # The tick's records, built without the frozen dataclasses' per-field setattr (records.builder).
 _make_sample = builder(TelemetrySample)
 _make_command = builder(DriveCommand)
+
+
+def telemetry_sample(
+    *,
+    seq: int,
+    t_s: float,
+    unix_time_s: float,
+    drive_state: str,
+    mode: str,
+    torque_controller: str,
+    gait_phase: str,
+    gait_progress: float,
+    knee_angle_rad: float,
+    knee_velocity_rad_per_s: float,
+    reference_angle_rad: float,
+    reference_velocity_rad_per_s: float,
+    stiffness_nm_per_rad: float,
+    damping_nm_s_per_rad: float,
+    desired_torque_nm: float,
+    measured_torque_nm: float,
+    deflection_rad: float,
+    motor_velocity_command_rpm: float,
+    motor_velocity_rpm: float,
+    current_a: float,
+    period_us: float,
+    compute_us: float,
+    overrun: bool,
+    limit_flags: int,
+    fault: str,
+) -> TelemetrySample:
+    """A `TelemetrySample` by keyword, handed to its builder positionally (compiled, the keywords
+    are resolved at compile time; 25 keywords to the builder cost several microseconds a tick).
+    The order is the record's, checked field by field by tests/controller/test_runtime_telemetry.py."""
+    return _make_sample(
+        seq,
+        t_s,
+        unix_time_s,
+        drive_state,
+        mode,
+        torque_controller,
+        gait_phase,
+        gait_progress,
+        knee_angle_rad,
+        knee_velocity_rad_per_s,
+        reference_angle_rad,
+        reference_velocity_rad_per_s,
+        stiffness_nm_per_rad,
+        damping_nm_s_per_rad,
+        desired_torque_nm,
+        measured_torque_nm,
+        deflection_rad,
+        motor_velocity_command_rpm,
+        motor_velocity_rpm,
+        current_a,
+        period_us,
+        compute_us,
+        overrun,
+        limit_flags,
+        fault,
+    )
+
 
 #: No new EMCY this tick (the usual case; one shared empty tuple).
 _NO_EMCY: tuple[int, ...] = ()
@@ -262,9 +324,9 @@ class ControllerRuntime(RuntimeCommands):
             new_emcy = tuple(c for c in emcy[self._emcy_seen :] if c != 0)
             self._emcy_seen = len(emcy)
         supervisor = self.supervisor
-        # By keyword on purpose: a positional build would be about 2 us cheaper, and one slip in
-        # the order would feed the supervisor the wrong signal without any error.
-        inputs = SafetyInputs(
+        # By keyword on purpose: one slip in a positional order would feed the supervisor the
+        # wrong signal without any error (safety_inputs builds the tuple positionally, cheaply).
+        inputs = safety_inputs(
             mode=self.chain.mode,
             knee_angle_rad=sensed.knee_angle_rad,
             knee_velocity_rad_per_s=sensed.knee_velocity_rad_per_s,
@@ -347,7 +409,7 @@ class ControllerRuntime(RuntimeCommands):
         fault = safety.active_fault
         # `_value_`, not `value`: the same string, read from the member's own attributes without
         # the enum's Python-level property (five of those a tick cost several microseconds).
-        sample = _make_sample(
+        sample = telemetry_sample(
             seq=self._seq,
             t_s=start.t_s,
             unix_time_s=self._wall(),

@@ -48,6 +48,61 @@ class SafetyInputs(NamedTuple):
     feedback_wait_s: float = _INF
 
 
+def safety_inputs(
+    *,
+    mode: ControlMode,
+    knee_angle_rad: float,
+    knee_velocity_rad_per_s: float,
+    deflection_rad: float,
+    measured_torque_nm: float,
+    motor_position_counts: int,
+    output_position_counts: int,
+    desired_torque_nm: float,
+    motor_velocity_command_rad_per_s: float,
+    feedback_fresh: bool,
+    time_since_drive_heartbeat_s: float,
+    consecutive_overruns: int,
+    time_since_console_s: float,
+    time_since_backend_s: float,
+    session_active: bool,
+    enable_requested: bool,
+    drive_verified: bool,
+    calibration_loaded: bool,
+    emcy_codes: tuple[int, ...],
+    motor_current_a: float,
+    motor_velocity_rad_per_s: float,
+    feedback_wait_s: float,
+) -> SafetyInputs:
+    """`SafetyInputs` by keyword, built positionally: compiled, the keywords are resolved when the
+    caller is compiled and the tuple is built without the named tuple's keyword matching (22
+    keywords cost about 4 us a tick against 0.6 us positional). The order is the class's, checked
+    field by field by tests/controller/safety/test_tick_io.py."""
+    return SafetyInputs(
+        mode,
+        knee_angle_rad,
+        knee_velocity_rad_per_s,
+        deflection_rad,
+        measured_torque_nm,
+        motor_position_counts,
+        output_position_counts,
+        desired_torque_nm,
+        motor_velocity_command_rad_per_s,
+        feedback_fresh,
+        time_since_drive_heartbeat_s,
+        consecutive_overruns,
+        time_since_console_s,
+        time_since_backend_s,
+        session_active,
+        enable_requested,
+        drive_verified,
+        calibration_loaded,
+        emcy_codes,
+        motor_current_a,
+        motor_velocity_rad_per_s,
+        feedback_wait_s,
+    )
+
+
 FLOAT_FIELDS = tuple(
     name
     for name, kind in SafetyInputs.__annotations__.items()
