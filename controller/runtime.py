@@ -26,6 +26,8 @@ import time
 from collections.abc import Callable
 from typing import Any, Protocol
 
+from mypy_extensions import mypyc_attr
+
 from controller.assess.host import ControllerAssessment
 from controller.assist.assist_as_needed import AssistAsNeeded
 from controller.control.chain import ControlChain, TickOutput
@@ -46,7 +48,8 @@ from controller.runtime_commands import RuntimeCommands
 from controller.safety.design_gate import DesignGate, LoopModel
 from controller.safety.faults import FaultCode, FaultReaction
 from controller.safety.states import MOVING_STATES, DriveAction
-from controller.safety.supervisor import SafetyInputs, SafetyOutput, SafetySupervisor
+from controller.safety.supervisor import SafetyOutput, SafetySupervisor
+from controller.safety.tick_io import safety_inputs
 from controller.session_gate import SessionGate
 from controller.settings import ControllerSettings
 
@@ -95,10 +98,74 @@ _TARGET_STATE: dict[DriveAction, DriveState] = {
 _make_sample = builder(TelemetrySample)
 _make_command = builder(DriveCommand)
 
+
+def telemetry_sample(
+    *,
+    seq: int,
+    t_s: float,
+    unix_time_s: float,
+    drive_state: str,
+    mode: str,
+    torque_controller: str,
+    gait_phase: str,
+    gait_progress: float,
+    knee_angle_rad: float,
+    knee_velocity_rad_per_s: float,
+    reference_angle_rad: float,
+    reference_velocity_rad_per_s: float,
+    stiffness_nm_per_rad: float,
+    damping_nm_s_per_rad: float,
+    desired_torque_nm: float,
+    measured_torque_nm: float,
+    deflection_rad: float,
+    motor_velocity_command_rpm: float,
+    motor_velocity_rpm: float,
+    current_a: float,
+    period_us: float,
+    compute_us: float,
+    overrun: bool,
+    limit_flags: int,
+    fault: str,
+) -> TelemetrySample:
+    """A `TelemetrySample` by keyword, handed to its builder positionally (compiled, the keywords
+    are resolved at compile time; 25 keywords to the builder cost several microseconds a tick).
+    The order is the record's, checked field by field by tests/controller/test_runtime_telemetry.py."""
+    return _make_sample(
+        seq,
+        t_s,
+        unix_time_s,
+        drive_state,
+        mode,
+        torque_controller,
+        gait_phase,
+        gait_progress,
+        knee_angle_rad,
+        knee_velocity_rad_per_s,
+        reference_angle_rad,
+        reference_velocity_rad_per_s,
+        stiffness_nm_per_rad,
+        damping_nm_s_per_rad,
+        desired_torque_nm,
+        measured_torque_nm,
+        deflection_rad,
+        motor_velocity_command_rpm,
+        motor_velocity_rpm,
+        current_a,
+        period_us,
+        compute_us,
+        overrun,
+        limit_flags,
+        fault,
+    )
+
+
 #: No new EMCY this tick (the usual case; one shared empty tuple).
 _NO_EMCY: tuple[int, ...] = ()
 
 
+# Compiled with the hot path (controller/compiled.py), as a Python class: its command handler is
+# the pure RuntimeCommands mixin, and a native class cannot inherit from a Python one.
+@mypyc_attr(native_class=False)
 class ControllerRuntime(RuntimeCommands):
     """Owns the chain and the supervisor; `tick()` runs in the loop thread, `handle()` from poll()."""
 
@@ -257,9 +324,9 @@ class ControllerRuntime(RuntimeCommands):
             new_emcy = tuple(c for c in emcy[self._emcy_seen :] if c != 0)
             self._emcy_seen = len(emcy)
         supervisor = self.supervisor
-        # By keyword on purpose: a positional build would be about 2 us cheaper, and one slip in
-        # the order would feed the supervisor the wrong signal without any error.
-        inputs = SafetyInputs(
+        # By keyword on purpose: one slip in a positional order would feed the supervisor the
+        # wrong signal without any error (safety_inputs builds the tuple positionally, cheaply).
+        inputs = safety_inputs(
             mode=self.chain.mode,
             knee_angle_rad=sensed.knee_angle_rad,
             knee_velocity_rad_per_s=sensed.knee_velocity_rad_per_s,
@@ -340,14 +407,16 @@ class ControllerRuntime(RuntimeCommands):
     ) -> None:
         prev = start.previous
         fault = safety.active_fault
-        sample = _make_sample(
+        # `_value_`, not `value`: the same string, read from the member's own attributes without
+        # the enum's Python-level property (five of those a tick cost several microseconds).
+        sample = telemetry_sample(
             seq=self._seq,
             t_s=start.t_s,
             unix_time_s=self._wall(),
-            drive_state=self.drive.state.value,
-            mode=out.mode.value,
-            torque_controller=out.torque_controller.value,
-            gait_phase=out.gait_phase.value if out.gait_phase is not None else "",
+            drive_state=self.drive.state._value_,
+            mode=out.mode._value_,
+            torque_controller=out.torque_controller._value_,
+            gait_phase=out.gait_phase._value_ if out.gait_phase is not None else "",
             gait_progress=out.gait_progress,
             knee_angle_rad=out.knee_angle_rad,
             knee_velocity_rad_per_s=out.knee_velocity_rad_per_s,
@@ -365,7 +434,7 @@ class ControllerRuntime(RuntimeCommands):
             compute_us=prev.compute_s * 1e6 if prev else 0.0,
             overrun=bool(prev.overrun) if prev else False,
             limit_flags=safety.limit_flags,
-            fault=fault.code.value if fault is not None else "",
+            fault=fault.code._value_ if fault is not None else "",
         )
         self._seq += 1
         self.last_sample = sample
