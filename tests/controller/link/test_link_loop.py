@@ -8,8 +8,14 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+import pytest
+
 from controller.link import CommandKind, LinkClient, LinkServer, TelemetrySample, TelemetrySubscriber
 from controller.loop import DeadlineLoop, RealtimeOptions, TickStart
+
+# A 1 kHz loop on the wall clock: beside another test worker on the two cores it kept a third of its
+# ticks (329 of 1000), so it runs with the machine to itself, as the process tests do.
+pytestmark = pytest.mark.serial
 
 
 def test_one_second_at_1khz_arrives_complete_with_its_timing(
