@@ -221,7 +221,10 @@ class TorqueSensing:
             self._torque_filter.reset(torque_raw)
             self._velocity_filter.reset(0.0)
             raw_velocity = 0.0
-            self._previous_knee_rad = theta_l
+            # Only a fresh set starts the history: before the drive's first one the counts read 0,
+            # and a knee resting flexed would then read as a jump of its whole angle in one tick.
+            if fresh:
+                self._previous_knee_rad = theta_l
             self._ticks_since_fresh = 1
         elif not fresh:
             # A missed PDO repeats the old counts: hold the last velocity rather than read a stop.

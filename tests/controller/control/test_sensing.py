@@ -143,3 +143,14 @@ def test_stale_feedback_does_not_read_as_a_stop() -> None:
         v.append(out.knee_velocity_rad_per_s)
     assert np.mean(v[250:]) == pytest.approx(w, rel=0.01)
     assert min(v[250:]) > 0.8 * w
+
+
+def test_a_flexed_knee_at_start_up_does_not_read_as_a_jump() -> None:
+    # Before the drive's first TPDO set the counts read 0 (not fresh); the knee rests flexed at
+    # 0.5 rad. Unhandled, the estimate read 28 rad/s, beyond the 4 rad/s trip.
+    s = TorqueSensing(SpringCalibration.published(3), 200.0)
+    flexed = round(0.5 * 2000 / (2 * math.pi))
+    outs = [s.update(fb(0, 0, 0.0, fresh=False))]
+    outs += [s.update(fb(motor_counts_for(0.5), flexed, k / 200.0)) for k in range(1, 40)]
+    assert max(abs(o.knee_velocity_rad_per_s) for o in outs) == 0.0
+    assert outs[-1].torque_nm == pytest.approx(outs[1].torque_raw_nm, abs=0.05)
