@@ -22,6 +22,8 @@ DEVELOPER_LANGUAGE = (
     "operation_enabled",
     "switch_on_disabled",
     "variable_impedance",
+    # A session's stored states where its words belong ("Ended by STOP", "Finished", "Prepared").
+    "aborted",
     "/home/",
     "/work/",
     "/tmp/",
@@ -90,7 +92,11 @@ _OVERLAPS = """() => {
 
 def developer_language(page: Any) -> list[str]:
     """The developer strings on the page now (outside the engineer's detail lines)."""
-    text = page.evaluate(_VISIBLE_TEXT)
+    return developer_words(page.evaluate(_VISIBLE_TEXT))
+
+
+def developer_words(text: str) -> list[str]:
+    """The developer strings in `text` (a screen's, a report's), each with the words beside it."""
 
     def around(at: int, length: int) -> str:  # the words beside it say where on the screen it is
         return " ".join(text[max(at - 30, 0) : at + length + 30].split())

@@ -64,9 +64,16 @@ export function ResetFaultButton(props: { code: string; reason: string; onDone?:
     }
   }
 
+  // A protective stop first ramps the torque down; the controller refuses a reset until it is done.
+  const comingToRest = Boolean(status.enabled);
   return (
     <>
-      <button type="button" className="btn btn-primary" onClick={ask} disabled={busy}>
+      {comingToRest ? (
+        <span className="muted small" role="status" data-testid="coming-to-rest">
+          Coming to rest…{" "}
+        </span>
+      ) : null}
+      <button type="button" className="btn btn-primary" onClick={ask} disabled={busy || comingToRest}>
         Reset fault…
       </button>
       <ConfirmDialog open={open} title="Reset the fault?" confirmLabel="Reset fault" onCancel={() => setOpen(false)} onConfirm={() => void reset()}>

@@ -15,7 +15,7 @@ import type { LiveConnection, LiveSample } from "../live/LiveConnection";
 import { useLive } from "../live/LiveContext";
 import { GAIT_PHASES, PHASE_LABELS, phaseLabel } from "../live/phases";
 import { LIMITS } from "../schedule/model";
-import { CONTROLLER_LABELS, fmt, MODE_LABELS } from "../util/format";
+import { CONTROLLER_LABELS, fmt, MODE_LABELS, sessionStateWords } from "../util/format";
 import { navigate } from "../util/router";
 import { useAsync } from "../util/useAsync";
 import { AssistPanel } from "./AssistPanel";
@@ -92,9 +92,8 @@ const LiveReadouts = memo(function LiveReadouts(props: { conn: LiveConnection })
 
 /** The session's state in words, as the pill shows it; a running session the orthosis has stopped
  * says so (the backend keeps it running so that it can be resumed in place). */
-function stateWords(state: Session["state"], stopped: boolean): string {
-  if (state === "running") return stopped ? "Stopped" : "Running";
-  return { created: "Prepared", paused: "Paused", stopped: "Finished", aborted: "Ended by STOP" }[state] ?? state;
+function stateWords(session: Session, stopped: boolean): string {
+  return session.state === "running" && stopped ? "Stopped" : sessionStateWords(session);
 }
 
 /** Live controls the session's mode accepts (backend/live_controls.py). */
@@ -196,7 +195,7 @@ function LiveControls(props: { session: Session; onError: (msg: string) => void 
 
 export function LiveSession(props: { sessionId: number }) {
   const id = props.sessionId;
-  const { conn, status } = useLive();
+  const { conn, status, refreshStatus } = useLive();
   const fault = useFault();
   const pathP = { params: { path: { session_id: id } } };
   const sessionQ = useAsync(() => call(api.GET("/api/sessions/{session_id}", pathP)), [id]);
@@ -245,6 +244,7 @@ export function LiveSession(props: { sessionId: number }) {
       }
       const p = action === "start" ? "/api/sessions/{session_id}/start" : action === "pause" ? "/api/sessions/{session_id}/pause" : "/api/sessions/{session_id}/stop";
       setSession(await call(api.POST(p, pathP)));
+      if (action === "pause") void refreshStatus(); // how far the orthosis has come to rest
     } catch (e) {
       setError(messageOf(e));
     }
@@ -288,6 +288,10 @@ export function LiveSession(props: { sessionId: number }) {
 
   const running = session?.state === "running";
   const ended = session?.state === "stopped" || session?.state === "aborted";
+  // After Pause the orthosis ramps its torque down before it is at rest; the controller refuses an
+  // enable until then, so Resume waits for the device to report it stopped (a stale "enabled"
+  // from before the pause counts as moving: it is only trusted once a newer status says so).
+  const comingToRest = session?.state === "paused" && Boolean(status.enabled);
   const waitingResume = running && sawStop && !fault.code && !status.enabled;
   // The charts hold what they showed when a running session stopped; before Start they stay live
   // (the knee is watched while the session is prepared), whatever fault waits for its reset.
@@ -380,9 +384,14 @@ export function LiveSession(props: { sessionId: number }) {
         </h1>
         <div className="actions">
           <span className={`state-pill state-${stopped && running ? "aborted" : session.state}`} data-testid="session-state" data-state={session.state}>
-            {stateWords(session.state, stopped)}
+            {stateWords(session, stopped)}
           </span>
-          <button type="button" className="btn btn-primary" disabled={running || ended} onClick={() => void control("start")}>
+          {comingToRest ? (
+            <span className="muted small" role="status" id="coming-to-rest" data-testid="coming-to-rest">
+              Coming to rest…
+            </span>
+          ) : null}
+          <button type="button" className="btn btn-primary" disabled={running || ended || comingToRest} aria-describedby={comingToRest ? "coming-to-rest" : undefined} onClick={() => void control("start")}>
             {session.state === "paused" ? "Resume" : "Start"}
           </button>
           <button type="button" className="btn" disabled={!running || stopped} onClick={() => void control("pause")}>

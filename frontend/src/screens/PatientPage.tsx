@@ -3,7 +3,7 @@ import { api, call } from "../api/client";
 import { messageOf } from "../api/errors";
 import { useAuth } from "../auth";
 import { ConfirmDialog, Loading, Notice } from "../components/ui";
-import { fmt, fmtDate, fmtDuration, MODE_LABELS } from "../util/format";
+import { fmt, fmtDate, fmtDuration, MODE_LABELS, sessionStateWords } from "../util/format";
 import { navigate } from "../util/router";
 import { useAsync } from "../util/useAsync";
 import { Assessments } from "./Assessments";
@@ -133,7 +133,7 @@ export function PatientPage(props: { patientId: number }) {
                   </td>
                   <td>{MODE_LABELS[s.mode] ?? s.mode}</td>
                   <td>{s.device}</td>
-                  <td>{s.state}</td>
+                  <td>{sessionStateWords(s)}</td>
                   <td className="num">
                     {fmtDuration(s.started_at_unix_s && s.stopped_at_unix_s ? s.stopped_at_unix_s - s.started_at_unix_s : null)}
                   </td>

@@ -8,7 +8,7 @@ import { ReplayKneeView } from "../components/KneeView";
 import { Loading, Notice } from "../components/ui";
 import { faultWords } from "../live/faultWords";
 import { phaseIndex } from "../live/phases";
-import { CONTROLLER_LABELS, fmt, fmtDate, fmtDuration, GAIT_TIMING_LABELS, MODE_LABELS } from "../util/format";
+import { CONTROLLER_LABELS, fmt, fmtDate, fmtDuration, GAIT_TIMING_LABELS, MODE_LABELS, sessionStateWords } from "../util/format";
 import { useAsync } from "../util/useAsync";
 
 const FORMATS = [
@@ -130,7 +130,7 @@ export function SessionReview(props: { sessionId: number }) {
               {s.device} · {s.device_serial}
             </dd>
             <dt>State</dt>
-            <dd>{s.state}</dd>
+            <dd>{sessionStateWords(s)}</dd>
             <dt>Samples</dt>
             <dd>{s.sample_count}</dd>
           </dl>

@@ -33,6 +33,21 @@ export const CONTROLLER_LABELS: Record<string, string> = {
   dob: "Disturbance observer",
 };
 
+/** A session's state in a therapist's words (backend/session_models.py SessionState). A session
+ * ends aborted by STOP (its recording complete) or, its recording cut short, by a lost controller
+ * or a backend restart. */
+export function sessionStateWords(s: { state: string; recording_complete?: boolean | null }): string {
+  if (s.state === "aborted") return s.recording_complete === false ? "Ended early" : "Ended by STOP";
+  return SESSION_STATE_LABELS[s.state] ?? "Unknown";
+}
+
+const SESSION_STATE_LABELS: Record<string, string> = {
+  created: "Prepared",
+  running: "Running",
+  paused: "Paused",
+  stopped: "Finished",
+};
+
 /** Who sets the pace of a variable-impedance session, in a therapist's words. */
 export const GAIT_TIMING_LABELS: Record<string, { short: string; detail: string }> = {
   trajectory: { short: "The orthosis leads", detail: "reference timing" },
