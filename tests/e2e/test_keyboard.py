@@ -10,46 +10,10 @@ from typing import Any
 import pytest
 from playwright.sync_api import expect
 
+from tests.e2e.keyboard import tab_through
 from tests.e2e.test_console import SCREENS
 
 pytestmark = pytest.mark.e2e
-
-#: Every control a pointer can use, numbered in document order (the 3D view's frame is one stop).
-_MARK_CONTROLS = """() => {
-  const all = [...document.querySelectorAll(
-    'a[href], button, input, select, textarea, iframe, [tabindex]:not([tabindex="-1"])')];
-  const shown = all.filter((e) => !e.disabled && e.getAttribute('tabindex') !== '-1'
-    && e.getClientRects().length > 0 && getComputedStyle(e).visibility !== 'hidden'
-    && !e.closest('dialog:not([open])'));
-  const names = [];
-  shown.forEach((e, i) => {
-    e.dataset.kbd = String(i);
-    // A radio group is one Tab stop; the arrow keys move within it.
-    const group = e.type === 'radio' ? `radio:${e.name}` : String(i);
-    names.push([group, e.dataset.testid || e.getAttribute('aria-label') || e.id
-      || (e.textContent || '').trim().slice(0, 40) || e.tagName]);
-  });
-  return names;
-}"""
-
-_FOCUSED = """() => { const e = document.activeElement;
-  if (!e || e === document.body) return null;
-  return e.type === 'radio' ? `radio:${e.name}` : (e.dataset.kbd ?? `unmarked:${e.tagName}`); }"""
-
-
-def _tab_through(page: Any) -> tuple[dict[str, str], list[str]]:
-    """Tab from the top of the page until focus comes round again; the controls there are and the
-    Tab stops reached, in order."""
-    controls = dict(page.evaluate(_MARK_CONTROLS))
-    page.evaluate("() => { document.activeElement?.blur(); window.scrollTo(0, 0); }")
-    reached: list[str] = []
-    for _ in range(2 * len(controls) + 10):
-        page.keyboard.press("Tab")
-        now = page.evaluate(_FOCUSED)
-        if now is None or (reached and now == reached[0]):
-            break
-        reached.append(now)
-    return controls, reached
 
 
 @pytest.mark.parametrize(("who", "path_pattern", "heading"), SCREENS, ids=[s[1] for s in SCREENS])
@@ -61,9 +25,7 @@ def test_every_control_and_the_stop_are_reached_by_tab(
     page.goto(f"/#{path_pattern.format(demo=console.backend.demo_patient_id)}")
     expect(page.get_by_role("heading", name=re.compile(re.escape(heading)))).to_be_visible()
     page.wait_for_load_state("networkidle")
-    controls, reached = _tab_through(page)
-    missed = {k: v for k, v in controls.items() if k not in reached}
-    assert not missed, f"not reachable by Tab on {path_pattern}: {sorted(missed.values())}"
+    reached = tab_through(page, path_pattern)
     # STOP is a Tab stop near the top of every screen and Enter presses it.
     stop = page.get_by_test_id("estop")
     stop_at = reached.index(stop.get_attribute("data-kbd") or "")

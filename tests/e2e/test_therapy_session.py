@@ -3,11 +3,12 @@ the console's defaults: sign in, create the patient with the form's defaults, wr
 schedule, connect, centre the backlash, run variable impedance with a walking patient for 60 s with
 the 3D view shown, change the stiffness live, switch to transparent, press STOP over an open
 dialog, reset the fault, continue in a new session, a drive fault there and a resume in place,
-a pause and a resume in place, back to the live session from the session form and from the
-review, finish, review to the replay slider's end and
-export. Asserts on what the screen shows (never developer language, tests/e2e/plain_words.py) and
+a pause and a resume pressed at once (held back until the orthosis is at rest), back to the live
+session from the session form and from the review, finish, review to the replay slider's end and
+export, pseudonymised and named. Asserts on what the screen shows (never developer language,
+tests/e2e/plain_words.py; every control reached by Tab on the live, stop and review screens) and
 on the exported files; the screenshots go to test-artifacts/e2e/, the live, stop and review
-screens at the three screen sizes to docs/img/."""
+screens at the three screen sizes to docs/img/. Shared steps: tests/e2e/console_steps.py."""
 
 from __future__ import annotations
 
@@ -18,21 +19,34 @@ import os
 import re
 import shutil
 import time
-import warnings
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import ezc3d
-import httpx
 import pyarrow.parquet as pq
 import pytest
 from playwright.sync_api import Error as PlaywrightError
 from playwright.sync_api import expect
 from pypdf import PdfReader
 
-from tests.e2e.plain_words import assert_plain, check_layout, check_view_chrome
+from tests.e2e.console_steps import (
+    HELD_BACK_WATCH,
+    controller_faults,
+    download_all,
+    fact,
+    number,
+    replay_to_the_end,
+    reset_earlier_fault,
+    session_events,
+    set_behaviour,
+    sim_fault,
+    stat,
+    torque_feel_said,
+)
+from tests.e2e.keyboard import tab_through
+from tests.e2e.plain_words import assert_plain, check_layout, check_view_chrome, developer_words
 
 pytestmark = [pytest.mark.e2e, pytest.mark.slow]
 
@@ -55,21 +69,6 @@ TRIP_NM = 1.2 * PATIENT_TORQUE_LIMIT_NM
 README_SHOT = Path(__file__).resolve().parents[2] / "docs" / "img" / "console-live-session.png"
 
 
-def _number(text: str, unit: str) -> float:
-    m = re.fullmatch(rf"(-?\d+(?:\.\d+)?) ?{re.escape(unit)}", text.strip())
-    assert m, f"{text!r} is not a number in {unit}"
-    return float(m.group(1))
-
-
-def _stat(page: Any, label: str) -> str:
-    return (page.locator(".stat", has_text=label).locator(".stat-value").text_content() or "").strip()
-
-
-def _fact(page: Any, scope: Any, term: str) -> str:
-    """The <dd> after the <dt> named `term` in a facts list."""
-    return (scope.locator(f"dt:text-is('{term}') + dd").text_content() or "").strip()
-
-
 @dataclass
 class Watched:
     """What the live screen showed while the patient walked."""
@@ -83,18 +82,6 @@ class Watched:
     walked_s: float = 0.0
     #: The fault that ended the walk before WALK_S, as the screen showed it ("" when none did).
     cut_short: str = ""
-
-
-def _reset_earlier_fault(page: Any) -> None:
-    """A fault already on the device before this session starts is reset as a clinician would,
-    and named in the warnings summary so it is never silent."""
-    card = page.get_by_test_id("fault-card")
-    if card.count() == 0:
-        return
-    warnings.warn(f"a fault was on the device before the session: {card.inner_text()!r}", stacklevel=2)
-    card.get_by_role("button", name="Reset fault…").click()
-    page.get_by_role("dialog", name="Reset the fault?").get_by_role("button", name="Reset fault").click()
-    expect(card).to_have_count(0)
 
 
 def _create_patient(console: Any, record: str) -> int:
@@ -162,7 +149,7 @@ def _connect_and_calibrate(console: Any) -> None:
     page.get_by_role("button", name="Connect simulated").click()
     expect(page.get_by_test_id("drive-state")).not_to_have_text("—", timeout=20_000)
     expect(page.get_by_text(re.compile(r"Running at \d+ Hz"))).to_be_visible()
-    _reset_earlier_fault(page)
+    reset_earlier_fault(page)
     # Every percentage the progress bar shows, recorded by the page itself (no polling from here).
     page.evaluate(
         """() => { window.__calPercents = [];
@@ -195,16 +182,6 @@ def _connect_and_calibrate(console: Any) -> None:
     expect(page.get_by_test_id("calibration")).to_contain_text("Yes")
     assert_plain(page, "device")
     console.shot("24-therapy-calibrated")
-
-
-def _set_behaviour(console: Any, behaviour: str) -> None:
-    """The simulated patient's behaviour through the backend API (POST /api/sim/behaviour)."""
-    base = console.backend.base_url
-    with httpx.Client(base_url=base, headers={"Origin": base}, timeout=15) as c:
-        r = c.post("/api/auth/login", json={"username": "clinician", "password": console.password})
-        r.raise_for_status()
-        headers = {"X-Genu-CSRF": str(r.json()["csrf_token"])}
-        c.post("/api/sim/behaviour", headers=headers, json={"behaviour": behaviour}).raise_for_status()
 
 
 #: The pace choices of the session form, in the therapist's words.
@@ -248,29 +225,34 @@ def _walk(console: Any, session_id: int) -> Watched:
     page = console.page
     # Through the API the trainee screen uses (that screen has its own test): opening another
     # screen or tab here stalls the live screen's heartbeat on a loaded machine (console_lost).
-    _set_behaviour(console, "walker")
+    set_behaviour(console, "walker")
     seen = Watched()
     knee = page.locator(".stat", has_text="Knee angle").locator(".stat-value")
     expect(knee).to_have_text(re.compile(r"^-?\d+\.\d°$"), timeout=20_000)
     view = page.locator("iframe.viser")
     expect(view).to_be_visible()
-    check_view_chrome(view.element_handle().content_frame())  # none of the viewer's developer chrome
+    # None of the viewer's developer chrome. The viewer's first load (its scripts, software WebGL's
+    # shaders) can hold the page's main thread for seconds on a loaded machine.
+    check_view_chrome(view.element_handle(timeout=45_000).content_frame())
     # The header names the simulated patient.
     expect(page.get_by_test_id("sim-patient")).to_contain_text("walking", timeout=10_000)
     started = time.monotonic()
     shot_taken = scaled = False
-    while (elapsed := time.monotonic() - started) < WALK_S:
+    while True:  # the last look is at WALK_S or later: the whole walk is checked
+        elapsed = time.monotonic() - started
         state = page.get_by_test_id("session-state").get_attribute("data-state")
         faults = page.locator(".live .stop-banner, .live .notice-error").all_inner_texts()
         seen.walked_s = elapsed
         if state != "running" or faults:
             seen.cut_short = f"after {elapsed:.1f} s of walking: session {state}, {faults}"
             break
+        if elapsed >= WALK_S:
+            break
         assert view.is_visible(), f"the 3D view went away after {elapsed:.1f} s of walking"
-        seen.knee_deg.append(_number(_stat(page, "Knee angle"), "°"))
-        seen.torque_nm.append(_number(_stat(page, "Measured torque"), "N·m"))
-        seen.phases.add(_stat(page, "Gait phase"))
-        k = _number(_stat(page, "Stiffness"), "N·m/rad")
+        seen.knee_deg.append(number(stat(page, "Knee angle"), "°"))
+        seen.torque_nm.append(number(stat(page, "Measured torque"), "N·m"))
+        seen.phases.add(stat(page, "Gait phase"))
+        k = number(stat(page, "Stiffness"), "N·m/rad")
         (seen.scaled_stiffness if scaled else seen.stiffness).add(k)
         if not shot_taken and elapsed > 8:  # a few gait cycles on the charts
             shot_taken = True
@@ -309,27 +291,7 @@ def _switch_to_transparent(page: Any) -> None:
     expect(controls.get_by_test_id("live-controls-message")).to_contain_text("Now transparent")
     expect(controls.get_by_role("button", name=re.compile("^Back to Variable impedance"))).to_be_visible()
     # What the walker feels of transparent mode is said, from the torque the controller measures.
-    _torque_feel_said(page, controls, "Transparent mode still resists")
-
-
-#: The torque a patient feels (frontend/src/live/torqueFeel.ts FELT_TORQUE_NM).
-FELT_TORQUE_NM = 3.0
-
-
-def _torque_feel_said(page: Any, scope: Any, words: str) -> None:
-    """Within 6 s the screen either says what the patient feels, with the torque in N·m, or reads a
-    torque under what a patient feels; a felt torque without a word fails."""
-    note = scope.get_by_test_id("torque-feel")
-    deadline = time.monotonic() + 6.0
-    felt: list[float] = []
-    while time.monotonic() < deadline:
-        if note.count() and note.is_visible():
-            expect(note).to_contain_text(words)
-            expect(note).to_contain_text(re.compile(r"up to \d+\.\d N·m"))
-            return
-        felt.append(abs(_number(_stat(page, "Measured torque"), "N·m")))
-        page.wait_for_timeout(250)
-    assert max(felt) < FELT_TORQUE_NM + 0.5, f"{felt} N·m felt, and nothing said it ({words!r})"
+    torque_feel_said(page, controls, "Transparent mode still resists")
 
 
 def _check_walking(seen: Watched) -> None:
@@ -380,14 +342,15 @@ def _emergency_stop_and_reset(console: Any, earlier_fault: bool) -> str:
     for chart in page.locator(".live-chart figcaption").all():
         expect(chart).to_contain_text("held at the stop")
     # The stopped orthosis holds against the walking leg: the banner says so with the torque.
-    _torque_feel_said(page, banner, "The stopped orthosis holds the knee")
+    torque_feel_said(page, banner, "The stopped orthosis holds the knee")
     for name in ("Start", "Pause", "Finish"):
         expect(page.get_by_role("button", name=name, exact=True)).to_be_disabled()
     assert_plain(page, "stop")
     console.shot("26-therapy-emergency-stop")
     check_layout(page, "stop")
+    tab_through(page, "the stop screen")  # the banner's Reset among them
     # The patient stops walking and relaxes before the therapist resets the drive.
-    _set_behaviour(console, "compliant")
+    set_behaviour(console, "compliant")
     # The reset asks first; cancelling sends nothing and keeps the fault.
     banner.get_by_role("button", name="Reset fault…").click()
     dialog = page.get_by_role("dialog", name="Reset the fault?")
@@ -422,7 +385,7 @@ def _continue_and_finish(console: Any) -> int:
     """After the reset the therapy goes on in a new session with one click; the therapist finishes
     it, confirming first. Returns the new session's id."""
     page = console.page
-    _set_behaviour(console, "walker")
+    set_behaviour(console, "walker")
     before = page.url
     page.locator(".live .stop-banner").get_by_role("button", name="Continue in a new session").click()
     page.wait_for_url(lambda url: url != before and url.endswith("/live"))
@@ -434,6 +397,7 @@ def _continue_and_finish(console: Any) -> int:
     _protective_stop_and_resume_in_place(console)
     _pause_and_resume_in_place(console)
     _back_to_the_live_session(console)
+    tab_through(page, "the live session")  # the live controls, the note, the 3D view as one stop
     page.get_by_role("button", name="Finish").click()
     confirm = page.get_by_role("dialog", name="Finish the session?")
     confirm.get_by_role("button", name="Finish session").click()
@@ -445,29 +409,6 @@ def _continue_and_finish(console: Any) -> int:
     return int(page.url.split("/sessions/")[1].split("/")[0])
 
 
-def _session_events(console: Any, session_id: int) -> list[str]:
-    """The kinds of a session's recorded events, oldest first (GET /api/sessions/{id}/events)."""
-    base = console.backend.base_url
-    with httpx.Client(base_url=base, headers={"Origin": base}, timeout=15) as c:
-        login = {"username": "clinician", "password": console.password}
-        c.post("/api/auth/login", json=login).raise_for_status()
-        r = c.get(f"/api/sessions/{session_id}/events")
-        r.raise_for_status()
-        return [str(e["kind"]) for e in r.json()]
-
-
-def _wait_until_at_rest(console: Any, timeout_s: float = 10.0) -> None:
-    """Until the controller's safety state is no longer "stopping" (GET /api/device/status)."""
-    base = console.backend.base_url
-    with httpx.Client(base_url=base, headers={"Origin": base}, timeout=15) as c:
-        login = {"username": "clinician", "password": console.password}
-        c.post("/api/auth/login", json=login).raise_for_status()
-        deadline = time.monotonic() + timeout_s
-        while c.get("/api/device/status").json().get("safety_state") == "stopping":
-            assert time.monotonic() < deadline, f"the orthosis was still stopping after {timeout_s} s"
-            time.sleep(0.2)
-
-
 def _pause_and_resume_in_place(console: Any) -> None:
     """Pause holds the therapy in its session (the patient stands still meanwhile); Resume carries
     it on in the same session; both are sent to the controller and recorded."""
@@ -475,21 +416,24 @@ def _pause_and_resume_in_place(console: Any) -> None:
     here = page.url
     session_id = int(here.split("/sessions/")[1].split("/")[0])
     state = page.get_by_test_id("session-state")
-    _set_behaviour(console, "compliant")
+    set_behaviour(console, "compliant")
+    # What the screen showed of Resume from the Pause on, recorded by the page itself.
+    page.evaluate(HELD_BACK_WATCH)
     page.get_by_role("button", name="Pause", exact=True).click()
     expect(state).to_have_attribute("data-state", "paused")
     expect(page.get_by_role("button", name="Pause", exact=True)).to_be_disabled()
     assert_plain(page, "paused session")
-    # The pause brings the orthosis to rest first; the controller refuses to enable while it is still
-    # stopping ("wait until stopped"), and the console does not yet hold Resume back meanwhile.
-    _wait_until_at_rest(console)
+    # Resume pressed at once, as a therapist would: the pause ramps the torque down first, and the
+    # console holds Resume back ("Coming to rest…") until the orthosis reports it stopped (the
+    # controller refuses an enable while it is stopping). The click waits for the button.
     with page.expect_response(lambda r: r.url.endswith("/start") and r.request.method == "POST") as resumed:
         page.get_by_role("button", name="Resume", exact=True).click()
     assert resumed.value.status == 200, resumed.value.text()
+    assert page.evaluate("window.__heldBack") == ["Coming to rest…"], page.evaluate("window.__heldBack")
     expect(state).to_have_attribute("data-state", "running")
     assert page.url == here
-    _set_behaviour(console, "walker")
-    kinds = _session_events(console, session_id)
+    set_behaviour(console, "walker")
+    kinds = session_events(console, session_id)
     assert "pause" in kinds and "resume" in kinds[kinds.index("pause") :], kinds
 
 
@@ -510,17 +454,6 @@ def _back_to_the_live_session(console: Any) -> None:
     expect(page.get_by_test_id("session-state")).to_have_attribute("data-state", "running")
 
 
-def _sim_fault(console: Any, fault: str, active: bool) -> None:
-    """A fault of the simulated drive through the backend API (POST /api/sim/faults)."""
-    base = console.backend.base_url
-    with httpx.Client(base_url=base, headers={"Origin": base}, timeout=15) as c:
-        r = c.post("/api/auth/login", json={"username": "clinician", "password": console.password})
-        r.raise_for_status()
-        headers = {"X-Genu-CSRF": str(r.json()["csrf_token"])}
-        body = {"fault": fault, "active": active}
-        c.post("/api/sim/faults", headers=headers, json=body).raise_for_status()
-
-
 def _protective_stop_and_resume_in_place(console: Any) -> None:
     """The drive faults while the patient walks (a motor over-current, injected into the simulated
     drive): the session stays open, one banner names the fault; once it is cleared and reset, the
@@ -529,16 +462,16 @@ def _protective_stop_and_resume_in_place(console: Any) -> None:
     here = page.url
     state = page.get_by_test_id("session-state")
     banner = page.locator(".live .stop-banner")
-    _sim_fault(console, "over_current", True)
+    sim_fault(console, "over_current", True)
     try:
         expect(banner.get_by_test_id("fault-cause")).to_have_text("The drive reported a fault of its own")
     finally:
-        _sim_fault(console, "over_current", False)
+        sim_fault(console, "over_current", False)
     expect(banner).to_have_count(1)
     expect(state).to_have_attribute("data-state", "running")  # the session is not ended by a fault
     assert_plain(page, "protective stop")
     console.shot("29a-therapy-protective-stop")
-    _set_behaviour(console, "compliant")
+    set_behaviour(console, "compliant")
     confirm = page.get_by_role("dialog", name="Reset the fault?").get_by_role("button", name="Reset fault")
     for _ in range(3):  # the drive's own fault may need its EMCY to clear first
         banner.get_by_role("button", name="Reset fault…").click()
@@ -552,7 +485,7 @@ def _protective_stop_and_resume_in_place(console: Any) -> None:
             continue
     expect(banner).to_contain_text("The fault is reset; the orthosis is off")
     console.shot("29b-therapy-resume-offered")
-    _set_behaviour(console, "walker")
+    set_behaviour(console, "walker")
     with page.expect_response(lambda r: r.url.endswith("/start") and r.request.method == "POST") as resumed:
         banner.get_by_role("button", name="Resume in place").click()
     assert resumed.value.status == 200, resumed.value.text()
@@ -571,23 +504,24 @@ def _review(console: Any, session_id: int, watched: Watched) -> dict[str, str]:
     expect(page.get_by_role("heading", name=re.compile(f"Session review #{session_id}"))).to_be_visible()
     session_card = page.locator(".card", has=page.get_by_role("heading", name="Session", exact=True))
     expect(session_card).to_contain_text("Variable impedance (schedule)")
-    assert _fact(page, session_card, "Pace") == f"{PATIENT_LEADS} (estimated from the knee)"
-    assert _fact(page, session_card, "State") == "aborted"
+    assert fact(page, session_card, "Pace") == f"{PATIENT_LEADS} (estimated from the knee)"
+    assert fact(page, session_card, "State") == "Ended by STOP"
     metrics = page.get_by_test_id("metrics")
     expect(metrics).to_be_visible()
-    shown = {term: _fact(page, metrics, term) for term in ("Duration", "Gait cycles", "Mean stiffness")}
-    shown["Samples"] = _fact(page, session_card, "Samples")
-    shown["Knee range of motion"] = _fact(page, metrics, "Knee range of motion")
+    shown = {term: fact(page, metrics, term) for term in ("Duration", "Gait cycles", "Mean stiffness")}
+    shown["Samples"] = fact(page, session_card, "Samples")
+    shown["Knee range of motion"] = fact(page, metrics, "Knee range of motion")
     events = page.locator(".events")
     expect(events).to_contain_text("Started")
     expect(events).to_contain_text("Emergency stop")
     expect(page.get_by_test_id("review-angle")).to_be_visible()
     expect(events).to_contain_text("Mode changed")
     expect(events).to_contain_text(f"Stiffness {SCALE_PERCENT} % of the schedule")
-    _replay_to_the_end(page)
+    replay_to_the_end(page)
     assert_plain(page, "review")
     console.shot("30-therapy-review")
     check_layout(page, "review")
+    tab_through(page, "the review")  # the replay's slider and the exports among them
     m = re.fullmatch(r"(?:(\d+) min )?(\d+) s", shown["Duration"])
     assert m, shown
     seconds = 60 * int(m.group(1) or 0) + int(m.group(2))
@@ -601,53 +535,15 @@ def _review(console: Any, session_id: int, watched: Watched) -> dict[str, str]:
         shown,
         watched.walked_s,
     )
-    mean_k = _number(shown["Mean stiffness"], "N·m/rad")
+    mean_k = number(shown["Mean stiffness"], "N·m/rad")
     # Between the schedule's swing stiffness at the live scale and its stance stiffness.
     assert SCALE_PERCENT / 100 * SWING_K_NM_PER_RAD < mean_k < STANCE_K_NM_PER_RAD, shown
-    rom = _number(shown["Knee range of motion"].split(" (")[0], "°")
+    rom = number(shown["Knee range of motion"].split(" (")[0], "°")
     assert rom >= max(watched.knee_deg) - min(watched.knee_deg) - 0.5, (shown, watched.knee_deg)
     return shown
 
 
-def _replay_to_the_end(page: Any) -> None:
-    """The 3D replay, its slider moved to its very end: the pose there, and no error."""
-    page.get_by_role("button", name="Replay in 3D").click()
-    view = page.get_by_test_id("replay-view")
-    expect(view).to_be_visible(timeout=30_000)
-    check_view_chrome(view.element_handle().content_frame())
-    slider = page.get_by_label("Replay time")
-    end = slider.evaluate(
-        """(el) => {
-             const set = Object.getOwnPropertyDescriptor(HTMLInputElement.prototype, 'value').set;
-             set.call(el, el.max);
-             el.dispatchEvent(new Event('input', { bubbles: true }));
-             return Number(el.value);
-           }"""
-    )
-    pose = page.get_by_test_id("replay-pose")
-    expect(pose).to_have_attribute("data-session-t-s", re.compile(r"^\d"))
-    page.wait_for_function(
-        "(end) => Number(document.querySelector('[data-testid=replay-pose]').dataset.sessionTS) > end - 1",
-        arg=end,
-        timeout=15_000,
-    )
-    expect(page.locator(".notice-error")).to_have_count(0)
-    expect(page.get_by_test_id("replay-view")).to_be_visible()
-
-
-def _download_all(console: Any, directory: Path) -> dict[str, Path]:
-    page = console.page
-    files: dict[str, Path] = {}
-    for label in ("CSV", "Parquet", "C3D", "JSON", "PDF report", "All (ZIP)"):
-        with page.expect_download() as dl:
-            page.get_by_role("link", name=label, exact=True).click()
-        path = directory / dl.value.suggested_filename
-        dl.value.save_as(path)
-        files[label] = path
-    return files
-
-
-def _check_exports(files: dict[str, Path], shown: dict[str, str], walked_s: float) -> None:
+def _check_exports(files: dict[str, Path], shown: dict[str, str], walked_s: float, *, switched: bool) -> None:
     samples = int(shown["Samples"])
     assert samples >= walked_s * 100, shown  # at least 100 Hz of samples over the walk
     rows = list(csv.DictReader(io.StringIO(files["CSV"].read_text())))
@@ -665,13 +561,15 @@ def _check_exports(files: dict[str, Path], shown: dict[str, str], walked_s: floa
     modes = [r["mode"] for r in rows[:first_fault]]
     assert set(modes) <= {"transparent", "variable_impedance"}, set(modes)
     assert modes.count("variable_impedance") >= 0.5 * len(modes), (len(modes), set(modes))
+    if switched:  # the live switch to transparent reached the controller: the samples before the stop
+        assert modes[-1] == "transparent", modes[-20:]
     # Range of motion as on the screen, from the raw angle (rad to degrees).
     rom_deg = (max(knee) - min(knee)) * 180 / 3.141592653589793
-    assert rom_deg == pytest.approx(_number(shown["Knee range of motion"].split(" (")[0], "°"), abs=0.1)
+    assert rom_deg == pytest.approx(number(shown["Knee range of motion"].split(" (")[0], "°"), abs=0.1)
     low = SCALE_PERCENT / 100 * SWING_K_NM_PER_RAD  # after the live change
     assert all(low - 1e-9 <= k <= STANCE_K_NM_PER_RAD + 1e-9 for k in stiffness if k > 0)
     mean_k = sum(stiffness) / len(stiffness)
-    assert mean_k == pytest.approx(_number(shown["Mean stiffness"], "N·m/rad"), abs=1.0)
+    assert mean_k == pytest.approx(number(shown["Mean stiffness"], "N·m/rad"), abs=1.0)
     # Within the trip level until that first fault.
     assert max((abs(t) for t in torque[:first_fault]), default=0.0) <= TRIP_NM
 
@@ -707,8 +605,8 @@ def _check_exports(files: dict[str, Path], shown: dict[str, str], walked_s: floa
     named = ("Variable impedance (schedule)", f"Schedule: {SCHEDULE_NAME}", "Emergency stop", "steps/min")
     for words in named:
         assert words in report, words
-    for raw in ("variable_impedance", "loop_period", "e+0", "Walker"):  # pseudonymised: no name
-        assert raw not in report, raw
+    assert not developer_words(report), developer_words(report)  # the screens' list, the report too
+    assert "Walker" not in report  # pseudonymised: no name
 
     with zipfile.ZipFile(files["All (ZIP)"]) as archive:
         names = archive.namelist()
@@ -718,15 +616,28 @@ def _check_exports(files: dict[str, Path], shown: dict[str, str], walked_s: floa
         assert archive.read(inner) == files["CSV"].read_bytes()
 
 
-def _controller_faults(stack: Any) -> list[str]:
-    """The controller's log lines naming a fault, oldest first (named with a failure)."""
-    log = stack.db_path.parent / "controller.log"
-    return [line for line in log.read_text().splitlines() if "fault" in line.lower()]
+def _check_named_exports(console: Any, directory: Path, shown: dict[str, str]) -> None:
+    """The same six downloads with the patient's name, for the clinic's own record: the samples are
+    the pseudonymised ones, the name and birth date are in the metadata and on the report."""
+    console.page.get_by_label("Pseudonymised (no name, no birth date)").uncheck()
+    directory.mkdir()
+    files = download_all(console, directory)
+    assert len(list(csv.DictReader(io.StringIO(files["CSV"].read_text())))) == int(shown["Samples"])
+    assert pq.read_table(files["Parquet"]).num_rows == int(shown["Samples"])
+    assert ezc3d.c3d(str(files["C3D"]))["data"]["analogs"].shape[-1] == int(shown["Samples"])
+    meta = json.loads(files["JSON"].read_text())
+    assert meta["pseudonymised"] is False
+    named = meta["patient"]
+    assert (named["last_name"], named["first_name"], named["birth_date"]) == ("Walker", "Wanda", "1968-09-21")
+    report = "\n".join(page.extract_text() for page in PdfReader(files["PDF report"]).pages)
+    assert "Walker" in report and not developer_words(report), developer_words(report)
+    with zipfile.ZipFile(files["All (ZIP)"]) as archive:
+        assert len(archive.namelist()) >= 5, archive.namelist()
 
 
 def test_a_whole_therapy_session(stack_console: Any, tmp_path: Path) -> None:
     console = stack_console
-    known = len(_controller_faults(console.backend))
+    known = len(controller_faults(console.backend))
     # What the screen must come to show, it may take a loaded machine longer than the default 5 s.
     expect.set_options(timeout=15_000)
     try:
@@ -734,12 +645,12 @@ def test_a_whole_therapy_session(stack_console: Any, tmp_path: Path) -> None:
     except (AssertionError, PlaywrightError) as exc:
         # Every failure fails, on a loaded machine too; it names the load and the controller's faults.
         load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
-        exc.add_note(f"load average {load}; controller faults: {_controller_faults(console.backend)[known:]}")
+        exc.add_note(f"load average {load}; controller faults: {controller_faults(console.backend)[known:]}")
         raise
     finally:
         expect.set_options(timeout=5_000)
         # Leave the simulated patient as found for the next test on this stack.
-        _set_behaviour(console, "held")
+        set_behaviour(console, "held")
 
 
 def _therapy(console: Any, tmp_path: Path) -> None:
@@ -754,7 +665,8 @@ def _therapy(console: Any, tmp_path: Path) -> None:
     unconfirmed = _emergency_stop_and_reset(console, earlier_fault=bool(watched.cut_short))
     _continue_and_finish(console)
     shown = _review(console, session_id, watched)
-    _check_exports(_download_all(console, tmp_path), shown, watched.walked_s)
+    _check_exports(download_all(console, tmp_path), shown, watched.walked_s, switched=not watched.cut_short)
+    _check_named_exports(console, tmp_path / "named", shown)
     if watched.cut_short:
         # Everything after the walk was checked (what a clinician sees after a trip); the trip fails.
         pytest.fail(f"the {WALK_S:.0f} s walk was cut short {watched.cut_short}; {unconfirmed}")
