@@ -24,13 +24,26 @@ _MARK_CONTROLS = """() => {
   return names;
 }"""
 
-_FOCUSED = """() => { const e = document.activeElement;
-  if (!e || e === document.body) return null;
-  return e.type === 'radio' ? `radio:${e.name}` : (e.dataset.kbd ?? `unmarked:${e.tagName}`); }"""
+#: From here on the page notes each Tab stop the focus reaches (the 3D view's frame as one: focus
+#: moving into it blurs the page's window, whose active element is then the frame).
+_RECORD = """() => {
+  const key = (e) => !e || e === document.body ? null
+    : e.type === 'radio' ? `radio:${e.name}` : (e.dataset.kbd ?? `unmarked:${e.tagName}`);
+  const seen = window.__tabStops = [];
+  const note = () => { const k = key(document.activeElement);
+    if (k !== null && seen[seen.length - 1] !== k) seen.push(k); };
+  document.addEventListener('focusin', note, true);
+  window.addEventListener('blur', note);
+  window.__tabStopsOff = () => { document.removeEventListener('focusin', note, true);
+    window.removeEventListener('blur', note); };
+}"""
 
+#: Whether the focus has left the page or come round to the first stop again.
+_ROUND = """() => { const seen = window.__tabStops, e = document.activeElement;
+  return (!e || e === document.body) || (seen.length > 1 && seen.indexOf(seen[0], 1) > 0); }"""
 
 #: Tab from the top of the page, wherever the last click left the focus: a mark that is no Tab stop
-#: of its own, focused at the start of the page (removed once Tab has moved on).
+#: of its own, focused at the start of the page (removed afterwards).
 _FROM_THE_TOP = """() => {
   document.activeElement?.blur();
   const mark = document.createElement('span');
@@ -41,24 +54,32 @@ _FROM_THE_TOP = """() => {
   window.scrollTo(0, 0);
 }"""
 
+_CLEAN_UP = """() => { window.__tabStopsOff?.();
+  document.querySelectorAll('[data-tab-start]').forEach((e) => e.remove()); }"""
+
+#: Tab presses between two looks at where the focus is (each look is a round trip to the page).
+_BATCH = 8
+
 
 def _tab_stops(page: Any) -> tuple[dict[str, str], list[str]]:
-    """Tab from the top of the page until focus comes round again; the controls there are and the
-    Tab stops reached, in order."""
+    """Tab from the top of the page until the focus leaves it or comes round again; the controls
+    there are and the Tab stops reached, in order."""
     controls = dict(page.evaluate(_MARK_CONTROLS))
     page.evaluate(_FROM_THE_TOP)
-    reached: list[str] = []
-    # Inside the 3D view's frame Tab moves through the viewer's own controls while the page's focus
-    # stays on the frame: those presses count, the frame is one stop.
-    for _ in range(2 * len(controls) + 40):
-        page.keyboard.press("Tab")
-        now = page.evaluate(_FOCUSED)
-        if now is None or (reached and now == reached[0]):
-            break
-        if not reached or now != reached[-1]:
-            reached.append(now)
-    page.evaluate("() => document.querySelectorAll('[data-tab-start]').forEach((e) => e.remove())")
-    return controls, reached
+    page.evaluate(_RECORD)
+    try:
+        # Inside the 3D view's frame Tab moves through the viewer's own controls while the page's
+        # focus stays on the frame: hence the presses to spare.
+        for _ in range(0, 2 * len(controls) + 40, _BATCH):
+            for _ in range(_BATCH):
+                page.keyboard.press("Tab")
+            if page.evaluate(_ROUND):
+                break
+        seen: list[str] = page.evaluate("window.__tabStops")
+    finally:
+        page.evaluate(_CLEAN_UP)
+    again = seen.index(seen[0], 1) if seen and seen[0] in seen[1:] else len(seen)
+    return controls, seen[:again]
 
 
 def tab_through(page: Any, where: str) -> list[str]:

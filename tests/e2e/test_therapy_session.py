@@ -635,6 +635,8 @@ def _check_named_exports(console: Any, directory: Path, shown: dict[str, str]) -
         assert len(archive.namelist()) >= 5, archive.namelist()
 
 
+# About 2.5 min on a quiet machine (a 60 s walk among them); a loaded one has taken over 5.
+@pytest.mark.timeout(480)
 def test_a_whole_therapy_session(stack_console: Any, tmp_path: Path) -> None:
     console = stack_console
     known = len(controller_faults(console.backend))
