@@ -605,7 +605,7 @@ def _check_exports(files: dict[str, Path], shown: dict[str, str], walked_s: floa
     named = ("Variable impedance (schedule)", f"Schedule: {SCHEDULE_NAME}", "Emergency stop", "steps/min")
     for words in named:
         assert words in report, words
-    assert not developer_words(report), developer_words(report)  # the screens' list, the report too
+    _assert_plain_report(report)  # the screens' list, the report too
     assert "Walker" not in report  # pseudonymised: no name
 
     with zipfile.ZipFile(files["All (ZIP)"]) as archive:
@@ -614,6 +614,13 @@ def _check_exports(files: dict[str, Path], shown: dict[str, str], walked_s: floa
             assert any(n.endswith(ext) for n in names), names
         inner = next(n for n in names if n.endswith(".csv"))
         assert archive.read(inner) == files["CSV"].read_bytes()
+
+
+def _assert_plain_report(report: str) -> None:
+    """No developer strings in a report's text, beside the code each named fault keeps in brackets
+    for the engineer (backend/export/report_words.py event_text), as a screen's detail line does."""
+    found = developer_words(re.sub(r"\(code\s+\w+\)", "", report))
+    assert not found, f"developer language in the PDF report: {found}"
 
 
 def _check_named_exports(console: Any, directory: Path, shown: dict[str, str]) -> None:
@@ -630,7 +637,8 @@ def _check_named_exports(console: Any, directory: Path, shown: dict[str, str]) -
     named = meta["patient"]
     assert (named["last_name"], named["first_name"], named["birth_date"]) == ("Walker", "Wanda", "1968-09-21")
     report = "\n".join(page.extract_text() for page in PdfReader(files["PDF report"]).pages)
-    assert "Walker" in report and not developer_words(report), developer_words(report)
+    assert "Walker" in report
+    _assert_plain_report(report)
     with zipfile.ZipFile(files["All (ZIP)"]) as archive:
         assert len(archive.namelist()) >= 5, archive.namelist()
 
