@@ -15,7 +15,8 @@ Perry 1992) on the normal-gait trajectory, and the rules start from its values (
 - stance damping: none, as in CEP 2015;
 - a torque cap on each phase, last: the patient's torque limit over the largest distance the
   phase's reference can be from a walking knee (backend/schedule_torque.py, the session form's own
-  check), so that the proposal is a schedule the patient's limit holds.
+  check), so that the proposal's springs ask no more than the patient's limit (the swing damping
+  adds to it while the knee moves faster than its reference; the form's check judges springs only).
 The therapist reviews and edits every value before it is saved as a schedule version.
 """
 

@@ -239,6 +239,9 @@ class ControlChain:
         if not self._enabled:
             self._enabled = True
             self._start_blend(0.0)
+            # Position hold holds where the knee is at the enable, not where it was when the mode
+            # was set (a compliant stop lets the leg move; a resume must not pull it back).
+            self._hold_angle = None
             self._engagement.arm()
             self._controller.reset_bumpless(0.0, 0.0, self._last_measured_nm)
             self._last_command_rad_per_s = 0.0
@@ -388,6 +391,7 @@ class ControlChain:
             k_v = b_v = 0.0
             theta_d = knee
             dtheta_d = knee_velocity
+            self._engagement.interrupt()
             if mode is _TORQUE_TRACKING:
                 signal = self._signal
                 assert signal is not None
@@ -428,13 +432,15 @@ class ControlChain:
             engagement = self._engagement
             # Not while no spring about a reference of its own is rendered (the online estimate not
             # locked on; position hold, whose reference is where the knee was).
-            if (
-                engagement.active
-                and self._enabled
-                and not (unlocked and mode is _VARIABLE_IMPEDANCE)
-                and mode is not _POSITION_HOLD
-            ):
-                theta_d, dtheta_d = engagement.blend(theta_d, dtheta_d, knee, dt)
+            if engagement.active:
+                if (
+                    self._enabled
+                    and not (unlocked and mode is _VARIABLE_IMPEDANCE)
+                    and mode is not _POSITION_HOLD
+                ):
+                    theta_d, dtheta_d = engagement.blend(theta_d, dtheta_d, knee, dt)
+                else:
+                    engagement.interrupt()
             tau_mode = impedance_torque_nm(k_v, b_v, theta_d, knee, dtheta_d, knee_velocity)
 
         tau_d = tau_mode if self._blend_elapsed_s >= self._mode_transition_s else self._blend(tau_mode, dt)

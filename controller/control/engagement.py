@@ -59,6 +59,12 @@ class Engagement:
             return 0.0
         return (1.0 - self._s) * self._gap_rad / speed
 
+    def interrupt(self) -> None:
+        """The spring stopped being rendered mid-blend (a stop, a fault, a mode without a spring, the
+        gait estimate lost): the blend under way is over; an engagement armed stays armed, and
+        every return to a spring arms a new one."""
+        self._s = 1.0
+
     def arm(self) -> None:
         """The next spring tick engages: it measures the gap and starts the blend."""
         if self.speed_rad_per_s is not None:
@@ -84,9 +90,11 @@ class Engagement:
         gap = abs(span)
         self._gap_rad = gap
         s = self._s
-        if s >= 1.0 or gap <= ENGAGEMENT_TOLERANCE_RAD:
+        # Only progress ends a blend: a moving reference that passes theta_0 mid-blend must not
+        # end it with a step in theta_d (the knee's tolerance is judged once, when it engages).
+        if s >= 1.0:
             self._s = 1.0
             return reference_rad, reference_velocity_rad_per_s
         w = s * s * (3.0 - 2.0 * s)
-        dw_dt = 6.0 * s * (1.0 - s) * speed / gap
+        dw_dt = 6.0 * s * (1.0 - s) * speed / max(gap, ENGAGEMENT_TOLERANCE_RAD)
         return start + w * span, w * reference_velocity_rad_per_s + dw_dt * span

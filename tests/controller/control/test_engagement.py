@@ -133,3 +133,59 @@ def test_the_blend_moves_theta_d_at_a_bounded_speed_whatever_the_reference_does(
     off = Engagement(None)
     off.arm()
     assert not off.active and off.blend(0.1, 0.2, knee, DT) == (0.1, 0.2)
+
+
+def test_a_reference_that_passes_the_engaging_knee_does_not_end_the_blend_with_a_step() -> None:
+    rate = 1000.0
+    dt = 1.0 / rate
+    e = Engagement()
+    knee = 0.5
+    e.arm()
+    e.blend(0.4, 0.0, knee, dt)  # 0.1 rad behind the reference at the engagement
+    seen: list[float] = []
+    reference = 0.4
+    for k in range(5000):
+        # The gait reference sweeps through the engaging knee's angle at 2 rad/s mid-blend.
+        reference = 0.4 + 2.0 * k * dt if k < 300 else 1.0
+        theta, _ = e.blend(reference, 2.0 if k < 300 else 0.0, knee, dt)
+        seen.append(theta)
+        if not e.active:
+            break
+    steps = np.abs(np.diff(seen))
+    # The blend's own speed (0.9 rad/s at most) plus the reference's own motion carried in.
+    assert np.max(steps) <= (1.5 * ENGAGEMENT_SPEED_RAD_PER_S + 2.0) * dt + 1e-9, np.max(steps)
+    assert seen[-1] == reference and e.remaining_s == 0.0  # it ends on the reference
+
+
+def test_a_blend_cut_short_says_no_time_is_left_and_the_next_spring_engages_anew() -> None:
+    e = Engagement()
+    e.arm()
+    e.blend(0.1, 0.0, 1.5, DT)
+    e.blend(0.1, 0.0, 1.5, DT)
+    assert e.remaining_s > 1.0
+    e.interrupt()  # a stop, a fault, a mode without a spring
+    assert e.remaining_s == 0.0 and not e.active
+    e.arm()
+    theta, _ = e.blend(0.1, 0.0, 1.2, DT)
+    assert theta == 1.2 and e.remaining_s == pytest.approx(1.1 / ENGAGEMENT_SPEED_RAD_PER_S)
+
+
+def test_position_hold_holds_where_the_knee_is_at_the_enable() -> None:
+    # The leg moves while the drive is off (a compliant stop); the resume holds it where it now is.
+    orthosis = SimulatedOrthosis(default_parameters(3), HeldPatient(), knee_angle_rad=0.3)
+    chain = ControlChain(
+        sensing(RATE), make_torque_controller(TorqueControllerKind.HINF, DT, stiffness_nm_per_rad=105.0)
+    )
+    rig = LockstepRig(orthosis, chain)
+    chain.set_mode(ControlMode.POSITION_HOLD)
+    rig.drive_with_chain()
+    outs = [rig.step() for _ in range(10)]
+    held_at = outs[-1].reference_angle_rad
+    assert held_at == pytest.approx(0.3, abs=1e-2)
+    chain.disable()
+    orthosis.knee_angle_rad = 0.8
+    for _ in range(10):
+        rig.step()
+    chain.enable()
+    outs = [rig.step() for _ in range(10)]
+    assert outs[-1].reference_angle_rad == pytest.approx(0.8, abs=1e-2), (held_at, outs[-1])
