@@ -239,8 +239,7 @@ class ControlChain:
         if not self._enabled:
             self._enabled = True
             self._start_blend(0.0)
-            # Position hold holds where the knee is at the enable, not where it was when the mode
-            # was set (a compliant stop lets the leg move; a resume must not pull it back).
+            # Position hold holds the knee where it is now: a resume must not pull a moved leg back.
             self._hold_angle = None
             self._engagement.arm()
             self._controller.reset_bumpless(0.0, 0.0, self._last_measured_nm)
