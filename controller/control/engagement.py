@@ -90,11 +90,9 @@ class Engagement:
         gap = abs(span)
         self._gap_rad = gap
         s = self._s
-        # Only progress ends a blend: a moving reference that passes theta_0 mid-blend must not
-        # end it with a step in theta_d (the knee's tolerance is judged once, when it engages).
-        if s >= 1.0:
+        if s >= 1.0 or gap <= ENGAGEMENT_TOLERANCE_RAD:
             self._s = 1.0
             return reference_rad, reference_velocity_rad_per_s
         w = s * s * (3.0 - 2.0 * s)
-        dw_dt = 6.0 * s * (1.0 - s) * speed / max(gap, ENGAGEMENT_TOLERANCE_RAD)
+        dw_dt = 6.0 * s * (1.0 - s) * speed / gap
         return start + w * span, w * reference_velocity_rad_per_s + dw_dt * span

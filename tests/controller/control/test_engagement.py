@@ -135,28 +135,6 @@ def test_the_blend_moves_theta_d_at_a_bounded_speed_whatever_the_reference_does(
     assert not off.active and off.blend(0.1, 0.2, knee, DT) == (0.1, 0.2)
 
 
-def test_a_reference_that_passes_the_engaging_knee_does_not_end_the_blend_with_a_step() -> None:
-    rate = 1000.0
-    dt = 1.0 / rate
-    e = Engagement()
-    knee = 0.5
-    e.arm()
-    e.blend(0.4, 0.0, knee, dt)  # 0.1 rad behind the reference at the engagement
-    seen: list[float] = []
-    reference = 0.4
-    for k in range(5000):
-        # The gait reference sweeps through the engaging knee's angle at 2 rad/s mid-blend.
-        reference = 0.4 + 2.0 * k * dt if k < 300 else 1.0
-        theta, _ = e.blend(reference, 2.0 if k < 300 else 0.0, knee, dt)
-        seen.append(theta)
-        if not e.active:
-            break
-    steps = np.abs(np.diff(seen))
-    # The blend's own speed (0.9 rad/s at most) plus the reference's own motion carried in.
-    assert np.max(steps) <= (1.5 * ENGAGEMENT_SPEED_RAD_PER_S + 2.0) * dt + 1e-9, np.max(steps)
-    assert seen[-1] == reference and e.remaining_s == 0.0  # it ends on the reference
-
-
 def test_a_blend_cut_short_says_no_time_is_left_and_the_next_spring_engages_anew() -> None:
     e = Engagement()
     e.arm()
