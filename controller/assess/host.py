@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import contextlib
 import functools
-import threading
 import time
 from collections.abc import Callable
 from typing import Any
@@ -20,14 +19,13 @@ from typing import Any
 from controller.assess.procedure import run_assessment
 from controller.assess.protocol import AssessmentLimits, AssessmentSpec
 from controller.contract.enums import AssessmentKind, TestState
-from controller.control.chain import ControlChain, TickOutput
+from controller.control.chain import TickOutput
 from controller.device.drive_io import DriveFeedback
 from controller.errors import CommandRejected, GenuError
-from controller.identify.chain_route import sample_of
 from controller.identify.controller_dut import ControllerDut
 from controller.identify.dut import MotorVelocity, run_for
-from controller.identify.procedure_drive import ProcedureDrive, enable_when_allowed
-from controller.identify.procedure_worker import ProcedureJob, ProcedureWorker
+from controller.identify.procedure_drive import enable_when_allowed
+from controller.identify.procedure_host import ProcedureHost
 from controller.identify.progress import scaled
 
 
@@ -35,27 +33,15 @@ def _no_fixture(fixture: object) -> None:
     raise GenuError("an assessment needs no knee fixture")
 
 
-class ControllerAssessment:
+class ControllerAssessment(ProcedureHost):
     """One assessment at a time on the running controller; see the module docstring."""
 
     def __init__(self, loop_rate_hz: float, *, wall_clock: Callable[[], float] = time.time) -> None:
-        self._rate = loop_rate_hz
+        super().__init__(loop_rate_hz, name="assessment", what="assessment")
         self._wall = wall_clock
-        self._lock = threading.Lock()
         self._kind: AssessmentKind | None = None
         self._state = TestState.IDLE
-        self._progress = 0.0
-        self._message = ""
         self._result: dict[str, Any] | None = None
-        self._dut: ControllerDut | None = None
-        self._thread: ProcedureJob | None = None
-        # Started now, before the loop: Thread.start() on the loop thread would stall a tick.
-        self._worker = ProcedureWorker("assessment")
-        self._route = ProcedureDrive()
-
-    @property
-    def active(self) -> bool:
-        return self._dut is not None
 
     def start(
         self,
@@ -72,27 +58,13 @@ class ControllerAssessment:
         with self._lock:
             self._kind, self._state = spec.kind, TestState.RUNNING
             self._progress, self._message = 0.0, "starting"
-        self._dut = dut
-        self._route.reset()
-        self._thread = self._worker.submit(
-            functools.partial(self._work, dut, spec, limits, enable, disable, settle_s)
-        )
-
-    def abort(self, reason: str) -> None:
-        if self._dut is not None:
-            self._dut.abort(reason)
+        self._launch(dut, functools.partial(self._work, dut, spec, limits, enable, disable, settle_s))
 
     def result(self) -> dict[str, Any] | None:
         with self._lock:
             return dict(self._result) if self._result is not None else None
 
     # -- the loop thread ------------------------------------------------------------------------------
-
-    def before_tick(self, chain: ControlChain) -> float | None:
-        dut = self._dut
-        if dut is None:
-            return None
-        return self._route.velocity_rad_per_s(dut, chain)
 
     def after_tick(
         self,
@@ -102,21 +74,8 @@ class ControllerAssessment:
         fault: str | None,
         moving: bool,
     ) -> bool:
-        dut = self._dut
-        if dut is None:
-            return False
-        stopped = self._route.session_stopped(moving)
-        if fault is not None:
-            self.abort(fault)
-        elif stopped:
-            self.abort("the session stopped during the assessment")
-        dut.publish(sample_of(out, feedback, sent_rad_per_s, None))
-        thread = self._thread
-        if thread is None or thread.is_alive() or moving:
-            return False
-        thread.join()
-        self._dut, self._thread = None, None
-        return True
+        """Report the tick; True once, when the assessment has ended and the drive stopped."""
+        return self._tick_ends_procedure(out, feedback, sent_rad_per_s, fault, moving)
 
     def status(self) -> dict[str, Any]:
         with self._lock:
@@ -129,11 +88,6 @@ class ControllerAssessment:
             }
 
     # -- the worker thread ----------------------------------------------------------------------------
-
-    def _report(self, fraction: float, message: str) -> None:
-        with self._lock:
-            self._progress = max(0.0, min(1.0, fraction))
-            self._message = message
 
     def _work(
         self,

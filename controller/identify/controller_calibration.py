@@ -17,22 +17,20 @@ import contextlib
 import dataclasses
 import functools
 import logging
-import threading
 from collections.abc import Callable
 from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
-from controller.control.chain import ControlChain, TickOutput
+from controller.control.chain import TickOutput
 from controller.control.sensing import SpringCalibration
 from controller.device.drive_io import DriveFeedback
 from controller.errors import CommandRejected, GenuError
 from controller.identify.backlash import centre_backlash
-from controller.identify.chain_route import sample_of
 from controller.identify.controller_dut import ControllerDut, FixtureConfirmation, fixture_name
 from controller.identify.dut import KneeFixture, MotorVelocity
-from controller.identify.procedure_drive import ProcedureDrive, enable_when_allowed
-from controller.identify.procedure_worker import ProcedureJob, ProcedureWorker
+from controller.identify.procedure_drive import enable_when_allowed
+from controller.identify.procedure_host import ProcedureHost
 from controller.identify.progress import scaled
 from controller.identify.spring_calibration import SpringCalibrationSpec, calibrate_spring
 
@@ -51,7 +49,7 @@ class CalibrationState(StrEnum):
     FAILED = "failed"
 
 
-class ControllerCalibration:
+class ControllerCalibration(ProcedureHost):
     """One calibration at a time on the running controller; see the module docstring."""
 
     def __init__(
@@ -61,26 +59,14 @@ class ControllerCalibration:
         reference_torque: Callable[[], float] | None = None,
         fixture_setter: Callable[[KneeFixture], None] | None = None,
     ) -> None:
-        self._rate = loop_rate_hz
-        self._reference = reference_torque
+        super().__init__(
+            loop_rate_hz, name="calibration", what="calibration", reference_torque=reference_torque
+        )
         self._confirmation = FixtureConfirmation()
         self._fixture_setter = fixture_setter or self._confirmation
-        self._lock = threading.Lock()
         self._procedure: CalibrationProcedure | None = None
         self._state = CalibrationState.IDLE
-        self._progress = 0.0
-        self._message = ""
-        self._dut: ControllerDut | None = None
-        self._thread: ProcedureJob | None = None
-        # Started now, before the loop: Thread.start() on the loop thread would stall a tick.
-        self._worker = ProcedureWorker("calibration")
         self._result: SpringCalibration | None = None
-        self._route = ProcedureDrive()
-
-    @property
-    def active(self) -> bool:
-        """A procedure runs, or has ended and the drive has not stopped yet."""
-        return self._dut is not None
 
     def start(
         self,
@@ -111,28 +97,17 @@ class ControllerCalibration:
             self._procedure, self._state = procedure, CalibrationState.RUNNING
             self._progress, self._message, self._result = 0.0, "starting", None
         self._confirmation.reset()
-        self._dut = dut
-        self._route.reset()
-        self._thread = self._worker.submit(
-            functools.partial(self._work, dut, procedure, current, enable, disable, store, spec)
+        self._launch(
+            dut, functools.partial(self._work, dut, procedure, current, enable, disable, store, spec)
         )
 
     def confirm_fixture(self) -> bool:
         return self._confirmation.confirm()
 
-    def abort(self, reason: str) -> None:
-        if self._dut is not None:
-            self._dut.abort(reason)
-            self._confirmation.cancel(reason)
+    def _aborted(self, reason: str) -> None:
+        self._confirmation.cancel(reason)
 
     # -- the loop thread ------------------------------------------------------------------------------
-
-    def before_tick(self, chain: ControlChain) -> float | None:
-        """The velocity set-point [rad/s] that replaces the chain's this tick, or None if the chain drives."""
-        dut = self._dut
-        if dut is None:
-            return None
-        return self._route.velocity_rad_per_s(dut, chain)
 
     def after_tick(
         self,
@@ -143,23 +118,8 @@ class ControllerCalibration:
         moving: bool,
     ) -> SpringCalibration | None:
         """Report the tick; returns the new calibration once, when it succeeded and the drive stopped."""
-        dut = self._dut
-        if dut is None:
+        if not self._tick_ends_procedure(out, feedback, sent_rad_per_s, fault, moving):
             return None
-        stopped = self._route.session_stopped(moving)
-        if fault is not None:
-            dut.abort(fault)
-            self._confirmation.cancel(fault)
-        elif stopped:
-            dut.abort("the session stopped during the calibration")
-            self._confirmation.cancel("the session stopped during the calibration")
-        reference = self._reference() if self._reference is not None else None
-        dut.publish(sample_of(out, feedback, sent_rad_per_s, reference))
-        thread = self._thread
-        if thread is None or thread.is_alive() or moving:
-            return None
-        thread.join()
-        self._dut, self._thread = None, None
         with self._lock:
             if self._result is not None:
                 self._state, self._progress = CalibrationState.SUCCEEDED, 1.0
@@ -177,11 +137,6 @@ class ControllerCalibration:
             }
 
     # -- the worker thread ----------------------------------------------------------------------------
-
-    def _report(self, fraction: float, message: str) -> None:
-        with self._lock:
-            self._progress = max(0.0, min(1.0, fraction))
-            self._message = message
 
     def _work(
         self,

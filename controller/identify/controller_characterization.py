@@ -17,7 +17,6 @@ import functools
 import json
 import math
 import os
-import threading
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -30,10 +29,9 @@ from controller import commands
 from controller.contract.enums import CharacterizationTest, TestState
 from controller.contract.limits import LIMITS
 from controller.contract.motion import motion_to_wire
-from controller.control.chain import ControlChain, TickOutput
+from controller.control.chain import TickOutput
 from controller.device.drive_io import DriveFeedback
 from controller.errors import CommandRejected, ConfigurationError, GenuError
-from controller.identify.chain_route import sample_of
 from controller.identify.controller_dut import ControllerDut, FixtureConfirmation, fixture_name
 from controller.identify.dut import (
     DesiredTorque,
@@ -49,8 +47,8 @@ from controller.identify.frequency_response import (
     torque_bandwidth,
 )
 from controller.identify.motor_impedance import ImpedanceTestResult, motor_impedance_test
-from controller.identify.procedure_drive import ProcedureDrive, enable_when_allowed
-from controller.identify.procedure_worker import ProcedureJob, ProcedureWorker
+from controller.identify.procedure_drive import enable_when_allowed
+from controller.identify.procedure_host import ProcedureHost
 from controller.identify.progress import ProgressCallback, scaled
 from controller.identify.signals import ChirpSpec
 
@@ -167,7 +165,7 @@ def store_result(directory: Path, payload: Mapping[str, Any]) -> Path:
     return path
 
 
-class ControllerCharacterization:
+class ControllerCharacterization(ProcedureHost):
     """One test at a time on the running controller; see the module docstring."""
 
     def __init__(
@@ -179,28 +177,16 @@ class ControllerCharacterization:
         fixture_setter: Callable[[KneeFixture], None] | None = None,
         wall_clock: Callable[[], float] = time.time,
     ) -> None:
-        self._rate = loop_rate_hz
-        self._reference = reference_torque
+        super().__init__(
+            loop_rate_hz, name="characterization", what="test", reference_torque=reference_torque
+        )
         self._has_reference = has_reference_torque or reference_torque is not None
         self._confirmation = FixtureConfirmation()
         self._fixture_setter = fixture_setter or self._confirmation
         self._wall = wall_clock
-        self._lock = threading.Lock()
         self._test: CharacterizationTest | None = None
         self._state = TestState.IDLE
-        self._progress = 0.0
-        self._message = ""
         self._results: dict[CharacterizationTest, dict[str, Any]] = {}
-        self._dut: ControllerDut | None = None
-        self._thread: ProcedureJob | None = None
-        # Started now, before the loop: Thread.start() on the loop thread would stall a tick.
-        self._worker = ProcedureWorker("characterization")
-        self._route = ProcedureDrive()
-
-    @property
-    def active(self) -> bool:
-        """A test runs, or has ended and the drive has not stopped yet."""
-        return self._dut is not None
 
     def start(
         self,
@@ -224,19 +210,15 @@ class ControllerCharacterization:
             self._test, self._state = request.test, TestState.RUNNING
             self._progress, self._message = 0.0, "starting"
         self._confirmation.reset()
-        self._dut = dut
-        self._route.reset()
-        self._thread = self._worker.submit(
-            functools.partial(self._work, dut, request, dict(context), enable, disable, settle_s, store)
+        self._launch(
+            dut, functools.partial(self._work, dut, request, dict(context), enable, disable, settle_s, store)
         )
 
     def confirm_fixture(self) -> bool:
         return self._confirmation.confirm()
 
-    def abort(self, reason: str) -> None:
-        if self._dut is not None:
-            self._dut.abort(reason)
-            self._confirmation.cancel(reason)
+    def _aborted(self, reason: str) -> None:
+        self._confirmation.cancel(reason)
 
     def result(self, test: CharacterizationTest) -> dict[str, Any] | None:
         """The newest successful result of `test`, or None."""
@@ -245,13 +227,6 @@ class ControllerCharacterization:
             return dict(found) if found is not None else None
 
     # -- the loop thread ------------------------------------------------------------------------------
-
-    def before_tick(self, chain: ControlChain) -> float | None:
-        """The velocity set-point [rad/s] that replaces the chain's this tick, or None if the chain drives."""
-        dut = self._dut
-        if dut is None:
-            return None
-        return self._route.velocity_rad_per_s(dut, chain)
 
     def after_tick(
         self,
@@ -262,22 +237,7 @@ class ControllerCharacterization:
         moving: bool,
     ) -> bool:
         """Report the tick; True once, when the test has ended and the drive stopped."""
-        dut = self._dut
-        if dut is None:
-            return False
-        stopped = self._route.session_stopped(moving)
-        if fault is not None:
-            self.abort(fault)
-        elif stopped:
-            self.abort("the session stopped during the test")
-        reference = self._reference() if self._reference is not None else None
-        dut.publish(sample_of(out, feedback, sent_rad_per_s, reference))
-        thread = self._thread
-        if thread is None or thread.is_alive() or moving:
-            return False
-        thread.join()
-        self._dut, self._thread = None, None
-        return True
+        return self._tick_ends_procedure(out, feedback, sent_rad_per_s, fault, moving)
 
     def status(self) -> dict[str, Any]:
         with self._lock:
@@ -297,11 +257,6 @@ class ControllerCharacterization:
             }
 
     # -- the worker thread ----------------------------------------------------------------------------
-
-    def _report(self, fraction: float, message: str) -> None:
-        with self._lock:
-            self._progress = max(0.0, min(1.0, fraction))
-            self._message = message
 
     def _run(self, dut: ControllerDut, request: TestRequest, progress: ProgressCallback) -> dict[str, Any]:
         if request.test is CharacterizationTest.TORQUE_BANDWIDTH:
