@@ -1,6 +1,6 @@
-"""What the two procedure hosts on the running controller share (controller_calibration.py and
-controller_characterization.py): routing the procedure's command through the chain on the loop
-thread, noticing a stopped session, and enabling from the worker once the supervisor allows it."""
+"""The loop-thread side of a procedure on the running controller (procedure_host.py): routing the
+procedure's command through the chain, noticing a stopped session, and enabling from the worker
+once the supervisor allows it."""
 
 from __future__ import annotations
 
