@@ -240,6 +240,34 @@ class Env:
         body: dict[str, Any] = response.json()
         return body
 
+    def start_session(
+        self,
+        client: TestClient,
+        patient_id: int,
+        *,
+        phases: list[dict[str, Any]] | None = None,
+        mode: str = "variable_impedance",
+    ) -> int:
+        """A schedule of `phases` (the default's if None) for the patient, and a session started on it."""
+        version = client.post(
+            f"/api/patients/{patient_id}/schedules", json={"name": "gait", "phases": phases or self.phases()}
+        )
+        assert version.status_code == 201, version.text
+        created = client.post(
+            "/api/sessions",
+            json={
+                "patient_id": patient_id,
+                "schedule_version_id": version.json()["latest"]["id"],
+                "mode": mode,
+                "device": "simulated",
+            },
+        )
+        assert created.status_code == 201, created.text
+        sid = int(created.json()["id"])
+        started = client.post(f"/api/sessions/{sid}/start")
+        assert started.status_code == 200, started.text
+        return sid
+
     def pump(self) -> None:
         assert self.svc.hub is not None
         self.svc.hub.pump_once()

@@ -24,19 +24,7 @@ N_SAMPLES = 700
 def recorded(env):
     client = env.client(Role.CLINICIAN)
     patient = env.create_patient(client, first_name="Joana", last_name="Zimmermann", record_number="MRN-77")
-    version = client.post(
-        f"/api/patients/{patient['id']}/schedules", json={"name": "gait", "phases": env.phases()}
-    ).json()["latest"]["id"]
-    sid = client.post(
-        "/api/sessions",
-        json={
-            "patient_id": patient["id"],
-            "schedule_version_id": version,
-            "mode": "variable_impedance",
-            "device": "simulated",
-        },
-    ).json()["id"]
-    client.post(f"/api/sessions/{sid}/start")
+    sid = env.start_session(client, patient["id"])
     env.controller.fault = ""
     made = env.controller.produce(N_SAMPLES)
     env.pump()

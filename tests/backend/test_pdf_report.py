@@ -19,19 +19,7 @@ from tests.backend.conftest import ProgressRecord
 def report_text(env) -> str:
     client = env.client(Role.CLINICIAN)
     patient = env.create_patient(client, first_name="Joana", last_name="Zimmermann", record_number="MRN-78")
-    version = client.post(
-        f"/api/patients/{patient['id']}/schedules", json={"name": "gait", "phases": env.phases()}
-    ).json()["latest"]["id"]
-    sid = client.post(
-        "/api/sessions",
-        json={
-            "patient_id": patient["id"],
-            "schedule_version_id": version,
-            "mode": "variable_impedance",
-            "device": "simulated",
-        },
-    ).json()["id"]
-    client.post(f"/api/sessions/{sid}/start")
+    sid = env.start_session(client, patient["id"])
     env.controller.fault = ""
     env.controller.produce(400)
     env.controller.fault = FaultCode.TORQUE_LIMIT.value

@@ -298,19 +298,7 @@ def test_fixed_impedance_runs_the_first_phase(env) -> None:
     patient = env.create_patient(client)
     phases = env.phases()
     phases[0].update(reference="equilibrium", equilibrium_angle_deg=20.0, damping_nm_s_per_rad=3)
-    version = client.post(
-        f"/api/patients/{patient['id']}/schedules", json={"name": "hold", "phases": phases}
-    ).json()["latest"]["id"]
-    sid = client.post(
-        "/api/sessions",
-        json={
-            "patient_id": patient["id"],
-            "schedule_version_id": version,
-            "mode": "fixed_impedance",
-            "device": "simulated",
-        },
-    ).json()["id"]
-    assert client.post(f"/api/sessions/{sid}/start").status_code == 200
+    env.start_session(client, patient["id"], phases=phases, mode="fixed_impedance")
     mode_args = next(a for k, a in env.controller.commands if k is CommandKind.SET_MODE)
     assert mode_args["mode"] == "fixed_impedance" and mode_args["stiffness_nm_per_rad"] == 100
     assert (
