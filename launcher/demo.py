@@ -193,7 +193,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         _one_time(db_path, list(logins))
         print()
         print(f"Genu is running on the simulated orthosis:  http://127.0.0.1:{args.port}/")
-        print(f"3D knee view (also embedded in the live session): http://127.0.0.1:{viser_port}/")
+        # The viser server itself has no login: the console embeds it through the backend.
+        print("The 3D knee view is on the live session screen (after login).")
         print("One-time logins (new passwords at every start; each asks for a password of your own):")
         for username, (role, password) in logins.items():
             print(f"  {role:<10} user {username:<10} password {password}")
