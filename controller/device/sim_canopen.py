@@ -5,6 +5,7 @@ producer and consumer on the simulated clock."""
 from __future__ import annotations
 
 import logging
+import math
 import struct
 import threading
 from abc import abstractmethod
@@ -36,6 +37,11 @@ ABORT_VALUE_TOO_HIGH = 0x06090031
 ABORT_VALUE_TOO_LOW = 0x06090032
 ABORT_DEVICE_STATE = 0x08000022
 
+#: With an event-driven TPDO (type 254/255) enabled, run_realtime compares its data this often, s.
+EVENT_TPDO_PERIOD_S = 0.002
+#: A missed heartbeat is one older than the consumer time (CiA 301): looked for just past it, s.
+_TIMER_SLACK_S = 1e-4
+
 
 class NmtState(int, Enum):
     """NMT states with their heartbeat codes (CiA 301)."""
@@ -61,6 +67,7 @@ class SimCanopenNode(SimDriveModel):
     _event_tpdos: list[Any]
     _pdo_dirty: bool
     _torque_sensor: SimulatedTorqueSensor | None
+    _realtime_last_s: float | None
     _hb_period_s: float
     _hb_next_s: float
     _consumer_node: int
@@ -82,6 +89,8 @@ class SimCanopenNode(SimDriveModel):
     def _on_sdo_request(self, can_id: int, data: bytearray, timestamp: float) -> None:
         if self.nmt_state is NmtState.STOPPED:
             return  # silence, as the drive: the client times out
+        with self._lock:
+            self._advance_realtime()  # an upload reads the present state, as on the drive
         self._node.sdo.on_request(can_id, data, timestamp)
 
     def _on_write(self, index: int, subindex: int, od: objectdictionary.ODVariable, data: bytes) -> None:
@@ -318,6 +327,20 @@ class SimCanopenNode(SimDriveModel):
         with self._lock:
             self._consumer_last_s = self._clock()
             self._consumer_tripped = False
+
+    def _next_advance_s(self, idle_s: float) -> float:
+        """When run_realtime must next advance, on the clock: `idle_s` after the last advance
+        (EVENT_TPDO_PERIOD_S with an event-driven TPDO enabled) or at the first timer's instant."""
+        last = self._realtime_last_s
+        if last is None:
+            return -math.inf
+        wake = last + (min(idle_s, EVENT_TPDO_PERIOD_S) if self._event_tpdos else idle_s)
+        if self._hb_period_s > 0.0 and self._hb_next_s < wake:
+            wake = self._hb_next_s
+        seen = self._consumer_last_s
+        if seen is not None and not self._consumer_tripped:
+            wake = min(wake, seen + self._consumer_time_s + _TIMER_SLACK_S)
+        return min(wake, self.network.next_due_s())
 
     def _timers(self) -> None:
         now = self._clock()

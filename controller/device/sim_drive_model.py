@@ -118,6 +118,8 @@ class SimDriveModel:
     drive_state: DriveState
     _node: Any
     _od_vars: dict[tuple[int, int], objectdictionary.ODVariable]
+    #: Settings as `_read` last decoded them, with the stored bytes (None: the default) they came from.
+    _decoded: dict[tuple[int, int], tuple[bytes | None, Any]]
     _physics: DrivePhysics
     _rng: random.Random
     _controlword: int
@@ -126,6 +128,8 @@ class SimDriveModel:
     _power_on: bool
     #: The drive's clock when the power stage last switched off; None while it is on.
     _power_off_at_s: float | None
+    #: While `advance` steps: the clock's instant at the end of the drive step being simulated.
+    _step_end_s: float | None
     _clock: Callable[[], float]
     _active_errors: list[EposErrorCode]
     _over_current_s: float
@@ -165,7 +169,17 @@ class SimDriveModel:
         index, subindex = address
         if address in _MEASURED_OBJECTS:  # through get_data: its read callback publishes them first
             return self._od_var(index, subindex).decode_raw(self._node.get_data(index, subindex))
-        return self._od_var(index, subindex).decode_raw(self._raw(index, subindex))
+        # The drive step reads its settings every 1 ms and they seldom change: each is decoded once
+        # per stored value. A write stores a new bytes object (and the cache holds the old one, so
+        # no new one can reuse its identity); None stands for the dictionary's default.
+        stored = self._node.data_store.get(index)
+        raw: bytes | None = None if stored is None else stored.get(subindex)
+        cached = self._decoded.get(address)
+        if cached is not None and cached[0] is raw:
+            return cached[1]
+        value = self._od_var(index, subindex).decode_raw(self._raw(index, subindex))
+        self._decoded[address] = (raw, value)
+        return value
 
     def _store(self, address: obj.ObjectAddress, value: int) -> None:
         """Set a value from the drive side (no SDO checks: the drive may write read-only objects)."""
@@ -235,8 +249,10 @@ class SimDriveModel:
             self._physics.set_target_velocity_rpm(0.0)
         if on != self._power_on:
             self._power_on = on
-            # Stamped when the drive code runs, at or after the simulated instant: an upper bound.
-            self._power_off_at_s = None if on else self._clock()
+            # The instant the drive step simulates (a step advanced late, with others, still stamps
+            # its own); outside a step (an SDO, a fault injected), when the drive code runs.
+            at_s = self._step_end_s
+            self._power_off_at_s = None if on else (self._clock() if at_s is None else at_s)
             self._physics.set_power_stage(on)
             if on and isinstance(self._physics, CurrentLimitedPhysics):
                 # Like the EPOS current controller: continuous limit 0x6410.1, output limit 0x6410.2.
