@@ -61,6 +61,8 @@ class FaultyNetwork(canopen.Network):
 
     def release_due(self) -> None:
         """Send the delayed frames whose time has come, in the order they were queued."""
+        if not self._delayed:  # nothing held back: no clock read, no lock (called every advance)
+            return
         now = self._clock()
         with self._lock:
             due = [f for f in self._delayed if f[0] <= now]

@@ -35,7 +35,7 @@ from controller.device.drive_profile import EPOS24, DriveProfile
 from controller.device.epos_objects import EposErrorCode
 from controller.device.identity import mark_simulated
 from controller.device.sim_bus import FaultyNetwork, LinkFaults
-from controller.device.sim_canopen import NmtState, SimCanopenNode
+from controller.device.sim_canopen import NmtState, SimCanopenNode, SyncTpdo
 from controller.device.sim_drive_model import (
     PatientPhysics,
     PosturePhysics,
@@ -189,6 +189,7 @@ class SimulatedEpos(SimCanopenNode):
         self._rpdo_pending: set[int] = set()
         self._tpdo_last: dict[int, bytes] = {}  # event-driven TPDOs: the data each sent last
         self._event_tpdos: list[Any] = []  # enabled TPDOs of type 254/255, found at each PDO reload
+        self._sync_tpdos: list[SyncTpdo] = []  # enabled TPDOs of type 1-240, found at each PDO reload
         # 0x606C's step in rpm (0: as measured), kept current by writes to 0x2008 / 0x2210.
         self._velocity_step_rpm = 0.0
         self._velocity_step_dirty = True
