@@ -249,12 +249,14 @@ class SimulatedEpos(SimCanopenNode):
         with self._lock:
             end_s = self._clock()
             remaining = dt_s
-            while remaining > 1e-12:
-                step = min(self._physics_dt_s, remaining)
-                remaining -= step
-                self._step_end_s = end_s - remaining  # the instant this step simulates, on the clock
-                self._step_drive(step)
-            self._step_end_s = None
+            try:
+                while remaining > 1e-12:
+                    step = min(self._physics_dt_s, remaining)
+                    remaining -= step
+                    self._step_end_s = end_s - remaining  # the instant this step simulates
+                    self._step_drive(step)
+            finally:
+                self._step_end_s = None
             self._timers()
             if self._event_tpdos or self._pdo_dirty:  # SYNC-only mappings skip this
                 self._send_event_tpdos()
