@@ -287,10 +287,18 @@ class SimulatedEpos(SimCanopenNode):
                     else:
                         msg = bus.recv(min(wait_s, _STOP_POLL_S))
                         if msg is not None:
+                            # The drive acts on a frame at its arrival: the physics and the timers
+                            # first come to the present (a heartbeat after the consumer's time still
+                            # trips it; a quick stop starts its ramp now, not at the last advance).
+                            self._advance_realtime()
                             for listener in listeners:
                                 listener.on_message_received(msg)
                             continue
                 self._advance_realtime()
+        except Exception:
+            # This thread is the drive's only receiver: without it the node is deaf and mute.
+            logger.exception("the simulated drive's thread failed; the node no longer answers")
+            raise
         finally:
             with self._lock:
                 self._realtime_last_s = None
@@ -321,6 +329,7 @@ class SimulatedEpos(SimCanopenNode):
         if fault is SimFault.SPRING_BREAK and not isinstance(self._physics, SpringBreakablePhysics):
             raise CommandRejected("this physics cannot simulate a spring break", field="fault")
         with self._lock:
+            self._advance_realtime()  # the fault starts now, on the present state
             self._faults[fault] = float(value)
             self._apply_link_faults()
             if fault is SimFault.MOTOR_ENCODER_FROZEN:
@@ -346,6 +355,7 @@ class SimulatedEpos(SimCanopenNode):
     def clear(self, fault: SimFault | None = None) -> None:
         """Stop one injected fault (or all). Drive errors stay until a fault reset, as on the EPOS."""
         with self._lock:
+            self._advance_realtime()
             cleared = list(self._faults) if fault is None else [fault]
             for item in cleared:
                 self._faults.pop(item, None)
@@ -377,6 +387,7 @@ class SimulatedEpos(SimCanopenNode):
             raise CommandRejected(str(exc), field="params") from None
         if posture is not None and behaviour in STANDING_BEHAVIOURS:
             with self._lock:
+                self._advance_realtime()
                 posture.set_thigh_angle(THIGH_STANDING_RAD, STAND_UP_S if rises else 0.0)
         self.set_patient(patient)
 
@@ -385,6 +396,7 @@ class SimulatedEpos(SimCanopenNode):
         if not isinstance(self._physics, PatientPhysics):
             raise CommandRejected("this physics has no simulated patient", field="behaviour")
         with self._lock:
+            self._advance_realtime()  # the old patient up to now, the new one from now
             self._physics.set_patient(patient)
             self._patient = patient
 
@@ -398,6 +410,7 @@ class SimulatedEpos(SimCanopenNode):
                 field="thigh_angle_rad",
             )
         with self._lock:
+            self._advance_realtime()
             self._physics.set_thigh_angle(thigh_angle_rad)
 
     def status(self) -> SimStatus:

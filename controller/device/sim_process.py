@@ -42,7 +42,7 @@ from controller.contract.motion import ImposedMotion, motion_from_wire
 from controller.device.drive_profile import drive_profile
 from controller.device.loopback_peer import peer_uid
 from controller.device.sim_node import SimulatedEpos
-from controller.errors import CommandRejected, ConfigurationError
+from controller.errors import CommandRejected, ConfigurationError, DeviceError
 from controller.link.keys import load_keys
 from controller.loop.realtime import RealtimeOptions, RealtimeSession
 from controller.modes import PatientBehaviour
@@ -163,8 +163,14 @@ def control_socket(
     return socket, auth
 
 
-def _serve_control(sim: SimulatedEpos, socket: zmq.Socket[bytes], stop: threading.Event) -> None:
+def _serve_control(
+    sim: SimulatedEpos, socket: zmq.Socket[bytes], stop: threading.Event, drive_thread: threading.Thread
+) -> None:
     while not stop.is_set():
+        if not drive_thread.is_alive():
+            # The node no longer answers on the bus: a simulator that kept serving its status would
+            # report a frozen drive as if it were running.
+            raise DeviceError("the simulated drive's thread ended; genu sim stops (see the log)")
         if not socket.poll(_POLL_MS):
             continue
         raw = socket.recv()
@@ -328,7 +334,7 @@ def _run(
             f"node {settings.node_id}; control {endpoint}",
             flush=True,
         )
-        _serve_control(sim, socket, stop)
+        _serve_control(sim, socket, stop, drive_thread)
     finally:
         stop.set()
         serve.set()  # shutdown() waits for serve_forever to run and return

@@ -124,9 +124,34 @@ def test_the_next_advance_is_the_first_timer_due_or_the_idle_period(
     assert sim._next_advance_s(IDLE_ADVANCE_S) == pytest.approx(clock() + 0.004)
     remote.sdo[0x1017].raw = 0
     remote.sdo[0x1016][1].raw = (127 << 16) | 3  # consumer of node 127, 3 ms
-    remote.network.send_message(0x700 + 127, bytes([5]))
-    assert _wait_for(lambda: sim._next_advance_s(IDLE_ADVANCE_S) < clock() + IDLE_ADVANCE_S, 1.0)
+    master = canopen.LocalNode(127, canopen.ObjectDictionary())  # node 127's heartbeat, by canopen
+    remote.network.add_node(master)
+    master.nmt.state = "OPERATIONAL"
+    master.nmt.start_heartbeat(1000)  # the first beat now; the test is over before the second
+    try:
+        assert _wait_for(lambda: sim._next_advance_s(IDLE_ADVANCE_S) < clock() + IDLE_ADVANCE_S, 1.0)
+    finally:
+        master.nmt.stop_heartbeat()
     assert sim._next_advance_s(IDLE_ADVANCE_S) == pytest.approx(clock() + 0.003, abs=2e-4)
     sim.inject(SimFault.DELAY_FRAMES, 0.001)
-    sim.network.send_message(0x181, bytes(8))  # a frame held back for 1 ms
+    sim._node.tpdo[1].transmit()  # the drive's TPDO 1, held back for 1 ms
     assert sim._next_advance_s(IDLE_ADVANCE_S) == pytest.approx(clock() + 0.001)
+
+
+def test_an_action_between_advances_acts_on_the_present(
+    remote: canopen.RemoteNode, sim: SimulatedEpos, clock: Any
+) -> None:
+    # White-box: run_realtime's drive thread may have slept up to IDLE_ADVANCE_S since it last
+    # advanced; a fault injected then freezes the encoder where the motor is now, not where it was.
+    remote.sdo[0x206B].raw = 1500
+    for word in (0x06, 0x07, 0x0F):
+        remote.sdo[0x6040].raw = word
+    for _ in range(50):
+        clock.advance(0.001)
+        sim.advance(0.001)
+    sim._realtime_last_s = clock()
+    clock.advance(0.009)
+    sim.inject(SimFault.MOTOR_ENCODER_FROZEN)
+    sim.status()  # advances to the present: nothing may be left to step
+    assert sim._frozen_motor == sim._physics.motor_position_counts
+    sim._realtime_last_s = None
