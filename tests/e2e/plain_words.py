@@ -39,8 +39,9 @@ DEVELOPER_LANGUAGE = (
     "[object Object]",
 )
 
-#: A number in exponent form ("1.8e+09", "5e-05"): a digit, e, a signed digit (not "torque-0.9").
-EXPONENT = re.compile(r"\de[+-]?\d")
+#: A number in exponent form ("1.8e+09", "5e-05"): digits, e, signed digits (not "torque-0.9"), a
+#: number of its own (not the "2e3" within a pseudonym's hex digits, "P-f1793eb212e3").
+EXPONENT = re.compile(r"(?<![\w.])\d+(?:\.\d+)?e[+-]?\d+\b")
 
 #: A program's names: snake_case identifiers ("operation_enabled", "torque_limit", "stored_in").
 IDENTIFIER = re.compile(r"\b[a-z][a-z0-9]*(?:_[a-z0-9]+)+\b")
