@@ -30,6 +30,27 @@ DEMO_ACCOUNTS = (
 )
 
 
+_HERE = Path(__file__).parent
+
+
+def _processes_needed(item: pytest.Item) -> int:
+    """0: the backend alone; 1: `genu demo`'s own system; 2: the whole system (`stack`)."""
+    names = getattr(item, "fixturenames", ())
+    return 2 if "stack" in names else 1 if "demo" in names else 0
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """The browser tests on the backend alone first, then the demo's, then those on the whole
+    system: the package's `stack` (simulated EPOS and controller at their loop rate) starts at its
+    first test and runs to the package's end, and on a 2-core machine it would take a third of the
+    CPU from every test after it. The order within each group is kept (the stack's tests leave the
+    device as they found it); the other packages' tests keep their places."""
+    slots = [i for i, item in enumerate(items) if item.path.is_relative_to(_HERE)]
+    ordered = sorted((items[i] for i in slots), key=_processes_needed)
+    for i, item in zip(slots, ordered, strict=True):
+        items[i] = item
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
