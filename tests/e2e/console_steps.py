@@ -1,6 +1,6 @@
 """Steps and read-outs the console's browser tests on the whole system share: numbers off the
-screen, the simulated patient and drive faults through the backend API, the session's recorded
-events, the review's 3D replay to its end, the downloads."""
+screen, a session's start, the simulated patient and drive faults through the backend API, the
+session's recorded events, the review's 3D replay to its end, the downloads."""
 
 from __future__ import annotations
 
@@ -29,6 +29,20 @@ def stat(page: Any, label: str) -> str:
 def fact(page: Any, scope: Any, term: str) -> str:
     """The <dd> after the <dt> named `term` in a facts list."""
     return (scope.locator(f"dt:text-is('{term}') + dd").text_content() or "").strip()
+
+
+def start_and_wait_running(page: Any) -> None:
+    """Start on the live screen, and wait until the session runs or the screen says why not (a
+    failed start fails with the screen's words)."""
+    page.get_by_role("button", name="Start", exact=True).click()
+    page.wait_for_function(
+        "() => document.querySelector('[data-testid=session-state]').dataset.state === 'running'"
+        " || document.querySelector('.live .notice-error') !== null",
+        timeout=20_000,
+    )
+    said = page.locator(".live .notice-error").all_inner_texts()
+    state = page.get_by_test_id("session-state").get_attribute("data-state")
+    assert state == "running", f"the session did not start: {said}"
 
 
 def reset_earlier_fault(page: Any) -> None:

@@ -20,7 +20,7 @@ from playwright.sync_api import expect
 from controller.processes import genu_argv
 from launcher.demo import DEMO_BEHAVIOUR, DEMO_PATIENTS
 from tests.e2e.conftest import REPO, free_port
-from tests.e2e.console_steps import fact, number
+from tests.e2e.console_steps import fact, number, start_and_wait_running
 from tests.e2e.plain_words import assert_plain
 
 pytestmark = [pytest.mark.e2e, pytest.mark.slow]
@@ -96,15 +96,8 @@ def test_the_demo_patient_walks_and_the_header_says_so(browser: Any, demo: Demo)
         page.get_by_role("link", name="Start a session").click()
         expect(page.get_by_role("heading", name="New session")).to_be_visible()
         page.get_by_role("button", name="Prepare session").click()  # every default: transparent
-        page.get_by_role("button", name="Start", exact=True).click()
+        start_and_wait_running(page)
         state = page.get_by_test_id("session-state")
-        page.wait_for_function(
-            "() => document.querySelector('[data-testid=session-state]').dataset.state === 'running'"
-            " || document.querySelector('.live .notice-error') !== null",
-            timeout=20_000,
-        )
-        said = page.locator(".live .notice-error").all_inner_texts()
-        assert state.get_attribute("data-state") == "running", f"the session did not start: {said}"
         page.wait_for_timeout(WATCH_S * 1000)  # two gait cycles of walking, not a wait for a state
         expect(page.locator(".live .stop-banner")).to_have_count(0)  # no protective stop
         expect(page.get_by_test_id("sim-patient")).to_have_text("· patient: walking")

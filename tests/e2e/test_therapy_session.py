@@ -1,6 +1,6 @@
 """A whole therapy session in a real browser, as a therapist runs it on the simulated orthosis with
 the console's defaults: sign in, create the patient with the form's defaults, write the stiffness
-schedule, connect, centre the backlash, run variable impedance with a walking patient for 60 s with
+schedule, connect, centre the backlash, run variable impedance with a walking patient for 20 s with
 the 3D view shown, change the stiffness live, switch to transparent, press STOP over an open
 dialog, reset the fault, continue in a new session, a drive fault there and a resume in place,
 a pause and a resume pressed at once (held back until the orthosis is at rest), back to the live
@@ -42,7 +42,7 @@ from tests.e2e.console_steps import (
     session_events,
     set_behaviour,
     sim_fault,
-    stat,
+    start_and_wait_running,
     torque_feel_said,
 )
 from tests.e2e.keyboard import tab_through
@@ -57,11 +57,14 @@ SWING_K_NM_PER_RAD = 3.0
 SCHEDULE_NAME = "Stance 8 / swing 3"
 #: The simulated treadmill walker's gait cycle (CEP 2015 Fig. 18: 3 s), not the reference's 2.2 s.
 WALKER_CYCLE_S = 3.0
-#: The walking time of a first session.
-WALK_S = 60.0
-#: The live stiffness change, percent of the schedule, made this long into the walk.
+#: The live stiffness change, percent of the schedule, made this long into the walk: three gait
+#: cycles on the schedule (every phase and both stiffnesses shown) ...
 SCALE_PERCENT = 50
-SCALE_AT_S = 40.0
+SCALE_AT_S = 10.0
+#: ... and the walk goes on for three more after the console confirmed the change.
+AFTER_SCALE_S = 3 * WALKER_CYCLE_S
+#: The walking time, at the least (a loaded machine makes the change later into the walk).
+WALK_S = SCALE_AT_S + AFTER_SCALE_S
 #: The controller's configured torque limit (10 N·m), the patient form's default; it trips at 1.2 times that.
 PATIENT_TORQUE_LIMIT_NM = 10.0
 TRIP_NM = 1.2 * PATIENT_TORQUE_LIMIT_NM
@@ -77,9 +80,11 @@ class Watched:
     torque_nm: list[float] = field(default_factory=list)
     phases: set[str] = field(default_factory=set)
     stiffness: set[float] = field(default_factory=set)
-    #: Stiffness read-outs after the live change to SCALE_PERCENT of the schedule.
+    #: Stiffness read-outs from a gait cycle after the live change to SCALE_PERCENT of the schedule.
     scaled_stiffness: set[float] = field(default_factory=set)
     walked_s: float = 0.0
+    #: Of which after the console confirmed the live change.
+    scaled_s: float = 0.0
     #: The fault that ended the walk before WALK_S, as the screen showed it ("" when none did).
     cut_short: str = ""
 
@@ -205,23 +210,30 @@ def _prepare_and_start(console: Any, patient_id: int, *, patient_leads: bool = F
         expect(pace.get_by_role("radio", name=re.compile(ORTHOSIS_LEADS))).not_to_be_checked()
     page.get_by_role("button", name="Prepare session").click()
     expect(page.get_by_role("heading", name=re.compile("Variable impedance"))).to_be_visible()
-    state = page.get_by_test_id("session-state")
-    expect(state).to_have_attribute("data-state", "created")
-    page.get_by_role("button", name="Start", exact=True).click()
-    page.wait_for_function(
-        "() => document.querySelector('[data-testid=session-state]').dataset.state === 'running'"
-        " || document.querySelector('.live .notice-error') !== null",
-        timeout=20_000,
-    )
-    errors = page.locator(".live .notice-error").all_inner_texts()
-    assert state.get_attribute("data-state") == "running", f"the session did not start: {errors}"
+    expect(page.get_by_test_id("session-state")).to_have_attribute("data-state", "created")
+    start_and_wait_running(page)
     return int(page.url.split("/sessions/")[1].split("/")[0])
+
+
+#: Records every value the live read-outs show, as the page writes it (window.__readouts: [page time
+#: in ms, label, text], oldest first).
+READOUTS_WATCH = """() => { const seen = window.__readouts = [];
+  const labels = new Set(['Knee angle', 'Measured torque', 'Gait phase', 'Stiffness']);
+  new MutationObserver((records) => {
+    for (const r of records) {
+      const value = r.target.nodeType === 1 ? r.target : r.target.parentElement;
+      if (!value || !value.classList.contains('stat-value')) continue;
+      const label = value.closest('.stat')?.querySelector('.stat-label')?.textContent;
+      if (labels.has(label)) seen.push([performance.now(), label, value.textContent.trim()]);
+    }
+  }).observe(document.body, { subtree: true, childList: true, characterData: true }); }"""
 
 
 def _walk(console: Any, session_id: int) -> Watched:
     """The patient starts to walk once the orthosis runs (a walker on the unpowered orthosis loads
-    it beyond its torque limit); WALK_S of walking, read off the screen once a second, while the
-    session must stay running and the 3D view shown. `session_id` is the session on screen."""
+    it beyond its torque limit); WALK_S of walking, every value the read-outs show recorded by the
+    page, while the session must stay running and the 3D view shown (looked at once a second).
+    `session_id` is the session on screen."""
     page = console.page
     # Through the API the trainee screen uses (that screen has its own test): opening another
     # screen or tab here stalls the live screen's heartbeat on a loaded machine (console_lost).
@@ -236,31 +248,30 @@ def _walk(console: Any, session_id: int) -> Watched:
     check_view_chrome(view.element_handle(timeout=45_000).content_frame())
     # The header names the simulated patient.
     expect(page.get_by_test_id("sim-patient")).to_contain_text("walking", timeout=10_000)
+    page.evaluate(READOUTS_WATCH)
     started = time.monotonic()
-    shot_taken = scaled = False
-    while True:  # the last look is at WALK_S or later: the whole walk is checked
+    shot_taken = False
+    scaled_ms: tuple[float, float] | None = None  # page times of the live change's click and confirmation
+    scaled_at = 0.0
+    while True:  # the last look is AFTER_SCALE_S after the change or later: the whole walk is checked
         elapsed = time.monotonic() - started
         state = page.get_by_test_id("session-state").get_attribute("data-state")
         faults = page.locator(".live .stop-banner, .live .notice-error").all_inner_texts()
         seen.walked_s = elapsed
+        seen.scaled_s = 0.0 if scaled_ms is None else time.monotonic() - scaled_at
         if state != "running" or faults:
             seen.cut_short = f"after {elapsed:.1f} s of walking: session {state}, {faults}"
             break
-        if elapsed >= WALK_S:
+        if seen.scaled_s >= AFTER_SCALE_S:
             break
         assert view.is_visible(), f"the 3D view went away after {elapsed:.1f} s of walking"
-        seen.knee_deg.append(number(stat(page, "Knee angle"), "°"))
-        seen.torque_nm.append(number(stat(page, "Measured torque"), "N·m"))
-        seen.phases.add(stat(page, "Gait phase"))
-        k = number(stat(page, "Stiffness"), "N·m/rad")
-        (seen.scaled_stiffness if scaled else seen.stiffness).add(k)
         if not shot_taken and elapsed > 8:  # a few gait cycles on the charts
             shot_taken = True
             shutil.copyfile(console.shot("25-therapy-walking"), README_SHOT)
-        if not scaled and elapsed > SCALE_AT_S:
-            _scale_stiffness(page)
-            scaled = True
-        page.wait_for_timeout(1000)  # the sampling interval of this read-out, not a wait for a state
+        if scaled_ms is None and elapsed > SCALE_AT_S:
+            scaled_ms, scaled_at = _scale_stiffness(page), time.monotonic()
+        page.wait_for_timeout(1000)  # the interval of these looks, not a wait for a state
+    _read_back(page, seen, scaled_ms)
     # Every chart drew frames the whole time.
     frames = page.evaluate(
         "[...document.querySelectorAll('[data-testid^=chart-] > div')]"
@@ -274,14 +285,36 @@ def _walk(console: Any, session_id: int) -> Watched:
     return seen
 
 
-def _scale_stiffness(page: Any) -> None:
-    """The live stiffness change of a variable-impedance session: a percentage of the schedule."""
+def _read_back(page: Any, seen: Watched, scaled_ms: tuple[float, float] | None) -> None:
+    """What the read-outs showed over the walk, from the page's record: the stiffness shown before
+    the live change was sent, and from a gait cycle after the console confirmed it (none between)."""
+    clicked_ms, after_ms = (
+        (None, None) if scaled_ms is None else (scaled_ms[0], scaled_ms[1] + 1000 * WALKER_CYCLE_S)
+    )
+    for t_ms, label, text in page.evaluate("window.__readouts"):
+        if label == "Knee angle":
+            seen.knee_deg.append(number(text, "°"))
+        elif label == "Measured torque":
+            seen.torque_nm.append(number(text, "N·m"))
+        elif label == "Gait phase":
+            seen.phases.add(text)
+        elif clicked_ms is None or t_ms < clicked_ms:
+            seen.stiffness.add(number(text, "N·m/rad"))
+        elif after_ms is not None and t_ms >= after_ms:
+            seen.scaled_stiffness.add(number(text, "N·m/rad"))
+
+
+def _scale_stiffness(page: Any) -> tuple[float, float]:
+    """The live stiffness change of a variable-impedance session: a percentage of the schedule.
+    Returns the page times (ms) just before it was sent and when the console confirmed it."""
     controls = page.get_by_test_id("live-controls")
     controls.get_by_label("Stiffness, percent of the schedule").fill(str(SCALE_PERCENT))
+    clicked_ms = float(page.evaluate("performance.now()"))
     controls.get_by_role("button", name="Apply stiffness").click()
     expect(controls.get_by_test_id("live-controls-message")).to_have_text(
         f"Stiffness now {SCALE_PERCENT} % of the schedule."
     )
+    return clicked_ms, float(page.evaluate("performance.now()"))
 
 
 def _switch_to_transparent(page: Any) -> None:
@@ -304,9 +337,10 @@ def _check_walking(seen: Watched) -> None:
     assert len(seen.phases - {"Not walking"}) >= 3, seen.phases
     assert {STANCE_K_NM_PER_RAD, SWING_K_NM_PER_RAD} <= seen.stiffness, seen.stiffness
     assert all(SWING_K_NM_PER_RAD <= k <= STANCE_K_NM_PER_RAD for k in seen.stiffness), seen.stiffness
-    if seen.walked_s > SCALE_AT_S + 8:  # the change has had a few gait cycles to show
+    if seen.scaled_s >= AFTER_SCALE_S:  # the change has had a few gait cycles to show
+        # A gait cycle on, every phase at the change's share of the schedule: stance at most.
         scaled = SCALE_PERCENT / 100 * STANCE_K_NM_PER_RAD
-        assert any(k <= scaled + 1e-9 for k in seen.scaled_stiffness), seen.scaled_stiffness
+        assert seen.scaled_stiffness and max(seen.scaled_stiffness) <= scaled + 1e-9, seen.scaled_stiffness
 
 
 #: The console sends the stop over HTTP and over the live socket; whichever arrives first gives the
@@ -643,7 +677,7 @@ def _check_named_exports(console: Any, directory: Path, shown: dict[str, str]) -
         assert len(archive.namelist()) >= 5, archive.namelist()
 
 
-# About 2.5 min on a quiet machine (a 60 s walk among them); a loaded one has taken over 5.
+# The walk is about 20 s of it; the whole test has taken 4 min at load average 9 (other work on the machine).
 @pytest.mark.timeout(480)
 def test_a_whole_therapy_session(stack_console: Any, tmp_path: Path) -> None:
     console = stack_console
