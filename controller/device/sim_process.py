@@ -164,10 +164,14 @@ def control_socket(
 
 
 def _serve_control(
-    sim: SimulatedEpos, socket: zmq.Socket[bytes], stop: threading.Event, drive_thread: threading.Thread
+    sim: SimulatedEpos,
+    socket: zmq.Socket[bytes],
+    stop: threading.Event,
+    drive_thread: threading.Thread | None = None,
 ) -> None:
+    """Answer the control endpoint until `stop`; stop with an error once `drive_thread` has ended."""
     while not stop.is_set():
-        if not drive_thread.is_alive():
+        if drive_thread is not None and not drive_thread.is_alive():
             # The node no longer answers on the bus: a simulator that kept serving its status would
             # report a frozen drive as if it were running.
             raise DeviceError("the simulated drive's thread ended; genu sim stops (see the log)")
