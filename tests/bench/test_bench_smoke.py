@@ -12,7 +12,7 @@ from typing import Any
 
 import pytest
 
-from bench.cli import REGISTRY, REQUIRED_KEYS, format_table, main
+from bench.cli import REGISTRY, REQUIRED_KEYS, format_table, main, run_bench
 
 #: The benchmarks run the loop, the simulated drive and a browser on the wall clock.
 pytestmark = pytest.mark.serial
@@ -37,19 +37,10 @@ SMOKE_RUNS: dict[str, tuple[str, float, dict[str, Any]]] = {
 
 
 def _smoke(name: str) -> list[dict[str, Any]]:
-    if name in SMOKE_RUNS:
-        module, seconds, options = SMOKE_RUNS[name]
-        figures: list[dict[str, Any]] = importlib.import_module(module).run(seconds, **options)
-        return figures
-    # Every module of the benchmark once, in its first registered condition (the loop, the commands
-    # and the simulator's CPU are registered at 200 Hz, then again at 1 kHz: the same code, a rate).
-    figures = []
-    seen: set[str] = set()
-    for spec in REGISTRY[name]:
-        if spec.module not in seen:
-            seen.add(spec.module)
-            run = importlib.import_module(spec.module).run
-            figures += run(SMOKE_SECONDS.get(name, 1.0), **spec.options)
+    if name not in SMOKE_RUNS:
+        return run_bench(name, SMOKE_SECONDS.get(name, 1.0))
+    module, seconds, options = SMOKE_RUNS[name]
+    figures: list[dict[str, Any]] = importlib.import_module(module).run(seconds, **options)
     return figures
 
 

@@ -57,12 +57,21 @@ class Orthosis:
 
     def warm_controller(self) -> subprocess.Popen[bytes]:
         """A controller process with its modules imported, waiting for `start_controller(warm)`."""
-        return _warm_controller(self.env, self.log_dir / "controller.log")
+        log = (self.log_dir / "controller.log").open("ab")
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "tests.integration.warm_controller"],
+            env={**self.env, "PYTHONPATH": str(Path(__file__).resolve().parents[2])},
+            stdin=subprocess.PIPE, stdout=log, stderr=subprocess.STDOUT,
+        )  # fmt: skip
+        log.close()  # the child holds its own descriptor
+        return proc
 
     def start_controller(self, warm: subprocess.Popen[bytes] | None = None, timeout_s: float = 120.0) -> None:
         """Start a new `genu controller` (after a kill), or let a warm one run, and wait for STATUS."""
         proc = warm if warm is not None else self.warm_controller()
-        _go(proc)
+        assert proc.stdin is not None
+        proc.stdin.write(b"go\n")
+        proc.stdin.close()
         self.controller_proc = proc
         deadline = time.monotonic() + timeout_s
         while not self.link.request(CommandKind.STATUS, None, timeout_s=0.5).ok:
@@ -121,22 +130,6 @@ class Orthosis:
 
     def stop_console_heartbeat(self) -> None:
         self._heartbeat_stop.set()
-
-
-def _warm_controller(env: dict[str, str], log_path: Path) -> subprocess.Popen[bytes]:
-    """`genu controller` importing its modules now, running once a line arrives on its stdin."""
-    with log_path.open("ab") as log:  # the child holds its own descriptor
-        return subprocess.Popen(
-            [sys.executable, "-m", "tests.integration.warm_controller"],
-            env={**env, "PYTHONPATH": str(Path(__file__).resolve().parents[2])},
-            stdin=subprocess.PIPE, stdout=log, stderr=subprocess.STDOUT,
-        )  # fmt: skip
-
-
-def _go(proc: subprocess.Popen[bytes]) -> None:
-    assert proc.stdin is not None
-    proc.stdin.write(b"go\n")
-    proc.stdin.close()
 
 
 def rms(values: list[float]) -> float:
@@ -203,20 +196,20 @@ def running_orthosis(
         **({"GENU_DRIVE": drive.value} if drive is not None else {}),
     }
     tmp.mkdir(parents=True, exist_ok=True)
-    (tmp / "controller.log").write_bytes(b"")
-    # The controller imports (seconds of CPU) while the simulator starts; it runs once the drive is there.
-    controller_proc = _warm_controller(env, tmp / "controller.log")
-    sim_proc: subprocess.Popen[bytes] | None = None
+    sim_proc = start_sim(
+        log_path=tmp / "sim.log", port=sim_port, control_port=control_port,
+        args=("--behaviour", behaviour.value, *sim_args), env=env, timeout_s=120.0,
+    ).proc  # fmt: skip
+    ctl_log = (tmp / "controller.log").open("wb")
+    controller_proc: subprocess.Popen[bytes] | None = None
     link: LinkClient | None = None
     telemetry: TelemetrySubscriber | None = None
     orthosis_ref: list[Orthosis] = []
     try:
-        sim_proc = start_sim(
-            log_path=tmp / "sim.log", port=sim_port, control_port=control_port,
-            args=("--behaviour", behaviour.value, *sim_args), env=env, timeout_s=120.0,
-        ).proc  # fmt: skip
         deadline = time.monotonic() + 120  # imports alone take tens of seconds on a loaded machine
-        _go(controller_proc)
+        controller_proc = subprocess.Popen(
+            genu_argv("controller"), env=env, stdout=ctl_log, stderr=subprocess.STDOUT
+        )
         link = LinkClient(endpoints)
         telemetry = TelemetrySubscriber(endpoints.telemetry)
         while True:
@@ -238,6 +231,7 @@ def running_orthosis(
         for client in (telemetry, link):
             if client is not None:
                 client.close()
-        if orthosis_ref:
+        if controller_proc is not None and orthosis_ref:
             controller_proc = orthosis_ref[0].controller_proc  # the newest, after restarts
         stop_in_reverse([sim_proc, controller_proc])  # the controller first
+        ctl_log.close()

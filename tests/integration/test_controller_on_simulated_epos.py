@@ -23,8 +23,6 @@ pytestmark = pytest.mark.integration
 
 SINE = {"kind": "sine", "amplitude_nm": 6.0, "frequency_hz": 0.1}  # CEP 2015 Fig. 19
 SETTLE_S = 2.5  # behaviour fade-in (1.5 s) and mode blend (0.2 s), with margin
-#: What each drive's orthosis published in its first second, set to torque tracking, never enabled.
-_BEFORE_ENABLE: dict[DriveKind, list[TelemetrySample]] = {}
 
 
 @pytest.fixture(scope="module")
@@ -45,10 +43,6 @@ def orthosis(
         drive=drive,
     ) as o:
         o.start_console_heartbeat()
-        # A torque-tracking mode set on the controller as it came up, before anything enabled it:
-        # what it published then is judged by test_nothing_moves_until_enabled (tests run in any order).
-        o.ok(CommandKind.SET_MODE, {"mode": "torque_tracking", "signal": SINE})
-        _BEFORE_ENABLE[drive] = o.collect(1.0)
         yield o
 
 
@@ -76,11 +70,14 @@ def _run(o: Orthosis, seconds: float) -> list[TelemetrySample]:
 
 
 @pytest.mark.every_drive
-def test_nothing_moves_until_enabled(orthosis: Orthosis, drive: DriveKind) -> None:
-    idle = _BEFORE_ENABLE[drive]
-    assert idle and all(s.motor_velocity_command_rpm == 0.0 for s in idle), "commanded before enable"
-    assert all(s.drive_state != "operation_enabled" for s in idle)
-    assert all(s.desired_torque_nm == 0.0 for s in idle)
+def test_nothing_moves_until_enabled(tmp_path: Path, calibration: Path, drive: DriveKind) -> None:
+    with running_orthosis(tmp_path / "o", calibration, behaviour=PatientBehaviour.HELD, drive=drive) as o:
+        o.start_console_heartbeat()
+        o.ok(CommandKind.SET_MODE, {"mode": "torque_tracking", "signal": SINE})
+        idle = o.collect(1.0)
+        assert idle and all(s.motor_velocity_command_rpm == 0.0 for s in idle), "commanded before enable"
+        assert all(s.drive_state != "operation_enabled" for s in idle)
+        assert all(s.desired_torque_nm == 0.0 for s in idle)
 
 
 @pytest.mark.every_drive

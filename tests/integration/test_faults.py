@@ -15,8 +15,7 @@ import random
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -52,43 +51,6 @@ ASSIST_ATTEMPTS = 6
 @pytest.fixture(scope="module")
 def calibration_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return calibrate(tmp_path_factory.mktemp("calibration"))
-
-
-@pytest.fixture(scope="module")
-def held(tmp_path_factory: pytest.TempPathFactory, calibration_dir: Path) -> Iterator[Orthosis]:
-    """One orthosis, the leg held, for the tests that inject a fault and reset it (see `_fresh`)."""
-    with running_orthosis(
-        tmp_path_factory.mktemp("held"), calibration_dir, behaviour=PatientBehaviour.HELD
-    ) as o:
-        o.start_console_heartbeat()
-        yield o
-
-
-@contextmanager
-def _fresh(o: Orthosis) -> Iterator[Orthosis]:
-    """The shared orthosis as a fresh one starts: nothing injected, the leg held, disabled, no fault
-    latched (reset as a clinician would), no telemetry queued from before; the same once it is done."""
-
-    def clean() -> None:
-        o.sim.clear()
-        o.sim.set_behaviour(PatientBehaviour.HELD)
-        if o.ok(CommandKind.STATUS).data["enabled"]:  # a test that failed while it assisted
-            o.ok(CommandKind.STOP)
-        end = time.monotonic() + 5.0
-        while (status := o.ok(CommandKind.STATUS).data)["safety_state"] == "stopping":
-            assert time.monotonic() < end, status
-            time.sleep(0.05)
-        if status["fault"]:
-            _reset(o)
-        for _ in range(1000):
-            if not o.telemetry.receive(0.0):
-                break
-
-    clean()
-    try:
-        yield o
-    finally:
-        clean()
 
 
 def _assist(
@@ -313,42 +275,47 @@ def _run_fault(
     return sample, t_inject, t_stop, t_last
 
 
-def test_bus_loss_encoder_and_spring_faults_stop_the_device_in_bounded_time(held: Orthosis) -> None:
+def test_bus_loss_encoder_and_spring_faults_stop_the_device_in_bounded_time(
+    tmp_path: Path, calibration_dir: Path
+) -> None:
     lines: list[str] = []
     spurious: list[str] = []
-    with _fresh(held) as o, CanMonitor(o.can_channel) as monitor:
-        for fault, value in ((SimFault.BUS_SILENCE, None), (SimFault.DROP_FRAMES, 1.0)):
-            sample, t_inject, t_stop, t_last = _run_fault(o, monitor, fault, value, spurious)
-            assert sample.fault == FaultCode.FEEDBACK_STALE, sample.fault
-            # The loss is detectable once STALE_TICKS ticks passed without an answer to SYNC.
-            ticks = (t_stop - t_last) / TICK_S - STALE_TICKS
-            lines.append(
-                f"{fault.value}: {sample.fault}, quick stop {ticks:.1f} ticks after the loss was "
-                f"detectable ({(t_stop - t_last) * 1e3:.1f} ms after the last TPDO; limit 3 ticks)"
-            )
-            print(lines[-1])
-            # Below -1 the stop came before the loss could be seen: a spurious stop, not this one.
-            assert -1.0 <= ticks <= 3.0, lines[-1]
-        for fault in (SimFault.MOTOR_ENCODER_FROZEN, SimFault.OUTPUT_ENCODER_FROZEN):
-            sample, t_inject, t_stop, _ = _run_fault(o, monitor, fault, None, spurious)
-            reaction_ms = (t_stop - t_inject) * 1e3
-            lines.append(
-                f"{fault.value}: {sample.fault}, drive stopped (bus) {reaction_ms:.1f} ms after the "
-                f"injection request (limit 20 ms); fault in telemetry after "
-                f"{(sample.unix_time_s - t_inject) * 1e3:.1f} ms"
-            )
-            assert sample.fault in (FaultCode.DRIVE_EMCY, FaultCode.MOTOR_ENCODER_FROZEN,
-                                    FaultCode.OUTPUT_ENCODER_FROZEN), sample.fault  # fmt: skip
-            print(lines[-1])
-            assert reaction_ms < 20.0, lines[-1]
+    with running_orthosis(tmp_path, calibration_dir, behaviour=PatientBehaviour.HELD) as o:
+        o.start_console_heartbeat()
+        with CanMonitor(o.can_channel) as monitor:
+            for fault, value in ((SimFault.BUS_SILENCE, None), (SimFault.DROP_FRAMES, 1.0)):
+                sample, t_inject, t_stop, t_last = _run_fault(o, monitor, fault, value, spurious)
+                assert sample.fault == FaultCode.FEEDBACK_STALE, sample.fault
+                # The loss is detectable once STALE_TICKS ticks passed without an answer to SYNC.
+                ticks = (t_stop - t_last) / TICK_S - STALE_TICKS
+                lines.append(
+                    f"{fault.value}: {sample.fault}, quick stop {ticks:.1f} ticks after the loss was "
+                    f"detectable ({(t_stop - t_last) * 1e3:.1f} ms after the last TPDO; limit 3 ticks)"
+                )
+                print(lines[-1])
+                # Below -1 the stop came before the loss could be seen: a spurious stop, not this one.
+                assert -1.0 <= ticks <= 3.0, lines[-1]
+            for fault in (SimFault.MOTOR_ENCODER_FROZEN, SimFault.OUTPUT_ENCODER_FROZEN):
+                sample, t_inject, t_stop, _ = _run_fault(o, monitor, fault, None, spurious)
+                reaction_ms = (t_stop - t_inject) * 1e3
+                lines.append(
+                    f"{fault.value}: {sample.fault}, drive stopped (bus) {reaction_ms:.1f} ms after the "
+                    f"injection request (limit 20 ms); fault in telemetry after "
+                    f"{(sample.unix_time_s - t_inject) * 1e3:.1f} ms"
+                )
+                assert sample.fault in (FaultCode.DRIVE_EMCY, FaultCode.MOTOR_ENCODER_FROZEN,
+                                        FaultCode.OUTPUT_ENCODER_FROZEN), sample.fault  # fmt: skip
+                print(lines[-1])
+                assert reaction_ms < 20.0, lines[-1]
     print(f"faults latched with nothing injected: {spurious}")
 
 
-def test_spring_break_under_torque_tracking_stops_the_device(held: Orthosis) -> None:
+def test_spring_break_under_torque_tracking_stops_the_device(tmp_path: Path, calibration_dir: Path) -> None:
     """With the leg held a broken spring leaves the sensed deflection inside its plausible span; the
     motor current the loading takes does not (the spring consistency check, docs/safety.md)."""
     spurious: list[str] = []
-    with _fresh(held) as o:
+    with running_orthosis(tmp_path, calibration_dir, behaviour=PatientBehaviour.HELD) as o:
+        o.start_console_heartbeat()
         _assist(o, {"kind": "sine", "amplitude_nm": 8.0, "frequency_hz": 1.0}, 3.0, spurious)
         o.telemetry.receive(0.0)
         t_inject = time.time()
@@ -424,7 +391,9 @@ def _bad_commands(count: int, seed: int) -> list[bytes]:
     return out
 
 
-def test_ten_thousand_bad_commands_are_refused_with_reasons_and_never_reach_the_bus(held: Orthosis) -> None:
+def test_ten_thousand_bad_commands_are_refused_with_reasons_and_never_reach_the_bus(
+    tmp_path: Path, calibration_dir: Path
+) -> None:
     count = 10_000
     requests = _bad_commands(count, seed=5)
     limit_rpm = (
@@ -432,7 +401,8 @@ def test_ten_thousand_bad_commands_are_refused_with_reasons_and_never_reach_the_
     )  # the default knee speed limit, 5730 rpm
     replies: list[Reply] = []
     samples: list[TelemetrySample] = []
-    with _fresh(held) as o:
+    with running_orthosis(tmp_path, calibration_dir, behaviour=PatientBehaviour.HELD) as o:
+        o.start_console_heartbeat()
         with CanMonitor(o.can_channel) as monitor:
             _assist(o, {"kind": "sine", "amplitude_nm": 6.0, "frequency_hz": 0.5}, 2.0)
             ctx: Any = zmq.Context()
@@ -584,12 +554,16 @@ def _align(sync_t_s: list[float], samples: list[TelemetrySample]) -> list[float]
     return best[1]
 
 
-def test_origin_of_stale_feedback_under_load_sync_and_tpdo_timing(held: Orthosis) -> None:
-    with _fresh(held) as o, CanMonitor(o.can_channel) as monitor:
-        o.collect(0.2)
-        monitor.clear()
-        samples = o.collect(8.0)
-        _, tpdo2, _, syncs = monitor.snapshot()
+def test_origin_of_stale_feedback_under_load_sync_and_tpdo_timing(
+    tmp_path: Path, calibration_dir: Path
+) -> None:
+    with running_orthosis(tmp_path, calibration_dir, behaviour=PatientBehaviour.HELD) as o:
+        o.start_console_heartbeat()
+        with CanMonitor(o.can_channel) as monitor:
+            o.collect(0.2)
+            monitor.clear()
+            samples = o.collect(8.0)
+            _, tpdo2, _, syncs = monitor.snapshot()
     assert len(syncs) > 0.9 * 8.0 * 200, f"the monitor saw only {len(syncs)} SYNCs in 8 s"
     sync_gap_ms = [g * 1e3 for g in gaps(syncs)]
     answer_ms: list[float] = []

@@ -12,7 +12,6 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Iterator
 from pathlib import Path
 
 import can
@@ -23,7 +22,7 @@ from controller.device.drive_profile import drive_profile
 from controller.link.keys import KEYS_DIR_ENV, load_keys
 from controller.link.messages import CommandKind
 from controller.modes import DriveKind
-from tests.integration.orthosis import TEST_SESSION, Orthosis, calibrate, open_session, running_orthosis
+from tests.integration.orthosis import TEST_SESSION, calibrate, running_orthosis
 
 TICK_S = 1.0 / 200.0
 ROOT = Path(__file__).resolve().parents[2]
@@ -32,32 +31,6 @@ ROOT = Path(__file__).resolve().parents[2]
 @pytest.fixture(scope="module")
 def calibration_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return calibrate(tmp_path_factory.mktemp("calibration"))
-
-
-@pytest.fixture(scope="module")
-def shared(
-    tmp_path_factory: pytest.TempPathFactory, calibration_dir: Path, drive: DriveKind
-) -> Iterator[Orthosis]:
-    """One orthosis for the module; each test takes it through `fresh`."""
-    with running_orthosis(tmp_path_factory.mktemp("orthosis"), calibration_dir, drive=drive) as o:
-        o.start_console_heartbeat()
-        yield o
-
-
-@pytest.fixture
-def fresh(shared: Orthosis) -> Orthosis:
-    """The shared orthosis as a fresh one starts: ready, no fault latched (an earlier test's stop
-    reset as a clinician would), the test session open."""
-    o = shared
-    if o.ok(CommandKind.STATUS).data["fault"]:
-        o.ok(CommandKind.RESET_FAULT)
-    end = time.monotonic() + 5.0
-    while (status := o.ok(CommandKind.STATUS).data)["safety_state"] != "ready":
-        assert time.monotonic() < end, status
-        time.sleep(0.05)
-    if status["session"] != TEST_SESSION["session"]:
-        open_session(o.link)
-    return o
 
 
 def _attack(o: object, with_keys: bool) -> dict[str, object]:
@@ -77,21 +50,22 @@ def _attack(o: object, with_keys: bool) -> dict[str, object]:
 
 @pytest.mark.parametrize("with_keys", [False, True], ids=["no keys", "own keys"])
 def test_a_stranger_gets_no_command_and_no_stop_through_and_the_console_stop_still_works(
-    fresh: Orthosis, with_keys: bool
+    tmp_path: Path, calibration_dir: Path, with_keys: bool
 ) -> None:
-    o = fresh
-    before = o.ok(CommandKind.STATUS).data
-    seen = _attack(o, with_keys)
-    after = o.ok(CommandKind.STATUS).data
-    sim = o.sim.status()
-    samples = o.collect(0.3)
-    # The console's stop, on Genu's own client: acknowledged by the estop thread, not the tick.
-    times_ms = []
-    for _ in range(10):
-        t0 = time.perf_counter()
-        assert o.link.estop("console stop", timeout_s=1.0).ok
-        times_ms.append((time.perf_counter() - t0) * 1e3)
-    stopped = o.ok(CommandKind.STATUS).data
+    with running_orthosis(tmp_path, calibration_dir) as o:
+        o.start_console_heartbeat()
+        before = o.ok(CommandKind.STATUS).data
+        seen = _attack(o, with_keys)
+        after = o.ok(CommandKind.STATUS).data
+        sim = o.sim.status()
+        samples = o.collect(0.3)
+        # The console's stop, on Genu's own client: acknowledged by the estop thread, not the tick.
+        times_ms = []
+        for _ in range(10):
+            t0 = time.perf_counter()
+            assert o.link.estop("console stop", timeout_s=1.0).ok
+            times_ms.append((time.perf_counter() - t0) * 1e3)
+        stopped = o.ok(CommandKind.STATUS).data
     print(
         f"stranger ({'own keys' if with_keys else 'no keys'}): {len(seen['answers'])} answers, "  # type: ignore[arg-type]
         f"{seen['telemetry_messages']} telemetry messages; console estop acknowledged in p50 "
@@ -112,13 +86,15 @@ def _vendor_id(drive: DriveKind) -> int:
     return int(od[0x1018][1].default)
 
 
-def test_set_limits_outside_a_session_is_refused_with_the_reason(fresh: Orthosis, drive: DriveKind) -> None:
-    o = fresh
-    before = o.ok(CommandKind.STATUS).data
-    o.ok(CommandKind.CLOSE_SESSION, {"session": TEST_SESSION["session"]})
-    reply = o.command(CommandKind.SET_LIMITS, {"torque_limit_nm": 15.0, "knee_max_rad": 2.1})
-    enable = o.command(CommandKind.ENABLE)
-    after = o.ok(CommandKind.STATUS).data
+def test_set_limits_outside_a_session_is_refused_with_the_reason(
+    tmp_path: Path, calibration_dir: Path, drive: DriveKind
+) -> None:
+    with running_orthosis(tmp_path, calibration_dir, drive=drive) as o:
+        before = o.ok(CommandKind.STATUS).data
+        o.ok(CommandKind.CLOSE_SESSION, {"session": TEST_SESSION["session"]})
+        reply = o.command(CommandKind.SET_LIMITS, {"torque_limit_nm": 15.0, "knee_max_rad": 2.1})
+        enable = o.command(CommandKind.ENABLE)
+        after = o.ok(CommandKind.STATUS).data
     # The controller says what it drives, as the drive said on the bus at boot (0x1018, 0x1008).
     assert before["device_kind"] == "simulated"
     identity = before["drive_identity"]
@@ -129,46 +105,45 @@ def test_set_limits_outside_a_session_is_refused_with_the_reason(fresh: Orthosis
     assert after["torque_limit_nm"] == before["torque_limit_nm"] and not after["enabled"]
 
 
-def test_a_stranger_puts_no_frame_on_the_simulated_bus(fresh: Orthosis) -> None:
+def test_a_stranger_puts_no_frame_on_the_simulated_bus(tmp_path: Path, calibration_dir: Path) -> None:
     """The simulator's python-can-remote server admits only sockets of its own user
     (controller/device/loopback_peer.py): a process of another user on the host gets no websocket,
     no web page, and Genu's own listener on the bus sees none of its frames."""
     if os.getuid() != 0:
         pytest.skip("playing another user needs root (the attacker drops to nobody)")
-    o = fresh
-    log_from = (o.log_dir / "sim.log").stat().st_size  # what the simulator logs from here on
-    channel = o.can_channel
-    port = channel.rsplit(":", 1)[1].strip("/")
-    listener = can.Bus(interface="remote", channel=channel)
-    seen: list[can.Message] = []
-    done = threading.Event()
+    with running_orthosis(tmp_path, calibration_dir) as o:
+        channel = o.can_channel
+        port = channel.rsplit(":", 1)[1].strip("/")
+        listener = can.Bus(interface="remote", channel=channel)
+        seen: list[can.Message] = []
+        done = threading.Event()
 
-    def listen() -> None:
-        while not done.is_set():
-            msg = listener.recv(0.05)
-            if msg is not None and msg.arbitration_id in (0x000, 0x7E5):
-                seen.append(msg)
+        def listen() -> None:
+            while not done.is_set():
+                msg = listener.recv(0.05)
+                if msg is not None and msg.arbitration_id in (0x000, 0x7E5):
+                    seen.append(msg)
 
-    thread = threading.Thread(target=listen, daemon=True)
-    thread.start()
-    out = subprocess.run(
-        [sys.executable, "-m", "tests.integration.bus_attacker", port],
-        env={**os.environ, "PYTHONPATH": str(ROOT)}, cwd=ROOT, capture_output=True, timeout=60,
-        check=True,
-    )  # fmt: skip
-    attack = json.loads(out.stdout)
-    time.sleep(0.3)
-    # Genu's own client on the same bus gets through, so the listener did listen.
-    own = can.Bus(interface="remote", channel=channel)
-    own.send(can.Message(arbitration_id=0x7E5, data=b"GENU", is_extended_id=False))
-    time.sleep(0.3)
-    done.set()
-    thread.join(timeout=2.0)
-    own.shutdown()
-    listener.shutdown()
-    status = o.ok(CommandKind.STATUS).data
-    sim = o.sim.status()
-    log = (o.log_dir / "sim.log").read_bytes()[log_from:].decode(errors="replace")
+        thread = threading.Thread(target=listen, daemon=True)
+        thread.start()
+        out = subprocess.run(
+            [sys.executable, "-m", "tests.integration.bus_attacker", port],
+            env={**os.environ, "PYTHONPATH": str(ROOT)}, cwd=ROOT, capture_output=True, timeout=60,
+            check=True,
+        )  # fmt: skip
+        attack = json.loads(out.stdout)
+        time.sleep(0.3)
+        # Genu's own client on the same bus gets through, so the listener did listen.
+        own = can.Bus(interface="remote", channel=channel)
+        own.send(can.Message(arbitration_id=0x7E5, data=b"GENU", is_extended_id=False))
+        time.sleep(0.3)
+        done.set()
+        thread.join(timeout=2.0)
+        own.shutdown()
+        listener.shutdown()
+        status = o.ok(CommandKind.STATUS).data
+        sim = o.sim.status()
+        log = (tmp_path / "sim.log").read_text()
     print(f"stranger (uid {attack['uid']}) on the bus: {attack['bus']}; web page: {attack['page']}")
     assert attack["uid"] == 65534
     assert not attack["bus"]["connected"] and attack["bus"]["sent"] == 0, attack

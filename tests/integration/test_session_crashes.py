@@ -11,7 +11,6 @@ real processes on one SQLite file.
 
 from __future__ import annotations
 
-import json
 import os
 import signal
 import sqlite3
@@ -38,49 +37,20 @@ def calibration_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return calibrate(tmp_path_factory.mktemp("calibration"))
 
 
-def _create_clinician(db: Path, env: dict[str, str]) -> subprocess.Popen[str]:
-    """`genu admin create`, importing now; it reads the password once the caller sends it."""
+def _create_clinician(db: Path, env: dict[str, str]) -> None:
     argv = [*genu_argv("admin", "--db", str(db), "create", "--username", "clin", "--role", "clinician",
                        "--display-name", "Clin", "--password-stdin")]  # fmt: skip
-    return subprocess.Popen(
-        argv,
-        stdin=subprocess.PIPE,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env=env,
-        cwd=ROOT,
-    )
+    subprocess.run(argv, input=PASSWORD + "\n", text=True, env=env, cwd=ROOT, check=True, capture_output=True)
 
 
 class Backend:
-    """`genu serve` on an orthosis' link, restartable, with a logged-in clinician's HTTP client. Its
-    zygote imports and its clinician's account is made while the orthosis starts; `attach` serves."""
+    """`genu serve` on the orthosis' link, restartable, with a logged-in clinician's HTTP client."""
 
-    def __init__(self, tmp: Path) -> None:
+    def __init__(self, o: Orthosis, tmp: Path) -> None:
+        e = o.endpoints
         self.db = tmp / "genu.sqlite"
         self.port = free_ports(1)[0]
         self.url = f"http://127.0.0.1:{self.port}"
-        self.env = {**os.environ, "GENU_DB_PATH": str(self.db)}
-        self.log = tmp / "backend.log"
-        with self.log.open("ab") as log:  # the zygote and the backends it forks hold their own descriptor
-            self.zygote = subprocess.Popen(
-                [sys.executable, "-m", "tests.integration.warm_backend",
-                 "--port", str(self.port), "--db", str(self.db), "--viser-port", "0"],
-                env=self.env, cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=log,
-            )  # fmt: skip
-        self._admin = _create_clinician(self.db, self.env)
-        self.pid = 0
-
-    def __enter__(self) -> Backend:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-    def attach(self, o: Orthosis) -> None:
-        """The clinician's account made, `genu serve` started on `o`'s link."""
-        e = o.endpoints
         self.env = {
             **o.env,
             "GENU_CONTROLLER_COMMAND_ENDPOINT": e.command,
@@ -88,13 +58,18 @@ class Backend:
             "GENU_CONTROLLER_ESTOP_ENDPOINT": e.estop,
             "GENU_DB_PATH": str(self.db),
         }
-        _, err = self._admin.communicate(PASSWORD + "\n", timeout=300)
-        assert self._admin.returncode == 0, err
+        self.log = tmp / "backend.log"
+        with self.log.open("ab") as log:  # the zygote and the backends it forks hold their own descriptor
+            self.zygote = subprocess.Popen(
+                [sys.executable, "-m", "tests.integration.warm_backend",
+                 "--port", str(self.port), "--db", str(self.db), "--viser-port", "0"],
+                env=self.env, cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=log,
+            )  # fmt: skip
+        self.pid = 0
+        _create_clinician(self.db, self.env)
         self.start()
 
     def _running(self) -> bool:
-        if self.pid == 0:  # none started (signal 0 to pid 0 would ask about this whole process group)
-            return False
         try:
             os.kill(self.pid, 0)
         except ProcessLookupError:
@@ -104,7 +79,7 @@ class Backend:
     def start(self) -> None:
         """A new `genu serve`, forked by the zygote (tests/integration/warm_backend.py)."""
         assert self.zygote.stdin is not None and self.zygote.stdout is not None
-        self.zygote.stdin.write(json.dumps(self.env).encode() + b"\n")
+        self.zygote.stdin.write(b"go\n")
         self.zygote.stdin.flush()
         self.pid = int(self.zygote.stdout.readline())
         deadline = time.monotonic() + 120  # imports alone take tens of seconds on a loaded machine
@@ -129,10 +104,6 @@ class Backend:
             time.sleep(0.005)
 
     def close(self) -> None:
-        """Stop the backend and the zygote (and the account's creation, if the orthosis never came up)."""
-        if self._admin.poll() is None:
-            self._admin.kill()
-            self._admin.communicate()
         if self._running():
             os.kill(self.pid, signal.SIGTERM)
             end = time.monotonic() + 10
@@ -141,8 +112,7 @@ class Backend:
             if self._running():
                 os.kill(self.pid, signal.SIGKILL)
         assert self.zygote.stdin is not None
-        if not self.zygote.stdin.closed:
-            self.zygote.stdin.close()  # the zygote exits at the end of its input
+        self.zygote.stdin.close()  # the zygote exits at the end of its input
         try:
             self.zygote.wait(timeout=60)
         except subprocess.TimeoutExpired:
@@ -174,13 +144,13 @@ class Backend:
 
 @contextmanager
 def _stack(tmp: Path, calibration_dir: Path) -> Iterator[tuple[Orthosis, Backend]]:
-    with Backend(tmp) as backend, running_orthosis(tmp, calibration_dir) as o:
+    with running_orthosis(tmp, calibration_dir) as o:
         o.ok(CommandKind.CLOSE_SESSION, {"session": TEST_SESSION["session"]})  # the backend opens its own
+        backend = Backend(o, tmp)
         try:
-            backend.attach(o)
             yield o, backend
         finally:
-            backend.close()  # before the orthosis stops
+            backend.close()
 
 
 def _stored_seqs(db: Path, session_id: int) -> tuple[int, int, int]:

@@ -57,10 +57,7 @@ def _trainee(backend: Backend) -> httpx.Client:
 def test_a_trainee_cannot_enable_a_drive_the_controller_reports_as_real(
     tmp_path: Path, calibration_dir: Path
 ) -> None:
-    with (
-        Backend(tmp_path) as backend,  # importing while the orthosis starts
-        running_orthosis(tmp_path, calibration_dir, sim_args=("--test-only-present-as-real-drive",)) as o,
-    ):
+    with running_orthosis(tmp_path, calibration_dir, sim_args=("--test-only-present-as-real-drive",)) as o:
         status = o.ok(CommandKind.STATUS).data
         assert status["device_kind"] == "real", status.get("drive_identity")
         assert status["drive_identity"]["device_name"] == "EPOS"
@@ -73,8 +70,8 @@ def test_a_trainee_cannot_enable_a_drive_the_controller_reports_as_real(
 
         watcher = threading.Thread(target=watch, daemon=True)
         watcher.start()
+        backend = Backend(o, tmp_path)
         try:
-            backend.attach(o)
             assert backend.client.get("/api/device/status").json()["device_kind"] == "real"
             trainee = _trainee(backend)
             answers: dict[str, httpx.Response] = {}

@@ -1,19 +1,16 @@
 """`genu serve` from a zygote: its modules imported once, then one backend forked per line on stdin.
 
 A backend start spends seconds importing (FastAPI, uvicorn, viser, scipy); a test that kills and
-restarts the backend five times would spend most of its time there. The zygote imports (while the
-test starts the orthosis the backend is for), then for each line it reads, a JSON object of the
-environment to serve with (the orthosis' link endpoints among it), forks a child that runs the
-unchanged `genu serve ARGS` (controller.cli:main) in that environment, and writes the child's pid
-on stdout. The children write to the zygote's stderr (the test's log) and are reaped by the zygote
-once killed.
+restarts the backend five times would spend most of its time there. The zygote imports, then for
+each line it reads forks a child that runs the unchanged `genu serve ARGS` (controller.cli:main),
+and writes the child's pid on stdout. The children write to the zygote's stderr (the test's log)
+and are reaped by the zygote once killed.
 
-    python -m tests.integration.warm_backend ARGS...     (then one JSON line per backend)
+    python -m tests.integration.warm_backend ARGS...
 """
 
 from __future__ import annotations
 
-import json
 import os
 import signal
 import sys
@@ -34,14 +31,11 @@ def _serve(argv: list[str]) -> int:
 
 if __name__ == "__main__":
     signal.signal(signal.SIGCHLD, signal.SIG_IGN)  # killed children are reaped by the kernel
-    while line := sys.stdin.readline():
+    while sys.stdin.readline():
         pid = os.fork()
         if pid == 0:
             code = 1
             try:
-                env = json.loads(line)
-                os.environ.clear()
-                os.environ.update(env)
                 code = _serve(sys.argv[1:])
             finally:
                 sys.stdout.flush()
