@@ -7,6 +7,7 @@ advances, so tests stay deterministic.
 
 from __future__ import annotations
 
+import math
 import random
 import threading
 from collections.abc import Callable
@@ -51,8 +52,17 @@ class FaultyNetwork(canopen.Network):
             return
         super().send_message(can_id, bytes(data), remote)
 
+    def next_due_s(self) -> float:
+        """When the first delayed frame falls due on the injected clock (inf when none is queued)."""
+        if not self._delayed:
+            return math.inf
+        with self._lock:
+            return min((f[0] for f in self._delayed), default=math.inf)
+
     def release_due(self) -> None:
         """Send the delayed frames whose time has come, in the order they were queued."""
+        if not self._delayed:  # nothing held back: no clock read, no lock (called every advance)
+            return
         now = self._clock()
         with self._lock:
             due = [f for f in self._delayed if f[0] <= now]

@@ -5,10 +5,12 @@ producer and consumer on the simulated clock."""
 from __future__ import annotations
 
 import logging
+import math
 import struct
 import threading
 from abc import abstractmethod
 from collections.abc import Callable
+from dataclasses import dataclass
 from enum import Enum
 from typing import Any
 
@@ -18,9 +20,11 @@ from canopen.sdo.exceptions import SdoAbortedError
 from controller.device import epos_objects as obj
 from controller.device.cia402 import DriveState, apply_command
 from controller.device.epos_objects import EposErrorCode
+from controller.device.pdo_layout import pdo_layout
 from controller.device.sim_bus import FaultyNetwork
 from controller.device.sim_drive_model import _MEASURED_OBJECTS, SimDriveModel
 from controller.device.torque_sensor import SimulatedTorqueSensor
+from controller.errors import ConfigurationError
 
 logger = logging.getLogger("controller.device.sim_node")
 
@@ -36,6 +40,11 @@ ABORT_VALUE_TOO_HIGH = 0x06090031
 ABORT_VALUE_TOO_LOW = 0x06090032
 ABORT_DEVICE_STATE = 0x08000022
 
+#: With an event-driven TPDO (type 254/255) enabled, run_realtime compares its data this often, s.
+EVENT_TPDO_PERIOD_S = 0.002
+#: A missed heartbeat is one older than the consumer time (CiA 301): looked for just past it, s.
+_TIMER_SLACK_S = 1e-4
+
 
 class NmtState(int, Enum):
     """NMT states with their heartbeat codes (CiA 301)."""
@@ -44,6 +53,37 @@ class NmtState(int, Enum):
     STOPPED = 4
     OPERATIONAL = 5
     PRE_OPERATIONAL = 127
+
+
+@dataclass(frozen=True, slots=True)
+class SyncTpdo:
+    """A synchronous TPDO as mapped at the last PDO reload: its objects and one struct for its data.
+
+    canopen sets a PDO's data one variable at a time (a lookup, bit arithmetic and a debug log line
+    each); a byte-aligned mapping (pdo_layout.py) is packed into the PdoMap's data in one call, and
+    canopen's `transmit` sends it. Any other mapping goes through canopen's variables."""
+
+    pdo: Any  # canopen PdoMap
+    transmission_type: int  # 1-240: every so many SYNCs
+    addresses: tuple[obj.ObjectAddress, ...]
+    layout: struct.Struct | None
+
+    @classmethod
+    def of(cls, pdo: Any) -> SyncTpdo:
+        try:
+            layout: struct.Struct | None = pdo_layout(pdo)
+        except (ConfigurationError, KeyError):  # not byte-aligned, or a type without a struct
+            layout = None
+        addresses = tuple((var.index, var.subindex) for var in pdo.map)
+        return cls(pdo, int(pdo.trans_type), addresses, layout)
+
+    def fill(self, values: list[Any]) -> None:
+        """Set the PDO's data from the mapped objects' values, in mapping order."""
+        if self.layout is not None:
+            self.layout.pack_into(self.pdo.data, 0, *values)
+            return
+        for var, value in zip(self.pdo.map, values, strict=True):
+            var.set_data(var.od.encode_raw(value))
 
 
 class SimCanopenNode(SimDriveModel):
@@ -59,8 +99,10 @@ class SimCanopenNode(SimDriveModel):
     _rpdo_pending: set[int]
     _tpdo_last: dict[int, bytes]
     _event_tpdos: list[Any]
+    _sync_tpdos: list[SyncTpdo]
     _pdo_dirty: bool
     _torque_sensor: SimulatedTorqueSensor | None
+    _realtime_last_s: float | None
     _hb_period_s: float
     _hb_next_s: float
     _consumer_node: int
@@ -82,6 +124,8 @@ class SimCanopenNode(SimDriveModel):
     def _on_sdo_request(self, can_id: int, data: bytearray, timestamp: float) -> None:
         if self.nmt_state is NmtState.STOPPED:
             return  # silence, as the drive: the client times out
+        with self._lock:
+            self._advance_realtime()  # an upload reads the present state, as on the drive
         self._node.sdo.on_request(can_id, data, timestamp)
 
     def _on_write(self, index: int, subindex: int, od: objectdictionary.ODVariable, data: bytes) -> None:
@@ -210,18 +254,14 @@ class SimCanopenNode(SimDriveModel):
                 if pending and rpdo.trans_type is not None and rpdo.trans_type <= 240:
                     self._apply_rpdo(rpdo)
             self._rpdo_pending.clear()
-            self._publish_objects()
-            self._sampling_tpdos = True  # published just now: the read callback need not again
-            try:
-                for tpdo in self._node.tpdo.map.values():
-                    ttype = tpdo.trans_type
-                    due = ttype is not None and 1 <= ttype <= 240 and self._sync_count % ttype == 0
-                    if tpdo.enabled and due:
-                        for var in tpdo.map:
-                            var.set_data(self._raw(var.index, var.subindex))
-                        tpdo.transmit()
-            finally:
-                self._sampling_tpdos = False
+            due = [t for t in self._sync_tpdos if self._sync_count % t.transmission_type == 0]
+            if due:
+                # The present values, taken once for every TPDO this SYNC sends.
+                measured = self._measured_values()
+                for sampled in due:
+                    values = [measured[a] if a in measured else self._read(a) for a in sampled.addresses]
+                    sampled.fill(values)
+                    sampled.pdo.transmit()
             if self._torque_sensor is not None:
                 self._torque_sensor.on_sync()
 
@@ -251,6 +291,11 @@ class SimCanopenNode(SimDriveModel):
         self._node.tpdo.read()
         self._node.rpdo.read()
         self._pdo_dirty = False
+        self._sync_tpdos = [
+            SyncTpdo.of(tpdo)
+            for tpdo in self._node.tpdo.map.values()
+            if tpdo.enabled and tpdo.trans_type is not None and 1 <= tpdo.trans_type <= 240
+        ]
         self._event_tpdos = [
             tpdo
             for tpdo in self._node.tpdo.map.values()
@@ -318,6 +363,20 @@ class SimCanopenNode(SimDriveModel):
         with self._lock:
             self._consumer_last_s = self._clock()
             self._consumer_tripped = False
+
+    def _next_advance_s(self, idle_s: float) -> float:
+        """When run_realtime must next advance, on the clock: `idle_s` after the last advance
+        (EVENT_TPDO_PERIOD_S with an event-driven TPDO enabled) or at the first timer's instant."""
+        last = self._realtime_last_s
+        if last is None:
+            return -math.inf
+        wake = last + (min(idle_s, EVENT_TPDO_PERIOD_S) if self._event_tpdos else idle_s)
+        if self._hb_period_s > 0.0 and self._hb_next_s < wake:
+            wake = self._hb_next_s
+        seen = self._consumer_last_s
+        if seen is not None and not self._consumer_tripped:
+            wake = min(wake, seen + self._consumer_time_s + _TIMER_SLACK_S)
+        return min(wake, self.network.next_due_s())
 
     def _timers(self) -> None:
         now = self._clock()

@@ -14,7 +14,12 @@ from canopen import objectdictionary
 from controller.contract.enums import SimFault
 from controller.device import epos_objects as obj
 from controller.device.cia402 import POWERED_STATES, DriveState, StatusBit, statusword_bits
-from controller.device.drive_profile import MAX_CURRENT, MOTOR_RATED_CURRENT, DriveProfile
+from controller.device.drive_profile import (
+    ADDITIONAL_POSITION_ACTUAL,
+    MAX_CURRENT,
+    MOTOR_RATED_CURRENT,
+    DriveProfile,
+)
 from controller.device.epos_objects import EposErrorCode, OperationMode
 from controller.plant.interface import DrivePhysics
 from controller.plant.patient import Patient
@@ -96,7 +101,7 @@ STANDSTILL_RPM = 1.0
 AVERAGING_TIME_CONSTANT_S = 0.01
 
 
-#: The objects `_publish_objects` writes from the drive's state.
+#: The objects `_measured_values` gives from the drive's state (and `_publish_objects` stores).
 _MEASURED_OBJECTS = frozenset(
     (
         obj.STATUSWORD,
@@ -105,10 +110,17 @@ _MEASURED_OBJECTS = frozenset(
         obj.VELOCITY_DEMAND,
         obj.CURRENT_ACTUAL,
         obj.OUTPUT_ENCODER_OBJECT,
+        ADDITIONAL_POSITION_ACTUAL,  # the CiA 402 drive's knee encoder
         obj.CURRENT_ACTUAL_AVERAGED,
         obj.VELOCITY_ACTUAL_AVERAGED,
     )
 )
+
+
+def _clamp(value: float, bits: int) -> int:
+    """Rounded into a signed integer object of `bits` bits."""
+    top = (1 << (bits - 1)) - 1
+    return max(-top - 1, min(top, round(value)))
 
 
 class SimDriveModel:
@@ -118,6 +130,8 @@ class SimDriveModel:
     drive_state: DriveState
     _node: Any
     _od_vars: dict[tuple[int, int], objectdictionary.ODVariable]
+    #: Settings as `_read` last decoded them, with the stored bytes (None: the default) they came from.
+    _decoded: dict[tuple[int, int], tuple[bytes | None, Any]]
     _physics: DrivePhysics
     _rng: random.Random
     _controlword: int
@@ -126,6 +140,8 @@ class SimDriveModel:
     _power_on: bool
     #: The drive's clock when the power stage last switched off; None while it is on.
     _power_off_at_s: float | None
+    #: While `advance` steps: the clock's instant at the end of the drive step being simulated.
+    _step_end_s: float | None
     _clock: Callable[[], float]
     _active_errors: list[EposErrorCode]
     _over_current_s: float
@@ -165,7 +181,17 @@ class SimDriveModel:
         index, subindex = address
         if address in _MEASURED_OBJECTS:  # through get_data: its read callback publishes them first
             return self._od_var(index, subindex).decode_raw(self._node.get_data(index, subindex))
-        return self._od_var(index, subindex).decode_raw(self._raw(index, subindex))
+        # The drive step reads its settings every 1 ms and they seldom change: each is decoded once
+        # per stored value. A write stores a new bytes object (and the cache holds the old one, so
+        # no new one can reuse its identity); None stands for the dictionary's default.
+        stored = self._node.data_store.get(index)
+        raw: bytes | None = None if stored is None else stored.get(subindex)
+        cached = self._decoded.get(address)
+        if cached is not None and cached[0] is raw:
+            return cached[1]
+        value = self._od_var(index, subindex).decode_raw(self._raw(index, subindex))
+        self._decoded[address] = (raw, value)
+        return value
 
     def _store(self, address: obj.ObjectAddress, value: int) -> None:
         """Set a value from the drive side (no SDO checks: the drive may write read-only objects)."""
@@ -235,8 +261,10 @@ class SimDriveModel:
             self._physics.set_target_velocity_rpm(0.0)
         if on != self._power_on:
             self._power_on = on
-            # Stamped when the drive code runs, at or after the simulated instant: an upper bound.
-            self._power_off_at_s = None if on else self._clock()
+            # The instant the drive step simulates (a step advanced late, with others, still stamps
+            # its own); outside a step (an SDO, a fault injected), when the drive code runs.
+            at_s = self._step_end_s
+            self._power_off_at_s = None if on else (self._clock() if at_s is None else at_s)
             self._physics.set_power_stage(on)
             if on and isinstance(self._physics, CurrentLimitedPhysics):
                 # Like the EPOS current controller: continuous limit 0x6410.1, output limit 0x6410.2.
@@ -326,30 +354,33 @@ class SimDriveModel:
             counts += int(self._rng.choice((-1, 1)) * jump * self._rng.random())
         return counts
 
-    def _publish_objects(self) -> None:
-        """Refresh the objects a TPDO or an SDO read reports."""
-
-        def clamp(value: float, bits: int) -> int:
-            top = (1 << (bits - 1)) - 1
-            return max(-top - 1, min(top, round(value)))
-
+    def _measured_values(self) -> dict[obj.ObjectAddress, int]:
+        """The objects a TPDO or an SDO read reports, from the drive's present state."""
         if self._velocity_step_dirty:
             self._velocity_step_dirty = False
             self._update_velocity_step()
-        self._store(obj.STATUSWORD, self._statusword())
-        self._store(obj.POSITION_ACTUAL, clamp(self._motor_counts(), 32))
         # A frozen motor encoder also freezes the velocity the drive derives from it.
         velocity = 0.0 if self._frozen_motor is not None else self._physics.motor_velocity_rpm
-        self._store(obj.VELOCITY_ACTUAL, clamp(self._as_measured_rpm(velocity), 32))
-        self._store(obj.VELOCITY_DEMAND, clamp(self._demand_rpm, 32))
         profile = self.profile
         per_mille = profile.current_in_per_mille
         current_scale = 1e6 / float(self._read(MOTOR_RATED_CURRENT)) if per_mille else 1000.0
-        self._store(obj.CURRENT_ACTUAL, clamp(self._current_a() * current_scale, 16))
-        self._store(profile.knee_encoder, clamp(self._output_counts(), 32))
-        if not profile.current_in_per_mille:  # maxon's averaged objects
-            self._store(obj.CURRENT_ACTUAL_AVERAGED, clamp(self._current_avg_a * 1000.0, 16))
-            self._store(obj.VELOCITY_ACTUAL_AVERAGED, clamp(self._velocity_avg_rpm, 32))
+        values = {
+            obj.STATUSWORD: self._statusword(),
+            obj.POSITION_ACTUAL: _clamp(self._motor_counts(), 32),
+            obj.VELOCITY_ACTUAL: _clamp(self._as_measured_rpm(velocity), 32),
+            obj.VELOCITY_DEMAND: _clamp(self._demand_rpm, 32),
+            obj.CURRENT_ACTUAL: _clamp(self._current_a() * current_scale, 16),
+            profile.knee_encoder: _clamp(self._output_counts(), 32),
+        }
+        if not per_mille:  # maxon's averaged objects
+            values[obj.CURRENT_ACTUAL_AVERAGED] = _clamp(self._current_avg_a * 1000.0, 16)
+            values[obj.VELOCITY_ACTUAL_AVERAGED] = _clamp(self._velocity_avg_rpm, 32)
+        return values
+
+    def _publish_objects(self) -> None:
+        """Store the measured objects for an SDO read or an event-driven TPDO."""
+        for address, value in self._measured_values().items():
+            self._store(address, value)
 
     def _continuous_limit_a(self) -> float:
         if self.profile.current_in_per_mille:

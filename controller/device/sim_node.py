@@ -35,7 +35,7 @@ from controller.device.drive_profile import EPOS24, DriveProfile
 from controller.device.epos_objects import EposErrorCode
 from controller.device.identity import mark_simulated
 from controller.device.sim_bus import FaultyNetwork, LinkFaults
-from controller.device.sim_canopen import NmtState, SimCanopenNode
+from controller.device.sim_canopen import NmtState, SimCanopenNode, SyncTpdo
 from controller.device.sim_drive_model import (
     PatientPhysics,
     PosturePhysics,
@@ -63,8 +63,16 @@ _DEFAULT_VALUE: dict[SimFault, float] = {
 }
 
 
-#: How often `run_realtime` advances between SYNCs (timers: heartbeat producer and consumer), s.
+#: How often `run_realtime` advances between SYNCs while canopen's notifier thread receives the
+#: frames (a timer that a frame sets is seen at this thread's next wake-up), s.
 REALTIME_PERIOD_S = 0.002
+#: While `run_realtime` receives the frames itself: the longest it goes without advancing, s. Timers
+#: (heartbeat produced or missed, a delayed frame) wake it at their own instants, and a SYNC, an SDO
+#: request or a status read advances first; only what the drive detects by itself between SYNCs
+#: (an over-current's window, the end of a stop ramp) goes out this much later at most.
+IDLE_ADVANCE_S = 0.01
+#: The longest `run_realtime` waits for a frame before it looks at `stop` again, s.
+_STOP_POLL_S = 0.1
 
 
 @dataclass(frozen=True, slots=True)
@@ -139,6 +147,7 @@ class SimulatedEpos(SimCanopenNode):
         self.profile = profile
         self._node: Any = cast(Any, canopen.LocalNode(node_id, str(profile.eds_path())))
         self._od_vars: dict[tuple[int, int], objectdictionary.ODVariable] = {}
+        self._decoded: dict[tuple[int, int], tuple[bytes | None, Any]] = {}
         if present_as_real_drive:
             # Test-only (`genu sim --test-only-present-as-real-drive`): the node keeps the identity of
             # its EDS (maxon's vendor id, "EPOS", serial 0), as a real drive answers, so that tests can
@@ -156,6 +165,7 @@ class SimulatedEpos(SimCanopenNode):
         self._node.add_read_callback(self._on_read)
         self._sampling_tpdos = False
         self._realtime_last_s: float | None = None  # while run_realtime runs: the last advance's time
+        self._step_end_s: float | None = None  # while advance steps: the clock's instant of this step
         # CiA 301: a node in STOPPED answers no SDO (only NMT and heartbeat): the server is gated.
         self.network.unsubscribe(self._node.sdo.rx_cobid, self._node.sdo.on_request)
         self.network.subscribe(self._node.sdo.rx_cobid, self._on_sdo_request)
@@ -179,6 +189,7 @@ class SimulatedEpos(SimCanopenNode):
         self._rpdo_pending: set[int] = set()
         self._tpdo_last: dict[int, bytes] = {}  # event-driven TPDOs: the data each sent last
         self._event_tpdos: list[Any] = []  # enabled TPDOs of type 254/255, found at each PDO reload
+        self._sync_tpdos: list[SyncTpdo] = []  # enabled TPDOs of type 1-240, found at each PDO reload
         # 0x606C's step in rpm (0: as measured), kept current by writes to 0x2008 / 0x2210.
         self._velocity_step_rpm = 0.0
         self._velocity_step_dirty = True
@@ -215,9 +226,13 @@ class SimulatedEpos(SimCanopenNode):
         """The canopen LocalNode (object dictionary, data store, callbacks), for tests and tools."""
         return self._node
 
-    def start(self) -> None:
-        """Power on: boot-up message, pre-operational, CiA 402 'switch on disabled'."""
-        if self.network.bus is not None and self.network.notifier is None:
+    def start(self, *, notifier: bool = True) -> None:
+        """Power on: boot-up message, pre-operational, CiA 402 'switch on disabled'.
+
+        With `notifier`, canopen's notifier thread receives the node's frames (tests that step
+        `advance`); without it, `run_realtime` receives them in its own thread (the simulator process:
+        one thread woken per frame instead of two)."""
+        if notifier and self.network.bus is not None and self.network.notifier is None:
             self.network.connect()
         with self._lock:
             self._boot(reset_application=True)
@@ -232,35 +247,58 @@ class SimulatedEpos(SimCanopenNode):
         if not (math.isfinite(dt_s) and dt_s >= 0.0):
             raise ValueError(f"dt_s={dt_s} must be finite and >= 0")
         with self._lock:
+            end_s = self._clock()
             remaining = dt_s
-            while remaining > 1e-12:
-                step = min(self._physics_dt_s, remaining)
-                self._step_drive(step)
-                remaining -= step
+            try:
+                while remaining > 1e-12:
+                    step = min(self._physics_dt_s, remaining)
+                    remaining -= step
+                    self._step_end_s = end_s - remaining  # the instant this step simulates
+                    self._step_drive(step)
+            finally:
+                self._step_end_s = None
             self._timers()
             if self._event_tpdos or self._pdo_dirty:  # SYNC-only mappings skip this
                 self._send_event_tpdos()
         self.network.release_due()
 
-    def run_realtime(self, stop: threading.Event, period_s: float = REALTIME_PERIOD_S) -> None:
+    def run_realtime(self, stop: threading.Event) -> None:
         """Advance against the injected clock (wall time in the simulator process) until `stop` is
-        set: at each SYNC, before the drive answers it, and every `period_s` for the timers between.
+        set: at each SYNC, before the drive answers it, at each timer's instant and otherwise after
+        REALTIME_PERIOD_S (IDLE_ADVANCE_S when this thread receives the frames) without an advance.
 
-        The physics still steps at the drive rate inside `advance`; only the thread wakes less often
-        than once per step (each wake-up cost more CPU than the step itself).
+        Started without a notifier (`start(notifier=False)`), this thread also receives the node's
+        frames and hands each to canopen's MessageListener, as the notifier would, waiting for the
+        next one only until the next advance is due. The physics still steps at the drive rate
+        inside `advance`; only the thread wakes less often (each wake-up cost more CPU than a step).
         """
+        network = self.network
+        bus = network.bus if network.notifier is None else None
+        idle_s = REALTIME_PERIOD_S if bus is None else IDLE_ADVANCE_S
+        listeners: list[Any] = list(network.listeners)  # canopen's MessageListener
         with self._lock:
             self._realtime_last_s = self._clock()
-        next_tick = self._clock()
         try:
             while not stop.is_set():
-                next_tick += period_s
-                delay = next_tick - self._clock()
-                if delay > 0.0:
-                    stop.wait(delay)
-                if self._clock() - next_tick > 0.1:  # the process was starved: no catching up in a burst
-                    next_tick = self._clock()
+                wait_s = self._next_advance_s(idle_s) - self._clock()
+                if wait_s > 0.0:
+                    if bus is None:
+                        stop.wait(wait_s)
+                    else:
+                        msg = bus.recv(min(wait_s, _STOP_POLL_S))
+                        if msg is not None:
+                            # The drive acts on a frame at its arrival: the physics and the timers
+                            # first come to the present (a heartbeat after the consumer's time still
+                            # trips it; a quick stop starts its ramp now, not at the last advance).
+                            self._advance_realtime()
+                            for listener in listeners:
+                                listener.on_message_received(msg)
+                            continue
                 self._advance_realtime()
+        except Exception:
+            # This thread is the drive's only receiver: without it the node is deaf and mute.
+            logger.exception("the simulated drive's thread failed; the node no longer answers")
+            raise
         finally:
             with self._lock:
                 self._realtime_last_s = None
@@ -273,8 +311,8 @@ class SimulatedEpos(SimCanopenNode):
                 return
             now = self._clock()
             if now > last:
-                self.advance(now - last)
                 self._realtime_last_s = now
+                self.advance(now - last)
 
     # ------------------------------------------------------------------ trainee and test actions
 
@@ -291,6 +329,7 @@ class SimulatedEpos(SimCanopenNode):
         if fault is SimFault.SPRING_BREAK and not isinstance(self._physics, SpringBreakablePhysics):
             raise CommandRejected("this physics cannot simulate a spring break", field="fault")
         with self._lock:
+            self._advance_realtime()  # the fault starts now, on the present state
             self._faults[fault] = float(value)
             self._apply_link_faults()
             if fault is SimFault.MOTOR_ENCODER_FROZEN:
@@ -316,6 +355,7 @@ class SimulatedEpos(SimCanopenNode):
     def clear(self, fault: SimFault | None = None) -> None:
         """Stop one injected fault (or all). Drive errors stay until a fault reset, as on the EPOS."""
         with self._lock:
+            self._advance_realtime()
             cleared = list(self._faults) if fault is None else [fault]
             for item in cleared:
                 self._faults.pop(item, None)
@@ -347,6 +387,7 @@ class SimulatedEpos(SimCanopenNode):
             raise CommandRejected(str(exc), field="params") from None
         if posture is not None and behaviour in STANDING_BEHAVIOURS:
             with self._lock:
+                self._advance_realtime()
                 posture.set_thigh_angle(THIGH_STANDING_RAD, STAND_UP_S if rises else 0.0)
         self.set_patient(patient)
 
@@ -355,6 +396,7 @@ class SimulatedEpos(SimCanopenNode):
         if not isinstance(self._physics, PatientPhysics):
             raise CommandRejected("this physics has no simulated patient", field="behaviour")
         with self._lock:
+            self._advance_realtime()  # the old patient up to now, the new one from now
             self._physics.set_patient(patient)
             self._patient = patient
 
@@ -368,10 +410,12 @@ class SimulatedEpos(SimCanopenNode):
                 field="thigh_angle_rad",
             )
         with self._lock:
+            self._advance_realtime()
             self._physics.set_thigh_angle(thigh_angle_rad)
 
     def status(self) -> SimStatus:
         with self._lock:
+            self._advance_realtime()  # the present, not the last SYNC's or timer's state
             newest = self._active_errors[-1] if self._active_errors else EposErrorCode.NO_ERROR
             return SimStatus(
                 nmt_state=self.nmt_state.name,
@@ -407,6 +451,7 @@ class SimulatedEpos(SimCanopenNode):
     def value(self, address: obj.ObjectAddress) -> Any:
         """An object's current value, decoded (for tests and the status endpoint)."""
         with self._lock:
+            self._advance_realtime()
             return self._read(address)
 
     def _apply_link_faults(self) -> None:

@@ -42,9 +42,9 @@ from controller.contract.motion import ImposedMotion, motion_from_wire
 from controller.device.drive_profile import drive_profile
 from controller.device.loopback_peer import peer_uid
 from controller.device.sim_node import SimulatedEpos
-from controller.errors import CommandRejected, ConfigurationError
+from controller.errors import CommandRejected, ConfigurationError, DeviceError
 from controller.link.keys import load_keys
-from controller.loop.realtime import RealtimeOptions, RealtimeSession, notifier_threads
+from controller.loop.realtime import RealtimeOptions, RealtimeSession
 from controller.modes import PatientBehaviour
 from controller.plant.interface import DrivePhysics
 from controller.plant.patient import imposed_motion_patient
@@ -163,8 +163,18 @@ def control_socket(
     return socket, auth
 
 
-def _serve_control(sim: SimulatedEpos, socket: zmq.Socket[bytes], stop: threading.Event) -> None:
+def _serve_control(
+    sim: SimulatedEpos,
+    socket: zmq.Socket[bytes],
+    stop: threading.Event,
+    drive_thread: threading.Thread | None = None,
+) -> None:
+    """Answer the control endpoint until `stop`; stop with an error once `drive_thread` has ended."""
     while not stop.is_set():
+        if drive_thread is not None and not drive_thread.is_alive():
+            # The node no longer answers on the bus: a simulator that kept serving its status would
+            # report a frozen drive as if it were running.
+            raise DeviceError("the simulated drive's thread ended; genu sim stops (see the log)")
         if not socket.poll(_POLL_MS):
             continue
         raw = socket.recv()
@@ -301,15 +311,15 @@ def _run(
                 sim.set_patient_behaviour(behaviour)
             except CommandRejected as exc:
                 raise ConfigurationError(f"--behaviour={behaviour.value}: {exc.reason}") from exc
-        sim.start()
+        sim.start(notifier=False)  # the drive thread receives the node's frames itself
         drive_thread = threading.Thread(target=sim.run_realtime, args=(stop,), name="sim-epos", daemon=True)
         drive_thread.start()
         # A real EPOS is dedicated real-time hardware. Where permitted, every Python thread of the
         # simulated drive runs SCHED_FIFO (below the controller's loop and CAN thread): the drive
-        # thread, the CAN server (its per-client threads inherit it), the node's receive thread and,
-        # a step lower, this main thread serving the control endpoint. A thread left at normal
-        # priority is preempted by ordinary load (a browser) while it holds the GIL and stalls the
-        # others for tens of ms: the drive then misses the controller's heartbeat (EMCY 0x8130)
+        # thread (which also receives the node's frames), the CAN server (its per-client threads
+        # inherit it) and, a step lower, this main thread serving the control endpoint. A thread
+        # left at normal priority is preempted by ordinary load (a browser) while it holds the GIL
+        # and stalls the others for tens of ms: the drive then misses the controller's heartbeat (EMCY 0x8130)
         # although the controller sent it on time. Nothing is started from this process later, so
         # no child inherits the priority.
         priority = RealtimeSession(
@@ -319,8 +329,7 @@ def _run(
                 fifo_priority=SIM_CONTROL_FIFO_PRIORITY,
                 companion_fifo_priority=SIM_FIFO_PRIORITY,
             ),
-            [drive_thread, server_thread, *notifier_threads(sim.network.notifier)]
-            + ([auth.thread] if auth.thread is not None else []),
+            [drive_thread, server_thread] + ([auth.thread] if auth.thread is not None else []),
         )
         priority.enter()
         serve.set()
@@ -329,7 +338,7 @@ def _run(
             f"node {settings.node_id}; control {endpoint}",
             flush=True,
         )
-        _serve_control(sim, socket, stop)
+        _serve_control(sim, socket, stop, drive_thread)
     finally:
         stop.set()
         serve.set()  # shutdown() waits for serve_forever to run and return

@@ -5,7 +5,8 @@ power-on PDO configuration by SDO, steps the state machine through its asynchron
 (controlword) and TPDO1 (statusword), sets a velocity, reads a TPDO on SYNC, then loses the
 heartbeat and sees the EMCY and the fault, and resets the fault. The asynchronous RPDOs act on
 receipt, as the drive's power-on mapping gives them to any master. The drive runs in real time in a
-thread (BaseNode402 waits on the wall clock); its timeouts are widened for a busy machine.
+thread (BaseNode402 waits on the wall clock), which receives the frames itself as in `genu sim`
+or beside canopen's notifier; its timeouts are widened for a busy machine.
 """
 
 from __future__ import annotations
@@ -28,10 +29,13 @@ from controller.device.sim_node import SimulatedEpos
 MASTER_NODE_ID = 127
 
 
-@pytest.fixture
-def realtime_sim(channel: str, motor: Any, profile: DriveProfile) -> Iterator[SimulatedEpos]:
+@pytest.fixture(params=[True, False], ids=["notifier", "own-receive"])
+def realtime_sim(
+    channel: str, motor: Any, profile: DriveProfile, request: pytest.FixtureRequest
+) -> Iterator[SimulatedEpos]:
     drive = SimulatedEpos(can.Bus(interface="virtual", channel=channel), motor, profile=profile)
-    drive.start()
+    # canopen's notifier receives the frames, or (as in `genu sim`) the drive thread itself.
+    drive.start(notifier=request.param)
     stop = threading.Event()
     thread = threading.Thread(target=drive.run_realtime, args=(stop,), daemon=True)
     thread.start()

@@ -14,8 +14,10 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+import can
 import canopen
 import pytest
+import zmq
 from canopen.sdo.exceptions import SdoAbortedError
 
 from controller import processes
@@ -24,11 +26,12 @@ from controller.device.drive_io import DriveCommand
 from controller.device.epos_master import EposMaster
 from controller.device.epos_objects import eds_path
 from controller.device.sim_control import SimControlClient
-from controller.device.sim_node import SimFault
+from controller.device.sim_node import SimFault, SimulatedEpos
+from controller.device.sim_process import _serve_control, control_socket, default_physics
 from controller.device.sim_process import main as sim_main
-from controller.errors import CommandRejected, ConfigurationError, DriveTimeout
+from controller.errors import CommandRejected, ConfigurationError, DeviceError, DriveTimeout
 from controller.modes import PatientBehaviour
-from controller.settings import CanSettings
+from controller.settings import CanSettings, SimulatorSettings
 
 HERE = Path(__file__).parent
 
@@ -198,3 +201,24 @@ def test_sim_reports_a_busy_port() -> None:
         port = busy.getsockname()[1]
         with pytest.raises(ConfigurationError, match=f"port={port}: cannot listen"):
             sim_main(["--port", str(port)])
+
+
+def test_the_control_endpoint_stops_once_the_drive_thread_has_ended() -> None:
+    """A node whose only receiver died must not go on answering status as if it ran."""
+    sim = SimulatedEpos(
+        can.Bus(interface="virtual", channel=f"genu-dead-drive-{uuid.uuid4().hex}"),
+        default_physics(SimulatorSettings()),
+    )
+    dead = threading.Thread(target=lambda: None)
+    dead.start()
+    dead.join()
+    context = zmq.Context()
+    sock, auth = control_socket(context, f"tcp://127.0.0.1:{processes.free_port()}")
+    try:
+        with pytest.raises(DeviceError, match="drive's thread ended"):
+            _serve_control(sim, sock, threading.Event(), dead)
+    finally:
+        sock.close()
+        auth.stop()
+        context.term()
+        sim.close()
