@@ -51,10 +51,12 @@ from tests.e2e.plain_words import assert_plain, check_layout, check_view_chrome,
 pytestmark = [pytest.mark.e2e, pytest.mark.slow]
 
 #: CEP 2015 sec. 5.2 varies stiffness between stance (100) and swing (25 N·m/rad); this patient gets
-#: a gentle 8 / 3 N·m/rad, within the 10 N·m this orthosis's controller is configured for.
-STANCE_K_NM_PER_RAD = 8.0
-SWING_K_NM_PER_RAD = 3.0
-SCHEDULE_NAME = "Stance 8 / swing 3"
+#: a gentle 6 / 2 N·m/rad. The walker's first gait cycles put about 10.4 N·m on the orthosis with it
+#: (8 / 3: 10.9–11.0) against the 12 N·m trip of the 10 N·m limit (docs/safety.md). The read-outs
+#: show whole N·m/rad, so the live change's share of each phase is whole too.
+STANCE_K_NM_PER_RAD = 6.0
+SWING_K_NM_PER_RAD = 2.0
+SCHEDULE_NAME = "Stance 6 / swing 2"
 #: The simulated treadmill walker's gait cycle (CEP 2015 Fig. 18: 3 s), not the reference's 2.2 s.
 WALKER_CYCLE_S = 3.0
 #: The live stiffness change, percent of the schedule, made this long into the walk: three gait
