@@ -31,9 +31,11 @@ SWING_K_NM_PER_RAD = 3.0
 #: swing (Winter's 17.5 N m peak effort) puts up to about 11 N m on the orthosis against any
 #: spring, so a lower limit trips during walking whatever the schedule (docs/safety.md).
 PATIENT_TORQUE_LIMIT_NM = 10.0
-#: Walking with assist as needed until it changes a phase's support: a gait cycle of 2.2 s
-#: (CEP 2015 sec. 5.2) after the first heel strike, allowed many times over on a loaded machine.
-ADAPT_TIMEOUT_MS = 40_000
+#: Walking with assist as needed until it changes a phase's support: only a steady gait cycle adapts
+#: (controller/assist/assist_as_needed.py), and a walker who yields to the orthosis's pull as it
+#: stands up and sets off can walk unsteady cycles for a while (one fresh-clone run: the first change
+#: in cycle 6, about 40 s after assist as needed started), allowed many times over on a loaded machine.
+ADAPT_TIMEOUT_MS = 120_000
 #: The live screen (charts every frame, the 3D view) answers slowly on a loaded machine.
 LIVE_TIMEOUT_MS = 45_000
 
