@@ -17,11 +17,15 @@ import httpx
 import pytest
 
 from bench.browser import CHROMIUM, CHROMIUM_ARGS
+from controller.settings import DEVICE_TORQUE_LIMIT_NM
 
 REPO = Path(__file__).resolve().parents[2]
 DIST = REPO / "frontend" / "dist" / "index.html"
 ARTIFACTS = REPO / "test-artifacts" / "e2e"
 DEMO_PASSWORD = "genu-demo-password-1"
+#: The torque limit the shared stack's controller is configured for (GENU_TORQUE_LIMIT_NM): the
+#: orthosis's design torque. The patient form offers it; a patient's record may only narrow it.
+STACK_TORQUE_LIMIT_NM = DEVICE_TORQUE_LIMIT_NM
 #: The demo accounts every e2e run starts with (username, role, display name).
 DEMO_ACCOUNTS = (
     ("admin", "admin", "Ada Admin"),
@@ -207,6 +211,10 @@ def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Backend]:
     env |= {f"GENU_LINK_{name}_ENDPOINT": url for name, url in endpoints.items()}
     env |= {f"GENU_CONTROLLER_{name}_ENDPOINT": url for name, url in endpoints.items()}
     env |= {
+        # The orthosis's design torque as its configured limit, as the walking integration tests
+        # configure it: the simulated walker's own swing puts up to about 11 N·m on the orthosis
+        # (docs/safety.md), within a newton-metre of the 12 N·m trip of the 10 N·m default.
+        "GENU_TORQUE_LIMIT_NM": f"{STACK_TORQUE_LIMIT_NM:g}",
         "GENU_SPRING": "3",
         "GENU_SIM_SPRING": "3",
         "GENU_SIM_CONTROL_ENDPOINT": f"tcp://127.0.0.1:{free_port()}",

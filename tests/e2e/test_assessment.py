@@ -16,7 +16,7 @@ import httpx
 import pytest
 from playwright.sync_api import expect
 
-from tests.e2e.conftest import DEMO_PASSWORD
+from tests.e2e.conftest import DEMO_PASSWORD, STACK_TORQUE_LIMIT_NM
 from tests.e2e.plain_words import assert_plain, check_layout
 
 pytestmark = [pytest.mark.e2e, pytest.mark.slow]
@@ -27,14 +27,15 @@ SCHEDULE_NAME = "Assessed schedule"
 #: walker's own swing adds to what the spring asks (docs/safety.md, Engaging the spring).
 STANCE_K_NM_PER_RAD = 8.0
 SWING_K_NM_PER_RAD = 3.0
-#: The patient form's default and the controller's configured limit. The simulated walker's own
-#: swing (Winter's 17.5 N m peak effort) puts up to about 11 N m on the orthosis against any
-#: spring, so a lower limit trips during walking whatever the schedule (docs/safety.md).
-PATIENT_TORQUE_LIMIT_NM = 10.0
+#: The patient form's default, the shared stack's configured limit (the orthosis's design torque).
+#: The simulated walker's own swing puts up to about 11 N m on the orthosis against any spring
+#: (docs/safety.md): with the 10 N m default's 12 N m trip this walk tripped standing up, in its
+#: first gait cycle (-12.01 N m, one CI run).
+PATIENT_TORQUE_LIMIT_NM = STACK_TORQUE_LIMIT_NM
 #: Walking with assist as needed until it changes a phase's support: only a steady gait cycle adapts
-#: (controller/assist/assist_as_needed.py), and a walker who yields to the orthosis's pull as it
-#: stands up and sets off can walk unsteady cycles for a while (one fresh-clone run: the first change
-#: in cycle 6, about 40 s after assist as needed started), allowed many times over on a loaded machine.
+#: (a cycle within 10 % of the one before, controller/assist/assist_as_needed.py). One fresh-clone
+#: run saw the first change in cycle 6, about 40 s after assist as needed started (from a standing
+#: walker on the processes: cycle 3, 8.1 s); allowed three times over here.
 ADAPT_TIMEOUT_MS = 120_000
 #: The live screen (charts every frame, the 3D view) answers slowly on a loaded machine.
 LIVE_TIMEOUT_MS = 45_000
@@ -117,7 +118,8 @@ def test_assess_accept_the_proposed_schedule_and_see_progress(stack_console: Any
     proposal = page.get_by_test_id("proposal")
     expect(proposal).to_contain_text("CEP 2015 stance stiffness")
     expect(proposal).to_contain_text("passive stiffness")
-    expect(proposal).to_contain_text("10 N m torque limit")  # capped at what the patient's limit holds
+    # Capped at what the patient's limit holds.
+    expect(proposal).to_contain_text(f"{PATIENT_TORQUE_LIMIT_NM:g} N m torque limit")
     console.shot("51-assessment-proposal")
     page.get_by_label("Stiffness 0–60 %").fill(f"{STANCE_K_NM_PER_RAD:g}")
     page.get_by_label("Stiffness 60–100 %").fill(f"{SWING_K_NM_PER_RAD:g}")

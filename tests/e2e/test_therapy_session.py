@@ -31,6 +31,7 @@ from playwright.sync_api import Error as PlaywrightError
 from playwright.sync_api import expect
 from pypdf import PdfReader
 
+from tests.e2e.conftest import STACK_TORQUE_LIMIT_NM
 from tests.e2e.console_steps import (
     HELD_BACK_WATCH,
     controller_faults,
@@ -52,23 +53,25 @@ pytestmark = [pytest.mark.e2e, pytest.mark.slow]
 
 #: CEP 2015 sec. 5.2 varies stiffness between stance (100) and swing (25 N·m/rad); this patient gets
 #: a gentle 6 / 2 N·m/rad. The walker's first gait cycles put about 10.4 N·m on the orthosis with it
-#: (8 / 3: 10.9–11.0) against the 12 N·m trip of the 10 N·m limit (docs/safety.md). The read-outs
-#: show whole N·m/rad, so the live change's share of each phase is whole too.
+#: (8 / 3: 10.9–11.0; docs/safety.md), against the 18 N·m trip of the stack's 15 N·m limit. The
+#: read-outs show whole N·m/rad, so the live change's share of each phase is whole too.
 STANCE_K_NM_PER_RAD = 6.0
 SWING_K_NM_PER_RAD = 2.0
 SCHEDULE_NAME = "Stance 6 / swing 2"
 #: The simulated treadmill walker's gait cycle (CEP 2015 Fig. 18: 3 s), not the reference's 2.2 s.
 WALKER_CYCLE_S = 3.0
-#: The live stiffness change, percent of the schedule, made this long into the walk: three gait
-#: cycles on the schedule (every phase and both stiffnesses shown) ...
+#: The live stiffness change, percent of the schedule, made this long into the walk and once the
+#: read-outs have shown both of the schedule's stiffnesses (three gait cycles on a quiet machine) ...
 SCALE_PERCENT = 50
 SCALE_AT_S = 10.0
-#: ... and the walk goes on for three more after the console confirmed the change.
+#: ... but no later than this: a page that showed neither by then fails the test's check of them.
+SCALE_BY_S = 60.0
+#: ... and the walk goes on for three more cycles after the console confirmed the change.
 AFTER_SCALE_S = 3 * WALKER_CYCLE_S
 #: The walking time, at the least (a loaded machine makes the change later into the walk).
 WALK_S = SCALE_AT_S + AFTER_SCALE_S
-#: The controller's configured torque limit (10 N·m), the patient form's default; it trips at 1.2 times that.
-PATIENT_TORQUE_LIMIT_NM = 10.0
+#: The patient form's default, the stack's configured torque limit; it trips at 1.2 times that.
+PATIENT_TORQUE_LIMIT_NM = STACK_TORQUE_LIMIT_NM
 TRIP_NM = 1.2 * PATIENT_TORQUE_LIMIT_NM
 #: The README's picture of a live session, replaced by every run of this test.
 README_SHOT = Path(__file__).resolve().parents[2] / "docs" / "img" / "console-live-session.png"
@@ -270,7 +273,7 @@ def _walk(console: Any, session_id: int) -> Watched:
         if not shot_taken and elapsed > 8:  # a few gait cycles on the charts
             shot_taken = True
             shutil.copyfile(console.shot("25-therapy-walking"), README_SHOT)
-        if scaled_ms is None and elapsed > SCALE_AT_S:
+        if scaled_ms is None and elapsed > SCALE_AT_S and (_both_shown(page) or elapsed > SCALE_BY_S):
             scaled_ms, scaled_at = _scale_stiffness(page), time.monotonic()
         page.wait_for_timeout(1000)  # the interval of these looks, not a wait for a state
     _read_back(page, seen, scaled_ms)
@@ -285,6 +288,13 @@ def _walk(console: Any, session_id: int) -> Watched:
         check_layout(page, "live")
         _switch_to_transparent(page)
     return seen
+
+
+def _both_shown(page: Any) -> bool:
+    """Whether the stiffness read-out has shown both of the schedule's stiffnesses so far."""
+    shown = page.evaluate("[...new Set(window.__readouts.filter(r => r[1] === 'Stiffness').map(r => r[2]))]")
+    values = {number(text, "N·m/rad") for text in shown}
+    return {STANCE_K_NM_PER_RAD, SWING_K_NM_PER_RAD} <= values
 
 
 def _read_back(page: Any, seen: Watched, scaled_ms: tuple[float, float] | None) -> None:
@@ -337,7 +347,10 @@ def _check_walking(seen: Watched) -> None:
     # Up to the trip level; the read-out (10 Hz) may show the sample that tripped, not beyond.
     assert max(abs(t) for t in seen.torque_nm) <= TRIP_NM + 1.0, seen.torque_nm
     assert len(seen.phases - {"Not walking"}) >= 3, seen.phases
-    assert {STANCE_K_NM_PER_RAD, SWING_K_NM_PER_RAD} <= seen.stiffness, seen.stiffness
+    assert {STANCE_K_NM_PER_RAD, SWING_K_NM_PER_RAD} <= seen.stiffness, (
+        f"stiffness shown {seen.stiffness}, phases {seen.phases}, "
+        f"{len(seen.knee_deg)} knee read-outs in {seen.walked_s:.1f} s"
+    )
     assert all(SWING_K_NM_PER_RAD <= k <= STANCE_K_NM_PER_RAD for k in seen.stiffness), seen.stiffness
     if seen.scaled_s >= AFTER_SCALE_S:  # the change has had a few gait cycles to show
         # A gait cycle on, every phase at the change's share of the schedule: stance at most.
