@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import subprocess
 import sys
 import tempfile
 import threading
@@ -35,11 +34,10 @@ from typing import Any
 
 from bench.browser import CHROMIUM, UNTHROTTLED_ARGS
 from bench.live_stack import _session, _Stack
+from bench.pair_stack import ControllerPair, HeartbeatConsole
 from controller.link.client import LinkClient
-from controller.link.endpoints import LinkEndpoints
 from controller.link.messages import CommandKind
 from controller.link.subscriber import TelemetrySubscriber
-from controller.processes import free_ports, genu_argv, simulated_stack_env, start_sim, stop_in_reverse
 
 Figure = dict[str, Any]
 
@@ -57,70 +55,6 @@ def _figure(figure: str, value: float, unit: str, condition: str) -> Figure:
         "anchor": "issue 17: must be",
         "anchor_value": 0,
     }
-
-
-class _Pair:
-    """`genu sim` and `genu controller` only (the run without the browser needs no backend), the
-    spring calibration of CEP 2015 Table 2 stored beforehand (the simulated spring)."""
-
-    def __init__(self, workdir: Path, extra_env: dict[str, str]) -> None:
-        from controller.control.sensing import SpringCalibration
-        from controller.identify.calibration_store import save_calibration
-
-        calibration = workdir / "calibration"
-        save_calibration(SpringCalibration.published(3), calibration, 3, source="CEP 2015 Table 2")
-        sim_port, control_port, *link = free_ports(5)
-        self.endpoints = LinkEndpoints(*(f"tcp://127.0.0.1:{p}" for p in link))
-        env = {
-            **os.environ,
-            **simulated_stack_env(sim_port=sim_port, endpoints=self.endpoints, calibration_dir=calibration),
-            **extra_env,
-        }
-        self._log = (workdir / "controller.log").open("wb")
-        self.procs: list[subprocess.Popen[bytes]] = []
-        try:
-            sim = start_sim(
-                log_path=workdir / "sim.log", port=sim_port, control_port=control_port,
-                args=("--behaviour", "walker"), env=env,
-            )  # fmt: skip
-            self.procs.append(sim.proc)
-            self.procs.append(
-                subprocess.Popen(genu_argv("controller"), env=env, stdout=self._log, stderr=subprocess.STDOUT)
-            )
-            client = LinkClient(self.endpoints)
-            try:
-                deadline = time.monotonic() + 60.0
-                while not client.request(CommandKind.STATUS, None, timeout_s=0.5).ok:
-                    if time.monotonic() > deadline or self.procs[1].poll() is not None:
-                        raise RuntimeError(f"the controller did not answer; logs in {workdir}")
-            finally:
-                client.close()
-        except BaseException:
-            self.close()
-            raise
-
-    def close(self) -> None:
-        stop_in_reverse(self.procs)
-        self._log.close()
-
-
-class _Console:
-    """Heartbeats every 200 ms on a link client of their own, as the console's."""
-
-    def __init__(self, stack: _Stack | _Pair) -> None:
-        self._stop = threading.Event()
-        self._client = LinkClient(stack.endpoints)
-        self._thread = threading.Thread(target=self._run, name="trainee-console", daemon=True)
-        self._thread.start()
-
-    def _run(self) -> None:
-        while not self._stop.wait(0.2):
-            self._client.request(CommandKind.HEARTBEAT, None, timeout_s=0.5)
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=2.0)
-        self._client.close()
 
 
 def _browser(stack: _Stack, session_id: int, stop: threading.Event) -> str:
@@ -157,9 +91,11 @@ def run(seconds: float = 120.0, rate_hz: float = 200.0, browser: bool = True) ->
     with tempfile.TemporaryDirectory(prefix="genu-bench-trainee-") as tmp:
         workdir = Path(tmp)
         rate_env = {"GENU_LOOP_RATE_HZ": str(rate_hz)}
-        stack: _Stack | _Pair = _Stack(workdir, rate_env) if browser else _Pair(workdir, rate_env)
+        stack: _Stack | ControllerPair = (
+            _Stack(workdir, rate_env) if browser else ControllerPair(workdir, rate_env)
+        )
         stop = threading.Event()
-        console: _Console | None = None
+        console: HeartbeatConsole | None = None
         link: LinkClient | None = None
         telemetry: TelemetrySubscriber | None = None
         renderer = "none"
@@ -169,7 +105,7 @@ def run(seconds: float = 120.0, rate_hz: float = 200.0, browser: bool = True) ->
                 if isinstance(stack, _Stack):
                     session_id = _session(stack.base_url, stack.username, stack.password)
                     shown = pool.submit(_browser, stack, session_id, stop)
-                console = _Console(stack)
+                console = HeartbeatConsole(stack.endpoints)
                 link = LinkClient(stack.endpoints)
                 telemetry = TelemetrySubscriber(stack.endpoints.telemetry)
 
