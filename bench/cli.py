@@ -53,6 +53,9 @@ REGISTRY: dict[str, tuple[BenchSpec, ...]] = {
     # Each assessment's figures beside the simulated patient's known parameters.
     "assess": (BenchSpec("bench.bench_assess", 0.0),),
     "login": (BenchSpec("bench.bench_login", 10.0),),
+    # What walking loads onto the orthosis against the browser tests' schedules, on the twin and the
+    # processes, beside the trip of the 10 N m default limit.
+    "walk": (BenchSpec("bench.bench_walk_load", 30.0),),
     "commands": (
         BenchSpec("bench.bench_commands", 10.0, {"rate_hz": 200.0}),
         BenchSpec("bench.bench_commands", 10.0, {"rate_hz": 1000.0}),

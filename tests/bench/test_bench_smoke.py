@@ -33,6 +33,7 @@ SMOKE_SECONDS = {
 #: the module once, in its lightest condition (the trainee session's browser is the live bench's).
 SMOKE_RUNS: dict[str, tuple[str, float, dict[str, Any]]] = {
     "trainee": ("bench.bench_trainee", 2.0, {"rate_hz": 1000.0, "browser": False}),
+    "walk": ("bench.bench_walk_load", 12.0, {"schedules": ((6.0, 2.0),)}),
 }
 
 
