@@ -20,10 +20,12 @@ walking session on that limit comes to a protective stop. `seconds` is the walk 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 import tempfile
 import time
+from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
@@ -34,22 +36,19 @@ from controller.link.client import LinkClient
 from controller.link.messages import CommandKind
 from controller.link.subscriber import TelemetrySubscriber
 from controller.modes import PatientBehaviour
-from controller.safety.limits import SafetyLimits
-from controller.settings import ControllerSettings, load
+from controller.settings import ControllerSettings
 
 Figure = dict[str, Any]
 
 BENCH = "walk"
-#: The patient form's default (controller/settings.py), whose trip the figures are set beside.
+#: The controller's configured limit by default (controller/settings.py), which the patient form
+#: offers: the figures are set beside its trip.
 TORQUE_LIMIT_NM: float = ControllerSettings.model_fields["torque_limit_nm"].default
 #: Stance / swing N m/rad: the browser tests' (6 / 2 the therapy session, 8 / 3 the assessment's).
 SCHEDULES: tuple[tuple[float, float], ...] = ((5.0, 2.0), (6.0, 2.0), (8.0, 3.0))
 RATE_HZ = 200.0
-
-
-def _trip_nm() -> float:
-    limits = SafetyLimits.from_settings(load(ControllerSettings, torque_limit_nm=TORQUE_LIMIT_NM))
-    return limits.measured_torque_trip_nm
+#: No telemetry this long while walking: the controller has stopped (its log says why).
+STALLED_S = 5.0
 
 
 def _figure(figure: str, value: float, condition: str, trip_nm: float) -> Figure:
@@ -76,12 +75,16 @@ def _schedule(stance: float, swing: float) -> dict[str, Any]:
 
 
 def _on_processes(stance: float, swing: float, cycles: int, workdir: Path) -> tuple[list[float], str]:
-    """The largest |measured torque| per gait cycle on the processes, and any fault that ended it."""
-    pair = ControllerPair(workdir, {"GENU_LOOP_RATE_HZ": f"{RATE_HZ:g}"}, PatientBehaviour.HELD)
-    console = HeartbeatConsole(pair.endpoints)
-    link = LinkClient(pair.endpoints)
-    telemetry = TelemetrySubscriber(pair.endpoints.telemetry)
-    try:
+    """The largest |measured torque| per gait cycle on the processes, by the controller's clock
+    from the walker's start, and the fault that ended the walk ("" when none did)."""
+    with ExitStack() as running:
+        pair = ControllerPair(workdir, {"GENU_LOOP_RATE_HZ": f"{RATE_HZ:g}"}, PatientBehaviour.HELD)
+        running.callback(pair.close)
+        running.callback(HeartbeatConsole(pair.endpoints).close)
+        link = LinkClient(pair.endpoints)
+        running.callback(link.close)
+        telemetry = TelemetrySubscriber(pair.endpoints.telemetry)
+        running.callback(telemetry.close)
         for kind, args in (
             (CommandKind.OPEN_SESSION, {"session": "bench-walk", "account": "bench"}),
             (CommandKind.SET_LIMITS, {"torque_limit_nm": TORQUE_LIMIT_NM}),
@@ -92,33 +95,39 @@ def _on_processes(stance: float, swing: float, cycles: int, workdir: Path) -> tu
             reply = link.request(kind, args, timeout_s=5.0)
             if not reply.ok:
                 raise RuntimeError(f"{kind.value} refused: {reply}")
-        time.sleep(HELD_S)
+        held_until = time.monotonic() + HELD_S
+        start_s = math.nan  # the controller's clock when the walker was chosen
+        while time.monotonic() < held_until:
+            for sample in telemetry.receive(0.05):
+                start_s = sample.t_s
         SimControlClient(pair.sim_control).set_behaviour(PatientBehaviour.WALKER)
-        peaks: list[float] = []
+        if math.isnan(start_s):
+            raise RuntimeError(f"no telemetry while the leg was held; logs in {workdir}")
+        peaks = [0.0] * cycles
         fault = ""
-        start = time.monotonic()
-        while len(peaks) < cycles and not fault:
-            end = start + CYCLE_S * (len(peaks) + 1)
-            peak = 0.0
-            while time.monotonic() < end and not fault:
-                for sample in telemetry.receive(0.05):
-                    peak = max(peak, abs(sample.measured_torque_nm))
-                    fault = fault or sample.fault
-            peaks.append(peak)
-        return peaks, fault
-    finally:
-        for closing in (console, telemetry, link):
-            closing.close()
-        pair.close()
+        last_s = start_s
+        while last_s < start_s + cycles * CYCLE_S and not fault:
+            samples = telemetry.receive(STALLED_S)
+            if not samples:
+                raise RuntimeError(f"no telemetry for {STALLED_S:g} s while walking; logs in {workdir}")
+            for sample in samples:
+                last_s = sample.t_s
+                cycle = int((sample.t_s - start_s) // CYCLE_S)
+                if 0 <= cycle < cycles:
+                    peaks[cycle] = max(peaks[cycle], abs(sample.measured_torque_nm))
+                fault = fault or sample.fault
+        walked = min(cycles, int((last_s - start_s) // CYCLE_S) + 1)
+        return peaks[:walked], fault
 
 
 def run(seconds: float = 30.0, schedules: tuple[tuple[float, float], ...] = SCHEDULES) -> list[Figure]:
     cycles = max(4, round(seconds / CYCLE_S))
-    trip = _trip_nm()
     walked = f"{cycles} gait cycles of {CYCLE_S:g} s, online gait timing, walker chosen {HELD_S:g} s in"
     figures: list[Figure] = []
+    trip = math.nan
     for stance, swing in ((0.0, 0.0), *schedules):
         twin = walk_load(stance, swing, torque_limit_nm=TORQUE_LIMIT_NM, cycles=cycles)
+        trip = twin.trip_nm
         worst = max(range(cycles), key=twin.cycle_peaks_nm.__getitem__)
         figures.append(
             _figure(

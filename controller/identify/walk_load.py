@@ -2,11 +2,13 @@
 simulated walker against a stance / swing schedule, on the lockstep twin.
 
 The session as the console runs it with the patient leading: variable impedance with online gait
-timing, the spring enabled on a standing, held leg, the walker chosen a second later, and the
-desired torque clamped to the patient's torque limit as the safety supervisor clamps it. The
-measured torque is the controller's own estimate (the one the supervisor trips on). With no
-stiffness at all the figure is what the walker's swing puts on the SEA through its transparency;
-a schedule adds its spring to that, so the figures show how close a torque limit is to a trip.
+timing on the chain's default gait reference (as on the running controller), the spring enabled
+on a standing, held leg, the walker chosen a second later, and the desired torque clamped to the
+patient's torque limit with the safety supervisor's clamp. The supervisor itself is left out: its
+enable ramp (1 s, over before the walker sets off) and its trip; the figure is what a trip is
+judged on, the controller's own estimate of the measured torque. With no stiffness at all it is
+what the walker's swing puts on the SEA through its transparency; a schedule adds its spring to
+that, so the figures show how close a torque limit is to a trip.
 """
 
 from __future__ import annotations
@@ -21,14 +23,14 @@ from controller.modes import ControlMode, PatientBehaviour
 from controller.plant.leg import THIGH_STANDING_RAD
 from controller.plant.orthosis import SimulatedOrthosis
 from controller.plant.parameters import default_parameters
-from controller.plant.patient import HeldPatient, make_patient
+from controller.plant.patient import HeldPatient, WalkerParameters, make_patient
 from controller.safety.clamps import clamp_torque
 from controller.safety.limits import SafetyLimits
 from controller.settings import ControllerSettings, load
 
-#: The simulated walker's gait cycle (plant/patient.py WalkerParameters; CEP 2015 Fig. 18: 3 s):
-#: the figures are per this long from the walker's start.
-CYCLE_S = 3.0
+#: The simulated walker's gait cycle (CEP 2015 Fig. 18: 3 s): the figures are per this long from
+#: the walker's start.
+CYCLE_S = WalkerParameters().gait.cycle_time_s
 #: The spring held on a standing leg this long before the walker sets off (the console's order).
 HELD_S = 1.0
 #: Stance is 0-60 % of the gait cycle, swing 60-100 %, as the console's two-phase schedules.
@@ -90,7 +92,7 @@ def walk_load(
     for _ in range(round(HELD_S * dut.loop_rate_hz)):
         rig.step()
     orthosis.set_patient(make_patient(PatientBehaviour.WALKER))
-    peaks = []
+    peaks: list[float] = []
     for _ in range(cycles):
         peak = 0.0
         for _ in range(ticks_per_cycle):

@@ -212,8 +212,9 @@ def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Backend]:
     env |= {f"GENU_CONTROLLER_{name}_ENDPOINT": url for name, url in endpoints.items()}
     env |= {
         # The orthosis's design torque as its configured limit, as the walking integration tests
-        # configure it: the simulated walker's own swing puts up to about 11 N·m on the orthosis
-        # (docs/safety.md), within a newton-metre of the 12 N·m trip of the 10 N·m default.
+        # configure it: the simulated walker puts up to about 11 N·m on the orthosis on the browser
+        # tests' schedules (8.2 with no stiffness; `genu bench walk`, docs/safety.md), within a
+        # newton-metre of the 12 N·m trip of the 10 N·m default.
         "GENU_TORQUE_LIMIT_NM": f"{STACK_TORQUE_LIMIT_NM:g}",
         "GENU_SPRING": "3",
         "GENU_SIM_SPRING": "3",

@@ -28,9 +28,9 @@ SCHEDULE_NAME = "Assessed schedule"
 STANCE_K_NM_PER_RAD = 8.0
 SWING_K_NM_PER_RAD = 3.0
 #: The patient form's default, the shared stack's configured limit (the orthosis's design torque).
-#: The simulated walker's own swing puts up to about 11 N m on the orthosis against any spring
-#: (docs/safety.md): with the 10 N m default's 12 N m trip this walk tripped standing up, in its
-#: first gait cycle (-12.01 N m, one CI run).
+#: The simulated walker puts about 11 N m on the orthosis on this 8 / 3 schedule (8.2 with no
+#: stiffness; `genu bench walk`, docs/safety.md): with the 10 N m default's 12 N m trip this walk
+#: tripped standing up, in its first gait cycle (-12.01 N m, one CI run).
 PATIENT_TORQUE_LIMIT_NM = STACK_TORQUE_LIMIT_NM
 #: Walking with assist as needed until it changes a phase's support: only a steady gait cycle adapts
 #: (a cycle within 10 % of the one before, controller/assist/assist_as_needed.py). One fresh-clone

@@ -52,8 +52,8 @@ from tests.e2e.plain_words import assert_plain, check_layout, check_view_chrome,
 pytestmark = [pytest.mark.e2e, pytest.mark.slow]
 
 #: CEP 2015 sec. 5.2 varies stiffness between stance (100) and swing (25 N·m/rad); this patient gets
-#: a gentle 6 / 2 N·m/rad. The walker's first gait cycles put about 10.4 N·m on the orthosis with it
-#: (8 / 3: 10.9–11.0; docs/safety.md), against the 18 N·m trip of the stack's 15 N·m limit. The
+#: a gentle 6 / 2 N·m/rad. The walker's first gait cycles put about 10.5 N·m on the orthosis with it
+#: (8 / 3: 11.0; `genu bench walk`, docs/safety.md), against the 18 N·m trip of the stack's 15 N·m limit. The
 #: read-outs show whole N·m/rad, so the live change's share of each phase is whole too.
 STANCE_K_NM_PER_RAD = 6.0
 SWING_K_NM_PER_RAD = 2.0
@@ -64,7 +64,7 @@ WALKER_CYCLE_S = 3.0
 #: read-outs have shown both of the schedule's stiffnesses (three gait cycles on a quiet machine) ...
 SCALE_PERCENT = 50
 SCALE_AT_S = 10.0
-#: ... but no later than this: a page that showed neither by then fails the test's check of them.
+#: ... but no later than this: a page that has not shown both by then fails the check of them.
 SCALE_BY_S = 60.0
 #: ... and the walk goes on for three more cycles after the console confirmed the change.
 AFTER_SCALE_S = 3 * WALKER_CYCLE_S

@@ -23,7 +23,7 @@ def unassisted() -> WalkLoad:
 def test_the_walkers_swing_alone_loads_the_orthosis_several_newton_metres(unassisted: WalkLoad) -> None:
     # Against a 10 N m limit's 12 N m trip: with nothing asked of it, the torque loop leaves this
     # much of the walker's swing on the spring.
-    assert 6.0 <= unassisted.settled_peak_nm <= unassisted.trip_nm - 2.0, unassisted
+    assert 6.0 <= max(unassisted.cycle_peaks_nm) <= unassisted.trip_nm - 2.0, unassisted
     assert unassisted.trip_nm == pytest.approx(12.0)
 
 
