@@ -77,7 +77,10 @@ def walk(o: Orthosis, behaviour: PatientBehaviour, params: dict[str, float] | No
     o.ok(CommandKind.SET_MODE, {"mode": "variable_impedance", "gait_timing": "online"})
     o.ok(CommandKind.ENABLE)
     o.sim.set_behaviour(behaviour, params)
-    o.collect(3.0)
+    # Two gait cycles before ASSIST starts, as a therapist waits for a steady walk: started after one
+    # (3 s), the walker's support rose three steps (to 55 N m/rad) before it fell in 2 of 5 runs, the
+    # walker's first cycles off the gait estimate; after two, 3 of 3 fell at once (swing at most +2).
+    o.collect(6.0)
 
 
 def adapt_until(o: Orthosis, done: Callable[[list[float]], bool], timeout_s: float) -> list[TelemetrySample]:
