@@ -48,11 +48,6 @@ class WalkLoad:
     cycle_peaks_nm: tuple[float, ...]
 
     @property
-    def starting_peak_nm(self) -> float:
-        """The largest over the first three cycles: the walker setting off."""
-        return max(self.cycle_peaks_nm[:3])
-
-    @property
     def settled_peak_nm(self) -> float:
         """The largest over the cycles after the first three."""
         return max(self.cycle_peaks_nm[3:])
