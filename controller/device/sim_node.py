@@ -35,13 +35,14 @@ from controller.device.drive_profile import EPOS24, DriveProfile
 from controller.device.epos_objects import EposErrorCode
 from controller.device.identity import mark_simulated
 from controller.device.sim_bus import FaultyNetwork, LinkFaults
-from controller.device.sim_canopen import NmtState, SimCanopenNode, SyncTpdo
+from controller.device.sim_canopen import NmtState, SyncTpdo
 from controller.device.sim_drive_model import (
     PatientPhysics,
     PosturePhysics,
     SpringBreakablePhysics,
     TorqueTruthPhysics,
 )
+from controller.device.sim_realtime import FrameDelivery, SimRealtimeNode
 from controller.device.torque_sensor import SimulatedTorqueSensor
 from controller.errors import CommandRejected, ConfigurationError
 from controller.modes import PatientBehaviour
@@ -61,18 +62,6 @@ _DEFAULT_VALUE: dict[SimFault, float] = {
     SimFault.MOTOR_ENCODER_JUMPING: 500.0,
     SimFault.OUTPUT_ENCODER_JUMPING: 50.0,
 }
-
-
-#: How often `run_realtime` advances between SYNCs while canopen's notifier thread receives the
-#: frames (a timer that a frame sets is seen at this thread's next wake-up), s.
-REALTIME_PERIOD_S = 0.002
-#: While `run_realtime` receives the frames itself: the longest it goes without advancing, s. Timers
-#: (heartbeat produced or missed, a delayed frame) wake it at their own instants, and a SYNC, an SDO
-#: request or a status read advances first; only what the drive detects by itself between SYNCs
-#: (an over-current's window, the end of a stop ramp) goes out this much later at most.
-IDLE_ADVANCE_S = 0.01
-#: The longest `run_realtime` waits for a frame before it looks at `stop` again, s.
-_STOP_POLL_S = 0.1
 
 
 @dataclass(frozen=True, slots=True)
@@ -109,7 +98,7 @@ class SimStatus:
         return {name: getattr(self, name) for name in self.__slots__}
 
 
-class SimulatedEpos(SimCanopenNode):
+class SimulatedEpos(SimRealtimeNode):
     """The simulated EPOS 24/5 on a CAN bus.
 
     `bus` is any python-can bus (virtual in tests, the remote server's channel in the simulator
@@ -218,6 +207,7 @@ class SimulatedEpos(SimCanopenNode):
         self._consumer_last_s: float | None = None
         self._consumer_cob: int | None = None
         self._consumer_tripped = False
+        self._init_realtime()
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -226,14 +216,13 @@ class SimulatedEpos(SimCanopenNode):
         """The canopen LocalNode (object dictionary, data store, callbacks), for tests and tools."""
         return self._node
 
-    def start(self, *, notifier: bool = True) -> None:
+    def start(self, delivery: FrameDelivery = FrameDelivery.NOTIFIER) -> None:
         """Power on: boot-up message, pre-operational, CiA 402 'switch on disabled'.
 
-        With `notifier`, canopen's notifier thread receives the node's frames (tests that step
-        `advance`); without it, `run_realtime` receives them in its own thread (the simulator process:
-        one thread woken per frame instead of two)."""
-        if notifier and self.network.bus is not None and self.network.notifier is None:
-            self.network.connect()
+        `delivery` says which thread hands the received frames to the node (sim_realtime.py):
+        canopen's notifier (tests that step `advance`), `run_realtime`'s own thread, or the sending
+        thread of a genu_direct bus (the simulator process: no thread woken per frame)."""
+        self._connect(delivery)
         with self._lock:
             self._boot(reset_application=True)
 
@@ -241,78 +230,6 @@ class SimulatedEpos(SimCanopenNode):
         with self._lock:
             self._set_power(False)
         self.network.disconnect()
-
-    def advance(self, dt_s: float) -> None:
-        """Step physics and drive by dt_s (in physics sub-steps), then the clock-driven timers."""
-        if not (math.isfinite(dt_s) and dt_s >= 0.0):
-            raise ValueError(f"dt_s={dt_s} must be finite and >= 0")
-        with self._lock:
-            end_s = self._clock()
-            remaining = dt_s
-            try:
-                while remaining > 1e-12:
-                    step = min(self._physics_dt_s, remaining)
-                    remaining -= step
-                    self._step_end_s = end_s - remaining  # the instant this step simulates
-                    self._step_drive(step)
-            finally:
-                self._step_end_s = None
-            self._timers()
-            if self._event_tpdos or self._pdo_dirty:  # SYNC-only mappings skip this
-                self._send_event_tpdos()
-        self.network.release_due()
-
-    def run_realtime(self, stop: threading.Event) -> None:
-        """Advance against the injected clock (wall time in the simulator process) until `stop` is
-        set: at each SYNC, before the drive answers it, at each timer's instant and otherwise after
-        REALTIME_PERIOD_S (IDLE_ADVANCE_S when this thread receives the frames) without an advance.
-
-        Started without a notifier (`start(notifier=False)`), this thread also receives the node's
-        frames and hands each to canopen's MessageListener, as the notifier would, waiting for the
-        next one only until the next advance is due. The physics still steps at the drive rate
-        inside `advance`; only the thread wakes less often (each wake-up cost more CPU than a step).
-        """
-        network = self.network
-        bus = network.bus if network.notifier is None else None
-        idle_s = REALTIME_PERIOD_S if bus is None else IDLE_ADVANCE_S
-        listeners: list[Any] = list(network.listeners)  # canopen's MessageListener
-        with self._lock:
-            self._realtime_last_s = self._clock()
-        try:
-            while not stop.is_set():
-                wait_s = self._next_advance_s(idle_s) - self._clock()
-                if wait_s > 0.0:
-                    if bus is None:
-                        stop.wait(wait_s)
-                    else:
-                        msg = bus.recv(min(wait_s, _STOP_POLL_S))
-                        if msg is not None:
-                            # The drive acts on a frame at its arrival: the physics and the timers
-                            # first come to the present (a heartbeat after the consumer's time still
-                            # trips it; a quick stop starts its ramp now, not at the last advance).
-                            self._advance_realtime()
-                            for listener in listeners:
-                                listener.on_message_received(msg)
-                            continue
-                self._advance_realtime()
-        except Exception:
-            # This thread is the drive's only receiver: without it the node is deaf and mute.
-            logger.exception("the simulated drive's thread failed; the node no longer answers")
-            raise
-        finally:
-            with self._lock:
-                self._realtime_last_s = None
-
-    def _advance_realtime(self) -> None:
-        """Advance to the clock's present (the time since the last advance, in drive steps)."""
-        with self._lock:
-            last = self._realtime_last_s
-            if last is None:
-                return
-            now = self._clock()
-            if now > last:
-                self._realtime_last_s = now
-                self.advance(now - last)
 
     # ------------------------------------------------------------------ trainee and test actions
 

@@ -1,8 +1,9 @@
 """`genu sim`: the simulated drive (GENU_DRIVE: EPOS 24/5 or CiA 402) on a loopback CAN bus, in real time.
 
-One process holds a python-can-remote server (websocket on loopback) bridging to a python-can
-`virtual` channel (given as `interface=`, not the deprecated `bustype=`), the SimulatedEpos on that
-channel, and a control endpoint (pyzmq REP, msgpack) for trainee actions. Controllers connect
+One process holds a python-can-remote server (websocket on loopback) bridging to a channel of
+Genu's in-process interface (direct_bus.py, given as `interface=`, not the deprecated `bustype=`;
+each client's receive thread hands its frames to the drive), the SimulatedEpos on that channel,
+and a control endpoint (pyzmq REP, msgpack) for trainee actions. Controllers connect
 with interface="remote", channel="ws://HOST:PORT/"; the server admits only connections from sockets of
 its own user (loopback_peer.py).
 
@@ -31,7 +32,6 @@ from collections.abc import Callable, Sequence
 from types import FrameType
 from typing import Any, TypeVar
 
-import can
 import msgpack
 import zmq
 from can_remote.server import RemoteServer
@@ -39,9 +39,12 @@ from zmq.auth.thread import ThreadAuthenticator
 
 from controller.contract.enums import SimFault
 from controller.contract.motion import ImposedMotion, motion_from_wire
+from controller.device.direct_bus import INTERFACE as DIRECT_INTERFACE
+from controller.device.direct_bus import DirectBus
 from controller.device.drive_profile import drive_profile
 from controller.device.loopback_peer import peer_uid
 from controller.device.sim_node import SimulatedEpos
+from controller.device.sim_realtime import FrameDelivery
 from controller.errors import CommandRejected, ConfigurationError, DeviceError
 from controller.link.keys import load_keys
 from controller.loop.realtime import RealtimeOptions, RealtimeSession
@@ -279,7 +282,9 @@ def _run(
 ) -> int:
     try:
         # Only this user's processes put frames on the bus (loopback_peer.py).
-        server = _GuardedServer(settings.host, settings.port, interface="virtual", channel=settings.channel)
+        server = _GuardedServer(
+            settings.host, settings.port, interface=DIRECT_INTERFACE, channel=settings.channel
+        )
     except OSError as exc:
         raise ConfigurationError(f"port={settings.port}: cannot listen on {settings.host} ({exc})") from exc
     # The listening socket queues connections from now on; they are served only once the server
@@ -298,7 +303,7 @@ def _run(
     drive_thread: threading.Thread | None = None
     try:
         sim = SimulatedEpos(
-            can.Bus(interface="virtual", channel=settings.channel),
+            DirectBus(settings.channel),
             physics,
             node_id=settings.node_id,
             seed=seed,
@@ -311,13 +316,13 @@ def _run(
                 sim.set_patient_behaviour(behaviour)
             except CommandRejected as exc:
                 raise ConfigurationError(f"--behaviour={behaviour.value}: {exc.reason}") from exc
-        sim.start(notifier=False)  # the drive thread receives the node's frames itself
+        sim.start(FrameDelivery.SENDER_THREAD)  # each client's receive thread hands its frames over
         drive_thread = threading.Thread(target=sim.run_realtime, args=(stop,), name="sim-epos", daemon=True)
         drive_thread.start()
         # A real EPOS is dedicated real-time hardware. Where permitted, every Python thread of the
         # simulated drive runs SCHED_FIFO (below the controller's loop and CAN thread): the drive
-        # thread (which also receives the node's frames), the CAN server (its per-client threads
-        # inherit it) and, a step lower, this main thread serving the control endpoint. A thread
+        # thread (the drive's clock), the CAN server (its per-client threads inherit it; they hand
+        # the frames to the drive) and, a step lower, this main thread serving the control endpoint. A thread
         # left at normal priority is preempted by ordinary load (a browser) while it holds the GIL
         # and stalls the others for tens of ms: the drive then misses the controller's heartbeat (EMCY 0x8130)
         # although the controller sent it on time. Nothing is started from this process later, so

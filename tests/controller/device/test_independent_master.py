@@ -5,8 +5,9 @@ power-on PDO configuration by SDO, steps the state machine through its asynchron
 (controlword) and TPDO1 (statusword), sets a velocity, reads a TPDO on SYNC, then loses the
 heartbeat and sees the EMCY and the fault, and resets the fault. The asynchronous RPDOs act on
 receipt, as the drive's power-on mapping gives them to any master. The drive runs in real time in a
-thread (BaseNode402 waits on the wall clock), which receives the frames itself as in `genu sim`
-or beside canopen's notifier; its timeouts are widened for a busy machine.
+thread (BaseNode402 waits on the wall clock); the frames reach it each way SimulatedEpos offers
+(canopen's notifier, the drive thread, the sender's thread on a genu_direct bus as in `genu sim`);
+its timeouts are widened for a busy machine.
 """
 
 from __future__ import annotations
@@ -22,20 +23,34 @@ import pytest
 from canopen.profiles.p402 import BaseNode402
 
 from controller.device import epos_objects as obj
+from controller.device.direct_bus import INTERFACE as DIRECT_INTERFACE
 from controller.device.drive_profile import DriveProfile
 from controller.device.epos_objects import EposErrorCode
 from controller.device.sim_node import SimulatedEpos
+from controller.device.sim_realtime import FrameDelivery
 
 MASTER_NODE_ID = 127
 
 
-@pytest.fixture(params=[True, False], ids=["notifier", "own-receive"])
+#: Each way the frames reach the drive, with the interface of the channel it needs.
+_DELIVERIES = {
+    FrameDelivery.NOTIFIER: "virtual",
+    FrameDelivery.DRIVE_THREAD: "virtual",
+    FrameDelivery.SENDER_THREAD: DIRECT_INTERFACE,
+}
+
+
+@pytest.fixture(params=list(_DELIVERIES), ids=[d.value for d in _DELIVERIES])
+def delivery(request: pytest.FixtureRequest) -> FrameDelivery:
+    return request.param  # type: ignore[no-any-return]
+
+
+@pytest.fixture
 def realtime_sim(
-    channel: str, motor: Any, profile: DriveProfile, request: pytest.FixtureRequest
+    channel: str, motor: Any, profile: DriveProfile, delivery: FrameDelivery
 ) -> Iterator[SimulatedEpos]:
-    drive = SimulatedEpos(can.Bus(interface="virtual", channel=channel), motor, profile=profile)
-    # canopen's notifier receives the frames, or (as in `genu sim`) the drive thread itself.
-    drive.start(notifier=request.param)
+    drive = SimulatedEpos(can.Bus(interface=_DELIVERIES[delivery], channel=channel), motor, profile=profile)
+    drive.start(delivery)
     stop = threading.Event()
     thread = threading.Thread(target=drive.run_realtime, args=(stop,), daemon=True)
     thread.start()
@@ -46,7 +61,9 @@ def realtime_sim(
 
 
 @pytest.fixture
-def node402(channel: str, realtime_sim: SimulatedEpos, profile: DriveProfile) -> Iterator[Any]:
+def node402(
+    channel: str, delivery: FrameDelivery, realtime_sim: SimulatedEpos, profile: DriveProfile
+) -> Iterator[Any]:
     network = canopen.Network()
     network.NOTIFIER_CYCLE = 0.1
     node: Any = BaseNode402(realtime_sim.node_id, str(profile.eds_path()))
@@ -55,7 +72,7 @@ def node402(channel: str, realtime_sim: SimulatedEpos, profile: DriveProfile) ->
         setattr(node, name, 3.0)
     node.TIMEOUT_CHECK_TPDO = 1.0
     network.add_node(node)
-    network.connect(interface="virtual", channel=channel)
+    network.connect(interface=_DELIVERIES[delivery], channel=channel)
     yield node
     network.sync.stop()
     network.disconnect()

@@ -1,7 +1,9 @@
-"""The simulated drive in real time: its own thread receives the frames and wakes for its timers.
+"""The simulated drive in real time: the frames reach it at once and its thread wakes for its timers.
 
-In the simulator process `run_realtime` also receives the node's frames (`start(notifier=False)`)
-and, between SYNCs, wakes only when a timer falls due or IDLE_ADVANCE_S has passed. What the drive
+The drive thread receives the node's frames itself (FrameDelivery.DRIVE_THREAD, on python-can's
+`virtual`), or the sender's thread hands them over (SENDER_THREAD on a genu_direct bus, as in the
+simulator process); between SYNCs the drive thread wakes only when a timer falls due or
+IDLE_ADVANCE_S has passed. What the drive
 does by the clock must not depend on a SYNC to wake it: its heartbeat goes out, a missed master
 heartbeat trips the consumer, and the instant the power stage switched off is the simulated one.
 """
@@ -18,10 +20,12 @@ import canopen
 import pytest
 
 from controller.device.cia402 import DriveState
+from controller.device.direct_bus import INTERFACE as DIRECT_INTERFACE
 from controller.device.drive_io import DriveCommand
 from controller.device.epos_master import EposMaster
 from controller.device.epos_objects import EposErrorCode
-from controller.device.sim_node import IDLE_ADVANCE_S, SimFault, SimulatedEpos
+from controller.device.sim_node import SimFault, SimulatedEpos
+from controller.device.sim_realtime import IDLE_ADVANCE_S, FrameDelivery
 from controller.settings import CanSettings
 
 
@@ -34,10 +38,30 @@ def _wait_for(condition: Any, timeout_s: float = 3.0) -> bool:
     return bool(condition())
 
 
+#: Each way the frames reach a drive whose own thread runs `run_realtime`, with the interface of
+#: the channel it needs.
+_RECEIVING = {
+    FrameDelivery.DRIVE_THREAD: "virtual",
+    FrameDelivery.SENDER_THREAD: DIRECT_INTERFACE,
+}
+
+
+@pytest.fixture(params=list(_RECEIVING), ids=[d.value for d in _RECEIVING])
+def delivery(request: pytest.FixtureRequest) -> FrameDelivery:
+    return request.param  # type: ignore[no-any-return]
+
+
 @pytest.fixture
-def receiving_sim(channel: str, motor: Any) -> Iterator[SimulatedEpos]:
-    drive = SimulatedEpos(can.Bus(interface="virtual", channel=channel), motor)
-    drive.start(notifier=False)
+def interface(delivery: FrameDelivery) -> str:
+    return _RECEIVING[delivery]
+
+
+@pytest.fixture
+def receiving_sim(
+    channel: str, motor: Any, delivery: FrameDelivery, interface: str
+) -> Iterator[SimulatedEpos]:
+    drive = SimulatedEpos(can.Bus(interface=interface, channel=channel), motor)
+    drive.start(delivery)
     stop = threading.Event()
     thread = threading.Thread(target=drive.run_realtime, args=(stop,), daemon=True)
     thread.start()
@@ -49,8 +73,8 @@ def receiving_sim(channel: str, motor: Any) -> Iterator[SimulatedEpos]:
 
 
 @pytest.fixture
-def wall_master(channel: str, receiving_sim: SimulatedEpos) -> Iterator[EposMaster]:
-    epos = EposMaster(CanSettings(interface="virtual", channel=channel), sdo_timeout_s=1.0)
+def wall_master(channel: str, interface: str, receiving_sim: SimulatedEpos) -> Iterator[EposMaster]:
+    epos = EposMaster(CanSettings(interface=interface, channel=channel), sdo_timeout_s=1.0)
     epos.open()
     yield epos
     epos.close()
@@ -74,7 +98,7 @@ def test_the_drive_thread_receives_boots_and_answers_every_sync(
 
 
 def test_without_frames_the_drive_still_beats_and_trips_its_consumer(
-    channel: str, receiving_sim: SimulatedEpos, wall_master: EposMaster
+    channel: str, interface: str, receiving_sim: SimulatedEpos, wall_master: EposMaster
 ) -> None:
     wall_master.boot()
     wall_master.drive_to(DriveState.OPERATION_ENABLED, timeout_s=3.0)
@@ -82,7 +106,7 @@ def test_without_frames_the_drive_still_beats_and_trips_its_consumer(
     wall_master.stop_heartbeat()
     seen_beats: list[float] = []
     listener = canopen.Network()
-    listener.connect(interface="virtual", channel=channel)
+    listener.connect(interface=interface, channel=channel)
     listener.subscribe(0x700 + receiving_sim.node_id, lambda *_: seen_beats.append(time.monotonic()))
     try:
         assert _wait_for(lambda: EposErrorCode.CAN_LIFE_GUARD in wall_master.emcy_codes, 2.0)
