@@ -1,16 +1,16 @@
 """`SimulatedEpos`: a Maxon EPOS 24/5 as a CANopen node (canopen.LocalNode on epos24.eds).
 
 What canopen's LocalNode gives: an SDO server on the object dictionary, PDO map objects, an EMCY
-producer. What it does not do, this module and its bases (SimCanopenNode in sim_canopen.py,
-SimDriveModel in sim_drive_model.py) add: range checks with the right SDO aborts, TPDOs sent on
-SYNC and RPDOs applied on SYNC, NMT reset with boot-up, a heartbeat producer and consumer on the
-simulated clock, the CiA 402 state machine driving the power stage and velocity set-point of a
-`DrivePhysics`, drive-side current and velocity limits, EMCY with EPOS error codes, error history,
-and fault injection.
+producer. What it does not do, this module and its bases (SimRealtimeNode in sim_realtime.py,
+SimCanopenNode in sim_canopen.py, SimDriveModel in sim_drive_model.py) add: range checks with the
+right SDO aborts, TPDOs sent on SYNC and RPDOs applied on SYNC, NMT reset with boot-up, a
+heartbeat producer and consumer on the simulated clock, the CiA 402 state machine driving the power
+stage and velocity set-point of a `DrivePhysics`, drive-side current and velocity limits, EMCY with
+EPOS error codes, error history, fault injection, and the drive against a clock.
 
 Time: every timer reads the injected clock `now()`. `advance(dt_s)` steps the physics and the timers
 by dt_s (tests step it; the fake clock must move by the same dt); `run_realtime()` does the same
-against the wall clock in the simulator process.
+against the wall clock in the simulator process (sim_realtime.py).
 """
 
 from __future__ import annotations
@@ -101,8 +101,9 @@ class SimStatus:
 class SimulatedEpos(SimRealtimeNode):
     """The simulated EPOS 24/5 on a CAN bus.
 
-    `bus` is any python-can bus (virtual in tests, the remote server's channel in the simulator
-    process). The node owns `physics`; call `start()` once, then `advance()` or `run_realtime()`.
+    `bus` is any python-can bus (virtual in tests); the simulator process's is a genu_direct bus
+    (direct_bus.py), whose senders hand the frames over (`FrameDelivery.SENDER_THREAD`). The node
+    owns `physics`; call `start()` once, then `advance()` or `run_realtime()`.
     """
 
     def __init__(
@@ -225,6 +226,7 @@ class SimulatedEpos(SimRealtimeNode):
         self._connect(delivery)
         with self._lock:
             self._boot(reset_application=True)
+        self._start_receiving()
 
     def close(self) -> None:
         with self._lock:

@@ -32,6 +32,7 @@ from collections.abc import Callable, Sequence
 from types import FrameType
 from typing import Any, TypeVar
 
+import can
 import msgpack
 import zmq
 from can_remote.server import RemoteServer
@@ -40,7 +41,6 @@ from zmq.auth.thread import ThreadAuthenticator
 from controller.contract.enums import SimFault
 from controller.contract.motion import ImposedMotion, motion_from_wire
 from controller.device.direct_bus import INTERFACE as DIRECT_INTERFACE
-from controller.device.direct_bus import DirectBus
 from controller.device.drive_profile import drive_profile
 from controller.device.loopback_peer import peer_uid
 from controller.device.sim_node import SimulatedEpos
@@ -303,7 +303,8 @@ def _run(
     drive_thread: threading.Thread | None = None
     try:
         sim = SimulatedEpos(
-            DirectBus(settings.channel),
+            # By name, as the server opens its clients' buses: a missing entry point fails here.
+            can.Bus(interface=DIRECT_INTERFACE, channel=settings.channel),
             physics,
             node_id=settings.node_id,
             seed=seed,

@@ -11,7 +11,7 @@ from __future__ import annotations
 import logging
 import math
 import threading
-from enum import Enum
+from enum import StrEnum
 from typing import Any
 
 import can
@@ -35,7 +35,7 @@ IDLE_ADVANCE_S = 0.01
 _STOP_POLL_S = 0.1
 
 
-class FrameDelivery(Enum):
+class FrameDelivery(StrEnum):
     """Which thread hands the node's received frames to canopen."""
 
     NOTIFIER = "notifier"  # canopen's notifier thread
@@ -54,12 +54,17 @@ class SimRealtimeNode(SimCanopenNode):
         self._listeners: list[Any] = []
         self._drive_wake_s = 0.0  # when the drive thread next wakes by itself (SENDER_THREAD)
         self._wake = threading.Event()  # a frame set a timer earlier than that
-        self._receive_failure: BaseException | None = None
+        self._receive_failure: Exception | None = None
+        self._realtime_ended = False  # run_realtime returned: a frame from the sender is dropped
 
     def _connect(self, delivery: FrameDelivery) -> None:
         """Route the node's received frames as `delivery` says (SimulatedEpos.start)."""
         network = self.network
         bus = network.bus
+        if delivery is FrameDelivery.SENDER_THREAD and not isinstance(bus, DirectBus):
+            raise ConfigurationError(
+                f"delivery={delivery.value}: needs a genu_direct bus, not {type(bus).__name__}"
+            )
         self._delivery = delivery
         if bus is None:
             return
@@ -68,11 +73,11 @@ class SimRealtimeNode(SimCanopenNode):
                 network.connect()
             return
         self._listeners = list(network.listeners)  # canopen's MessageListener
-        if delivery is FrameDelivery.SENDER_THREAD:
-            if not isinstance(bus, DirectBus):
-                raise ConfigurationError(
-                    f"delivery={delivery.value}: needs a genu_direct bus, not {type(bus).__name__}"
-                )
+
+    def _start_receiving(self) -> None:
+        """With SENDER_THREAD, the bus hands frames over from now on (SimulatedEpos.start, once booted)."""
+        bus = self.network.bus
+        if isinstance(bus, DirectBus) and self._delivery is FrameDelivery.SENDER_THREAD:
             bus.set_receiver(self._on_frame)
 
     def advance(self, dt_s: float) -> None:
@@ -139,6 +144,7 @@ class SimRealtimeNode(SimCanopenNode):
         finally:
             with self._lock:
                 self._realtime_last_s = None
+                self._realtime_ended = True
 
     def _deliver(self, msg: can.Message) -> None:
         # The drive acts on a frame at its arrival: the physics and the timers first come to the
@@ -150,8 +156,9 @@ class SimRealtimeNode(SimCanopenNode):
                 listener.on_message_received(msg)
 
     def _on_frame(self, msg: can.Message) -> None:
-        """A frame from the channel, in the sending thread (FrameDelivery.SENDER_THREAD)."""
-        if self._receive_failure is not None:
+        """A frame from the channel, in the sending thread (FrameDelivery.SENDER_THREAD); once
+        `run_realtime` has ended the node hears nothing, as when its drive thread received them."""
+        if self._receive_failure is not None or self._realtime_ended:
             return  # the node is stopping: genu sim ends with the drive thread
         try:
             with self._lock:
@@ -161,6 +168,9 @@ class SimRealtimeNode(SimCanopenNode):
         except Exception as exc:
             # Not raised into the sender (python-can-remote would close that client's connection
             # and the node would go on for the others): the drive thread raises it and stops.
+            # canopen's listener logs and swallows its callbacks' exceptions; what gets here failed
+            # in the drive's own advance (physics, timers) or on the bus.
+            logger.exception("a frame received in the sender's thread failed; the drive stops")
             self._receive_failure = exc
             self._wake.set()
 
