@@ -65,6 +65,11 @@ def stiffness(o: Orthosis) -> list[float]:
 
 def walk(o: Orthosis, behaviour: PatientBehaviour, params: dict[str, float] | None = None) -> None:
     """A variable-impedance session on the held leg, then `behaviour` walks and sets the pace."""
+    # An earlier test on this orthosis that failed mid-session fails alone, not this one too.
+    if assist_status(o)["active"]:
+        o.ok(CommandKind.ASSIST, {"action": "stop"})
+    if o.ok(CommandKind.STATUS).data["enabled"]:
+        o.ok(CommandKind.STOP)
     o.sim.set_thigh_angle(0.0)
     o.sim.set_behaviour(PatientBehaviour.HELD)
     end = time.monotonic() + 5.0
@@ -140,7 +145,8 @@ def test_walker_support_falls_within_bounds_freeze_and_reset(orthosis: Orthosis)
     final = stiffness(o)
     report("walker", o, final, time.monotonic() - started, *check_bounds_and_no_torque_step(walked))
     k = np.array([s.stiffness_nm_per_rad for s in walked])
-    assert k.max() <= START + 5.0 + 1e-6  # at most one cycle's step above the start on the way down
+    # At most one cycle's step above the start on the way down.
+    assert k.max() <= START + 5.0 + 1e-6, (k.max(), assist_status(o)["recent_changes"])
     # The recorded stiffness in the last second is the adapted one, not the starting schedule.
     assert abs(float(np.median(k[-200:])) - float(np.mean(final))) < 10.0
 
