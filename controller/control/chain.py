@@ -239,6 +239,11 @@ class ControlChain:
         if not self._enabled:
             self._enabled = True
             self._start_blend(0.0)
+            # A session starts a walk of its own: the online estimate's lock on the last one (its
+            # anchor, its cycle time) would engage the spring at once, at a progress the standing
+            # patient is not at; it locks on afresh (two swing peaks, no spring until then).
+            self._online.reset()
+            self._online_locked = False
             # Position hold holds the knee where it is now: a resume must not pull a moved leg back.
             self._hold_angle = None
             self._engagement.arm()

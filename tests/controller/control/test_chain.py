@@ -217,7 +217,9 @@ def test_walking_starts_at_heel_strike_of_the_reference() -> None:
     assert outs[-1].gait_progress == pytest.approx(0.5, abs=1e-6)
 
 
-def _walk_in_variable_impedance(timing: GaitTiming, seconds: float) -> tuple[list[TickOutput], list[float]]:
+def _walk_in_variable_impedance(
+    timing: GaitTiming, seconds: float
+) -> tuple[ControlChain, LockstepRig, tuple[list[TickOutput], list[float]]]:
     """The simulated treadmill walker (3.0 s cycle, its own pace) in variable impedance about the
     paper's 2.2 s reference (CEP 2015 sec. 5.2), soft enough (8 / 3 N m/rad) that the walker's
     stiff muscles keep their pace; every tick's output and the walker's true progress."""
@@ -233,6 +235,10 @@ def _walk_in_variable_impedance(timing: GaitTiming, seconds: float) -> tuple[lis
     run(chain, sim, 1.0)  # the walker is under way before the session starts
     chain.enable()
     chain.set_mode(ControlMode.VARIABLE_IMPEDANCE, gait_timing=timing)
+    return chain, sim, _walk(sim, seconds)
+
+
+def _walk(sim: LockstepRig, seconds: float) -> tuple[list[TickOutput], list[float]]:
     outs: list[TickOutput] = []
     truth: list[float] = []
     for _ in range(round(seconds / DT)):
@@ -249,7 +255,7 @@ def test_online_gait_timing_follows_a_walker_with_its_own_pace() -> None:
     n = round(settled / DT)
     results = {}
     for timing in GaitTiming:
-        outs, truth = _walk_in_variable_impedance(timing, seconds)
+        _, _, (outs, truth) = _walk_in_variable_impedance(timing, seconds)
         assert all(o.mode is ControlMode.VARIABLE_IMPEDANCE for o in outs)
         err = np.array([o.reference_angle_rad - o.knee_angle_rad for o in outs[-n:]])
         phase = np.array(
@@ -263,7 +269,7 @@ def test_online_gait_timing_follows_a_walker_with_its_own_pace() -> None:
         }
     )
     # Until two swing peaks lock the estimator on, no spring (theta_d = knee); the spring then blends in.
-    outs, _ = _walk_in_variable_impedance(GaitTiming.ONLINE, 8.0)
+    _, _, (outs, _) = _walk_in_variable_impedance(GaitTiming.ONLINE, 8.0)
     unlocked = [o for o in outs if o.reference_angle_rad == o.knee_angle_rad]
     assert 0.5 / DT < len(unlocked) < len(outs) - 1.0 / DT, len(unlocked)
     assert all(o.desired_torque_nm == 0.0 for o in unlocked[round(0.2 / DT) :])
@@ -279,3 +285,17 @@ def test_online_gait_timing_follows_a_walker_with_its_own_pace() -> None:
     # ... the knee-driven estimate stays within a few percent of the cycle, and theta_d with the knee.
     assert online_phase < 0.03
     assert online_err < 0.1
+
+
+def test_a_new_session_locks_on_afresh() -> None:
+    # Locked on in one session, stopped, enabled again: the spring waits for two new swing peaks
+    # rather than engaging at once where the last walk's estimate had got to.
+    chain, sim, (outs, _) = _walk_in_variable_impedance(GaitTiming.ONLINE, 8.0)
+    assert outs[-1].reference_angle_rad != outs[-1].knee_angle_rad  # locked on
+    chain.disable()
+    _walk(sim, 0.5)
+    chain.enable()
+    again, _ = _walk(sim, 1.0)
+    assert all(o.reference_angle_rad == o.knee_angle_rad for o in again)
+    later, _ = _walk(sim, 7.0)
+    assert later[-1].reference_angle_rad != later[-1].knee_angle_rad  # and locks on again
