@@ -1,6 +1,7 @@
 """Assist-as-needed on the running controller against the simulated EPOS over CAN: the simulated
 treadmill walker, then the walker who tires, each in a variable-impedance session it leads (online
-gait timing, as the console runs it), ASSIST started on a two-phase schedule. The walker's support
+gait timing, as the console runs it), ASSIST started on a two-phase schedule once the walk is
+steady (`walk_until_steady`), as a therapist starts it. The walker's support
 falls in both phases, holds when frozen and returns to the start on reset; the tiring walker's
 rises in both phases as it tires (a 30 s time constant) until the upper bound holds it; every value
 stays inside the bounds, and no torque step: the schedule follower ramps every change of stiffness
@@ -12,6 +13,7 @@ jumps). The stiffness the telemetry records (what the backend records) is the ad
 
 from __future__ import annotations
 
+import itertools
 import time
 from collections.abc import Callable, Iterator
 
@@ -63,8 +65,14 @@ def stiffness(o: Orthosis) -> list[float]:
     return [float(v) for v in values]
 
 
-def walk(o: Orthosis, behaviour: PatientBehaviour, params: dict[str, float] | None = None) -> None:
-    """A variable-impedance session on the held leg, then `behaviour` walks and sets the pace."""
+def walk(
+    o: Orthosis,
+    behaviour: PatientBehaviour,
+    params: dict[str, float] | None = None,
+    steady_error_rad: float | None = None,
+) -> None:
+    """A variable-impedance session on the held leg, then `behaviour` walks and sets the pace until
+    the walk is steady (see `walk_until_steady`)."""
     # An earlier test on this orthosis that failed mid-session fails alone, not this one too.
     if assist_status(o)["active"]:
         o.ok(CommandKind.ASSIST, {"action": "stop"})
@@ -82,10 +90,57 @@ def walk(o: Orthosis, behaviour: PatientBehaviour, params: dict[str, float] | No
     o.ok(CommandKind.SET_MODE, {"mode": "variable_impedance", "gait_timing": "online"})
     o.ok(CommandKind.ENABLE)
     o.sim.set_behaviour(behaviour, params)
-    # Two gait cycles before ASSIST starts, as a therapist waits for a steady walk: started after one
-    # (3 s), the walker's support rose three steps (to 55 N m/rad) before it fell in 2 of 5 runs, the
-    # walker's first cycles off the gait estimate; after two, 3 of 3 fell at once (swing at most +2).
-    o.collect(6.0)
+    walk_until_steady(o, steady_error_rad)
+
+
+#: A steady walk, as a therapist waits for one before ASSIST starts: the gait estimate locked on and
+#: the last `STEADY_CYCLES` gait cycles each within 10 % of the one before
+#: (assist_as_needed.STEADY_CYCLE_CHANGE) and, for the walker, tracked within `WALKER_RMS_ERROR_RAD`
+#: (locked on to its rhythm it tracks within 0.02-0.05 rad rms over CAN; locked on to the wrong
+#: one, 0.1-0.4).
+STEADY_CYCLES = 2
+WALKER_RMS_ERROR_RAD = 0.06
+STEADY_WITHIN_S = 45.0
+
+
+def walk_until_steady(o: Orthosis, error_rad: float | None) -> list[TelemetrySample]:
+    """Walk until the walk is steady (see STEADY_CYCLES), each cycle tracked within `error_rad` if
+    given; fails after `STEADY_WITHIN_S`.
+
+    The gait estimate can lock on to the wrong rhythm: the walker's first swing, begun from a held
+    leg, reaches a third of its range, the stance flexion after it then passes for a swing peak,
+    and the spring engages at half the walker's cycle time; the walker, pulled along it, takes some
+    cycles to bring it round. Support adapted on those cycles rises for a walker who needs none
+    (it rose two 5 N m/rad steps in about half the runs when ASSIST started after two cycles): that
+    is what the therapist waits out."""
+    samples: list[TelemetrySample] = []
+    deadline = time.monotonic() + STEADY_WITHIN_S
+    cycles: list[tuple[float, float]] = []
+    while time.monotonic() < deadline:
+        samples += o.collect(1.0)
+        cycles = _whole_cycles(samples)
+        last = cycles[-(STEADY_CYCLES + 1) :]
+        if len(last) == STEADY_CYCLES + 1 and all(
+            abs(b[0] - a[0]) <= 0.1 * a[0] and (error_rad is None or b[1] <= error_rad)
+            for a, b in itertools.pairwise(last)
+        ):
+            return samples
+    raise AssertionError(f"no steady walk within {STEADY_WITHIN_S} s: (seconds, rms error rad) {cycles}")
+
+
+def _whole_cycles(samples: list[TelemetrySample]) -> list[tuple[float, float]]:
+    """(duration s, rms of reference - knee rad) of each whole gait cycle the samples hold, the
+    estimate locked on (while it is not, the reference is the knee itself: no spring)."""
+    t = np.array([s.t_s for s in samples])
+    progress = np.array([s.gait_progress for s in samples])
+    error = np.array([s.reference_angle_rad - s.knee_angle_rad for s in samples])
+    ends = np.flatnonzero(np.diff(progress) < -0.5) + 1  # heel strikes, as the assist finds them
+    out = []
+    for a, b in itertools.pairwise(ends):
+        if np.all(error[a:b] == 0.0):
+            continue  # not locked on
+        out.append((float(t[b] - t[a]), float(np.sqrt(np.mean(error[a:b] ** 2)))))
+    return out
 
 
 def adapt_until(o: Orthosis, done: Callable[[list[float]], bool], timeout_s: float) -> list[TelemetrySample]:
@@ -137,7 +192,7 @@ def test_walker_support_falls_within_bounds_freeze_and_reset(orthosis: Orthosis)
     o = orthosis
     refused = o.command(CommandKind.ASSIST, {"action": "start", "bounds": BOUNDS})
     assert not refused.ok and "variable_impedance" in refused.reason
-    walk(o, PatientBehaviour.WALKER)
+    walk(o, PatientBehaviour.WALKER, steady_error_rad=WALKER_RMS_ERROR_RAD)
     outside = o.command(CommandKind.ASSIST, {"action": "start", "bounds": [[50.0, 80.0], [10.0, 80.0]]})
     assert not outside.ok and "bounds" in outside.reason
     started = time.monotonic()
@@ -165,6 +220,8 @@ def test_walker_support_falls_within_bounds_freeze_and_reset(orthosis: Orthosis)
 
 def test_tiring_walker_support_rises_within_bounds(orthosis: Orthosis) -> None:
     o = orthosis
+    # Tiring from its first step, its tracking error grows as it walks (what ASSIST answers): only
+    # its rhythm is waited for.
     walk(o, PatientBehaviour.FATIGUING, {"time_constant_s": 30.0})
     started = time.monotonic()
     top = BOUNDS[0][1]
