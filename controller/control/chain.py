@@ -16,7 +16,7 @@ Per-tick data flow (CEP 2015 sec. 4, Fig. 9-11):
       TORQUE_TRACKING      tau_d = sine / chirp / step generator (torque_signals.py)
       FIXED_IMPEDANCE      constant k_v, b_v about the gait trajectory or an angle
       VARIABLE_IMPEDANCE   schedule.ScheduleFollower: k_v, b_v, theta_d per phase, ramped transitions
-                           (online timing: theta_d = knee until the estimator has locked on)
+                           (online timing: theta_d = knee while the estimator is not locked on)
       POSITION_HOLD        stiff spring about the knee angle held when the mode was entered
       │  engagement: a spring that starts with the knee far from theta_d takes theta_d from the knee
       │  into the mode's reference at a bounded speed (engagement.py)
@@ -35,7 +35,7 @@ the supervisor (controller/safety) reads `TickOutput.desired_torque_nm` and
 chain sees SI only, in and out: the drive layer turns the set-point into the drive's units
 (controller/control/drive_units.py).
 While disabled the chain keeps sensing and estimating and outputs 0; enabling aligns the torque
-controller with that 0 and blends tau_d in from zero, so it starts without a jump.
+controller with that 0, blends tau_d in from zero (no jump) and starts the online gait estimate afresh.
 """
 
 from __future__ import annotations
@@ -239,11 +239,7 @@ class ControlChain:
         if not self._enabled:
             self._enabled = True
             self._start_blend(0.0)
-            # A session starts a walk of its own: the online estimate's lock on the last one (its
-            # anchor, its cycle time) would engage the spring at once, at a progress the standing
-            # patient is not at; it locks on afresh (two swing peaks, no spring until then).
-            self._online.reset()
-            self._online_locked = False
+            self._online.reset()  # a session locks on afresh, never on the last walk's lock
             # Position hold holds the knee where it is now: a resume must not pull a moved leg back.
             self._hold_angle = None
             self._engagement.arm()
@@ -374,16 +370,16 @@ class ControlChain:
             self._gait_restart_pending = False
         online = self._online
         progress = online.advance(t_s, knee, knee_velocity)
-        # A patient who sets the pace: until the estimator has locked on (two swing peaks), its
-        # progress is a guess, so no spring is rendered (theta_d follows the knee); at lock-on the
-        # spring blends in like a mode change instead of stepping in.
+        # A patient who sets the pace: before the estimator locks on and once it lets go (the patient
+        # stopped) its progress is a guess, so no spring (theta_d = knee); the spring blends in and out.
         unlocked = False
         if self.gait_timing is _ONLINE:
             locked = online.confident
             unlocked = not locked
-            if locked and not self._online_locked:
+            if locked != self._online_locked:  # lock-on or let-go (after enable(): from its 0)
                 self._start_blend(self._last_desired_nm)
-                self._engagement.arm()
+                if locked:
+                    self._engagement.arm()
             self._online_locked = locked
         else:
             progress = self._timed.progress(t_s)
@@ -497,9 +493,7 @@ class ControlChain:
             sensed,
         )
 
-    def _blend(self, tau_mode: float, dt: float) -> float:
-        if self._blend_elapsed_s >= self._mode_transition_s:
-            return tau_mode
+    def _blend(self, tau_mode: float, dt: float) -> float:  # the caller has checked it is still on
         self._blend_elapsed_s += dt
         w = min(1.0, self._blend_elapsed_s / self._mode_transition_s)
         return (1.0 - w) * self._blend_from_nm + w * tau_mode

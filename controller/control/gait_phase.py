@@ -7,7 +7,12 @@
   angle is high in its recent range), which the normal-gait reference places at a known progress
   (about 72 %); the cycle time is the smoothed interval between peaks. Between peaks progress runs
   at the estimated rate, never goes backwards (phase-dependent schedules are not re-entered) and
-  holds at the next peak's progress if the patient slows down or stops, until that peak is seen.
+  holds at the next peak's progress if the patient slows down, until that peak is seen.
+  It is confident (locked on) once two successive peak intervals agree within `LOCK_AGREEMENT`:
+  the first peak of a walk begun from standing is often the stance flexion (a weak first swing sets
+  the range it is judged in), and one interval from it would lock on at about half the patient's
+  cycle. Locked on, no peak `LOCK_LOST_AFTER_CYCLES` cycles after the last (the patient stopped or
+  stumbled) and it lets go, to lock on afresh from the peaks that follow.
 
 `measure_accuracy` compares either estimator with ground-truth progress.
 """
@@ -23,6 +28,15 @@ import numpy as np
 from controller.control.gait_reference import GaitReference, phase_at
 from controller.errors import CommandRejected
 from controller.modes import GaitPhase
+
+#: Cycles after the last swing peak at which the online estimate, no peak seen, lets go of its lock:
+#: half a cycle past the peak that was due. Held at that peak's progress, the reference stands at
+#: the swing's flexion peak, and the spring would pull a patient who has stopped toward it.
+LOCK_LOST_AFTER_CYCLES = 1.5
+#: How closely two successive peak intervals must agree (a share of the first) to lock on: stride
+#: time varies by about 2 % in healthy adults and a few times that after a stroke; a stance peak
+#: taken for a swing peak gives intervals of about 40 % and 60 % of the cycle.
+LOCK_AGREEMENT = 0.2
 
 
 @dataclass(frozen=True, slots=True)
@@ -64,7 +78,9 @@ class OnlineGaitPhase:
         "_anchor_t",
         "_armed",
         "_hi",
+        "_interval",
         "_lo",
+        "_locked",
         "_peaks",
         "_period",
         "_t_prev",
@@ -105,6 +121,8 @@ class OnlineGaitPhase:
         self._anchor_t: float | None = None
         self._anchor_p = 0.0
         self._peaks = 0
+        self._interval = 0.0  # the last peak interval, s (0: none since the last anchor was lost)
+        self._locked = False
         self._v_prev = 0.0
         self._hi = -math.inf
         self._lo = math.inf
@@ -112,16 +130,16 @@ class OnlineGaitPhase:
 
     @property
     def cycle_time_s(self) -> float:
-        """The estimated cycle time (the nominal one until two peaks have been seen)."""
+        """The estimated cycle time (the nominal one until a peak interval has been measured)."""
         return self._period
 
     @property
     def confident(self) -> bool:
-        return self._peaks >= 2
+        return self._locked
 
     def update(self, t_s: float, knee_angle_rad: float, knee_velocity_rad_per_s: float) -> GaitEstimate:
         p = self.advance(t_s, knee_angle_rad, knee_velocity_rad_per_s)
-        return GaitEstimate(p, phase_at(p), self._period, self._peaks >= 2)
+        return GaitEstimate(p, phase_at(p), self._period, self._locked)
 
     def advance(self, t_s: float, knee_angle_rad: float, knee_velocity_rad_per_s: float) -> float:
         """One sample: update the estimate and return the progress 0..1 (`update` without the record).
@@ -178,10 +196,16 @@ class OnlineGaitPhase:
             if anchor_t is not None:
                 interval = t_s - anchor_t
                 if self._tmin <= interval <= self._tmax:
-                    # The first measured interval replaces the nominal cycle time outright.
-                    alpha = 1.0 if self._peaks == 1 else self._alpha
-                    period = (1.0 - alpha) * period + alpha * interval
+                    before = self._interval
+                    if self._locked:
+                        period = (1.0 - self._alpha) * period + self._alpha * interval
+                    elif before > 0.0 and abs(interval - before) <= LOCK_AGREEMENT * before:
+                        self._locked = True
+                        period = 0.5 * (before + interval)
+                    else:  # not locked on: the latest interval is the best guess
+                        period = interval
                     self._period = period
+                    self._interval = interval
             anchor_t = t_s
             self._anchor_t = t_s
             self._peaks += 1
@@ -192,6 +216,12 @@ class OnlineGaitPhase:
             else:
                 # One swing peak per cycle: each peak is the next cycle's.
                 self._anchor_p += 1.0
+        if self._locked and anchor_t is not None and t_s - anchor_t > LOCK_LOST_AFTER_CYCLES * period:
+            anchor_t = None
+            self._anchor_t = None
+            self._peaks = 0
+            self._interval = 0.0
+            self._locked = False
         if anchor_t is None:
             predicted = unwrapped + dt / period
         else:

@@ -18,7 +18,7 @@ from controller.link.messages import TelemetrySample
 from controller.modes import ControlMode, GaitPhase, TorqueControllerKind
 from controller.plant.orthosis import SimulatedOrthosis
 from controller.plant.parameters import default_parameters
-from controller.plant.patient import WalkerPatient
+from controller.plant.patient import HeldPatient, WalkerPatient
 from controller.sim.chain_rig import LockstepRig
 
 from .plant_rig import make_rig, move_knee, sensing
@@ -245,13 +245,12 @@ def _walk(sim: LockstepRig, seconds: float) -> tuple[list[TickOutput], list[floa
         sim.drive_with_chain()
         outs.append(sim.step())
         progress = sim.orthosis.gait_progress
-        assert progress is not None
-        truth.append(progress)
+        truth.append(math.nan if progress is None else progress)  # nan: the patient is not walking
     return outs, truth
 
 
 def test_online_gait_timing_follows_a_walker_with_its_own_pace() -> None:
-    seconds, settled = 24.0, 12.0  # two peaks lock the estimator; judge the last 12 s (4 cycles)
+    seconds, settled = 24.0, 12.0  # judge the last 12 s (4 cycles), the estimator long locked on
     n = round(settled / DT)
     results = {}
     for timing in GaitTiming:
@@ -268,8 +267,9 @@ def test_online_gait_timing_follows_a_walker_with_its_own_pace() -> None:
             for t, (e, p) in results.items()
         }
     )
-    # Until two swing peaks lock the estimator on, no spring (theta_d = knee); the spring then blends in.
-    _, _, (outs, _) = _walk_in_variable_impedance(GaitTiming.ONLINE, 8.0)
+    # Until two agreeing peak intervals lock the estimator on, no spring (theta_d = knee); the spring
+    # then blends in.
+    _, _, (outs, _) = _walk_in_variable_impedance(GaitTiming.ONLINE, 12.0)
     unlocked = [o for o in outs if o.reference_angle_rad == o.knee_angle_rad]
     assert 0.5 / DT < len(unlocked) < len(outs) - 1.0 / DT, len(unlocked)
     assert all(o.desired_torque_nm == 0.0 for o in unlocked[round(0.2 / DT) :])
@@ -288,14 +288,29 @@ def test_online_gait_timing_follows_a_walker_with_its_own_pace() -> None:
 
 
 def test_a_new_session_locks_on_afresh() -> None:
-    # Locked on in one session, stopped, enabled again: the spring waits for two new swing peaks
-    # rather than engaging at once where the last walk's estimate had got to.
-    chain, sim, (outs, _) = _walk_in_variable_impedance(GaitTiming.ONLINE, 8.0)
+    # Locked on in one session, stopped, enabled again: the spring waits for the estimate to lock on
+    # afresh rather than engaging at once where the last walk's estimate had got to.
+    chain, sim, (outs, _) = _walk_in_variable_impedance(GaitTiming.ONLINE, 12.0)
     assert outs[-1].reference_angle_rad != outs[-1].knee_angle_rad  # locked on
     chain.disable()
     _walk(sim, 0.5)
     chain.enable()
     again, _ = _walk(sim, 1.0)
     assert all(o.reference_angle_rad == o.knee_angle_rad for o in again)
-    later, _ = _walk(sim, 7.0)
+    later, _ = _walk(sim, 10.0)
     assert later[-1].reference_angle_rad != later[-1].knee_angle_rad  # and locks on again
+
+
+def test_a_walker_who_stops_is_let_go_not_pulled_toward_the_swing_peak() -> None:
+    # Held at the next swing peak's progress, the reference would stand at the swing's flexion
+    # peak and the spring pull the stopped knee toward it for as long as the patient stood; the
+    # estimate lets go 1.5 cycles after the last peak and the spring blends out.
+    _, sim, (outs, _) = _walk_in_variable_impedance(GaitTiming.ONLINE, 12.0)
+    assert outs[-1].reference_angle_rad != outs[-1].knee_angle_rad  # locked on
+    sim.orthosis.set_patient(HeldPatient())  # stops where the knee is
+    stopped, _ = _walk(sim, 8.0)
+    tail = stopped[-round(2.0 / DT) :]
+    assert all(o.reference_angle_rad == o.knee_angle_rad and o.desired_torque_nm == 0.0 for o in tail)
+    steps = np.abs(np.diff([o.desired_torque_nm for o in outs[-1:] + stopped]))
+    print(f"stopped: largest desired-torque change per tick {np.max(steps):.3f} N m")
+    assert np.max(steps) < 0.25  # as at lock-on: blended, not stepped

@@ -1,7 +1,13 @@
 import numpy as np
 import pytest
 
-from controller.control.gait_phase import OnlineGaitPhase, TimedGaitPhase, circular_error, measure_accuracy
+from controller.control.gait_phase import (
+    LOCK_LOST_AFTER_CYCLES,
+    OnlineGaitPhase,
+    TimedGaitPhase,
+    circular_error,
+    measure_accuracy,
+)
 from controller.control.gait_reference import GaitReference
 from controller.modes import GaitPhase
 
@@ -66,3 +72,36 @@ def test_no_walking_stays_unconfident() -> None:
     for k in range(1000):
         e = est.update(k * 0.005, 0.3, 0.0)
     assert e is not None and not e.confident
+
+
+def test_a_patient_who_stops_walking_is_let_go_and_locked_on_afresh() -> None:
+    # Locked on to a 2 s walk, the patient stands still at heel strike: the estimate lets go of its
+    # lock 1.5 cycles after the last swing peak (the reference would hold at the swing's flexion
+    # peak) and locks on again from new peaks when the walk resumes.
+    walker = GaitReference(cycle_time_s=2.0)
+    est = OnlineGaitPhase(GaitReference(cycle_time_s=2.2))
+    dt = 0.005
+    t = 0.0
+    peak_s = walker.cycle_time_s * est.peak_progress
+    for k in range(int(3 * 2.0 / dt)):
+        _, a, v = walker.at_time(k * dt)
+        e = est.update(t, a, v)
+        t += dt
+    assert e.confident
+    last_peak_s = 2 * 2.0 + peak_s
+    stopped = walker.angle_rad(0.0)
+    confident = []
+    while t < 12.0:
+        confident.append((t, est.update(t, stopped, 0.0).confident))
+        t += dt
+    let_go = next(ts for ts, c in confident if not c)
+    assert let_go == pytest.approx(last_peak_s + LOCK_LOST_AFTER_CYCLES * 2.0, abs=0.02)
+    assert not confident[-1][1]
+    relocked = None
+    for k in range(int(3 * 2.0 / dt)):
+        _, a, v = walker.at_time(k * dt)
+        if est.update(t, a, v).confident and relocked is None:
+            relocked = k * dt
+        t += dt
+    # Two agreeing intervals: at the resumed walk's third swing peak.
+    assert relocked == pytest.approx(2 * 2.0 + peak_s, abs=0.02)
