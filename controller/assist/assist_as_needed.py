@@ -15,8 +15,11 @@ cannot keep up is pulled along.
 Only steady gait cycles adapt: one whose duration differs from the cycle before by more than
 `STEADY_CYCLE_CHANGE` is a start, a stop, a stumble or a gait estimate still finding the patient's
 rhythm; the reference was then not where the patient was, and the error of that cycle says nothing
-about the support the phase needs. Each change is at most `max_step_nm_per_rad` a cycle and within
-the phase's [min, max] the therapist set; the schedule follower then ramps the stiffness over the
+about the support the phase needs. Nor does a cycle with a tick that rendered no spring (the
+reference is then the knee itself: the online gait estimate not locked on, or let go while the
+patient stood): its error is nought by construction, and neither it nor the next cycle adapts.
+Each change is at most `max_step_nm_per_rad` a cycle and within the phase's [min, max] the therapist
+set; the schedule follower then ramps the stiffness over the
 phase's transition time (controller/control/schedule.py), so the torque never steps. The whole
 tracking error and the effort (mean |interaction torque| over the phase) are kept beside each change
 for the therapist. Freeze holds the present values; reset goes back to the schedule the session
@@ -130,6 +133,7 @@ class AssistAsNeeded:
         self._last_progress: float | None = None
         self._cycle_start_s: float | None = None
         self._last_duration_s: float | None = None
+        self._spring_off = False  # a tick of this cycle rendered no spring (reference = knee)
         #: Whole cycles that did not adapt the support: not steady (see STEADY_CYCLE_CHANGE).
         self.unsteady_cycles = 0
         #: Each phase's rms tracking error over the last whole cycle, rad.
@@ -155,6 +159,8 @@ class AssistAsNeeded:
             return self._cycle_end(out.t_s)
         stats = self._stats[self.schedule.index_at(progress)]
         error = out.reference_angle_rad - out.knee_angle_rad
+        if error == 0.0:  # exactly: theta_d taken from the knee, no spring about a reference
+            self._spring_off = True
         torque = out.measured_torque_nm
         squared = error * error
         stats.n += 1
@@ -170,7 +176,10 @@ class AssistAsNeeded:
         # has none before it to be steady against.
         start, before = self._cycle_start_s, self._last_duration_s
         duration = None if start is None else t_s - start
-        self._cycle_start_s, self._last_duration_s = t_s, duration
+        spring_off, self._spring_off = self._spring_off, False
+        if spring_off:  # this cycle does not adapt, nor the next (it has none to be steady against)
+            before = None
+        self._cycle_start_s, self._last_duration_s = t_s, None if spring_off else duration
         steady = (
             duration is not None
             and before is not None

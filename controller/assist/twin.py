@@ -56,7 +56,9 @@ def run_assisted(
     adapt: bool = True,
     timing: GaitTiming = GaitTiming.TRAJECTORY,
     assist_after_s: float = 3.0,
+    stops_at_s: float | None = None,
 ) -> AssistedRun:
+    """`stops_at_s`: the walker stops there (a held leg), seconds after the run starts."""
     online = timing is GaitTiming.ONLINE
     plant = default_parameters(3)
     orthosis = SimulatedOrthosis(plant, HeldPatient() if online else patient, knee_angle_rad=0.1)
@@ -78,7 +80,9 @@ def run_assisted(
     assist = AssistAsNeeded(schedule, (BOUNDS, BOUNDS), AssistSettings())
     assist.freeze(not adapt)
     t, k, tau, err = [], [], [], []
-    for _ in range(round(duration_s * rate)):
+    for i in range(round(duration_s * rate)):
+        if stops_at_s is not None and i == round(stops_at_s * rate):
+            orthosis.set_patient(HeldPatient())
         out = dut.rig.step()
         if out.t_s >= start_s:
             new = assist.observe(out)

@@ -240,6 +240,7 @@ class ControlChain:
             self._enabled = True
             self._start_blend(0.0)
             self._online.reset()  # a session locks on afresh, never on the last walk's lock
+            self._online_locked = False
             # Position hold holds the knee where it is now: a resume must not pull a moved leg back.
             self._hold_angle = None
             self._engagement.arm()
@@ -376,7 +377,7 @@ class ControlChain:
         if self.gait_timing is _ONLINE:
             locked = online.confident
             unlocked = not locked
-            if locked != self._online_locked:  # lock-on or let-go (after enable(): from its 0)
+            if locked != self._online_locked and mode is _VARIABLE_IMPEDANCE:  # lock-on or let-go
                 self._start_blend(self._last_desired_nm)
                 if locked:
                     self._engagement.arm()

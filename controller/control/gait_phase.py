@@ -7,12 +7,14 @@
   angle is high in its recent range), which the normal-gait reference places at a known progress
   (about 72 %); the cycle time is the smoothed interval between peaks. Between peaks progress runs
   at the estimated rate, never goes backwards (phase-dependent schedules are not re-entered) and
-  holds at the next peak's progress if the patient slows down, until that peak is seen.
+  holds at the next peak's progress if the patient slows down, until that peak is seen; it starts
+  again from 0 at `reset` (each ENABLE of the chain).
   It is confident (locked on) once two successive peak intervals agree within `LOCK_AGREEMENT`:
   the first peak of a walk begun from standing is often the stance flexion (a weak first swing sets
   the range it is judged in), and one interval from it would lock on at about half the patient's
   cycle. Locked on, no peak `LOCK_LOST_AFTER_CYCLES` cycles after the last (the patient stopped or
-  stumbled) and it lets go, to lock on afresh from the peaks that follow.
+  stumbled) and it lets go: progress holds, and the first interval of the resumed walk that agrees
+  with the last cycle time locks it on again.
 
 `measure_accuracy` compares either estimator with ground-truth progress.
 """
@@ -44,7 +46,7 @@ class GaitEstimate:
     progress: float  # 0..1
     phase: GaitPhase
     cycle_time_s: float
-    confident: bool  # False until the estimator has locked on to the patient's rhythm
+    confident: bool  # False until the estimator has locked on to the patient's rhythm, and after a let-go
 
 
 class TimedGaitPhase:
@@ -77,10 +79,12 @@ class OnlineGaitPhase:
         "_anchor_p",
         "_anchor_t",
         "_armed",
+        "_held",
         "_hi",
         "_interval",
         "_lo",
         "_locked",
+        "_nominal",
         "_peaks",
         "_period",
         "_t_prev",
@@ -112,6 +116,7 @@ class OnlineGaitPhase:
         self._alpha = period_smoothing
         self._tmin = min_cycle_time_s
         self._tmax = max_cycle_time_s
+        self._nominal = reference.cycle_time_s
         self.reset()
 
     def reset(self) -> None:
@@ -121,8 +126,9 @@ class OnlineGaitPhase:
         self._anchor_t: float | None = None
         self._anchor_p = 0.0
         self._peaks = 0
-        self._interval = 0.0  # the last peak interval, s (0: none since the last anchor was lost)
+        self._interval = 0.0  # the last peak interval, s (0: none to compare the next one with)
         self._locked = False
+        self._held = False  # let go (the patient stopped): progress holds until the next peak
         self._v_prev = 0.0
         self._hi = -math.inf
         self._lo = math.inf
@@ -188,7 +194,11 @@ class OnlineGaitPhase:
             self._armed
             and high
             and self._v_prev > 0.0 >= knee_velocity_rad_per_s
-            and (anchor_t is None or t_s - anchor_t > 0.5 * period)
+            # Not locked on, the cycle time may be a pause's: the nominal one bounds the gate.
+            and (
+                anchor_t is None
+                or t_s - anchor_t > 0.5 * (period if self._locked else min(period, self._nominal))
+            )
         )
         self._v_prev = knee_velocity_rad_per_s
         if peak:
@@ -206,24 +216,31 @@ class OnlineGaitPhase:
                         period = interval
                     self._period = period
                     self._interval = interval
+                else:
+                    self._interval = 0.0  # a gap: the next interval has none to agree with
             anchor_t = t_s
             self._anchor_t = t_s
             self._peaks += 1
             if self._peaks == 1:
-                # First anchor: the peak's progress in the cycle nearest to the running estimate.
+                # First anchor: the peak's progress in the cycle nearest to the running estimate
+                # (after a let-go, held just before the peak: it goes on from there).
+                self._held = False
                 running = unwrapped + dt / period
                 self._anchor_p = round(running - self.peak_progress) + self.peak_progress
             else:
                 # One swing peak per cycle: each peak is the next cycle's.
                 self._anchor_p += 1.0
         if self._locked and anchor_t is not None and t_s - anchor_t > LOCK_LOST_AFTER_CYCLES * period:
+            # Let go. The last cycle time is what the resumed walk's first interval must agree with
+            # to lock on again; progress holds where it stood (no cycles counted while standing).
             anchor_t = None
             self._anchor_t = None
             self._peaks = 0
-            self._interval = 0.0
+            self._interval = period
             self._locked = False
+            self._held = True
         if anchor_t is None:
-            predicted = unwrapped + dt / period
+            predicted = unwrapped if self._held else unwrapped + dt / period
         else:
             # A slower patient: hold just before the next peak rather than run into the next cycle.
             anchor_p = self._anchor_p

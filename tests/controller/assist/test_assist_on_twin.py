@@ -118,3 +118,20 @@ def test_bounds_must_hold_the_starting_stiffness_and_settings_are_checked() -> N
         AssistSettings(forgetting=1.5)
     with pytest.raises(CommandRejected, match="bounds"):
         PhaseBounds(30.0, 10.0)
+
+
+def test_no_cycle_without_a_spring_adapts() -> None:
+    # ASSIST from the start of an online session (the console allows it): the cycles before the
+    # estimate locks on render no spring, their error nought by construction, and take nothing
+    # away. Then the walker stops: the estimate lets go and the support holds while it stands.
+    run = run_assisted(WalkerPatient(), 50.0, timing=GaitTiming.ONLINE, assist_after_s=0.0, stops_at_s=35.0)
+    spring = np.flatnonzero(run.error_rad != 0.0)
+    locked_s = float(run.t_s[spring[0]])
+    changes = run.assist.changes
+    assert changes and min(c.t_s for c in changes) > locked_s + 2.0, (locked_s, changes[0])
+    stopped_s = float(run.t_s[round(35.0 * 200)])
+    # The cycle it stopped in may still adapt; none after it. The recorded stiffness is then one
+    # phase's: progress holds while it stands (running on, it would cross into the other phase).
+    assert all(c.t_s <= stopped_s + 3.0 for c in changes), [c.t_s for c in changes if c.t_s > stopped_s]
+    held = run.stiffness_nm_per_rad[run.t_s > stopped_s + 3.0 + 0.2]  # a cycle, then the 0.2 s ramp
+    assert held.min() == held.max(), (held.min(), held.max())

@@ -90,18 +90,56 @@ def test_a_patient_who_stops_walking_is_let_go_and_locked_on_afresh() -> None:
     assert e.confident
     last_peak_s = 2 * 2.0 + peak_s
     stopped = walker.angle_rad(0.0)
-    confident = []
+    confident, progress = [], []
     while t < 12.0:
-        confident.append((t, est.update(t, stopped, 0.0).confident))
+        e = est.update(t, stopped, 0.0)
+        confident.append((t, e.confident))
+        progress.append(e.progress)
         t += dt
     let_go = next(ts for ts, c in confident if not c)
     assert let_go == pytest.approx(last_peak_s + LOCK_LOST_AFTER_CYCLES * 2.0, abs=0.02)
     assert not confident[-1][1]
+    held = [p for (ts, _), p in zip(confident, progress, strict=True) if ts >= let_go]
+    assert max(held) - min(held) < 1e-6, (min(held), max(held))
     relocked = None
     for k in range(int(3 * 2.0 / dt)):
         _, a, v = walker.at_time(k * dt)
         if est.update(t, a, v).confident and relocked is None:
             relocked = k * dt
         t += dt
-    # Two agreeing intervals: at the resumed walk's third swing peak.
-    assert relocked == pytest.approx(2 * 2.0 + peak_s, abs=0.02)
+    # The resumed walk's first interval agrees with the cycle time before the stop: at its second
+    # swing peak. While it stood, progress held (no cycles counted).
+    assert relocked == pytest.approx(2.0 + peak_s, abs=0.02)
+
+
+def test_a_stride_40_percent_long_or_a_gradual_slowing_keeps_the_lock() -> None:
+    # Locked on to 2 s cycles: one stride 40 % long from swing peak to swing peak (2.8 s: a 3.1 s
+    # cycle, its peak at 73 % of it), then a slowing by 10 % a cycle to 2.9 s.
+    est = OnlineGaitPhase(GaitReference(cycle_time_s=2.2))
+    dt = 0.005
+    t = 0.0
+    lost = []
+    for i, cycle_time in enumerate((2.0, 2.0, 2.0, 2.0, 3.1, 2.0, 2.0, 2.2, 2.42, 2.66, 2.9, 2.9)):
+        walker = GaitReference(cycle_time_s=cycle_time)
+        for k in range(round(cycle_time / dt)):
+            _, a, v = walker.at_time(k * dt)
+            e = est.update(t, a, v)
+            if i >= 3 and not e.confident:
+                lost.append(round(t, 3))
+            t += dt
+    assert not lost, lost[:3]
+
+
+def test_a_stance_peak_taken_for_the_first_swing_peak_does_not_lock_on_at_half_the_cycle() -> None:
+    # A walk begun from standing: the first detected peak is the stance flexion (0.3 s into a 2 s
+    # walk), the first interval 1.17 s. Locked on only when two intervals agree: on the 2 s cycle.
+    walker = GaitReference(cycle_time_s=2.0)
+    est = OnlineGaitPhase(GaitReference(cycle_time_s=2.2))
+    dt = 0.005
+    first = None
+    for k in range(round(8.0 / dt)):
+        _, a, v = walker.at_time(k * dt)
+        e = est.update(k * dt, a, v)
+        if e.confident and first is None:
+            first = (k * dt, e.cycle_time_s)
+    assert first is not None and first[1] == pytest.approx(2.0, abs=0.02), first
