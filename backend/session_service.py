@@ -25,7 +25,7 @@ from backend.sample_store import compact, summarise_overview
 from backend.schedules import controller_schedule, load_version
 from backend.session_models import _SIGNAL, EventKind, SessionCreate, SessionOut, SessionState, session_out
 from backend.torque_signal import controller_args
-from controller.contract.enums import ControlMode, DeviceKind, GaitTiming
+from controller.contract.enums import ONLINE_TIMING_MODE, ControlMode, DeviceKind, GaitTiming
 from controller.contract.messages import CommandKind
 
 
@@ -74,7 +74,7 @@ def check_new_session(svc: Services, user: User, body: SessionCreate, patient: d
         raise unprocessable(
             "signal", "extra_forbidden", f"signal is only for mode torque_tracking, not {body.mode.value}"
         )
-    if body.gait_timing is not GaitTiming.TRAJECTORY and body.mode is not ControlMode.VARIABLE_IMPEDANCE:
+    if body.gait_timing is not GaitTiming.TRAJECTORY and body.mode is not ONLINE_TIMING_MODE:
         raise unprocessable(
             "gait_timing",
             "extra_forbidden",

@@ -13,7 +13,7 @@ from controller.assess.protocol import AssessmentLimits
 from controller.assess.protocol import parse_request as parse_assessment
 from controller.assist.assist_as_needed import AssistAsNeeded
 from controller.assist.command import parse_start as parse_assist
-from controller.contract.enums import AssistAction, CharacterizationTest, GaitTiming
+from controller.contract.enums import ONLINE_TIMING_MODE, AssistAction, CharacterizationTest, GaitTiming
 from controller.control.chain import ControlChain
 from controller.control.schedule import StiffnessSchedule
 from controller.control.torque import TorqueController
@@ -192,6 +192,11 @@ class RuntimeCommands:
         angle = commands.optional_number(args, "equilibrium_angle_rad", low=-0.5, high=2.5, unit="rad")
         # Where the gait progress comes from: the reference's clock unless the patient sets the pace.
         timing = commands.optional_enum_value(args, "gait_timing", GaitTiming, GaitTiming.TRAJECTORY)
+        if timing is GaitTiming.ONLINE and mode is not ONLINE_TIMING_MODE:
+            raise CommandRejected(
+                f"gait_timing online is only for mode {ONLINE_TIMING_MODE.value}, not {mode.value}",
+                field="gait_timing",
+            )
         self.chain.set_mode(
             mode, signal=signal, impedance=impedance, equilibrium_angle_rad=angle, gait_timing=timing
         )

@@ -67,6 +67,11 @@ class GaitTiming(StrEnum):
     ONLINE = "online"  # the patient sets the pace; progress estimated from the knee
 
 
+#: The one mode whose gait progress may come from the knee (GaitTiming.ONLINE): only its spring waits
+#: for the estimate to lock on. The backend and the controller both refuse online timing otherwise.
+ONLINE_TIMING_MODE = ControlMode.VARIABLE_IMPEDANCE
+
+
 class SimFault(StrEnum):
     """Faults a test or a trainee can inject into the simulated drive."""
 

@@ -26,3 +26,10 @@ def test_set_mode_applies_and_reports_the_gait_timing_and_refuses_unknown_ones()
         assert reply.ok and reply.data["gait_timing"] == "trajectory"
         reply = r.command(CommandKind.SET_MODE, {"mode": "transparent"})
         assert reply.ok and reply.data["gait_timing"] == "trajectory"
+        # Online timing is for variable impedance alone (its spring waits for the lock-on).
+        fixed = {"stiffness_nm_per_rad": 20.0, "damping_nm_s_per_rad": 0.5}
+        for mode, extra in (("fixed_impedance", fixed), ("transparent", {}), ("position_hold", {})):
+            refused = r.command(CommandKind.SET_MODE, {"mode": mode, "gait_timing": "online", **extra})
+            assert not refused.ok and refused.data["field"] == "gait_timing", (mode, refused.reason)
+            assert "variable_impedance" in refused.reason
+        assert r.command(CommandKind.STATUS).data["mode"] == "transparent"  # nothing changed
