@@ -22,11 +22,13 @@ import pytest
 
 from controller.link.messages import CommandKind, TelemetrySample
 from controller.modes import PatientBehaviour
+from controller.plant.patient import WalkerParameters
 from tests.integration.orthosis import Orthosis, calibrate, running_orthosis
 
 pytestmark = pytest.mark.integration
 
 START = 40.0
+WALKER_CYCLE_S = WalkerParameters().gait.cycle_time_s
 BOUNDS = [[10.0, 80.0], [10.0, 80.0]]
 #: The most a tick may move the stiffness: the bounds' width ramped over 0.2 s at 200 Hz.
 RAMPED_NM_PER_RAD_PER_TICK = (BOUNDS[0][1] - BOUNDS[0][0]) / 40.0
@@ -70,6 +72,7 @@ def walk(
     behaviour: PatientBehaviour,
     params: dict[str, float] | None = None,
     steady_error_rad: float | None = None,
+    cycle_s: float | None = None,
 ) -> None:
     """A variable-impedance session on the held leg, then `behaviour` walks and sets the pace until
     the walk is steady (see `walk_until_steady`)."""
@@ -90,29 +93,29 @@ def walk(
     o.ok(CommandKind.SET_MODE, {"mode": "variable_impedance", "gait_timing": "online"})
     o.ok(CommandKind.ENABLE)
     o.sim.set_behaviour(behaviour, params)
-    walk_until_steady(o, steady_error_rad)
+    walk_until_steady(o, steady_error_rad, cycle_s)
 
 
 #: A steady walk, as a therapist waits for one before ASSIST starts: the gait estimate locked on and
 #: the last `STEADY_CYCLES` gait cycles each within 10 % of the one before
-#: (assist_as_needed.STEADY_CYCLE_CHANGE) and, for the walker, tracked within `WALKER_RMS_ERROR_RAD`
-#: (locked on to its rhythm it tracks within 0.02-0.05 rad rms over CAN; locked on to the wrong
-#: one, 0.1-0.4).
+#: (assist_as_needed.STEADY_CYCLE_CHANGE) and, for the walker, within 10 % of its own cycle and
+#: tracked within `WALKER_RMS_ERROR_RAD` (locked on to its rhythm it tracks within 0.02-0.05 rad rms
+#: over CAN; locked on to a wrong one, 0.1-0.4).
 STEADY_CYCLES = 2
 WALKER_RMS_ERROR_RAD = 0.06
-STEADY_WITHIN_S = 45.0
+STEADY_WITHIN_S = 36.0
 
 
-def walk_until_steady(o: Orthosis, error_rad: float | None) -> list[TelemetrySample]:
-    """Walk until the walk is steady (see STEADY_CYCLES), each cycle tracked within `error_rad` if
-    given; fails after `STEADY_WITHIN_S`.
+def walk_until_steady(o: Orthosis, error_rad: float | None, cycle_s: float | None) -> list[TelemetrySample]:
+    """Walk until the walk is steady (see STEADY_CYCLES), each cycle tracked within `error_rad` and
+    within 10 % of `cycle_s` if given; fails after `STEADY_WITHIN_S`.
 
-    The gait estimate can lock on to the wrong rhythm: the walker's first swing, begun from a held
-    leg, reaches a third of its range, the stance flexion after it then passes for a swing peak,
-    and the spring engages at half the walker's cycle time; the walker, pulled along it, takes some
-    cycles to bring it round. Support adapted on those cycles rises for a walker who needs none
-    (it rose two 5 N m/rad steps in about half the runs when ASSIST started after two cycles): that
-    is what the therapist waits out."""
+    The walker's first swing, begun from a held leg, reaches a third of its range, and the stance
+    flexion after it can pass for a swing peak: with one interval to go by, the estimate locked on
+    at half the walker's cycle in about half the runs, the walker pulled along it for some cycles,
+    and support adapted on those cycles rose two 5 N m/rad steps for a walker who needs none
+    (ASSIST started after two cycles). Two agreeing intervals now lock it on; what is left of a
+    walk's unsteady start is what the therapist waits out."""
     samples: list[TelemetrySample] = []
     deadline = time.monotonic() + STEADY_WITHIN_S
     cycles: list[tuple[float, float]] = []
@@ -121,7 +124,9 @@ def walk_until_steady(o: Orthosis, error_rad: float | None) -> list[TelemetrySam
         cycles = _whole_cycles(samples)
         last = cycles[-(STEADY_CYCLES + 1) :]
         if len(last) == STEADY_CYCLES + 1 and all(
-            abs(b[0] - a[0]) <= 0.1 * a[0] and (error_rad is None or b[1] <= error_rad)
+            abs(b[0] - a[0]) <= 0.1 * a[0]
+            and (error_rad is None or b[1] <= error_rad)
+            and (cycle_s is None or abs(b[0] - cycle_s) <= 0.1 * cycle_s)
             for a, b in itertools.pairwise(last)
         ):
             return samples
@@ -129,16 +134,16 @@ def walk_until_steady(o: Orthosis, error_rad: float | None) -> list[TelemetrySam
 
 
 def _whole_cycles(samples: list[TelemetrySample]) -> list[tuple[float, float]]:
-    """(duration s, rms of reference - knee rad) of each whole gait cycle the samples hold, the
-    estimate locked on (while it is not, the reference is the knee itself: no spring)."""
+    """(duration s, rms of reference - knee rad) of each whole gait cycle the samples hold with the
+    estimate locked on throughout (while it is not, the reference is the knee itself: no spring)."""
     t = np.array([s.t_s for s in samples])
     progress = np.array([s.gait_progress for s in samples])
     error = np.array([s.reference_angle_rad - s.knee_angle_rad for s in samples])
     ends = np.flatnonzero(np.diff(progress) < -0.5) + 1  # heel strikes, as the assist finds them
     out = []
     for a, b in itertools.pairwise(ends):
-        if np.all(error[a:b] == 0.0):
-            continue  # not locked on
+        if np.any(error[a:b] == 0.0):
+            continue  # not locked on for all of it
         out.append((float(t[b] - t[a]), float(np.sqrt(np.mean(error[a:b] ** 2)))))
     return out
 
@@ -192,7 +197,7 @@ def test_walker_support_falls_within_bounds_freeze_and_reset(orthosis: Orthosis)
     o = orthosis
     refused = o.command(CommandKind.ASSIST, {"action": "start", "bounds": BOUNDS})
     assert not refused.ok and "variable_impedance" in refused.reason
-    walk(o, PatientBehaviour.WALKER, steady_error_rad=WALKER_RMS_ERROR_RAD)
+    walk(o, PatientBehaviour.WALKER, steady_error_rad=WALKER_RMS_ERROR_RAD, cycle_s=WALKER_CYCLE_S)
     outside = o.command(CommandKind.ASSIST, {"action": "start", "bounds": [[50.0, 80.0], [10.0, 80.0]]})
     assert not outside.ok and "bounds" in outside.reason
     started = time.monotonic()
