@@ -9,12 +9,14 @@
   at the estimated rate, never goes backwards (phase-dependent schedules are not re-entered) and
   holds at the next peak's progress if the patient slows down, until that peak is seen; it starts
   again from 0 at `reset` (each ENABLE of the chain).
-  It is confident (locked on) once two successive peak intervals agree within `LOCK_AGREEMENT`:
-  the first peak of a walk begun from standing is often the stance flexion (a weak first swing sets
-  the range it is judged in), and one interval from it would lock on at about half the patient's
-  cycle. Locked on, no peak `LOCK_LOST_AFTER_CYCLES` cycles after the last (the patient stopped or
-  stumbled) and it lets go: progress holds, and the first interval of the resumed walk that agrees
-  with the last cycle time locks it on again.
+  It is confident (locked on) once two successive peak intervals agree within `LOCK_AGREEMENT` and
+  the three peaks' heights within `LOCK_HEIGHT_AGREEMENT`: the first peak of a walk begun from
+  standing is often the stance flexion (a weak first swing sets the range it is judged in), and one
+  interval from it would lock on at about half the patient's cycle. Locked on, no peak
+  `LOCK_LOST_AFTER_CYCLES` cycles after the last (the patient stopped or stumbled) and it lets go:
+  progress holds until the resumed walk's first swing peak, and the first interval after that peak,
+  if it agrees with the cycle time let go at (and the peaks' heights with the last one's), locks it
+  on again (else the rule above).
 
 `measure_accuracy` compares either estimator with ground-truth progress.
 """
@@ -39,6 +41,11 @@ LOCK_LOST_AFTER_CYCLES = 1.5
 #: time varies by about 2 % in healthy adults and a few times that after a stroke; a stance peak
 #: taken for a swing peak gives intervals of about 40 % and 60 % of the cycle.
 LOCK_AGREEMENT = 0.2
+#: How closely three successive peaks' heights above the recent low must agree (a share of the larger
+#: of each two) to lock on: two stance-to-swing intervals can agree by chance (1.61 and 1.59 s were
+#: seen), but a stance flexion stands at a third or less of a swing's height once a swing has been
+#: seen, and a walk's first, weak swing (0.42 rad) at about 0.7 of the next.
+LOCK_HEIGHT_AGREEMENT = 0.25
 
 
 @dataclass(frozen=True, slots=True)
@@ -79,12 +86,14 @@ class OnlineGaitPhase:
         "_anchor_p",
         "_anchor_t",
         "_armed",
+        "_gate_cap",
+        "_height",
+        "_heights_agree",
         "_held",
         "_hi",
         "_interval",
         "_lo",
         "_locked",
-        "_nominal",
         "_peaks",
         "_period",
         "_t_prev",
@@ -116,7 +125,6 @@ class OnlineGaitPhase:
         self._alpha = period_smoothing
         self._tmin = min_cycle_time_s
         self._tmax = max_cycle_time_s
-        self._nominal = reference.cycle_time_s
         self.reset()
 
     def reset(self) -> None:
@@ -129,6 +137,11 @@ class OnlineGaitPhase:
         self._interval = 0.0  # the last peak interval, s (0: none to compare the next one with)
         self._locked = False
         self._held = False  # let go (the patient stopped): progress holds until the next peak
+        self._height = 0.0  # the last peak's height above the recent low, rad (0: none)
+        self._heights_agree = False  # the last peak's height agreed with the one before it
+        # Not locked on, the peak gate's cycle time at most: the nominal one, or after a let-go the
+        # cycle time it let go at (an unlocked interval may be a pause's).
+        self._gate_cap = self.reference.cycle_time_s
         self._v_prev = 0.0
         self._hi = -math.inf
         self._lo = math.inf
@@ -194,22 +207,33 @@ class OnlineGaitPhase:
             self._armed
             and high
             and self._v_prev > 0.0 >= knee_velocity_rad_per_s
-            # Not locked on, the cycle time may be a pause's: the nominal one bounds the gate.
+            # Not locked on, the cycle time may be a pause's: `_gate_cap` bounds the gate.
             and (
                 anchor_t is None
-                or t_s - anchor_t > 0.5 * (period if self._locked else min(period, self._nominal))
+                or t_s - anchor_t > 0.5 * (period if self._locked else min(period, self._gate_cap))
             )
         )
         self._v_prev = knee_velocity_rad_per_s
         if peak:
             self._armed = False
+            height = a - lo
+            last_height = self._height
+            heights_agree = self._heights_agree
+            agrees = abs(height - last_height) <= LOCK_HEIGHT_AGREEMENT * max(height, last_height)
+            self._height = height
+            self._heights_agree = agrees
             if anchor_t is not None:
                 interval = t_s - anchor_t
                 if self._tmin <= interval <= self._tmax:
                     before = self._interval
                     if self._locked:
                         period = (1.0 - self._alpha) * period + self._alpha * interval
-                    elif before > 0.0 and abs(interval - before) <= LOCK_AGREEMENT * before:
+                    elif (
+                        before > 0.0
+                        and abs(interval - before) <= LOCK_AGREEMENT * before
+                        and agrees
+                        and heights_agree
+                    ):
                         self._locked = True
                         period = 0.5 * (before + interval)
                     else:  # not locked on: the latest interval is the best guess
@@ -239,6 +263,8 @@ class OnlineGaitPhase:
             self._interval = period
             self._locked = False
             self._held = True
+            self._gate_cap = period
+            self._heights_agree = True  # the resumed walk's first peak is judged by the last one's height
         if anchor_t is None:
             predicted = unwrapped if self._held else unwrapped + dt / period
         else:

@@ -1,3 +1,5 @@
+import math
+
 import numpy as np
 import pytest
 
@@ -104,9 +106,14 @@ def test_a_patient_who_stops_walking_is_let_go_and_locked_on_afresh() -> None:
     relocked = None
     for k in range(int(3 * 2.0 / dt)):
         _, a, v = walker.at_time(k * dt)
-        if est.update(t, a, v).confident and relocked is None:
+        e = est.update(t, a, v)
+        progress.append(e.progress)
+        if e.confident and relocked is None:
             relocked = k * dt
         t += dt
+    # Through the let-go and the re-anchor at the resumed walk's first peak: forward, one tick's worth.
+    steps = np.diff(progress) % 1.0
+    assert steps.max() < 2 * dt / 2.0, steps.max()
     # The resumed walk's first interval agrees with the cycle time before the stop: at its second
     # swing peak. While it stood, progress held (no cycles counted).
     assert relocked == pytest.approx(2.0 + peak_s, abs=0.02)
@@ -143,3 +150,21 @@ def test_a_stance_peak_taken_for_the_first_swing_peak_does_not_lock_on_at_half_t
         if e.confident and first is None:
             first = (k * dt, e.cycle_time_s)
     assert first is not None and first[1] == pytest.approx(2.0, abs=0.02), first
+
+
+def test_intervals_that_agree_by_chance_do_not_lock_on_without_peaks_of_one_height() -> None:
+    # A weak first swing (0.42 rad), a stance flexion taken for a swing peak (0.34), then the swing
+    # (1.05): the two intervals agree (1.6 s each), the heights do not. Locked on at the 3 s walk.
+    bumps = [(1.0, 0.42), (2.6, 0.34), (4.2, 1.05), (7.2, 1.05), (10.2, 1.05), (13.2, 1.05)]
+    width_s = 0.25
+    est = OnlineGaitPhase(GaitReference(cycle_time_s=2.2))
+    dt = 0.005
+    first = None
+    for k in range(round(14.0 / dt)):
+        t = k * dt
+        a = sum(h * math.exp(-(((t - c) / width_s) ** 2)) for c, h in bumps)
+        v = sum(-2.0 * (t - c) / width_s**2 * h * math.exp(-(((t - c) / width_s) ** 2)) for c, h in bumps)
+        e = est.update(t, a, v)
+        if e.confident and first is None:
+            first = (round(t, 2), e.cycle_time_s)
+    assert first is not None and first[1] == pytest.approx(3.0, abs=0.02), first
