@@ -17,7 +17,8 @@ Only steady gait cycles adapt: one whose duration differs from the cycle before 
 rhythm; the reference was then not where the patient was, and the error of that cycle says nothing
 about the support the phase needs. Nor does a cycle with a tick that rendered no spring (the
 reference is then the knee itself: the online gait estimate not locked on, or let go while the
-patient stood): its error is nought by construction, and neither it nor the next cycle adapts.
+patient stood; also the first tick of an engagement, at an ENABLE): its error is nought by
+construction, and neither it nor the next cycle adapts.
 Each change is at most `max_step_nm_per_rad` a cycle and within the phase's [min, max] the therapist
 set; the schedule follower then ramps the stiffness over the
 phase's transition time (controller/control/schedule.py), so the torque never steps. The whole
@@ -134,7 +135,8 @@ class AssistAsNeeded:
         self._cycle_start_s: float | None = None
         self._last_duration_s: float | None = None
         self._spring_off = False  # a tick of this cycle rendered no spring (reference = knee)
-        #: Whole cycles that did not adapt the support: not steady (see STEADY_CYCLE_CHANGE).
+        #: Whole cycles that did not adapt the support: not steady (see STEADY_CYCLE_CHANGE), or with
+        #: a tick that rendered no spring, or the cycle after one.
         self.unsteady_cycles = 0
         #: Each phase's rms tracking error over the last whole cycle, rad.
         self.last_errors_rad: list[float] = [0.0] * len(schedule.phases)

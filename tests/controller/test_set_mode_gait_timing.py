@@ -32,4 +32,5 @@ def test_set_mode_applies_and_reports_the_gait_timing_and_refuses_unknown_ones()
             refused = r.command(CommandKind.SET_MODE, {"mode": mode, "gait_timing": "online", **extra})
             assert not refused.ok and refused.data["field"] == "gait_timing", (mode, refused.reason)
             assert "variable_impedance" in refused.reason
-        assert r.command(CommandKind.STATUS).data["mode"] == "transparent"  # nothing changed
+        status = r.command(CommandKind.STATUS).data
+        assert status["mode"] == "transparent" and status["gait_timing"] == "trajectory"  # unchanged

@@ -98,12 +98,12 @@ def walk(
 
 #: A steady walk, as a therapist waits for one before ASSIST starts: the gait estimate locked on and
 #: the last `STEADY_CYCLES` gait cycles each within 10 % of the one before
-#: (assist_as_needed.STEADY_CYCLE_CHANGE) and, for the walker, within 10 % of its own cycle and
-#: tracked within `WALKER_RMS_ERROR_RAD` (locked on to its rhythm it tracks within 0.02-0.05 rad rms
-#: over CAN; locked on to a wrong one, 0.1-0.4).
+#: (assist_as_needed.STEADY_CYCLE_CHANGE) and, for the walker, these and the one before within 10 %
+#: of its own cycle and tracked within `WALKER_RMS_ERROR_RAD` (locked on to its rhythm it tracks
+#: within 0.02-0.05 rad rms over CAN; locked on to a wrong one, 0.1-0.4).
 STEADY_CYCLES = 2
 WALKER_RMS_ERROR_RAD = 0.06
-STEADY_WITHIN_S = 36.0
+STEADY_WITHIN_S = 45.0
 
 
 def walk_until_steady(o: Orthosis, error_rad: float | None, cycle_s: float | None) -> list[TelemetrySample]:
@@ -118,33 +118,38 @@ def walk_until_steady(o: Orthosis, error_rad: float | None, cycle_s: float | Non
     walk's unsteady start is what the therapist waits out."""
     samples: list[TelemetrySample] = []
     deadline = time.monotonic() + STEADY_WITHIN_S
-    cycles: list[tuple[float, float]] = []
+    cycles: list[tuple[float, float, bool]] = []
     while time.monotonic() < deadline:
         samples += o.collect(1.0)
         cycles = _whole_cycles(samples)
         last = cycles[-(STEADY_CYCLES + 1) :]
-        if len(last) == STEADY_CYCLES + 1 and all(
-            abs(b[0] - a[0]) <= 0.1 * a[0]
-            and (error_rad is None or b[1] <= error_rad)
-            and (cycle_s is None or abs(b[0] - cycle_s) <= 0.1 * cycle_s)
-            for a, b in itertools.pairwise(last)
+        if (
+            len(last) == STEADY_CYCLES + 1
+            and all(locked for _, _, locked in last)
+            and all(abs(b[0] - a[0]) <= 0.1 * a[0] for a, b in itertools.pairwise(last))
+            and all(
+                (error_rad is None or rms <= error_rad)
+                and (cycle_s is None or abs(seconds - cycle_s) <= 0.1 * cycle_s)
+                for seconds, rms, _ in last
+            )
         ):
             return samples
-    raise AssertionError(f"no steady walk within {STEADY_WITHIN_S} s: (seconds, rms error rad) {cycles}")
+    raise AssertionError(
+        f"no steady walk within {STEADY_WITHIN_S} s: (seconds, rms error rad, locked on) {cycles}"
+    )
 
 
-def _whole_cycles(samples: list[TelemetrySample]) -> list[tuple[float, float]]:
-    """(duration s, rms of reference - knee rad) of each whole gait cycle the samples hold with the
-    estimate locked on throughout (while it is not, the reference is the knee itself: no spring)."""
+def _whole_cycles(samples: list[TelemetrySample]) -> list[tuple[float, float, bool]]:
+    """(duration s, rms of reference - knee rad, locked on throughout) of each whole gait cycle the
+    samples hold (while the estimate is not locked on, the reference is the knee itself: no spring)."""
     t = np.array([s.t_s for s in samples])
     progress = np.array([s.gait_progress for s in samples])
     error = np.array([s.reference_angle_rad - s.knee_angle_rad for s in samples])
     ends = np.flatnonzero(np.diff(progress) < -0.5) + 1  # heel strikes, as the assist finds them
     out = []
     for a, b in itertools.pairwise(ends):
-        if np.any(error[a:b] == 0.0):
-            continue  # not locked on for all of it
-        out.append((float(t[b] - t[a]), float(np.sqrt(np.mean(error[a:b] ** 2)))))
+        locked = not np.any(error[a:b] == 0.0)
+        out.append((float(t[b] - t[a]), float(np.sqrt(np.mean(error[a:b] ** 2))), locked))
     return out
 
 

@@ -17,7 +17,14 @@ import numpy as np
 import pytest
 
 from controller.assist.assist_as_needed import AssistAsNeeded, AssistSettings, PhaseBounds
-from controller.assist.twin import BOUNDS, START_NM_PER_RAD, AssistedRun, run_assisted, two_phase
+from controller.assist.twin import (
+    BOUNDS,
+    CYCLE_S,
+    START_NM_PER_RAD,
+    AssistedRun,
+    run_assisted,
+    two_phase,
+)
 from controller.contract.enums import GaitTiming
 from controller.errors import CommandRejected
 from controller.plant.fatigue import FatigueParameters
@@ -124,14 +131,21 @@ def test_no_cycle_without_a_spring_adapts() -> None:
     # ASSIST from the start of an online session (the console allows it): the cycles before the
     # estimate locks on render no spring, their error nought by construction, and take nothing
     # away. Then the walker stops: the estimate lets go and the support holds while it stands.
-    run = run_assisted(WalkerPatient(), 50.0, timing=GaitTiming.ONLINE, assist_after_s=0.0, stops_at_s=35.0)
+    stops_at_s = 35.0
+    run = run_assisted(
+        WalkerPatient(), 50.0, timing=GaitTiming.ONLINE, assist_after_s=0.0, stops_at_s=stops_at_s
+    )
     spring = np.flatnonzero(run.error_rad != 0.0)
     locked_s = float(run.t_s[spring[0]])
     changes = run.assist.changes
-    assert changes and min(c.t_s for c in changes) > locked_s + 2.0, (locked_s, changes[0])
-    stopped_s = float(run.t_s[round(35.0 * 200)])
+    # Not the cycle the lock-on came in, nor the one after it (it has none to be steady against).
+    first = min(c.t_s for c in changes)
+    assert first > locked_s + 2 * CYCLE_S - 0.5, (locked_s, changes[0])
+    stopped_s = float(run.t_s[np.searchsorted(run.t_s, run.t_s[0] + stops_at_s)])
     # The cycle it stopped in may still adapt; none after it. The recorded stiffness is then one
     # phase's: progress holds while it stands (running on, it would cross into the other phase).
     assert all(c.t_s <= stopped_s + 3.0 for c in changes), [c.t_s for c in changes if c.t_s > stopped_s]
     held = run.stiffness_nm_per_rad[run.t_s > stopped_s + 3.0 + 0.2]  # a cycle, then the 0.2 s ramp
+    stance, swing = run.assist.stiffness()
+    assert abs(stance - swing) > 1.0, (stance, swing)  # else one phase's would not show the hold
     assert held.min() == held.max(), (held.min(), held.max())
