@@ -143,11 +143,10 @@ class RuntimeCommands:
             return Reply.accept(**self.status())
         if kind in (CommandKind.SET_MODE, CommandKind.SET_TORQUE_CONTROLLER, CommandKind.LOAD_SCHEDULE):
             self._refuse_during_procedure(kind)
-        if kind in (CommandKind.SET_MODE, CommandKind.LOAD_SCHEDULE) and self.assist is not None:
-            self.assist = None  # the therapist's own schedule or mode ends the adaptation
-            log.info("assist-as-needed ended by %s", kind.value)
         if kind is CommandKind.SET_MODE:
-            return self._set_mode(args)
+            self._set_mode(args)
+            self._end_assist(kind)
+            return Reply.accept(**self.status())
         if kind is CommandKind.SET_TORQUE_CONTROLLER:
             controller_kind = commands.enum_value(args, "kind", TorqueControllerKind)
             self.chain.set_torque_controller(self._torque_controllers[controller_kind])
@@ -158,6 +157,7 @@ class RuntimeCommands:
             if not isinstance(phases, dict):
                 raise CommandRejected("schedule: an object with phases is required", field="schedule")
             self.chain.load_schedule(StiffnessSchedule.from_dict(phases))
+            self._end_assist(kind)
             return Reply.accept(**self.status())
         if kind is CommandKind.SET_IMPEDANCE:
             self.chain.set_impedance(commands.impedance(args))
@@ -185,7 +185,14 @@ class RuntimeCommands:
                 field="kind",
             )
 
-    def _set_mode(self, args: dict[str, Any]) -> Reply:
+    def _end_assist(self, kind: CommandKind) -> None:
+        """The therapist's own mode or schedule, once accepted, ends the adaptation; a refused one
+        leaves it running."""
+        if self.assist is not None:
+            self.assist = None
+            log.info("assist-as-needed ended by %s", kind.value)
+
+    def _set_mode(self, args: dict[str, Any]) -> None:
         mode = commands.enum_value(args, "mode", ControlMode)
         signal = commands.torque_signal(args) if mode is ControlMode.TORQUE_TRACKING else None
         impedance = commands.impedance(args) if mode is ControlMode.FIXED_IMPEDANCE else None
@@ -200,7 +207,6 @@ class RuntimeCommands:
         self.chain.set_mode(
             mode, signal=signal, impedance=impedance, equilibrium_angle_rad=angle, gait_timing=timing
         )
-        return Reply.accept(**self.status())
 
     def _start_test(self, args: dict[str, Any]) -> Reply:
         """START_TEST {test, ...} starts one (controller/identify/controller_characterization.py);

@@ -94,7 +94,6 @@ class OnlineGaitPhase:
         "_interval",
         "_lo",
         "_locked",
-        "_peaks",
         "_period",
         "_t_prev",
         "_tmax",
@@ -133,7 +132,6 @@ class OnlineGaitPhase:
         self._t_prev: float | None = None
         self._anchor_t: float | None = None
         self._anchor_p = 0.0
-        self._peaks = 0
         self._interval = 0.0  # the last peak interval, s (0: none to compare the next one with)
         self._locked = False
         self._held = False  # let go (the patient stopped): progress holds until the next peak
@@ -242,10 +240,10 @@ class OnlineGaitPhase:
                     self._interval = interval
                 else:
                     self._interval = 0.0  # a gap: the next interval has none to agree with
+            first = anchor_t is None
             anchor_t = t_s
             self._anchor_t = t_s
-            self._peaks += 1
-            if self._peaks == 1:
+            if first:
                 # First anchor: the peak's progress in the cycle nearest to the running estimate
                 # (after a let-go, held just before the peak: it goes on from there).
                 self._held = False
@@ -259,12 +257,10 @@ class OnlineGaitPhase:
             # to lock on again; progress holds where it stood (no cycles counted while standing).
             anchor_t = None
             self._anchor_t = None
-            self._peaks = 0
             self._interval = period
             self._locked = False
             self._held = True
             self._gate_cap = period
-            self._heights_agree = True  # the resumed walk's first peak is judged by the last one's height
         if anchor_t is None:
             predicted = unwrapped if self._held else unwrapped + dt / period
         else:
