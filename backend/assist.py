@@ -19,7 +19,7 @@ from backend.schedules import STIFFNESS_MAX_NM_PER_RAD
 from backend.session_models import EventKind
 from backend.session_service import command, visible_session
 from backend.session_store import add_event
-from controller.contract.enums import AssistAction
+from controller.contract.enums import AssistAction, GaitTiming
 from controller.contract.messages import CommandKind
 
 router = APIRouter(tags=["sessions"])
@@ -65,11 +65,24 @@ class AssistOut(BaseModel):
     stiffness_nm_per_rad: list[float] = []
     bounds: list[list[float]] = []
     changes: int = 0
+    #: Cycles the law left as they were: the walk not steady, or the spring off in them.
+    unsteady_cycles: int = 0
     recent_changes: list[AssistChangeOut] = []
+    #: The session follows the patient's pace (online gait timing), and whether it has found it:
+    #: until then the spring waits, so there is no support to adapt.
+    follows_pace: bool = False
+    pace_locked: bool = False
 
 
 def _status(data: Mapping[str, Any]) -> AssistOut:
-    return AssistOut.model_validate(data.get("assist") or {"active": False})
+    follows_pace = data.get("gait_timing") == GaitTiming.ONLINE.value
+    return AssistOut.model_validate(
+        {
+            **(data.get("assist") or {"active": False}),
+            "follows_pace": follows_pace,
+            "pace_locked": follows_pace and data.get("pace_locked") is True,
+        }
+    )
 
 
 @router.post("/api/sessions/{session_id}/assist")

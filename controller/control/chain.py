@@ -137,13 +137,13 @@ class ControlChain:
         "_mode_pending_start",
         "_mode_transition_s",
         "_online",
-        "_online_locked",
         "_schedule",
         "_signal",
         "_signal_t0",
         "_timed",
         "dt_s",
         "gait_timing",
+        "pace_locked",
         "reference",
         "sensing",
     )
@@ -176,7 +176,7 @@ class ControlChain:
         self._follower = ScheduleFollower(self._schedule, self.reference)
         self._timed = TimedGaitPhase(self.reference)
         self._online = OnlineGaitPhase(self.reference)
-        self._online_locked = False
+        self.pace_locked = False  # online timing: the estimate is locked on (the tick sets it)
         self.gait_timing = gait_timing
         self._mode = ControlMode.TRANSPARENT
         self._signal: TorqueSignal | None = None
@@ -240,7 +240,7 @@ class ControlChain:
             self._enabled = True
             self._start_blend(0.0)
             self._online.reset()  # a session locks on afresh, never on the last walk's lock
-            self._online_locked = False
+            self.pace_locked = False
             # Position hold holds the knee where it is now: a resume must not pull a moved leg back.
             self._hold_angle = None
             self._engagement.arm()
@@ -299,7 +299,7 @@ class ControlChain:
         self._follower.reference = reference
         self._timed = TimedGaitPhase(reference)
         self._online = OnlineGaitPhase(reference)
-        self._online_locked = False
+        self.pace_locked = False
         self._gait_restart_pending = True
         self._start_blend(self._last_desired_nm)
         self._engagement.arm()
@@ -377,11 +377,11 @@ class ControlChain:
         if self.gait_timing is _ONLINE:
             locked = online.confident
             unlocked = not locked
-            if locked != self._online_locked and mode is _VARIABLE_IMPEDANCE:  # lock-on or let-go
+            if locked != self.pace_locked and mode is _VARIABLE_IMPEDANCE:  # lock-on or let-go
                 self._start_blend(self._last_desired_nm)
                 if locked:
                     self._engagement.arm()
-            self._online_locked = locked
+            self.pace_locked = locked
         else:
             progress = self._timed.progress(t_s)
 

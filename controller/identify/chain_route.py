@@ -8,6 +8,7 @@ loop explicitly: the caller sends that set-point instead of the chain's and tell
 
 from __future__ import annotations
 
+from controller.contract.enums import GaitTiming
 from controller.control.chain import ControlChain, TickOutput
 from controller.control.impedance import ImpedanceParameters
 from controller.control.torque_signals import StepTorque
@@ -30,15 +31,20 @@ def route_command(chain: ControlChain, command: DutCommand, previous: DutCommand
     if isinstance(command, MotorVelocity):
         return RigDrive.VELOCITY, command.velocity_rad_per_s
     if command != previous or chain.mode not in _TORQUE_MODES:
+        # No procedure walks: the reference timing, as SET_MODE requires of every mode but
+        # variable impedance (contract/enums.py ONLINE_TIMING_MODE).
+        timing = GaitTiming.TRAJECTORY
         if isinstance(command, DesiredTorque):
-            chain.set_mode(ControlMode.TORQUE_TRACKING, signal=StepTorque(command.torque_nm))
+            step = StepTorque(command.torque_nm)
+            chain.set_mode(ControlMode.TORQUE_TRACKING, signal=step, gait_timing=timing)
         elif isinstance(command, TrackedSignal):
-            chain.set_mode(ControlMode.TORQUE_TRACKING, signal=command.signal)
+            chain.set_mode(ControlMode.TORQUE_TRACKING, signal=command.signal, gait_timing=timing)
         else:
             chain.set_mode(
                 ControlMode.FIXED_IMPEDANCE,
                 impedance=ImpedanceParameters(command.stiffness_nm_per_rad, command.damping_nm_s_per_rad),
                 equilibrium_angle_rad=command.reference_angle_rad,
+                gait_timing=timing,
             )
     return RigDrive.CHAIN, 0.0
 

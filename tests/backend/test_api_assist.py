@@ -55,3 +55,18 @@ def test_bad_bounds_and_outside_a_live_session_are_refused(env: Env) -> None:
         env.client(Role.ADMIN).post(f"/api/sessions/{sid}/assist", json={"action": "freeze"}).status_code
         == 403
     )
+
+
+def test_the_status_says_whether_the_patients_pace_is_found_and_the_cycles_left_unadapted(env: Env) -> None:
+    client, sid, _phases = _running(env)
+    env.controller.status["assist"] = {"active": True, "cycle": 6, "unsteady_cycles": 2}
+    env.controller.status.update(gait_timing="trajectory", pace_locked=False)
+    shown = client.get(f"/api/sessions/{sid}/assist").json()
+    assert (shown["follows_pace"], shown["pace_locked"], shown["unsteady_cycles"]) == (False, False, 2)
+    env.controller.status.update(gait_timing="online", pace_locked=False)
+    shown = client.get(f"/api/sessions/{sid}/assist").json()
+    assert (shown["follows_pace"], shown["pace_locked"]) == (True, False)
+    env.controller.status.update(pace_locked=True)
+    assert client.get(f"/api/sessions/{sid}/assist").json()["pace_locked"] is True
+    env.controller.status.update(gait_timing="trajectory")  # a stale flag of another timing is not shown
+    assert client.get(f"/api/sessions/{sid}/assist").json()["pace_locked"] is False

@@ -16,6 +16,7 @@ def test_set_mode_applies_and_reports_the_gait_timing_and_refuses_unknown_ones()
         assert reply.ok, reply.reason
         assert reply.data["gait_timing"] == "online" and reply.data["mode"] == "variable_impedance"
         assert reply.data["engagement_remaining_s"] == 0.0  # nothing enabled, no spring engaging
+        assert reply.data["pace_locked"] is False  # no walk yet: the patient's pace is not found
         assert r.runtime.chain.gait_timing.value == "online"
 
         bad = r.command(CommandKind.SET_MODE, {"mode": "variable_impedance", "gait_timing": "patient"})

@@ -92,6 +92,8 @@ class Watched:
     scaled_s: float = 0.0
     #: The fault that ended the walk before WALK_S, as the screen showed it ("" when none did).
     cut_short: str = ""
+    #: What the assist panel said of the patient's pace, each change in the order seen.
+    pace: list[str] = field(default_factory=list)
 
 
 def _create_patient(console: Any, record: str) -> int:
@@ -242,6 +244,8 @@ def _walk(console: Any, session_id: int) -> Watched:
     page = console.page
     # Through the API the trainee screen uses (that screen has its own test): opening another
     # screen or tab here stalls the live screen's heartbeat on a loaded machine (console_lost).
+    # Standing, the patient's pace is not found: the spring waits (frontend/src/screens/AssistPanel.tsx).
+    expect(page.get_by_test_id("assist-pace")).to_contain_text("Finding the patient's pace", timeout=10_000)
     set_behaviour(console, "walker")
     seen = Watched()
     knee = page.locator(".stat", has_text="Knee angle").locator(".stat-value")
@@ -270,6 +274,9 @@ def _walk(console: Any, session_id: int) -> Watched:
         if seen.scaled_s >= AFTER_SCALE_S:
             break
         assert view.is_visible(), f"the 3D view went away after {elapsed:.1f} s of walking"
+        pace = page.get_by_test_id("assist-pace").all_inner_texts()
+        if pace and (not seen.pace or seen.pace[-1] != pace[0]):
+            seen.pace.append(pace[0])
         if not shot_taken and elapsed > 8:  # a few gait cycles on the charts
             shot_taken = True
             shutil.copyfile(console.shot("25-therapy-walking"), README_SHOT)
@@ -352,11 +359,16 @@ def _check_walking(seen: Watched) -> None:
         f"{len(seen.knee_deg)} knee read-outs in {seen.walked_s:.1f} s"
     )
     assert all(SWING_K_NM_PER_RAD <= k <= STANCE_K_NM_PER_RAD for k in seen.stiffness), seen.stiffness
+    # Both stiffnesses shown, the spring has followed the walk, and the panel said so (it may say
+    # it is finding the pace again if the walker falters).
+    assert FOLLOWING_PACE in seen.pace, seen.pace
     if seen.scaled_s >= AFTER_SCALE_S:  # the change has had a few gait cycles to show
         # A gait cycle on, every phase at the change's share of the schedule: stance at most.
         scaled = SCALE_PERCENT / 100 * STANCE_K_NM_PER_RAD
         assert seen.scaled_stiffness and max(seen.scaled_stiffness) <= scaled + 1e-9, seen.scaled_stiffness
 
+
+FOLLOWING_PACE = "Following the patient's pace."
 
 #: The console sends the stop over HTTP and over the live socket; whichever arrives first gives the
 #: reason (frontend/src/components/EmergencyStop.tsx, backend/live.py).

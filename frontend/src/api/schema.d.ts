@@ -1250,10 +1250,25 @@ export interface components {
              */
             changes: number;
             /**
+             * Unsteady Cycles
+             * @default 0
+             */
+            unsteady_cycles: number;
+            /**
              * Recent Changes
              * @default []
              */
             recent_changes: components["schemas"]["AssistChangeOut"][];
+            /**
+             * Follows Pace
+             * @default false
+             */
+            follows_pace: boolean;
+            /**
+             * Pace Locked
+             * @default false
+             */
+            pace_locked: boolean;
         };
         /**
          * AuditRecordOut

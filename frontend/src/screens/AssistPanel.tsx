@@ -37,9 +37,9 @@ export function AssistPanel(props: { session: Session }) {
     setMaxK(phases.map((p) => Math.min(150, Math.round(p.stiffness_nm_per_rad * 2))));
   }, [version.data]); // eslint-disable-line react-hooks/exhaustive-deps
 
-  // Follow the support while it adapts.
+  // Follow the support while it adapts, and whether the patient's pace is found, while the session is live.
   useEffect(() => {
-    if (!assist?.active) return;
+    if (!live) return;
     const timer = window.setTimeout(async () => {
       try {
         const next = await call(api.GET("/api/sessions/{session_id}/assist", pathP));
@@ -50,7 +50,7 @@ export function AssistPanel(props: { session: Session }) {
       }
     }, 1000);
     return () => window.clearTimeout(timer);
-  }, [assist]); // eslint-disable-line react-hooks/exhaustive-deps
+  }, [assist, live]); // eslint-disable-line react-hooks/exhaustive-deps
 
   async function act(action: Action, done: string) {
     setMsg("");
@@ -86,6 +86,13 @@ export function AssistPanel(props: { session: Session }) {
         Each phase's stiffness adapts every gait cycle: less while the patient follows the trajectory, more when the knee falls behind, never
         outside the bounds, never by more than 5 N·m/rad a cycle.
       </p>
+      {assist?.follows_pace ? (
+        <p className="small" data-testid="assist-pace">
+          {assist.pace_locked
+            ? "Following the patient's pace."
+            : "Finding the patient's pace: the spring joins in after three even strides; until then it gives no support and nothing adapts."}
+        </p>
+      ) : null}
       <table className="table assist-table">
         <thead>
           <tr>
@@ -143,7 +150,7 @@ export function AssistPanel(props: { session: Session }) {
       </div>
       {assist?.active ? (
         <p className="small muted">
-          {assist.cycle} gait cycles, {assist.changes} changes{assist.frozen ? ", frozen" : ""}.
+          {assist.cycle} gait cycles, {assist.changes} changes, {assist.unsteady_cycles} left as they were (walk not steady){assist.frozen ? ", frozen" : ""}.
         </p>
       ) : null}
       {msg ? (

@@ -292,23 +292,28 @@ def test_a_new_session_locks_on_afresh() -> None:
     # afresh rather than engaging at once where the last walk's estimate had got to.
     chain, sim, (outs, _) = _walk_in_variable_impedance(GaitTiming.ONLINE, 12.0)
     assert outs[-1].reference_angle_rad != outs[-1].knee_angle_rad  # locked on
+    assert chain.pace_locked  # what STATUS tells the console
     chain.disable()
     _walk(sim, 0.5)
     chain.enable()
+    assert not chain.pace_locked
     again, _ = _walk(sim, 1.0)
     assert all(o.reference_angle_rad == o.knee_angle_rad for o in again)
+    assert not chain.pace_locked
     later, _ = _walk(sim, 10.0)
     assert later[-1].reference_angle_rad != later[-1].knee_angle_rad  # and locks on again
+    assert chain.pace_locked
 
 
 def test_a_walker_who_stops_is_let_go_not_pulled_toward_the_swing_peak() -> None:
     # Held at the next swing peak's progress, the reference would stand at the swing's flexion
     # peak and the spring pull the stopped knee toward it for as long as the patient stood; the
     # estimate lets go 1.5 cycles after the last peak and the spring blends out.
-    _, sim, (outs, _) = _walk_in_variable_impedance(GaitTiming.ONLINE, 12.0)
+    chain, sim, (outs, _) = _walk_in_variable_impedance(GaitTiming.ONLINE, 12.0)
     assert outs[-1].reference_angle_rad != outs[-1].knee_angle_rad  # locked on
     sim.orthosis.set_patient(HeldPatient())  # stops where the knee is
     stopped, _ = _walk(sim, 8.0)
+    assert not chain.pace_locked
     tail = stopped[-round(2.0 / DT) :]
     assert all(o.reference_angle_rad == o.knee_angle_rad and o.desired_torque_nm == 0.0 for o in tail)
     steps = np.abs(np.diff([o.desired_torque_nm for o in outs[-1:] + stopped]))

@@ -5,6 +5,7 @@ import math
 
 import pytest
 
+from controller.contract.enums import GaitTiming
 from controller.device.drive_io import RigDrive
 from controller.identify.dut import DesiredTorque, HeldKnee, Idle, Impedance, MotorVelocity, run_for
 from controller.identify.lockstep_dut import LockstepDut, LockstepOptions
@@ -57,3 +58,15 @@ def test_idle_powers_off_and_noise_reaches_the_estimate() -> None:
     assert dut.rig.drive is RigDrive.OFF and not dut.orthosis.powered
     spread = max(s.measured_torque_nm for s in samples) - min(s.measured_torque_nm for s in samples)
     assert spread > 1.0
+
+
+@pytest.mark.parametrize("command", [DesiredTorque(1.0), Impedance(30.0, 0.0, reference_angle_rad=0.1)])
+def test_a_procedure_runs_on_the_reference_timing_whatever_the_session_before_chose(command: object) -> None:
+    # Online timing is for variable impedance alone (SET_MODE refuses it otherwise): a procedure
+    # after a session whose patient led must not leave STATUS saying online in another mode.
+    dut = LockstepDut()
+    dut.chain.set_mode(ControlMode.VARIABLE_IMPEDANCE, gait_timing=GaitTiming.ONLINE)
+    dut.apply(command)  # type: ignore[arg-type]
+    dut.step()
+    assert dut.chain.mode is not ControlMode.VARIABLE_IMPEDANCE
+    assert dut.chain.gait_timing is GaitTiming.TRAJECTORY
