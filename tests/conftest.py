@@ -2,7 +2,10 @@
 directory; the processes the tests start inherit it through the environment.
 
 The tests that run real processes or a browser against the wall clock are marked `serial`:
-scripts/test runs them one at a time after the others, which share the cores (pytest-xdist)."""
+scripts/test runs them after the others, which share the cores (pytest-xdist). Those of
+tests/integration are also marked `paired`: a stack of `genu sim`, `genu controller` and `genu
+serve` at 200 Hz takes about half a core, and their timing tolerates a loaded machine by design, so
+two of them run at a time; the browser tests and the benchmarks' smoke runs run alone."""
 
 from __future__ import annotations
 
@@ -23,5 +26,8 @@ _PROCESS_TESTS = Path(__file__).with_name("integration")
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     for item in items:
-        if item.path.is_relative_to(_PROCESS_TESTS) or item.get_closest_marker("e2e"):
+        if item.path.is_relative_to(_PROCESS_TESTS):
+            item.add_marker(pytest.mark.serial)
+            item.add_marker(pytest.mark.paired)
+        elif item.get_closest_marker("e2e"):
             item.add_marker(pytest.mark.serial)
