@@ -99,6 +99,7 @@ class RuntimeCommands:
             self.calibration.abort(f"session {closed.session_id} closed")
             self.characterization.abort(f"session {closed.session_id} closed")
             self.assessment.abort(f"session {closed.session_id} closed")
+            self._end_assist(kind)  # the next session starts on its own schedule
             if self.session_bus_log is not None:
                 self.session_bus_log.close()
             log.info("session %s closed", closed.session_id)
@@ -186,8 +187,8 @@ class RuntimeCommands:
             )
 
     def _end_assist(self, kind: CommandKind) -> None:
-        """The therapist's own mode or schedule, once accepted, ends the adaptation; a refused one
-        leaves it running."""
+        """The therapist's own mode or schedule, once accepted, ends the adaptation (a refused one
+        leaves it running), as do a procedure and the session's close."""
         if self.assist is not None:
             self.assist = None
             log.info("assist-as-needed ended by %s", kind.value)
@@ -246,6 +247,7 @@ class RuntimeCommands:
             settle_s=self.supervisor.limits.enable_ramp_s + 0.5,
             store=lambda payload: store_result(directory, payload),
         )
+        self._end_assist(CommandKind.START_TEST)  # a procedure's motion is no walk to adapt to
         return Reply.accept(**self.status())
 
     def _assess(self, args: dict[str, Any]) -> Reply:
@@ -280,6 +282,7 @@ class RuntimeCommands:
             disable=self.supervisor.disable,
             settle_s=limits.enable_ramp_s + 0.5,
         )
+        self._end_assist(CommandKind.ASSESS)  # a procedure's motion is no walk to adapt to
         return Reply.accept(**self.status())
 
     def _assist(self, args: dict[str, Any]) -> Reply:
@@ -333,6 +336,7 @@ class RuntimeCommands:
             ),
             spec=spec,
         )
+        self._end_assist(CommandKind.CALIBRATE)  # a procedure's motion is no walk to adapt to
         return Reply.accept(**self.status())
 
     def _estop_on_loop(self, reason: str) -> None:

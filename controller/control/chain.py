@@ -282,8 +282,8 @@ class ControlChain:
             # A walking session starts at heel strike of the reference (progress 0).
             self._gait_restart_pending = True
         self._mode = mode
-        if gait_timing is not None:
-            self.gait_timing = gait_timing
+        if gait_timing is not None and gait_timing is not self.gait_timing:
+            self.gait_timing, self.pace_locked = gait_timing, False  # told afresh by the next tick
         self._signal = signal if mode is ControlMode.TORQUE_TRACKING else None
         self._fixed = impedance if mode is ControlMode.FIXED_IMPEDANCE else None
         self._fixed_angle = equilibrium_angle_rad if mode is ControlMode.FIXED_IMPEDANCE else None

@@ -1,10 +1,8 @@
-"""SET_MODE's optional gait_timing, and what a refused SET_MODE leaves as it was, through the link to
-the controller runtime on the simulated EPOS (the in-process rig of the design-gate tests: EposMaster
-on a virtual bus, LinkServer on loopback)."""
+"""SET_MODE's optional gait_timing, through the link to the controller runtime on the simulated EPOS
+(the in-process rig of the design-gate tests: EposMaster on a virtual bus, LinkServer on loopback)."""
 
 from __future__ import annotations
 
-from controller.control.impedance import MAX_STIFFNESS_NM_PER_RAD
 from controller.link.messages import CommandKind
 from tests.controller.safety.test_enable_design_gate import rig
 
@@ -38,21 +36,3 @@ def test_set_mode_applies_and_reports_the_gait_timing_and_refuses_unknown_ones()
         status = r.command(CommandKind.STATUS).data
         assert status["mode"] == "transparent" and status["gait_timing"] == "trajectory"  # unchanged
 
-
-def test_a_refused_mode_or_schedule_leaves_assist_as_needed_running_an_accepted_one_ends_it() -> None:
-    with rig(200.0) as r:
-        assert r.command(CommandKind.SET_MODE, {"mode": "variable_impedance"}).ok
-        bounds = [[0.0, MAX_STIFFNESS_NM_PER_RAD] for _ in r.runtime.chain.schedule.phases]
-        started = r.command(CommandKind.ASSIST, {"action": "start", "bounds": bounds})
-        assert started.ok, started.reason
-        assert started.data["assist"]["active"] is True
-
-        refused = r.command(CommandKind.SET_MODE, {"mode": "transparent", "gait_timing": "online"})
-        assert not refused.ok and refused.data["field"] == "gait_timing"
-        bad_schedule = r.command(CommandKind.LOAD_SCHEDULE, {"schedule": {"phases": []}})
-        assert not bad_schedule.ok
-        status = r.command(CommandKind.STATUS).data
-        assert status["assist"]["active"] is True and status["mode"] == "variable_impedance"
-
-        accepted = r.command(CommandKind.SET_MODE, {"mode": "transparent"})
-        assert accepted.ok and accepted.data["assist"] == {"active": False}

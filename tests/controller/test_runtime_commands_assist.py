@@ -1,0 +1,49 @@
+"""What ends assist-as-needed on the controller runtime, through the link on the simulated EPOS (the
+in-process rig of the design-gate tests): the therapist's own mode or schedule once accepted, a
+procedure, the session's close; never a refused command."""
+
+from __future__ import annotations
+
+from controller.control.impedance import MAX_STIFFNESS_NM_PER_RAD
+from controller.link.messages import CommandKind, Reply
+from tests.controller.safety.test_enable_design_gate import Rig, rig
+
+
+def _start_assist(r: Rig) -> Reply:
+    assert r.command(CommandKind.SET_MODE, {"mode": "variable_impedance"}).ok
+    bounds = [[0.0, MAX_STIFFNESS_NM_PER_RAD] for _ in r.runtime.chain.schedule.phases]
+    started = r.command(CommandKind.ASSIST, {"action": "start", "bounds": bounds})
+    assert started.ok, started.reason
+    assert started.data["assist"]["active"] is True
+    return started
+
+
+def test_a_refused_mode_or_schedule_leaves_assist_as_needed_running_an_accepted_one_ends_it() -> None:
+    with rig(200.0) as r:
+        _start_assist(r)
+
+        refused = r.command(CommandKind.SET_MODE, {"mode": "transparent", "gait_timing": "online"})
+        assert not refused.ok and refused.data["field"] == "gait_timing"
+        bad_schedule = r.command(CommandKind.LOAD_SCHEDULE, {"schedule": {"phases": []}})
+        assert not bad_schedule.ok
+        status = r.command(CommandKind.STATUS).data
+        assert status["assist"]["active"] is True and status["mode"] == "variable_impedance"
+
+        accepted = r.command(CommandKind.SET_MODE, {"mode": "transparent"})
+        assert accepted.ok and accepted.data["assist"] == {"active": False}
+
+
+def test_a_procedure_or_the_sessions_close_ends_assist_as_needed() -> None:
+    # A procedure's motion is no walk to adapt the schedule to, and the next session starts on its
+    # own schedule.
+    with rig(200.0) as r:
+        _start_assist(r)
+        calibrating = r.command(CommandKind.CALIBRATE, {"procedure": "backlash"})
+        assert calibrating.ok, calibrating.reason
+        assert calibrating.data["assist"] == {"active": False}
+        assert r.command(CommandKind.DISABLE).ok  # ends the calibration
+
+        _start_assist(r)
+        closed = r.command(CommandKind.CLOSE_SESSION, {"session": "rig"})
+        assert closed.ok, closed.reason
+        assert closed.data["assist"] == {"active": False}
