@@ -5,7 +5,8 @@ The tests that run real processes or a browser against the wall clock are marked
 scripts/test runs them after the others, which share the cores (pytest-xdist). Those of
 tests/integration are also marked `paired`: a stack of `genu sim`, `genu controller` and `genu
 serve` at 200 Hz takes about half a core, and their timing tolerates a loaded machine by design, so
-two of them run at a time; the browser tests and the benchmarks' smoke runs run alone."""
+two of them run at a time; the browser tests, the benchmarks' smoke runs and the in-process loops on
+the wall clock run alone."""
 
 from __future__ import annotations
 

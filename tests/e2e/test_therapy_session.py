@@ -92,7 +92,7 @@ class Watched:
     scaled_s: float = 0.0
     #: The fault that ended the walk before WALK_S, as the screen showed it ("" when none did).
     cut_short: str = ""
-    #: What the assist panel said of the patient's pace, each change in the order seen.
+    #: What the assist panel said of the patient's pace, as the walk began and at each change.
     pace: list[str] = field(default_factory=list)
 
 
@@ -223,12 +223,19 @@ def _prepare_and_start(console: Any, patient_id: int, *, patient_leads: bool = F
 
 
 #: Records every value the live read-outs show, as the page writes it (window.__readouts: [page time
-#: in ms, label, text], oldest first).
+#: in ms, label, text], oldest first), and what the assist panel says of the patient's pace ("Pace",
+#: its text when the watch starts, then each change).
 READOUTS_WATCH = """() => { const seen = window.__readouts = [];
   const labels = new Set(['Knee angle', 'Measured torque', 'Gait phase', 'Stiffness']);
+  const pace = () => document.querySelector('[data-testid=assist-pace]');
+  if (pace()) seen.push([performance.now(), 'Pace', pace().textContent.trim()]);
   new MutationObserver((records) => {
     for (const r of records) {
       const value = r.target.nodeType === 1 ? r.target : r.target.parentElement;
+      if (value && value.closest('[data-testid=assist-pace]')) {
+        seen.push([performance.now(), 'Pace', pace()?.textContent.trim() ?? '']);
+        continue;
+      }
       if (!value || !value.classList.contains('stat-value')) continue;
       const label = value.closest('.stat')?.querySelector('.stat-label')?.textContent;
       if (labels.has(label)) seen.push([performance.now(), label, value.textContent.trim()]);
@@ -274,9 +281,6 @@ def _walk(console: Any, session_id: int) -> Watched:
         if seen.scaled_s >= AFTER_SCALE_S:
             break
         assert view.is_visible(), f"the 3D view went away after {elapsed:.1f} s of walking"
-        pace = page.get_by_test_id("assist-pace").all_inner_texts()
-        if pace and (not seen.pace or seen.pace[-1] != pace[0]):
-            seen.pace.append(pace[0])
         if not shot_taken and elapsed > 8:  # a few gait cycles on the charts
             shot_taken = True
             shutil.copyfile(console.shot("25-therapy-walking"), README_SHOT)
@@ -317,6 +321,8 @@ def _read_back(page: Any, seen: Watched, scaled_ms: tuple[float, float] | None) 
             seen.torque_nm.append(number(text, "N·m"))
         elif label == "Gait phase":
             seen.phases.add(text)
+        elif label == "Pace":
+            seen.pace.append(text)
         elif clicked_ms is None or t_ms < clicked_ms:
             seen.stiffness.add(number(text, "N·m/rad"))
         elif after_ms is not None and t_ms >= after_ms:
@@ -360,8 +366,10 @@ def _check_walking(seen: Watched) -> None:
     )
     assert all(SWING_K_NM_PER_RAD <= k <= STANCE_K_NM_PER_RAD for k in seen.stiffness), seen.stiffness
     # Both stiffnesses shown, the spring has followed the walk, and the panel said so (it may say
-    # it is finding the pace again if the walker falters).
-    assert FOLLOWING_PACE in seen.pace, seen.pace
+    # it is finding the pace again if the walker falters). A walk cut short is judged at the end.
+    print(f"the assist panel on the patient's pace: {seen.pace}")
+    if not seen.cut_short:
+        assert FOLLOWING_PACE in seen.pace, seen.pace
     if seen.scaled_s >= AFTER_SCALE_S:  # the change has had a few gait cycles to show
         # A gait cycle on, every phase at the change's share of the schedule: stance at most.
         scaled = SCALE_PERCENT / 100 * STANCE_K_NM_PER_RAD

@@ -37,20 +37,30 @@ export function AssistPanel(props: { session: Session }) {
     setMaxK(phases.map((p) => Math.min(150, Math.round(p.stiffness_nm_per_rad * 2))));
   }, [version.data]); // eslint-disable-line react-hooks/exhaustive-deps
 
-  // Follow the support while it adapts, and whether the patient's pace is found, while the session is live.
+  // Follow the support while it adapts, and whether the patient's pace is found, once a second while
+  // the session is live: the next look is set when this one ends, answered or not (one at a time).
+  const [looks, setLooks] = useState(0);
+  const shown = live && props.session.mode === "variable_impedance";
   useEffect(() => {
-    if (!live) return;
+    if (!shown) return;
+    let gone = false;
     const timer = window.setTimeout(async () => {
       try {
         const next = await call(api.GET("/api/sessions/{session_id}/assist", pathP));
+        if (gone) return;
         setAssist(next);
         if (next.active) setHistory((h) => [...h, { t: Date.now() / 1000, k: next.stiffness_nm_per_rad }].slice(-3600));
       } catch (e) {
-        setMsg(messageOf(e));
+        if (!gone) setMsg(messageOf(e));
+      } finally {
+        if (!gone) setLooks((n) => n + 1);
       }
     }, 1000);
-    return () => window.clearTimeout(timer);
-  }, [assist, live]); // eslint-disable-line react-hooks/exhaustive-deps
+    return () => {
+      gone = true;
+      window.clearTimeout(timer);
+    };
+  }, [looks, shown]); // eslint-disable-line react-hooks/exhaustive-deps
 
   async function act(action: Action, done: string) {
     setMsg("");
@@ -90,7 +100,7 @@ export function AssistPanel(props: { session: Session }) {
         <p className="small" data-testid="assist-pace">
           {assist.pace_locked
             ? "Following the patient's pace."
-            : "Finding the patient's pace: the spring joins in after three even strides; until then it gives no support and nothing adapts."}
+            : "Finding the patient's pace: the spring joins in once two strides come at one pace; until then it gives no support and nothing adapts."}
         </p>
       ) : null}
       <table className="table assist-table">
