@@ -38,12 +38,15 @@ def test_a_procedure_or_the_sessions_close_ends_assist_as_needed() -> None:
     # own schedule.
     with rig(200.0) as r:
         _start_assist(r)
+        closed = r.command(CommandKind.CLOSE_SESSION, {"session": "rig"})
+        assert closed.ok, closed.reason
+        assert closed.data["assist"] == {"active": False}
+
+        assert r.command(CommandKind.OPEN_SESSION, {"session": "rig-2", "account": "tests"}).ok
+        _start_assist(r)
+        # Last: the calibration's worker ends on its own thread after the stop, and mode changes
+        # are refused until it has.
         calibrating = r.command(CommandKind.CALIBRATE, {"procedure": "backlash"})
         assert calibrating.ok, calibrating.reason
         assert calibrating.data["assist"] == {"active": False}
         assert r.command(CommandKind.DISABLE).ok  # ends the calibration
-
-        _start_assist(r)
-        closed = r.command(CommandKind.CLOSE_SESSION, {"session": "rig"})
-        assert closed.ok, closed.reason
-        assert closed.data["assist"] == {"active": False}
