@@ -75,12 +75,11 @@ class AssistOut(BaseModel):
 
 
 def _status(data: Mapping[str, Any]) -> AssistOut:
-    follows_pace = data.get("gait_timing") == GaitTiming.ONLINE.value
     return AssistOut.model_validate(
         {
             **(data.get("assist") or {"active": False}),
-            "follows_pace": follows_pace,
-            "pace_locked": follows_pace and data.get("pace_locked") is True,
+            "follows_pace": data.get("gait_timing") == GaitTiming.ONLINE.value,
+            "pace_locked": data.get("pace_locked") is True,
         }
     )
 

@@ -360,8 +360,9 @@ class RuntimeCommands:
             "enabled": self.supervisor.state in MOVING_STATES,
             "mode": self.chain.mode.value,
             "gait_timing": self.chain.gait_timing.value,
-            # Online timing: the patient's pace is found (the spring follows it) or not yet.
-            "pace_locked": self.chain.gait_timing is GaitTiming.ONLINE and self.chain.pace_locked,
+            # Online timing: the patient's pace is found (the spring follows it) or not yet; the
+            # chain clears it whenever the timing changes, so it is never set on the reference's clock.
+            "pace_locked": self.chain.pace_locked,
             # The spring's engagement blend under way (controller/control/engagement.py), s.
             "engagement_remaining_s": self.chain.engagement_remaining_s,
             "torque_controller": self.chain.torque_controller.kind.value,

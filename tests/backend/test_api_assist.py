@@ -68,5 +68,3 @@ def test_the_status_says_whether_the_patients_pace_is_found_and_the_cycles_left_
     assert (shown["follows_pace"], shown["pace_locked"]) == (True, False)
     env.controller.status.update(pace_locked=True)
     assert client.get(f"/api/sessions/{sid}/assist").json()["pace_locked"] is True
-    env.controller.status.update(gait_timing="trajectory")  # a stale flag of another timing is not shown
-    assert client.get(f"/api/sessions/{sid}/assist").json()["pace_locked"] is False

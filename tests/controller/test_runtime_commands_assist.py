@@ -4,6 +4,8 @@ procedure, the session's close; never a refused command."""
 
 from __future__ import annotations
 
+import pytest
+
 from controller.control.impedance import MAX_STIFFNESS_NM_PER_RAD
 from controller.link.messages import CommandKind, Reply
 from tests.controller.safety.test_enable_design_gate import Rig, rig
@@ -29,24 +31,37 @@ def test_a_refused_mode_or_schedule_leaves_assist_as_needed_running_an_accepted_
         status = r.command(CommandKind.STATUS).data
         assert status["assist"]["active"] is True and status["mode"] == "variable_impedance"
 
+        schedule = r.runtime.chain.schedule.to_dict()
+        accepted = r.command(CommandKind.LOAD_SCHEDULE, {"schedule": schedule})
+        assert accepted.ok and accepted.data["assist"] == {"active": False}, accepted.reason
+
+        _start_assist(r)
         accepted = r.command(CommandKind.SET_MODE, {"mode": "transparent"})
         assert accepted.ok and accepted.data["assist"] == {"active": False}
 
 
-def test_a_procedure_or_the_sessions_close_ends_assist_as_needed() -> None:
-    # A procedure's motion is no walk to adapt the schedule to, and the next session starts on its
-    # own schedule.
+def test_the_sessions_close_ends_assist_as_needed() -> None:
+    # The next session starts on its own schedule.
     with rig(200.0) as r:
         _start_assist(r)
         closed = r.command(CommandKind.CLOSE_SESSION, {"session": "rig"})
         assert closed.ok, closed.reason
         assert closed.data["assist"] == {"active": False}
 
-        assert r.command(CommandKind.OPEN_SESSION, {"session": "rig-2", "account": "tests"}).ok
+
+@pytest.mark.parametrize(
+    ("kind", "args"),
+    [
+        (CommandKind.CALIBRATE, {"procedure": "backlash"}),
+        (CommandKind.START_TEST, {"test": "motor_impedance"}),
+        (CommandKind.ASSESS, {"kind": "range_of_motion", "body_mass_kg": 70.0, "shank_length_m": 0.43}),
+    ],
+)
+def test_a_procedure_ends_assist_as_needed(kind: CommandKind, args: dict[str, object]) -> None:
+    # A procedure's motion is no walk to adapt the schedule to (docs/safety.md).
+    with rig(200.0) as r:
         _start_assist(r)
-        # Last: the calibration's worker ends on its own thread after the stop, and mode changes
-        # are refused until it has.
-        calibrating = r.command(CommandKind.CALIBRATE, {"procedure": "backlash"})
-        assert calibrating.ok, calibrating.reason
-        assert calibrating.data["assist"] == {"active": False}
-        assert r.command(CommandKind.DISABLE).ok  # ends the calibration
+        started = r.command(kind, args)
+        assert started.ok, started.reason
+        assert started.data["assist"] == {"active": False}
+        assert r.command(CommandKind.DISABLE).ok  # ends the procedure

@@ -305,6 +305,17 @@ def test_a_new_session_locks_on_afresh() -> None:
     assert chain.pace_locked
 
 
+def test_a_change_of_gait_timing_clears_the_lock_and_the_reference_clock_never_sets_it() -> None:
+    # STATUS reports the chain's flag as it is: on the reference's clock it must never be left set
+    # from the last online walk.
+    chain, sim, _ = _walk_in_variable_impedance(GaitTiming.ONLINE, 12.0)
+    assert chain.pace_locked
+    chain.set_mode(ControlMode.VARIABLE_IMPEDANCE, gait_timing=GaitTiming.TRAJECTORY)
+    assert not chain.pace_locked
+    _walk(sim, 6.0)
+    assert not chain.pace_locked
+
+
 def test_a_walker_who_stops_is_let_go_not_pulled_toward_the_swing_peak() -> None:
     # Held at the next swing peak's progress, the reference would stand at the swing's flexion
     # peak and the spring pull the stopped knee toward it for as long as the patient stood; the
