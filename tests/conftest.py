@@ -3,10 +3,11 @@ directory; the processes the tests start inherit it through the environment.
 
 The tests that run real processes or a browser against the wall clock are marked `serial`:
 scripts/test runs them after the others, which share the cores (pytest-xdist). Those of
-tests/integration are also marked `paired`: a stack of `genu sim`, `genu controller` and `genu
+tests/integration are also marked `side_by_side`: a stack of `genu sim`, `genu controller` and `genu
 serve` at 200 Hz takes about half a core, and their timing tolerates a loaded machine by design, so
-two of them run at a time; the browser tests, the benchmarks' smoke runs and the in-process loops on
-the wall clock run alone."""
+three of them run at a time; the browser tests, the benchmarks' smoke runs and the in-process loops
+on the wall clock run alone (a smoke run of the 1 kHz loop beside two stacks delayed a fault stop
+past its 20 ms limit)."""
 
 from __future__ import annotations
 
@@ -29,6 +30,6 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     for item in items:
         if item.path.is_relative_to(_PROCESS_TESTS):
             item.add_marker(pytest.mark.serial)
-            item.add_marker(pytest.mark.paired)
+            item.add_marker(pytest.mark.side_by_side)
         elif item.get_closest_marker("e2e"):
             item.add_marker(pytest.mark.serial)
