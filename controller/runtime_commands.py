@@ -64,6 +64,8 @@ class RuntimeCommands:
     characterization: ControllerCharacterization
     assessment: ControllerAssessment
     assist: AssistAsNeeded | None
+    _session_mode_args: dict[str, Any] | None
+    _mode_taken_by_procedure: bool
     _clock: Callable[[], float]
     _wall: Callable[[], float]
     _seq: int
@@ -100,6 +102,7 @@ class RuntimeCommands:
             self.characterization.abort(f"session {closed.session_id} closed")
             self.assessment.abort(f"session {closed.session_id} closed")
             self._end_assist(kind)  # the next session starts on its own schedule
+            self._session_mode_args, self._mode_taken_by_procedure = None, False
             if self.session_bus_log is not None:
                 self.session_bus_log.close()
             log.info("session %s closed", closed.session_id)
@@ -117,6 +120,7 @@ class RuntimeCommands:
                 # supervisor never saw that EMCY, so it must not report the device as enabled.
                 raise CommandRejected("the drive is in fault: reset the fault first", field="enable")
             self.design_gate.require_enable(self.chain.torque_controller)
+            self._restore_session_mode()
             self.supervisor.enable()
             return Reply.accept(**self.status())
         if kind in (CommandKind.DISABLE, CommandKind.STOP):
@@ -146,6 +150,7 @@ class RuntimeCommands:
             self._refuse_during_procedure(kind)
         if kind is CommandKind.SET_MODE:
             self._set_mode(args)
+            self._session_mode_args, self._mode_taken_by_procedure = dict(args), False
             self._end_assist(kind)
             return Reply.accept(**self.status())
         if kind is CommandKind.SET_TORQUE_CONTROLLER:
@@ -185,6 +190,23 @@ class RuntimeCommands:
                 f"{kind.value}: refused while a calibration, a test or an assessment runs; stop it first",
                 field="kind",
             )
+
+    def _procedure_started(self, kind: CommandKind) -> None:
+        """A procedure's motion is no walk to adapt to, and it sets the chain's mode for its own
+        commands: the session's mode comes back at the next ENABLE."""
+        self._end_assist(kind)
+        self._mode_taken_by_procedure = True
+
+    def _restore_session_mode(self) -> None:
+        """Resuming a session after a calibration, test or assessment ran in it: the therapy goes on
+        in the session's own mode (and gait timing), never in the procedure's last torque step or
+        impedance."""
+        procedure_running = self.calibration.active or self.characterization.active or self.assessment.active
+        if self._mode_taken_by_procedure and not procedure_running and self._session_mode_args is not None:
+            self._set_mode(self._session_mode_args)
+            log.info("the session's mode %s is back after a procedure", self.chain.mode.value)
+        if not procedure_running:
+            self._mode_taken_by_procedure = False
 
     def _end_assist(self, kind: CommandKind) -> None:
         """The therapist's own mode or schedule, once accepted, ends the adaptation (a refused one
@@ -247,7 +269,7 @@ class RuntimeCommands:
             settle_s=self.supervisor.limits.enable_ramp_s + 0.5,
             store=lambda payload: store_result(directory, payload),
         )
-        self._end_assist(CommandKind.START_TEST)  # a procedure's motion is no walk to adapt to
+        self._procedure_started(CommandKind.START_TEST)
         return Reply.accept(**self.status())
 
     def _assess(self, args: dict[str, Any]) -> Reply:
@@ -282,13 +304,15 @@ class RuntimeCommands:
             disable=self.supervisor.disable,
             settle_s=limits.enable_ramp_s + 0.5,
         )
-        self._end_assist(CommandKind.ASSESS)  # a procedure's motion is no walk to adapt to
+        self._procedure_started(CommandKind.ASSESS)
         return Reply.accept(**self.status())
 
     def _assist(self, args: dict[str, Any]) -> Reply:
         """ASSIST {action: start, bounds, ...} on the loaded schedule in variable impedance;
         {action: freeze|resume|reset|stop}."""
         action = commands.enum_value(args, "action", AssistAction)
+        if action in (AssistAction.START, AssistAction.RESET):  # both change the chain's schedule
+            self._refuse_during_procedure(CommandKind.ASSIST)
         if action is AssistAction.START:
             if self.chain.mode is not ControlMode.VARIABLE_IMPEDANCE:
                 raise CommandRejected(
@@ -336,7 +360,7 @@ class RuntimeCommands:
             ),
             spec=spec,
         )
-        self._end_assist(CommandKind.CALIBRATE)  # a procedure's motion is no walk to adapt to
+        self._procedure_started(CommandKind.CALIBRATE)
         return Reply.accept(**self.status())
 
     def _estop_on_loop(self, reason: str) -> None:

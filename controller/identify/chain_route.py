@@ -32,7 +32,8 @@ def route_command(chain: ControlChain, command: DutCommand, previous: DutCommand
         return RigDrive.VELOCITY, command.velocity_rad_per_s
     if command != previous or chain.mode not in _TORQUE_MODES:
         # No procedure walks: the reference timing, as SET_MODE requires of every mode but
-        # variable impedance (contract/enums.py ONLINE_TIMING_MODE).
+        # variable impedance (contract/enums.py ONLINE_TIMING_MODE). The session's own mode comes
+        # back at its next ENABLE (runtime_commands.py `_restore_session_mode`).
         timing = GaitTiming.TRAJECTORY
         if isinstance(command, DesiredTorque):
             step = StepTorque(command.torque_nm)

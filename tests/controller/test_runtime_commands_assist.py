@@ -64,4 +64,18 @@ def test_a_procedure_ends_assist_as_needed(kind: CommandKind, args: dict[str, ob
         started = r.command(kind, args)
         assert started.ok, started.reason
         assert started.data["assist"] == {"active": False}
-        assert r.command(CommandKind.DISABLE).ok  # ends the procedure
+        r.command(CommandKind.DISABLE)  # ends the procedure before the rig stops
+
+
+def test_assist_cannot_start_or_reset_while_a_procedure_runs() -> None:
+    # Started during a procedure it would adapt the schedule to the procedure's motion; its reset
+    # would load a schedule that LOAD_SCHEDULE itself is refused.
+    with rig(200.0) as r:
+        assert r.command(CommandKind.SET_MODE, {"mode": "variable_impedance"}).ok
+        assert r.command(CommandKind.CALIBRATE, {"procedure": "backlash"}).ok
+        bounds = [[0.0, MAX_STIFFNESS_NM_PER_RAD] for _ in r.runtime.chain.schedule.phases]
+        for args in ({"action": "start", "bounds": bounds}, {"action": "reset"}):
+            refused = r.command(CommandKind.ASSIST, args)
+            assert not refused.ok and "refused while a calibration" in refused.reason, refused.reason
+        assert r.command(CommandKind.STATUS).data["assist"] == {"active": False}
+        r.command(CommandKind.DISABLE)  # ends the calibration

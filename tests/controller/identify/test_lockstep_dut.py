@@ -61,9 +61,12 @@ def test_idle_powers_off_and_noise_reaches_the_estimate() -> None:
 
 
 @pytest.mark.parametrize("command", [DesiredTorque(1.0), Impedance(30.0, 0.0, reference_angle_rad=0.1)])
-def test_a_procedure_runs_on_the_reference_timing_whatever_the_session_before_chose(command: object) -> None:
+def test_a_procedures_torque_commands_run_on_the_reference_timing_whatever_the_session_chose(
+    command: object,
+) -> None:
     # Online timing is for variable impedance alone (SET_MODE refuses it otherwise): a procedure
-    # after a session whose patient led must not leave STATUS saying online in another mode.
+    # after a session whose patient led must not leave STATUS saying online in another mode. (A
+    # motor-velocity command leaves the chain's mode alone; ENABLE puts the session's own back.)
     dut = LockstepDut()
     dut.chain.set_mode(ControlMode.VARIABLE_IMPEDANCE, gait_timing=GaitTiming.ONLINE)
     dut.apply(command)  # type: ignore[arg-type]
