@@ -1,6 +1,6 @@
 // Assist-as-needed in a live variable-impedance session: start it within per-phase bounds, freeze,
 // reset or stop it, and follow the support each phase gets over the session.
-import { useEffect, useMemo, useState } from "react";
+import { useEffect, useMemo, useRef, useState } from "react";
 import type uPlot from "uplot";
 import { api, call } from "../api/client";
 import { messageOf } from "../api/errors";
@@ -29,6 +29,11 @@ export function AssistPanel(props: { session: Session }) {
   const [assist, setAssist] = useState<Assist | null>(null);
   const [history, setHistory] = useState<{ t: number; k: number[] }[]>([]);
   const [msg, setMsg] = useState("");
+  // A failed look says so until a look is answered again (apart from the actions' messages).
+  const [lookMsg, setLookMsg] = useState("");
+  // Bumped by an action as it is sent and once it is answered: a look asked before that is older
+  // than the action's own answer, and is dropped.
+  const epoch = useRef(0);
   const live = props.session.state === "running" || props.session.state === "paused";
 
   useEffect(() => {
@@ -45,13 +50,16 @@ export function AssistPanel(props: { session: Session }) {
     if (!shown) return;
     let gone = false;
     const timer = window.setTimeout(async () => {
+      const asked = epoch.current;
       try {
-        const next = await call(api.GET("/api/sessions/{session_id}/assist", pathP));
-        if (gone) return;
+        // A look that hangs would hold back every later one: it gives up after 5 s.
+        const next = await call(api.GET("/api/sessions/{session_id}/assist", { ...pathP, signal: AbortSignal.timeout(5000) }));
+        if (gone || asked !== epoch.current) return;
         setAssist(next);
+        setLookMsg("");
         if (next.active) setHistory((h) => [...h, { t: Date.now() / 1000, k: next.stiffness_nm_per_rad }].slice(-3600));
       } catch (e) {
-        if (!gone) setMsg(messageOf(e));
+        if (!gone) setLookMsg(messageOf(e));
       } finally {
         if (!gone) setLooks((n) => n + 1);
       }
@@ -64,12 +72,14 @@ export function AssistPanel(props: { session: Session }) {
 
   async function act(action: Action, done: string) {
     setMsg("");
+    epoch.current += 1;
     try {
       const body =
         action === "start"
           ? { action, bounds: phases.map((_, i) => ({ min_nm_per_rad: minK[i] ?? 0, max_nm_per_rad: maxK[i] ?? 150 })) }
           : { action };
       const next = await call(api.POST("/api/sessions/{session_id}/assist", { ...pathP, body }));
+      epoch.current += 1;
       setAssist(next);
       if (action === "start") setHistory([{ t: Date.now() / 1000, k: next.stiffness_nm_per_rad }]);
       setMsg(done);
@@ -96,11 +106,12 @@ export function AssistPanel(props: { session: Session }) {
         Each phase's stiffness adapts every gait cycle: less while the patient follows the trajectory, more when the knee falls behind, never
         outside the bounds, never by more than 5 N·m/rad a cycle.
       </p>
-      {assist?.follows_pace ? (
+      {/* Paused, the spring is off whatever the estimate says (and a procedure may be moving the knee). */}
+      {assist?.follows_pace && props.session.state === "running" ? (
         <p className="small" data-testid="assist-pace">
           {assist.pace_locked
             ? "Following the patient's pace."
-            : "Finding the patient's pace: the spring joins in once two strides come at one pace; until then it gives no support and nothing adapts."}
+            : "Finding the patient's pace: the spring joins in once the strides come at a steady pace; until then it gives no support and nothing adapts."}
         </p>
       ) : null}
       <table className="table assist-table">
@@ -166,6 +177,11 @@ export function AssistPanel(props: { session: Session }) {
       {msg ? (
         <p className="small" role="status">
           {msg}
+        </p>
+      ) : null}
+      {lookMsg ? (
+        <p className="small" role="status" data-testid="assist-look-error">
+          {lookMsg}
         </p>
       ) : null}
       {plot ? <Chart title="Support per phase over the session" data={plot} series={series} axes={AXES} xLabel="Time (s)" testId="assist-chart" /> : null}
