@@ -111,10 +111,24 @@ def _follow(svc: Services, row: dict[str, Any]) -> AssessmentOut:
     return _out(fresh)
 
 
+def _no_other_patients_session(svc: Services, patient_id: int) -> None:
+    """An assessment runs in the open therapy session, if any (backend/controller_session.py), so it
+    is for that session's patient only: another patient's limits must not reach it."""
+    row = svc.store.query_one(
+        "SELECT id, patient_id FROM sessions WHERE state IN ('running', 'paused') ORDER BY id DESC"
+    )
+    if row is not None and int(row["patient_id"]) != patient_id:
+        raise HTTPException(
+            status_code=409,
+            detail=f"session {row['id']} of another patient is open: finish it before assessing this patient",
+        )
+
+
 @router.post("/api/patients/{patient_id}/assessments", status_code=201)
 def start_assessment(patient_id: RowId, body: AssessmentIn, user: CareUser, svc: Svc) -> AssessmentOut:
     """Start an assessment of this patient, seated in the orthosis, within the patient's limits."""
     patient = visible_patient(svc, user, patient_id)
+    _no_other_patients_session(svc, patient_id)
     running = svc.store.query_one("SELECT id FROM assessments WHERE state = 'running'")
     if running is not None:
         _follow(svc, _row(svc, user, running["id"]))

@@ -247,6 +247,14 @@ def connect(body: ConnectIn, user: CareUser, svc: Svc) -> DeviceStatus:
 
 def _simple(kind: CommandKind, action: str, args: dict[str, Any] | None = None):  # type: ignore[no-untyped-def]
     def endpoint(user: CareUser, svc: Svc) -> CommandOut:
+        session_id = open_therapy_session(svc)
+        if kind is CommandKind.ENABLE and session_id is not None:
+            _may_drive(svc, user)
+            # It would move the session's therapy while the session says paused, with no record of
+            # a resume: the session's own Resume does that.
+            raise HTTPException(
+                status_code=409, detail=f"session {session_id} is open: resume it from its live screen"
+            )
         if kind is CommandKind.DISABLE:
             _may_drive(svc, user)  # a stop needs no controller session
         else:

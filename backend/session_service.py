@@ -249,15 +249,11 @@ def start_on_controller(svc: Services, user: User, row: dict[str, Any], *, first
     opened = open_on_controller(svc, user, therapy_session_name(session_id), session_id)
     if not opened.ok:
         raise HTTPException(status_code=409, detail=f"controller refused open_session: {opened.reason}")
+    # The patient's limits at every start, a resume too: whatever ran on the device meanwhile (an
+    # assessment sends its patient's) the session moves within its own patient's.
+    patient = visible_patient(svc, user, row["patient_id"])
+    command(svc, CommandKind.SET_LIMITS, patient_limit_args(patient), user=user, session_id=session_id)
     if first:
-        patient = visible_patient(svc, user, row["patient_id"])
-        command(
-            svc,
-            CommandKind.SET_LIMITS,
-            patient_limit_args(patient),
-            user=user,
-            session_id=session_id,
-        )
         controller_kind = {"kind": row["torque_controller"]}
         command(svc, CommandKind.SET_TORQUE_CONTROLLER, controller_kind, user=user, session_id=session_id)
         if row["schedule_version_id"] is not None:

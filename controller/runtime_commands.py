@@ -47,6 +47,17 @@ log = logging.getLogger("controller.runtime")
 _DRIVE_FAULT_STATES = (DriveState.FAULT, DriveState.FAULT_REACTION_ACTIVE)
 
 
+#: Commands that change what the chain renders: refused while a procedure owns it.
+_CHAIN_SETTINGS = frozenset(
+    {
+        CommandKind.SET_MODE,
+        CommandKind.SET_TORQUE_CONTROLLER,
+        CommandKind.LOAD_SCHEDULE,
+        CommandKind.SET_IMPEDANCE,
+    }
+)
+
+
 class RuntimeCommands:
     """`handle()` and what it dispatches to, on the state ControllerRuntime sets up."""
 
@@ -102,6 +113,9 @@ class RuntimeCommands:
             self.characterization.abort(f"session {closed.session_id} closed")
             self.assessment.abort(f"session {closed.session_id} closed")
             self._end_assist(kind)  # the next session starts on its own schedule
+            # Nor does anyone inherit this session's mode: an ENABLE before the next SET_MODE (the
+            # device screen's) renders no torque.
+            self.chain.set_mode(ControlMode.TRANSPARENT, gait_timing=GaitTiming.TRAJECTORY)
             self._session_mode_args, self._mode_taken_by_procedure = None, False
             if self.session_bus_log is not None:
                 self.session_bus_log.close()
@@ -146,7 +160,7 @@ class RuntimeCommands:
             self.drive.reset_fault()
             self.link.clear_estop()
             return Reply.accept(**self.status())
-        if kind in (CommandKind.SET_MODE, CommandKind.SET_TORQUE_CONTROLLER, CommandKind.LOAD_SCHEDULE):
+        if kind in _CHAIN_SETTINGS:
             self._refuse_during_procedure(kind)
         if kind is CommandKind.SET_MODE:
             self._set_mode(args)
@@ -166,9 +180,23 @@ class RuntimeCommands:
             self._end_assist(kind)
             return Reply.accept(**self.status())
         if kind is CommandKind.SET_IMPEDANCE:
-            self.chain.set_impedance(commands.impedance(args))
+            impedance = commands.impedance(args)
+            self.chain.set_impedance(impedance)
+            if self._session_mode_args is not None:  # the live change is the session's mode from now on
+                self._session_mode_args = {
+                    **self._session_mode_args,
+                    "stiffness_nm_per_rad": impedance.stiffness_nm_per_rad,
+                    "damping_nm_s_per_rad": impedance.damping_nm_s_per_rad,
+                }
             return Reply.accept(**self.status())
         if kind is CommandKind.SET_LIMITS:
+            # Limits change between motions, never under one or under a procedure that set its
+            # own from them (an assessment of another patient sent its limits into a session).
+            if self.supervisor.state in MOVING_STATES:
+                raise CommandRejected(
+                    "set_limits: refused while the device moves; stop it first", field="kind"
+                )
+            self._refuse_during_procedure(kind)
             limits = SafetyLimits.from_settings(self.settings, commands.patient_limits(args))
             self.supervisor.set_limits(limits)
             return Reply.accept(**self.status())
@@ -202,9 +230,12 @@ class RuntimeCommands:
         in the session's own mode (and gait timing), never in the procedure's last torque step or
         impedance."""
         procedure_running = self.calibration.active or self.characterization.active or self.assessment.active
-        if self._mode_taken_by_procedure and not procedure_running and self._session_mode_args is not None:
-            self._set_mode(self._session_mode_args)
-            log.info("the session's mode %s is back after a procedure", self.chain.mode.value)
+        if self._mode_taken_by_procedure and not procedure_running:
+            if self._session_mode_args is not None:
+                self._set_mode(self._session_mode_args)
+            else:  # the device screen's session: no mode of its own, so none that moves
+                self.chain.set_mode(ControlMode.TRANSPARENT, gait_timing=GaitTiming.TRAJECTORY)
+            log.info("mode %s after a procedure", self.chain.mode.value)
         if not procedure_running:
             self._mode_taken_by_procedure = False
 

@@ -61,3 +61,62 @@ def test_a_session_resumes_in_its_own_mode_after_a_procedure_ran_in_it() -> None
         assert r.command(CommandKind.SET_MODE, {"mode": "transparent"}).ok
         again = r.enable()
         assert again.ok and again.data["mode"] == "transparent", again.reason
+
+
+def _test_taken_then_stopped(r: Rig) -> None:
+    started = r.command(CommandKind.START_TEST, {"test": "motor_impedance"})
+    assert started.ok, started.reason
+    _until(r, "the test's own mode", lambda s: s["mode"] == "torque_tracking")
+    r.command(CommandKind.STOP)
+    _until(r, "the test ended", lambda s: s["characterization"]["state"] != "running")
+
+
+def test_a_live_impedance_change_is_the_mode_the_session_resumes_in() -> None:
+    fixed = {"mode": "fixed_impedance", "stiffness_nm_per_rad": 40.0, "damping_nm_s_per_rad": 1.0}
+    with rig(200.0) as r, _console(r):
+        assert r.command(CommandKind.SET_MODE, fixed).ok
+        changed = r.command(
+            CommandKind.SET_IMPEDANCE, {"stiffness_nm_per_rad": 10.0, "damping_nm_s_per_rad": 0.5}
+        )
+        assert changed.ok, changed.reason
+        _test_taken_then_stopped(r)
+        assert r.enable().ok
+        out = _until(r, "ticks in the resumed mode", lambda s: s["mode"] == "fixed_impedance")
+        assert out["mode"] == "fixed_impedance"
+        time.sleep(0.2)
+        last = r.runtime.last_output
+        assert last is not None
+        assert (last.stiffness_nm_per_rad, last.damping_nm_s_per_rad) == (10.0, 0.5)
+
+
+def test_after_a_procedure_or_a_close_the_device_screens_enable_renders_no_torque() -> None:
+    with rig(200.0) as r, _console(r):
+        # A session's own mode does not outlive it.
+        assert r.command(CommandKind.SET_MODE, {"mode": "fixed_impedance", "stiffness_nm_per_rad": 40.0,
+                                                "damping_nm_s_per_rad": 0.0}).ok  # fmt: skip
+        closed = r.command(CommandKind.CLOSE_SESSION, {"session": "rig"})
+        assert closed.ok and closed.data["mode"] == "transparent", closed.data["mode"]
+        # The device screen's session sets no mode: a test stopped part-way leaves its torque step
+        # in the chain, and the next ENABLE must not render it.
+        assert r.command(CommandKind.OPEN_SESSION, {"session": "device", "account": "tests"}).ok
+        _test_taken_then_stopped(r)
+        enabled = r.enable()
+        assert enabled.ok and enabled.data["mode"] == "transparent", enabled.data["mode"]
+
+
+def test_limits_and_impedance_are_refused_under_a_motion_or_a_procedure() -> None:
+    limits = {"torque_limit_nm": 5.0}
+    with rig(200.0) as r, _console(r):
+        assert r.command(CommandKind.SET_MODE, {"mode": "transparent"}).ok
+        assert r.enable().ok
+        moving = r.command(CommandKind.SET_LIMITS, limits)
+        assert not moving.ok and "while the device moves" in moving.reason, moving.reason
+        assert r.command(CommandKind.DISABLE).ok
+        _until(r, "stopped", lambda s: not s["enabled"])
+        assert r.command(CommandKind.SET_LIMITS, limits).ok  # between motions
+        assert r.command(CommandKind.CALIBRATE, {"procedure": "backlash"}).ok
+        impedance = {"stiffness_nm_per_rad": 10.0, "damping_nm_s_per_rad": 0.0}
+        for kind, args in ((CommandKind.SET_LIMITS, limits), (CommandKind.SET_IMPEDANCE, impedance)):
+            refused = r.command(kind, args)
+            assert not refused.ok and "refused while" in refused.reason, (kind, refused.reason)
+        r.command(CommandKind.DISABLE)  # ends the calibration
