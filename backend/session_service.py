@@ -251,7 +251,8 @@ def start_on_controller(svc: Services, user: User, row: dict[str, Any], *, first
         raise HTTPException(status_code=409, detail=f"controller refused open_session: {opened.reason}")
     # The patient's limits at every start, a resume too: whatever ran on the device meanwhile (an
     # assessment sends its patient's) the session moves within its own patient's.
-    patient = visible_patient(svc, user, row["patient_id"])
+    # (A resume of a session whose patient's record was deleted meanwhile still finds them.)
+    patient = visible_patient(svc, user, row["patient_id"], include_deleted=not first)
     command(svc, CommandKind.SET_LIMITS, patient_limit_args(patient), user=user, session_id=session_id)
     if first:
         controller_kind = {"kind": row["torque_controller"]}

@@ -156,6 +156,11 @@ def run(seconds: float, rate_hz: float = 200.0, **_: Any) -> list[Figure]:
                         timed.label = label
                         client.request(kind, args, timeout_s=5.0)
                         time.sleep(0.02)  # a few ticks apart, one command per poll
+                    # The stopped calibration's worker ends on its own thread: until it has, the next
+                    # round's configuration commands would be timed as refusals.
+                    ended_by = time.monotonic() + 5.0
+                    while runtime.calibration.active and time.monotonic() < ended_by:
+                        time.sleep(0.02)
                     rounds += 1
             finally:
                 client.close()

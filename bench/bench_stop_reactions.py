@@ -272,14 +272,14 @@ def run_trial(
         o.heartbeat.clear()
         t_fault += 1.0  # the console timeout: the stop comes then
     elif fault.name == "torque_limit":
-        o.ok(CommandKind.SET_LIMITS, {"torque_limit_nm": 0.1})
+        o.ok(CommandKind.SET_LIMITS, {**LIMITS, "torque_limit_nm": 0.1})
     elif fault.name == "knee_range":
         knee = o.truth[-1][2]
         # 0.15 rad beyond the new range (the trip margin is 0.1 rad), on whichever side there is room.
         limits = (
-            {"knee_min_rad": KNEE_RANGE_RAD[0], "knee_max_rad": knee - 0.15}
+            {**LIMITS, "knee_max_rad": knee - 0.15}
             if knee > 0.2
-            else {"knee_min_rad": knee + 0.15, "knee_max_rad": KNEE_RANGE_RAD[1]}
+            else {**LIMITS, "knee_min_rad": knee + 0.15}
         )
         o.ok(CommandKind.SET_LIMITS, limits)
     elif fault.name == "feedback_stale":

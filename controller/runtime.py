@@ -253,10 +253,11 @@ class ControllerRuntime(RuntimeCommands):
         self.assessment = ControllerAssessment(settings.loop_rate_hz, wall_clock=wall_clock)
         # ASSIST: each phase's stiffness adapts over gait cycles (controller/assist/).
         self.assist: AssistAsNeeded | None = None
-        # The session's own mode (its last accepted SET_MODE), which ENABLE puts back after a
-        # procedure took the chain over (runtime_commands.py `_restore_session_mode`).
+        # The session's own mode (its last accepted SET_MODE and live impedance), which ENABLE puts
+        # back once the chain's is stale: a procedure took the chain over, or the session closed
+        # during its stop ramp (runtime_commands.py `_restore_session_mode`).
         self._session_mode_args: dict[str, Any] | None = None
-        self._mode_taken_by_procedure = False
+        self._chain_mode_stale = False
 
     # ------------------------------------------------------------------ the tick
 

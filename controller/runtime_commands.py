@@ -58,6 +58,19 @@ _CHAIN_SETTINGS = frozenset(
 )
 
 
+def _widened(now: SafetyLimits, new: SafetyLimits) -> str | None:
+    """The first patient limit `new` widens beyond `now`, None if it widens none."""
+    if new.torque_limit_nm > now.torque_limit_nm:
+        return "torque_limit_nm"
+    if new.knee_min_rad < now.knee_min_rad:
+        return "knee_min_rad"
+    if new.knee_max_rad > now.knee_max_rad:
+        return "knee_max_rad"
+    if new.knee_speed_limit_rad_per_s > now.knee_speed_limit_rad_per_s:
+        return "knee_speed_limit_rad_per_s"
+    return None
+
+
 class RuntimeCommands:
     """`handle()` and what it dispatches to, on the state ControllerRuntime sets up."""
 
@@ -76,7 +89,7 @@ class RuntimeCommands:
     assessment: ControllerAssessment
     assist: AssistAsNeeded | None
     _session_mode_args: dict[str, Any] | None
-    _mode_taken_by_procedure: bool
+    _chain_mode_stale: bool
     _clock: Callable[[], float]
     _wall: Callable[[], float]
     _seq: int
@@ -114,9 +127,11 @@ class RuntimeCommands:
             self.assessment.abort(f"session {closed.session_id} closed")
             self._end_assist(kind)  # the next session starts on its own schedule
             # Nor does anyone inherit this session's mode: an ENABLE before the next SET_MODE (the
-            # device screen's) renders no torque.
-            self.chain.set_mode(ControlMode.TRANSPARENT, gait_timing=GaitTiming.TRAJECTORY)
-            self._session_mode_args, self._mode_taken_by_procedure = None, False
+            # device screen's) renders no torque. A stop still ramping down ends in the mode it began.
+            self._session_mode_args = None
+            self._chain_mode_stale = self.supervisor.state in MOVING_STATES
+            if not self._chain_mode_stale:
+                self.chain.set_mode(ControlMode.TRANSPARENT, gait_timing=GaitTiming.TRAJECTORY)
             if self.session_bus_log is not None:
                 self.session_bus_log.close()
             log.info("session %s closed", closed.session_id)
@@ -164,7 +179,7 @@ class RuntimeCommands:
             self._refuse_during_procedure(kind)
         if kind is CommandKind.SET_MODE:
             self._set_mode(args)
-            self._session_mode_args, self._mode_taken_by_procedure = dict(args), False
+            self._session_mode_args, self._chain_mode_stale = dict(args), False
             self._end_assist(kind)
             return Reply.accept(**self.status())
         if kind is CommandKind.SET_TORQUE_CONTROLLER:
@@ -181,8 +196,17 @@ class RuntimeCommands:
             return Reply.accept(**self.status())
         if kind is CommandKind.SET_IMPEDANCE:
             impedance = commands.impedance(args)
-            self.chain.set_impedance(impedance)
-            if self._session_mode_args is not None:  # the live change is the session's mode from now on
+            session_mode = (self._session_mode_args or {}).get("mode")
+            if not self._chain_mode_stale:
+                self.chain.set_impedance(impedance)
+            elif session_mode != ControlMode.FIXED_IMPEDANCE.value:  # as the chain would refuse it
+                raise CommandRejected(
+                    f"set_impedance: only in fixed_impedance mode (the session's is {session_mode})",
+                    field="mode",
+                )
+            # The live change is the session's mode from now on; with a procedure's mode still in
+            # the chain, ENABLE applies it.
+            if self._session_mode_args is not None:
                 self._session_mode_args = {
                     **self._session_mode_args,
                     "stiffness_nm_per_rad": impedance.stiffness_nm_per_rad,
@@ -190,14 +214,17 @@ class RuntimeCommands:
                 }
             return Reply.accept(**self.status())
         if kind is CommandKind.SET_LIMITS:
-            # Limits change between motions, never under one or under a procedure that set its
-            # own from them (an assessment of another patient sent its limits into a session).
-            if self.supervisor.state in MOVING_STATES:
-                raise CommandRejected(
-                    "set_limits: refused while the device moves; stop it first", field="kind"
-                )
+            # Under a motion limits only narrow, and never under a procedure, which set its own
+            # from them (an assessment of another patient sent its limits into a session).
             self._refuse_during_procedure(kind)
             limits = SafetyLimits.from_settings(self.settings, commands.patient_limits(args))
+            widened = _widened(self.supervisor.limits, limits)
+            if widened is not None and self.supervisor.state in MOVING_STATES:
+                raise CommandRejected(
+                    f"{widened}: refused wider while the device moves (limits only narrow under a "
+                    "motion); stop it first",
+                    field=widened,
+                )
             self.supervisor.set_limits(limits)
             return Reply.accept(**self.status())
         if kind is CommandKind.CALIBRATE:
@@ -223,21 +250,21 @@ class RuntimeCommands:
         """A procedure's motion is no walk to adapt to, and it sets the chain's mode for its own
         commands: the session's mode comes back at the next ENABLE."""
         self._end_assist(kind)
-        self._mode_taken_by_procedure = True
+        self._chain_mode_stale = True
 
     def _restore_session_mode(self) -> None:
         """Resuming a session after a calibration, test or assessment ran in it: the therapy goes on
         in the session's own mode (and gait timing), never in the procedure's last torque step or
         impedance."""
         procedure_running = self.calibration.active or self.characterization.active or self.assessment.active
-        if self._mode_taken_by_procedure and not procedure_running:
+        if self._chain_mode_stale and not procedure_running:
             if self._session_mode_args is not None:
                 self._set_mode(self._session_mode_args)
-            else:  # the device screen's session: no mode of its own, so none that moves
+            else:  # the device screen's session, or none: no mode of its own, so none that moves
                 self.chain.set_mode(ControlMode.TRANSPARENT, gait_timing=GaitTiming.TRAJECTORY)
-            log.info("mode %s after a procedure", self.chain.mode.value)
+            log.info("mode %s in place of a procedure's or a closed session's", self.chain.mode.value)
         if not procedure_running:
-            self._mode_taken_by_procedure = False
+            self._chain_mode_stale = False
 
     def _end_assist(self, kind: CommandKind) -> None:
         """The therapist's own mode or schedule, once accepted, ends the adaptation (a refused one

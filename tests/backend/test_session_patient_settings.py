@@ -49,3 +49,19 @@ def test_the_device_screens_enable_does_not_resume_an_open_session(env: Env) -> 
     assert "resume it from its live screen" in refused.json()["detail"]
     assert CommandKind.ENABLE not in [kind for kind, _ in env.controller.commands]
     assert client.post(f"/api/sessions/{sid}/start").json()["state"] == "running"
+
+
+def test_a_paused_session_resumes_within_its_patients_limits_after_the_record_was_deleted(env: Env) -> None:
+    # Deleting the record hides the patient from lists; the session already under way is finished
+    # as it began, with the same limits, not left paused by a 404.
+    client = env.client(Role.CLINICIAN)
+    patient = env.create_patient(client, torque_limit_nm=6.0)
+    sid = env.start_session(client, patient["id"])
+    assert client.post(f"/api/sessions/{sid}/pause").json()["state"] == "paused"
+    deleted = client.delete(f"/api/patients/{patient['id']}")
+    assert deleted.status_code in (200, 204), deleted.text
+    env.controller.commands.clear()
+    resumed = client.post(f"/api/sessions/{sid}/start")
+    assert resumed.status_code == 200 and resumed.json()["state"] == "running", resumed.text
+    limits = next(args for kind, args in env.controller.commands if kind is CommandKind.SET_LIMITS)
+    assert limits is not None and abs(limits["torque_limit_nm"] - 6.0) < 1e-12

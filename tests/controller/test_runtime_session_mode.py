@@ -104,19 +104,61 @@ def test_after_a_procedure_or_a_close_the_device_screens_enable_renders_no_torqu
         assert enabled.ok and enabled.data["mode"] == "transparent", enabled.data["mode"]
 
 
-def test_limits_and_impedance_are_refused_under_a_motion_or_a_procedure() -> None:
-    limits = {"torque_limit_nm": 5.0}
+def test_limits_only_narrow_under_a_motion_and_never_change_under_a_procedure() -> None:
+    narrower = {"torque_limit_nm": 5.0}
     with rig(200.0) as r, _console(r):
         assert r.command(CommandKind.SET_MODE, {"mode": "transparent"}).ok
         assert r.enable().ok
-        moving = r.command(CommandKind.SET_LIMITS, limits)
-        assert not moving.ok and "while the device moves" in moving.reason, moving.reason
+        assert r.command(CommandKind.SET_LIMITS, narrower).ok  # a trip may follow, never a wider reach
+        wider = r.command(CommandKind.SET_LIMITS, {})  # back to the configured limits
+        assert not wider.ok and wider.data["field"] == "torque_limit_nm", wider.reason
+        assert "while the device moves" in wider.reason
         assert r.command(CommandKind.DISABLE).ok
         _until(r, "stopped", lambda s: not s["enabled"])
-        assert r.command(CommandKind.SET_LIMITS, limits).ok  # between motions
+        assert r.command(CommandKind.SET_LIMITS, {}).ok  # between motions
         assert r.command(CommandKind.CALIBRATE, {"procedure": "backlash"}).ok
         impedance = {"stiffness_nm_per_rad": 10.0, "damping_nm_s_per_rad": 0.0}
-        for kind, args in ((CommandKind.SET_LIMITS, limits), (CommandKind.SET_IMPEDANCE, impedance)):
+        for kind, args in ((CommandKind.SET_LIMITS, narrower), (CommandKind.SET_IMPEDANCE, impedance)):
             refused = r.command(kind, args)
             assert not refused.ok and "refused while" in refused.reason, (kind, refused.reason)
         r.command(CommandKind.DISABLE)  # ends the calibration
+
+
+def test_a_close_during_the_stop_ramp_ends_it_in_its_mode_and_leaves_no_mode_behind() -> None:
+    fixed = {"mode": "fixed_impedance", "stiffness_nm_per_rad": 40.0, "damping_nm_s_per_rad": 0.0}
+    with rig(200.0) as r, _console(r):
+        assert r.command(CommandKind.SET_MODE, fixed).ok
+        assert r.enable().ok
+        _until(r, "moving", lambda s: s["safety_state"] == "active")
+        closed = r.command(CommandKind.CLOSE_SESSION, {"session": "rig"})
+        # The close's stop ramps down in the session's mode (switching mid-ramp cut it short).
+        # (The supervisor takes the stop at its next check.)
+        assert closed.ok and closed.data["safety_state"] in ("active", "stopping"), closed.data[
+            "safety_state"
+        ]
+        assert closed.data["mode"] == "fixed_impedance"
+        _until(r, "stopped", lambda s: s["safety_state"] != "stopping")
+        assert r.command(CommandKind.OPEN_SESSION, {"session": "device", "account": "tests"}).ok
+        enabled = r.enable()
+        assert enabled.ok and enabled.data["mode"] == "transparent", enabled.data["mode"]
+
+
+def test_a_live_impedance_change_after_a_procedure_waits_for_the_sessions_own_mode() -> None:
+    change = {"stiffness_nm_per_rad": 10.0, "damping_nm_s_per_rad": 0.5}
+    with rig(200.0) as r, _console(r):
+        # A variable-impedance session has no impedance to change, whatever the procedure left.
+        assert r.command(CommandKind.SET_MODE, {"mode": "variable_impedance"}).ok
+        _test_taken_then_stopped(r)
+        refused = r.command(CommandKind.SET_IMPEDANCE, change)
+        assert not refused.ok and refused.data["field"] == "mode", refused.reason
+        assert "variable_impedance" in refused.reason
+        # A fixed-impedance session's change is kept for its ENABLE, not refused by the test's mode.
+        fixed = {"mode": "fixed_impedance", "stiffness_nm_per_rad": 40.0, "damping_nm_s_per_rad": 1.0}
+        assert r.command(CommandKind.SET_MODE, fixed).ok
+        _test_taken_then_stopped(r)
+        kept = r.command(CommandKind.SET_IMPEDANCE, change)
+        assert kept.ok and kept.data["mode"] == "torque_tracking", kept.reason
+        assert r.enable().ok
+        time.sleep(0.2)
+        last = r.runtime.last_output
+        assert last is not None and (last.stiffness_nm_per_rad, last.damping_nm_s_per_rad) == (10.0, 0.5)
