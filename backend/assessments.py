@@ -16,6 +16,7 @@ from fastapi import APIRouter, HTTPException
 from pydantic import BaseModel, ConfigDict, Field, StrictFloat
 
 from backend.context import CareUser, RowId, Services, Svc, User, visible_patient
+from backend.controller_session import open_therapy_session
 from backend.device import _device_kind, _take_device
 from backend.schedule_proposal import ProposedSchedule, propose
 from backend.session_service import command, patient_limit_args
@@ -114,13 +115,14 @@ def _follow(svc: Services, row: dict[str, Any]) -> AssessmentOut:
 def _no_other_patients_session(svc: Services, patient_id: int) -> None:
     """An assessment runs in the open therapy session, if any (backend/controller_session.py), so it
     is for that session's patient only: another patient's limits must not reach it."""
-    row = svc.store.query_one(
-        "SELECT id, patient_id FROM sessions WHERE state IN ('running', 'paused') ORDER BY id DESC"
-    )
+    session_id = open_therapy_session(svc)
+    if session_id is None:
+        return
+    row = svc.store.query_one("SELECT patient_id FROM sessions WHERE id = ?", (session_id,))
     if row is not None and int(row["patient_id"]) != patient_id:
         raise HTTPException(
             status_code=409,
-            detail=f"session {row['id']} of another patient is open: finish it before assessing this patient",
+            detail=f"session {session_id} of another patient is open: finish it before assessing them",
         )
 
 

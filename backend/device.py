@@ -260,7 +260,7 @@ def _simple(kind: CommandKind, action: str, args: dict[str, Any] | None = None):
         else:
             _take_device(svc, user)
         reply = command(svc, kind, args, user=user)
-        if kind is CommandKind.DISABLE and open_therapy_session(svc) is None:
+        if kind is CommandKind.DISABLE and session_id is None:
             close_on_controller(svc, user, DEVICE_SESSION)  # ignored when none is open
         if kind is CommandKind.RESET_FAULT:
             svc.extras.pop("controller_lost", None)  # the clinician has seen and reset the loss

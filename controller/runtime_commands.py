@@ -199,8 +199,8 @@ class RuntimeCommands:
             session_mode = (self._session_mode_args or {}).get("mode")
             if not self._chain_mode_stale:
                 self.chain.set_impedance(impedance)
-            elif session_mode != ControlMode.FIXED_IMPEDANCE.value:  # as the chain would refuse it
-                raise CommandRejected(
+            elif session_mode != ControlMode.FIXED_IMPEDANCE.value:
+                raise CommandRejected(  # as the chain refuses it outside fixed impedance
                     f"set_impedance: only in fixed_impedance mode (the session's is {session_mode})",
                     field="mode",
                 )
@@ -237,10 +237,13 @@ class RuntimeCommands:
             return self._assist(args)
         raise CommandRejected(f"{kind.value}: not available on this controller", field="kind")
 
+    def _procedure_active(self) -> bool:
+        return self.calibration.active or self.characterization.active or self.assessment.active
+
     def _refuse_during_procedure(self, kind: CommandKind) -> None:
         """A calibration or a test owns the chain while it runs; changing it underneath would void
         the measurement and could move the knee in a way the procedure does not expect."""
-        if self.calibration.active or self.characterization.active or self.assessment.active:
+        if self._procedure_active():
             raise CommandRejected(
                 f"{kind.value}: refused while a calibration, a test or an assessment runs; stop it first",
                 field="kind",
@@ -256,7 +259,7 @@ class RuntimeCommands:
         """Resuming a session after a calibration, test or assessment ran in it: the therapy goes on
         in the session's own mode (and gait timing), never in the procedure's last torque step or
         impedance."""
-        procedure_running = self.calibration.active or self.characterization.active or self.assessment.active
+        procedure_running = self._procedure_active()
         if self._chain_mode_stale and not procedure_running:
             if self._session_mode_args is not None:
                 self._set_mode(self._session_mode_args)

@@ -5,9 +5,9 @@ The tests that run real processes or a browser against the wall clock are marked
 scripts/test runs them after the others, which share the cores (pytest-xdist). Those of
 tests/integration are also marked `side_by_side`: a stack of `genu sim` and `genu controller` (some
 with `genu serve`) at 200 Hz takes about half a core, and their timing tolerates a loaded machine by
-design, so three of them run at a time; the browser tests, the benchmarks' smoke runs and the
-in-process 1 kHz loops (their modules mark them serial) run alone (a smoke run of the 1 kHz loop
-beside two stacks delayed a fault stop past its 20 ms limit)."""
+design, so three of them run at a time; the browser tests, the benchmarks' smoke runs, the
+in-process 1 kHz loops and procedure runs (their modules mark them serial) run alone (a smoke run
+of the 1 kHz loop beside two stacks delayed a fault stop past its 20 ms limit)."""
 
 from __future__ import annotations
 

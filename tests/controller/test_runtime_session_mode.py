@@ -10,8 +10,14 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
 
+import pytest
+
 from controller.link.messages import CommandKind
 from tests.controller.safety.test_enable_design_gate import Rig, rig
+
+#: Procedures enable the drive on the real clock, watched by the console's heartbeat from a thread:
+#: beside the unit tests on a loaded machine the watchdog tripped (console_lost); alone, after them.
+pytestmark = pytest.mark.serial
 
 
 @contextmanager
@@ -42,17 +48,26 @@ def _until(r: Rig, what: str, check: Any, timeout_s: float = 20.0) -> dict[str, 
         time.sleep(0.05)
 
 
+#: A fixed-impedance session's SET_MODE.
+FIXED_40 = {"mode": "fixed_impedance", "stiffness_nm_per_rad": 40.0, "damping_nm_s_per_rad": 1.0}
+
+
+def _test_taken_then_stopped(r: Rig) -> dict[str, Any]:
+    """A characterization test started and stopped part-way; STATUS while it held the chain."""
+    started = r.command(CommandKind.START_TEST, {"test": "motor_impedance"})
+    assert started.ok, started.reason
+    # The test commands zero torque through the chain: torque tracking on the reference's clock.
+    taken = _until(r, "the test's own mode", lambda s: s["mode"] == "torque_tracking")
+    r.command(CommandKind.STOP)
+    _until(r, "the test ended", lambda s: s["characterization"]["state"] != "running")
+    return taken
+
+
 def test_a_session_resumes_in_its_own_mode_after_a_procedure_ran_in_it() -> None:
     session_mode = {"mode": "variable_impedance", "gait_timing": "online"}
     with rig(200.0) as r, _console(r):
         assert r.command(CommandKind.SET_MODE, session_mode).ok
-        started = r.command(CommandKind.START_TEST, {"test": "motor_impedance"})
-        assert started.ok, started.reason
-        # The test commands zero torque through the chain: torque tracking on the reference's clock.
-        taken = _until(r, "the test's own mode", lambda s: s["mode"] == "torque_tracking")
-        assert taken["gait_timing"] == "trajectory"
-        r.command(CommandKind.STOP)
-        _until(r, "the test ended", lambda s: s["characterization"]["state"] != "running")
+        assert _test_taken_then_stopped(r)["gait_timing"] == "trajectory"
         resumed = r.enable()
         assert resumed.ok, resumed.reason
         assert (resumed.data["mode"], resumed.data["gait_timing"]) == ("variable_impedance", "online")
@@ -63,27 +78,17 @@ def test_a_session_resumes_in_its_own_mode_after_a_procedure_ran_in_it() -> None
         assert again.ok and again.data["mode"] == "transparent", again.reason
 
 
-def _test_taken_then_stopped(r: Rig) -> None:
-    started = r.command(CommandKind.START_TEST, {"test": "motor_impedance"})
-    assert started.ok, started.reason
-    _until(r, "the test's own mode", lambda s: s["mode"] == "torque_tracking")
-    r.command(CommandKind.STOP)
-    _until(r, "the test ended", lambda s: s["characterization"]["state"] != "running")
-
-
 def test_a_live_impedance_change_is_the_mode_the_session_resumes_in() -> None:
-    fixed = {"mode": "fixed_impedance", "stiffness_nm_per_rad": 40.0, "damping_nm_s_per_rad": 1.0}
     with rig(200.0) as r, _console(r):
-        assert r.command(CommandKind.SET_MODE, fixed).ok
+        assert r.command(CommandKind.SET_MODE, FIXED_40).ok
         changed = r.command(
             CommandKind.SET_IMPEDANCE, {"stiffness_nm_per_rad": 10.0, "damping_nm_s_per_rad": 0.5}
         )
         assert changed.ok, changed.reason
         _test_taken_then_stopped(r)
-        assert r.enable().ok
-        out = _until(r, "ticks in the resumed mode", lambda s: s["mode"] == "fixed_impedance")
-        assert out["mode"] == "fixed_impedance"
-        time.sleep(0.2)
+        resumed = r.enable()
+        assert resumed.ok and resumed.data["mode"] == "fixed_impedance", resumed.reason
+        time.sleep(0.2)  # ticks in the resumed mode
         last = r.runtime.last_output
         assert last is not None
         assert (last.stiffness_nm_per_rad, last.damping_nm_s_per_rad) == (10.0, 0.5)
@@ -92,8 +97,7 @@ def test_a_live_impedance_change_is_the_mode_the_session_resumes_in() -> None:
 def test_after_a_procedure_or_a_close_the_device_screens_enable_renders_no_torque() -> None:
     with rig(200.0) as r, _console(r):
         # A session's own mode does not outlive it.
-        assert r.command(CommandKind.SET_MODE, {"mode": "fixed_impedance", "stiffness_nm_per_rad": 40.0,
-                                                "damping_nm_s_per_rad": 0.0}).ok  # fmt: skip
+        assert r.command(CommandKind.SET_MODE, FIXED_40).ok
         closed = r.command(CommandKind.CLOSE_SESSION, {"session": "rig"})
         assert closed.ok and closed.data["mode"] == "transparent", closed.data["mode"]
         # The device screen's session sets no mode: a test stopped part-way leaves its torque step
@@ -125,9 +129,8 @@ def test_limits_only_narrow_under_a_motion_and_never_change_under_a_procedure() 
 
 
 def test_a_close_during_the_stop_ramp_ends_it_in_its_mode_and_leaves_no_mode_behind() -> None:
-    fixed = {"mode": "fixed_impedance", "stiffness_nm_per_rad": 40.0, "damping_nm_s_per_rad": 0.0}
     with rig(200.0) as r, _console(r):
-        assert r.command(CommandKind.SET_MODE, fixed).ok
+        assert r.command(CommandKind.SET_MODE, FIXED_40).ok
         assert r.enable().ok
         _until(r, "moving", lambda s: s["safety_state"] == "active")
         closed = r.command(CommandKind.CLOSE_SESSION, {"session": "rig"})
@@ -153,8 +156,7 @@ def test_a_live_impedance_change_after_a_procedure_waits_for_the_sessions_own_mo
         assert not refused.ok and refused.data["field"] == "mode", refused.reason
         assert "variable_impedance" in refused.reason
         # A fixed-impedance session's change is kept for its ENABLE, not refused by the test's mode.
-        fixed = {"mode": "fixed_impedance", "stiffness_nm_per_rad": 40.0, "damping_nm_s_per_rad": 1.0}
-        assert r.command(CommandKind.SET_MODE, fixed).ok
+        assert r.command(CommandKind.SET_MODE, FIXED_40).ok
         _test_taken_then_stopped(r)
         kept = r.command(CommandKind.SET_IMPEDANCE, change)
         assert kept.ok and kept.data["mode"] == "torque_tracking", kept.reason
