@@ -251,9 +251,12 @@ class RuntimeCommands:
 
     def _procedure_started(self, kind: CommandKind) -> None:
         """A procedure's motion is no walk to adapt to, and it sets the chain's mode for its own
-        commands: the session's mode comes back at the next ENABLE."""
+        commands: the session's mode comes back at the next ENABLE. Starting one is a clinician's
+        action at the console, as ENABLE is: the console watchdog counts from it (a start sent
+        before the console's first heartbeat reached this controller tripped it at once)."""
         self._end_assist(kind)
         self._chain_mode_stale = True
+        self._last_console_s = self._clock()
 
     def _restore_session_mode(self) -> None:
         """Resuming a session after a calibration, test or assessment ran in it: the therapy goes on

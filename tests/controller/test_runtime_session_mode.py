@@ -21,13 +21,17 @@ pytestmark = pytest.mark.serial
 
 
 @contextmanager
-def _console(r: Rig) -> Iterator[None]:
+def _console(r: Rig, first_after_s: float = 0.0) -> Iterator[None]:
     """The console's heartbeat, as the live screen sends it while a procedure runs."""
     stop = threading.Event()
 
     def beat() -> None:
-        while not stop.wait(0.1):
+        if stop.wait(first_after_s):
+            return
+        while True:
             r.client.request(CommandKind.HEARTBEAT, {"source": "console"}, timeout_s=2.0)
+            if stop.wait(0.1):
+                return
 
     thread = threading.Thread(target=beat, daemon=True)
     thread.start()
@@ -59,7 +63,9 @@ def _test_taken_then_stopped(r: Rig) -> dict[str, Any]:
     # The test commands zero torque through the chain: torque tracking on the reference's clock.
     taken = _until(r, "the test's own mode", lambda s: s["mode"] == "torque_tracking")
     r.command(CommandKind.STOP)
-    _until(r, "the test ended", lambda s: s["characterization"]["state"] != "running")
+    # It holds the chain until its worker has ended and the drive stopped, a tick or more after its
+    # state leaves running.
+    _until(r, "the test ended", lambda _: not r.runtime.characterization.active)
     return taken
 
 
@@ -164,3 +170,14 @@ def test_a_live_impedance_change_after_a_procedure_waits_for_the_sessions_own_mo
         time.sleep(0.2)
         last = r.runtime.last_output
         assert last is not None and (last.stiffness_nm_per_rad, last.damping_nm_s_per_rad) == (10.0, 0.5)
+
+
+def test_a_procedure_started_before_the_consoles_first_heartbeat_is_not_a_lost_console() -> None:
+    with rig(200.0) as r:
+        # The start is the clinician's action at the console, as ENABLE is; the beats follow it.
+        started = r.command(CommandKind.START_TEST, {"test": "motor_impedance"})
+        assert started.ok, started.reason
+        with _console(r, first_after_s=0.2):
+            taken = _until(r, "the test's own mode", lambda s: s["mode"] == "torque_tracking")
+            assert taken["fault"] == "" and taken["characterization"]["state"] == "running", taken
+            r.command(CommandKind.STOP)
