@@ -20,6 +20,7 @@ from collections.abc import Callable, Iterator
 import numpy as np
 import pytest
 
+from controller.contract.enums import FaultCode
 from controller.link.messages import CommandKind, TelemetrySample
 from controller.modes import PatientBehaviour
 from controller.plant.patient import WalkerParameters
@@ -28,21 +29,25 @@ from tests.integration.orthosis import Orthosis, calibrate, running_orthosis
 pytestmark = pytest.mark.integration
 
 START = 40.0
+#: The tiring walker's: locked on a cycle later than usual (a loaded machine), it tracked 0.27 rad
+#: rms at 40 N m/rad, about the 15 N m torque limit at its peaks (10-11 N m at 0.13-0.17 rad).
+TIRING_START = 30.0
 WALKER_CYCLE_S = WalkerParameters().gait.cycle_time_s
 BOUNDS = [[10.0, 80.0], [10.0, 80.0]]
 #: The most a tick may move the stiffness: the bounds' width ramped over 0.2 s at 200 Hz.
 RAMPED_NM_PER_RAD_PER_TICK = (BOUNDS[0][1] - BOUNDS[0][0]) / 40.0
 
 
-def _phase(start: float, end: float) -> dict[str, object]:
+def _phase(start: float, end: float, stiffness_nm_per_rad: float) -> dict[str, object]:
     return {
-        "start_percent": start, "end_percent": end, "stiffness_nm_per_rad": START,
+        "start_percent": start, "end_percent": end, "stiffness_nm_per_rad": stiffness_nm_per_rad,
         "damping_nm_s_per_rad": 0.0, "reference": "trajectory", "equilibrium_angle_rad": None,
         "transition_s": 0.2,
     }  # fmt: skip
 
 
-SCHEDULE = {"phases": [_phase(0.0, 60.0), _phase(60.0, 100.0)]}
+def schedule(stiffness_nm_per_rad: float) -> dict[str, object]:
+    return {"phases": [_phase(0.0, 60.0, stiffness_nm_per_rad), _phase(60.0, 100.0, stiffness_nm_per_rad)]}
 
 
 @pytest.fixture(scope="module")
@@ -73,6 +78,7 @@ def walk(
     params: dict[str, float] | None = None,
     steady_error_rad: float | None = None,
     cycle_s: float | None = None,
+    start_nm_per_rad: float = START,
 ) -> None:
     """A variable-impedance session on the held leg, then `behaviour` walks and sets the pace until
     the walk is steady (see `walk_until_steady`)."""
@@ -83,17 +89,45 @@ def walk(
         o.ok(CommandKind.STOP)
     o.sim.set_thigh_angle(0.0)
     o.sim.set_behaviour(PatientBehaviour.HELD)
-    end = time.monotonic() + 5.0
-    while o.ok(CommandKind.STATUS).data["safety_state"] == "stopping":  # an earlier session's STOP
-        assert time.monotonic() < end
-        time.sleep(0.1)
+    _until_stopped(o)  # an earlier session's STOP
     if o.ok(CommandKind.STATUS).data["fault"]:
         o.ok(CommandKind.RESET_FAULT)
-    o.ok(CommandKind.LOAD_SCHEDULE, {"schedule": SCHEDULE})
+    o.ok(CommandKind.LOAD_SCHEDULE, {"schedule": schedule(start_nm_per_rad)})
     o.ok(CommandKind.SET_MODE, {"mode": "variable_impedance", "gait_timing": "online"})
-    o.ok(CommandKind.ENABLE)
-    o.sim.set_behaviour(behaviour, params)
-    walk_until_steady(o, steady_error_rad, cycle_s)
+    for attempt in range(WALK_ATTEMPTS):
+        o.ok(CommandKind.ENABLE)
+        o.sim.set_behaviour(behaviour, params)
+        try:
+            walk_until_steady(o, steady_error_rad, cycle_s)
+            return
+        except TimingFault as exc:
+            # Counted and printed, never hidden: a second one fails the test.
+            print(f"\nwalk {attempt + 1}: {exc}; reset and walked again")
+            if attempt == WALK_ATTEMPTS - 1:
+                raise AssertionError(f"timing faults in every walk, the last: {exc}") from exc
+            o.sim.set_behaviour(PatientBehaviour.HELD)
+            _until_stopped(o)
+            o.ok(CommandKind.RESET_FAULT)
+
+
+def _until_stopped(o: Orthosis) -> None:
+    end = time.monotonic() + 5.0
+    while o.ok(CommandKind.STATUS).data["safety_state"] == "stopping":
+        assert time.monotonic() < end
+        time.sleep(0.1)
+
+
+#: Faults a loaded machine latches with nothing injected (the loop or the bus late, the console's
+#: heartbeat late): with one, the walk stopped and no steady walk can follow.
+TIMING_FAULTS = frozenset({
+    FaultCode.LOOP_OVERRUN, FaultCode.FEEDBACK_STALE, FaultCode.DRIVE_HEARTBEAT_LOST,
+    FaultCode.DRIVE_EMCY, FaultCode.CONSOLE_LOST,
+})  # fmt: skip
+WALK_ATTEMPTS = 2
+
+
+class TimingFault(AssertionError):
+    """A fault from TIMING_FAULTS stopped the walk."""
 
 
 #: A steady walk, as a therapist waits for one before ASSIST starts: the gait estimate locked on and
@@ -121,6 +155,12 @@ def walk_until_steady(o: Orthosis, error_rad: float | None, cycle_s: float | Non
     cycles: list[tuple[float, float, bool]] = []
     while time.monotonic() < deadline:
         samples += o.collect(1.0)
+        faults = {s.fault for s in samples if s.fault}
+        if faults:
+            reason = o.ok(CommandKind.STATUS).data["fault_reason"]
+            if faults <= TIMING_FAULTS:
+                raise TimingFault(f"fault {sorted(faults)} while walking: {reason}")
+            raise AssertionError(f"fault {sorted(faults)} while walking: {reason}")
         cycles = _whole_cycles(samples)
         last = cycles[-(STEADY_CYCLES + 1) :]
         if (
@@ -134,8 +174,10 @@ def walk_until_steady(o: Orthosis, error_rad: float | None, cycle_s: float | Non
             )
         ):
             return samples
+    status = o.ok(CommandKind.STATUS).data
     raise AssertionError(
-        f"no steady walk within {STEADY_WITHIN_S} s: (seconds, rms error rad, locked on) {cycles}"
+        f"no steady walk within {STEADY_WITHIN_S} s: (seconds, rms error rad, locked on) {cycles}; "
+        f"{len(samples)} samples; STATUS {({k: status[k] for k in ('safety_state', 'pace_locked', 'fault')})}"
     )
 
 
@@ -188,11 +230,17 @@ def check_bounds_and_no_torque_step(samples: list[TelemetrySample]) -> tuple[flo
 
 
 def report(
-    who: str, o: Orthosis, final: list[float], seconds: float, by_support: float, by_gait: float
+    who: str,
+    o: Orthosis,
+    start: float,
+    final: list[float],
+    seconds: float,
+    by_support: float,
+    by_gait: float,
 ) -> None:
     status = assist_status(o)
     print(
-        f"\nassist on the {who} over CAN: {START} -> {[round(k, 1) for k in final]} N m/rad in "
+        f"\nassist on the {who} over CAN: {start} -> {[round(k, 1) for k in final]} N m/rad in "
         f"{seconds:.0f} s ({status['cycle']} cycles, {status['unsteady_cycles']} not steady); "
         f"torque change by a stiffness change <= {by_support:.3f} N m a tick (walking: {by_gait:.3f})"
     )
@@ -208,7 +256,7 @@ def test_walker_support_falls_within_bounds_freeze_and_reset(orthosis: Orthosis)
     started = time.monotonic()
     walked = adapt_until(o, lambda ks: all(k < START - 10.0 for k in ks), timeout_s=60.0)
     final = stiffness(o)
-    report("walker", o, final, time.monotonic() - started, *check_bounds_and_no_torque_step(walked))
+    report("walker", o, START, final, time.monotonic() - started, *check_bounds_and_no_torque_step(walked))
     k = np.array([s.stiffness_nm_per_rad for s in walked])
     # At most one cycle's step above the start on the way down.
     assert k.max() <= START + 5.0 + 1e-6, (k.max(), assist_status(o)["recent_changes"])
@@ -232,13 +280,15 @@ def test_tiring_walker_support_rises_within_bounds(orthosis: Orthosis) -> None:
     o = orthosis
     # Tiring from its first step, its tracking error grows as it walks (what ASSIST answers): only
     # its rhythm is waited for.
-    walk(o, PatientBehaviour.FATIGUING, {"time_constant_s": 30.0})
+    walk(o, PatientBehaviour.FATIGUING, {"time_constant_s": 30.0}, start_nm_per_rad=TIRING_START)
     started = time.monotonic()
     top = BOUNDS[0][1]
-    walked = adapt_until(o, lambda ks: max(ks) >= top - 1e-6 and min(ks) > START + 10.0, timeout_s=70.0)
+    risen = TIRING_START + 10.0
+    walked = adapt_until(o, lambda ks: max(ks) >= top - 1e-6 and min(ks) > risen, timeout_s=80.0)
     walked += o.collect(4.0)  # more than a gait cycle at the upper bound: it holds there
     final = stiffness(o)
-    assert max(final) == top and min(final) > START + 10.0, final
-    report("tiring walker", o, final, time.monotonic() - started, *check_bounds_and_no_torque_step(walked))
+    assert max(final) == top and min(final) > risen, final
+    seconds = time.monotonic() - started
+    report("tiring walker", o, TIRING_START, final, seconds, *check_bounds_and_no_torque_step(walked))
     o.ok(CommandKind.ASSIST, {"action": "stop"})
     o.ok(CommandKind.STOP)
