@@ -59,6 +59,7 @@ HOT_MODULES: tuple[str, ...] = (
     "controller.safety.encoder_watch",
     "controller.safety.tick_io",
     "controller.safety.clamps",
+    "controller.safety.compliant_stop",
     "controller.safety.limits",
     "controller.safety.faults",
     "controller.safety.states",

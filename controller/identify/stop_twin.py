@@ -40,9 +40,9 @@ from controller.plant.leg import THIGH_STANDING_RAD
 from controller.plant.orthosis import SimulatedOrthosis
 from controller.plant.parameters import PlantParameters, default_parameters
 from controller.plant.patient import STANDING_BEHAVIOURS, make_patient
+from controller.safety.compliant_stop import COMPLIANT_STOP_MAX_S
 from controller.safety.drive_protection import CONTROLLER_HEARTBEAT_SIZING_MS, HEARTBEAT_PERIODS_TO_TIMEOUT
 from controller.safety.faults import FaultReaction
-from controller.safety.supervisor import COMPLIANT_STOP_MAX_S
 
 
 class TwinStop(StrEnum):

@@ -34,6 +34,11 @@ from controller.errors import CommandRejected
 from controller.modes import ControlMode
 from controller.safety.checks import tick_conditions
 from controller.safety.clamps import clamp_motor_velocity, clamp_torque
+from controller.safety.compliant_stop import (
+    COMPLIANT_STOP_MAX_S,
+    COMPLIANT_STOP_TORQUE_ESCALATION_S,
+    leg_drives_the_loop,
+)
 from controller.safety.conditions import Condition
 from controller.safety.encoder_watch import Trackers
 from controller.safety.faults import REACTIONS, FaultCode, FaultReaction, FaultRecord
@@ -63,13 +68,6 @@ _MOTION_INHIBITED = int(LimitFlag.MOTION_INHIBITED)
 _FAULT_LOG_LENGTH = 256
 _NO_RECORDS: tuple[FaultRecord, ...] = ()
 _NO_CODES: frozenset[FaultCode] = frozenset()
-
-#: A compliant stop left alone ends with the power stage off after this long: it is for the moments
-#: after the stop (the leg is not held against a loaded spring), not a state to stay in (docs/safety.md).
-COMPLIANT_STOP_MAX_S = 3.0
-#: A free-running stop whose measured torque stays beyond the trip level this long (the trip came from
-#: the torque loop itself, e.g. an unstable one) escalates to the drive's quick stop.
-COMPLIANT_STOP_TORQUE_ESCALATION_S = 0.05
 
 # Module-level aliases: one global lookup instead of an attribute chain on the tick path.
 _INHIBITED = SafetyState.INHIBITED
@@ -320,6 +318,9 @@ class SafetySupervisor:
         torque = inputs.measured_torque_nm
         trip = self._limits.measured_torque_trip_nm
         if not abs(torque) > trip:  # NaN is the NON_FINITE check's
+            self._high_torque_since_s = None
+            return
+        if leg_drives_the_loop(torque, inputs.knee_velocity_rad_per_s):  # counts again once it does not
             self._high_torque_since_s = None
             return
         high_since = self._high_torque_since_s

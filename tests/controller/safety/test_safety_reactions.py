@@ -114,7 +114,7 @@ def _compliantly_stopped(limits: SafetyLimits) -> Bench:
 
 
 def test_a_compliant_stop_left_alone_ends_with_the_power_stage_off(limits):
-    from controller.safety.supervisor import COMPLIANT_STOP_MAX_S
+    from controller.safety.compliant_stop import COMPLIANT_STOP_MAX_S
 
     bench = _compliantly_stopped(limits)
     assert bench.run(COMPLIANT_STOP_MAX_S - 0.1).drive_action is DriveAction.RUN
@@ -130,6 +130,30 @@ def test_the_clinicians_stop_takes_the_power_stage_off_in_a_compliant_stop(limit
     out = bench.tick()
     assert (out.state, out.drive_action) == (SafetyState.STOPPED_FAULT, DriveAction.DISABLED)
     assert out.active_fault is not None  # still latched: a reset is needed
+
+
+def test_a_compliant_stop_yields_to_a_leg_that_drives_it_and_escalates_when_the_loop_pushes(limits):
+    from controller.safety.compliant_stop import COMPLIANT_STOP_YIELDING_KNEE_SPEED_RAD_PER_S as YIELDING
+
+    bench = _compliantly_stopped(limits)
+    high = limits.measured_torque_trip_nm * 1.2
+    # A walking leg drives the zero-torque loop, which lags it: the torque opposes the knee's motion
+    # for as long as the leg pushes, and the stop keeps following it.
+    for knee_velocity in (1.0, -1.0):
+        out = bench.run(0.5, measured_torque_nm=-knee_velocity * high, knee_velocity_rad_per_s=knee_velocity)
+        assert (out.state, out.drive_action) == (SafetyState.STOPPED_FAULT, DriveAction.RUN), knee_velocity
+    # A knee barely moving is held by that torque, not yielding to it ...
+    crawl = YIELDING / 2.0
+    out = bench.run(0.06, measured_torque_nm=-high, knee_velocity_rad_per_s=crawl)
+    assert (out.state, out.drive_action) == (SafetyState.QUICK_STOP, DriveAction.QUICK_STOP)
+
+
+def test_a_compliant_stop_whose_torque_drives_the_knee_escalates_to_the_quick_stop(limits):
+    bench = _compliantly_stopped(limits)
+    high = limits.measured_torque_trip_nm * 1.2
+    # ... and a torque along the knee's motion is the loop pushing the leg (e.g. an unstable loop).
+    out = bench.run(0.06, measured_torque_nm=high, knee_velocity_rad_per_s=1.0)
+    assert (out.state, out.drive_action) == (SafetyState.QUICK_STOP, DriveAction.QUICK_STOP)
 
 
 def test_the_watchdogs_stay_armed_while_a_stop_keeps_the_drive_running(limits):
