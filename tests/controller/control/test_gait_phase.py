@@ -4,6 +4,8 @@ import numpy as np
 import pytest
 
 from controller.control.gait_phase import (
+    LOCK_AGREEMENT,
+    LOCK_HEIGHT_AGREEMENT,
     LOCK_LOST_AFTER_CYCLES,
     OnlineGaitPhase,
     TimedGaitPhase,
@@ -168,3 +170,34 @@ def test_intervals_that_agree_by_chance_do_not_lock_on_without_peaks_of_one_heig
         if e.confident and first is None:
             first = (round(t, 2), e.cycle_time_s)
     assert first is not None and first[1] == pytest.approx(3.0, abs=0.02), first
+
+
+def _peaks_then_confident(bumps: list[tuple[float, float]], until_s: float) -> bool:
+    """Gaussian flexion bumps (time s, height rad) on a still knee; locked on at `until_s`?"""
+    width_s = 0.25
+    est = OnlineGaitPhase(GaitReference(cycle_time_s=2.2))
+    dt = 0.005
+    confident = False
+    for k in range(round(until_s / dt)):
+        t = k * dt
+        a = sum(h * math.exp(-(((t - c) / width_s) ** 2)) for c, h in bumps)
+        v = sum(-2.0 * (t - c) / width_s**2 * h * math.exp(-(((t - c) / width_s) ** 2)) for c, h in bumps)
+        confident = est.update(t, a, v).confident
+    return confident
+
+
+@pytest.mark.parametrize(("share", "locks"), [(0.9, True), (1.1, False)])
+def test_two_intervals_lock_on_only_within_the_lock_agreement(share: float, locks: bool) -> None:
+    # Three peaks of one height, the second interval longer than the first by `share` of the
+    # agreement allowed: just inside it locks on at the third peak, just outside it does not.
+    second_s = 3.0 * (1.0 + share * LOCK_AGREEMENT)
+    bumps = [(1.0, 1.0), (4.0, 1.0), (4.0 + second_s, 1.0)]
+    assert _peaks_then_confident(bumps, until_s=bumps[-1][0] + 0.5) is locks
+
+
+@pytest.mark.parametrize(("share", "locks"), [(0.9, True), (1.1, False)])
+def test_three_peaks_lock_on_only_within_the_height_agreement(share: float, locks: bool) -> None:
+    # Intervals that agree; the third peak lower than the two before by `share` of the agreement.
+    third_rad = 1.0 - share * LOCK_HEIGHT_AGREEMENT
+    bumps = [(1.0, 1.0), (4.0, 1.0), (7.0, third_rad)]
+    assert _peaks_then_confident(bumps, until_s=7.5) is locks
