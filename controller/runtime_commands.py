@@ -143,7 +143,6 @@ class RuntimeCommands:
         if kind is CommandKind.STATUS:
             return Reply.accept(**self.status())
         if kind is CommandKind.ENABLE:
-            self._last_console_s = now  # enabling is a clinician's action at the console
             if self.drive.state in _DRIVE_FAULT_STATES:
                 # e.g. the heartbeat consumer's stop after a previous controller run died: the
                 # supervisor never saw that EMCY, so it must not report the device as enabled.
@@ -151,6 +150,7 @@ class RuntimeCommands:
             self.design_gate.require_enable(self.chain.torque_controller)
             self._restore_session_mode()
             self.supervisor.enable()
+            self._last_console_s = now  # an accepted enable is a clinician's action at the console
             return Reply.accept(**self.status())
         if kind in (CommandKind.DISABLE, CommandKind.STOP):
             self.supervisor.disable()
@@ -249,6 +249,14 @@ class RuntimeCommands:
                 field="kind",
             )
 
+    def _refuse_while_faulted(self, what: str, field: str) -> None:
+        """A procedure enables the drive itself: with a fault latched its enable would be refused (and
+        a reset meanwhile would let it enable unasked), and its start would count as the console's."""
+        fault = self.supervisor.active_fault
+        if fault is not None or self.drive.state in _DRIVE_FAULT_STATES:
+            code = fault.code.value if fault is not None else "drive fault"
+            raise CommandRejected(f"{what}: {code} is latched: reset the fault first", field=field)
+
     def _procedure_started(self, kind: CommandKind) -> None:
         """A procedure's motion is no walk to adapt to, and it sets the chain's mode for its own
         commands: the session's mode comes back at the next ENABLE. Starting one is a clinician's
@@ -315,6 +323,7 @@ class RuntimeCommands:
                 f"test={request.test.value}: refused while a session or a calibration runs; stop it first",
                 field="test",
             )
+        self._refuse_while_faulted(f"test={request.test.value}", "test")
         if not self.calibration_loaded:
             raise CommandRejected(f"test={request.test.value}: calibrate the spring first", field="test")
         # The tests drive the torque loop: the same design check as ENABLE.
@@ -358,6 +367,7 @@ class RuntimeCommands:
                 "stop it first",
                 field="kind",
             )
+        self._refuse_while_faulted(f"kind={spec.kind.value}", "kind")
         if not self.calibration_loaded:
             raise CommandRejected(f"kind={spec.kind.value}: calibrate the spring first", field="kind")
         self.design_gate.require_enable(self.chain.torque_controller)
@@ -409,6 +419,7 @@ class RuntimeCommands:
                 f"procedure={procedure.value}: refused while a session is moving or a test runs",
                 field="procedure",
             )
+        self._refuse_while_faulted(f"procedure={procedure.value}", "procedure")
         # Procedures may route their commands through the chain: the same design check as ENABLE.
         self.design_gate.require_enable(self.chain.torque_controller)
         dwell_s = commands.optional_number(args, "dwell_s", low=0.05, high=60.0, unit="s")

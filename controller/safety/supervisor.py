@@ -34,11 +34,7 @@ from controller.errors import CommandRejected
 from controller.modes import ControlMode
 from controller.safety.checks import tick_conditions
 from controller.safety.clamps import clamp_motor_velocity, clamp_torque
-from controller.safety.compliant_stop import (
-    COMPLIANT_STOP_MAX_S,
-    COMPLIANT_STOP_TORQUE_ESCALATION_S,
-    leg_drives_the_loop,
-)
+from controller.safety.compliant_stop import COMPLIANT_STOP_MAX_S, TorquePushWatch
 from controller.safety.conditions import Condition
 from controller.safety.encoder_watch import Trackers
 from controller.safety.faults import REACTIONS, FaultCode, FaultReaction, FaultRecord
@@ -55,7 +51,6 @@ from controller.safety.tick_io import SafetyInputs, SafetyOutput
 # SafetyInputs and SafetyOutput are the supervisor's own interface: importable from here too.
 __all__ = [
     "COMPLIANT_STOP_MAX_S",
-    "COMPLIANT_STOP_TORQUE_ESCALATION_S",
     "SafetyInputs",
     "SafetyOutput",
     "SafetySupervisor",
@@ -110,7 +105,7 @@ class SafetySupervisor:
         self._stop_is_fault = False
         self._stopped_action = _DISABLED
         self._compliant_since_s: float | None = None  # when the running compliant stop began
-        self._high_torque_since_s: float | None = None  # torque beyond the trip in a free stop, since
+        self._push_watch = TorquePushWatch()  # torque beyond the trip in a free stop
         self._checks = 0  # ticks checked (telemetry of the supervisor, tests)
         self._estop_quick = False  # the next estop latches as a quick stop (the loop missed it)
         self._active_fault: FaultRecord | None = None
@@ -230,7 +225,7 @@ class SafetySupervisor:
             self._stop_is_fault = False
             self._stopped_action = _DISABLED
             self._compliant_since_s = None
-            self._high_torque_since_s = None
+            self._push_watch.reset()
             self._estop_quick = False
             self._trackers = Trackers()
 
@@ -308,25 +303,16 @@ class SafetySupervisor:
 
     def _watch_free_stop(self, inputs: SafetyInputs, now: float, new: list[FaultRecord]) -> None:
         """A stop whose drive still runs the torque loop: bounded in time, and a quick stop if the
-        torque stays beyond the trip level (the loop itself may be what drives it)."""
+        torque pushes beyond the trip level (the loop itself may be what drives it; compliant_stop.py)."""
         since = self._compliant_since_s
         if since is not None and now - since >= COMPLIANT_STOP_MAX_S:
             self._stopped_action = _DISABLED
             self._compliant_since_s = None
-            self._high_torque_since_s = None
+            self._push_watch.reset()
             return
         torque = inputs.measured_torque_nm
         trip = self._limits.measured_torque_trip_nm
-        if not abs(torque) > trip:  # NaN is the NON_FINITE check's
-            self._high_torque_since_s = None
-            return
-        if leg_drives_the_loop(torque, inputs.knee_velocity_rad_per_s):  # counts again once it does not
-            self._high_torque_since_s = None
-            return
-        high_since = self._high_torque_since_s
-        if high_since is None:
-            self._high_torque_since_s = now
-        elif now - high_since >= COMPLIANT_STOP_TORQUE_ESCALATION_S:
+        if self._push_watch.escalates(now, torque, inputs.knee_velocity_rad_per_s, trip):
             record = FaultRecord.create(
                 FaultCode.TORQUE_LIMIT, now, (("measured_torque_nm", torque), ("trip_nm", trip)), reaction=_Q
             )
@@ -369,7 +355,7 @@ class SafetySupervisor:
                 self._stopped_action = _RUN
                 self._scale = 0.0
                 self._compliant_since_s = self._last_now_s
-                self._high_torque_since_s = None
+                self._push_watch.reset()
             elif self._state in (_INHIBITED, _READY):
                 self._state = _STOPPED_FAULT
                 self._stopped_action = _DISABLED

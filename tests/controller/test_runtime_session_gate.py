@@ -78,3 +78,26 @@ def test_closing_the_session_after_an_emergency_stop_takes_the_power_stage_off()
         while r.command(CommandKind.STATUS).data["drive_state"] == "operation_enabled":
             assert time.monotonic() < end, "the power stage stayed on outside a session"
             time.sleep(0.05)
+
+
+def test_a_procedure_is_refused_while_a_fault_is_latched_and_starts_once_it_is_reset() -> None:
+    procedures: list[tuple[CommandKind, dict[str, object], str]] = [
+        (CommandKind.START_TEST, {"test": "motor_impedance"}, "test"),
+        (CommandKind.CALIBRATE, {"procedure": "backlash"}, "procedure"),
+        (
+            CommandKind.ASSESS,
+            {"kind": "range_of_motion", "body_mass_kg": 70.0, "shank_length_m": 0.43},
+            "kind",
+        ),
+    ]
+    with rig(200.0) as r:
+        assert r.command(CommandKind.ESTOP, {"reason": "test"}).ok
+        for kind, args, field in procedures:
+            # Its enable would be refused, and a reset meanwhile would let it enable unasked.
+            refused = r.command(kind, args)
+            assert not refused.ok and refused.data["field"] == field, (kind, refused.reason)
+            assert "emergency_stop is latched: reset the fault first" in refused.reason, refused.reason
+        assert r.command(CommandKind.RESET_FAULT).ok
+        started = r.command(CommandKind.CALIBRATE, {"procedure": "backlash"})
+        assert started.ok, started.reason
+        assert r.command(CommandKind.STOP).ok

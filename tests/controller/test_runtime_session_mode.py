@@ -174,10 +174,16 @@ def test_a_live_impedance_change_after_a_procedure_waits_for_the_sessions_own_mo
 
 def test_a_procedure_started_before_the_consoles_first_heartbeat_is_not_a_lost_console() -> None:
     with rig(200.0) as r:
-        # The start is the clinician's action at the console, as ENABLE is; the beats follow it.
+        # The start is the clinician's action at the console, as ENABLE is: no heartbeat until the
+        # test has enabled the drive (counted from nothing, the watchdog tripped at that enable).
         started = r.command(CommandKind.START_TEST, {"test": "motor_impedance"})
         assert started.ok, started.reason
-        with _console(r, first_after_s=0.2):
-            taken = _until(r, "the test's own mode", lambda s: s["mode"] == "torque_tracking")
-            assert taken["fault"] == "" and taken["characterization"]["state"] == "running", taken
+        moving = ("ramping_up", "active")
+        _until(r, "the test's enable", lambda s: s["safety_state"] in moving or s["fault"] != "")
+        with _console(r):
+            time.sleep(1.2)  # past the console timeout, counted from the start
+            status = r.command(CommandKind.STATUS).data
+            assert status["fault"] == "", status["fault_reason"]
+            assert status["characterization"]["state"] == "running", status["characterization"]
             r.command(CommandKind.STOP)
+            _until(r, "the test ended", lambda _: not r.runtime.characterization.active)

@@ -91,14 +91,14 @@ def walk(
     o.sim.set_behaviour(PatientBehaviour.HELD)
     _until_stopped(o)  # an earlier session's STOP
     if o.ok(CommandKind.STATUS).data["fault"]:
-        o.ok(CommandKind.RESET_FAULT)
+        _reset(o)
     o.ok(CommandKind.LOAD_SCHEDULE, {"schedule": schedule(start_nm_per_rad)})
     o.ok(CommandKind.SET_MODE, {"mode": "variable_impedance", "gait_timing": "online"})
     for attempt in range(WALK_ATTEMPTS):
-        o.ok(CommandKind.ENABLE)
+        enabled_at_seq = int(o.ok(CommandKind.ENABLE).data["seq"])
         o.sim.set_behaviour(behaviour, params)
         try:
-            walk_until_steady(o, steady_error_rad, cycle_s)
+            walk_until_steady(o, steady_error_rad, cycle_s, enabled_at_seq)
             return
         except TimingFault as exc:
             # Counted and printed, never hidden: a second one fails the test.
@@ -107,7 +107,7 @@ def walk(
                 raise AssertionError(f"timing faults in every walk, the last: {exc}") from exc
             o.sim.set_behaviour(PatientBehaviour.HELD)
             _until_stopped(o)
-            o.ok(CommandKind.RESET_FAULT)
+            _reset(o)
 
 
 def _until_stopped(o: Orthosis) -> None:
@@ -117,11 +117,28 @@ def _until_stopped(o: Orthosis) -> None:
         time.sleep(0.1)
 
 
-#: Faults a loaded machine latches with nothing injected (the loop or the bus late, the console's
-#: heartbeat late): with one, the walk stopped and no steady walk can follow.
+def _reset(o: Orthosis) -> None:
+    """RESET_FAULT until the device is ready to enable: the drive reports its own fault of a bus
+    hiccup (an EMCY) a few ticks after the controller's, which then latches anew; three tries."""
+    for _ in range(3):
+        o.ok(CommandKind.RESET_FAULT)
+        end = time.monotonic() + 2.0
+        while time.monotonic() < end:
+            status = o.ok(CommandKind.STATUS).data
+            drive_clear = status["drive_state"] not in ("fault", "fault_reaction_active")
+            if status["safety_state"] == "ready" and drive_clear:
+                return
+            if status["fault"] and drive_clear:
+                break  # latched anew: reset again
+            time.sleep(0.05)
+    raise AssertionError({k: status[k] for k in ("safety_state", "drive_state", "fault")})
+
+
+#: Faults a loaded machine latches with nothing injected (the loop or the bus late, this test's
+#: console heartbeat late): with one, the walk stopped and no steady walk can follow. A drive EMCY
+#: may be a real over-current, so it fails the test.
 TIMING_FAULTS = frozenset({
-    FaultCode.LOOP_OVERRUN, FaultCode.FEEDBACK_STALE, FaultCode.DRIVE_HEARTBEAT_LOST,
-    FaultCode.DRIVE_EMCY, FaultCode.CONSOLE_LOST,
+    FaultCode.LOOP_OVERRUN, FaultCode.FEEDBACK_STALE, FaultCode.DRIVE_HEARTBEAT_LOST, FaultCode.CONSOLE_LOST,
 })  # fmt: skip
 WALK_ATTEMPTS = 2
 
@@ -140,9 +157,12 @@ WALKER_RMS_ERROR_RAD = 0.06
 STEADY_WITHIN_S = 45.0
 
 
-def walk_until_steady(o: Orthosis, error_rad: float | None, cycle_s: float | None) -> list[TelemetrySample]:
+def walk_until_steady(
+    o: Orthosis, error_rad: float | None, cycle_s: float | None, since_seq: int
+) -> list[TelemetrySample]:
     """Walk until the walk is steady (see STEADY_CYCLES), each cycle tracked within `error_rad` and
-    within 10 % of `cycle_s` if given; fails after `STEADY_WITHIN_S`.
+    within 10 % of `cycle_s` if given, judged on the samples from tick `since_seq` on (the ENABLE's;
+    the telemetry queue may still hold an earlier walk's); fails after `STEADY_WITHIN_S`.
 
     The walker's first swing, begun from a held leg, reaches a third of its range, and the stance
     flexion after it can pass for a swing peak: with one interval to go by, the estimate locked on
@@ -154,7 +174,7 @@ def walk_until_steady(o: Orthosis, error_rad: float | None, cycle_s: float | Non
     deadline = time.monotonic() + STEADY_WITHIN_S
     cycles: list[tuple[float, float, bool]] = []
     while time.monotonic() < deadline:
-        samples += o.collect(1.0)
+        samples += [s for s in o.collect(1.0) if s.seq >= since_seq]
         faults = {s.fault for s in samples if s.fault}
         if faults:
             reason = o.ok(CommandKind.STATUS).data["fault_reason"]

@@ -3,13 +3,15 @@ a stop, measured")."""
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
 from controller.modes import ControlMode
 from controller.safety import SafetyLimits, SafetySupervisor
 from controller.safety.faults import REACTIONS, FaultCode, FaultReaction
 from controller.safety.states import DriveAction, SafetyState
-from tests.controller.safety.conftest import Bench, FakeClock
+from tests.controller.safety.conftest import TICK_S, Bench, FakeClock
 
 
 def _bench(limits: SafetyLimits, **reactions: FaultReaction) -> Bench:
@@ -148,12 +150,32 @@ def test_a_compliant_stop_yields_to_a_leg_that_drives_it_and_escalates_when_the_
     assert (out.state, out.drive_action) == (SafetyState.QUICK_STOP, DriveAction.QUICK_STOP)
 
 
-def test_a_compliant_stop_whose_torque_drives_the_knee_escalates_to_the_quick_stop(limits):
+@pytest.mark.parametrize(
+    "tick",
+    [
+        # a torque along the knee's motion: the loop pushes the leg
+        lambda k, high: {"measured_torque_nm": high, "knee_velocity_rad_per_s": 1.0},
+        # beyond the design torque, yielding or not
+        lambda k, high: {"measured_torque_nm": 16.0, "knee_velocity_rad_per_s": -1.0},
+        # a held knee's count of dither against the torque, one tick in three
+        lambda k, high: {"measured_torque_nm": high, "knee_velocity_rad_per_s": -0.2 if k % 3 == 0 else 0.0},
+        # an unstable loop oscillating at 10 Hz with the knee: pushing half of each cycle
+        lambda k, high: {
+            "measured_torque_nm": 3.0 * high * math.sin(2.0 * math.pi * 10.0 * k * TICK_S),
+            "knee_velocity_rad_per_s": math.sin(2.0 * math.pi * 10.0 * k * TICK_S + math.pi / 2.0),
+        },
+    ],
+    ids=["pushing", "beyond_design_torque", "held_with_dither", "oscillating_10_hz"],
+)
+def test_a_compliant_stop_whose_torque_pushes_escalates_to_the_quick_stop(limits, tick):
     bench = _compliantly_stopped(limits)
     high = limits.measured_torque_trip_nm * 1.2
-    # ... and a torque along the knee's motion is the loop pushing the leg (e.g. an unstable loop).
-    out = bench.run(0.06, measured_torque_nm=high, knee_velocity_rad_per_s=1.0)
+    for k in range(round(0.3 / TICK_S)):
+        out = bench.tick(**tick(k, high))
+        if out.state is SafetyState.QUICK_STOP:
+            break
     assert (out.state, out.drive_action) == (SafetyState.QUICK_STOP, DriveAction.QUICK_STOP)
+    assert k * TICK_S <= 0.2, k * TICK_S
 
 
 def test_the_watchdogs_stay_armed_while_a_stop_keeps_the_drive_running(limits):
