@@ -250,12 +250,17 @@ class RuntimeCommands:
             )
 
     def _refuse_while_faulted(self, what: str, field: str) -> None:
-        """A procedure enables the drive itself: with a fault latched its enable would be refused (and
-        a reset meanwhile would let it enable unasked), and its start would count as the console's."""
+        """A procedure enables the drive itself: accepted with a fault latched, it failed a tick later
+        (a drive-only fault let it enable once the drive was reset), and its start would count as
+        the console's."""
         fault = self.supervisor.active_fault
         if fault is not None or self.drive.state in _DRIVE_FAULT_STATES:
-            code = fault.code.value if fault is not None else "drive fault"
-            raise CommandRejected(f"{what}: {code} is latched: reset the fault first", field=field)
+            which = f"fault {fault.code.value}" if fault is not None else "a fault of the drive"
+            raise CommandRejected(
+                f"{what}: cannot start while the orthosis is stopped by {which}; check the patient, "
+                "reset the fault, then start it again",
+                field=field,
+            )
 
     def _procedure_started(self, kind: CommandKind) -> None:
         """A procedure's motion is no walk to adapt to, and it sets the chain's mode for its own

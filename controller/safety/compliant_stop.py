@@ -23,6 +23,10 @@ COMPLIANT_STOP_ESCALATION_WINDOW_S = 0.15
 COMPLIANT_STOP_YIELDING_KNEE_SPEED_RAD_PER_S = 0.1
 #: Sums of tick periods in float: 10 periods of 5 ms may fall short of 50 ms by an ulp.
 _SUM_TOLERANCE_S = 1e-9
+#: The most one tick credits: two periods at 200 Hz (a stalled loop's next sample is one sample).
+_MAX_CREDIT_S = 0.01
+#: More ticks than a window holds at 1 kHz: a clock that repeats cannot grow the record.
+_MAX_TICKS = 1024
 
 
 def leg_drives_the_loop(measured_torque_nm: float, knee_velocity_rad_per_s: float) -> bool:
@@ -41,7 +45,7 @@ class TorquePushWatch:
     __slots__ = ("_last_s", "_ticks")
 
     def __init__(self) -> None:
-        self._ticks: deque[tuple[float, float]] = deque()
+        self._ticks: deque[tuple[float, float]] = deque(maxlen=_MAX_TICKS)
         self._last_s: float | None = None
 
     def reset(self) -> None:
@@ -54,10 +58,13 @@ class TorquePushWatch:
         """One tick of the stop: True once the torque has pushed for the escalation time."""
         last, self._last_s = self._last_s, now_s
         ticks = self._ticks
+        if last is not None and now_s < last:  # a clock that went back: the record is void
+            ticks.clear()
+            last = None
         while ticks and ticks[0][0] <= now_s - COMPLIANT_STOP_ESCALATION_WINDOW_S:
             ticks.popleft()
         # NaN is the NON_FINITE check's.
         if abs(torque_nm) > trip_nm and not leg_drives_the_loop(torque_nm, knee_velocity_rad_per_s):
-            ticks.append((now_s, 0.0 if last is None else max(0.0, now_s - last)))
+            ticks.append((now_s, 0.0 if last is None else min(now_s - last, _MAX_CREDIT_S)))
         pushed_s = sum(period for _, period in ticks)
         return pushed_s >= COMPLIANT_STOP_TORQUE_ESCALATION_S - _SUM_TOLERANCE_S

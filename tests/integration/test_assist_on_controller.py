@@ -90,7 +90,8 @@ def walk(
     o.sim.set_thigh_angle(0.0)
     o.sim.set_behaviour(PatientBehaviour.HELD)
     _until_stopped(o)  # an earlier session's STOP
-    if o.ok(CommandKind.STATUS).data["fault"]:
+    status = o.ok(CommandKind.STATUS).data
+    if status["fault"] or status["drive_state"] in DRIVE_FAULT_STATES:
         _reset(o)
     o.ok(CommandKind.LOAD_SCHEDULE, {"schedule": schedule(start_nm_per_rad)})
     o.ok(CommandKind.SET_MODE, {"mode": "variable_impedance", "gait_timing": "online"})
@@ -117,19 +118,29 @@ def _until_stopped(o: Orthosis) -> None:
         time.sleep(0.1)
 
 
+DRIVE_FAULT_STATES = ("fault", "fault_reaction_active")
+
+
 def _reset(o: Orthosis) -> None:
-    """RESET_FAULT until the device is ready to enable: the drive reports its own fault of a bus
-    hiccup (an EMCY) a few ticks after the controller's, which then latches anew; three tries."""
-    for _ in range(3):
+    """RESET_FAULT until the device is ready to enable, and stays so for 0.2 s: the drive reports
+    its own fault of a bus hiccup (an EMCY) a few ticks after the controller's, which then latches
+    anew. Every fault it clears is printed; three tries."""
+    for attempt in range(3):
+        status = o.ok(CommandKind.STATUS).data
+        print(f"reset {attempt + 1}: {status['fault'] or status['drive_state']}: {status['fault_reason']}")
         o.ok(CommandKind.RESET_FAULT)
-        end = time.monotonic() + 2.0
+        end, ready_since = time.monotonic() + 2.0, None
         while time.monotonic() < end:
             status = o.ok(CommandKind.STATUS).data
-            drive_clear = status["drive_state"] not in ("fault", "fault_reaction_active")
+            drive_clear = status["drive_state"] not in DRIVE_FAULT_STATES
             if status["safety_state"] == "ready" and drive_clear:
-                return
-            if status["fault"] and drive_clear:
-                break  # latched anew: reset again
+                ready_since = ready_since or time.monotonic()
+                if time.monotonic() - ready_since >= 0.2:
+                    return
+            else:
+                ready_since = None
+                if status["fault"] and drive_clear:
+                    break  # latched anew: reset again
             time.sleep(0.05)
     raise AssertionError({k: status[k] for k in ("safety_state", "drive_state", "fault")})
 
