@@ -423,6 +423,9 @@ class SafetySupervisor:
             if self._scale <= 0.0:
                 if self._stop_is_fault:
                     self._state = _STOPPED_FAULT
+                    if self._stopped_action is _RUN:  # a free safe state: bounded as a compliant stop
+                        self._compliant_since_s = now
+                        self._push_watch.reset()
                 else:
                     self._state = _READY if prereqs else _INHIBITED
         else:

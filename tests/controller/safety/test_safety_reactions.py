@@ -99,6 +99,19 @@ def test_a_protective_emergency_stop_ends_in_the_exercises_safe_state(limits):
         assert (out.state, out.drive_action) == (SafetyState.STOPPED_FAULT, action), mode
 
 
+def test_a_protective_stop_into_a_free_safe_state_is_bounded_as_a_compliant_stop_is(limits):
+    from controller.safety.compliant_stop import COMPLIANT_STOP_MAX_S
+
+    bench = _bench(limits, emergency_stop=FaultReaction.PROTECTIVE_STOP)
+    bench.base = bench.base._replace(mode=ControlMode.TRANSPARENT)
+    bench.enable_and_reach_active()
+    bench.supervisor.emergency_stop("stop")
+    out = bench.run(0.6)  # the ramp, then the FREE safe state: the torque loop runs on zero torque
+    assert (out.state, out.drive_action) == (SafetyState.STOPPED_FAULT, DriveAction.RUN)
+    assert bench.run(COMPLIANT_STOP_MAX_S - 0.2).drive_action is DriveAction.RUN
+    assert bench.run(0.3).drive_action is DriveAction.DISABLED
+
+
 def test_a_table_without_every_fault_is_refused(limits):
     table = dict(REACTIONS)
     del table[FaultCode.CONSOLE_LOST]
