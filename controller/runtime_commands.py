@@ -18,7 +18,7 @@ from controller.control.chain import ControlChain
 from controller.control.schedule import StiffnessSchedule
 from controller.control.torque import TorqueController
 from controller.device.bus_log import SessionBusLog
-from controller.device.cia402 import DriveState
+from controller.device.cia402 import FAULT_STATES
 from controller.errors import CommandRejected, GenuError
 from controller.identify.calibration_store import save_calibration
 from controller.identify.controller_calibration import CalibrationProcedure, ControllerCalibration
@@ -42,10 +42,6 @@ if TYPE_CHECKING:
     from controller.runtime import Drive, Link
 
 log = logging.getLogger("controller.runtime")
-
-#: Drive states only an explicit fault reset leaves.
-_DRIVE_FAULT_STATES = (DriveState.FAULT, DriveState.FAULT_REACTION_ACTIVE)
-
 
 #: Commands that change what the chain renders: refused while a procedure owns it.
 _CHAIN_SETTINGS = frozenset(
@@ -143,7 +139,7 @@ class RuntimeCommands:
         if kind is CommandKind.STATUS:
             return Reply.accept(**self.status())
         if kind is CommandKind.ENABLE:
-            if self.drive.state in _DRIVE_FAULT_STATES:
+            if self.drive.state in FAULT_STATES:
                 # e.g. the heartbeat consumer's stop after a previous controller run died: the
                 # supervisor never saw that EMCY, so it must not report the device as enabled.
                 raise CommandRejected("the drive is in fault: reset the fault first", field="enable")
@@ -170,7 +166,7 @@ class RuntimeCommands:
             try:
                 self.supervisor.reset_fault()
             except CommandRejected:
-                if self.drive.state not in _DRIVE_FAULT_STATES:  # a drive fault alone is still reset
+                if self.drive.state not in FAULT_STATES:  # a drive fault alone is still reset
                     raise
             self.drive.reset_fault()
             self.link.clear_estop()
@@ -254,7 +250,7 @@ class RuntimeCommands:
         (a drive-only fault let it enable once the drive was reset), and its start would count as
         the console's."""
         fault = self.supervisor.active_fault
-        if fault is not None or self.drive.state in _DRIVE_FAULT_STATES:
+        if fault is not None or self.drive.state in FAULT_STATES:
             which = f"fault {fault.code.value}" if fault is not None else "a fault of the drive"
             raise CommandRejected(
                 f"{what}: cannot start while the orthosis is stopped by {which}; check the patient, "

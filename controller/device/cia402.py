@@ -20,6 +20,10 @@ class DriveState(StrEnum):
     FAULT = "fault"
 
 
+#: The states a drive leaves only by a fault reset.
+FAULT_STATES: frozenset[DriveState] = frozenset({DriveState.FAULT, DriveState.FAULT_REACTION_ACTIVE})
+
+
 class StatusBit(IntEnum):
     READY_TO_SWITCH_ON = 1 << 0
     SWITCHED_ON = 1 << 1

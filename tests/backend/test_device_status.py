@@ -39,6 +39,17 @@ def test_status_reports_every_field_of_the_controller(env: Env) -> None:
     assert status["device_kind"] is None  # the controller does not say
 
 
+def test_a_fault_of_the_drive_alone_is_the_status_fault_with_its_reset(env: Env) -> None:
+    # The supervisor has latched nothing, the drive is in fault (its own): the controller refuses to
+    # move until it is reset, so the screens need it as the fault they show with a Reset.
+    env.controller.status = dict(RUNTIME_STATUS, fault="", fault_reason="", drive_state="fault")
+    status = env.client(Role.CLINICIAN).get("/api/device/status").json()
+    assert status["fault"] == "drive_emcy" and "the drive is in fault" in status["fault_reason"]
+    # The supervisor's own fault is reported as it is.
+    env.controller.status = dict(RUNTIME_STATUS, drive_state="fault")
+    assert env.client(Role.CLINICIAN).get("/api/device/status").json()["fault"] == "following_error"
+
+
 def test_the_device_kind_is_what_the_controller_reports_never_what_a_client_says(env: Env) -> None:
     env.controller.status = dict(RUNTIME_STATUS)  # a controller that does not say: nothing claimed
     clinician, trainee = env.client(Role.CLINICIAN), env.client(Role.TRAINEE)
