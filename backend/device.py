@@ -33,7 +33,7 @@ from backend.session_service import command, emergency_stop
 from controller.contract.enums import DeviceKind, FaultCode, PatientBehaviour, SimFault, fixture_patient
 from controller.contract.errors import CommandRejected, DriveTimeout
 from controller.contract.messages import CommandKind
-from controller.device.cia402 import FAULT_STATES as DRIVE_FAULT_STATES
+from controller.device.cia402 import DriveState
 from controller.device.sim_control import SimControlClient
 
 T = TypeVar("T")
@@ -180,10 +180,14 @@ def device_status(svc: Services) -> dict[str, Any]:
     status["device_kind"] = reply.data.get("device_kind")
     if lost and not status["fault"]:
         status |= {"fault": "controller_lost", "fault_reason": str(lost)}
-    if not status["fault"] and status.get("drive_state") in DRIVE_FAULT_STATES:
+    if not status["fault"] and status.get("drive_state") == DriveState.FAULT:
         # The drive's own fault, which the controller's supervisor has not latched: the controller
-        # refuses to move until it is reset, so the screens show it with its reset.
-        reason = f"the drive is in {status['drive_state']} of its own; reset it to clear it"
+        # refuses to move until it is reset, so the screens show it with its reset (once its fault
+        # reaction is over: a reset before that is not taken).
+        reason = (
+            "the drive reports a fault the controller did not see (drive state fault); "
+            "check the drive, then Reset"
+        )
         status |= {"fault": FaultCode.DRIVE_EMCY.value, "fault_reason": reason}
     status["connected"] = True
     status["controller_alive"] = True

@@ -245,16 +245,17 @@ class RuntimeCommands:
                 field="kind",
             )
 
-    def _refuse_while_faulted(self, what: str, field: str) -> None:
+    def _refuse_while_faulted(self, procedure: str, field: str) -> None:
         """A procedure enables the drive itself: accepted with a fault latched, it failed a tick later
         (a drive-only fault let it enable once the drive was reset), and its start would count as
         the console's."""
         fault = self.supervisor.active_fault
         if fault is not None or self.drive.state in FAULT_STATES:
             which = f"fault {fault.code.value}" if fault is not None else "a fault of the drive"
+            name = procedure.replace("_", " ")
             raise CommandRejected(
-                f"{what}: cannot start while the orthosis is stopped by {which}; check the patient, "
-                "reset the fault, then start it again",
+                f"{name[0].upper()}{name[1:]} cannot start while the orthosis is stopped by {which}; "
+                "check the patient, reset the fault, then start it again",
                 field=field,
             )
 
@@ -324,7 +325,7 @@ class RuntimeCommands:
                 f"test={request.test.value}: refused while a session or a calibration runs; stop it first",
                 field="test",
             )
-        self._refuse_while_faulted(f"test={request.test.value}", "test")
+        self._refuse_while_faulted(f"the {request.test.value} test", "test")
         if not self.calibration_loaded:
             raise CommandRejected(f"test={request.test.value}: calibrate the spring first", field="test")
         # The tests drive the torque loop: the same design check as ENABLE.
@@ -368,7 +369,7 @@ class RuntimeCommands:
                 "stop it first",
                 field="kind",
             )
-        self._refuse_while_faulted(f"kind={spec.kind.value}", "kind")
+        self._refuse_while_faulted(f"the {spec.kind.value} assessment", "kind")
         if not self.calibration_loaded:
             raise CommandRejected(f"kind={spec.kind.value}: calibrate the spring first", field="kind")
         self.design_gate.require_enable(self.chain.torque_controller)
@@ -420,7 +421,7 @@ class RuntimeCommands:
                 f"procedure={procedure.value}: refused while a session is moving or a test runs",
                 field="procedure",
             )
-        self._refuse_while_faulted(f"procedure={procedure.value}", "procedure")
+        self._refuse_while_faulted(f"the {procedure.value} calibration", "procedure")
         # Procedures may route their commands through the chain: the same design check as ENABLE.
         self.design_gate.require_enable(self.chain.torque_controller)
         dwell_s = commands.optional_number(args, "dwell_s", low=0.05, high=60.0, unit="s")

@@ -20,7 +20,7 @@ class DriveState(StrEnum):
     FAULT = "fault"
 
 
-#: The states a drive leaves only by a fault reset.
+#: The drive's fault states: it runs its fault reaction, then stays in FAULT until a fault reset.
 FAULT_STATES: frozenset[DriveState] = frozenset({DriveState.FAULT, DriveState.FAULT_REACTION_ACTIVE})
 
 

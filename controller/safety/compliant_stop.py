@@ -25,8 +25,6 @@ COMPLIANT_STOP_YIELDING_KNEE_SPEED_RAD_PER_S = 0.1
 _SUM_TOLERANCE_S = 1e-9
 #: The most one tick credits: two periods at 200 Hz (a stalled loop's next sample is one sample).
 _MAX_CREDIT_S = 0.01
-#: More ticks than a window holds at 1 kHz: a clock that repeats cannot grow the record.
-_MAX_TICKS = 1024
 
 
 def leg_drives_the_loop(measured_torque_nm: float, knee_velocity_rad_per_s: float) -> bool:
@@ -45,7 +43,7 @@ class TorquePushWatch:
     __slots__ = ("_last_s", "_ticks")
 
     def __init__(self) -> None:
-        self._ticks: deque[tuple[float, float]] = deque(maxlen=_MAX_TICKS)
+        self._ticks: deque[tuple[float, float]] = deque()  # (time, credit > 0): a window's worth
         self._last_s: float | None = None
 
     def reset(self) -> None:
@@ -64,7 +62,9 @@ class TorquePushWatch:
         while ticks and ticks[0][0] <= now_s - COMPLIANT_STOP_ESCALATION_WINDOW_S:
             ticks.popleft()
         # NaN is the NON_FINITE check's.
-        if abs(torque_nm) > trip_nm and not leg_drives_the_loop(torque_nm, knee_velocity_rad_per_s):
-            ticks.append((now_s, 0.0 if last is None else min(now_s - last, _MAX_CREDIT_S)))
+        credit_s = 0.0 if last is None else min(now_s - last, _MAX_CREDIT_S)
+        pushing = abs(torque_nm) > trip_nm and not leg_drives_the_loop(torque_nm, knee_velocity_rad_per_s)
+        if pushing and credit_s > 0.0:  # a tick that credits nothing (a repeated clock) is not kept
+            ticks.append((now_s, credit_s))
         pushed_s = sum(period for _, period in ticks)
         return pushed_s >= COMPLIANT_STOP_TORQUE_ESCALATION_S - _SUM_TOLERANCE_S

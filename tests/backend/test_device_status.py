@@ -44,10 +44,16 @@ def test_a_fault_of_the_drive_alone_is_the_status_fault_with_its_reset(env: Env)
     # move until it is reset, so the screens need it as the fault they show with a Reset.
     env.controller.status = dict(RUNTIME_STATUS, fault="", fault_reason="", drive_state="fault")
     status = env.client(Role.CLINICIAN).get("/api/device/status").json()
-    assert status["fault"] == "drive_emcy" and "the drive is in fault" in status["fault_reason"]
-    # The supervisor's own fault is reported as it is.
+    assert status["fault"] == "drive_emcy" and "did not see (drive state fault)" in status["fault_reason"]
+    # Its fault reaction still running, a reset would not be taken: nothing to reset yet.
+    env.controller.status["drive_state"] = "fault_reaction_active"
+    assert env.client(Role.CLINICIAN).get("/api/device/status").json()["fault"] == ""
+    # The supervisor's own fault is reported as it is, and a lost controller before the drive's.
     env.controller.status = dict(RUNTIME_STATUS, drive_state="fault")
     assert env.client(Role.CLINICIAN).get("/api/device/status").json()["fault"] == "following_error"
+    env.controller.status = dict(RUNTIME_STATUS, fault="", fault_reason="", drive_state="fault")
+    env.svc.extras["controller_lost"] = "the controller stopped answering"
+    assert env.client(Role.CLINICIAN).get("/api/device/status").json()["fault"] == "controller_lost"
 
 
 def test_the_device_kind_is_what_the_controller_reports_never_what_a_client_says(env: Env) -> None:

@@ -96,7 +96,8 @@ def test_a_procedure_is_refused_while_a_fault_is_latched_and_starts_once_it_is_r
             # Its enable would be refused, and a reset meanwhile would let it enable unasked.
             refused = r.command(kind, args)
             assert not refused.ok and refused.data["field"] == field, (kind, refused.reason)
-            assert "stopped by fault emergency_stop" in refused.reason, refused.reason
+            assert refused.reason.startswith("The "), refused.reason  # e.g. "The backlash calibration"
+            assert "cannot start while the orthosis is stopped by fault emergency_stop" in refused.reason
             assert "reset the fault, then start it again" in refused.reason, refused.reason
         assert r.command(CommandKind.RESET_FAULT).ok
         started = r.command(CommandKind.CALIBRATE, {"procedure": "backlash"})
