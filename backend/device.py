@@ -30,10 +30,16 @@ from backend.controller_session import (
 from backend.replies import CommandOut, OkOut
 from backend.session_models import EstopIn
 from backend.session_service import command, emergency_stop
-from controller.contract.enums import DeviceKind, FaultCode, PatientBehaviour, SimFault, fixture_patient
+from controller.contract.enums import (
+    DeviceKind,
+    DriveState,
+    FaultCode,
+    PatientBehaviour,
+    SimFault,
+    fixture_patient,
+)
 from controller.contract.errors import CommandRejected, DriveTimeout
 from controller.contract.messages import CommandKind
-from controller.device.cia402 import DriveState
 from controller.device.sim_control import SimControlClient
 
 T = TypeVar("T")

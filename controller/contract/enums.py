@@ -32,6 +32,20 @@ class DriveKind(StrEnum):
     CIA402 = "cia402"  # any CiA 402 drive: cyclic synchronous velocity, standard objects
 
 
+class DriveState(StrEnum):
+    """The drive's CiA 402 state, as STATUS `drive_state` reports it (decoded in
+    controller/device/cia402.py)."""
+
+    NOT_READY_TO_SWITCH_ON = "not_ready_to_switch_on"
+    SWITCH_ON_DISABLED = "switch_on_disabled"
+    READY_TO_SWITCH_ON = "ready_to_switch_on"
+    SWITCHED_ON = "switched_on"
+    OPERATION_ENABLED = "operation_enabled"
+    QUICK_STOP_ACTIVE = "quick_stop_active"
+    FAULT_REACTION_ACTIVE = "fault_reaction_active"
+    FAULT = "fault"
+
+
 class DeviceKind(StrEnum):
     SIMULATED = "simulated"
     REAL = "real"

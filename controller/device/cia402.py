@@ -6,19 +6,10 @@ statusword with `decode_statusword` and picks the next command with `command_tow
 
 from __future__ import annotations
 
-from enum import IntEnum, StrEnum
+from enum import IntEnum
 
-
-class DriveState(StrEnum):
-    NOT_READY_TO_SWITCH_ON = "not_ready_to_switch_on"
-    SWITCH_ON_DISABLED = "switch_on_disabled"
-    READY_TO_SWITCH_ON = "ready_to_switch_on"
-    SWITCHED_ON = "switched_on"
-    OPERATION_ENABLED = "operation_enabled"
-    QUICK_STOP_ACTIVE = "quick_stop_active"
-    FAULT_REACTION_ACTIVE = "fault_reaction_active"
-    FAULT = "fault"
-
+# The states are the wire contract's (STATUS drive_state); this module is their state machine.
+from controller.contract.enums import DriveState as DriveState
 
 #: The drive's fault states: it runs its fault reaction, then stays in FAULT until a fault reset.
 FAULT_STATES: frozenset[DriveState] = frozenset({DriveState.FAULT, DriveState.FAULT_REACTION_ACTIVE})
