@@ -20,6 +20,7 @@ from backend.controller_session import open_therapy_session
 from backend.device import _device_kind, _take_device
 from backend.schedule_proposal import ProposedSchedule, propose
 from backend.session_service import command, patient_limit_args
+from backend.session_store import session_row
 from controller.contract.anthropometry import SHANK_LENGTH_PER_HEIGHT
 from controller.contract.enums import AssessmentKind, TestState
 from controller.contract.messages import CommandKind
@@ -118,7 +119,7 @@ def _no_other_patients_session(svc: Services, patient_id: int) -> None:
     session_id = open_therapy_session(svc)
     if session_id is None:
         return
-    row = svc.store.query_one("SELECT patient_id FROM sessions WHERE id = ?", (session_id,))
+    row = session_row(svc, session_id)
     if row is not None and int(row["patient_id"]) != patient_id:
         raise HTTPException(
             status_code=409,

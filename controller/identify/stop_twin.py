@@ -24,9 +24,11 @@ staircase of 5 ms steps at 200 Hz) where the drive ramps every millisecond.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from enum import StrEnum
 
+from controller.control.chain import TickOutput
 from controller.control.drive_units import RAD_PER_S_PER_RPM
 from controller.control.gait_reference import GaitReference
 from controller.control.impedance import ImpedanceParameters
@@ -127,8 +129,10 @@ def run_stop(
     *,
     watch_s: float = WATCH_S,
     gear_efficiency: float | None = None,
+    observe: Callable[[float, TickOutput], None] | None = None,
 ) -> StopOutcome:
-    """Run `exercise`, cause the stop at `phase` (0-1) of its cycle after its settling time, watch it."""
+    """Run `exercise`, cause the stop at `phase` (0-1) of its cycle after its settling time, watch it;
+    `observe(t since the fault s, tick)` sees every watched tick."""
     if not (math.isfinite(phase) and 0.0 <= phase <= 1.0):
         raise ConfigurationError(f"phase={phase}: must lie in [0, 1]")
     ex = EXERCISES[exercise]
@@ -183,7 +187,9 @@ def run_stop(
                 rig.power_off()
                 orthosis.set_power_stage(False)
                 powered = False
-        rig.step()
+        tick = rig.step()
+        if observe is not None:
+            observe(t, tick)
         after = max(after, abs(orthosis.true_spring_torque_nm))
         knees.append(orthosis.true_knee_angle_rad)
     return StopOutcome(

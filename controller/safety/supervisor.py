@@ -354,8 +354,7 @@ class SafetySupervisor:
                 self._stop_is_fault = True
                 self._stopped_action = _RUN
                 self._scale = 0.0
-                self._compliant_since_s = self._last_now_s
-                self._push_watch.reset()
+                self._begin_free_stop(self._last_now_s)
             elif self._state in (_INHIBITED, _READY):
                 self._state = _STOPPED_FAULT
                 self._stopped_action = _DISABLED
@@ -374,6 +373,11 @@ class SafetySupervisor:
             # Nothing was moving: stay unpowered, but latched.
             self._state = _STOPPED_FAULT
             self._stopped_action = _DISABLED
+
+    def _begin_free_stop(self, now: float) -> None:
+        """A latched stop whose drive runs the zero-torque loop: `_watch_free_stop` bounds it from now."""
+        self._compliant_since_s = now
+        self._push_watch.reset()
 
     def _begin_stop(self, now: float) -> None:
         self._state = _STOPPING
@@ -424,8 +428,7 @@ class SafetySupervisor:
                 if self._stop_is_fault:
                     self._state = _STOPPED_FAULT
                     if self._stopped_action is _RUN:  # a free safe state: bounded as a compliant stop
-                        self._compliant_since_s = now
-                        self._push_watch.reset()
+                        self._begin_free_stop(now)
                 else:
                     self._state = _READY if prereqs else _INHIBITED
         else:

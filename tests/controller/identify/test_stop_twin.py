@@ -15,6 +15,7 @@ from __future__ import annotations
 import pytest
 
 from controller.contract.orthosis import ORTHOSIS
+from controller.control.chain import TickOutput
 from controller.identify.stop_twin import (
     CONSUMER_WINDOW_S,
     EXERCISES,
@@ -87,3 +88,22 @@ def test_the_compliant_stop_ending_powered_off_meets_a_walker_who_keeps_walking(
     beyond = run_stop("walker", TwinStop.COMPLIANT_STOP, 1.0 / 3.0, watch_s=5.0)
     assert within.peak_after_nm <= DESIGN_TORQUE_NM
     assert beyond.peak_after_nm > DESIGN_TORQUE_NM, f"{beyond.peak_after_nm:.1f} N m in 5 s"
+
+
+@pytest.mark.parametrize("phase", [0.0, 1.0 / 3.0, 2.0 / 3.0])
+def test_a_walkers_compliant_stop_is_not_escalated_though_its_torque_passes_a_low_trip(phase: float) -> None:
+    # The zero-torque loop lags the walking leg: beyond a 0.1 N m limit's trip (1.1 N m) on most ticks,
+    # always against the knee's motion; the escalation watch yields to it until the 3 s bound.
+    from controller.safety.compliant_stop import COMPLIANT_STOP_MAX_S, TorquePushWatch
+
+    trip_nm = 1.1
+    watch, beyond, escalated = TorquePushWatch(), [], []
+
+    def observe(t_s: float, tick: TickOutput) -> None:
+        beyond.append(abs(tick.measured_torque_nm) > trip_nm)
+        if watch.escalates(t_s, tick.measured_torque_nm, tick.knee_velocity_rad_per_s, trip_nm):
+            escalated.append(t_s)
+
+    run_stop("walker", TwinStop.COMPLIANT_STOP, phase, watch_s=COMPLIANT_STOP_MAX_S - 0.1, observe=observe)
+    assert sum(beyond) > 0.5 * len(beyond), sum(beyond) / len(beyond)  # the trip is passed, often
+    assert not escalated, escalated[:3]
